@@ -1,0 +1,213 @@
+"""Command line: ``python -m orbitlib analyse SYSTEM.py --json OUT.json`` (also the console script ``orbitlib``).
+
+``SYSTEM.py`` is a plain Python file defining ``n``, ``m``, ``f(z)`` (a list of ``n`` expressions), ``g(z)``
+(an ``n x m`` nested list), written with arithmetic and ``casadi`` functions; ``Q`` (``(n-1) x (n-1)``,
+constant, acting on ``xa`` in Hale's orthonormal moving frame), ``R`` (``m x m``), ``z_guess`` (a state near
+the orbit) and ``period_guess``. Conventions: physical time, cost ``int 1/2 xa^T Q xa + u^T R u dt``.
+
+The pipeline: periodic orbit (shooting) -> Hale frame (eq. def_trafo_Hale) -> transverse system
+(eq. controlSys_transformed) -> ``H``, ``X_H`` (eq. hamiltoniansys) -> ``calH(t)`` (eq. lin_hamiltoniansys)
+-> monodromy (Proposition 3.2) -> hypotheses of Theorem 5.5 -> periodic Riccati solution (Proposition A.2).
+Errors in the file or a failing hypothesis print one line ``error: ...`` and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import runpy
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OrbitlibError
+
+__all__ = ["main", "analyse", "load_system_file", "SystemFileError"]
+
+REQUIRED = {
+    "n": "the state dimension",
+    "m": "the input dimension",
+    "f": "f(z), the drift as a list of n expressions",
+    "g": "g(z), the input matrix as an n x m nested list",
+    "Q": "the (n-1) x (n-1) weight on the transverse coordinates xa",
+    "R": "the m x m input weight",
+    "z_guess": "a state near the periodic orbit",
+    "period_guess": "a guess of the orbit's period",
+}
+
+
+class SystemFileError(OrbitlibError, ValueError):
+    """The system file is missing a name or defines one with the wrong type or shape."""
+
+
+def _complex_list(values) -> list:
+    out = []
+    for v in np.asarray(values).reshape(-1):
+        v = complex(v)
+        out.append(v.real if abs(v.imag) <= 1e-12 * max(1.0, abs(v)) else [v.real, v.imag])
+    return out
+
+
+def load_system_file(path: str | Path) -> dict:
+    """Execute ``SYSTEM.py`` and return its definitions, validated for presence and basic types."""
+    path = Path(path)
+    if not path.is_file():
+        raise SystemFileError(f"{path}: no such file")
+    try:
+        ns = runpy.run_path(str(path))
+    except Exception as exc:
+        raise SystemFileError(f"{path} could not be executed: {type(exc).__name__}: {exc}") from exc
+    missing = [k for k in REQUIRED if k not in ns]
+    if missing:
+        raise SystemFileError(f"{path} does not define {', '.join(repr(k) for k in missing)} "
+                              f"({'; '.join(REQUIRED[k] for k in missing)})")
+    for k in ("n", "m"):
+        if not isinstance(ns[k], (int, np.integer)) or ns[k] < 1:
+            raise SystemFileError(f"{path}: {k} must be a positive integer, got {ns[k]!r}")
+    for k in ("f", "g"):
+        if not callable(ns[k]):
+            raise SystemFileError(f"{path}: {k} must be a function of z")
+    n, m = int(ns["n"]), int(ns["m"])
+    try:
+        Q = np.atleast_2d(np.asarray(ns["Q"], dtype=float))
+        R = np.atleast_2d(np.asarray(ns["R"], dtype=float))
+        z_guess = np.asarray(ns["z_guess"], dtype=float).reshape(-1)
+        period = float(ns["period_guess"])
+    except (TypeError, ValueError) as exc:
+        raise SystemFileError(f"{path}: Q, R, z_guess and period_guess must be numeric ({exc})") from exc
+    if Q.shape != (n - 1, n - 1):
+        raise SystemFileError(f"{path}: Q must be {n - 1}x{n - 1} (it weights the n-1 transverse coordinates), "
+                              f"got shape {Q.shape}")
+    if R.shape != (m, m):
+        raise SystemFileError(f"{path}: R must be {m}x{m}, got shape {R.shape}")
+    if z_guess.size != n:
+        raise SystemFileError(f"{path}: z_guess must have n = {n} entries, got {z_guess.size}")
+    return {"n": n, "m": m, "f": ns["f"], "g": ns["g"], "Q": Q, "R": R, "z_guess": z_guess, "period_guess": period,
+            "name": ns.get("name", path.stem)}
+
+
+def analyse(spec: dict, *, progress: bool = True) -> dict:
+    """Run the pipeline on a loaded system specification; returns the JSON-ready result.
+
+    Raises an :class:`~orbitlib.errors.OrbitlibError` subclass when a step fails (the partial result is
+    attached as ``exc.partial``).
+    """
+    from tqdm import tqdm
+
+    from . import (ControlSystem, OrbitalProblem, QuadraticCost, check_hypotheses, find_periodic_orbit, hale_frame,
+                   hamiltonian_system, linearize, monodromy, solve_periodic_riccati, transverse_system)
+
+    result: dict = {"system": spec["name"], "n": spec["n"], "m": spec["m"],
+                    "conventions": "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"}
+    steps = ["periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati"]
+    bar = tqdm(total=len(steps), desc="analyse", unit="step", disable=not progress, file=sys.stderr, leave=False)
+    timings = {}
+    t_start = time.perf_counter()
+
+    def step(i):
+        bar.set_description(steps[i])
+        timings[steps[i]] = time.perf_counter()
+
+    def done(i):
+        timings[steps[i]] = time.perf_counter() - timings[steps[i]]
+        bar.update(1)
+
+    try:
+        step(0)
+        system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
+        orbit = find_periodic_orbit(system, spec["z_guess"], spec["period_guess"])
+        result["period"] = orbit.period
+        result["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
+        result["orbit_closure_error"] = orbit.closure_error
+        done(0)
+        step(1)
+        frame = hale_frame(orbit)
+        tsys = transverse_system(system, frame)
+        lemma = tsys.lemma_2_1_report()
+        result["frame"] = {"tube_radius": frame.tube_radius, "orthonormality_error": frame.orthonormality_error,
+                           "holonomy_angle": frame.holonomy_angle,
+                           "lemma_2_1": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
+                                         "dfa_on_orbit": lemma.dfa_on_orbit}}
+        done(1)
+        step(2)
+        problem = OrbitalProblem(tsys, QuadraticCost(spec["Q"], spec["R"]), spec["name"])
+        lin = linearize(hamiltonian_system(problem))
+        done(2)
+        step(3)
+        mono = monodromy(lin)
+        result["hamiltonian_multipliers"] = _complex_list(mono.multipliers.direct)
+        result["symplecticity_error"] = mono.symplecticity_error_Ham
+        result["monodromy"] = {"block_triangular_error": mono.block_triangular_error,
+                               "trivial_multiplier_error": mono.trivial_multiplier_error,
+                               "reciprocal_pair_error": mono.multipliers.reciprocal_pair_error,
+                               "symplecticity_error_full": mono.symplecticity_error}
+        done(3)
+        step(4)
+        lq = lin.periodic_lq()
+        report = check_hypotheses(lq)
+        result["hypotheses"] = report.as_dict()
+        done(4)
+        report.raise_for_failure()
+        step(5)
+        sol = solve_periodic_riccati(lq)
+        tmin, tmax, tmean = sol.trace_stats()
+        result["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
+                             "periodicity_error": sol.periodicity_error, "segments": sol.segments,
+                             "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
+                             "P0": sol(0.0).tolist()}
+        done(5)
+    except OrbitlibError as exc:
+        exc.partial = result
+        raise
+    finally:
+        bar.close()
+    result["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    result["total_time_s"] = round(time.perf_counter() - t_start, 4)
+    return result
+
+
+def _summary(res: dict) -> str:
+    fmt = lambda vals: ", ".join(f"{v:.6g}" if not isinstance(v, list) else f"{v[0]:.6g}{v[1]:+.6g}j" for v in vals)  # noqa: E731
+    lines = [f"system {res['system']} (n = {res['n']}, m = {res['m']})",
+             f"  period T = {res['period']:.10g}   Floquet multipliers: {fmt(res['floquet_multipliers'])}",
+             f"  M_Ham multipliers: {fmt(res['hamiltonian_multipliers'])}   symplecticity error "
+             f"{res['symplecticity_error']:.2e}"]
+    lines += ["  " + m for m in res["hypotheses"]["messages"]]
+    r = res.get("riccati")
+    if r:
+        lines.append(f"  P(t): trace in [{r['trace_min']:.6g}, {r['trace_max']:.6g}], mean {r['trace_mean']:.6g}; "
+                     f"residual {r['residual']:.2e}; closed-loop multipliers {fmt(r['closed_loop_multipliers'])}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m orbitlib`` and the ``orbitlib`` console script."""
+    parser = argparse.ArgumentParser(prog="orbitlib", description="Optimal orbital stabilization, computed.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("analyse", aliases=["analyze"], help="analyse a user's system file (see orbitlib.cli)")
+    p.add_argument("system", help="SYSTEM.py defining n, m, f, g, Q, R, z_guess, period_guess")
+    p.add_argument("--json", dest="json_out", help="write the results as JSON to this file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        spec = load_system_file(args.system)
+        res = analyse(spec, progress=not args.quiet)
+    except OrbitlibError as exc:
+        partial = getattr(exc, "partial", None)
+        if args.json_out and partial:
+            partial["error"] = f"{type(exc).__name__}: {exc}"
+            Path(args.json_out).write_text(json.dumps(partial, indent=2))
+        msg = " ".join(str(exc).split())
+        print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
+        return 2
+    print(_summary(res))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(res, indent=2))
+        print(f"  results written to {args.json_out}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,61 @@
+"""Time and phase conventions: the one place that states them, and the conversion to the paper's normalisation.
+
+**orbitlib's convention (physical time).** Time ``t`` is the physical time of ``z' = f(z) + g(z) u``. The
+orbit has physical period ``T``. The phase ``x0`` is measured in time units along the orbit: on the orbit
+``x0(t) = x0(0) + t``, so the transverse system (eq. controlSys_transformed) reads ``x0' = 1 + f0 + g0 u``
+and is ``T``-periodic in ``x0``. The cost is ``J = int 1/2 xa^T Q(x0) xa + u^T R u dt`` in physical time.
+The linearization ``calH(t)``, ``P(t)`` and every monodromy matrix refer to this time, over one period ``T``.
+
+**The paper's convention.** Sections 2-5 normalise the period to 1 ("By normalizing time, the period is set to
+1"); the examples of Section 6 keep ``T = 2 pi``. Writing ``s = x0 / T`` and ``tau = t / T``:
+
+* ``ds/dtau = 1 + f0 + g0 u`` (unchanged), ``dxa/dtau = T (A xa + fa + ga u)``;
+* ``J = int 1/2 xa^T (T Q) xa + u^T (T R) u dtau``, so ``Q_1 = T Q(T s)`` and ``R_1 = T R``;
+* the value function is unchanged, ``V_1(s, xa) = V(T s, xa)``; hence ``P_1(s) = P(T s)`` and the
+  Floquet multipliers are the same, while ``H_1 = T H`` and ``p_s = T p0``.
+
+:func:`normalise` builds the normalised problem; the tests check these relations.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .problem import OrbitalProblem, QuadraticCost
+from .system import TransverseSystem
+
+__all__ = ["normalise", "to_normalised_time", "to_physical_time"]
+
+
+def to_normalised_time(t, period: float):
+    """``tau = t / T`` (also ``s = x0 / T`` for phases)."""
+    return t / period
+
+
+def to_physical_time(tau, period: float):
+    """``t = T tau`` (also ``x0 = T s`` for phases)."""
+    return tau * period
+
+
+def normalise(problem: OrbitalProblem) -> OrbitalProblem:
+    """The problem in the paper's normalised time (period 1), as stated in this module's docstring."""
+    sys = problem.system
+    T = sys.period
+    n = sys.n
+    s = ca.SX.sym("s", n)
+    x = ca.vertcat(T * s[0], s[1:])
+    F = sys.drift_fn(x)
+    G = sys.input_fn(x)
+    scale = ca.vertcat(1, T * ca.DM.ones(n - 1))
+    F1 = F * scale
+    G1 = ca.mtimes(ca.diag(scale), G)
+    sys1 = TransverseSystem(n, sys.m, 1.0, ca.Function("F", [s], [F1]), ca.Function("G", [s], [G1]),
+                            f"{sys.name} (normalised, period 1)", sys.source + "; normalised to period 1",
+                            None)
+    cost = problem.cost
+    k = n - 1
+    if callable(cost.Q):
+        Q1 = lambda s0, _Q=cost.Q: T * problem.cost.Q_expr(T * s0, k)  # noqa: E731
+    else:
+        Q1 = T * cost.Q_at(0.0, k)
+    return OrbitalProblem(sys1, QuadraticCost(Q1, T * problem.R), problem.name + " (normalised)")

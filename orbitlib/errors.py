@@ -1,0 +1,82 @@
+"""Typed errors of :mod:`orbitlib`.
+
+Every failure a user can cause with bad input, or that a hypothesis of the paper can cause, is raised as
+a subclass of :class:`OrbitlibError` with a message that says what is wrong and what to do. Numerical
+routines never return a silent NaN.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "OrbitlibError",
+    "InvalidSystemError",
+    "InvalidCostError",
+    "OrbitNotClosedError",
+    "OrbitIsEquilibriumError",
+    "OutsideTubeError",
+    "UnitCircleMultiplierError",
+    "NotStabilizableError",
+    "NotDetectableError",
+    "RiccatiAccuracyError",
+    "IntegrationError",
+]
+
+
+class OrbitlibError(Exception):
+    """Base class of all errors raised by orbitlib."""
+
+
+class InvalidSystemError(OrbitlibError, ValueError):
+    """The control system ``z' = f(z) + g(z) u`` (eq. controlSys) is malformed (shapes, symbols, NaN)."""
+
+
+class InvalidCostError(OrbitlibError, ValueError):
+    """The cost weights violate the paper's standing assumptions (Q(x0) >= 0, R > 0, shapes)."""
+
+
+class OrbitNotClosedError(OrbitlibError):
+    """Shooting did not find a closed orbit near the guess: the flow does not return to its start."""
+
+    def __init__(self, message: str, closure_error: float | None = None):
+        super().__init__(message)
+        self.closure_error = closure_error
+
+
+class OrbitIsEquilibriumError(OrbitlibError):
+    """The orbit search converged to an equilibrium (``f(z) = 0``), not to a periodic orbit."""
+
+
+class OutsideTubeError(OrbitlibError, ValueError):
+    """A state lies outside the tube around the orbit on which eq. (def_trafo_Hale) is one-to-one."""
+
+
+class UnitCircleMultiplierError(OrbitlibError):
+    """The monodromy matrix of Ham(t) has multipliers on the unit circle (Proposition A.2 does not apply)."""
+
+    def __init__(self, message: str, multipliers=None):
+        super().__init__(message)
+        self.multipliers = multipliers
+
+
+class NotStabilizableError(OrbitlibError):
+    """The pair (A(t), Rbar(t)) is not stabilizable (Definition A.2 (iii)); names the uncontrollable multipliers."""
+
+    def __init__(self, message: str, uncontrollable_multipliers=None):
+        super().__init__(message)
+        self.uncontrollable_multipliers = uncontrollable_multipliers
+
+
+class NotDetectableError(OrbitlibError):
+    """The pair (Q(t), A(t)) is not detectable (Definition A.2 (iv)); names the unobservable multipliers."""
+
+    def __init__(self, message: str, unobservable_multipliers=None):
+        super().__init__(message)
+        self.unobservable_multipliers = unobservable_multipliers
+
+
+class RiccatiAccuracyError(OrbitlibError):
+    """The periodic Riccati solution did not reach the requested residual with the allowed segments."""
+
+
+class IntegrationError(OrbitlibError):
+    """An ODE integration (CVODES) failed or returned non-finite values."""

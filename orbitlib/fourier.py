@@ -1,0 +1,119 @@
+"""Trigonometric interpolation of smooth periodic functions.
+
+The orbit ``gamma(x0)``, the moving frame ``Z(x0)`` (eq. def_trafo_Hale) and the periodic Riccati
+solution ``P(t)`` (eq. p1Riccati) are smooth and periodic, so a truncated Fourier series through equally
+spaced samples converges spectrally and has exact, periodic derivatives. The same series is available
+as a CasADi expression, so that automatic differentiation can go through ``gamma`` and ``Z``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["PeriodicInterpolant", "uniform_nodes"]
+
+
+def uniform_nodes(period: float, count: int) -> np.ndarray:
+    """The ``count`` equally spaced nodes ``t_j = j * period / count``, ``j = 0..count-1``."""
+    return np.arange(count) * (period / count)
+
+
+@dataclass(frozen=True)
+class PeriodicInterpolant:
+    """Real trigonometric interpolant ``F(t) = a0 + sum_k a_k cos(k w t) + b_k sin(k w t)``, ``w = 2 pi / T``.
+
+    Attributes
+    ----------
+    period:
+        The period ``T``.
+    cos_coeffs:
+        ``a_0..a_K``, shape ``(K + 1, *shape)``.
+    sin_coeffs:
+        ``b_1..b_K``, shape ``(K, *shape)``.
+    """
+
+    period: float
+    cos_coeffs: np.ndarray
+    sin_coeffs: np.ndarray
+
+    @classmethod
+    def from_samples(cls, samples, period: float) -> "PeriodicInterpolant":
+        """Interpolate samples taken at :func:`uniform_nodes` (an odd number of them, so no Nyquist term)."""
+        samples = np.asarray(samples, dtype=float)
+        count = samples.shape[0]
+        if count % 2 == 0 or count < 3:
+            raise ValueError(f"need an odd number (>= 3) of equally spaced samples, got {count}")
+        if not np.all(np.isfinite(samples)):
+            raise ValueError("samples contain NaN or inf")
+        c = np.fft.rfft(samples, axis=0) / count
+        cos_coeffs = np.concatenate([c[:1].real, 2.0 * c[1:].real], axis=0)
+        sin_coeffs = -2.0 * c[1:].imag
+        return cls(float(period), cos_coeffs, sin_coeffs)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of one value ``F(t)``."""
+        return tuple(self.cos_coeffs.shape[1:])
+
+    @property
+    def modes(self) -> int:
+        """Highest harmonic ``K``."""
+        return self.sin_coeffs.shape[0]
+
+    def _omega(self) -> float:
+        return 2.0 * np.pi / self.period
+
+    def __call__(self, t, derivative: int = 0) -> np.ndarray:
+        """Value (or ``derivative``-th time derivative) at ``t`` (scalar or array); shape ``(*t.shape, *shape)``."""
+        t = np.asarray(t, dtype=float)
+        k = np.arange(1, self.modes + 1)
+        w = self._omega()
+        phase = np.multiply.outer(t, k * w)  # (*t.shape, K)
+        c, s = np.cos(phase), np.sin(phase)
+        # d^j/dt^j [a cos + b sin] = (k w)^j [a cos(. + j pi/2) + b sin(. + j pi/2)]
+        scale = (k * w) ** derivative
+        j = derivative % 4
+        cj, sj = [(c, s), (-s, c), (-c, -s), (s, -c)][j]
+        a = self.cos_coeffs[1:]
+        b = self.sin_coeffs
+        out = np.tensordot(cj * scale, a, axes=(-1, 0)) + np.tensordot(sj * scale, b, axes=(-1, 0))
+        if derivative == 0:
+            out = out + self.cos_coeffs[0]
+        return out
+
+    def casadi(self, t, derivative: int = 0):
+        """The same series as a CasADi expression of the scalar symbol ``t``, shaped as a matrix.
+
+        Values of shape ``(r,)`` give an ``r x 1`` column, ``(r, c)`` an ``r x c`` matrix.
+        """
+        k = np.arange(1, self.modes + 1)
+        w = self._omega()
+        scale = (k * w) ** derivative
+        basis_c = ca.cos(ca.DM(k * w) * t)
+        basis_s = ca.sin(ca.DM(k * w) * t)
+        j = derivative % 4
+        bc, bs = [(basis_c, basis_s), (-basis_s, basis_c), (-basis_c, -basis_s), (basis_s, -basis_c)][j]
+        flat_a = self.cos_coeffs[1:].reshape(self.modes, -1) * scale[:, None]
+        flat_b = self.sin_coeffs.reshape(self.modes, -1) * scale[:, None]
+        expr = ca.mtimes(ca.DM(flat_a.T), bc) + ca.mtimes(ca.DM(flat_b.T), bs)
+        if derivative == 0:
+            expr = expr + ca.DM(self.cos_coeffs[0].reshape(-1))
+        shape = self.shape
+        if len(shape) <= 1:
+            return expr
+        # numpy is row-major, casadi.reshape column-major: reshape to (c, r) and transpose.
+        return ca.reshape(expr, shape[1], shape[0]).T
+
+    def tail_ratio(self) -> float:
+        """Largest amplitude among the highest quarter of harmonics relative to the largest coefficient.
+
+        A spectral resolution check: small (~1e-13) when the samples resolve the function.
+        """
+        amp = np.sqrt(np.sum(self.cos_coeffs[1:].reshape(self.modes, -1) ** 2, axis=1)
+                      + np.sum(self.sin_coeffs.reshape(self.modes, -1) ** 2, axis=1))
+        scale = max(float(np.max(np.abs(self.cos_coeffs[0]))), float(amp.max()))
+        quarter = max(1, self.modes // 4)
+        return float(amp[-quarter:].max() / scale) if scale > 0 else 0.0

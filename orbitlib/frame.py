@@ -1,0 +1,202 @@
+"""Hale's moving orthonormal frame along the orbit and the coordinates ``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale).
+
+``e0 = gamma'/|gamma'|`` and ``Z(x0) = [e1 .. e_{n-1}]`` orthonormal, orthogonal to ``e0``, smooth and
+``T``-periodic. For ``n = 2`` ``e1`` is ``e0`` turned by +90 degrees. For ``n >= 3`` a frame transported
+along the orbit need not close after one period: ``Z`` is first transported with minimal rotation
+(``Z' = -e0 e0'^T Z``, no rotation about ``e0``), which returns rotated by a holonomy ``R in SO(n-1)``;
+the correcting rotation ``expm(-log(R) x0 / T)`` spread evenly over the period closes it smoothly.
+
+The inverse map ``z -> (x0, xa)`` is the nearest-point projection: a global search over the whole orbit
+first (so a stale phase guess cannot lock onto a wrong foot point), then Newton on ``psi(x) = z``; states
+outside the tube on which the map is one-to-one raise :class:`~orbitlib.errors.OutsideTubeError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import OutsideTubeError
+from .fourier import PeriodicInterpolant, uniform_nodes
+from .integrate import DEFAULT_RTOL, _checked, _options
+from .orbit import PeriodicOrbit
+from .system import ControlSystem, TransverseSystem
+
+__all__ = ["MovingFrame", "hale_frame", "transverse_system"]
+
+
+@dataclass(frozen=True)
+class MovingFrame:
+    """Hale's moving orthonormal frame ``(e0, Z)`` along ``gamma`` (Section 2.2).
+
+    Attributes
+    ----------
+    gamma, Z:
+        Trigonometric interpolants of ``gamma(x0)`` (``n``) and ``Z(x0)`` (``n x (n-1)``).
+    holonomy_angle:
+        Rotation angle (rad) of the minimal-rotation transport after one period that the correction removes
+        (0 for ``n = 2``).
+    tube_radius:
+        Radius ``rho`` of the tube on which eq. (def_trafo_Hale) is used (a conservative estimate from
+        curvature and global self-distance of the orbit).
+    orthonormality_error:
+        ``max |[e0 Z]^T [e0 Z] - I|`` at off-node phases.
+    """
+
+    orbit: PeriodicOrbit = field(repr=False)
+    gamma: PeriodicInterpolant = field(repr=False)
+    Z: PeriodicInterpolant = field(repr=False)
+    holonomy_angle: float
+    tube_radius: float
+    orthonormality_error: float
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return self.gamma.shape[0]
+
+    @property
+    def period(self) -> float:
+        """Period ``T``."""
+        return self.gamma.period
+
+    def e0(self, x0) -> np.ndarray:
+        """Unit tangent ``e0(x0) = gamma'(x0) / |gamma'(x0)|``."""
+        d = self.gamma(x0, derivative=1)
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def to_z(self, x) -> np.ndarray:
+        """``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale)."""
+        x = np.asarray(x, dtype=float)
+        return self.gamma(x[0]) + self.Z(x[0]) @ x[1:]
+
+    def psi_expr(self, x):
+        """eq. (def_trafo_Hale) as a CasADi expression of the symbol ``x``."""
+        return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
+
+    def to_x(self, z, *, tol: float = 1e-13, max_iter: int = 30) -> np.ndarray:
+        """Inverse of :meth:`to_z` by nearest-point projection (global search, then Newton); phase in ``[0, T)``."""
+        z = np.asarray(z, dtype=float).reshape(-1)
+        T = self.period
+        grid = np.linspace(0.0, T, min(8 * self.gamma.modes + 64, 2048), endpoint=False)
+        d = np.linalg.norm(self.gamma(grid) - z, axis=1)
+        j = int(np.argmin(d))
+        if d[j] >= self.tube_radius:
+            raise OutsideTubeError(f"z = {np.array2string(z, precision=4)} is {d[j]:.3g} from the orbit, outside the "
+                                   f"tube of radius {self.tube_radius:.3g} where the moving coordinates are unique")
+        x0 = grid[j]
+        # Newton on the foot-point condition gamma'(x0)^T (z - gamma(x0)) = 0
+        for _ in range(max_iter):
+            g, g1, g2 = self.gamma(x0), self.gamma(x0, 1), self.gamma(x0, 2)
+            phi = g1 @ (z - g)
+            dphi = g2 @ (z - g) - g1 @ g1
+            step = -phi / dphi
+            x0 += step
+            if abs(step) < tol * T:
+                break
+        x = np.r_[x0, self.Z(x0).T @ (z - self.gamma(x0))]
+        # Newton on psi(x) = z (exact inverse of the interpolated embedding)
+        for _ in range(max_iter):
+            r = self.to_z(x) - z
+            if np.max(np.abs(r)) < tol * max(1.0, np.max(np.abs(z))):
+                break
+            D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
+            x = x - np.linalg.solve(D, r)
+        if np.linalg.norm(x[1:]) >= self.tube_radius:
+            raise OutsideTubeError(f"|xa| = {np.linalg.norm(x[1:]):.3g} exceeds the tube radius {self.tube_radius:.3g}")
+        x[0] = np.mod(x[0], T)
+        return x
+
+
+def _minimal_rotation_transport(gamma: PeriodicInterpolant, Z0: np.ndarray, times: np.ndarray, rtol: float):
+    n, k = Z0.shape
+    t = ca.SX.sym("t")
+    d1 = gamma.casadi(t, 1)
+    e0 = d1 / ca.norm_2(d1)
+    de0 = ca.jacobian(e0, t)
+    Zs = ca.SX.sym("Z", n * k)
+    Zm = ca.reshape(Zs, n, k)
+    rhs = -ca.mtimes(e0, ca.mtimes(de0.T, Zm))
+    integ = ca.integrator("transport", "cvodes", {"x": Zs, "t": t, "ode": ca.vec(rhs)}, 0.0, times[1:],
+                          _options(rtol, None))
+    out = _checked(integ(x0=Z0.reshape(-1, order="F"))["xf"], "frame transport")
+    return np.stack([Z0] + [out[:, j].reshape(n, k, order="F") for j in range(out.shape[1])])
+
+
+def _complement(e: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of ``e``'s orthogonal complement (deterministic)."""
+    n = e.size
+    if n == 2:
+        return np.array([[-e[1]], [e[0]]])
+    q, _ = np.linalg.qr(np.column_stack([e, np.eye(n)]))
+    Z = q[:, 1:n]
+    Z -= np.outer(e, e @ Z)
+    return np.linalg.qr(Z)[0]
+
+
+def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL) -> MovingFrame:
+    """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale)."""
+    gamma = orbit.gamma
+    T = orbit.period
+    n = gamma.shape[0]
+    N = samples or (2 * gamma.modes + 1)
+    N += 1 - N % 2
+    t = uniform_nodes(T, N)
+    e0 = orbit.gamma(t, 1)
+    e0 /= np.linalg.norm(e0, axis=1, keepdims=True)
+    if n == 2:
+        Zs = np.stack([_complement(e) for e in e0])
+        angle = 0.0
+    else:
+        Zb = _minimal_rotation_transport(gamma, _complement(e0[0]), np.r_[t, T], rtol)
+        R = Zb[0].T @ Zb[-1]
+        U, _, Vt = np.linalg.svd(R)
+        R = U @ Vt  # nearest rotation
+        S = np.real(sla.logm(R))
+        S = 0.5 * (S - S.T)
+        angle = float(np.linalg.norm(S, 2))
+        Zs = np.stack([Zb[j] @ sla.expm(-S * t[j] / T) for j in range(N)])
+        # re-orthonormalise against e0 to remove integration drift
+        for j in range(N):
+            Zj = Zs[j] - np.outer(e0[j], e0[j] @ Zs[j])
+            u, _, vt = np.linalg.svd(Zj, full_matrices=False)
+            Zs[j] = u @ vt
+    Z = PeriodicInterpolant.from_samples(Zs, T)
+    # orthonormality at off-node phases
+    mid = t + 0.5 * T / N
+    E = np.concatenate([orbit.gamma(mid, 1)[:, :, None] / np.linalg.norm(orbit.gamma(mid, 1), axis=1)[:, None, None],
+                        Z(mid)], axis=2)
+    ortho = float(np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(n))))
+    return MovingFrame(orbit, gamma, Z, angle, _tube_radius(gamma), ortho)
+
+
+def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:
+    """``safety * min(1 / max curvature, half the least distance between points far apart along the orbit)``."""
+    T = gamma.period
+    t = np.linspace(0.0, T, min(8 * gamma.modes + 64, 1024), endpoint=False)
+    d1, d2 = gamma(t, 1), gamma(t, 2)
+    speed = np.linalg.norm(d1, axis=1)
+    normal_acc = d2 - (np.sum(d2 * d1, axis=1) / speed**2)[:, None] * d1
+    kappa = np.linalg.norm(normal_acc, axis=1) / speed**2
+    r_curv = 1.0 / max(float(kappa.max()), 1e-300)
+    pts = gamma(t)
+    arc = np.cumsum(np.r_[0.0, speed[:-1]]) * (T / t.size)
+    length = arc[-1] + speed[-1] * T / t.size
+    diff = np.abs(arc[:, None] - arc[None, :])
+    sep = np.minimum(diff, length - diff)
+    far = sep > np.pi * r_curv
+    r_glob = np.inf
+    if np.any(far):
+        dist = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+        r_glob = 0.5 * float(dist[far].min())
+    return safety * min(r_curv, r_glob)
+
+
+def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | None = None) -> TransverseSystem:
+    """The transformed system eq. (controlSys_transformed) of ``system`` in Hale's coordinates ``frame``."""
+    return TransverseSystem.from_embedding(system, frame.psi_expr, frame.period,
+                                           name=name or f"{system.name} (Hale frame)",
+                                           source="derived from z' = f(z) + g(z) u in Hale's moving orthonormal frame")

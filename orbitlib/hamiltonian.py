@@ -1,0 +1,93 @@
+"""The Hamiltonian of the HJE (eq. HJE_newCordinate) and its Hamiltonian system (eq. hamiltoniansys).
+
+``H(x, p) = p^T F(x) - 1/4 G(x,p)^T R^{-1} G(x,p) + 1/2 xa^T Q(x0) xa`` with ``G = g0^T p0 + ga^T pa``
+(Section 3), its minimiser ``ubar(x, p) = -1/2 R^{-1} G(x, p)`` and the vector field
+``X_H = (dH/dp, -dH/dx)``, all by automatic differentiation (CasADi). States of the extended system are
+``q = (x0, xa, p0, pa)`` in R^{2n}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .integrate import integrate
+from .problem import OrbitalProblem
+
+__all__ = ["HamiltonianSystem", "hamiltonian_system", "gamma0_invariance_error", "conservation_error"]
+
+
+@dataclass(frozen=True)
+class HamiltonianSystem:
+    """``H``, ``ubar`` and ``X_H`` of Section 3 as compiled CasADi functions of ``q = (x, p)``."""
+
+    problem: OrbitalProblem
+    H_fn: ca.Function = field(repr=False)
+    ubar_fn: ca.Function = field(repr=False)
+    vector_field_fn: ca.Function = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        """``n``; the extended state has ``2n`` entries."""
+        return self.problem.n
+
+    @property
+    def period(self) -> float:
+        """Period of the orbit in ``x0``."""
+        return self.problem.period
+
+    def H(self, q) -> float:
+        """``H(x, p)`` (Section 3)."""
+        return float(self.H_fn(np.asarray(q, dtype=float)))
+
+    def ubar(self, q) -> np.ndarray:
+        """``ubar(x, p) = -1/2 R^{-1} (g0^T p0 + ga^T pa)``."""
+        return np.array(self.ubar_fn(np.asarray(q, dtype=float)), dtype=float).reshape(-1)
+
+    def vector_field(self, q) -> np.ndarray:
+        """``X_H(q)``, the right side of eq. (hamiltoniansys)."""
+        return np.array(self.vector_field_fn(np.asarray(q, dtype=float)), dtype=float).reshape(-1)
+
+    def flow(self, q0, times, *, rtol: float = 1e-12) -> np.ndarray:
+        """``Phi_H(t, q0)`` at ``times`` (array ``(len(times), 2n)``)."""
+        return integrate(lambda q: self.vector_field_fn(q), q0, times, rtol=rtol)
+
+
+def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
+    """Build ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys) for ``problem`` by automatic differentiation."""
+    n = problem.n
+    q = ca.SX.sym("q", 2 * n)
+    x, p = q[:n], q[n:]
+    sys = problem.system
+    F = sys.drift_fn(x)
+    Gx = sys.input_fn(x)
+    Rinv = ca.DM(problem.R_inv)
+    G = ca.mtimes(Gx.T, p)  # = g0^T p0 + ga^T pa
+    ubar = -0.5 * ca.mtimes(Rinv, G)
+    xa = x[1:]
+    H = ca.dot(p, F) - 0.25 * ca.mtimes([G.T, Rinv, G]) + 0.5 * ca.mtimes([xa.T, problem.Q_expr(x[0]), xa])
+    XH = ca.vertcat(ca.gradient(H, p), -ca.gradient(H, x))
+    return HamiltonianSystem(problem, ca.Function("H", [q], [H]), ca.Function("ubar", [q], [ubar]),
+                             ca.Function("X_H", [q], [XH]))
+
+
+def gamma0_invariance_error(ham: HamiltonianSystem, phases: int = 64) -> float:
+    """Lemma 3.1: ``max |X_H(x0, 0) - (1, 0, ..., 0)|`` over sampled phases (zero iff Gamma_0 is invariant)."""
+    n = ham.n
+    e = np.zeros(2 * n)
+    e[0] = 1.0
+    err = 0.0
+    for x0 in np.linspace(0.0, ham.period, phases, endpoint=False):
+        q = np.zeros(2 * n)
+        q[0] = x0
+        err = max(err, float(np.max(np.abs(ham.vector_field(q) - e))))
+    return err
+
+
+def conservation_error(ham: HamiltonianSystem, q0, t_final: float, samples: int = 101, rtol: float = 1e-12) -> float:
+    """``max_t |H(Phi_H(t, q0)) - H(q0)|`` over ``[0, t_final]``: ``H`` is a first integral of ``X_H``."""
+    traj = ham.flow(q0, np.linspace(0.0, t_final, samples), rtol=rtol)
+    H0 = ham.H(traj[0])
+    return float(max(abs(ham.H(q) - H0) for q in traj))

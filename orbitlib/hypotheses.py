@@ -1,0 +1,187 @@
+"""Hypotheses of Theorem 5.5 (and Theorem A.1): periodic stabilizability of ``(A, Rbar)``, detectability of ``(Q, A)``.
+
+Definition A.2 of the paper: a multiplier ``lambda`` of ``M_A(T, 0)`` is ``(A, B)``-controllable if no left
+eigenvector ``xi`` (``M_A^T xi = lambda xi``) satisfies ``B(t)^T M_A(t, 0)^{-T} xi = 0`` on ``[0, T]``;
+``(A, B)`` is stabilizable if every multiplier with ``|lambda| >= 1`` is controllable, and dually for
+detectability. The test used here is exact in exact arithmetic: ``xi`` annihilates ``B^T M_A(t,0)^{-T}`` on
+``[0, T]`` iff ``xi^H W xi = 0`` for the Gramian ``W = int_0^T M_A(T, s) B B^T M_A(T, s)^T ds`` (the paper's
+``W_c(0, T)``), because ``M_A(t,0)^{-T} xi = lambda^{-1} M_A(T,t)^T xi`` for such an eigenvector. As in the
+paper, ``B = Rbar`` (same range as ``ga R^{-1/2}``) and ``C^T C = Q``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
+from .floquet import UNIT_CIRCLE_TOL, split_multipliers
+from .integrate import DEFAULT_RTOL, _checked, _options, segment_transition_matrices
+from .riccati import PeriodicLQ
+
+__all__ = ["HypothesisReport", "check_hypotheses", "controllability_gramian", "observability_gramian"]
+
+#: Relative size below which a Gramian direction counts as zero.
+GRAMIAN_TOL = 1e-9
+
+
+def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float = DEFAULT_RTOL) -> np.ndarray:
+    """``W_c(t0, t1) = int_{t0}^{t1} M_A(t1, s) Rbar(s) Rbar(s)^T M_A(t1, s)^T ds`` (Section 6.1).
+
+    Solves the Lyapunov ODE ``W' = A W + W A^T + Rbar Rbar^T``, ``W(t0) = 0``.
+    """
+    k = lq.k
+    t = ca.SX.sym("t")
+    Wv = ca.SX.sym("W", k * k)
+    W = ca.reshape(Wv, k, k)
+    A, B = lq.A(t), lq.Rbar(t)
+    rhs = ca.mtimes(A, W) + ca.mtimes(W, A.T) + ca.mtimes(B, B.T)
+    integ = ca.integrator("gramian", "cvodes", {"x": Wv, "t": t, "ode": ca.vec(rhs)}, float(t0), float(t1),
+                          _options(rtol, 1e-16))
+    out = _checked(integ(x0=np.zeros(k * k))["xf"], "controllability Gramian").reshape(k, k, order="F")
+    return 0.5 * (out + out.T)
+
+
+def observability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float = DEFAULT_RTOL) -> np.ndarray:
+    """``W_o(t0, t1) = int_{t0}^{t1} M_A(s, t0)^T Q(s) M_A(s, t0) ds`` by the backward Lyapunov ODE."""
+    k = lq.k
+    sig = ca.SX.sym("sigma")
+    Nv = ca.SX.sym("N", k * k)
+    Nm = ca.reshape(Nv, k, k)
+    t = t1 - sig
+    A = lq.A(t)
+    rhs = ca.mtimes(A.T, Nm) + ca.mtimes(Nm, A) + lq.Q(t)
+    integ = ca.integrator("obs_gramian", "cvodes", {"x": Nv, "t": sig, "ode": ca.vec(rhs)}, 0.0, float(t1 - t0),
+                          _options(rtol, 1e-16))
+    out = _checked(integ(x0=np.zeros(k * k))["xf"], "observability Gramian").reshape(k, k, order="F")
+    return 0.5 * (out + out.T)
+
+
+def _eigen_groups(M: np.ndarray, tol: float = 1e-6) -> list[tuple[complex, np.ndarray]]:
+    """Distinct eigenvalues of ``M`` (clustered within ``tol``) with a basis of each right eigenspace."""
+    lam = np.linalg.eigvals(M)
+    groups: list[complex] = []
+    for v in lam:
+        if not any(abs(v - g) < tol * max(1.0, abs(g)) for g in groups):
+            groups.append(complex(v))
+    scale = max(1.0, np.linalg.norm(M, 2))
+    out = []
+    for g in groups:
+        _, s, vh = np.linalg.svd(M - g * np.eye(M.shape[0]))
+        keep = s < 1e-7 * scale
+        keep[-1] = True  # an eigenvalue has at least one eigenvector (the best singular vector if defective)
+        out.append((g, vh[keep].conj().T))
+    return out
+
+
+def _weakly_reached(eigvals_basis, gram: np.ndarray, threshold: float) -> list[tuple[complex, float]]:
+    """Eigenvalues (with ``|lambda| >= 1 - UNIT_CIRCLE_TOL``) whose eigenspace meets the Gramian's kernel."""
+    scale = max(float(np.max(np.linalg.eigvalsh(gram))), np.finfo(float).tiny)
+    bad = []
+    for lam, V in eigvals_basis:
+        if abs(lam) < 1.0 - UNIT_CIRCLE_TOL:
+            continue
+        G = V.conj().T @ gram @ V
+        measure = float(np.min(np.linalg.eigvalsh(0.5 * (G + G.conj().T)))) / scale
+        if measure < threshold:
+            bad.append((lam, measure))
+    return bad
+
+
+@dataclass(frozen=True)
+class HypothesisReport:
+    """Which hypothesis of Theorem 5.5 / Theorem A.1 / Proposition A.2 holds, with the numbers behind it.
+
+    Attributes
+    ----------
+    open_loop_multipliers:
+        Eigenvalues of ``M_A(T, 0)``.
+    stabilizable, detectable:
+        Definition A.2 (iii) and (iv).
+    uncontrollable, unobservable:
+        ``(multiplier, relative Gramian measure)`` of the failing multipliers (``|lambda| >= 1``).
+    hamiltonian_unit_circle:
+        Multipliers of ``M_Ham(T, 0)`` on the unit circle (Proposition A.2 needs none).
+    controllability_gramian, observability_gramian:
+        ``W_c(0, T)`` and ``W_o(0, T)``.
+    """
+
+    open_loop_multipliers: np.ndarray
+    stabilizable: bool
+    detectable: bool
+    uncontrollable: tuple = ()
+    unobservable: tuple = ()
+    hamiltonian_unit_circle: tuple = ()
+    controllability_gramian: np.ndarray = field(default=None, repr=False)
+    observability_gramian: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """All hypotheses of Theorem 5.5 hold and ``M_Ham`` is hyperbolic."""
+        return self.stabilizable and self.detectable and not self.hamiltonian_unit_circle
+
+    def messages(self) -> list[str]:
+        """One line per hypothesis: what holds, what fails and why."""
+        fmt = lambda v: f"{complex(v).real:.6g}{complex(v).imag:+.6g}j" if abs(complex(v).imag) > 1e-12 else f"{complex(v).real:.6g}"  # noqa: E731
+        out = []
+        if self.stabilizable:
+            out.append("(A, Rbar) stabilizable: every multiplier of M_A with |lambda| >= 1 is controllable")
+        else:
+            out.append("(A, Rbar) NOT stabilizable: uncontrollable multipliers "
+                       + ", ".join(f"{fmt(l)} (Gramian measure {m:.2g})" for l, m in self.uncontrollable))
+        if self.detectable:
+            out.append("(Q, A) detectable: every multiplier of M_A with |lambda| >= 1 is observable")
+        else:
+            out.append("(Q, A) NOT detectable: unobservable multipliers "
+                       + ", ".join(f"{fmt(l)} (Gramian measure {m:.2g})" for l, m in self.unobservable))
+        if self.hamiltonian_unit_circle:
+            out.append("M_Ham has multipliers on the unit circle: " + ", ".join(fmt(v) for v in self.hamiltonian_unit_circle))
+        else:
+            out.append("M_Ham has no multiplier on the unit circle")
+        return out
+
+    def raise_for_failure(self) -> None:
+        """Raise the typed error of the first failing hypothesis."""
+        if not self.stabilizable:
+            raise NotStabilizableError("; ".join(self.messages()[:1]), [l for l, _ in self.uncontrollable])
+        if not self.detectable:
+            raise NotDetectableError(self.messages()[1], [l for l, _ in self.unobservable])
+        if self.hamiltonian_unit_circle:
+            raise UnitCircleMultiplierError(self.messages()[2], np.array(self.hamiltonian_unit_circle))
+
+    def as_dict(self) -> dict:
+        """JSON-friendly summary."""
+        c = lambda v: [float(np.real(v)), float(np.imag(v))]  # noqa: E731
+        return {
+            "stabilizable": bool(self.stabilizable),
+            "detectable": bool(self.detectable),
+            "ok": bool(self.ok),
+            "open_loop_multipliers": [c(v) for v in self.open_loop_multipliers],
+            "uncontrollable_multipliers": [c(l) for l, _ in self.uncontrollable],
+            "unobservable_multipliers": [c(l) for l, _ in self.unobservable],
+            "hamiltonian_unit_circle_multipliers": [c(v) for v in self.hamiltonian_unit_circle],
+            "controllability_gramian_eigenvalues": np.linalg.eigvalsh(self.controllability_gramian).tolist(),
+            "messages": self.messages(),
+        }
+
+
+def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAULT_RTOL,
+                     threshold: float = GRAMIAN_TOL) -> HypothesisReport:
+    """Check the hypotheses of Theorem 5.5 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition A.2."""
+    T = lq.period
+    MA = segment_transition_matrices(lq.A, T, segments, rtol=rtol).monodromy()
+    Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)
+    Wo = observability_gramian(lq, 0.0, T, rtol=rtol)
+    left = _eigen_groups(MA.T)  # left eigenvectors of M_A
+    right = _eigen_groups(MA)
+    uncontrollable = tuple(_weakly_reached(left, Wc, threshold))
+    unobservable = tuple(_weakly_reached(right, Wo, threshold))
+    MH = segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol).monodromy()
+    split = split_multipliers(MH)
+    return HypothesisReport(
+        open_loop_multipliers=np.linalg.eigvals(MA), stabilizable=not uncontrollable, detectable=not unobservable,
+        uncontrollable=uncontrollable, unobservable=unobservable,
+        hamiltonian_unit_circle=tuple(complex(v) for v in split.on_unit_circle),
+        controllability_gramian=Wc, observability_gramian=Wo)

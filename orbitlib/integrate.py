@@ -1,0 +1,144 @@
+"""ODE integration with CVODES (through CasADi): flows and segment-wise transition matrices.
+
+Transition matrices of a linear periodic system ``y' = A(t) y`` are computed segment by segment, each
+segment from the identity (multiple shooting), so that large Floquet multipliers do not destroy the
+accuracy of the individual factors. The monodromy matrix is their ordered product.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import IntegrationError
+
+__all__ = [
+    "DEFAULT_RTOL",
+    "TransitionMatrices",
+    "segment_transition_matrices",
+    "integrate",
+]
+
+#: Relative tolerance of CVODES used throughout unless stated otherwise.
+DEFAULT_RTOL = 1e-12
+
+
+def _options(rtol: float, atol: float | None) -> dict:
+    return {
+        "reltol": rtol,
+        "abstol": atol if atol is not None else rtol * 1e-2,
+        "max_num_steps": 200000,
+        "show_eval_warnings": False,
+    }
+
+
+def _checked(values, what: str) -> np.ndarray:
+    out = np.array(values, dtype=float)
+    if not np.all(np.isfinite(out)):
+        raise IntegrationError(f"{what}: the integration returned NaN/inf (the solution blew up); "
+                               "shorten the horizon or check the model near this state")
+    return out
+
+
+@dataclass(frozen=True)
+class TransitionMatrices:
+    """Transition matrices ``Phi_j = M(t_{j+1}, t_j)`` over a uniform grid of one period.
+
+    Attributes
+    ----------
+    nodes:
+        ``t_0 = 0 < t_1 < ... < t_N = T``.
+    segments:
+        Array of shape ``(N, d, d)`` with ``segments[j] = M(t_{j+1}, t_j)``.
+    """
+
+    nodes: np.ndarray
+    segments: np.ndarray
+
+    @property
+    def period(self) -> float:
+        """The period ``T = t_N``."""
+        return float(self.nodes[-1])
+
+    @property
+    def count(self) -> int:
+        """Number of segments ``N``."""
+        return self.segments.shape[0]
+
+    def monodromy(self, start: int = 0) -> np.ndarray:
+        """Monodromy ``M(t_start + T, t_start)`` as the cyclic product of the segment matrices."""
+        d = self.segments.shape[1]
+        out = np.eye(d)
+        for j in range(self.count):
+            out = self.segments[(start + j) % self.count] @ out
+        return out
+
+    def fundamental(self) -> np.ndarray:
+        """``M(t_j, 0)`` for every node, shape ``(N + 1, d, d)`` (forward products; ill-conditioned for large multipliers)."""
+        d = self.segments.shape[1]
+        out = np.empty((self.count + 1, d, d))
+        out[0] = np.eye(d)
+        for j in range(self.count):
+            out[j + 1] = self.segments[j] @ out[j]
+        return out
+
+
+def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL,
+                                atol: float | None = None, t_start: float = 0.0) -> TransitionMatrices:
+    """Transition matrices of ``y' = matrix(t) y`` on ``segments`` equal segments of ``[t_start, t_start + period]``.
+
+    ``matrix`` is a CasADi function of the scalar time returning a square matrix. Every segment is
+    integrated from the identity by CVODES; all segments run in one mapped call.
+    """
+    if segments < 1:
+        raise ValueError("segments must be >= 1")
+    d = matrix.size1_out(0)
+    s = ca.SX.sym("s")
+    t0 = ca.SX.sym("t0")
+    Y = ca.SX.sym("Y", d, d)
+    rhs = ca.mtimes(matrix(t0 + s), Y)
+    h = period / segments
+    integ = ca.integrator("transition", "cvodes", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)},
+                          0.0, h, _options(rtol, atol))
+    nodes = t_start + np.arange(segments + 1) * h
+    try:
+        out = integ.map(segments)(x0=ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments), p=ca.DM(nodes[:-1]).T)
+    except RuntimeError as exc:  # CVODES failure
+        raise IntegrationError(f"CVODES failed on the variational equation: {exc}") from exc
+    xf = _checked(out["xf"], "transition matrices")
+    mats = np.stack([xf[:, j].reshape(d, d, order="F") for j in range(segments)])
+    return TransitionMatrices(nodes=nodes, segments=mats)
+
+
+def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, atol: float | None = None,
+              time_dependent: bool = False) -> np.ndarray:
+    """States of ``x' = rhs(x[, p])`` (or ``rhs(t, x[, p])`` if ``time_dependent``) at ``times`` (first = start).
+
+    Returns an array of shape ``(len(times), dim)``; the first row is ``x0``.
+    """
+    times = np.asarray(times, dtype=float)
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    dim = x0.size
+    x = ca.SX.sym("x", dim)
+    t = ca.SX.sym("t")
+    args = [t, x] if time_dependent else [x]
+    dae = {"x": x, "t": t}
+    if parameters is not None:
+        p = ca.SX.sym("p", np.size(parameters))
+        args.append(p)
+        dae["p"] = p
+    dae["ode"] = rhs(*args)
+    if times.size < 2:
+        raise ValueError("need at least a start and an end time")
+    integ = ca.integrator("flow", "cvodes", dae, float(times[0]), times[1:], _options(rtol, atol))
+    kwargs = {"x0": x0}
+    if parameters is not None:
+        kwargs["p"] = np.asarray(parameters, dtype=float).reshape(-1)
+    try:
+        out = integ(**kwargs)
+    except RuntimeError as exc:
+        raise IntegrationError(f"CVODES failed: {exc}") from exc
+    xf = _checked(out["xf"], "flow")
+    return np.vstack([x0[None, :], xf.T])

@@ -1,0 +1,133 @@
+"""Linearization of eq. (hamiltoniansys) along Gamma_0: ``calH(t)`` (eq. lin_hamiltoniansys) and its blocks.
+
+Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 3.1) the variational equation is
+``d/dt (x0, xa, p0, pa) = calH(t) (x0, xa, p0, pa)`` with
+
+``calH(t) = [[0, f0tilde^T, W00, W0a], [0, A, Wa0, -Rbar], [0, 0, 0, 0], [0, -Q, -f0tilde, -A^T]]``,
+
+``W_ij = -1/2 g_i R^{-1} g_j^T`` and ``Rbar = -W_aa = 1/2 ga R^{-1} ga^T``. After the reordering
+``(x0, p0, xa, pa)`` it becomes eq. (lin_hamiltoniansys_new) with ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``
+in the lower right block. :func:`linearize` computes ``calH`` by automatic differentiation of ``X_H``;
+:func:`assemble_calH` assembles it from the blocks by the paper's formula (an independent route).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .hamiltonian import HamiltonianSystem
+from .riccati import PeriodicLQ
+
+__all__ = ["LinearizationAlongOrbit", "linearize", "reorder_permutation", "assemble_calH", "Blocks"]
+
+
+def reorder_permutation(n: int) -> np.ndarray:
+    """Permutation matrix ``S`` with ``S (x0, xa, p0, pa) = (x0, p0, xa, pa)`` (the paper's 'reordering')."""
+    order = [0, n] + list(range(1, n)) + list(range(n + 1, 2 * n))
+    return np.eye(2 * n)[order]
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """The blocks of eq. (lin_hamiltoniansys) at one time ``t``."""
+
+    A: np.ndarray
+    Rbar: np.ndarray
+    Q: np.ndarray
+    W00: float
+    W0a: np.ndarray
+    Wa0: np.ndarray
+    f0tilde: np.ndarray
+
+
+def assemble_calH(b: Blocks) -> np.ndarray:
+    """``calH(t)`` of eq. (lin_hamiltoniansys) assembled from its blocks by the paper's formula."""
+    k = b.A.shape[0]
+    n = k + 1
+    M = np.zeros((2 * n, 2 * n))
+    M[0, 1:n] = b.f0tilde
+    M[0, n] = b.W00
+    M[0, n + 1:] = b.W0a
+    M[1:n, 1:n] = b.A
+    M[1:n, n] = b.Wa0
+    M[1:n, n + 1:] = -b.Rbar
+    M[n + 1:, 1:n] = -b.Q
+    M[n + 1:, n] = -b.f0tilde
+    M[n + 1:, n + 1:] = -b.A.T
+    return M
+
+
+@dataclass(frozen=True)
+class LinearizationAlongOrbit:
+    """``calH(t)`` (eq. lin_hamiltoniansys), its reordering (eq. lin_hamiltoniansys_new) and blocks along Gamma_0."""
+
+    hamiltonian: HamiltonianSystem
+    calH_fn: ca.Function = field(repr=False)
+    blocks_fn: ca.Function = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        """``n``."""
+        return self.hamiltonian.n
+
+    @property
+    def period(self) -> float:
+        """Period ``T``."""
+        return self.hamiltonian.period
+
+    def calH(self, t: float) -> np.ndarray:
+        """``calH(t)`` of eq. (lin_hamiltoniansys) by automatic differentiation of ``X_H`` at ``(t, 0, 0, 0)``."""
+        d = 2 * self.n
+        return np.array(self.calH_fn(float(t)), dtype=float).reshape(d, d)
+
+    def calH_reordered(self, t: float) -> np.ndarray:
+        """``tilde calH(t)`` of eq. (lin_hamiltoniansys_new): ``S calH(t) S^T`` with the reordering ``S``."""
+        S = reorder_permutation(self.n)
+        return S @ self.calH(t) @ S.T
+
+    def blocks(self, t: float) -> Blocks:
+        """``A, Rbar, Q, W00, W0a, Wa0, f0tilde`` at time ``t`` (phase ``x0 = t``)."""
+        k = self.n - 1
+        out = [np.array(v, dtype=float) for v in self.blocks_fn(float(t))]
+        return Blocks(A=out[0].reshape(k, k), Rbar=out[1].reshape(k, k), Q=out[2].reshape(k, k),
+                      W00=float(out[3].item()), W0a=out[4].reshape(k), Wa0=out[5].reshape(k), f0tilde=out[6].reshape(k))
+
+    def Ham(self, t: float) -> np.ndarray:
+        """``Ham(t) = [[A, -Rbar], [-Q, -A^T]]`` (Section 3)."""
+        b = self.blocks(t)
+        return np.block([[b.A, -b.Rbar], [-b.Q, -b.A.T]])
+
+    def periodic_lq(self) -> PeriodicLQ:
+        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. p1Riccati)."""
+        t = ca.SX.sym("t")
+        out = self.blocks_fn(t)
+        A, Rbar, Q, gain = out[0], out[1], out[2], out[7]
+        return PeriodicLQ(ca.Function("A", [t], [A]), ca.Function("Rbar", [t], [Rbar]), ca.Function("Q", [t], [Q]),
+                          self.period, ca.Function("input_gain", [t], [gain]))
+
+
+def linearize(ham: HamiltonianSystem) -> LinearizationAlongOrbit:
+    """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. lin_hamiltoniansys)."""
+    problem = ham.problem
+    n = problem.n
+    q = ca.SX.sym("q", 2 * n)
+    t = ca.SX.sym("t")
+    on_orbit = ca.vertcat(t, ca.SX.zeros(2 * n - 1))
+    J = ca.jacobian(ham.vector_field_fn(q), q)
+    calH = ca.substitute(J, q, on_orbit)
+    # blocks from the transverse parts (not from X_H): the paper's definitions
+    parts = problem.system.parts_fn(ca.vertcat(t, ca.SX.zeros(n - 1)))
+    A, g0, ga, f0tilde = parts[2], parts[3], parts[4], parts[5]
+    Rinv = ca.DM(problem.R_inv)
+    W00 = -0.5 * ca.mtimes([g0, Rinv, g0.T])
+    W0a = -0.5 * ca.mtimes([g0, Rinv, ga.T])
+    Wa0 = -0.5 * ca.mtimes([ga, Rinv, g0.T])
+    Rbar = 0.5 * ca.mtimes([ga, Rinv, ga.T])
+    Q = problem.Q_expr(t)
+    gain = 0.5 * ca.mtimes(Rinv, ga.T)  # u = -gain(t) P(t) xa
+    blocks = ca.Function("blocks", [t], [A, Rbar, Q, W00, W0a, Wa0, f0tilde, gain],
+                         ["t"], ["A", "Rbar", "Q", "W00", "W0a", "Wa0", "f0tilde", "input_gain"])
+    return LinearizationAlongOrbit(ham, ca.Function("calH", [t], [calH]), blocks)

@@ -1,0 +1,150 @@
+"""The optimal orbital stabilization problem (Problem 1): cost eq. (cost_new_coordinates) on a transverse system.
+
+``J(x(0), u) = int_0^inf 1/2 xa^T Q(x0) xa + u^T R u dt`` with ``Q(x0)`` positive semidefinite and
+``period``-periodic in the phase ``x0``, and ``R`` positive definite. Time is physical time
+(:mod:`orbitlib.conventions`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from .errors import InvalidCostError
+from .system import TransverseSystem, as_matrix
+
+__all__ = ["QuadraticCost", "OrbitalProblem"]
+
+
+def _check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
+    if not np.all(np.isfinite(M)):
+        raise InvalidCostError(f"{what} contains NaN or inf")
+    scale = max(1.0, np.max(np.abs(M)))
+    if np.max(np.abs(M - M.T)) > 1e-12 * scale:
+        raise InvalidCostError(f"{what} must be symmetric, but |M - M^T| = {np.max(np.abs(M - M.T)):.3g}")
+    lam = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if definite and lam.min() <= 1e-14 * scale:
+        raise InvalidCostError(f"{what} must be positive definite, but its smallest eigenvalue is {lam.min():.3g}")
+    if not definite and lam.min() < -1e-12 * scale:
+        raise InvalidCostError(f"{what} must be positive semidefinite, but has eigenvalue {lam.min():.3g}")
+
+
+@dataclass(frozen=True)
+class QuadraticCost:
+    """Weights of eq. (cost_new_coordinates): ``1/2 xa^T Q(x0) xa + u^T R u``.
+
+    Parameters
+    ----------
+    Q:
+        ``(n-1) x (n-1)`` array, or a callable ``Q(x0)`` (CasADi-compatible, periodic in ``x0``) returning one.
+    R:
+        ``m x m`` symmetric positive definite array.
+    """
+
+    Q: object
+    R: object
+
+    def R_array(self) -> np.ndarray:
+        """``R`` as an array."""
+        return np.atleast_2d(np.asarray(self.R, dtype=float))
+
+    def Q_expr(self, x0, size: int):
+        """``Q(x0)`` as a CasADi matrix (``x0`` a symbol or a number)."""
+        if callable(self.Q):
+            return as_matrix(self.Q(x0), size, size, "Q(x0)")
+        return ca.SX(ca.DM(np.atleast_2d(np.asarray(self.Q, dtype=float))))
+
+    def Q_at(self, x0: float, size: int) -> np.ndarray:
+        """``Q(x0)`` as a numpy array."""
+        s = ca.SX.sym("s")
+        fn = ca.Function("Q", [s], [self.Q_expr(s, size)])
+        return np.array(fn(float(x0)), dtype=float).reshape(size, size)
+
+    def validate(self, k: int, m: int, period: float) -> None:
+        """Check shapes, ``R > 0`` and ``Q(x0) >= 0`` at 64 phases; raise :class:`~orbitlib.errors.InvalidCostError`."""
+        R = self.R_array()
+        if R.shape != (m, m):
+            raise InvalidCostError(f"R must be {m}x{m} (one row/column per input), got shape {R.shape}")
+        _check_symmetric_psd(R, "R", definite=True)
+        if not callable(self.Q):
+            Q = np.atleast_2d(np.asarray(self.Q, dtype=float))
+            if Q.shape != (k, k):
+                raise InvalidCostError(f"Q must be {k}x{k} (it weights the n-1 transverse coordinates xa), "
+                                       f"got shape {Q.shape}")
+            _check_symmetric_psd(Q, "Q", definite=False)
+            return
+        try:
+            for x0 in np.linspace(0.0, period, 64, endpoint=False):
+                _check_symmetric_psd(self.Q_at(x0, k), f"Q(x0={x0:.4g})", definite=False)
+            dev = np.max(np.abs(self.Q_at(0.3 * period + period, k) - self.Q_at(0.3 * period, k)))
+        except InvalidCostError:
+            raise
+        except Exception as exc:
+            raise InvalidCostError(f"evaluating Q(x0) failed: {exc}") from exc
+        if dev > 1e-9 * max(1.0, np.max(np.abs(self.Q_at(0.3 * period, k)))):
+            raise InvalidCostError(f"Q(x0) must be periodic with the orbit's period {period:.6g}; "
+                                   f"Q(x0 + T) - Q(x0) = {dev:.3g}")
+
+
+@dataclass(frozen=True)
+class OrbitalProblem:
+    """Problem 1 of the paper: stabilize the ``x0``-axis of ``system`` minimising ``cost``."""
+
+    system: TransverseSystem
+    cost: QuadraticCost
+    name: str = field(default="")
+
+    def __post_init__(self):
+        self.cost.validate(self.system.n - 1, self.system.m, self.system.period)
+
+    @property
+    def n(self) -> int:
+        """State dimension ``n``."""
+        return self.system.n
+
+    @property
+    def m(self) -> int:
+        """Input dimension ``m``."""
+        return self.system.m
+
+    @property
+    def period(self) -> float:
+        """Period ``T`` of the orbit (physical time)."""
+        return self.system.period
+
+    @cached_property
+    def R(self) -> np.ndarray:
+        """Input weight ``R``."""
+        return self.cost.R_array()
+
+    @cached_property
+    def R_inv(self) -> np.ndarray:
+        """``R^{-1}``."""
+        return np.linalg.inv(self.R)
+
+    def Q_expr(self, x0):
+        """``Q(x0)`` as a CasADi expression."""
+        return self.cost.Q_expr(x0, self.n - 1)
+
+    def stage_cost(self, x, u) -> float:
+        """The integrand ``1/2 xa^T Q(x0) xa + u^T R u`` of eq. (cost_new_coordinates)."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float).reshape(-1)
+        Q = self.cost.Q_at(x[0], self.n - 1)
+        xa = x[1:]
+        return float(0.5 * xa @ Q @ xa + u @ self.R @ u)
+
+    def with_cost(self, Q=None, R=None) -> "OrbitalProblem":
+        """The same system with other weights."""
+        return OrbitalProblem(self.system, QuadraticCost(self.cost.Q if Q is None else Q,
+                                                         self.cost.R if R is None else R), self.name)
+
+    def normalised(self) -> "OrbitalProblem":
+        """The same problem in the paper's normalised convention (period 1); see :func:`orbitlib.conventions.normalise`."""
+        from .conventions import normalise
+
+        return normalise(self)

@@ -1,0 +1,345 @@
+"""The periodic Riccati differential equation (eq. p1Riccati, Appendix A) and its stabilizing solution.
+
+``P' + A(t)^T P + P A(t) - P Rbar(t) P + Q(t) = 0`` with ``A, Rbar, Q`` periodic, ``Rbar, Q >= 0``.
+:func:`solve_periodic_riccati` constructs the stabilizing periodic solution by Proposition A.2:
+``P(t) = Y_s(t) X_s(t)^{-1}`` from the stable invariant subspace of the monodromy of
+``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``. The transition matrices are computed segment-wise (multiple
+shooting over ``N`` segments), the stable subspace at ``t = 0`` by an ordered Schur form, and the nodes
+``P(t_j)`` by propagating the graph ``[I; P]`` *backward* through the segments, the direction in which the
+stable subspace is attracting, so that long periods and large multipliers keep their accuracy. The nodes
+are joined by a trigonometric interpolant; its Riccati residual at the segment midpoints is the
+certificate, and the segment count doubles until the residual meets the tolerance.
+
+:func:`solve_periodic_riccati_backward` is the classical alternative (integrate the Riccati ODE backward
+over many periods until it is periodic), kept as a baseline for benchmarks and tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .errors import InvalidCostError, NotStabilizableError, RiccatiAccuracyError, UnitCircleMultiplierError
+from .floquet import MultiplierSplit, split_multipliers, stable_subspace
+from .fourier import PeriodicInterpolant, uniform_nodes
+from .integrate import DEFAULT_RTOL, TransitionMatrices, segment_transition_matrices, _options, _checked
+
+__all__ = [
+    "PeriodicLQ",
+    "PeriodicRiccatiSolution",
+    "solve_periodic_riccati",
+    "solve_periodic_riccati_backward",
+    "riccati_residual",
+    "relative_riccati_residual",
+    "evaluate_many",
+]
+
+
+def evaluate_many(fn: ca.Function, times) -> np.ndarray:
+    """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``."""
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    r, c = fn.size1_out(0), fn.size2_out(0)
+    out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c * N)
+    return out.reshape(r, times.size, c).transpose(1, 0, 2) if c > 1 else out.reshape(r, times.size).T[:, :, None]
+
+
+def _as_time_function(value, name: str, shape: tuple[int, int] | None = None) -> ca.Function:
+    t = ca.SX.sym("t")
+    if isinstance(value, ca.Function):
+        return value
+    if callable(value):
+        expr = value(t)
+        if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
+            from .system import as_matrix
+
+            rows = len(expr)
+            cols = len(expr[0]) if isinstance(expr[0], (list, tuple, np.ndarray)) else 1
+            expr = as_matrix(expr, rows, cols, name)
+        return ca.Function(name, [t], [ca.SX(expr) if isinstance(expr, ca.DM) else expr])
+    arr = np.atleast_2d(np.asarray(value, dtype=float))
+    if shape is not None and arr.shape != shape:
+        raise InvalidCostError(f"{name} must have shape {shape}, got {arr.shape}")
+    return ca.Function(name, [t], [ca.SX(ca.DM(arr))])
+
+
+@dataclass(frozen=True)
+class PeriodicLQ:
+    """The data of eq. (p1Riccati): ``T``-periodic ``A(t)``, ``Rbar(t)``, ``Q(t)`` as CasADi functions of ``t``.
+
+    ``input_gain(t)`` (optional) maps ``P(t) xa`` to the input: the linear feedback is
+    ``u = -input_gain(t) P(t) xa`` (for the paper's problems ``input_gain = 1/2 R^{-1} ga(t)^T``).
+    """
+
+    A: ca.Function = field(repr=False)
+    Rbar: ca.Function = field(repr=False)
+    Q: ca.Function = field(repr=False)
+    period: float
+    input_gain: ca.Function | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_callables(cls, A, B, Q, R, period: float) -> "PeriodicLQ":
+        """From ``A(t)``, ``B(t)``, ``Q(t)`` (callables of a CasADi time symbol, or constant arrays) and ``R``.
+
+        Uses the paper's scaling for the cost ``1/2 x^T Q x + u^T R u``: ``Rbar = 1/2 B R^{-1} B^T`` and the
+        feedback gain ``1/2 R^{-1} B^T``.
+        """
+        A_fn = _as_time_function(A, "A")
+        B_fn = _as_time_function(B, "B")
+        Q_fn = _as_time_function(Q, "Q")
+        Rinv = ca.DM(np.linalg.inv(np.atleast_2d(np.asarray(R, dtype=float))))
+        t = ca.SX.sym("t")
+        Bt = B_fn(t)
+        return cls(A_fn, ca.Function("Rbar", [t], [0.5 * ca.mtimes([Bt, Rinv, Bt.T])]), Q_fn, float(period),
+                   ca.Function("input_gain", [t], [0.5 * ca.mtimes(Rinv, Bt.T)]))
+
+    @property
+    def k(self) -> int:
+        """Dimension of ``A`` (``n - 1`` for the paper's problems)."""
+        return self.A.size1_out(0)
+
+    @cached_property
+    def Ham_fn(self) -> ca.Function:
+        """``t -> Ham(t) = [[A, -Rbar], [-Q, -A^T]]``."""
+        t = ca.SX.sym("t")
+        A = self.A(t)
+        return ca.Function("Ham", [t], [ca.vertcat(ca.horzcat(A, -self.Rbar(t)), ca.horzcat(-self.Q(t), -A.T))])
+
+    def matrices(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A, Rbar, Q`` at ``times``, each of shape ``(len(times), k, k)``."""
+        return evaluate_many(self.A, times), evaluate_many(self.Rbar, times), evaluate_many(self.Q, times)
+
+
+def riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
+    """``P' + A^T P + P A - P Rbar P + Q`` (eq. p1Riccati), batched over a leading axis."""
+    At = np.swapaxes(A, -1, -2)
+    return Pdot + At @ P + P @ A - P @ Rbar @ P + Q
+
+
+def relative_riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
+    """Residual of eq. (p1Riccati) relative to the size of its terms (Frobenius norms), per time."""
+    At = np.swapaxes(A, -1, -2)
+    terms = [Pdot, At @ P, P @ A, P @ Rbar @ P, Q]
+    scale = sum(np.linalg.norm(x, axis=(-2, -1)) for x in terms)
+    res = np.linalg.norm(riccati_residual(A, Rbar, Q, P, Pdot), axis=(-2, -1))
+    return res / np.maximum(scale, np.finfo(float).tiny)
+
+
+@dataclass(frozen=True)
+class PeriodicRiccatiSolution:
+    """Stabilizing ``T``-periodic solution of eq. (p1Riccati) with its accuracy certificate.
+
+    Attributes
+    ----------
+    nodes, P_nodes:
+        The ``N`` nodes ``t_j = j T / N`` and ``P(t_j)`` (shape ``(N, k, k)``).
+    interpolant:
+        Trigonometric interpolant of ``P`` (value and derivative at any ``t``).
+    multipliers:
+        Multipliers of the monodromy of ``Ham`` (reciprocal pairs, Proposition 3.2).
+    closed_loop_multipliers:
+        Floquet multipliers of ``A(t) - Rbar(t) P(t)`` (inside the unit circle for the stabilizing solution).
+    residual:
+        Max relative residual of eq. (p1Riccati) of the interpolant at the segment midpoints.
+    periodicity_error:
+        ``|P(T) - P(0)| / max(1, |P(0)|)`` after propagating once around the period.
+    symmetry_error:
+        Max ``|P - P^T| / max(1, |P|)`` before symmetrisation.
+    """
+
+    lq: PeriodicLQ = field(repr=False)
+    nodes: np.ndarray = field(repr=False)
+    P_nodes: np.ndarray = field(repr=False)
+    interpolant: PeriodicInterpolant = field(repr=False)
+    multipliers: MultiplierSplit
+    closed_loop_multipliers: np.ndarray
+    residual: float
+    periodicity_error: float
+    symmetry_error: float
+    segments: int
+    method: str = "hamiltonian-monodromy"
+
+    @property
+    def period(self) -> float:
+        """Period ``T``."""
+        return self.lq.period
+
+    def __call__(self, t) -> np.ndarray:
+        """``P(t)`` (shape ``(k, k)``, or ``(len(t), k, k)`` for an array)."""
+        return self.interpolant(t)
+
+    def derivative(self, t) -> np.ndarray:
+        """``P'(t)`` of the interpolant."""
+        return self.interpolant(t, derivative=1)
+
+    def gain(self, t) -> np.ndarray:
+        """Feedback gain ``K(t) = input_gain(t) P(t)``; the linear PRE controller is ``u = -K(t) xa``."""
+        if self.lq.input_gain is None:
+            raise ValueError("this PeriodicLQ carries no input_gain (build it with from_callables or from a problem)")
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        G = evaluate_many(self.lq.input_gain, t_arr)
+        K = G @ self(t_arr)
+        return K[0] if np.ndim(t) == 0 else K
+
+    def residual_at(self, t) -> np.ndarray:
+        """Relative residual of eq. (p1Riccati) at times ``t``."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        A, Rbar, Q = self.lq.matrices(t)
+        return relative_riccati_residual(A, Rbar, Q, self(t), self.derivative(t))
+
+    def trace_stats(self, samples: int = 1001) -> tuple[float, float, float]:
+        """``(min, max, time-average)`` of ``trace P(t)`` over one period."""
+        t = np.linspace(0.0, self.period, samples, endpoint=False)
+        tr = np.trace(self(t), axis1=1, axis2=2)
+        return float(tr.min()), float(tr.max()), float(self.interpolant.cos_coeffs[0].trace())
+
+
+def _graph_backward(Phi: np.ndarray, P_next: np.ndarray) -> np.ndarray:
+    """``P`` at the start of a segment from ``P`` at its end: the graph ``[I; P]`` pulled back by ``Phi^{-1}``."""
+    k = P_next.shape[0]
+    XY = np.linalg.solve(Phi, np.vstack([np.eye(k), P_next]))
+    return np.linalg.solve(XY[:k].T, XY[k:].T).T  # Y X^{-1}
+
+
+def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float]:
+    """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry."""
+    N = tm.count
+    k = P_end.shape[0]
+    out = np.empty((N + 1, k, k))
+    out[N] = P_end
+    asym = 0.0
+    for j in range(N - 1, -1, -1):
+        P = _graph_backward(tm.segments[j], out[j + 1])
+        asym = max(asym, float(np.max(np.abs(P - P.T)) / max(1.0, np.max(np.abs(P)))))
+        out[j] = 0.5 * (P + P.T)
+    return out, asym
+
+
+def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.ndarray:
+    k = P_nodes.shape[1]
+    M = np.eye(k)
+    for j in range(tm.count):
+        Phi = tm.segments[j]
+        M = (Phi[:k, :k] + Phi[:k, k:] @ P_nodes[j]) @ M
+    return np.linalg.eigvals(M)
+
+
+def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> float:
+    T = lq.period
+    mid = uniform_nodes(T, N) + 0.5 * T / N
+    A, Rbar, Q = lq.matrices(mid)
+    return float(np.max(relative_riccati_residual(A, Rbar, Q, interp(mid), interp(mid, derivative=1))))
+
+
+def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-10,
+                           rtol: float = DEFAULT_RTOL, max_segments: int = 4097, sweeps: int = 3
+                           ) -> PeriodicRiccatiSolution:
+    """Stabilizing periodic solution of eq. (p1Riccati) by Proposition A.2 with multiple shooting.
+
+    Parameters
+    ----------
+    lq:
+        ``A(t), Rbar(t), Q(t)``.
+    segments:
+        Initial number of segments (odd); doubled (``2N + 1``) until the residual certificate meets ``tol``.
+    tol:
+        Required max relative Riccati residual at the segment midpoints.
+    rtol:
+        CVODES relative tolerance of the segment transition matrices.
+
+    Raises
+    ------
+    UnitCircleMultiplierError
+        ``M_Ham(T, 0)`` has multipliers on the unit circle (no hyperbolic splitting).
+    NotStabilizableError
+        The stable subspace is not a graph over the ``xa``-space (``X_s`` singular), which by Proposition A.2
+        means ``(A, Rbar)`` is not stabilizable.
+    RiccatiAccuracyError
+        The residual stays above ``tol`` at ``max_segments``.
+    """
+    k = lq.k
+    T = lq.period
+    N = int(segments or 65)
+    if N % 2 == 0:
+        N += 1
+    while True:
+        tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
+        M = tm.monodromy()
+        split = split_multipliers(M)
+        if not split.hyperbolic:
+            raise UnitCircleMultiplierError(
+                "the monodromy of Ham(t) has multipliers on the unit circle "
+                f"({np.array2string(split.on_unit_circle, precision=8)}): Proposition A.2 needs none. Typically "
+                "(Q, A) is not detectable on the unit circle (Theorem A.1); add weight on the undamped directions",
+                split.on_unit_circle)
+        basis = stable_subspace(M, k)
+        X, Y = basis[:k], basis[k:]
+        cond = np.linalg.cond(X)
+        if not np.isfinite(cond) or cond > 1e10:
+            raise NotStabilizableError(
+                f"the stable subspace of M_Ham(T, 0) is not a graph over xa (cond X_s = {cond:.3g}); by Proposition "
+                "A.2 the pair (A(t), Rbar(t)) is not stabilizable. Check the hypotheses with check_hypotheses()")
+        P0 = np.linalg.solve(X.T, Y.T).T
+        P0 = 0.5 * (P0 + P0.T)
+        for _ in range(max(1, sweeps)):
+            P_all, asym = _sweep(tm, P0)
+            periodicity = float(np.max(np.abs(P_all[0] - P0)) / max(1.0, np.max(np.abs(P0))))
+            P0 = P_all[0]
+            if periodicity < 1e-3 * tol:
+                break
+        interp = PeriodicInterpolant.from_samples(P_all[:N], T)
+        residual = _midpoint_residual(lq, interp, N)
+        if residual <= tol or 2 * N + 1 > max_segments:
+            break
+        N = 2 * N + 1
+    if not np.isfinite(residual) or residual > tol:
+        raise RiccatiAccuracyError(f"periodic Riccati residual {residual:.3g} > tol {tol:.3g} with {N} segments; "
+                                   "raise max_segments or loosen tol")
+    cl = _closed_loop_multipliers(tm, P_all)
+    return PeriodicRiccatiSolution(lq, tm.nodes[:N], P_all[:N], interp, split, cl, residual, periodicity, asym, N)
+
+
+def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: float = 1e-10,
+                                    rtol: float = DEFAULT_RTOL, max_periods: int = 10000) -> PeriodicRiccatiSolution:
+    """Classical baseline: integrate eq. (p1Riccati) backward from ``P(T) = 0`` period after period until periodic.
+
+    Converges (for a stabilizable, detectable problem) at the rate of the squared largest stable multiplier
+    per period. Returns the same result type as :func:`solve_periodic_riccati` (``method='backward'``).
+    """
+    k = lq.k
+    T = lq.period
+    N = samples if samples % 2 else samples + 1
+    sigma = ca.SX.sym("sigma")
+    Pv = ca.SX.sym("P", k * k)
+    P = ca.reshape(Pv, k, k)
+    t = T - sigma
+    A = lq.A(t)
+    rhs = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, lq.Rbar(t), P]) + lq.Q(t)
+    grid = T - uniform_nodes(T, N)[::-1][:-1]  # sigma values of t_{N-1}, ..., t_1 ; then sigma = T (t = 0)
+    grid = np.r_[grid, T]
+    integ = ca.integrator("riccati_backward", "cvodes", {"x": Pv, "t": sigma, "ode": ca.vec(rhs)}, 0.0, grid,
+                          _options(rtol, None))
+    P_T = np.zeros((k, k))
+    periods = 0
+    change = np.inf
+    while periods < max_periods:
+        out = _checked(integ(x0=P_T.reshape(-1, order="F"))["xf"], "backward Riccati")
+        P_0 = out[:, -1].reshape(k, k, order="F")
+        change = float(np.max(np.abs(P_0 - P_T)) / max(1.0, np.max(np.abs(P_0))))
+        P_T = 0.5 * (P_0 + P_0.T)
+        periods += 1
+        if change < 1e-3 * tol:
+            break
+    # nodes t_0 = 0 (last output), t_1..t_{N-1} (outputs in reverse order)
+    vals = [out[:, j].reshape(k, k, order="F") for j in range(out.shape[1])]
+    P_nodes = np.stack([vals[-1]] + vals[:-1][::-1])
+    P_nodes = 0.5 * (P_nodes + np.swapaxes(P_nodes, 1, 2))
+    interp = PeriodicInterpolant.from_samples(P_nodes, T)
+    residual = _midpoint_residual(lq, interp, N)
+    tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
+    split = split_multipliers(tm.monodromy())
+    cl = _closed_loop_multipliers(tm, np.concatenate([P_nodes, P_nodes[:1]]))
+    return PeriodicRiccatiSolution(lq, uniform_nodes(T, N), P_nodes, interp, split, cl, residual, change, 0.0, N,
+                                   method=f"backward ({periods} periods)")

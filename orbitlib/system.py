@@ -1,0 +1,296 @@
+"""Control systems: ``z' = f(z) + g(z) u`` (eq. controlSys) and its transverse form (eq. controlSys_transformed).
+
+Time and phase convention (used everywhere in orbitlib, see also :mod:`orbitlib.conventions`):
+physical time ``t``; the phase ``x0`` is measured in time units along the orbit, so ``x0' = 1`` on the
+orbit and every function is ``T``-periodic in ``x0`` with ``T`` the orbit's physical period. The paper
+normalises ``T = 1`` in Sections 2-5 and keeps ``T = 2 pi`` in its examples; both are the special cases
+``period=1`` and ``period=2*pi`` here.
+
+User functions ``f(z)``, ``g(z)`` (and ``psi(x)`` for a coordinate change) are plain Python callables
+written with arithmetic and ``casadi`` functions (``casadi.sin``, ``casadi.sqrt``, ...), which work on
+floats and on CasADi symbols. They are evaluated once on symbols and compiled, so automatic
+differentiation applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from .errors import InvalidSystemError
+
+__all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix"]
+
+
+def as_column(value, rows: int, what: str) -> ca.SX:
+    """Turn a list / array / CasADi value into an ``rows x 1`` SX column, or raise InvalidSystemError."""
+    try:
+        if isinstance(value, (ca.SX, ca.MX, ca.DM)):
+            expr = ca.SX(value) if isinstance(value, ca.DM) else value
+        else:
+            seq = list(np.asarray(value, dtype=object).reshape(-1)) if not isinstance(value, (list, tuple)) else list(value)
+            expr = ca.vertcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in seq])
+    except Exception as exc:  # pragma: no cover - message path
+        raise InvalidSystemError(f"{what}: could not turn the returned value into a vector ({exc})") from exc
+    if expr.shape == (1, rows) and rows > 1:
+        expr = expr.T
+    if expr.shape != (rows, 1):
+        raise InvalidSystemError(f"{what} must return {rows} entries, got shape {expr.shape}")
+    return expr
+
+
+def as_matrix(value, rows: int, cols: int, what: str) -> ca.SX:
+    """Turn a nested list / array / CasADi value into a ``rows x cols`` SX matrix, or raise InvalidSystemError."""
+    if isinstance(value, (ca.SX, ca.MX, ca.DM)):
+        expr = ca.SX(value) if isinstance(value, ca.DM) else value
+        if expr.shape == (rows * cols, 1) and cols == 1:
+            expr = expr
+    else:
+        try:
+            rows_list = list(value)
+            mat_rows = []
+            for r in rows_list:
+                if isinstance(r, (list, tuple, np.ndarray)):
+                    mat_rows.append(ca.horzcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in list(r)]))
+                else:
+                    mat_rows.append(ca.SX(r) if not isinstance(r, ca.SX) else r)
+            expr = ca.vertcat(*mat_rows)
+        except Exception as exc:  # pragma: no cover - message path
+            raise InvalidSystemError(f"{what}: could not turn the returned value into a matrix ({exc})") from exc
+    if expr.shape != (rows, cols):
+        raise InvalidSystemError(f"{what} must return a {rows}x{cols} matrix (nested list of {rows} rows "
+                                 f"with {cols} entries each), got shape {expr.shape}")
+    return expr
+
+
+@dataclass(frozen=True)
+class ControlSystem:
+    """The control-affine system ``z' = f(z) + g(z) u`` of eq. (controlSys), ``z`` in R^n, ``u`` in R^m.
+
+    Parameters
+    ----------
+    f:
+        Callable ``f(z)`` returning ``n`` expressions (list, array or CasADi column).
+    g:
+        Callable ``g(z)`` returning an ``n x m`` nested list (or CasADi matrix).
+    n, m:
+        State and input dimensions.
+    name:
+        A label used in reports.
+    """
+
+    f: Callable
+    g: Callable
+    n: int
+    m: int
+    name: str = "system"
+
+    def __post_init__(self):
+        if self.n < 2:
+            raise InvalidSystemError("a periodic orbit needs n >= 2 states")
+        if self.m < 1:
+            raise InvalidSystemError("need at least one input (m >= 1)")
+        _ = self.functions  # validates shapes once
+
+    @cached_property
+    def functions(self) -> tuple[ca.Function, ca.Function]:
+        """Compiled CasADi functions ``(f, g)`` of the state."""
+        z = ca.SX.sym("z", self.n)
+        try:
+            f_expr = as_column(self.f(z), self.n, "f(z)")
+            g_expr = as_matrix(self.g(z), self.n, self.m, "g(z)")
+        except InvalidSystemError:
+            raise
+        except Exception as exc:
+            raise InvalidSystemError(
+                f"evaluating f or g on CasADi symbols failed ({type(exc).__name__}: {exc}); write them with "
+                "arithmetic and casadi functions (casadi.sin, casadi.sqrt, ...), not numpy/math functions") from exc
+        return ca.Function("f", [z], [f_expr]), ca.Function("g", [z], [g_expr])
+
+    def drift(self, z) -> np.ndarray:
+        """``f(z)`` as a numpy vector."""
+        return np.array(self.functions[0](np.asarray(z, dtype=float)), dtype=float).reshape(-1)
+
+    def input_matrix(self, z) -> np.ndarray:
+        """``g(z)`` as a numpy ``n x m`` array."""
+        return np.array(self.functions[1](np.asarray(z, dtype=float)), dtype=float).reshape(self.n, self.m)
+
+    def rhs(self, z, u) -> np.ndarray:
+        """``f(z) + g(z) u``."""
+        return self.drift(z) + self.input_matrix(z) @ np.asarray(u, dtype=float).reshape(-1)
+
+
+@dataclass(frozen=True)
+class TransverseParts:
+    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 2.1 (iv))."""
+
+    f0: float
+    fa: np.ndarray
+    A: np.ndarray
+    g0: np.ndarray
+    ga: np.ndarray
+    f0tilde: np.ndarray
+
+
+@dataclass(frozen=True)
+class Lemma21Report:
+    """Numerical check of Lemma 2.1 (i)-(iv) for a transverse system (maxima over sampled phases).
+
+    ``periodicity_error`` is (i); ``f0_on_orbit`` is (ii) at ``xa = 0``; ``fa_on_orbit`` and ``dfa_on_orbit``
+    are (iii); ``f0_linear_remainder = |f0 - f0tilde^T xa| / |xa|^2`` is bounded by (iv); ``x0_rate_error``
+    is ``|x0' - 1|`` on the orbit.
+    """
+
+    periodicity_error: float
+    f0_on_orbit: float
+    fa_on_orbit: float
+    dfa_on_orbit: float
+    f0_linear_remainder: float
+    x0_rate_error: float
+
+    def passed(self, tol: float = 1e-8) -> bool:
+        """True if every item holds to ``tol``."""
+        return (max(self.periodicity_error, self.f0_on_orbit, self.fa_on_orbit, self.dfa_on_orbit,
+                    self.x0_rate_error) <= tol and np.isfinite(self.f0_linear_remainder))
+
+
+@dataclass(frozen=True)
+class TransverseSystem:
+    """A system in coordinates ``x = (x0, xa)`` adapted to a periodic orbit (eq. controlSys_transformed).
+
+    ``x' = F(x) + G(x) u`` with ``F = (1 + f0, A(x0) xa + fa)`` and ``G = (g0; ga)``; the ``x0``-axis
+    (``xa = 0``) is the orbit, traversed with ``x0' = 1``; everything is ``period``-periodic in ``x0``.
+
+    Build one with :meth:`from_callables` (a model stated in transverse coordinates, as the paper prints its
+    examples) or :meth:`from_embedding` (derived from ``z' = f(z) + g(z) u`` through a coordinate change
+    ``z = psi(x)``, e.g. Hale's frame of eq. def_trafo_Hale, see :func:`orbitlib.frame.transverse_system`).
+    """
+
+    n: int
+    m: int
+    period: float
+    drift_fn: ca.Function = field(repr=False)
+    input_fn: ca.Function = field(repr=False)
+    name: str = "transverse system"
+    source: str = ""
+    embedding_fn: ca.Function | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise InvalidSystemError(f"period must be a positive number, got {self.period}")
+        phases = np.linspace(0.0, self.period, 17)[:-1]
+        err = max(np.max(np.abs(self.drift(np.r_[x0, np.zeros(self.n - 1)]) - np.r_[1.0, np.zeros(self.n - 1)]))
+                  for x0 in phases)
+        if not np.isfinite(err) or err > 1e-6:
+            raise InvalidSystemError(
+                f"{self.name}: on xa = 0 the unforced drift must be (1, 0, ..., 0) (the x0-axis is the orbit, "
+                f"traversed with x0' = 1; Remark 2.2 and Lemma 2.1 (ii)-(iii)), but it deviates by {err:.3g}")
+
+    # -- constructors -------------------------------------------------------------------------------
+    @classmethod
+    def from_callables(cls, n: int, m: int, period: float, drift: Callable, input_matrix: Callable, *,
+                       name: str = "transverse system", source: str = "stated in transverse coordinates"):
+        """A model given directly in transverse coordinates: ``drift(x)`` (n entries) and ``input_matrix(x)`` (n x m)."""
+        x = ca.SX.sym("x", n)
+        try:
+            F = as_column(drift(x), n, "drift(x)")
+            G = as_matrix(input_matrix(x), n, m, "input_matrix(x)")
+        except InvalidSystemError:
+            raise
+        except Exception as exc:
+            raise InvalidSystemError(f"evaluating the transverse model on CasADi symbols failed: {exc}") from exc
+        return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]), name, source)
+
+    @classmethod
+    def from_embedding(cls, system: ControlSystem, psi: Callable, period: float, *, name: str | None = None,
+                       source: str = "derived from z' = f(z) + g(z) u through z = psi(x)"):
+        """Transform ``z' = f(z) + g(z) u`` by ``z = psi(x)``: ``x' = Dpsi(x)^{-1} (f(psi(x)) + g(psi(x)) u)``.
+
+        This is the derivation of eq. (controlSys_transformed) from eq. (controlSys) ([Hale], p. 217)
+        for any local diffeomorphism ``psi`` whose ``x0``-axis parametrises the orbit by time.
+        """
+        n, m = system.n, system.m
+        x = ca.SX.sym("x", n)
+        z = as_column(psi(x), n, "psi(x)")
+        Dpsi = ca.jacobian(z, x)
+        f_fn, g_fn = system.functions
+        F = ca.solve(Dpsi, f_fn(z))
+        G = ca.solve(Dpsi, g_fn(z))
+        return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
+                   name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]))
+
+    # -- evaluation ---------------------------------------------------------------------------------
+    def drift(self, x) -> np.ndarray:
+        """``F(x) = (1 + f0(x), A(x0) xa + fa(x))``."""
+        return np.array(self.drift_fn(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
+
+    def input_matrix(self, x) -> np.ndarray:
+        """``G(x) = (g0(x); ga(x))``, shape ``n x m``."""
+        return np.array(self.input_fn(np.asarray(x, dtype=float)), dtype=float).reshape(self.n, self.m)
+
+    def rhs(self, x, u) -> np.ndarray:
+        """``F(x) + G(x) u``."""
+        return self.drift(x) + self.input_matrix(x) @ np.asarray(u, dtype=float).reshape(-1)
+
+    def to_z(self, x) -> np.ndarray:
+        """``z = psi(x)`` for a system built by :meth:`from_embedding`."""
+        if self.embedding_fn is None:
+            raise ValueError(f"{self.name} was stated in transverse coordinates; it has no embedding z = psi(x)")
+        return np.array(self.embedding_fn(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
+
+    @cached_property
+    def parts_fn(self) -> ca.Function:
+        """CasADi function ``x -> (f0, fa, A(x0), g0, ga, f0tilde(x0))`` of eq. (controlSys_transformed), Lemma 2.1."""
+        n = self.n
+        x = ca.SX.sym("x", n)
+        x0, xa = x[0], x[1:]
+        F = self.drift_fn(x)
+        G = self.input_fn(x)
+        on_orbit = ca.vertcat(x0, ca.SX.zeros(n - 1))
+        A = ca.substitute(ca.jacobian(F[1:], xa), x, on_orbit)
+        f0 = F[0] - 1
+        f0tilde = ca.substitute(ca.jacobian(f0, xa), x, on_orbit).T
+        fa = F[1:] - ca.mtimes(A, xa)
+        return ca.Function("parts", [x], [f0, fa, A, G[0, :], G[1:, :], f0tilde],
+                           ["x"], ["f0", "fa", "A", "g0", "ga", "f0tilde"])
+
+    def parts(self, x) -> TransverseParts:
+        """``f0, fa, A, g0, ga, f0tilde`` at the state ``x`` (``A`` and ``f0tilde`` at its phase)."""
+        out = self.parts_fn(np.asarray(x, dtype=float))
+        k = self.n - 1
+        return TransverseParts(
+            f0=float(out[0]), fa=np.array(out[1], dtype=float).reshape(k),
+            A=np.array(out[2], dtype=float).reshape(k, k), g0=np.array(out[3], dtype=float).reshape(self.m),
+            ga=np.array(out[4], dtype=float).reshape(k, self.m), f0tilde=np.array(out[5], dtype=float).reshape(k))
+
+    def lemma_2_1_report(self, phases: int = 32, radius: float = 1e-3, seed: int = 0) -> Lemma21Report:
+        """Check Lemma 2.1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``."""
+        rng = np.random.default_rng(seed)
+        k = self.n - 1
+        per = f0o = fao = dfao = rem = rate = 0.0
+        for x0 in np.linspace(0.0, self.period, phases, endpoint=False):
+            xa = rng.normal(size=k)
+            xa *= radius / np.linalg.norm(xa)
+            x = np.r_[x0, xa]
+            xs = np.r_[x0 + self.period, xa]
+            per = max(per, np.max(np.abs(self.drift(xs) - self.drift(x))),
+                      np.max(np.abs(self.input_matrix(xs) - self.input_matrix(x))))
+            on = self.parts(np.r_[x0, np.zeros(k)])
+            f0o = max(f0o, abs(on.f0))
+            fao = max(fao, np.max(np.abs(on.fa)))
+            rate = max(rate, abs(self.drift(np.r_[x0, np.zeros(k)])[0] - 1.0))
+            # d fa / d xa on the orbit by central differences of the exact fa
+            eps = 1e-5
+            for i in range(k):
+                e = np.zeros(k)
+                e[i] = eps
+                d = (self.parts(np.r_[x0, e]).fa - self.parts(np.r_[x0, -e]).fa) / (2 * eps)
+                dfao = max(dfao, np.max(np.abs(d)))
+            # (iv) f0 = f0tilde^T xa + O(|xa|^2): the remainder divided by |xa|^2 stays bounded
+            f0 = self.parts(x).f0
+            rem = max(rem, abs(f0 - on.f0tilde @ xa) / radius**2)
+        return Lemma21Report(float(per), float(f0o), float(fao), float(dfao), float(rem), float(rate))
