@@ -15,7 +15,7 @@ parts:
   - caption: Reproducibility
     chapters:
       - file: reproducibility
-      - file: errata
+      - file: notebooks/errata
   - caption: Reference
     chapters:
       - file: api

@@ -202,6 +202,11 @@ def main(argv=None) -> int:
         msg = " ".join(str(exc).split())
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 2
+    except Exception as exc:  # an unexpected failure: still one line, never a traceback
+        msg = " ".join(str(exc).split())
+        print(f"error: unexpected {type(exc).__name__} while analysing {args.system}: {msg} "
+              "(please report this with the system file)", file=sys.stderr)
+        return 2
     print(_summary(res))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(res, indent=2))

@@ -137,39 +137,54 @@ def _complement(e: np.ndarray) -> np.ndarray:
     return np.linalg.qr(Z)[0]
 
 
-def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL) -> MovingFrame:
-    """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale)."""
-    gamma = orbit.gamma
-    T = orbit.period
+def _frame_samples(gamma: PeriodicInterpolant, N: int, rtol: float) -> tuple[np.ndarray, float]:
+    """``Z`` at the ``N`` nodes (closed by the holonomy correction for ``n >= 3``) and the holonomy angle."""
+    T = gamma.period
     n = gamma.shape[0]
-    N = samples or (2 * gamma.modes + 1)
-    N += 1 - N % 2
     t = uniform_nodes(T, N)
-    e0 = orbit.gamma(t, 1)
+    e0 = gamma(t, 1)
     e0 /= np.linalg.norm(e0, axis=1, keepdims=True)
     if n == 2:
-        Zs = np.stack([_complement(e) for e in e0])
-        angle = 0.0
-    else:
-        Zb = _minimal_rotation_transport(gamma, _complement(e0[0]), np.r_[t, T], rtol)
-        R = Zb[0].T @ Zb[-1]
-        U, _, Vt = np.linalg.svd(R)
-        R = U @ Vt  # nearest rotation
-        S = np.real(sla.logm(R))
-        S = 0.5 * (S - S.T)
-        angle = float(np.linalg.norm(S, 2))
-        Zs = np.stack([Zb[j] @ sla.expm(-S * t[j] / T) for j in range(N)])
-        # re-orthonormalise against e0 to remove integration drift
-        for j in range(N):
-            Zj = Zs[j] - np.outer(e0[j], e0[j] @ Zs[j])
-            u, _, vt = np.linalg.svd(Zj, full_matrices=False)
-            Zs[j] = u @ vt
-    Z = PeriodicInterpolant.from_samples(Zs, T)
-    # orthonormality at off-node phases
-    mid = t + 0.5 * T / N
-    E = np.concatenate([orbit.gamma(mid, 1)[:, :, None] / np.linalg.norm(orbit.gamma(mid, 1), axis=1)[:, None, None],
-                        Z(mid)], axis=2)
-    ortho = float(np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(n))))
+        return np.stack([_complement(e) for e in e0]), 0.0
+    Zb = _minimal_rotation_transport(gamma, _complement(e0[0]), np.r_[t, T], rtol)
+    R = Zb[0].T @ Zb[-1]
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt  # nearest rotation
+    S = np.real(sla.logm(R))
+    S = 0.5 * (S - S.T)
+    Zs = np.stack([Zb[j] @ sla.expm(-S * t[j] / T) for j in range(N)])
+    for j in range(N):  # re-orthonormalise against e0 to remove integration drift
+        Zj = Zs[j] - np.outer(e0[j], e0[j] @ Zs[j])
+        u, _, vt = np.linalg.svd(Zj, full_matrices=False)
+        Zs[j] = u @ vt
+    return Zs, float(np.linalg.norm(S, 2))
+
+
+def _orthonormality_error(gamma: PeriodicInterpolant, Z: PeriodicInterpolant, N: int) -> float:
+    T = gamma.period
+    mid = uniform_nodes(T, N) + 0.5 * T / N
+    d = gamma(mid, 1)
+    E = np.concatenate([(d / np.linalg.norm(d, axis=1, keepdims=True))[:, :, None], Z(mid)], axis=2)
+    return float(np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(gamma.shape[0]))))
+
+
+def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL,
+               tol: float = 1e-11, max_samples: int = 4097) -> MovingFrame:
+    """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale).
+
+    ``Z`` is sampled at ``samples`` nodes (default: adaptively doubled from twice the orbit's harmonics until its
+    orthonormality error between nodes is below ``tol``).
+    """
+    gamma = orbit.gamma
+    N = samples or (2 * gamma.modes + 1)
+    N += 1 - N % 2
+    while True:
+        Zs, angle = _frame_samples(gamma, N, rtol)
+        Z = PeriodicInterpolant.from_samples(Zs, orbit.period)
+        ortho = _orthonormality_error(gamma, Z, N)
+        if samples is not None or ortho < tol or 2 * N + 1 > max_samples:
+            break
+        N = 2 * N + 1
     return MovingFrame(orbit, gamma, Z, angle, _tube_radius(gamma), ortho)
 
 

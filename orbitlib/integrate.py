@@ -25,13 +25,20 @@ __all__ = [
 DEFAULT_RTOL = 1e-12
 
 
-def _options(rtol: float, atol: float | None) -> dict:
-    return {
+def _options(rtol: float, atol: float | None, method: str = "bdf") -> dict:
+    """CVODES options; ``method='adams'`` (non-stiff multistep, no Jacobian) or ``'bdf'`` (stiff)."""
+    opts = {
         "reltol": rtol,
         "abstol": atol if atol is not None else rtol * 1e-2,
         "max_num_steps": 200000,
         "show_eval_warnings": False,
+        "disable_internal_warnings": True,  # failures surface as IntegrationError, not as C-level chatter
     }
+    if method == "adams":
+        opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+    elif method != "bdf":
+        raise ValueError(f"method must be 'adams' or 'bdf', got {method!r}")
+    return opts
 
 
 def _checked(values, what: str) -> np.ndarray:
@@ -86,11 +93,13 @@ class TransitionMatrices:
 
 
 def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL,
-                                atol: float | None = None, t_start: float = 0.0) -> TransitionMatrices:
+                                atol: float | None = None, t_start: float = 0.0,
+                                method: str = "adams") -> TransitionMatrices:
     """Transition matrices of ``y' = matrix(t) y`` on ``segments`` equal segments of ``[t_start, t_start + period]``.
 
     ``matrix`` is a CasADi function of the scalar time returning a square matrix. Every segment is
-    integrated from the identity by CVODES; all segments run in one mapped call.
+    integrated from the identity by CVODES (Adams by default: the variational equations here are not stiff;
+    ``method='bdf'`` for stiff ones); all segments run in one mapped call.
     """
     if segments < 1:
         raise ValueError("segments must be >= 1")
@@ -101,7 +110,7 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     rhs = ca.mtimes(matrix(t0 + s), Y)
     h = period / segments
     integ = ca.integrator("transition", "cvodes", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)},
-                          0.0, h, _options(rtol, atol))
+                          0.0, h, _options(rtol, atol, method))
     nodes = t_start + np.arange(segments + 1) * h
     try:
         out = integ.map(segments)(x0=ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments), p=ca.DM(nodes[:-1]).T)

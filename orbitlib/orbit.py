@@ -76,6 +76,25 @@ def _flow_function(system: ControlSystem, rtol: float) -> ca.Function:
     return ca.Function("phi", [zm, hm], [out, ca.jacobian(out, zm), ca.jacobian(out, hm)])
 
 
+def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float, K: int, rtol: float) -> np.ndarray:
+    """Segment start points from the flow through ``z_guess``: forward, or backward in time for a repelling orbit."""
+    f_fn = system.functions[0]
+    grid = np.linspace(0, period, K + 1)
+    size = 1e3 * max(1.0, float(np.max(np.abs(z_guess))))
+    errors = []
+    for sign in (1.0, -1.0):
+        try:
+            traj = integrate(lambda z, s=sign: s * f_fn(z), z_guess, grid, rtol=rtol)
+        except IntegrationError as exc:
+            errors.append(str(exc).splitlines()[0])
+            continue
+        if np.max(np.abs(traj)) < size:
+            return traj if sign > 0 else traj[::-1]
+        errors.append("the trajectory diverged")
+    raise OrbitNotClosedError("the flow through z_guess could not be integrated over the guessed period, forward or "
+                              f"backward in time ({'; '.join(errors)}); start closer to the orbit")
+
+
 def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, segments: int = 8,
                         tol: float = 1e-10, max_iter: int = 40, rtol: float = DEFAULT_RTOL,
                         transient_periods: float = 0.0, samples: int | None = None) -> PeriodicOrbit:
@@ -115,9 +134,9 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             f_ref = system.drift(z_guess)
         K = max(1, int(segments))
         phi = _flow_function(system, rtol)
-        guess = integrate(lambda z: system.functions[0](z), z_guess, np.linspace(0, period_guess, K + 1), rtol=rtol)
     except IntegrationError as exc:
-        raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the guessed period: {exc}") from exc
+        raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the transient: {exc}") from exc
+    guess = _initial_segments(system, z_guess, period_guess, K, rtol)
     w = np.r_[guess[:K].reshape(-1), period_guess]
     z_ref = z_guess.copy()
     size = max(1.0, float(np.max(np.abs(guess))))
@@ -224,7 +243,8 @@ def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref
             Jac[i * n:(i + 1) * n, i * n:(i + 1) * n] -= Jv[i]
         Jac[:N * n, -1] = (-(2 * np.pi / T**2) * (D @ g)).reshape(-1)
         Jac[-1, :n] = f_ref
-        step = np.linalg.solve(Jac, -r)
+        # least squares: for an orbit in a continuous family (not isolated) the Jacobian is singular
+        step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
         g = g + step[:-1].reshape(N, n)
         T = T + step[-1]
     return g, float(T)

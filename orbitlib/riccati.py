@@ -233,7 +233,7 @@ def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> f
     return float(np.max(relative_riccati_residual(A, Rbar, Q, interp(mid), interp(mid, derivative=1))))
 
 
-def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-10,
+def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-9,
                            rtol: float = DEFAULT_RTOL, max_segments: int = 4097, sweeps: int = 3
                            ) -> PeriodicRiccatiSolution:
     """Stabilizing periodic solution of eq. (p1Riccati) by Proposition A.2 with multiple shooting.
@@ -243,7 +243,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     lq:
         ``A(t), Rbar(t), Q(t)``.
     segments:
-        Initial number of segments (odd); doubled (``2N + 1``) until the residual certificate meets ``tol``.
+        Initial number of segments (odd); doubled (``2N + 1``) until the residual certificate meets ``tol``
+        (or stops improving: the residual's floor is set by the integration tolerance ``rtol``).
     tol:
         Required max relative Riccati residual at the segment midpoints.
     rtol:
@@ -264,6 +265,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     N = int(segments or 65)
     if N % 2 == 0:
         N += 1
+    previous = np.inf
     while True:
         tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
         M = tm.monodromy()
@@ -291,12 +293,14 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
                 break
         interp = PeriodicInterpolant.from_samples(P_all[:N], T)
         residual = _midpoint_residual(lq, interp, N)
-        if residual <= tol or 2 * N + 1 > max_segments:
+        if residual <= tol or 2 * N + 1 > max_segments or residual > 0.3 * previous:
             break
+        previous = residual
         N = 2 * N + 1
     if not np.isfinite(residual) or residual > tol:
-        raise RiccatiAccuracyError(f"periodic Riccati residual {residual:.3g} > tol {tol:.3g} with {N} segments; "
-                                   "raise max_segments or loosen tol")
+        raise RiccatiAccuracyError(f"periodic Riccati residual {residual:.3g} > tol {tol:.3g} with {N} segments "
+                                   "(it stopped improving or reached max_segments); tighten rtol, raise max_segments "
+                                   "or loosen tol")
     cl = _closed_loop_multipliers(tm, P_all)
     return PeriodicRiccatiSolution(lq, tm.nodes[:N], P_all[:N], interp, split, cl, residual, periodicity, asym, N)
 

@@ -23,7 +23,8 @@ import numpy as np
 
 from .errors import InvalidSystemError
 
-__all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix"]
+__all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix",
+           "check_not_nan_everywhere"]
 
 
 def as_column(value, rows: int, what: str) -> ca.SX:
@@ -65,6 +66,23 @@ def as_matrix(value, rows: int, cols: int, what: str) -> ca.SX:
         raise InvalidSystemError(f"{what} must return a {rows}x{cols} matrix (nested list of {rows} rows "
                                  f"with {cols} entries each), got shape {expr.shape}")
     return expr
+
+
+def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
+    """Raise InvalidSystemError if an output entry of ``fn`` is NaN at every one of several random states.
+
+    ``math.sin(z)`` of a CasADi symbol silently returns ``nan`` (the symbol is converted to a float);
+    this catches such expressions, which are NaN everywhere, without rejecting ones with a restricted domain.
+    """
+    rng = np.random.default_rng(seed)
+    n = fn.size1_in(0)
+    vals = np.stack([np.array(fn(rng.normal(size=n) + 0.5), dtype=float).reshape(-1) for _ in range(6)])
+    bad = np.all(np.isnan(vals), axis=0)
+    if np.any(bad):
+        raise InvalidSystemError(
+            f"{what} is NaN for every state (entries {np.flatnonzero(bad).tolist()}): a math or numpy function "
+            "probably turned a CasADi symbol into a number; write the model with casadi functions "
+            "(casadi.sin, casadi.sqrt, ...)")
 
 
 @dataclass(frozen=True)
@@ -109,7 +127,10 @@ class ControlSystem:
             raise InvalidSystemError(
                 f"evaluating f or g on CasADi symbols failed ({type(exc).__name__}: {exc}); write them with "
                 "arithmetic and casadi functions (casadi.sin, casadi.sqrt, ...), not numpy/math functions") from exc
-        return ca.Function("f", [z], [f_expr]), ca.Function("g", [z], [g_expr])
+        fns = ca.Function("f", [z], [f_expr]), ca.Function("g", [z], [g_expr])
+        check_not_nan_everywhere(fns[0], "f(z)")
+        check_not_nan_everywhere(fns[1], "g(z)")
+        return fns
 
     def drift(self, z) -> np.ndarray:
         """``f(z)`` as a numpy vector."""
@@ -203,7 +224,10 @@ class TransverseSystem:
             raise
         except Exception as exc:
             raise InvalidSystemError(f"evaluating the transverse model on CasADi symbols failed: {exc}") from exc
-        return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]), name, source)
+        F_fn, G_fn = ca.Function("F", [x], [F]), ca.Function("G", [x], [G])
+        check_not_nan_everywhere(F_fn, "drift(x)")
+        check_not_nan_everywhere(G_fn, "input_matrix(x)")
+        return cls(n, m, float(period), F_fn, G_fn, name, source)
 
     @classmethod
     def from_embedding(cls, system: ControlSystem, psi: Callable, period: float, *, name: str | None = None,

@@ -1,0 +1,62 @@
+"""The book's sources are consistent: the TOC includes every notebook, the reading guide names real functions."""
+
+import importlib
+import re
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+BOOK = ROOT / "book"
+
+
+def _toc_files():
+    toc = yaml.safe_load((BOOK / "_toc.yml").read_text())
+    files = [toc["root"]]
+    for part in toc.get("parts", []):
+        files += [c["file"] for c in part["chapters"]]
+    return files
+
+
+def test_every_notebook_is_in_the_toc_and_every_toc_file_exists():
+    files = _toc_files()
+    for nb in (ROOT / "notebooks").glob("*.ipynb"):
+        assert f"notebooks/{nb.stem}" in files, f"{nb.name} is not in book/_toc.yml"
+    for f in files:
+        assert any((BOOK / f"{f}{ext}").exists() for ext in (".md", ".ipynb")), f
+
+
+def _resolve(dotted: str) -> bool:
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for name in parts[i:]:
+            if not hasattr(obj, name):
+                return False
+            obj = getattr(obj, name)
+        return True
+    return False
+
+
+def test_reading_guide_names_existing_functions_and_only_planned_ones_are_missing():
+    text = (BOOK / "reading_guide.md").read_text()
+    rows = [ln for ln in text.splitlines() if ln.startswith("|") and "orbitlib" in ln]
+    assert len(rows) > 20
+    for row in rows:
+        names = re.findall(r"`(orbitlib(?:\.\w+)+)`", row)
+        planned = "planned:" in row
+        for name in names:
+            if planned and f"planned: `{name}`" in row:
+                assert not _resolve(name), f"{name} exists now: update the reading guide"
+            else:
+                assert _resolve(name), f"reading guide names {name}, which does not exist"
+
+
+def test_bibliography_has_the_cited_works():
+    bib = (BOOK / "references.bib").read_text()
+    for key in re.findall(r"\{cite:[pt]\}`([^`]+)`", "".join(p.read_text() for p in BOOK.glob("*.md"))):
+        for k in key.split(","):
+            assert f"{{{k.strip()}," in bib, k

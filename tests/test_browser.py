@@ -1,0 +1,174 @@
+"""The built book in headless Chromium: typeset math, loaded images, no broken internal links, nothing from a CDN.
+
+Run after ``make book`` with ``make browser-check`` (``pytest -m browser``); needs Debian's ``chromium`` and
+``chromium-driver`` (``.ci/run`` installs them). Screenshots of every page go to ``book/_build/screenshots/``.
+"""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import re
+import shutil
+import tempfile
+import threading
+from html.parser import HTMLParser
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+ROOT = Path(__file__).resolve().parents[1]
+HTML = ROOT / "book" / "_build" / "html"
+SHOTS = ROOT / "book" / "_build" / "screenshots"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+PAGES = sorted(p.relative_to(HTML).as_posix() for p in HTML.rglob("*.html")
+               if "_static" not in p.parts and "_sources" not in p.parts) if HTML.exists() else []
+CONTENT_PAGES = [p for p in PAGES if p not in ("genindex.html", "search.html", "py-modindex.html", "index.html")]
+
+
+class _Collector(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links: list[tuple[str, str, dict]] = []
+        self.ids: set[str] = set()
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "a" and a.get("name"):
+            self.ids.add(a["name"])
+        for key in ("href", "src"):
+            if a.get(key):
+                self.links.append((tag, a[key], a))
+
+
+@functools.lru_cache(maxsize=None)
+def _parse(rel: str) -> _Collector:
+    c = _Collector()
+    c.feed((HTML / rel).read_text(encoding="utf-8", errors="replace"))
+    return c
+
+
+def test_the_book_was_built():
+    assert (HTML / "index.html").exists(), "run `make book` first"
+    assert len(CONTENT_PAGES) >= 5
+
+
+def test_no_script_stylesheet_or_font_from_the_network():
+    bad = []
+    for rel in PAGES:
+        for tag, url, attrs in _parse(rel).links:
+            remote = url.startswith(("http://", "https://", "//"))
+            if remote and (tag == "script" or (tag == "link" and attrs.get("rel") not in ("canonical",))
+                           or tag == "img" or tag == "iframe"):
+                bad.append(f"{rel}: <{tag}> {url}")
+        text = (HTML / rel).read_text(encoding="utf-8", errors="replace")
+        for m in re.finditer(r"<script[^>]*>(.*?)</script>", text, re.S):
+            if re.search(r"https?://[^\s\"']+\.(js|css|woff2?|ttf)", m.group(1)):
+                bad.append(f"{rel}: inline script loads {m.group(1)[:80]!r}")
+    for css in HTML.rglob("*.css"):
+        body = re.sub(r"/\*.*?\*/", "", css.read_text(encoding="utf-8", errors="replace"), flags=re.S)
+        for m in re.finditer(r"(?:url\(\s*['\"]?|@import\s+['\"])(https?:)?//[^)'\"]+", body):
+            bad.append(f"{css.relative_to(HTML)}: {m.group(0)}")
+    assert not bad, "\n".join(bad)
+
+
+def test_no_internal_link_is_broken():
+    broken = []
+    for rel in PAGES:
+        base = (HTML / rel).parent
+        for tag, url, _ in _parse(rel).links:
+            parts = urlsplit(url)
+            if parts.scheme or url.startswith(("//", "mailto:", "javascript:", "data:")):
+                continue
+            target = (base / unquote(parts.path)).resolve() if parts.path else (HTML / rel).resolve()
+            if target.is_dir():
+                target = target / "index.html"
+            if not target.exists():
+                broken.append(f"{rel}: {url}")
+                continue
+            if parts.fragment and target.suffix == ".html":
+                ids = _parse(target.relative_to(HTML.resolve()).as_posix()).ids
+                if unquote(parts.fragment) not in ids:
+                    broken.append(f"{rel}: {url} (no anchor)")
+    assert not broken, "\n".join(broken[:50])
+
+
+@pytest.fixture(scope="module")
+def server():
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(HTML))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    httpd.RequestHandlerClass.log_message = lambda *a, **k: None
+    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+
+
+@pytest.fixture(scope="module")
+def driver():
+    if not Path(CHROMIUM).exists() or not Path(CHROMEDRIVER).exists():
+        pytest.fail("Debian chromium and chromium-driver are needed: apt-get install -y chromium chromium-driver")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--disable-dev-shm-usage", f"--user-data-dir={tempfile.mkdtemp()}", "--window-size=1280,1600"):
+        opts.add_argument(arg)
+    d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    d.set_script_timeout(60)
+    yield d
+    d.quit()
+
+
+_WAIT_MATHJAX = """
+const done = arguments[arguments.length - 1];
+const ready = () => (window.MathJax && MathJax.startup && MathJax.startup.promise)
+    ? MathJax.startup.promise.then(() => done(true)) : done(false);
+if (document.readyState === 'complete') { setTimeout(ready, 200); } else { window.addEventListener('load', () => setTimeout(ready, 200)); }
+"""
+
+_RAW_MATH = """
+const clone = document.body.cloneNode(true);
+clone.querySelectorAll('pre, code, script, style, textarea, .highlight').forEach(e => e.remove());
+const text = clone.textContent;
+const raw = [];
+for (const d of ['\\\\[', '\\\\(', '\\\\begin{']) { const i = text.indexOf(d); if (i >= 0) raw.push(text.slice(Math.max(0, i - 40), i + 40)); }
+return {raw: raw, math: document.querySelectorAll('.math, span.math, div.math').length,
+        typeset: document.querySelectorAll('mjx-container').length};
+"""
+
+_IMAGES = """
+const imgs = Array.from(document.images);
+imgs.forEach(i => { i.loading = 'eager'; });
+return imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.currentSrc || i.src);
+"""
+
+
+@pytest.mark.parametrize("page", CONTENT_PAGES)
+def test_page_renders_offline(page, server, driver):
+    driver.get(f"{server}/{page}")
+    mathjax_loaded = driver.execute_async_script(_WAIT_MATHJAX)
+    info = driver.execute_script(_RAW_MATH)
+    if info["math"]:
+        assert mathjax_loaded, f"{page}: MathJax did not load"
+        assert info["typeset"] >= 1, f"{page}: {info['math']} math nodes but nothing typeset"
+    assert not info["raw"], f"{page}: raw TeX left in the rendered page: {info['raw']}"
+    driver.execute_script("window.scrollTo(0, document.body.scrollHeight);")
+    driver.implicitly_wait(0.5)
+    missing = driver.execute_script(_IMAGES)
+    assert not missing, f"{page}: images that did not load: {missing}"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    height = driver.execute_script("return Math.min(document.documentElement.scrollHeight, 12000);")
+    driver.set_window_size(1280, max(900, int(height)))
+    driver.execute_script("window.scrollTo(0, 0);")
+    driver.save_screenshot(str(SHOTS / (page.replace("/", "__").removesuffix(".html") + ".png")))
+    driver.set_window_size(1280, 1600)

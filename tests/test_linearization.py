@@ -1,0 +1,60 @@
+"""calH(t) (eq. lin_hamiltoniansys): AD versus the paper's block formula, printed matrices, Hamiltonian structure."""
+
+import numpy as np
+import pytest
+
+import orbitlib as ol
+from orbitlib import examples
+from orbitlib.floquet import symplectic_J
+from orbitlib.linearization import assemble_calH, reorder_permutation
+
+
+@pytest.fixture(scope="module", params=["ms-printed", "ms-derived", "ms-hale", "sat", "rayleigh", "hopf3"])
+def lin(request, rayleigh, hopf3):
+    if request.param == "rayleigh":
+        return rayleigh["lin"]
+    if request.param == "hopf3":
+        return hopf3["lin"]
+    if request.param == "sat":
+        return ol.linearize(ol.hamiltonian_system(examples.satellite_problem()))
+    return ol.linearize(ol.hamiltonian_system(examples.mass_spring_problem(request.param.split("-")[1])))
+
+
+def test_autodiff_calH_equals_the_block_formula(lin):
+    for t in np.linspace(0, lin.period, 9):
+        assert np.allclose(lin.calH(t), assemble_calH(lin.blocks(t)), atol=1e-10)
+
+
+def test_calH_is_a_hamiltonian_matrix(lin):
+    J = symplectic_J(lin.n)
+    Jk = symplectic_J(lin.n - 1)
+    for t in np.linspace(0, lin.period, 7):
+        H = lin.calH(t)
+        assert np.allclose(J @ H + H.T @ J, 0.0, atol=1e-10)
+        Ham = lin.Ham(t)
+        assert np.allclose(Jk @ Ham + Ham.T @ Jk, 0.0, atol=1e-10)  # eq. (simplectic_diff)
+
+
+def test_reordered_matrix_has_the_structure_of_eq_lin_hamiltoniansys_new(lin):
+    n = lin.n
+    for t in np.linspace(0, lin.period, 5):
+        R = lin.calH_reordered(t)
+        assert np.allclose(R[:, 0], 0.0, atol=1e-10) and np.allclose(R[1, :], 0.0, atol=1e-10)
+        assert np.allclose(R[2:, 2:], lin.Ham(t), atol=1e-10)
+    S = reorder_permutation(n)
+    assert np.allclose(S @ S.T, np.eye(2 * n))
+
+
+def test_mass_spring_calH_is_the_printed_matrix(ms_lin):
+    for t in np.linspace(0, 2 * np.pi, 11):
+        c, s = np.cos(t), np.sin(t)
+        printed = np.array([[0, 0, -0.5 * c * c, 0.5 * s * c], [0, 0, 0.5 * s * c, -0.5 * s * s],
+                            [0, 0, 0, 0], [0, -2, 0, 0]])
+        assert np.allclose(ms_lin.calH(t), printed, atol=1e-14)
+
+
+def test_satellite_calH_is_the_printed_matrix(sat_lin):
+    printed = np.array([[0, -2, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, -1, 0, 0, 0, -0.5], [0, 0, 0, 0, 0, 0],
+                        [0, -0.1, 0, 2, 0, 1], [0, 0, 0, 0, -1, 0]])
+    for t in (0.0, 1.0, 5.0):
+        assert np.allclose(sat_lin.calH(t), printed, atol=1e-14)

@@ -1,0 +1,139 @@
+"""Control systems and transverse coordinates: validation, closed-form transformations, Lemma 2.1."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import orbitlib as ol
+from orbitlib import examples
+from orbitlib.errors import InvalidSystemError, OutsideTubeError
+from orbitlib.integrate import integrate
+
+
+def test_control_system_rejects_wrong_shapes_and_numpy_functions():
+    with pytest.raises(InvalidSystemError, match="must return 2 entries"):
+        ol.ControlSystem(lambda z: [z[1]], lambda z: [[0], [1]], 2, 1)
+    with pytest.raises(InvalidSystemError, match="2x1"):
+        ol.ControlSystem(lambda z: [z[1], -z[0]], lambda z: [[0, 1], [1, 0]], 2, 1)
+    with pytest.raises(InvalidSystemError, match="casadi functions"):
+        ol.ControlSystem(lambda z: [math.sin(z[1]), -z[0]], lambda z: [[0], [1]], 2, 1)
+
+
+def test_transverse_system_requires_the_x0_axis_to_be_the_orbit():
+    with pytest.raises(InvalidSystemError, match=r"x0' = 1"):
+        ol.TransverseSystem.from_callables(2, 1, 1.0, lambda x: [2.0, 0.0], lambda x: [[0], [1]])
+    with pytest.raises(InvalidSystemError, match="period"):
+        ol.TransverseSystem.from_callables(2, 1, -1.0, lambda x: [1.0, 0.0], lambda x: [[0], [1]])
+
+
+def test_mass_spring_derived_model_matches_the_hand_derivation():
+    """x0 = -arctan(z2/z1), x1 = |z|^2/2 - 1 give x0' = 1 - cos(x0) u / r, x1' = -r sin(x0) u, r = sqrt(2(x1+1))."""
+    sys_d = examples.mass_spring_derived()
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = np.r_[rng.uniform(0, 2 * np.pi), rng.uniform(-0.5, 0.5)]
+        r = np.sqrt(2 * (x[1] + 1))
+        assert np.allclose(sys_d.drift(x), [1.0, 0.0], atol=1e-14)
+        assert np.allclose(sys_d.input_matrix(x), [[-np.cos(x[0]) / r], [-r * np.sin(x[0])]], atol=1e-13)
+
+
+def test_mass_spring_printed_model_is_not_the_derived_one():
+    printed, derived = examples.mass_spring_printed(), examples.mass_spring_derived()
+    x = np.array([0.4, 0.0])
+    assert not np.allclose(printed.input_matrix(x), derived.input_matrix(x), atol=1e-3)
+
+
+def test_satellite_printed_model_equals_the_one_derived_from_the_polar_equations():
+    printed, derived = examples.satellite_printed(), examples.satellite_derived()
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        x = np.r_[rng.uniform(0, 7), rng.uniform(-0.5, 0.5, size=2)]
+        assert np.allclose(printed.drift(x), derived.drift(x), atol=1e-13)
+        assert np.allclose(printed.input_matrix(x), derived.input_matrix(x), atol=1e-13)
+
+
+def test_from_embedding_reproduces_the_z_trajectory():
+    """Simulate z' = f + g u and x' = F + G u independently; psi(x(t)) must equal z(t)."""
+    sys_z = examples.mass_spring_system()
+    sys_x = examples.mass_spring_derived()
+    u = 0.3
+    x0 = np.array([0.2, 0.1])
+    z0 = sys_x.to_z(x0)
+    times = np.linspace(0, 1.5, 7)
+    zt = integrate(lambda z: sys_z.functions[0](z) + sys_z.functions[1](z) * u, z0, times)
+    xt = integrate(lambda x: sys_x.drift_fn(x) + sys_x.input_fn(x) * u, x0, times)
+    assert np.allclose([sys_x.to_z(x) for x in xt], zt, atol=1e-9)
+
+
+@pytest.mark.parametrize("model", ["printed", "derived", "hale"])
+def test_lemma_2_1_holds_for_the_mass_spring_models(model):
+    rep = examples.mass_spring_problem(model).system.lemma_2_1_report()
+    assert rep.passed(1e-9), rep
+
+
+def test_lemma_2_1_holds_in_hale_frames(rayleigh, hopf3):
+    for case in (rayleigh, hopf3):
+        rep = case["tsys"].lemma_2_1_report()
+        assert rep.passed(1e-9), rep
+
+
+def test_transverse_parts_reassemble_the_drift(hopf3):
+    tsys = hopf3["tsys"]
+    x = np.array([1.1, 0.02, -0.03])
+    p = tsys.parts(x)
+    F = tsys.drift(x)
+    assert np.isclose(F[0], 1 + p.f0)
+    assert np.allclose(F[1:], p.A @ x[1:] + p.fa, atol=1e-14)
+    assert np.allclose(tsys.input_matrix(x), np.vstack([p.g0, p.ga]))
+
+
+# --- Hale's frame --------------------------------------------------------------------------------------------
+def test_hale_frame_is_orthonormal_periodic_and_normal_to_the_orbit(hopf3):
+    fr = hopf3["frame"]
+    T = fr.period
+    for x0 in np.linspace(0, T, 23):
+        E = np.column_stack([fr.e0(x0), fr.Z(x0)])
+        assert np.allclose(E.T @ E, np.eye(3), atol=1e-10)
+    assert np.allclose(fr.Z(T), fr.Z(0.0), atol=1e-12)
+    assert np.allclose(fr.Z(T, 1), fr.Z(0.0, 1), atol=1e-10)
+
+
+def _twisted_hopf():
+    """A planar Hopf cycle bent by z3 = w + h(u, v), h = u v (1 + u) / 2: a chiral space curve, so transport has holonomy."""
+    def f(z):
+        u, v = z[0], z[1]
+        w = z[2] - 0.5 * u * v * (1 + u)
+        r2 = u * u + v * v
+        F0, F1, F2 = u - v - u * r2, u + v - v * r2, -w
+        return [F0, F1, F2 + 0.5 * (F0 * v * (1 + 2 * u) + u * (1 + u) * F1)]
+    return ol.ControlSystem(f, lambda z: [[0.0], [0.0], [1.0]], 3, 1, "twisted Hopf")
+
+
+def test_frame_closes_when_minimal_rotation_transport_has_holonomy():
+    system = _twisted_hopf()
+    orbit = ol.find_periodic_orbit(system, [1.0, 0.0, 0.0], 6.3)
+    assert abs(orbit.period - 2 * np.pi) < 1e-8
+    fr = ol.hale_frame(orbit)
+    assert fr.holonomy_angle > 1e-3  # the transported frame alone would not close
+    assert fr.orthonormality_error < 1e-9
+    assert np.allclose(fr.Z(orbit.period), fr.Z(0.0), atol=1e-12)
+    assert ol.transverse_system(system, fr).lemma_2_1_report().passed(1e-8)
+
+
+def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(hopf3):
+    fr = hopf3["frame"]
+    rng = np.random.default_rng(3)
+    for x0 in np.r_[np.linspace(0, fr.period, 13, endpoint=False), fr.period - 1e-9, 1e-9]:
+        xa = rng.uniform(-1, 1, size=2) * 0.4 * fr.tube_radius
+        x = np.r_[x0, xa]
+        back = fr.to_x(fr.to_z(x))
+        dphase = (back[0] - x0 + fr.period / 2) % fr.period - fr.period / 2
+        assert abs(dphase) < 1e-10 and np.allclose(back[1:], xa, atol=1e-10)
+
+
+def test_projection_raises_outside_the_tube(hopf3):
+    fr = hopf3["frame"]
+    with pytest.raises(OutsideTubeError, match="tube"):
+        fr.to_x(np.array([0.0, 0.0, 0.0]))  # the centre of the circle: every point is a foot point
