@@ -305,12 +305,14 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     return PeriodicRiccatiSolution(lq, tm.nodes[:N], P_all[:N], interp, split, cl, residual, periodicity, asym, N)
 
 
-def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: float = 1e-10,
+def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: float = 1e-12,
                                     rtol: float = DEFAULT_RTOL, max_periods: int = 10000) -> PeriodicRiccatiSolution:
     """Classical baseline: integrate eq. (p1Riccati) backward from ``P(T) = 0`` period after period until periodic.
 
-    Converges (for a stabilizable, detectable problem) at the rate of the squared largest stable multiplier
-    per period. Returns the same result type as :func:`solve_periodic_riccati` (``method='backward'``).
+    Stops when ``P(0)`` changes by less than ``tol`` (relative) over one period, or when the change has stopped
+    decreasing for three periods below ``1e-8`` (the integration's noise floor). Converges, for a stabilizable and detectable
+    problem, at the rate of the squared largest stable multiplier per period. Returns the same result type as
+    :func:`solve_periodic_riccati` (``method='backward (k periods)'``).
     """
     k = lq.k
     T = lq.period
@@ -326,15 +328,17 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     integ = ca.integrator("riccati_backward", "cvodes", {"x": Pv, "t": sigma, "ode": ca.vec(rhs)}, 0.0, grid,
                           _options(rtol, None))
     P_T = np.zeros((k, k))
-    periods = 0
-    change = np.inf
+    periods = stalled = 0
+    change = best = np.inf
     while periods < max_periods:
         out = _checked(integ(x0=P_T.reshape(-1, order="F"))["xf"], "backward Riccati")
         P_0 = out[:, -1].reshape(k, k, order="F")
         change = float(np.max(np.abs(P_0 - P_T)) / max(1.0, np.max(np.abs(P_0))))
         P_T = 0.5 * (P_0 + P_0.T)
         periods += 1
-        if change < 1e-3 * tol:
+        stalled = stalled + 1 if (change >= 0.9 * best and change < 1e-8) else 0
+        best = min(best, change)
+        if change < tol or stalled >= 3:
             break
     # nodes t_0 = 0 (last output), t_1..t_{N-1} (outputs in reverse order)
     vals = [out[:, j].reshape(k, k, order="F") for j in range(out.shape[1])]

@@ -101,7 +101,7 @@ def test_property_random_stabilizable_periodic_systems(lq):
 def test_backward_integration_baseline_agrees(ms_lin):
     lq = ms_lin.periodic_lq()
     a = solve_periodic_riccati(lq)
-    b = solve_periodic_riccati_backward(lq, tol=1e-11)
+    b = solve_periodic_riccati_backward(lq)
     t = np.linspace(0, 2 * np.pi, 21)
     assert np.max(np.abs(a(t) - b(t))) < 1e-8
     assert b.residual < 1e-8
