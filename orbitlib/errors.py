@@ -19,6 +19,8 @@ __all__ = [
     "NotDetectableError",
     "RiccatiAccuracyError",
     "IntegrationError",
+    "IpoptError",
+    "ShootingError",
 ]
 
 
@@ -80,3 +82,16 @@ class RiccatiAccuracyError(OrbitlibError):
 
 class IntegrationError(OrbitlibError):
     """An ODE integration (CVODES) failed or returned non-finite values."""
+
+
+class IpoptError(OrbitlibError):
+    """IPOPT did not solve the optimal control problem; ``status`` is IPOPT's return status."""
+
+    def __init__(self, message: str, status: str = "", iterations: int = -1):
+        super().__init__(message)
+        self.status = status
+        self.iterations = iterations
+
+
+class ShootingError(OrbitlibError):
+    """Shooting on the Hamiltonian system (the stable-manifold boundary value problem) did not converge."""

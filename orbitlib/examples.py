@@ -35,6 +35,8 @@ __all__ = [
     "satellite_printed",
     "satellite_derived",
     "satellite_problem",
+    "mass_spring_plant",
+    "satellite_plant",
     "rayleigh_system",
     "hopf_unstable_direction_system",
 ]
@@ -136,6 +138,31 @@ def satellite_problem(model: str = "printed") -> OrbitalProblem:
     """The satellite problem with ``Q = diag(1/10, 0)``, ``R = 1`` (``int 1/20 x1^2 + u^2 dt``)."""
     system = {"printed": satellite_printed, "derived": satellite_derived}[model]()
     return OrbitalProblem(system, QuadraticCost(np.diag([0.1, 0.0]), [[1.0]]), f"satellite ({model})")
+
+
+# --- the real plants, for simulation and optimal control --------------------------------------------------
+def mass_spring_plant(model: str = "derived"):
+    """The mass-spring ``z``-dynamics with the stated coordinates ``x0 = -atan2(z2, z1)``, ``x1 = |z|^2/2 - 1``.
+
+    ``model`` selects the transverse model whose PRE data and cost the plant carries (``'derived'``: the one
+    that the coordinates give; ``'printed'`` is not equivalent to the ``z``-dynamics, see the errata).
+    """
+    from .plant import Plant
+
+    return Plant.from_system(mass_spring_problem(model), mass_spring_system(),
+                             lambda z: [-ca.atan2(z[1], z[0]), 0.5 * (z[0] ** 2 + z[1] ** 2) - 1],
+                             from_x=lambda x: np.sqrt(2 * (x[1] + 1)) * np.array([np.cos(x[0]), -np.sin(x[0])]),
+                             name="mass-spring (z-dynamics, stated coordinates)")
+
+
+def satellite_plant():
+    """The drag-free polar model with ``x = (z2, z1 - 1, z3)`` (equivalent to the printed transverse model)."""
+    from .plant import Plant
+
+    return Plant.from_system(satellite_problem("printed"), satellite_polar_system(),
+                             lambda z: [z[1], z[0] - 1, z[2]],
+                             from_x=lambda x: np.array([1 + x[1], x[0], x[2]], dtype=float),
+                             name="satellite (polar model)", lower=(0.05, None, None))
 
 
 # --- systems the paper does not treat ------------------------------------------------------------------

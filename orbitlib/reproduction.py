@@ -198,10 +198,50 @@ def _provide_satellite(reg: list[PaperValue]) -> Provided:
     return out
 
 
+def _provide_tables(reg: list[PaperValue]) -> Provided:
+    from .tables import compute_table
+
+    out: Provided = {}
+    keys = {"J_nonlinear": "J_opt", "J_linear": "J_linear", "ratio": "ratio"}
+    for table in ("t1", "t2"):
+        frames = compute_table(table, progress=False)
+        st, rp = frames["stated"], frames["reproducing"]
+        for row in st.index:
+            for q, key in keys.items():
+                rid = f"{table}.r{row:02d}.{q}"
+                paper = next(r.paper_value for r in reg if r.id == rid)
+                v, vr = float(st.loc[row, key]), float(rp.loc[row, key])
+                note = (f"stated setting ({'infinite horizon, ' if q != 'J_linear' else ''}multi-start "
+                        f"{'verified' if st.loc[row, 'verified'] else 'NOT verified'}); reproducing setting "
+                        f"gives {vr:.6g} (rel. error {abs(vr - paper) / abs(paper):.1e})")
+                if q == "J_nonlinear" and st.loc[row, "distinct_optima"]:
+                    note += "; distinct local optima " + ", ".join(f"{c:.6g}" for c in st.loc[row, "local_optima"])
+                out[rid] = (v, note)
+    return out
+
+
+def _provide_fig6(reg: list[PaperValue]) -> Provided:
+    from .trajectories import satellite_fig6_curves
+
+    out: Provided = {}
+    st, rp = satellite_fig6_curves("stated"), satellite_fig6_curves("reproducing")
+    for r in reg:
+        if not r.id.startswith("fig6."):
+            continue
+        kind = r.id.split(".")[1]
+        v = float(np.interp(r.t, st["t"], st[kind]))
+        vr = float(np.interp(r.t, rp["t"], rp[kind]))
+        out[r.id] = (v, f"stated weights from Table 2 row 7's state; reproducing weights Q = diag(1/5, 0), R = 1/4 "
+                        f"give {vr:.5g} (deviation {abs(vr - r.paper_value):.1e})")
+    return out
+
+
 #: The providers, each computing the rows whose id starts with its prefix (a function of the registry).
 PROVIDERS: dict = {
     "ms.": _provide_mass_spring,
     "sat.": _provide_satellite,
+    "t": _provide_tables,  # t1.* and t2.*
+    "fig6.": _provide_fig6,
 }
 
 

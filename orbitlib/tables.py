@@ -1,50 +1,229 @@
-"""Tables 1 and 2 of the paper regenerated as CSV: printed values beside computed ones (Section 6).
+"""Tables 1 and 2 of the paper (Section 6), regenerated: optimal cost, linear PRE controller cost and their ratio.
 
-Each table lists the initial state, the printed ``J_nonlinear``, ``J_linear`` and their ratio, the computed
-values and the relative errors. Computed columns stay empty until the examples stage computes them; the
-reproduction report (:mod:`orbitlib.reproduction`) carries the same numbers with their status.
+Every row is computed under two settings:
+
+* ``stated``: what the paper states. Table 1: the mass-spring ``z``-dynamics with the stated coordinates
+  (``x1 = |z|^2/2 - 1``), ``Q = 2``, ``R = 1``; Table 2: the polar satellite model, ``Q = diag(1/10, 0)``,
+  ``R = 1``. ``J_opt`` is the infinite-horizon optimum approximated by direct collocation (Hermite-Simpson,
+  1000 knots, 10 s) with the terminal cost ``1/2 xa^T P xa`` (multi-start; ``J_opt_10s`` is the plain 10-s
+  problem of Section 6.1), ``J_linear`` the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on the
+  plant, integrated until its cost has converged.
+* ``reproducing``: the setting the errata search found to reproduce the printed numbers. Table 1: the same
+  optimum, and the *printed* model's PRE controller with the plant's sign of ``ga``, both costs scaled by
+  ``1000/999`` (a cost summed with the step of 1000 knots over 999 intervals, 10/999, over a trajectory with
+  step 10/1000). Table 2: ``Q = diag(1/5, 0)``, ``R = 1/4`` (the setting that also reproduces the printed ``P``
+  and Fig. 6).
+
+Rows run in parallel with joblib (``n_jobs``, ``backend``) and are cached on disk (:mod:`orbitlib.cache`).
 """
 
 from __future__ import annotations
 
 import csv
-import re
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
-from .reproduction import build_report, load_registry
+import numpy as np
 
-__all__ = ["write_tables", "TABLES"]
+from .cache import code_version, memory
 
-#: table id prefix -> (file name, caption)
+__all__ = ["TABLES", "SETTINGS", "TableInput", "table_inputs", "setup", "initial_state", "solve_row",
+           "compute_table", "write_tables"]
+
+#: table id -> (file name, caption)
 TABLES = {
     "t1": ("table1_mass_spring.csv", "Table 1: mass-spring energy control"),
     "t2": ("table2_satellite.csv", "Table 2: satellite orbit transfer"),
 }
 
-_STATE = re.compile(r"x\(0\) = \(([-0-9.e]+), ([-0-9.e]+)\)")
+#: table id -> setting -> description
+SETTINGS = {
+    "t1": {"stated": "z-dynamics, x1 = |z|^2/2 - 1, Q = 2, R = 1; PRE controller of that model",
+           "reproducing": "optimum from the linear closed-loop guess; PRE controller of the printed model (plant's "
+                          "sign of ga); costs x 1000/999"},
+    "t2": {"stated": "polar model, Q = diag(1/10, 0), R = 1 (as stated)",
+           "reproducing": "polar model, Q = diag(1/5, 0), R = 1/4 (reproduces the printed P and Fig. 6)"},
+}
 
 
-def write_tables(out_dir: Path, rows=None) -> list[Path]:
-    """Write both tables into ``out_dir``; returns their paths."""
+@dataclass(frozen=True)
+class TableInput:
+    """One row's printed initial state ``(a, b)``: ``z`` for Table 1, ``(x1, x2)`` for Table 2."""
+
+    table: str
+    row: int
+    a: float
+    b: float
+    meaning: str
+
+
+def table_inputs(table: str) -> list[TableInput]:
+    """The printed initial states of ``table`` (``orbitlib/data/table_inputs.csv``)."""
+    text = resources.files("orbitlib").joinpath("data/table_inputs.csv").read_text()
+    return [TableInput(r["table"], int(r["row"]), float(r["x1"]), float(r["x2"]), r["meaning"])
+            for r in csv.DictReader(text.splitlines()) if r["table"] == table]
+
+
+@lru_cache(maxsize=None)
+def setup(table: str) -> dict:
+    """Plants, PRE solutions, collocation problems and linear feedback laws of both settings (once per process)."""
+    from . import examples
+    from .collocation import DirectCollocation
+    from .hamiltonian import hamiltonian_system
+    from .linearization import linearize
+    from .riccati import solve_periodic_riccati
+
+    def pre(problem):
+        return solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())
+
+    def ocps(plant, ric):
+        return (DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0, terminal=ric),
+                DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0),
+                DirectCollocation(plant, scheme="trapezoidal", knots=1000, horizon=10.0, terminal=ric, max_iter=100))
+
+    if table == "t1":
+        plant = examples.mass_spring_plant("derived")
+        ric = pre(plant.problem)
+        ric_printed = pre(examples.mass_spring_problem("printed"))
+        ocp, ocp10, screen = ocps(plant, ric)
+        stated = {"plant": plant, "riccati": ric, "ocp": ocp, "ocp10": ocp10, "screen": screen, "factor": 1.0,
+                  "feedback": lambda s: plant.feedback_expr(s, ric)}
+        reproducing = dict(stated, factor=1000.0 / 999.0, start="linear closed loop",
+                           feedback=lambda s: -plant.feedback_expr(s, ric_printed))
+    elif table == "t2":
+        plant = examples.satellite_plant()
+        plant_r = plant.with_problem(plant.problem.with_cost(Q=np.diag([0.2, 0.0]), R=[[0.25]]))
+        out = {}
+        for key, pl in (("stated", plant), ("reproducing", plant_r)):
+            ric = pre(pl.problem)
+            ocp, ocp10, screen = ocps(pl, ric)
+            out[key] = {"plant": pl, "riccati": ric, "ocp": ocp, "ocp10": ocp10, "screen": screen, "factor": 1.0,
+                        "feedback": (lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric)}
+        stated, reproducing = out["stated"], out["reproducing"]
+    else:
+        raise ValueError(f"unknown table {table!r}")
+    return {"stated": stated, "reproducing": reproducing}
+
+
+def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
+    """The plant state of a printed initial condition."""
+    if table == "t1":
+        return np.array([inp.a, inp.b])
+    return plant.state_from_x([0.0, inp.a, inp.b])
+
+
+def _linear_cost(plant, feedback, s0, *, horizon: float = 10.0, rel_tol: float = 1e-9, max_horizon: float = 640.0):
+    from .simulate import simulate_feedback
+
+    while True:
+        lin = simulate_feedback(plant, feedback, s0, horizon)
+        if lin.tail() <= rel_tol * max(1e-300, lin.cost) or 2 * horizon > max_horizon:
+            return lin
+        horizon *= 2
+
+
+def _solve_setting(S: dict, s0: np.ndarray, shared=None) -> dict:
+    from .collocation import multistart
+    from .errors import IntegrationError, IpoptError
+
+    f = S["factor"]
+    out: dict = {}
+    try:
+        ms = shared if shared is not None else multistart(S["ocp"], s0, S["riccati"], screen=S["screen"])
+        sols = {s.guess: s for s in ms.solutions}
+        chosen = sols.get(S["start"], ms.best) if "start" in S else ms.best
+        out.update(J_opt=f * chosen.cost, J_opt_best=f * ms.best.cost, distinct_optima=bool(ms.distinct_optima),
+                   verified=bool(ms.verified), local_optima=sorted({round(f * s.cost, 6) for s in ms.solutions}),
+                   starts=len(ms.solutions), failed_starts=len(ms.failures),
+                   solve_time=float(np.median([s.solve_time for s in ms.solutions])), start=chosen.guess)
+        out["_multistart"] = ms
+    except IpoptError as exc:
+        out.update(J_opt=np.nan, error=str(exc))
+    if "_multistart" in out:
+        try:
+            warm = S["ocp10"].solve(s0, chosen.w, label="warm start from the terminal-cost problem")
+            out["J_opt_10s"] = f * warm.cost
+        except IpoptError as exc:  # the plain 10-s problem is only reported alongside
+            out.update(J_opt_10s=np.nan, error_10s=str(exc))
+    try:
+        lin = _linear_cost(S["plant"], S["feedback"], s0)
+        out.update(J_linear=f * lin.cost, linear_horizon=lin.horizon, linear_final_distance=lin.final_distance,
+                   stabilised=bool(lin.final_distance < 1e-3))
+    except IntegrationError as exc:
+        out.update(J_linear=np.inf, stabilised=False, error_linear=str(exc))
+    out["ratio"] = out["J_opt"] / out["J_linear"]
+    return out
+
+
+def _solve_row(table: str, row: int, version: str) -> dict:
+    inp = next(i for i in table_inputs(table) if i.row == row)
+    settings = setup(table)
+    res = {"row": row, "a": inp.a, "b": inp.b}
+    stated = settings["stated"]
+    s0 = initial_state(table, inp, stated["plant"])
+    res["stated"] = _solve_setting(stated, s0)
+    shared = res["stated"].get("_multistart") if table == "t1" else None  # Table 1: the same optimal control problem
+    res["reproducing"] = _solve_setting(settings["reproducing"], s0, shared)
+    for key in ("stated", "reproducing"):
+        res[key].pop("_multistart", None)
+    return res
+
+
+def solve_row(table: str, row: int) -> dict:
+    """One row of a table under both settings (cached on disk, keyed by the code version)."""
+    return memory().cache(_solve_row)(table, row, code_version())
+
+
+def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, progress: bool = True) -> dict:
+    """All rows of ``table`` (both settings): ``{"stated": DataFrame, "reproducing": DataFrame}``.
+
+    Rows run in parallel through joblib; ``backend`` selects the joblib backend (``'loky'`` by default, or e.g.
+    ``'dask'`` / ``'ray'`` when their joblib integration is registered).
+    """
+    import pandas as pd
+    from joblib import Parallel, delayed, parallel_config
+    from tqdm.auto import tqdm
+
+    rows = [i.row for i in table_inputs(table)]
+    with parallel_config(backend=backend or "loky", n_jobs=n_jobs):
+        gen = Parallel(return_as="generator")(delayed(solve_row)(table, r) for r in rows)
+        results = list(tqdm(gen, total=len(rows), desc=TABLES[table][1], disable=not progress, leave=False))
+    out = {}
+    for key in ("stated", "reproducing"):
+        out[key] = pd.DataFrame([dict(r[key], row=r["row"], a=r["a"], b=r["b"]) for r in results]).set_index("row")
+    return out
+
+
+def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
+    """Write both tables (printed values, both settings, relative errors) as CSV into ``out_dir``."""
+    from .reproduction import load_registry
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = {r.id: r for r in load_registry()}
-    report = {r.id: r for r in (rows if rows is not None else build_report())}
     paths = []
-    for prefix, (fname, _caption) in TABLES.items():
-        ids = sorted({i.split(".")[1] for i in reg if i.startswith(prefix + ".")})
+    for table, (fname, _caption) in TABLES.items():
+        frames = compute_table(table, n_jobs=n_jobs, progress=progress)
         path = out_dir / fname
+        cols = ["row", "x1(0)", "x2(0)"]
+        for q in ("J_nonlinear", "J_linear", "ratio"):
+            cols += [f"{q}_paper", f"{q}_stated", f"rel_err_stated_{q}", f"{q}_reproducing", f"rel_err_reproducing_{q}"]
+        cols += ["distinct_local_optima", "local_optima_stated", "linear_stabilises"]
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["row", "x1(0)", "x2(0)", "J_nonlinear_paper", "J_nonlinear", "rel_error_nonlinear",
-                        "J_linear_paper", "J_linear", "rel_error_linear", "ratio_paper", "ratio", "status"])
-            for rid in ids:
-                cells = {k: report[f"{prefix}.{rid}.{k}"] for k in ("J_nonlinear", "J_linear", "ratio")}
-                m = _STATE.search(reg[f"{prefix}.{rid}.J_linear"].quantity)
-                fmt = lambda v: "" if v is None else f"{v:.6g}"  # noqa: E731
-                status = "/".join(sorted({c.status for c in cells.values()}))
-                w.writerow([rid, m.group(1), m.group(2)] + sum(
-                    ([f"{c.paper_value:.4f}", fmt(c.computed_value), fmt(c.rel_error)] for c in cells.values()), [])
-                    + [status])
+            w.writerow(cols)
+            for row in frames["stated"].index:
+                st, rp = frames["stated"].loc[row], frames["reproducing"].loc[row]
+                line = [row, st["a"], st["b"]]
+                for q, key in (("J_nonlinear", "J_opt"), ("J_linear", "J_linear"), ("ratio", "ratio")):
+                    paper = reg[f"{table}.r{row:02d}.{q}"].paper_value
+                    rel = lambda v: abs(v - paper) / abs(paper)  # noqa: E731
+                    line += [f"{paper:.4f}", f"{st[key]:.6f}", f"{rel(st[key]):.2e}", f"{rp[key]:.6f}",
+                             f"{rel(rp[key]):.2e}"]
+                line += [bool(st["distinct_optima"]), ";".join(f"{c:.6f}" for c in st["local_optima"]),
+                         bool(st["stabilised"])]
+                w.writerow(line)
         paths.append(path)
     return paths

@@ -1,0 +1,347 @@
+"""Direct collocation of the optimal orbital stabilization problem over a finite horizon (CasADi + IPOPT).
+
+The paper computes its "nonlinear" costs by "a direct collocation method with 1000 knot points over a time
+horizon of 10 seconds" solved by IPOPT (Section 6.1). :class:`DirectCollocation` transcribes
+
+``min int_0^T 1/2 xa^T Q(x0) xa + u^T R u dt  [+ 1/2 xa(T)^T P(x0(T)) xa(T)]``, ``s' = F(s) + G(s) u``,
+``s(0) = s0``
+
+on a :class:`~orbitlib.plant.Plant` with one of four schemes: ``trapezoidal`` (controls at the knots),
+``hermite-simpson`` (separated form, controls at knots and midpoints), ``legendre`` (Gauss-Legendre collocation
+of degree 3, piecewise-constant controls) and ``piecewise-constant`` (multiple shooting with RK4, piecewise-
+constant controls). The NLP is built once per configuration; each solve only changes the initial state and
+guess. The optional terminal cost uses the stabilizing PRE solution (an approximation of the infinite-horizon
+cost-to-go). :func:`multistart` solves from several initial guesses and reports whether they reached
+different local optima.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .errors import IpoptError
+from .plant import Plant
+from .simulate import simulate_feedback, simulate_linear_feedback
+
+__all__ = ["SCHEMES", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart", "initial_guesses"]
+
+SCHEMES = ("trapezoidal", "hermite-simpson", "legendre", "piecewise-constant")
+
+
+@dataclass(frozen=True)
+class OCPSolution:
+    """A solved transcription: trajectory at the knots, cost, and IPOPT's report."""
+
+    t: np.ndarray = field(repr=False)
+    s: np.ndarray = field(repr=False)
+    x: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    cost: float
+    terminal_cost: float
+    status: str
+    success: bool
+    iterations: int
+    solve_time: float
+    scheme: str
+    knots: int
+    horizon: float
+    guess: str = ""
+    w: np.ndarray = field(default=None, repr=False)   # the NLP's solution vector (for warm starts)
+
+
+@dataclass(frozen=True)
+class MultiStartResult:
+    """Solutions from several initial guesses; ``best`` is the cheapest converged one."""
+
+    best: OCPSolution
+    solutions: tuple
+    failures: tuple
+    distinct_optima: bool
+    cost_spread: float
+
+    @property
+    def verified(self) -> bool:
+        """At least two guesses converged and all converged ones reached the same cost (to 1e-6 relative)."""
+        return (not self.distinct_optima) and sum(s.success for s in self.solutions) >= 2
+
+
+def _legendre_coefficients(d: int):
+    tau = np.r_[0.0, ca.collocation_points(d, "legendre")]
+    C = np.zeros((d + 1, d + 1))
+    D = np.zeros(d + 1)
+    B = np.zeros(d + 1)
+    for j in range(d + 1):
+        p = np.poly1d([1.0])
+        for r in range(d + 1):
+            if r != j:
+                p *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        D[j] = p(1.0)
+        dp = np.polyder(p)
+        C[j] = [dp(tr) for tr in tau]
+        B[j] = np.polyint(p)(1.0)
+    return tau, C, D, B
+
+
+class DirectCollocation:
+    """The transcribed NLP for ``plant`` on ``[0, horizon]`` with ``knots`` points (``knots - 1`` intervals).
+
+    Parameters
+    ----------
+    plant:
+        Dynamics and cost (:class:`~orbitlib.plant.Plant`).
+    horizon, knots:
+        Time horizon and number of knot points (the paper: 10 s and 1000).
+    scheme:
+        One of :data:`SCHEMES`.
+    terminal:
+        ``None`` or a :class:`~orbitlib.riccati.PeriodicRiccatiSolution` for the terminal cost ``1/2 xa^T P xa``.
+    tol, max_iter:
+        IPOPT's tolerance and iteration limit.
+    """
+
+    def __init__(self, plant: Plant, *, horizon: float = 10.0, knots: int = 1000, scheme: str = "trapezoidal",
+                 terminal=None, tol: float = 1e-9, max_iter: int = 150, rk4_substeps: int = 2):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+        if knots < 3:
+            raise ValueError("need at least 3 knot points")
+        self.plant, self.horizon, self.knots, self.scheme = plant, float(horizon), int(knots), scheme
+        self.terminal = terminal
+        N = self.knots - 1
+        self.h = self.horizon / N
+        n, m = plant.n, plant.m
+        s, u = ca.SX.sym("s", n), ca.SX.sym("u", m)
+        f = ca.Function("f", [s, u], [plant.rhs_fn(s, u)])
+        L = ca.Function("L", [s, u], [plant.stage_cost_expr(s, u)])
+        h = self.h
+        blocks: dict[str, ca.MX] = {}
+        if scheme == "trapezoidal":
+            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
+            blocks = {"X": X, "U": U}
+            FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
+            g = X[:, 1:] - X[:, :-1] - 0.5 * h * (FX[:, 1:] + FX[:, :-1])
+            J = 0.5 * h * (ca.sum2(LX[:, 1:]) + ca.sum2(LX[:, :-1]))
+        elif scheme == "hermite-simpson":
+            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
+            Xm, Um = ca.MX.sym("Xm", n, N), ca.MX.sym("Um", m, N)
+            blocks = {"X": X, "U": U, "Xm": Xm, "Um": Um}
+            FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
+            Fm, Lm = f.map(N)(Xm, Um), L.map(N)(Xm, Um)
+            g1 = Xm - 0.5 * (X[:, :-1] + X[:, 1:]) - (h / 8) * (FX[:, :-1] - FX[:, 1:])
+            g2 = X[:, 1:] - X[:, :-1] - (h / 6) * (FX[:, :-1] + 4 * Fm + FX[:, 1:])
+            g = ca.vertcat(g1, g2)
+            J = (h / 6) * (ca.sum2(LX[:, :-1]) + 4 * ca.sum2(Lm) + ca.sum2(LX[:, 1:]))
+        elif scheme == "legendre":
+            d = 3
+            tau, C, D, B = _legendre_coefficients(d)
+            self._tau = tau
+            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
+            Xc = ca.MX.sym("Xc", n * d, N)
+            blocks = {"X": X, "U": U, "Xc": Xc}
+            xk, xk1, uk = ca.SX.sym("xk", n), ca.SX.sym("xk1", n), ca.SX.sym("uk", m)
+            xc = ca.SX.sym("xc", n * d)
+            pts = [xk] + [xc[j * n:(j + 1) * n] for j in range(d)]
+            defects, Jk = [], 0
+            for j in range(1, d + 1):
+                xp = sum(C[r, j] * pts[r] for r in range(d + 1))
+                defects.append(h * f(pts[j], uk) - xp)
+                Jk += B[j] * h * L(pts[j], uk)
+            defects.append(xk1 - sum(D[r] * pts[r] for r in range(d + 1)))
+            interval = ca.Function("interval", [xk, xc, xk1, uk], [ca.vertcat(*defects), Jk]).map(N)
+            g, Jv = interval(X[:, :-1], Xc, X[:, 1:], U)
+            J = ca.sum2(Jv)
+        else:  # piecewise-constant controls, RK4 multiple shooting with the cost as an extra state
+            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
+            blocks = {"X": X, "U": U}
+            xk, uk = ca.SX.sym("xk", n), ca.SX.sym("uk", m)
+            y = ca.vertcat(xk, 0)
+            fa = lambda yy: ca.vertcat(f(yy[:n], uk), L(yy[:n], uk))  # noqa: E731
+            dt = h / rk4_substeps
+            for _ in range(rk4_substeps):
+                k1 = fa(y)
+                k2 = fa(y + dt / 2 * k1)
+                k3 = fa(y + dt / 2 * k2)
+                k4 = fa(y + dt * k3)
+                y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            step = ca.Function("rk4", [xk, uk], [y[:n], y[n]]).map(N)
+            Xn, Jv = step(X[:, :-1], U)
+            g = X[:, 1:] - Xn
+            J = ca.sum2(Jv)
+        term = 0
+        if terminal is not None:
+            xT = plant.to_x_fn(X[:, -1])
+            xa = xT[1:]
+            sT = ca.SX.sym("sT", n)
+            xs = plant.to_x_fn(sT)
+            tc = ca.Function("terminal", [sT], [0.5 * ca.mtimes([xs[1:].T, terminal.interpolant.casadi(xs[0]), xs[1:]])])
+            term = tc(X[:, -1])
+            del xT, xa
+        self._blocks = blocks
+        self._order = list(blocks)
+        w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
+        self._J_fn = ca.Function("J", [w], [J, term])
+        nlp = {"x": w, "f": J + term, "g": ca.vec(g)}
+        opts = {"expand": True, "print_time": False, "error_on_fail": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
+                          "mu_strategy": "adaptive"}}
+        self.solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
+        self._ng = int(np.prod(g.shape))
+        self._sizes = {k: blocks[k].shape for k in self._order}
+        # state bounds of the plant on every state variable (knots, midpoints, collocation points)
+        lo = np.array([-np.inf if v is None else v for v in (plant.lower or [None] * n)], dtype=float)
+        hi = np.array([np.inf if v is None else v for v in (plant.upper or [None] * n)], dtype=float)
+        self._lbx, self._ubx = [], []
+        for k in self._order:
+            r, c = self._sizes[k]
+            if k in ("X", "Xm", "Xc"):
+                reps = r // n
+                self._lbx.append(np.tile(lo, reps * c))
+                self._ubx.append(np.tile(hi, reps * c))
+            else:
+                self._lbx.append(-np.inf * np.ones(r * c))
+                self._ubx.append(np.inf * np.ones(r * c))
+        self._lbx, self._ubx = np.concatenate(self._lbx), np.concatenate(self._ubx)
+
+    # -- helpers --------------------------------------------------------------------------------------------
+    @property
+    def knot_times(self) -> np.ndarray:
+        """``t_k = k h``, ``k = 0..knots-1``."""
+        return np.arange(self.knots) * self.h
+
+    def _block_times(self) -> dict[str, np.ndarray]:
+        N, h = self.knots - 1, self.h
+        tk = self.knot_times
+        out = {"X": tk}
+        if self.scheme == "trapezoidal":
+            out["U"] = tk
+        elif self.scheme == "hermite-simpson":
+            out.update(U=tk, Xm=tk[:-1] + h / 2, Um=tk[:-1] + h / 2)
+        elif self.scheme == "legendre":
+            out.update(U=tk[:-1] + h / 2, Xc=tk[:-1] + h / 2)
+        else:
+            out["U"] = tk[:-1] + h / 2
+        return out
+
+    def guess_from_trajectory(self, t, s, u) -> np.ndarray:
+        """Initial guess vector from a (simulated) trajectory: linear interpolation at the variables' times."""
+        t, s, u = np.asarray(t), np.atleast_2d(s), np.atleast_2d(u)
+        interp = lambda arr, tt: np.stack([np.interp(tt, t, arr[:, i]) for i in range(arr.shape[1])])  # noqa: E731
+        parts = []
+        times = self._block_times()
+        for k in self._order:
+            if k in ("X", "Xm"):
+                parts.append(interp(s, times[k]).ravel(order="F"))
+            elif k in ("U", "Um"):
+                parts.append(interp(u, times[k]).ravel(order="F"))
+            else:  # Xc: collocation points inside each interval
+                tk = self.knot_times[:-1]
+                cols = [interp(s, tk + self.h * tj) for tj in self._tau[1:]]
+                parts.append(np.concatenate(cols, axis=0).ravel(order="F"))
+        return np.concatenate(parts)
+
+    def _unpack(self, w: np.ndarray) -> dict[str, np.ndarray]:
+        out, i = {}, 0
+        for k in self._order:
+            r, c = self._sizes[k]
+            out[k] = w[i:i + r * c].reshape((r, c), order="F")
+            i += r * c
+        return out
+
+    # -- solve ----------------------------------------------------------------------------------------------
+    def solve(self, s0, guess=None, *, label: str = "") -> OCPSolution:
+        """Solve from the initial state ``s0``; ``guess`` is a vector, ``(t, s, u)`` trajectory, or ``None`` (constant).
+
+        Raises :class:`~orbitlib.errors.IpoptError` when IPOPT does not converge.
+        """
+        s0 = np.asarray(s0, dtype=float).reshape(-1)
+        n = self.plant.n
+        if guess is None:
+            guess = (np.array([0.0, self.horizon]), np.vstack([s0, s0]), np.zeros((2, self.plant.m)))
+        w0 = guess if isinstance(guess, np.ndarray) else self.guess_from_trajectory(*guess)
+        nw = w0.size
+        lbx, ubx = self._lbx.copy(), self._ubx.copy()
+        lbx[:n] = ubx[:n] = s0  # X[:, 0] comes first
+        w0 = w0.copy()
+        w0[:n] = s0
+        t0 = time.perf_counter()
+        res = self.solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng), ubg=np.zeros(self._ng))
+        elapsed = time.perf_counter() - t0
+        stats = self.solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        success = bool(stats.get("success", False))
+        w = np.array(res["x"], dtype=float).reshape(-1)
+        if not success or not np.all(np.isfinite(w)):
+            raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
+                             f"[{self.scheme}, {self.knots} knots, guess {label or 'given'}]", status,
+                             int(stats.get("iter_count", -1)))
+        blocks = self._unpack(w)
+        X = blocks["X"].T
+        U = blocks["U"].T
+        if U.shape[0] == self.knots - 1:
+            U = np.vstack([U, U[-1:]])
+        J, term = (float(v) for v in self._J_fn(w))
+        return OCPSolution(self.knot_times, X, self.plant.to_x(X), U, J + term, term, status, success,
+                           int(stats.get("iter_count", -1)), elapsed, self.scheme, self.knots, self.horizon, label, w)
+
+
+def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 2001) -> dict[str, tuple]:
+    """Trajectories to start from: free motion, the linear PRE closed loop, and closed loops with the gain halved/doubled."""
+    plant = ocp.plant
+    out = {}
+    zero = lambda s: ca.DM.zeros(plant.m)  # noqa: E731
+    try:
+        r = simulate_feedback(plant, zero, s0, ocp.horizon, samples=samples)
+        out["free motion"] = (r.t, r.s, r.u)
+    except Exception:  # noqa: BLE001 - an unusable guess is simply skipped
+        pass
+    if riccati is not None:
+        for label, scale in [("linear closed loop", 1.0), ("gain x0.5", 0.5), ("gain x2", 2.0)]:
+            try:
+                r = simulate_feedback(plant, lambda s, c=scale: c * plant.feedback_expr(s, riccati), s0, ocp.horizon,
+                                      samples=samples)
+                out[label] = (r.t, r.s, r.u)
+            except Exception:  # noqa: BLE001
+                pass
+    out["constant state"] = (np.array([0.0, ocp.horizon]), np.vstack([s0, s0]), np.zeros((2, plant.m)))
+    return out
+
+
+def multistart(ocp: DirectCollocation, s0, riccati=None, *, guesses: dict | None = None, screen=None,
+               rel_tol: float = 1e-6) -> MultiStartResult:
+    """Solve from every guess of :func:`initial_guesses`; the best converged solution and whether optima differ.
+
+    With ``screen`` (a cheaper :class:`DirectCollocation` of the same problem, e.g. trapezoidal), the starts run on
+    it and each distinct local optimum found is then polished on ``ocp`` from the screened trajectory.
+    """
+    stage = screen if screen is not None else ocp
+    guesses = guesses if guesses is not None else initial_guesses(stage, s0, riccati)
+    sols, fails = [], []
+    for label, g in guesses.items():
+        try:
+            sols.append(stage.solve(s0, g, label=label))
+        except IpoptError as exc:
+            fails.append((label, str(exc)))
+    if screen is not None and sols:
+        polished, seen = [], []
+        for sol in sorted(sols, key=lambda v: v.cost):
+            match = next((p for c, p in seen if abs(sol.cost - c) <= rel_tol * max(1e-300, abs(c))), None)
+            if match is None:
+                try:
+                    match = ocp.solve(s0, (sol.t, sol.s, sol.u), label=sol.guess)
+                except IpoptError as exc:
+                    fails.append((sol.guess, f"polishing: {exc}"))
+                    continue
+                seen.append((sol.cost, match))
+            polished.append(OCPSolution(**{**match.__dict__, "guess": sol.guess}))
+        sols = polished
+    if not sols:
+        raise IpoptError("IPOPT failed from every initial guess: " + "; ".join(f"{l}: {m}" for l, m in fails),
+                         "all failed", -1)
+    costs = np.array([s.cost for s in sols])
+    best = sols[int(np.argmin(costs))]
+    spread = float((costs.max() - costs.min()) / max(1e-300, abs(best.cost)))
+    return MultiStartResult(best, tuple(sols), tuple(fails), spread > rel_tol, spread)

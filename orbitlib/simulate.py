@@ -1,0 +1,107 @@
+"""Closed-loop simulation of a feedback law on a plant, with the cost eq. (cost_new_coordinates) accumulated.
+
+The linear PRE controller ``u = -K(x0) xa``, ``K = 1/2 R^{-1} ga^T P`` (the linear counterpart of Theorem 5.5),
+runs continuously or as a sampled-data controller (zero-order hold). The cost is integrated as an extra state
+by CVODES; :func:`converged_linear_cost` doubles the horizon until the tail of the cost is negligible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from .errors import IntegrationError
+from .integrate import DEFAULT_RTOL, _checked, _options
+from .plant import Plant
+
+__all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """A closed-loop trajectory: times, plant states ``s``, transverse ``x``, inputs ``u`` and the cost ``J(t)``."""
+
+    t: np.ndarray = field(repr=False)
+    s: np.ndarray = field(repr=False)
+    x: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    cost_history: np.ndarray = field(repr=False)
+    horizon: float
+    sample_time: float | None
+
+    @property
+    def cost(self) -> float:
+        """``J`` over the horizon."""
+        return float(self.cost_history[-1])
+
+    @property
+    def final_distance(self) -> float:
+        """``|xa|`` at the end of the horizon."""
+        return float(np.linalg.norm(self.x[-1, 1:]))
+
+    def tail(self, fraction: float = 0.5) -> float:
+        """Cost accumulated over the last ``fraction`` of the horizon (small when the cost has converged)."""
+        k = int(round((1 - fraction) * (len(self.t) - 1)))
+        return float(self.cost_history[-1] - self.cost_history[k])
+
+
+def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, sample_time: float | None = None,
+                      samples: int = 2001, rtol: float = 1e-10) -> ClosedLoopResult:
+    """Simulate ``s' = F(s) + G(s) u`` under ``u = feedback(s)`` (a CasADi expression of the symbol ``s``).
+
+    With ``sample_time`` the input is computed at ``t_k = k * sample_time`` and held (zero-order hold).
+    """
+    n, m = plant.n, plant.m
+    s = ca.SX.sym("s", n)
+    Jv = ca.SX.sym("J")
+    s0 = np.asarray(s0, dtype=float).reshape(-1)
+    if sample_time is None:
+        u = feedback(s)
+        ode = ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))
+        t = np.linspace(0.0, horizon, samples)
+        integ = ca.integrator("closed_loop", "cvodes", {"x": ca.vertcat(s, Jv), "ode": ode}, 0.0, t[1:],
+                              _options(rtol, rtol * 1e-2))
+        try:
+            out = _checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
+        except RuntimeError as exc:
+            raise IntegrationError(f"closed-loop simulation failed (the feedback may not stabilise from here): {exc}") from exc
+        traj = np.vstack([np.r_[s0, 0.0], out])
+        u_fn = ca.Function("u", [s], [u])
+        uu = np.array(u_fn.map(len(t))(traj[:, :n].T), dtype=float).T
+    else:
+        steps = int(round(horizon / sample_time))
+        up = ca.SX.sym("u", m)
+        ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
+        integ = ca.integrator("zoh", "cvodes", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time,
+                              _options(rtol, rtol * 1e-2))
+        u_fn = ca.Function("u", [s], [feedback(s)])
+        traj = np.empty((steps + 1, n + 1))
+        traj[0] = np.r_[s0, 0.0]
+        uu = np.empty((steps + 1, m))
+        try:
+            for k in range(steps):
+                uu[k] = np.array(u_fn(traj[k, :n]), dtype=float).reshape(-1)
+                traj[k + 1] = _checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
+        except RuntimeError as exc:
+            raise IntegrationError(f"sampled-data closed loop failed at t = {k * sample_time:.3g}: {exc}") from exc
+        uu[-1] = uu[-2]
+        t = np.arange(steps + 1) * sample_time
+    return ClosedLoopResult(t, traj[:, :n], plant.to_x(traj[:, :n]), uu, traj[:, -1], float(horizon), sample_time)
+
+
+def simulate_linear_feedback(plant: Plant, riccati, s0, horizon: float, **kwargs) -> ClosedLoopResult:
+    """The linear PRE controller ``u = -1/2 R^{-1} ga(x0)^T P(x0) xa`` (Section 6) in closed loop on ``plant``."""
+    return simulate_feedback(plant, lambda s: plant.feedback_expr(s, riccati), s0, horizon, **kwargs)
+
+
+def converged_linear_cost(plant: Plant, riccati, s0, *, horizon: float = 10.0, max_horizon: float = 1280.0,
+                          rel_tol: float = 1e-9, **kwargs) -> ClosedLoopResult:
+    """Double the horizon until the cost of the second half is below ``rel_tol`` of the total (infinite-horizon J)."""
+    while True:
+        res = simulate_linear_feedback(plant, riccati, s0, horizon, **kwargs)
+        if res.tail() <= rel_tol * max(1e-300, res.cost) or 2 * horizon > max_horizon:
+            return res
+        horizon *= 2

@@ -1,0 +1,197 @@
+"""The optimal cost-to-go by shooting on the Hamiltonian system (the stable-manifold idea, Sakamoto & van der Schaft).
+
+For an initial state ``x(0)``, find ``p(0)`` such that the trajectory of ``X_H`` (eq. hamiltoniansys) ends on the
+linear stable fibre of Gamma_0 after a horizon ``T``: ``p(T) = dV_lin/dx (x(T))`` with
+``V_lin = 1/2 xa^T P(x0) xa`` from the stabilizing PRE solution. These are exactly Pontryagin's conditions of
+the finite-horizon problem with terminal cost ``V_lin``; for long horizons the trajectory approximates the one on
+the lamination ``L`` (Proposition 5.4) and its cost the optimal infinite-horizon cost, so this is a second,
+independent route to the numbers that direct collocation computes.
+
+The boundary value problem is solved by multiple shooting (the Hamiltonian flow is unstable forward in time)
+with a damped Newton iteration; the initial guess for ``p`` comes from integrating the adjoint equation
+backward along a given state/input trajectory (e.g. a collocation solution or the linear closed loop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import IntegrationError, ShootingError
+from .hamiltonian import HamiltonianSystem
+from .integrate import _options
+
+__all__ = ["ShootingSolution", "cost_to_go_by_shooting", "adjoint_guess"]
+
+
+@dataclass(frozen=True)
+class ShootingSolution:
+    """A solution of the Hamiltonian boundary value problem and its cost."""
+
+    t: np.ndarray = field(repr=False)
+    x: np.ndarray = field(repr=False)
+    p: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    cost: float
+    terminal_cost: float
+    residual: float
+    iterations: int
+    horizon: float
+    hamiltonian_drift: float
+
+
+def _terminal_expr(riccati, x):
+    xa = x[1:]
+    P = riccati.interpolant.casadi(x[0])
+    return 0.5 * ca.mtimes([xa.T, P, xa])
+
+
+def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
+    """Costate along a given trajectory by the adjoint equation ``p' = -dH_d/dx`` backward from ``p(T) = dV_lin/dx``."""
+    problem = ham.problem
+    n = problem.n
+    xs, ps, us = ca.SX.sym("x", n), ca.SX.sym("p", n), ca.SX.sym("u", problem.m)
+    sys = problem.system
+    Hd = ca.dot(ps, sys.drift_fn(xs) + ca.mtimes(sys.input_fn(xs), us)) \
+        + 0.5 * ca.mtimes([xs[1:].T, problem.Q_expr(xs[0]), xs[1:]]) + ca.mtimes([us.T, ca.DM(problem.R), us])
+    dH = ca.Function("dHdx", [xs, ps, us], [ca.gradient(Hd, xs)])
+    grad_V = ca.Function("dV", [xs], [ca.gradient(_terminal_expr(riccati, xs), xs)])
+    t = np.asarray(t)
+    interp = lambda arr, s: np.array([np.interp(s, t, arr[:, i]) for i in range(arr.shape[1])])  # noqa: E731
+    pT = np.array(grad_V(x[-1]), dtype=float).reshape(-1)
+    sol = solve_ivp(lambda s, p: -np.array(dH(interp(x, s), p, interp(u, s)), dtype=float).reshape(-1),
+                    [t[-1], t[0]], pT, t_eval=t[::-1], rtol=1e-8, atol=1e-10)
+    if not sol.success:
+        raise ShootingError(f"adjoint integration for the initial guess failed: {sol.message}")
+    return sol.y[:, ::-1].T
+
+
+def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: float = 10.0, segments: int = 20,
+                           guess=None, tol: float = 1e-10, max_iter: int = 40, rtol: float = 1e-11,
+                           samples_per_segment: int = 20) -> ShootingSolution:
+    """Optimal cost from ``x_init`` by multiple shooting on ``X_H`` with the terminal condition on the linear stable fibre.
+
+    Parameters
+    ----------
+    ham:
+        The Hamiltonian system (transverse coordinates).
+    riccati:
+        Stabilizing PRE solution (terminal cost ``1/2 xa^T P(x0) xa`` and its gradient as ``p(T)``).
+    guess:
+        ``(t, x, u)``: a state and input trajectory in transverse coordinates (e.g. from direct collocation) from
+        which the costate guess is computed by :func:`adjoint_guess`; without it, the linear guess
+        ``p = dV_lin/dx`` along ``x = x_init``.
+
+    Raises
+    ------
+    ShootingError
+        Newton did not converge (the message gives the residual).
+    """
+    problem = ham.problem
+    n = problem.n
+    K = int(segments)
+    h = horizon / K
+    x_init = np.asarray(x_init, dtype=float).reshape(-1)
+    q = ca.SX.sym("q", 2 * n)
+    Jv = ca.SX.sym("J")
+    L = 0.5 * ca.mtimes([q[1:n].T, problem.Q_expr(q[0]), q[1:n]])
+    ub = ham.ubar_fn(q)
+    L = L + ca.mtimes([ub.T, ca.DM(problem.R), ub])
+    ode = ca.vertcat(ham.vector_field_fn(q), L)
+    integ = ca.integrator("hamiltonian_segment", "cvodes", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h,
+                          _options(rtol, rtol * 1e-2))
+    qm = ca.MX.sym("q", 2 * n)
+    out = integ(x0=ca.vertcat(qm, 0))["xf"]
+    seg = ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm), out[2 * n]])
+    xs = ca.SX.sym("x", n)
+    term_fn = ca.Function("term", [xs], [_terminal_expr(riccati, xs), ca.gradient(_terminal_expr(riccati, xs), xs),
+                                         ca.hessian(_terminal_expr(riccati, xs), xs)[0]])
+    # initial guess at the nodes
+    nodes = np.arange(K + 1) * h
+    if guess is not None:
+        gt, gx, gu = guess
+        gp = adjoint_guess(ham, riccati, gt, gx, gu)
+        Q0 = np.hstack([np.stack([np.interp(nodes, gt, gx[:, i]) for i in range(n)], axis=1),
+                        np.stack([np.interp(nodes, gt, gp[:, i]) for i in range(n)], axis=1)])
+    else:
+        xg = np.tile(x_init, (K + 1, 1))
+        Q0 = np.hstack([xg, np.stack([np.array(term_fn(v)[1], dtype=float).reshape(-1) for v in xg])])
+    Q0[0, :n] = x_init
+    # unknowns: p_0, q_1..q_K
+    w = np.r_[Q0[0, n:], Q0[1:].reshape(-1)]
+
+    def unpack(w):
+        Qn = np.empty((K + 1, 2 * n))
+        Qn[0, :n] = x_init
+        Qn[0, n:] = w[:n]
+        Qn[1:] = w[n:].reshape(K, 2 * n)
+        return Qn
+
+    def residual(w):
+        Qn = unpack(w)
+        m = 2 * n * K + n
+        r = np.empty(m)
+        Jac = np.zeros((m, w.size))
+        for k in range(K):
+            qn, dq, _ = (np.array(v, dtype=float) for v in seg(Qn[k]))
+            r[2 * n * k:2 * n * (k + 1)] = qn.reshape(-1) - Qn[k + 1]
+            rows = slice(2 * n * k, 2 * n * (k + 1))
+            if k == 0:
+                Jac[rows, :n] = dq[:, n:]
+            else:
+                c0 = n + 2 * n * (k - 1)
+                Jac[rows, c0:c0 + 2 * n] = dq
+            c1 = n + 2 * n * k
+            Jac[rows, c1:c1 + 2 * n] -= np.eye(2 * n)
+        _, gV, HV = term_fn(Qn[K, :n])
+        r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
+        cK = n + 2 * n * (K - 1)
+        Jac[-n:, cK:cK + n] = -np.array(HV, dtype=float)
+        Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
+        return r, Jac
+
+    it = 0
+    try:
+        r, Jac = residual(w)
+        while np.max(np.abs(r)) > tol * max(1.0, np.max(np.abs(w))) and it < max_iter:
+            step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
+            lam = 1.0
+            while True:
+                try:
+                    r_new, J_new = residual(w + lam * step)
+                    if np.linalg.norm(r_new) < (1 - 1e-4 * lam) * np.linalg.norm(r) or lam < 1e-3:
+                        break
+                except (RuntimeError, IntegrationError):
+                    pass
+                lam *= 0.5
+                if lam < 1e-3:
+                    r_new, J_new = residual(w + lam * step)
+                    break
+            w = w + lam * step
+            r, Jac = r_new, J_new
+            it += 1
+    except RuntimeError as exc:
+        raise ShootingError(f"Hamiltonian shooting failed while integrating (the guess is too far): {exc}") from exc
+    res = float(np.max(np.abs(r)))
+    if not np.isfinite(res) or res > 1e3 * tol * max(1.0, np.max(np.abs(w))):
+        raise ShootingError(f"Hamiltonian shooting did not converge: residual {res:.3g} after {it} Newton steps; "
+                            "give a better guess (e.g. a collocation solution) or a shorter horizon")
+    # dense trajectory and cost
+    Qn = unpack(w)
+    ts, qs, cost = [0.0], [Qn[0]], 0.0
+    dense = ca.integrator("dense", "cvodes", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
+                          np.linspace(0, h, samples_per_segment + 1)[1:], _options(rtol, rtol * 1e-2))
+    for k in range(K):
+        outk = np.array(dense(x0=np.r_[Qn[k], 0.0])["xf"], dtype=float)
+        ts += list(k * h + np.linspace(0, h, samples_per_segment + 1)[1:])
+        qs += list(outk[:2 * n].T)
+        cost += float(outk[2 * n, -1])
+    qs = np.array(qs)
+    term = float(term_fn(Qn[K, :n])[0])
+    uu = np.array(ham.ubar_fn.map(len(qs))(qs.T), dtype=float).T
+    H = np.array([ham.H(v) for v in qs])
+    return ShootingSolution(np.array(ts), qs[:, :n], qs[:, n:], uu, cost + term, term, res, it, float(horizon),
+                            float(np.max(np.abs(H - H[0]))))

@@ -1,0 +1,102 @@
+"""Trajectories behind the paper's Figs. 3-6: optimal (direct collocation) and linear PRE closed loop, cached on disk.
+
+* Mass-spring (Figs. 3-4): every initial state of Table 1, stated setting, 10 s.
+* Satellite (Figs. 5-6): the paper's "representative initial condition", identified by
+  :func:`fig6_identification` as a Table 2 state, over the 17 s the paper plots, under the stated and the
+  reproducing weights.
+  The optimal trajectory is the infinite-horizon optimum (collocation with the PRE terminal cost); in exact
+  arithmetic it is also the closed loop of the optimal feedback of Theorem 5.5 from that state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cache import code_version, memory
+
+__all__ = ["mass_spring_trajectories", "satellite_fig6_curves", "fig6_identification", "fig6_row", "FIG6_HORIZON"]
+
+#: Length of the plotted time axis of Figs. 5-6.
+FIG6_HORIZON = 17.1
+
+
+def _identify(version: str) -> list[dict]:
+    from .figures import paper_fig6_data
+    from .simulate import simulate_linear_feedback
+    from .tables import initial_state, setup, table_inputs
+
+    data = paper_fig6_data()["linear"]
+    out = []
+    for setting in ("stated", "reproducing"):
+        S = setup("t2")[setting]
+        for inp in table_inputs("t2"):
+            for sign in (1.0, -1.0):
+                s0 = initial_state("t2", inp, S["plant"])
+                s0[2] *= sign
+                lin = simulate_linear_feedback(S["plant"], S["riccati"], s0, FIG6_HORIZON, samples=1711)
+                dev = float(np.max(np.abs(np.interp(data[:, 0], lin.t, lin.u[:, 0]) - data[:, 1])))
+                out.append({"setting": setting, "row": inp.row, "x2_sign": sign, "max_deviation": dev})
+    return sorted(out, key=lambda r: r["max_deviation"])
+
+
+def fig6_identification() -> list[dict]:
+    """Which Table 2 initial state and setting produce the linear curve of Fig. 6 (the embedded data)?
+
+    Simulates the linear PRE controller from every Table 2 state (and with the sign of ``x2`` flipped) under both
+    settings and returns the maximum deviation from the paper's plotted points, best first.
+    """
+    return memory().cache(_identify)(code_version())
+
+
+def fig6_row() -> int:
+    """The Table 2 row whose state Figs. 5-6 show: the best match of :func:`fig6_identification`."""
+    best = fig6_identification()[0]
+    return int(best["row"])
+
+
+def _mass_spring(version: str) -> list[dict]:
+    from .collocation import multistart
+    from .simulate import simulate_linear_feedback
+    from .tables import initial_state, setup, table_inputs
+
+    S = setup("t1")["stated"]
+    out = []
+    for inp in table_inputs("t1"):
+        s0 = initial_state("t1", inp, S["plant"])
+        best = multistart(S["ocp"], s0, S["riccati"], screen=S["screen"]).best
+        lin = simulate_linear_feedback(S["plant"], S["riccati"], s0, 10.0, samples=1001)
+        out.append({"row": inp.row, "z0": s0, "t_opt": best.t, "z_opt": best.s, "u_opt": best.u[:, 0],
+                    "t_lin": lin.t, "z_lin": lin.s, "u_lin": lin.u[:, 0], "J_opt": best.cost, "J_lin": lin.cost})
+    return out
+
+
+def mass_spring_trajectories() -> list[dict]:
+    """Optimal and linear closed-loop trajectories from every Table 1 initial state (stated setting)."""
+    return memory().cache(_mass_spring)(code_version())
+
+
+def _satellite(setting: str, version: str) -> dict:
+    from .collocation import DirectCollocation, multistart
+    from .simulate import simulate_linear_feedback
+    from .tables import initial_state, setup, table_inputs
+
+    S = setup("t2")[setting]
+    plant, ric = S["plant"], S["riccati"]
+    row = fig6_row()
+    inp = next(i for i in table_inputs("t2") if i.row == row)
+    s0 = initial_state("t2", inp, plant)
+    knots = int(round(FIG6_HORIZON * 100)) + 1
+    ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=knots, horizon=FIG6_HORIZON, terminal=ric)
+    screen = DirectCollocation(plant, scheme="trapezoidal", knots=knots, horizon=FIG6_HORIZON, terminal=ric,
+                               max_iter=100)
+    best = multistart(ocp, s0, ric, screen=screen).best
+    lin = simulate_linear_feedback(plant, ric, s0, FIG6_HORIZON, samples=knots)
+    t = best.t
+    return {"t": t, "nonlinear": best.u[:, 0], "linear": np.interp(t, lin.t, lin.u[:, 0]),
+            "x_nonlinear": best.x, "x_linear": np.stack([np.interp(t, lin.t, lin.x[:, i]) for i in range(3)], 1),
+            "J_nonlinear": best.cost, "J_linear": lin.cost, "row": row, "state": (inp.a, inp.b)}
+
+
+def satellite_fig6_curves(setting: str = "reproducing") -> dict:
+    """Control inputs and states of Figs. 5-6 from Table 2 row 7's state, for ``setting`` ``'stated'``/``'reproducing'``."""
+    return memory().cache(_satellite)(setting, code_version())
