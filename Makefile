@@ -40,6 +40,10 @@ notebooks: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests/test_notebooks.py
 
 book: $(STAMP) tables figures report
+	@# jupyter-cache and Sphinx key notebooks by their content only: rebuild from scratch when orbitlib changed
+	@v=$$($(PY) -c "from orbitlib.cache import code_version; print(code_version())"); \
+	 if [ "$$(cat $(BOOK)/_build/.orbitlib-version 2>/dev/null)" != "$$v" ]; then rm -rf $(BOOK)/_build; fi; \
+	 mkdir -p $(BOOK)/_build && echo "$$v" > $(BOOK)/_build/.orbitlib-version
 	$(VENV)/bin/jupyter-book build $(BOOK) -W -n --keep-going
 	@echo "book: $(HTML)/index.html"
 

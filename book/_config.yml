@@ -76,3 +76,4 @@ sphinx:
       - [py:class, "Path"]
       - [py:class, "Callable"]
       - [py:class, "Fraction"]
+      - [py:class, "joblib\\..*"]

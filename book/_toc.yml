@@ -12,6 +12,10 @@ parts:
       - file: notebooks/02_hamiltonian
       - file: notebooks/03_monodromy
       - file: notebooks/04_periodic_riccati
+  - caption: The paper's examples
+    chapters:
+      - file: notebooks/09_example_mass_spring
+      - file: notebooks/10_example_satellite
   - caption: Reproducibility
     chapters:
       - file: reproducibility

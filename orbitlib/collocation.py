@@ -96,7 +96,7 @@ class DirectCollocation:
     horizon, knots:
         Time horizon and number of knot points (the paper: 10 s and 1000).
     scheme:
-        One of :data:`SCHEMES`.
+        One of ``SCHEMES``: ``'trapezoidal'``, ``'hermite-simpson'``, ``'legendre'``, ``'piecewise-constant'``.
     terminal:
         ``None`` or a :class:`~orbitlib.riccati.PeriodicRiccatiSolution` for the terminal cost ``1/2 xa^T P xa``.
     tol, max_iter:

@@ -66,7 +66,7 @@ def _point(example: str, setting: str, a: float, b: float) -> tuple[float, float
 def _map(example: str, setting: str, A: np.ndarray, B: np.ndarray, n_jobs: int, backend: str | None,
          progress: bool, version: str) -> dict:
     from joblib import Parallel, delayed, parallel_config
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     pts = list(zip(A.ravel(), B.ravel()))
     with parallel_config(backend=backend or "loky", n_jobs=n_jobs):

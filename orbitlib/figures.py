@@ -49,9 +49,7 @@ def figure_bump():
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    # the backend is left alone: inside Jupyter figures display inline, elsewhere matplotlib picks a headless one
     import matplotlib.pyplot as plt
 
     return plt

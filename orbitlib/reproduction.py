@@ -299,9 +299,15 @@ def write_report(out_dir: Path, rows: list[ReportRow] | None = None) -> Path:
         lines.append(f"| {g} | {c['match']} | {c['differs']} | {c['not-yet']} |")
     differs = [r for r in rows if r.status == "differs"]
     if differs:
-        lines += ["", "Rows that differ:", "", "| id | printed | computed | note |", "|---|---:|---:|---|"]
+        lines += ["", "Where the computation and the paper part (the notes name the setting that reproduces the printed "
+                  "value; the errata page explains each):", "",
+                  "| group | rows that differ | max rel. error | example note |", "|---|---:|---:|---|"]
+        by_group: dict[str, list[ReportRow]] = {}
         for r in differs:
-            lines.append(f"| {md_escape(r.id)} | {r.paper_value:.6g} | {r.computed_value:.6g} | {md_escape(r.note)} |")
+            by_group.setdefault(reg[r.id].group if r.id in reg else "other", []).append(r)
+        for g, rs in by_group.items():
+            worst = max(rs, key=lambda r: r.rel_error or 0.0)
+            lines.append(f"| {g} | {len(rs)} | {worst.rel_error:.1e} | {md_escape(worst.id)}: {md_escape(worst.note)} |")
     (out_dir / "reproduction_summary.md").write_text("\n".join(lines) + "\n")
     table = ["```{list-table}", ":header-rows: 1", ":class: reproduction-table", ""]
     table.append("* - " + "\n  - ".join(["id", "quantity", "printed", "computed", "rel. error", "tolerance",

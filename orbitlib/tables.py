@@ -184,7 +184,7 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, pr
     """
     import pandas as pd
     from joblib import Parallel, delayed, parallel_config
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     rows = [i.row for i in table_inputs(table)]
     with parallel_config(backend=backend or "loky", n_jobs=n_jobs):

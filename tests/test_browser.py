@@ -78,6 +78,18 @@ def test_no_script_stylesheet_or_font_from_the_network():
     assert not bad, "\n".join(bad)
 
 
+def test_every_notebook_figure_is_in_its_page():
+    """A figure cell that produced no image (e.g. a backend switched to Agg inside the kernel) would go unnoticed."""
+    import json
+
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads(nb.read_text())["cells"]
+        expected = sum(1 for c in cells if c["cell_type"] == "code" and "figure" in c.get("metadata", {}).get("mystnb", {}))
+        page = HTML / "notebooks" / f"{nb.stem}.html"
+        images = [u for tag, u, _ in _parse(f"notebooks/{nb.stem}.html").links if tag == "img" and "_images" in u]
+        assert page.exists() and len(images) >= expected, f"{nb.name}: {len(images)} images for {expected} figure cells"
+
+
 def test_no_internal_link_is_broken():
     broken = []
     for rel in PAGES:

@@ -1,0 +1,70 @@
+"""Tables 1-2, Figs. 5-6 and the cost maps: the claims that issue #4 asks to be tested."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from orbitlib.costmap import cost_ratio_map
+from orbitlib.figures import paper_fig6_data
+from orbitlib.tables import compute_table, write_tables
+from orbitlib.trajectories import fig6_identification, satellite_fig6_curves
+
+
+@pytest.fixture(scope="module", params=["t1", "t2"])
+def table(request):
+    return request.param, compute_table(request.param, progress=False)
+
+
+def test_optimal_cost_never_exceeds_the_linear_controllers(table):
+    name, frames = table
+    for setting, df in frames.items():
+        ok = df["J_opt"].notna()
+        assert ok.sum() >= len(df) - 1, f"{name} {setting}: collocation failed on several rows"
+        assert (df.loc[ok, "J_opt"] <= df.loc[ok, "J_linear"] * (1 + 1e-9)).all(), (name, setting)
+
+
+def test_the_linear_controller_stabilises_the_orbit_on_the_real_plant(table):
+    name, frames = table
+    for setting, df in frames.items():
+        assert df["stabilised"].all(), (name, setting)
+        assert (df["linear_final_distance"] < 1e-3).all()
+
+
+def test_satellite_table_is_reproduced_by_the_identified_setting():
+    rp = compute_table("t2", progress=False)["reproducing"]
+    from orbitlib.reproduction import load_registry
+
+    reg = {r.id: r.paper_value for r in load_registry()}
+    printed = np.array([reg[f"t2.r{r:02d}.J_nonlinear"] for r in rp.index])
+    assert np.max(np.abs(rp["J_opt"].values / printed - 1)) < 5e-4
+
+
+def test_fig6_is_table2_row7_with_the_identified_weights():
+    best, second = fig6_identification()[:2]
+    assert best["row"] == 7 and best["setting"] == "reproducing" and best["max_deviation"] < 1e-3
+    assert second["max_deviation"] > 0.05
+    curves = satellite_fig6_curves("reproducing")
+    data = paper_fig6_data()
+    for kind in ("linear", "nonlinear"):
+        assert np.max(np.abs(np.interp(data[kind][:, 0], curves["t"], curves[kind]) - data[kind][:, 1])) < 1e-3
+
+
+def test_table_csv_files(tmp_path):
+    paths = write_tables(tmp_path, progress=False)
+    assert [p.name for p in paths] == ["table1_mass_spring.csv", "table2_satellite.csv"]
+    rows = list(csv.DictReader(paths[0].open()))
+    assert len(rows) == 12 and "J_nonlinear_paper" in rows[0] and "rel_err_stated_J_linear" in rows[0]
+    assert len(list(csv.DictReader(paths[1].open()))) == 8
+
+
+def test_cost_map_on_a_small_grid_with_another_joblib_backend(monkeypatch, tmp_path):
+    monkeypatch.setenv("ORBITLIB_CACHE", "off")
+    from orbitlib import cache
+
+    cache.memory.cache_clear()
+    grid = (np.array([[0.0, 1.0], [0.3, 0.0]]), np.array([[0.5, 0.0], [-0.4, 3.0]]))
+    m = cost_ratio_map("mass-spring", "stated", grid, backend="threading", progress=False)
+    cache.memory.cache_clear()
+    assert m["ratio"].shape == (2, 2)
+    assert np.all(m["ratio"] <= 1 + 1e-6) and np.all(m["ratio"] > 0.3)
