@@ -5,6 +5,11 @@
 constant, acting on ``xa`` in Hale's orthonormal moving frame), ``R`` (``m x m``), ``z_guess`` (a state near
 the orbit) and ``period_guess``. Conventions: physical time, cost ``int 1/2 xa^T Q xa + u^T R u dt``.
 
+Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
+``Gamma(e)`` on ``H = e`` (Proposition 3.3); ``--compare-from z1,...,zn`` adds ``costs`` from that state:
+``J_linear`` (PRE feedback in closed loop), ``J_optimal`` (collocation, multi-start) and ``J_nonlinear_feedback``
+(the feedback from the lamination L, closed loop; ``null`` with a reason outside its certified region).
+
 The pipeline: periodic orbit (shooting) -> Hale frame (eq. def_trafo_Hale) -> transverse system
 (eq. controlSys_transformed) -> ``H``, ``X_H`` (eq. hamiltoniansys) -> ``calH(t)`` (eq. lin_hamiltoniansys)
 -> monodromy (Proposition 3.2) -> hypotheses of Theorem 5.5 -> periodic Riccati solution (Proposition A.2).
@@ -88,7 +93,67 @@ def load_system_file(path: str | Path) -> dict:
             "name": ns.get("name", path.stem)}
 
 
-def analyse(spec: dict, *, progress: bool = True) -> dict:
+def _continuation(ham, energies: list[float]) -> list[dict]:
+    """``tau(e)`` at the requested energies (Proposition 3.3), continuing from ``e = 0``."""
+    from .continuation import ContinuationError, continue_family, invariant_circle
+
+    pos = [e for e in energies if e > 0]
+    neg = [e for e in energies if e < 0]
+    fam = continue_family(ham, max(pos) if pos else 0.0, e_min=min(neg) if neg else 0.0,
+                          step=max(abs(e) for e in energies) / 4 if any(energies) else None, rtol=1e-10, tol=1e-9)
+    out = []
+    for e in energies:
+        near = fam.circle(e)
+        try:
+            c = near if abs(near.e - e) < 1e-12 else invariant_circle(ham, e, guess=near, rtol=1e-10, tol=1e-9)
+            if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and abs(e) > max(abs(fam.e.min()), abs(fam.e.max())):
+                raise ContinuationError(f"beyond the computed family ({fam.stop_reason})")
+            out.append({"e": e, "tau": c.tau, "residual": c.residual})
+        except Exception as exc:  # noqa: BLE001 - reported per energy, the run goes on
+            out.append({"e": e, "tau": None, "error": " ".join(str(exc).split())})
+    return out
+
+
+def _compare(spec, system, frame, problem, lin, sol, z_init) -> dict:
+    """Costs from a state ``z``: linear PRE feedback, collocation optimum, nonlinear feedback from the lamination."""
+    from .collocation import DirectCollocation, multistart
+    from .errors import IntegrationError, IpoptError, OutsideTubeError
+    from .feedback import OutsideRegionError, lamination_feedback, simulate_state_feedback
+    from .hamiltonian import hamiltonian_system
+    from .lamination import compute_lamination
+    from .plant import Plant
+    from .simulate import converged_linear_cost
+
+    x_init = frame.to_x(np.asarray(z_init, dtype=float))
+    plant = Plant.from_transverse(problem)
+    out: dict = {"z0": list(map(float, z_init)), "x0": x_init.tolist()}
+    try:
+        out["J_linear"] = converged_linear_cost(plant, sol, x_init).cost
+    except IntegrationError as exc:
+        out.update(J_linear=None, J_linear_error=" ".join(str(exc).split()))
+    try:
+        ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0, terminal=sol)
+        screen = DirectCollocation(plant, scheme="trapezoidal", knots=1000, horizon=10.0, terminal=sol, max_iter=100)
+        ms = multistart(ocp, x_init, sol, screen=screen)
+        out.update(J_optimal=ms.best.cost, J_optimal_verified=bool(ms.verified))
+    except IpoptError as exc:
+        out.update(J_optimal=None, J_optimal_error=" ".join(str(exc).split()))
+    if problem.n == 2:
+        try:
+            ham = hamiltonian_system(problem)
+            lam = compute_lamination(ham, sol, phases=64, s_samples=121, radius=3 * frame.tube_radius,
+                                     xa_lower=[-frame.tube_radius], xa_upper=[frame.tube_radius])
+            fb = lamination_feedback(lam, sol)
+            out["J_nonlinear_feedback"] = simulate_state_feedback(problem, fb, x_init, 20.0).cost
+        except (OutsideRegionError, OutsideTubeError, IntegrationError) as exc:
+            out.update(J_nonlinear_feedback=None, J_nonlinear_feedback_error=" ".join(str(exc).split()))
+    else:
+        out.update(J_nonlinear_feedback=None,
+                   J_nonlinear_feedback_error="the lamination feedback is implemented for n = 2 (see the issue tracker)")
+    return out
+
+
+def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None) -> dict:
     """Run the pipeline on a loaded system specification; returns the JSON-ready result.
 
     Raises an :class:`~orbitlib.errors.OrbitlibError` subclass when a step fails (the partial result is
@@ -102,7 +167,8 @@ def analyse(spec: dict, *, progress: bool = True) -> dict:
     result: dict = {"system": spec["name"], "n": spec["n"], "m": spec["m"],
                     "conventions": "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"}
     steps = ["periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati"]
-    bar = tqdm(total=len(steps), desc="analyse", unit="step", disable=not progress, file=sys.stderr, leave=False)
+    bar = tqdm(total=len(steps), desc="analyse", unit="step", disable=not progress, file=progress_file or sys.stderr,
+               leave=False)
     timings = {}
     t_start = time.perf_counter()
 
@@ -158,6 +224,12 @@ def analyse(spec: dict, *, progress: bool = True) -> dict:
                              "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
                              "P0": sol(0.0).tolist()}
         done(5)
+        if continuation:
+            bar.set_description("continuation")
+            result["continuation"] = _continuation(lin.hamiltonian, list(continuation))
+        if compare_from is not None:
+            bar.set_description("costs")
+            result["costs"] = _compare(spec, system, frame, problem, lin, sol, compare_from)
     except OrbitlibError as exc:
         exc.partial = result
         raise
@@ -179,7 +251,53 @@ def _summary(res: dict) -> str:
     if r:
         lines.append(f"  P(t): trace in [{r['trace_min']:.6g}, {r['trace_max']:.6g}], mean {r['trace_mean']:.6g}; "
                      f"residual {r['residual']:.2e}; closed-loop multipliers {fmt(r['closed_loop_multipliers'])}")
+    for c in res.get("continuation", []):
+        lines.append(f"  Gamma(e = {c['e']:g}): tau = {c['tau']:.10g}" if c["tau"] is not None
+                     else f"  Gamma(e = {c['e']:g}): not computed ({c['error']})")
+    if "costs" in res:
+        c = res["costs"]
+        show = lambda v: "n/a" if v is None else f"{v:.6g}"  # noqa: E731
+        lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal {show(c.get('J_optimal'))}, "
+                     f"nonlinear feedback {show(c.get('J_nonlinear_feedback'))}")
     return "\n".join(lines)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError as exc:
+        raise SystemFileError(f"{what} takes comma-separated numbers, got {text!r}") from exc
+
+
+class _quiet_stderr:
+    """Silence diagnostics written while analysing (CasADi's dumps of a failed integration during a Newton line
+    search, SUNDIALS messages), at the Python and the C level, so that the CLI prints only its own lines.
+
+    ``terminal`` stays connected to the real stderr for the progress bar.
+    """
+
+    def __enter__(self):
+        import io
+        import os
+
+        sys.stderr.flush()
+        self.py_stderr = sys.stderr
+        self.saved = os.dup(2)
+        self.devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(self.devnull, 2)
+        self.terminal = os.fdopen(os.dup(self.saved), "w", buffering=1)
+        sys.stderr = io.StringIO()
+        return self
+
+    def __exit__(self, *exc):
+        import os
+
+        sys.stderr = self.py_stderr
+        self.terminal.close()
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+        os.close(self.devnull)
+        return False
 
 
 def main(argv=None) -> int:
@@ -190,10 +308,20 @@ def main(argv=None) -> int:
     p.add_argument("system", help="SYSTEM.py defining n, m, f, g, Q, R, z_guess, period_guess")
     p.add_argument("--json", dest="json_out", help="write the results as JSON to this file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--continuation", metavar="E1,E2,...",
+                   help="return times tau(e) of the invariant circles Gamma(e) at these values of H (Prop. 3.3)")
+    p.add_argument("--compare-from", metavar="Z1,Z2,...",
+                   help="costs from this initial state z: linear PRE feedback, collocation optimum, nonlinear feedback")
     args = parser.parse_args(argv)
     try:
         spec = load_system_file(args.system)
-        res = analyse(spec, progress=not args.quiet)
+        energies = _floats(args.continuation, "--continuation") if args.continuation else None
+        z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from else None
+        if z_cmp is not None and len(z_cmp) != spec["n"]:
+            raise SystemFileError(f"--compare-from needs n = {spec['n']} numbers, got {len(z_cmp)}")
+        with _quiet_stderr() as quiet:
+            res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,
+                          progress_file=quiet.terminal)
     except OrbitlibError as exc:
         partial = getattr(exc, "partial", None)
         if args.json_out and partial:

@@ -185,7 +185,10 @@ class DirectCollocation:
         w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
         self._J_fn = ca.Function("J", [w], [J, term])
         nlp = {"x": w, "f": J + term, "g": ca.vec(g)}
-        opts = {"expand": True, "print_time": False, "error_on_fail": False,
+        # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the mapped
+        # functions are kept as calls, which keeps the NLP small
+        expand = f.n_instructions() + L.n_instructions() < 500
+        opts = {"expand": expand, "print_time": False, "error_on_fail": False,
                 "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
                           "mu_strategy": "adaptive"}}
         self.solver = ca.nlpsol("ocp", "ipopt", nlp, opts)

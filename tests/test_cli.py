@@ -11,17 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-RAYLEIGH = """
-n, m = 2, 1
-def f(z):
-    return [z[1], -z[0] + (1 - z[1]**2) * z[1]]
-def g(z):
-    return [[0], [1]]
-Q = [[1.0]]
-R = [[1.0]]
-z_guess = [0.0, 1.2]
-period_guess = 6.6
-"""
+RAYLEIGH = (ROOT / "examples" / "rayleigh.py").read_text()  # the shipped example file
 
 
 def _run(tmp_path, source, *extra):
@@ -63,18 +53,35 @@ def test_console_script_is_installed():
     (RAYLEIGH.replace("Q = [[1.0]]", "Q = [[1.0, 0.0]]"), "Q must be 1x1"),
     (RAYLEIGH.replace("R = [[1.0]]", "R = [[-1.0]]"), "positive definite"),
     (RAYLEIGH.replace("return [[0], [1]]", "return [[0, 1], [1, 0]]"), "2x1"),
-    ("import math\n" + RAYLEIGH.replace("(1 - z[1]**2)", "math.sin(z[1])"), "casadi functions"),
+    ("import math\n" + RAYLEIGH.replace("(1 - z[1] ** 2)", "math.sin(z[1])"), "casadi functions"),
     (RAYLEIGH.replace("z_guess = [0.0, 1.2]", "z_guess = [0.0, 0.0]"), "equilibrium"),
-    (RAYLEIGH.replace("-z[0] + (1 - z[1]**2) * z[1]", "-z[0] - 0.5 * z[1]"), "Orbit"),
+    (RAYLEIGH.replace("-z[0] + (1 - z[1] ** 2) * z[1]", "-z[0] - 0.5 * z[1]"), "Orbit"),
     # the time-reversed Rayleigh cycle is unstable; with no input it cannot be stabilized
-    (RAYLEIGH.replace("return [z[1], -z[0] + (1 - z[1]**2) * z[1]]", "return [-z[1], z[0] - (1 - z[1]**2) * z[1]]")
+    (RAYLEIGH.replace("return [z[1], -z[0] + (1 - z[1] ** 2) * z[1]]", "return [-z[1], z[0] - (1 - z[1] ** 2) * z[1]]")
      .replace("return [[0], [1]]", "return [[0], [0]]"), "NOT stabilizable"),
     ("this is not python", "could not be executed"),
 ])
 def test_bad_files_give_one_line_and_status_2(tmp_path, source, message):
+    assert source != RAYLEIGH  # the edit applied to the shipped example
     proc, _ = _run(tmp_path, source)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
     assert message in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+def test_continuation_and_cost_comparison_flags(tmp_path):
+    """--continuation adds tau(e); --compare-from adds the three costs (examples/hopf.py: a circular limit cycle)."""
+    out = tmp_path / "hopf.json"
+    proc = subprocess.run([sys.executable, "-m", "orbitlib", "analyse", str(ROOT / "examples" / "hopf.py"), "--json",
+                           str(out), "--quiet", "--continuation=0.05", "--compare-from", "1.2,0.1"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip() == "", proc.stderr  # no C-level chatter reaches the terminal
+    res = json.loads(out.read_text())
+    (c,) = res["continuation"]
+    assert c["e"] == 0.05 and abs(c["tau"] - res["period"]) < 0.5 and c["tau"] > res["period"]
+    costs = res["costs"]
+    assert costs["J_optimal"] <= costs["J_linear"] * (1 + 1e-9)
+    assert abs(costs["J_nonlinear_feedback"] / costs["J_optimal"] - 1) < 1e-2

@@ -1,0 +1,232 @@
+"""Continuation of Gamma_0 into the family Gamma(e) of invariant circles of X_H (Proposition 3.3) and the surface M(eps).
+
+For each energy ``e`` the circle ``Gamma(e)`` is the trajectory of eq. (hamiltoniansys) from ``q(0) = (0, a(e))``
+that returns to ``x0 = T`` after the return time ``tau(e)`` with the same ``(xa, p)``:
+
+``x0(tau) = T``, ``(xa, p)(tau) = a(e)``, ``H(q(0)) = e``.
+
+These are ``2n + 1`` equations for the ``2n`` unknowns ``(a, tau)``, consistent because ``H`` is conserved; a
+Gauss-Newton iteration (least squares) with Jacobians from CVODES sensitivities solves them, with multiple
+shooting over ``segments`` pieces of the return time when the multipliers are large. Natural-parameter
+continuation in ``e`` with step control follows the branch from ``e = 0`` (``a = 0``, ``tau = T``) until the
+requested limit or until the step collapses, which marks the limit of the computed family.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .errors import IntegrationError, OrbitlibError
+from .hamiltonian import HamiltonianSystem
+from .integrate import _options
+
+__all__ = ["InvariantCircle", "OrbitFamily", "ContinuationError", "invariant_circle", "continue_family",
+           "normal_multipliers", "hyperbolicity_gap"]
+
+
+class ContinuationError(OrbitlibError):
+    """The continuation of Gamma(e) failed (the Newton corrector did not converge, the step collapsed)."""
+
+
+def normal_multipliers(monodromy: np.ndarray) -> np.ndarray:
+    """The multipliers of a circle's monodromy without the two trivial ones (those closest to 1)."""
+    lam = np.linalg.eigvals(monodromy)
+    return lam[np.argsort(np.abs(lam - 1.0))][2:]
+
+
+def hyperbolicity_gap(monodromy: np.ndarray) -> float:
+    """``min | |lambda| - 1 |`` over the normal multipliers: positive iff Theorem 4.1's splitting exists."""
+    nm = normal_multipliers(monodromy)
+    return float(np.min(np.abs(np.abs(nm) - 1.0))) if nm.size else np.inf
+
+
+@dataclass(frozen=True)
+class InvariantCircle:
+    """One member ``Gamma(e)`` of the family: its start ``q(0) = (0, a(e))``, return time and accuracy."""
+
+    e: float
+    tau: float
+    q0: np.ndarray = field(repr=False)
+    monodromy: np.ndarray = field(repr=False)
+    residual: float
+    iterations: int
+
+
+@dataclass(frozen=True)
+class OrbitFamily:
+    """The computed family ``Gamma(e)``, ``e`` in ``[e_min, e_max]``, and why the continuation stopped there."""
+
+    circles: tuple
+    stop_reason: str
+    period: float
+
+    @property
+    def e(self) -> np.ndarray:
+        """Energies ``e`` (sorted)."""
+        return np.array([c.e for c in self.circles])
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Return times ``tau(e)``."""
+        return np.array([c.tau for c in self.circles])
+
+    def circle(self, e: float) -> InvariantCircle:
+        """The computed member closest to ``e``."""
+        return self.circles[int(np.argmin(np.abs(self.e - e)))]
+
+
+class _Shooter:
+    """Segment flows of ``X_H`` with sensitivities, reused across Newton steps and continuation steps."""
+
+    def __init__(self, ham: HamiltonianSystem, rtol: float):
+        n2 = 2 * ham.n
+        q = ca.SX.sym("q", n2)
+        h = ca.SX.sym("h")
+        integ = ca.integrator("xh_flow", "cvodes", {"x": q, "p": h, "ode": h * ham.vector_field_fn(q)}, 0.0, 1.0,
+                              _options(rtol, rtol * 1e-2))
+        qm, hm = ca.MX.sym("q", n2), ca.MX.sym("h")
+        out = integ(x0=qm, p=hm)["xf"]
+        self.flow = ca.Function("flow", [qm, hm], [out, ca.jacobian(out, qm), ca.jacobian(out, hm)])
+        self.H = ham.H_fn
+        qs = ca.SX.sym("q", n2)
+        self.dH = ca.Function("dH", [qs], [ca.gradient(ham.H_fn(qs), qs)])
+        self.n2 = n2
+
+
+def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float, max_iter: int):
+    """Unknowns ``w = (a (2n-1), q_1..q_{K-1} (2n each), tau)``; returns ``(w, residual, iterations, monodromy)``."""
+    n2 = sh.n2
+
+    def unpack(w):
+        a, tau = w[:n2 - 1], w[-1]
+        Q = [np.r_[0.0, a]] + [w[n2 - 1 + n2 * k: n2 - 1 + n2 * (k + 1)] for k in range(K - 1)]
+        return Q, tau
+
+    def residual(w):
+        Q, tau = unpack(w)
+        m = n2 * K + 1
+        r = np.zeros(m)
+        J = np.zeros((m, w.size))
+        mono = np.eye(n2)
+        for k in range(K):
+            qn, dq, dh = (np.array(v, dtype=float) for v in sh.flow(Q[k], tau / K))
+            mono = dq @ mono
+            rows = slice(n2 * k, n2 * (k + 1))
+            target = np.r_[T, Q[0][1:]] if k == K - 1 else Q[k + 1]
+            r[rows] = qn.reshape(-1) - target
+            if k == 0:
+                J[rows, :n2 - 1] += dq[:, 1:]
+            else:
+                c0 = n2 - 1 + n2 * (k - 1)
+                J[rows, c0:c0 + n2] += dq
+            J[rows, -1] = dh.reshape(-1) / K
+            if k == K - 1:
+                J[n2 * k + 1:n2 * (k + 1), :n2 - 1] -= np.eye(n2 - 1)
+            else:
+                c1 = n2 - 1 + n2 * k
+                J[rows, c1:c1 + n2] -= np.eye(n2)
+        r[-1] = float(sh.H(Q[0])) - e
+        J[-1, :n2 - 1] = np.array(sh.dH(Q[0]), dtype=float).reshape(-1)[1:]
+        return r, J, mono
+
+    w = w0.copy()
+    it = 0
+    r, J, mono = residual(w)
+    while np.max(np.abs(r)) > tol and it < max_iter:
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        lam, accepted = 1.0, False
+        while lam >= 1 / 64:
+            try:
+                r_new, J_new, m_new = residual(w + lam * step)
+                if np.linalg.norm(r_new) < np.linalg.norm(r):
+                    accepted = True
+                    break
+            except (RuntimeError, IntegrationError):
+                pass
+            lam /= 2
+        if not accepted:
+            break
+        w, r, J, mono = w + lam * step, r_new, J_new, m_new
+        it += 1
+    return w, float(np.max(np.abs(r))), it, mono
+
+
+def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle | None = None, segments: int = 4,
+                     tol: float = 1e-10, max_iter: int = 25, rtol: float = 1e-11) -> InvariantCircle:
+    """The member ``Gamma(e)`` of Proposition 3.3 near ``guess`` (default: Gamma_0 itself)."""
+    return _circle(_Shooter(ham, rtol), ham.period, e, guess, segments, tol, max_iter)
+
+
+def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_iter: int) -> InvariantCircle:
+    n2 = sh.n2
+    if guess is None:
+        q0, tau = np.zeros(n2), T
+    else:
+        q0, tau = guess.q0, guess.tau
+    w0 = [q0[1:]]
+    for k in range(1, K):  # intermediate nodes from the guess trajectory
+        w0.append(np.array(sh.flow(q0, k * tau / K)[0], dtype=float).reshape(-1))
+    w0 = np.concatenate(w0 + [[tau]])
+    w, res, it, mono = _newton(sh, T, e, w0, K, tol, max_iter)
+    if not np.isfinite(res) or res > tol:
+        raise ContinuationError(f"Gamma(e) at e = {e:.4g}: Newton residual {res:.2g} after {it} steps")
+    return InvariantCircle(float(e), float(w[-1]), np.r_[0.0, w[:n2 - 1]], mono, res, it)
+
+
+def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None = None, step: float | None = None,
+                    segments: int = 4, min_step: float | None = None, max_circles: int = 200,
+                    rtol: float = 1e-11, tol: float = 1e-10, hyperbolic_tol: float = 1e-3) -> OrbitFamily:
+    """Follow ``Gamma(e)`` from ``e = 0`` up to ``e_max`` and down to ``e_min`` (default ``-e_max``).
+
+    The step starts at ``step`` (default ``e_max / 10``), grows by 1.5 after an easy correction, halves after a
+    failed one, and the branch ends when it falls below ``min_step`` or when a circle's normal multipliers come
+    within ``hyperbolic_tol`` of the unit circle (normal hyperbolicity, Theorem 4.1, is lost): the continuation's
+    own limit, reported in ``stop_reason``.
+    """
+    sh = _Shooter(ham, rtol)
+    T = ham.period
+    e_min = -e_max if e_min is None else e_min
+    step0 = step or e_max / 10
+    min_step = min_step or step0 / 256
+    base = _circle(sh, T, 0.0, None, segments, tol, 25)
+    branches, reasons = [], []
+    for target in (e_max, e_min):
+        if target == 0:
+            continue
+        sign = np.sign(target)
+        circles = [base]
+        h = step0
+        reason = f"reached e = {target:g}"
+        while abs(circles[-1].e) < abs(target) - 1e-15 and len(circles) < max_circles:
+            e_new = circles[-1].e + sign * min(h, abs(target - circles[-1].e))
+            if len(circles) >= 2:  # secant predictor on (a, tau) in e
+                c1, c2 = circles[-2], circles[-1]
+                slope = (e_new - c2.e) / (c2.e - c1.e)
+                guess = InvariantCircle(e_new, c2.tau + slope * (c2.tau - c1.tau), c2.q0 + slope * (c2.q0 - c1.q0),
+                                        c2.monodromy, 0.0, 0)
+            else:
+                guess = circles[-1]
+            try:
+                c = _circle(sh, T, e_new, guess, segments, tol, 12)
+                if hyperbolicity_gap(c.monodromy) < hyperbolic_tol:
+                    if h / 2 < min_step:
+                        reason = f"normal hyperbolicity lost near e = {c.e:.4g} (normal multipliers " \
+                                 f"{np.round(np.abs(normal_multipliers(c.monodromy)), 4).tolist()} reach the unit circle)"
+                        break
+                    h /= 2
+                    continue
+                circles.append(c)
+                if c.iterations <= 3:
+                    h *= 1.5
+            except (ContinuationError, IntegrationError, RuntimeError) as exc:
+                h /= 2
+                if h < min_step:
+                    reason = f"step collapsed at e = {circles[-1].e:.4g} ({str(exc).splitlines()[0]})"
+                    break
+        branches.append(circles[1:])
+        reasons.append(reason)
+    allc = sorted([base] + [c for b in branches for c in b], key=lambda c: c.e)
+    return OrbitFamily(tuple(allc), "; ".join(reasons), float(T))

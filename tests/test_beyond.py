@@ -1,0 +1,118 @@
+"""Beyond the paper: the family Gamma(e), the NHIM splitting, the lamination L, V, the HJE and the feedback."""
+
+import numpy as np
+import pytest
+
+import orbitlib as ol
+from orbitlib import examples
+from orbitlib.collocation import DirectCollocation, multistart
+from orbitlib.continuation import continue_family, hyperbolicity_gap, invariant_circle
+from orbitlib.feedback import OutsideRegionError, hje_residual, lamination_feedback, simulate_state_feedback
+from orbitlib.lamination import compute_lamination
+from orbitlib.nhim import nhim_splitting
+from orbitlib.plant import Plant
+
+
+@pytest.fixture(scope="module")
+def ms():
+    problem = examples.mass_spring_problem("derived")
+    ham = ol.hamiltonian_system(problem)
+    ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
+    return problem, ham, ric
+
+
+@pytest.fixture(scope="module")
+def ms_lamination(ms):
+    problem, ham, ric = ms
+    lam = compute_lamination(ham, ric, phases=128, s_max=15.0, s_samples=201, xa_lower=[-0.95], xa_upper=[60])
+    return lam, lamination_feedback(lam, ric)
+
+
+def test_family_of_invariant_circles(ms):
+    """Proposition 3.3: Gamma(e) on H = e with return time tau(e), tau(0) = T, through a smooth branch."""
+    problem, ham, _ = ms
+    fam = continue_family(ham, 0.3, step=0.1)
+    assert "reached e = 0.3" in fam.stop_reason and "reached e = -0.3" in fam.stop_reason
+    c0 = fam.circle(0.0)
+    assert abs(c0.tau - 2 * np.pi) < 1e-10 and np.allclose(c0.q0, 0.0)
+    for c in fam.circles:
+        assert abs(ham.H(c.q0) - c.e) < 1e-9  # on the level set H = e
+        end = ham.flow(c.q0, [0.0, c.tau])[-1]
+        assert abs(end[0] - 2 * np.pi) < 1e-7 and np.allclose(end[1:], c.q0[1:], atol=1e-7)  # closes after tau(e)
+        assert hyperbolicity_gap(c.monodromy) > 0.5
+    assert np.all(np.diff(fam.tau) > 0)  # tau increases with e on this branch
+
+
+def test_satellite_family_loses_normal_hyperbolicity_for_positive_e():
+    ham = ol.hamiltonian_system(examples.satellite_problem())
+    fam = continue_family(ham, 0.2, step=0.02)
+    assert "normal hyperbolicity lost" in fam.stop_reason and "reached e = -0.2" in fam.stop_reason
+    assert 0.005 < fam.e.max() < 0.1
+
+
+def test_nhim_splitting_along_gamma0(ms):
+    """Theorem 4.1 and Lemmas 5.1-5.3 on Gamma_0: splitting, rates, p0 = 0 on N^s, projectability."""
+    problem, ham, ric = ms
+    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
+    mono = ol.monodromy(ol.linearize(ham))
+    assert np.allclose(sp.multipliers_stable, mono.multipliers.stable, rtol=1e-6)
+    assert np.allclose(sp.multipliers_unstable, mono.multipliers.unstable, rtol=1e-6)
+    assert np.allclose(sp.multipliers_center, 1.0, atol=1e-6)
+    assert sp.a < 0.01 and sp.closure < 1e-10
+    assert sp.p0_component_of_stable() < 1e-10  # Lemma 5.1
+    assert sp.projectability().min() > 0.1  # Lemma 5.3: N^s projects onto the xa-space
+    # the growth estimates of ineq. (nhim_estimates)
+    k = sp.growth["k"]
+    assert np.all(sp.growth["stable"] <= sp.C_s * sp.a**k * (1 + 1e-9))
+    assert np.all(sp.growth["center"] <= sp.C_c * (1 + k) * (1 + 1e-9))
+
+
+def test_nhim_splitting_is_invariant_off_gamma0(ms):
+    problem, ham, _ = ms
+    c = invariant_circle(ham, 0.2)
+    sp = nhim_splitting(ham, c, segments=32)
+    from orbitlib.nhim import circle_transition_matrices
+
+    _, _, mats = circle_transition_matrices(ham, c, 32)
+    M = np.eye(4)
+    for P in mats:
+        M = P @ M
+    for B in (sp.T_s[0], sp.T_u[0], sp.T_c[0]):
+        L = np.linalg.lstsq(B, M @ B, rcond=None)[0]
+        assert np.allclose(M @ B, B @ L, atol=1e-7 * np.abs(M).max())
+
+
+def test_lamination_checks(ms_lamination):
+    """Proposition 5.4: H = 0 on L, omega|L = 0, dV = p dx, projectable region."""
+    lam, _ = ms_lamination
+    x, p, V = lam.samples()
+    assert lam.max_H < 1e-6 * max(1.0, V.max()) and lam.max_omega < 1e-3 and lam.max_dV_mismatch <= 1e-4
+    assert np.all(V >= -1e-14)
+    assert x[:, 1].min() < -0.5 and x[:, 1].max() > 1.0  # the region reaches well beyond the linear regime
+    near = (np.abs(x[:, 1]) < 2e-3) & (np.abs(x[:, 1]) > 1e-4)
+    assert near.any()
+    lam_ric = ol.solve_periodic_riccati(ol.linearize(lam.hamiltonian).periodic_lq())
+    V_lin = 0.5 * lam_ric(x[near, 0])[:, 0, 0] * x[near, 1] ** 2  # V = 1/2 P x1^2 + O(x1^3) near the orbit
+    assert np.max(np.abs(V[near] / V_lin - 1)) < 1e-2
+
+
+def test_feedback_matches_the_optimum_inside_its_region(ms, ms_lamination):
+    problem, ham, ric = ms
+    lam, fb = ms_lamination
+    plant = Plant.from_transverse(problem)
+    ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=600, horizon=10.0, terminal=ric)
+    for x0 in (np.array([0.5, 0.3]), np.array([2.5, -0.3]), np.array([4.0, 0.8])):
+        assert fb.inside(x0)
+        J_fb = simulate_state_feedback(problem, fb, x0, 20.0).cost
+        J_opt = multistart(ocp, x0, ric).best.cost
+        assert J_fb >= J_opt * (1 - 1e-3)
+        assert J_fb <= J_opt * 1.01, (x0, J_fb, J_opt)
+    with pytest.raises(OutsideRegionError, match="outside the region"):
+        fb(np.array([0.0, 200.0]))
+
+
+def test_hje_residual_inside_the_certified_region(ms_lamination):
+    lam, fb = ms_lamination
+    X0, X1 = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(-0.6, 3.0, 20))
+    res = hje_residual(fb, np.column_stack([X0.ravel(), X1.ravel()]))
+    assert res["coverage"] > 0.5 and res["max_relative"] <= fb.tol * 1.0001
