@@ -12,7 +12,7 @@ HTML   := $(BOOK)/_build/html
 # figures shown with plt.show() vanish from executed notebooks when MPLBACKEND is forced (toolchain notes)
 unexport MPLBACKEND
 
-.PHONY: all book test notebooks figures tables report kernel browser-check benchmarks clean distclean venv
+.PHONY: all book test notebooks figures tables beyond report kernel browser-check benchmarks clean distclean venv
 
 all: book
 
@@ -31,6 +31,10 @@ tables: $(STAMP)
 figures: $(STAMP)
 	$(PY) -m orbitlib.reproduction figures
 
+## beyond the paper: Gamma(e), NHIM, lamination, HJE residual and costs per case -> book/_generated/beyond/*.json
+beyond: $(STAMP)
+	$(PY) -m orbitlib.reproduction beyond
+
 ## the reproduction report book/_generated/reproduction.csv (+ summary page fragment)
 report: $(STAMP)
 	$(PY) -m orbitlib.reproduction report
@@ -39,7 +43,7 @@ report: $(STAMP)
 notebooks: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests/test_notebooks.py
 
-book: $(STAMP) tables figures report
+book: $(STAMP) tables beyond figures report
 	@# jupyter-cache and Sphinx key notebooks by their content only: rebuild from scratch when orbitlib changed
 	@v=$$($(PY) -c "from orbitlib.cache import code_version; print(code_version())"); \
 	 if [ "$$(cat $(BOOK)/_build/.orbitlib-version 2>/dev/null)" != "$$v" ]; then rm -rf $(BOOK)/_build; fi; \

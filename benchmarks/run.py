@@ -6,6 +6,9 @@
 2. Monodromy of a 3-state system at rtol 1e-10: time per call.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts (cache off, 2 joblib workers), and collocation against shooting on the Hamiltonian system.
+4. Beyond the paper (orbitlib.beyond's cases): time to compute the lamination L (targets: < 30 s for n = 2,
+   < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
+   optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.
 
 Times are medians over repeats; the ratio is what to compare across machines.
 """
@@ -110,6 +113,32 @@ def bench_tables() -> dict:
     return out
 
 
+def bench_beyond() -> list[dict]:
+    from orbitlib.beyond import CASES
+    from orbitlib.collocation import DirectCollocation
+    from orbitlib.feedback import lamination_feedback
+    from orbitlib.lamination import compute_lamination
+    from orbitlib.plant import Plant
+
+    rows = []
+    for key, case in CASES.items():
+        problem = case.problem()
+        ham = ol.hamiltonian_system(problem)
+        ric = solve_periodic_riccati(ol.linearize(ham).periodic_lq())
+        t_lam, lam = median_time(lambda: compute_lamination(ham, ric, **case.lamination), 1)
+        t_fb, fb = median_time(lambda: lamination_feedback(lam, ric), 1)
+        x0 = np.asarray(case.cost_states[0], dtype=float)
+        K = lambda x: -0.5 * np.linalg.solve(problem.R, problem.system.input_matrix(x)[1:].T @ ric(x[0]) @ x[1:])  # noqa
+        t_eval, _ = median_time(lambda: [fb(x0) for _ in range(200)])
+        t_lin, _ = median_time(lambda: [K(x0) for _ in range(200)])
+        ocp = DirectCollocation(Plant.from_transverse(problem), scheme="hermite-simpson", knots=600,
+                                horizon=case.ocp_horizon, terminal=ric)
+        t_ocp, _ = median_time(lambda: ocp.solve(x0), 3)
+        rows.append({"case": key, "n": problem.n, "lamination_s": t_lam, "feedback_build_s": t_fb,
+                     "eval_ms": t_eval / 200 * 1e3, "linear_eval_ms": t_lin / 200 * 1e3, "ocp_s": t_ocp})
+    return rows
+
+
 def main() -> int:
     print("Periodic Riccati equation: Hamiltonian monodromy (Prop. A.2) vs backward integration over periods")
     print(f"{'case':38s} {'monodromy':>10s} {'backward':>10s} {'ratio':>7s} {'res(mono)':>10s} {'res(back)':>10s}  periods")
@@ -129,6 +158,13 @@ def main() -> int:
     print(f"  Table 1 row 1: collocation {t['collocation_s']:.3f} s vs shooting on the Hamiltonian system "
           f"{t['shooting_s']:.3f} s (ratio {t['shooting_s'] / t['collocation_s']:.1f}x); "
           f"J {t['J_collocation']:.6f} vs {t['J_shooting']:.6f}")
+    print("\nBeyond the paper: lamination L, interpolated feedback u(x) = ubar(x, xi(x)) (Theorem 5.5)")
+    print(f"{'case':12s} {'n':>2s} {'L':>8s} {'feedback':>9s} {'u(x)':>9s} {'linear':>9s} {'OCP solve':>10s} "
+          f"{'OCP/u(x)':>9s} {'u(x)/linear':>11s}")
+    for r in bench_beyond():
+        print(f"{r['case']:12s} {r['n']:2d} {r['lamination_s']:7.1f}s {r['feedback_build_s']:8.1f}s "
+              f"{r['eval_ms']:7.3f}ms {r['linear_eval_ms']:7.3f}ms {r['ocp_s']:9.3f}s "
+              f"{r['ocp_s'] / (r['eval_ms'] * 1e-3):8.0f}x {r['eval_ms'] / r['linear_eval_ms']:10.1f}x")
     return 0
 
 

@@ -120,7 +120,7 @@ def _compare(spec, system, frame, problem, lin, sol, z_init) -> dict:
     from .errors import IntegrationError, IpoptError, OutsideTubeError
     from .feedback import OutsideRegionError, lamination_feedback, simulate_state_feedback
     from .hamiltonian import hamiltonian_system
-    from .lamination import compute_lamination
+    from .lamination import LaminationError, compute_lamination
     from .plant import Plant
     from .simulate import converged_linear_cost
 
@@ -138,18 +138,19 @@ def _compare(spec, system, frame, problem, lin, sol, z_init) -> dict:
         out.update(J_optimal=ms.best.cost, J_optimal_verified=bool(ms.verified))
     except IpoptError as exc:
         out.update(J_optimal=None, J_optimal_error=" ".join(str(exc).split()))
-    if problem.n == 2:
+    if problem.n in (2, 3):
         try:
             ham = hamiltonian_system(problem)
-            lam = compute_lamination(ham, sol, phases=64, s_samples=121, radius=3 * frame.tube_radius,
-                                     xa_lower=[-frame.tube_radius], xa_upper=[frame.tube_radius])
+            half = frame.tube_radius / np.sqrt(problem.n - 1)  # the box |xa_i| < half lies inside the tube
+            lam = compute_lamination(ham, sol, phases=64, directions=32, s_samples=121, radius=3 * frame.tube_radius,
+                                     xa_lower=[-half] * (problem.n - 1), xa_upper=[half] * (problem.n - 1))
             fb = lamination_feedback(lam, sol)
             out["J_nonlinear_feedback"] = simulate_state_feedback(problem, fb, x_init, 20.0).cost
-        except (OutsideRegionError, OutsideTubeError, IntegrationError) as exc:
+        except (OutsideRegionError, OutsideTubeError, IntegrationError, LaminationError) as exc:
             out.update(J_nonlinear_feedback=None, J_nonlinear_feedback_error=" ".join(str(exc).split()))
     else:
         out.update(J_nonlinear_feedback=None,
-                   J_nonlinear_feedback_error="the lamination feedback is implemented for n = 2 (see the issue tracker)")
+                   J_nonlinear_feedback_error="the lamination feedback is implemented for n = 2 and n = 3")
     return out
 
 

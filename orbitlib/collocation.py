@@ -188,7 +188,7 @@ class DirectCollocation:
         # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the mapped
         # functions are kept as calls, which keeps the NLP small
         expand = f.n_instructions() + L.n_instructions() < 500
-        opts = {"expand": expand, "print_time": False, "error_on_fail": False,
+        opts = {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
                 "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
                           "mu_strategy": "adaptive"}}
         self.solver = ca.nlpsol("ocp", "ipopt", nlp, opts)

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CloughTocher2DInterpolator, LinearNDInterpolator
+from scipy.interpolate import CloughTocher2DInterpolator
 
 from .errors import OrbitlibError
 from .lamination import Lamination
@@ -35,13 +35,43 @@ def _squash(xa: np.ndarray, delta: float) -> np.ndarray:
     return xa / np.maximum(r, 1e-300) * np.log1p(r / delta)
 
 
+def _cubic_weights(t: float) -> np.ndarray:
+    """Lagrange weights of the nodes ``-1, 0, 1, 2`` at ``t`` (cubic interpolation, exact for cubics)."""
+    return np.array([-t * (t - 1) * (t - 2) / 6, (t + 1) * (t - 1) * (t - 2) / 2, -(t + 1) * t * (t - 2) / 2,
+                     (t + 1) * t * (t - 1) / 6])
+
+
+@dataclass(frozen=True)
+class _PeriodicCubicGrid:
+    """Tensor-product cubic interpolation of ``values[i, j, k, :]`` on ``x0_i = i T / N0`` (periodic), the angle
+    ``alpha_j = 2 pi j / Na`` (periodic) and ``w_k`` (uniform): fourth-order accurate, 64 nodes per evaluation."""
+
+    values: np.ndarray
+    period: float
+    w_grid: np.ndarray
+
+    def __call__(self, x0: float, alpha: float, w: float) -> np.ndarray:
+        N0, Na, Nw, _ = self.values.shape
+        offs = np.arange(-1, 3)
+        s0 = np.mod(x0, self.period) / self.period * N0
+        i0 = int(np.floor(s0))
+        sa = np.mod(alpha, 2 * np.pi) / (2 * np.pi) * Na
+        ia = int(np.floor(sa))
+        sw = (w - self.w_grid[0]) / (self.w_grid[1] - self.w_grid[0])
+        iw = int(np.clip(np.floor(sw), 1, Nw - 3))
+        sub = self.values[np.ix_((i0 + offs) % N0, (ia + offs) % Na, iw + offs)]
+        return np.einsum("i,j,k,ijkn->n", _cubic_weights(s0 - i0), _cubic_weights(sa - ia), _cubic_weights(sw - iw),
+                         sub)
+
+
 @dataclass
 class LaminationFeedback:
     """``u(x) = -1/2 R^{-1} G(x)^T xi(x)`` with ``xi`` interpolated on the lamination (Theorem 5.5).
 
     The costate correction is resampled on a structured grid ``(x0, direction, w)`` with ``xa = d r(w)``,
     ``r = delta (e^w - 1)`` (dense near the orbit), where evaluation is fast; the grid points whose HJE residual
-    exceeds ``tol`` (relative) cut each ray ``(x0, d)``, and the region of the feedback is the star-shaped set inside
+    exceeds ``atol + tol * scale`` (``scale`` the size of the HJE's terms, see :func:`_relative_residual`) cut each
+    ray ``(x0, d)``, and the region of the feedback is the star-shaped set inside
     those cuts. Outside it :class:`OutsideRegionError` is raised.
     """
 
@@ -55,6 +85,7 @@ class LaminationFeedback:
     w_limit: np.ndarray = field(repr=False)
     samples: int
     tol: float
+    atol: float = 0.0
 
     def _linear_costate(self, x: np.ndarray) -> np.ndarray:
         x = np.atleast_2d(x)
@@ -102,7 +133,7 @@ class LaminationFeedback:
         if self.dirs.shape[1] == 1:
             corr = np.array([sp.ev(x0, w) for sp in self.splines[j]])
         else:
-            corr = self.splines(np.array([[x0, (j + frac) * 2 * np.pi / len(self.dirs), w]]))[0]
+            corr = self.splines(x0, (j + frac) * 2 * np.pi / len(self.dirs), w)
         return self._linear_costate(x)[0] + corr
 
     def __call__(self, x) -> np.ndarray:
@@ -119,8 +150,9 @@ class LaminationFeedback:
         return np.array(ham.H_fn.map(x.shape[0])(np.hstack([x, p]).T), dtype=float).ravel()
 
 
-def _relative_residual(ham, q: np.ndarray) -> np.ndarray:
-    """``|H| / (|p0| + |p_a^T F_a| + |1/2 xa^T Q xa| + u^T R u)`` for rows ``q = (x, p)`` (scale of the HJE's terms)."""
+def _hje_scale(ham):
+    """CasADi ``q -> (|H|, scale)`` with ``scale = |p0| + |p_a^T F_a| + |p0 (F_0 - 1)| + 1/2 xa^T Q xa + u^T R u``, the
+    size of the terms of the HJE (eq. HJE_newCordinate) that must cancel."""
     import casadi as ca
 
     n = ham.n
@@ -131,14 +163,134 @@ def _relative_residual(ham, q: np.ndarray) -> np.ndarray:
     u = ham.ubar_fn(qs)
     scale = ca.fabs(p[0]) + ca.fabs(ca.dot(p[1:], F[1:])) + ca.fabs(p[0] * (F[0] - 1)) \
         + 0.5 * ca.mtimes([x[1:].T, problem.Q_expr(x[0]), x[1:]]) + ca.mtimes([u.T, ca.DM(problem.R), u])
-    fn = ca.Function("rel", [qs], [ca.fabs(ham.H_fn(qs)) / (scale + 1e-300)])
-    return np.array(fn.map(q.shape[0])(q.T), dtype=float).ravel()
+    return ca.Function("hje_scale", [qs], [ca.fabs(ham.H_fn(qs)), scale])
+
+
+def _relative_residual(ham, q: np.ndarray) -> np.ndarray:
+    """``|H| / scale`` for rows ``q = (x, p)`` (:func:`_hje_scale`)."""
+    H, scale = (np.array(v, dtype=float).ravel() for v in _hje_scale(ham).map(q.shape[0])(q.T))
+    return H / (scale + 1e-300)
+
+
+def _residual_excess(ham, q: np.ndarray, tol: float, atol: float) -> np.ndarray:
+    """``|H| / (atol + tol * scale)``: at most 1 where the HJE residual is within tolerance."""
+    H, scale = (np.array(v, dtype=float).ravel() for v in _hje_scale(ham).map(q.shape[0])(q.T))
+    return H / (atol + tol * scale + 1e-300)
+
+
+def _slices_at_phases(lam: Lamination, x0_grid: np.ndarray):
+    """The lamination's samples re-cut at fixed ``x0``: for every trajectory index ``(direction j, sample k)`` the
+    ring over base phases ``theta`` is interpolated (cubic, in ``x0``, periodic with the shift ``x0 -> x0 + T``) at
+    each ``x0*`` of ``x0_grid``. Returns ``q`` of shape ``(len(x0_grid), N_dir, N_s, 2n)`` (``NaN`` where the ring has
+    a gap around ``x0*``)."""
+    from scipy.interpolate import CubicSpline
+
+    T = lam.period
+    q = np.where(lam.valid[..., None], lam.q, np.nan)
+    Nth, Nd, Ns, d = q.shape
+    out = np.full((len(x0_grid), Nd, Ns, d), np.nan)
+    for j in range(Nd):
+        for k in range(Ns):
+            ring = q[:, j, k]
+            ok = np.all(np.isfinite(ring), axis=1)
+            if ok.sum() < 8:
+                continue
+            idx = np.flatnonzero(ok)
+            x0 = ring[idx, 0]
+            vals = ring[idx].copy()
+            vals[:, 0] = 0.0
+            order = np.argsort(x0)
+            x0, vals, idx = x0[order], vals[order], idx[order]
+            ext_x0 = np.r_[x0[-3:] - T * np.ceil((x0[-1] - x0[0]) / T), x0, x0[:3] + T * np.ceil((x0[-1] - x0[0]) / T)]
+            if np.any(np.diff(ext_x0) <= 0):
+                continue  # not a graph over x0 (projectability lost along theta)
+            ext_vals = np.vstack([vals[-3:], vals, vals[:3]])
+            ext_idx = np.r_[idx[-3:], idx, idx[:3]]
+            spline = CubicSpline(ext_x0, ext_vals, axis=0)
+            targets = x0[0] + np.mod(x0_grid - x0[0], T)
+            pos = np.searchsorted(ext_x0, targets)
+            gap = (np.mod(ext_idx[pos] - ext_idx[pos - 1], Nth) != 1)  # a missing base phase between the neighbours
+            res = spline(targets)
+            res[:, 0] = x0_grid
+            res[gap] = np.nan
+            out[:, j, k] = res
+    return out
+
+
+def _invert_slice(sl: np.ndarray, s_grid: np.ndarray, corr: np.ndarray, targets: np.ndarray, delta: float):
+    """On one slice ``x0 = const`` of L (``sl``: ``(N_dir, N_s, 2n)`` on the parameter grid ``(phi_j, s_k)``), find
+    the parameters of each target ``xa`` by Newton's method on bicubic splines of ``xa(phi, s)`` (periodic in ``phi``)
+    and return the splined costate correction there (``NaN`` where Newton fails or lands beyond the valid samples)."""
+    from scipy.interpolate import RectBivariateSpline
+    from scipy.spatial import cKDTree
+
+    Nd, Ns, _ = sl.shape
+    n = corr.shape[-1]
+    finite = np.all(np.isfinite(sl), axis=-1)
+    finite[:, 0] = True if finite[:, 0].all() else finite[:, 0]
+    kmax = np.array([np.argmin(np.r_[f, False]) - 1 for f in finite])  # last index of the contiguous valid run
+    if np.any(kmax < 3):
+        return np.full((targets.shape[0], n), np.nan)
+    X = sl[..., 1:n].copy()
+    C = corr.copy()
+    for j in range(Nd):  # constant continuation past the valid run (flagged below, keeps the splines finite)
+        X[j, kmax[j] + 1:], C[j, kmax[j] + 1:] = X[j, kmax[j]], C[j, kmax[j]]
+    dphi = 2 * np.pi / Nd
+    wrap = 3
+    phi = dphi * np.arange(-wrap, Nd + wrap)
+    ext = lambda a: np.concatenate([a[-wrap:], a, a[:wrap]], axis=0)  # noqa: E731
+    Xs = [RectBivariateSpline(phi, s_grid, ext(X[..., c]), kx=3, ky=3, s=0) for c in range(n - 1)]
+    Cs = [RectBivariateSpline(phi, s_grid, ext(C[..., c]), kx=3, ky=3, s=0) for c in range(n)]
+    # initial guess: the nearest valid sample (log-squashed coordinates)
+    J_idx, K_idx = np.nonzero(np.arange(Ns)[None, :] <= kmax[:, None])
+    tree = cKDTree(_squash(X[J_idx, K_idx], delta))
+    _, nearest = tree.query(_squash(targets, delta))
+    ph, ss = J_idx[nearest] * dphi, s_grid[K_idx[nearest]].astype(float)
+    ds_max = 4 * (s_grid[1] - s_grid[0])
+    scale = np.linalg.norm(targets, axis=1) + 1e-300
+    for _ in range(40):
+        r = np.stack([sp.ev(ph, ss) for sp in Xs], axis=1) - targets
+        a, b = Xs[0].ev(ph, ss, dx=1), Xs[0].ev(ph, ss, dy=1)
+        c, d = Xs[1].ev(ph, ss, dx=1), Xs[1].ev(ph, ss, dy=1)
+        det = a * d - b * c
+        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+        dph = -(d * r[:, 0] - b * r[:, 1]) / det
+        dss = -(-c * r[:, 0] + a * r[:, 1]) / det
+        dph, dss = np.clip(dph, -dphi, dphi), np.clip(dss, -ds_max, ds_max)
+        ph, ss = np.mod(ph + dph, 2 * np.pi), np.clip(ss + dss, s_grid[0], s_grid[-1])
+    r = np.stack([sp.ev(ph, ss) for sp in Xs], axis=1) - targets
+    ok = np.linalg.norm(r, axis=1) <= 1e-8 * np.maximum(scale, 1e-3)
+    jl = np.floor(ph / dphi).astype(int) % Nd
+    s_lim = s_grid[np.minimum(kmax[jl], kmax[(jl + 1) % Nd])]
+    ok &= ss <= s_lim
+    out = np.stack([sp.ev(ph, ss) for sp in Cs], axis=1)
+    out[~ok] = np.nan
+    return out
+
+
+def _resample_slices(lam: Lamination, x0_grid, dirs, w_grid, delta, linear) -> np.ndarray:
+    """Costate correction on the structured grid ``(x0, direction, w)`` for ``n = 3``: the samples re-cut at each
+    ``x0`` (:func:`_slices_at_phases`) form a structured ``(phi, s)`` grid of the ``xa``-plane, inverted there by
+    Newton's method on bicubic splines (:func:`_invert_slice`)."""
+    n = lam.n
+    sl = _slices_at_phases(lam, x0_grid)
+    R = delta * np.expm1(w_grid)
+    XA = (dirs[:, None, :] * R[None, :, None]).reshape(-1, n - 1)
+    C = np.full((len(x0_grid), len(dirs), len(w_grid), n), np.nan)
+    for i in range(len(x0_grid)):
+        pts = sl[i]
+        corr = np.full(pts.shape[:2] + (n,), np.nan)
+        fin = np.all(np.isfinite(pts), axis=-1)
+        corr[fin] = pts[fin][:, n:] - linear(pts[fin][:, :n])
+        C[i] = _invert_slice(pts, lam.s, corr, XA, delta).reshape(len(dirs), len(w_grid), n)
+    return C
 
 
 def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases: int | None = None,
-                        radii: int | None = None, angles: int = 16, tol: float = 1e-3) -> LaminationFeedback:
+                        radii: int | None = None, angles: int = 32, tol: float = 1e-2,
+                        atol: float = 1e-6) -> LaminationFeedback:
     """Build the interpolated feedback from the valid samples of ``lam`` and certify its region by the HJE residual."""
-    from scipy.interpolate import RectBivariateSpline, RegularGridInterpolator
+    from scipy.interpolate import RectBivariateSpline
 
     x, p, _ = lam.samples()
     n, T = lam.n, lam.period
@@ -151,12 +303,6 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
         xa = xx[:, 1:]
         return np.column_stack([0.5 * np.einsum("ni,nij,nj->n", xa, dP, xa), np.einsum("nij,nj->ni", P, xa)])
 
-    corr = p - linear(x)
-    coords = np.column_stack([np.mod(x[:, 0], T), _squash(x[:, 1:], delta)])
-    pts = np.vstack([coords + np.r_[sh * T, np.zeros(k)] for sh in (-1, 0, 1)])
-    vals = np.vstack([corr] * 3)
-    keep = (pts[:, 0] > -0.1 * T) & (pts[:, 0] < 1.1 * T)
-    scattered = (CloughTocher2DInterpolator if n == 2 else LinearNDInterpolator)(pts[keep], vals[keep])
     r_max = float(np.max(np.linalg.norm(x[:, 1:], axis=1)))
     x0_grid = np.linspace(0.0, T, phases)
     w_grid = np.linspace(0.0, np.log1p(r_max / delta), radii)
@@ -167,28 +313,39 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
     R = delta * np.expm1(W)
     XA = dirs[J] * R[..., None]
     Xg = np.concatenate([X0[..., None], XA], axis=-1).reshape(-1, n)
-    Cg = scattered(np.column_stack([Xg[:, 0], _squash(Xg[:, 1:], delta)]))
+    if k == 1:
+        corr = p - linear(x)
+        coords = np.column_stack([np.mod(x[:, 0], T), _squash(x[:, 1:], delta)])
+        pts = np.vstack([coords + np.r_[sh * T, np.zeros(k)] for sh in (-1, 0, 1)])
+        vals = np.vstack([corr] * 3)
+        keep = (pts[:, 0] > -0.1 * T) & (pts[:, 0] < 1.1 * T)
+        Cg = CloughTocher2DInterpolator(pts[keep], vals[keep])(np.column_stack([Xg[:, 0], _squash(Xg[:, 1:], delta)]))
+    elif k == 2:
+        Cg = _resample_slices(lam, x0_grid, dirs, w_grid, delta, linear).reshape(-1, n)
+    else:
+        raise NotImplementedError("the interpolated feedback is implemented for n = 2 and n = 3")
     # inside the innermost samples (the O(eps) start of the fibres) the linear costate is exact to O(r^2)
     near = R.reshape(-1) <= 10 * lam.epsilon
     Cg[near] = 0.0
     finite = np.all(np.isfinite(Cg), axis=1)
     Pg = linear(Xg) + np.nan_to_num(Cg)
-    rel = np.full(Xg.shape[0], np.inf)
-    rel[finite] = _relative_residual(lam.hamiltonian, np.hstack([Xg[finite], Pg[finite]]))
-    ok = ((finite & (rel <= tol)) | near).reshape(X0.shape)
+    excess = np.full(Xg.shape[0], np.inf)
+    excess[finite] = _residual_excess(lam.hamiltonian, np.hstack([Xg[finite], Pg[finite]]), tol, atol)
+    ok = ((finite & (excess <= 1.0)) | near).reshape(X0.shape)
     # the certified region along every ray (x0, d): up to the first failing grid point
     first_bad = np.where(~ok, np.arange(len(w_grid))[None, None, :], len(w_grid)).min(axis=2)
     w_limit = w_grid[np.maximum(first_bad - 1, 0)]
-    C = np.nan_to_num(Cg).reshape(*X0.shape, n)
+    C = Cg.reshape(*X0.shape, n)
+    # outside the samples continue each ray's correction by its last finite value (smoother than zeros)
+    fin3 = np.all(np.isfinite(C), axis=-1)
+    last = np.maximum.accumulate(np.where(fin3, np.arange(len(w_grid))[None, None, :], 0), axis=2)
+    C = np.nan_to_num(np.take_along_axis(C, last[..., None], axis=2))
     if k == 1:
         splines = [[RectBivariateSpline(x0_grid, w_grid, C[:, j, :, c], kx=3, ky=3) for c in range(n)]
                    for j in range(2)]
     else:
-        ang = np.linspace(0, 2 * np.pi, angles + 1)
-        Cw = np.concatenate([C, C[:, :1]], axis=1)
-        splines = RegularGridInterpolator((x0_grid, ang, w_grid), Cw, method="linear", bounds_error=False,
-                                          fill_value=None)
-    return LaminationFeedback(lam, riccati, delta, x0_grid, dirs, w_grid, splines, w_limit, int(x.shape[0]), tol)
+        splines = _PeriodicCubicGrid(C[:-1], T, w_grid)  # x0_grid's last node repeats the first
+    return LaminationFeedback(lam, riccati, delta, x0_grid, dirs, w_grid, splines, w_limit, int(x.shape[0]), tol, atol)
 
 
 def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,
@@ -217,17 +374,21 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
 
 def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray) -> dict:
     """HJE residual ``H(x, xi(x))`` on the grid points inside the certified region: max and RMS, absolute and
-    relative to the size of the HJE's terms, and the fraction of the grid inside the region."""
+    relative to the size of the HJE's terms, ``max_excess = max |H| / (atol + tol * scale)`` (at most 1 on the
+    certified grid, near 1 between its nodes), and the fraction of the grid inside the region."""
     pts = np.atleast_2d(x_grid)
     inside = np.array([fb.inside(x) for x in pts])
     if not inside.any():
-        return {"max": np.nan, "rms": np.nan, "max_relative": np.nan, "points": 0, "coverage": 0.0}
+        return {"max": np.nan, "rms": np.nan, "max_relative": np.nan, "max_excess": np.nan, "points": 0,
+                "coverage": 0.0}
     X = pts[inside]
     P = np.vstack([fb.costate(x) for x in X])
     ham = fb.lamination.hamiltonian
     H = np.array(ham.H_fn.map(X.shape[0])(np.hstack([X, P]).T), dtype=float).ravel()
     rel = _relative_residual(ham, np.hstack([X, P]))
+    excess = _residual_excess(ham, np.hstack([X, P]), fb.tol, fb.atol)
     off = np.linalg.norm(X[:, 1:], axis=1) > 10 * fb.lamination.epsilon  # on the orbit itself H = 0 = its scale
     return {"max": float(np.max(np.abs(H))), "rms": float(np.sqrt(np.mean(H**2))),
-            "max_relative": float(rel[off].max()) if off.any() else 0.0, "points": int(X.shape[0]),
+            "max_relative": float(rel[off].max()) if off.any() else 0.0, "max_excess": float(excess.max()),
+            "points": int(X.shape[0]),
             "coverage": float(inside.mean())}

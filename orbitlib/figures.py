@@ -5,7 +5,9 @@
   PRE controller) from the initial states of Table 1;
 * Figs. 5-6: satellite states and control input from Table 2 row 7's state (the paper's "representative initial
   condition"), with the data that the paper's LaTeX embeds for Fig. 6 overlaid;
-* cost-ratio maps ``J_opt / J_linear`` around each orbit (beyond the paper), with the tables' rows marked.
+* cost-ratio maps ``J_opt / J_linear`` around each orbit (beyond the paper), with the tables' rows marked;
+* beyond the paper (:mod:`orbitlib.beyond`): the computed M(eps) replacing the schematic Fig. 1, the NHIM growth
+  rates, the lamination L with V, and the HJE residual map, for each case.
 
 Colours are the Okabe-Ito palette (colour-blind safe); maps use ``cividis``.
 """
@@ -17,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["bump", "write_figures", "figure_bump", "figure_mass_spring_states", "figure_mass_spring_inputs",
-           "figure_satellite_states", "figure_satellite_inputs", "figure_cost_map", "FIGURES", "paper_fig6_data"]
+           "figure_satellite_states", "figure_satellite_inputs", "figure_cost_map", "FIGURES", "paper_fig6_data",
+           "figure_family", "figure_nhim_growth", "figure_lamination", "figure_hje_residual"]
 
 #: Colour-blind-safe palette (Okabe-Ito).
 OKABE_ITO = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"]
@@ -188,6 +191,142 @@ def figure_cost_map(example: str, setting: str = "stated"):
     return fig
 
 
+# -- beyond the paper (Sections 3-5): computed by orbitlib.beyond ------------------------------------------------
+
+def figure_family(case: str = "mass-spring"):
+    """The computed surface M(eps) = union of the circles Gamma(e) (Proposition 3.3) with Gamma_0, and tau(e).
+
+    This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p1)``
+    (the first transverse coordinate and its costate), coloured by ``e``.
+    """
+    from .beyond import analyse_case
+
+    plt = _plt()
+    import matplotlib as mpl
+
+    res = analyse_case(case)
+    circles = res.data["circles"]
+    n = res.summary["n"]
+    es = np.array([c["e"] for c in circles])
+    norm = mpl.colors.TwoSlopeNorm(vmin=min(es.min(), -1e-12), vcenter=0.0, vmax=max(es.max(), 1e-12))
+    cmap = mpl.colormaps["cividis"]
+    fig = plt.figure(figsize=(9.0, 4.0), constrained_layout=True)
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for c in circles:
+        q = np.asarray(c["points"])
+        lw, col = (2.8, OKABE_ITO[1]) if c["e"] == 0 else (1.2, cmap(norm(c["e"])))
+        ax.plot(q[:, 0], q[:, 1], q[:, n + 1], color=col, lw=lw)
+    ax.set(xlabel=r"$x_0$", ylabel=r"$x_1$", zlabel=r"$p_1$")
+    ax.set_title(r"$\mathscr{M}(\varepsilon)$: circles $\Gamma(e)$ (orange: $\Gamma_0$)", fontsize=9)
+    fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.6, label=r"$e$")
+    ax2 = fig.add_subplot(1, 2, 2)
+    fam = res.summary["continuation"]["family"]
+    ax2.plot([f["e"] for f in fam], [f["tau"] for f in fam], "o-", color=OKABE_ITO[0], ms=4)
+    ax2.axhline(res.summary["period"], color="0.5", ls=":", lw=1, label=r"$T$")
+    ax2.set(xlabel=r"$e$ (value of $H$ on $\Gamma(e)$)", ylabel=r"return time $\tau(e)$")
+    ax2.legend(fontsize=8)
+    ax2.set_title(f"{case}: " + res.summary["continuation"]["stop_reason"].split(";")[0][:60], fontsize=8)
+    return fig
+
+
+def figure_nhim_growth(case: str = "mass-spring"):
+    """Growth of ``|DPhi^k|`` on ``N^s``, ``N^u`` (backward) and ``T`` along Gamma_0 and the extreme circles, with the
+    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 4.1)."""
+    from .beyond import analyse_case
+
+    plt = _plt()
+    res = analyse_case(case)
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.2), constrained_layout=True, sharey=False)
+    for ax, (name, label) in zip(axes, (("gamma0", r"$\Gamma_0$"), ("e_min", r"$\Gamma(e_{\min})$"),
+                                        ("e_max", r"$\Gamma(e_{\max})$"))):
+        g = res.data["growth"][name]
+        s = res.summary["nhim"][name]
+        k = np.asarray(g["k"])
+        ax.semilogy(k, np.maximum(g["stable"], 1e-300), "o-", color=OKABE_ITO[0], ms=4, label=r"$N^s$: $|D\Phi^k|$")
+        ax.semilogy(k, np.maximum(g["unstable"], 1e-300), "s--", color=OKABE_ITO[1], ms=4,
+                    label=r"$N^u$: $|D\Phi^{-k}|$")
+        ax.semilogy(k, g["center"], "^-", color=OKABE_ITO[2], ms=4, label=r"$T$: $|D\Phi^{\pm k}|$")
+        ax.semilogy(k, s["C_s"] * s["a"] ** k, ":", color="0.3", lw=1, label=r"$C a^k$")
+        ax.set(xlabel=r"$k$ (periods)", title=f"{label}, $e$ = {s['e']:.3g}, $a$ = {s['a']:.3g}")
+        ax.title.set_fontsize(9)
+    axes[0].set_ylabel("norm")
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def figure_lamination(case: str = "mass-spring"):
+    """The lamination L (Proposition 5.4) over the state space: samples coloured by ``V`` (n = 2: ``(x0, x1)``
+    plane; n = 3: the ``xa``-plane, all phases), and the costate ``p1`` against ``x1`` beside the linear ``P x1``."""
+    from .beyond import analyse_case
+
+    plt = _plt()
+    import matplotlib as mpl
+
+    res = analyse_case(case)
+    x, p, V = (np.asarray(res.data["samples"][k]) for k in ("x", "p", "V"))
+    n = res.summary["n"]
+    rng = np.random.default_rng(0)
+    idx = rng.choice(len(V), size=min(len(V), 20000), replace=False)
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), constrained_layout=True)
+    norm = mpl.colors.LogNorm(vmin=max(np.quantile(V[idx], 0.02), 1e-12), vmax=V[idx].max())
+    if n == 2:
+        sc = axes[0].scatter(np.mod(x[idx, 0], res.summary["period"]), x[idx, 1], c=V[idx], s=2, cmap="cividis",
+                             norm=norm, rasterized=True)
+        axes[0].set(xlabel=r"$x_0$ (mod $T$)", ylabel=r"$x_1$")
+        axes[0].set_yscale("symlog", linthresh=0.1)
+    else:
+        sc = axes[0].scatter(x[idx, 1], x[idx, 2], c=V[idx], s=2, cmap="cividis", norm=norm, rasterized=True)
+        axes[0].set(xlabel=r"$x_1$", ylabel=r"$x_2$")
+    fig.colorbar(sc, ax=axes[0], label=r"$V$ on $\mathscr{L}$")
+    axes[0].set_title(r"samples of $\mathscr{L}$, coloured by the cost-to-go $V$", fontsize=9)
+    axes[1].scatter(x[idx, 1], p[idx, 1], s=2, color=OKABE_ITO[0], rasterized=True, label=r"$p_1$ on $\mathscr{L}$")
+    axes[1].set(xlabel=r"$x_1$", ylabel=r"$p_1$")
+    axes[1].set_title(r"costate $p_1 = \partial V / \partial x_1$ on $\mathscr{L}$", fontsize=9)
+    if n == 2:
+        axes[1].set_xscale("symlog", linthresh=0.1)
+        axes[1].set_yscale("symlog", linthresh=0.1)
+    return fig
+
+
+def figure_hje_residual(case: str = "mass-spring"):
+    """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 5.5), relative to the size
+    of the HJE's terms, on the check grid (grey: outside the certified region)."""
+    from .beyond import analyse_case
+
+    plt = _plt()
+    import matplotlib as mpl
+
+    res = analyse_case(case)
+    grid = np.asarray(res.data["grid"])
+    rel = np.asarray(res.data["grid_relative_residual"])
+    inside = np.isfinite(rel)
+    n = res.summary["n"]
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    cmap = mpl.colormaps["cividis"].copy()
+    cmap.set_bad("0.85")
+    norm = mpl.colors.LogNorm(vmin=1e-8, vmax=1e-1)
+    if n == 2:
+        sc = ax.scatter(grid[:, 0], grid[:, 1], c=np.where(inside, np.maximum(rel, 1e-8), np.nan), cmap=cmap,
+                        norm=norm, s=30, marker="s", plotnonfinite=True)
+        ax.set(xlabel=r"$x_0$", ylabel=r"$x_1$")
+    else:
+        worst = {}
+        for x, r, ok in zip(grid, rel, inside):  # the largest residual over the phases at each xa
+            key = (round(x[1], 9), round(x[2], 9))
+            worst[key] = max(worst.get(key, -1.0), r if ok else np.inf)
+        pts = np.array(list(worst))
+        vals = np.array([worst[k] for k in worst])
+        sc = ax.scatter(pts[:, 0], pts[:, 1], c=np.where(np.isfinite(vals), np.maximum(vals, 1e-8), np.nan), cmap=cmap,
+                        norm=norm, s=60, marker="s", plotnonfinite=True)
+        ax.set(xlabel=r"$x_1$", ylabel=r"$x_2$")
+    fig.colorbar(sc, ax=ax, label=r"$|H(x, \partial V/\partial x)|$ / size of its terms")
+    ax.set_title(f"{case}: HJE residual of the computed V (grey: outside the certified region)", fontsize=9)
+    return fig
+
+
+_BEYOND = {"family": figure_family, "nhim": figure_nhim_growth, "lamination": figure_lamination,
+           "hje": figure_hje_residual}
+
 #: name -> function of every figure that write_figures saves
 FIGURES = {
     "fig2_bump": figure_bump,
@@ -198,6 +337,8 @@ FIGURES = {
     "costmap_mass_spring": lambda: figure_cost_map("mass-spring", "stated"),
     "costmap_satellite": lambda: figure_cost_map("satellite", "reproducing"),
     "costmap_satellite_stated": lambda: figure_cost_map("satellite", "stated"),
+    **{f"beyond_{kind}_{case.replace('-', '_')}": (lambda kind=kind, case=case: _BEYOND[kind](case))
+       for kind in ("family", "nhim", "lamination", "hje") for case in ("mass-spring", "satellite", "hopf3")},
 }
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+import scipy.linalg as sla
 
 from .continuation import invariant_circle
 from .errors import OrbitlibError
@@ -33,11 +34,21 @@ class LaminationError(OrbitlibError):
     """The lamination could not be computed or lost projectability before covering the requested region."""
 
 
-def _dtheta(arr: np.ndarray, period: float) -> np.ndarray:
-    """Periodic derivative along axis 0 by fourth-order central differences (NaN stays local)."""
-    h = period / arr.shape[0]
-    r = lambda m: np.roll(arr, -m, axis=0)  # noqa: E731
-    return (8 * (r(1) - r(-1)) - (r(2) - r(-2))) / (12 * h)
+def _dtheta(arr: np.ndarray, period: float, axis: int = 0) -> np.ndarray:
+    """Periodic derivative along ``axis``: spectral (FFT) on every ring of samples that is finite all the way round,
+    fourth-order central differences on the others (so that NaN stays local)."""
+    N = arr.shape[axis]
+    h = period / N
+    r = lambda m: np.roll(arr, -m, axis=axis)  # noqa: E731
+    fd = (8 * (r(1) - r(-1)) - (r(2) - r(-2))) / (12 * h)
+    whole = np.all(np.isfinite(arr), axis=axis, keepdims=True)
+    k = np.fft.fftfreq(N, d=h) * 2 * np.pi
+    if N % 2 == 0:
+        k[N // 2] = 0.0  # the Nyquist mode has no well-defined derivative
+    shape = [1] * arr.ndim
+    shape[axis] = N
+    spec = np.real(np.fft.ifft(1j * k.reshape(shape) * np.fft.fft(np.where(whole, arr, 0.0), axis=axis), axis=axis))
+    return np.where(whole, spec, fd)
 
 
 @dataclass(frozen=True)
@@ -88,9 +99,68 @@ class Lamination:
         return q[:, :self.n], q[:, self.n:], self.V[m]
 
 
+def _stable_floquet_frame(sp, T: float):
+    """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, 0) B W exp(-Lambda theta)``.
+
+    ``B W`` brings the monodromy restricted to ``N^s`` at phase 0 to its real normal form ``exp(Lambda T)``
+    (diagonal for real multipliers, ``rho`` times a rotation for a complex pair), so ``F`` is ``T``-periodic and in
+    the coordinates ``w`` of ``F`` the linearized flow is ``w' = Lambda w``: ``|w|`` (complex pair) or
+    ``sum w_i^2 / eps_i^2`` (real rates) grows strictly along every backward trajectory. Starting the lamination on
+    such a level set makes ``(theta, phi, s)`` a regular parametrisation (an orthonormal basis of ``N^s`` in general
+    does not: its Euclidean norm need not grow monotonically, and the start curves then fold). Returns ``F`` at the
+    ``N`` phases and the decay rates ``mu_i > 0`` (equal for a complex pair).
+    """
+    B0 = sp.T_s[-1]  # basis of N^s at phase 0 (= tau): the monodromy from phase 0 is sp.monodromy_at_zero
+    k = B0.shape[1]
+    Ls = B0.T @ sp.monodromy_at_zero @ B0
+    lam, vec = np.linalg.eig(Ls)
+    if np.any(np.abs(np.imag(lam)) > 1e-12 * np.abs(lam)):
+        if k != 2:
+            raise LaminationError("complex stable multipliers are supported for n = 3 (N^s of dimension 2)")
+        w = vec[:, np.argmax(np.imag(lam))]
+        W = np.column_stack([np.real(w), np.imag(w)])
+        rho, alpha = np.abs(lam).max(), np.abs(np.angle(lam)).max()
+        Lam = (np.log(rho) * np.eye(2) + alpha * np.array([[0.0, 1.0], [-1.0, 0.0]])) / T
+        mu = np.full(2, -np.log(rho) / T)
+    else:
+        lam, vec = np.real(lam), np.real(vec)
+        if np.any(lam <= 0):
+            raise LaminationError(f"stable multipliers {lam} include a negative one: its fibre turns over once per "
+                                  "period and the lamination is periodic only over two periods (not supported)")
+        order = np.argsort(-lam)  # slowest (largest multiplier) first
+        lam, W = lam[order], vec[:, order]
+        Lam = np.diag(np.log(lam)) / T
+        mu = -np.log(lam) / T
+    norms = np.linalg.norm(B0 @ W, axis=0)  # a common scale for a complex pair (it must commute with Lambda)
+    W = W / (norms if np.allclose(Lam, np.diag(np.diag(Lam))) else np.max(norms))
+    mats = sp.segment_matrices
+    h = T / len(mats)
+    F = np.empty((len(mats), B0.shape[0], k))
+    Y = B0 @ W
+    for j in range(len(mats)):
+        F[j] = Y @ sla.expm(-Lam * (j * h))
+        Y = mats[j] @ Y
+    return F, mu
+
+
+def _box_factor(q, n: int, lo: np.ndarray, hi: np.ndarray, scale: float, width: float):
+    """Time reparametrisation ``phi(q) in (0, 1]``: 1 well inside the box ``lo < xa < hi`` and for moderate ``|(xa,
+    p)|``, tending to 0 at the box's faces and at infinity, so that no trajectory leaves the box or blows up.
+    Orbits (and ``V`` along them, ``dV/ds = phi L``) are unchanged by it; only the parameter ``s`` is no longer time.
+    """
+    phi = 1.0 / (1.0 + (ca.sumsqr(q[1:]) / scale**2) ** 2)
+    for i in range(n - 1):
+        for bound, sgn in ((lo[i], 1.0), (hi[i], -1.0)):
+            if np.isfinite(bound):
+                d = ca.fmax(sgn * (q[1 + i] - bound), 0.0)
+                phi = phi * ca.tanh(d / width) ** 2
+    return phi
+
+
 def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, directions: int = 8,
-                       s_max: float | None = None, radius: float = 1.0, s_samples: int = 241, epsilon: float = 1e-5,
-                       xa_lower=None, xa_upper=None, rtol: float = 1e-10, tol: float = 1e-4) -> Lamination:
+                       s_max: float | None = None, radius: float = 1.0, s_samples: int = 241,
+                       epsilon: float | None = None, xa_lower=None, xa_upper=None, rtol: float = 1e-12,
+                       tol: float = 1e-4, threads: int = 2) -> Lamination:
     """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 5.4).
 
     Parameters
@@ -100,28 +170,37 @@ def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, di
     phases:
         Number of base phases ``theta`` on Gamma_0 (equispaced over one period).
     directions:
-        Number of unit directions ``v`` in ``N^s`` (``n = 2``: always the two of ``+-``; ``n = 3``: equispaced
-        angles on the circle; larger ``n``: a deterministic spherical design).
+        Number of starting directions in ``N^s`` (``n = 2``: always the two of ``+-``; ``n = 3``: equispaced
+        angles ``phi`` on a rate-adapted ellipse; larger ``n``: a deterministic spherical design).
     s_max, radius, s_samples:
-        Backward time (default: long enough for the slowest stable direction to grow from ``epsilon`` to ``radius``,
-        from the stable multipliers) and number of samples along each trajectory.
+        Backward time (default: long enough for the slowest stable direction to grow from ``epsilon`` to
+        ``radius``) and number of samples along each trajectory.
+    epsilon:
+        Amplitude of the start on the linear fibre along the slowest stable direction (default ``1e-5``, larger
+        when the rates differ so much that the fastest semi-axis below would fall under ``1e-9``). For ``n >= 3`` with distinct stable rates ``mu_1 < mu_2 < ...`` the start
+        ellipse has semi-axes ``radius (epsilon / radius)^(mu_i / mu_1)`` along the Floquet directions, so that
+        every direction needs the same backward time to reach ``radius`` and the trajectories fan out evenly
+        instead of all turning into the fastest direction.
     xa_lower, xa_upper:
-        Stop a trajectory once ``xa`` leaves this box (sequences of ``n - 1`` bounds, ``None`` for none), e.g. where
-        the coordinates or the model are singular.
+        A box for ``xa`` (sequences of ``n - 1`` bounds, ``None`` for none), e.g. where the coordinates or the
+        model are singular; trajectories are slowed down to a halt at its faces (:func:`_box_factor`).
     tol:
         Accuracy that bounds the computed region: along each trajectory the region ends at the first sample where
         ``|H| > tol``, ``dV = p dx`` fails by more than ``tol`` (relative; this also catches an under-resolved
-        sheet), or the projection's Jacobian changes sign (projectability lost).
+        sheet), the projection's Jacobian changes sign (projectability lost) or the box is reached.
+    threads:
+        Trajectories are integrated in one CasADi ``map`` over this many threads.
     """
     n = ham.n
     k = n - 1
     T = ham.period
     sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=phases)
+    E, mu = _stable_floquet_frame(sp, T)
+    if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
+        epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))
     if s_max is None:
-        slowest = float(np.max(np.abs(sp.multipliers_stable)))
-        s_max = T * np.log(radius / epsilon) / max(-np.log(slowest), 1e-3)
+        s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
     theta = sp.times[:-1]
-    Bs = sp.T_s[:-1]  # (N_theta, 2n, k)
     if k == 1:
         dirs = np.array([[1.0], [-1.0]])
     elif k == 2:
@@ -131,45 +210,40 @@ def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, di
         rng = np.random.default_rng(0)
         dirs = rng.normal(size=(directions, k))
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    semi = radius * (epsilon / radius) ** (mu / mu.min()) if mu.size == k else np.full(k, epsilon)
     s_samples = 1 + 4 * ((s_samples - 1 + 3) // 4)
     s_grid = np.linspace(0.0, s_max, s_samples)
+    lo = np.full(k, -np.inf) if xa_lower is None else np.array([-np.inf if v is None else v for v in xa_lower], float)
+    hi = np.full(k, np.inf) if xa_upper is None else np.array([np.inf if v is None else v for v in xa_upper], float)
     q = ca.SX.sym("q", 2 * n)
     Vs = ca.SX.sym("V")
     problem = ham.problem
     ub = ham.ubar_fn(q)
     Lexpr = 0.5 * ca.mtimes([q[1:n].T, problem.Q_expr(q[0]), q[1:n]]) + ca.mtimes([ub.T, ca.DM(problem.R), ub])
-    ode = ca.vertcat(-ham.vector_field_fn(q), Lexpr)
-    per = 4  # samples per integrator call: a trajectory that leaves the region stops within 4 samples
-    chunks = (s_samples - 1) // per
-    opts = dict(_options(rtol, rtol * 1e-2), max_num_steps=20000)
-    integ = ca.integrator("backward", "cvodes", {"x": ca.vertcat(q, Vs), "ode": ode}, 0.0,
-                          s_grid[1:per + 1], opts)
+    width = 1e-2 * max(radius, 1e-12)
+    phi = _box_factor(q, n, lo, hi, 1e3 * max(radius, 1.0), width)
+    ode = ca.vertcat(-phi * ham.vector_field_fn(q), phi * Lexpr)
+    opts = dict(_options(rtol, rtol * 1e-2), max_num_steps=50000, error_on_fail=False)
+    integ = ca.integrator("backward", "cvodes", {"x": ca.vertcat(q, Vs), "ode": ode}, 0.0, s_grid[1:], opts)
     Pt = riccati(theta)  # (N_theta, k, k)
-    lo = np.full(k, -np.inf) if xa_lower is None else np.array([-np.inf if v is None else v for v in xa_lower], float)
-    hi = np.full(k, np.inf) if xa_upper is None else np.array([np.inf if v is None else v for v in xa_upper], float)
-    NQ = np.full((len(theta), len(dirs), s_samples, 2 * n), np.nan)
-    NV = np.full((len(theta), len(dirs), s_samples), np.nan)
+    starts = np.empty((len(theta), len(dirs), 2 * n + 1))
     for i in range(len(theta)):
         for j, v in enumerate(dirs):
-            q0 = np.r_[theta[i], np.zeros(2 * n - 1)] + epsilon * (Bs[i] @ v)
+            q0 = np.r_[theta[i], np.zeros(2 * n - 1)] + E[i] @ (semi * v)
             xa = q0[1:n]
-            state = np.r_[q0, 0.5 * xa @ Pt[i] @ xa]
-            NQ[i, j, 0], NV[i, j, 0] = state[:-1], state[-1]
-            for c in range(chunks):
-                try:
-                    out = np.array(integ(x0=state)["xf"], dtype=float)
-                except RuntimeError:
-                    break
-                if not np.all(np.isfinite(out)):
-                    break
-                sl = slice(1 + c * per, 1 + (c + 1) * per)
-                NQ[i, j, sl], NV[i, j, sl] = out[:-1].T, out[-1]
-                state = out[:, -1]
-                outside = np.any((out[1:n].T < lo) | (out[1:n].T > hi), axis=1) | (np.max(np.abs(out), axis=0) > 1e8)
-                if outside.any():
-                    idx = 1 + c * per + int(np.argmax(outside))
-                    NQ[i, j, idx:], NV[i, j, idx:] = np.nan, np.nan
-                    break
+            starts[i, j] = np.r_[q0, 0.5 * xa @ Pt[i] @ xa]
+    flat = starts.reshape(-1, 2 * n + 1)
+    mapped = integ.map(flat.shape[0], "thread", max(int(threads), 1))
+    out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (2n + 1, N_traj * (s_samples - 1))
+    out = out.reshape(2 * n + 1, flat.shape[0], s_samples - 1).transpose(1, 2, 0)
+    traj = np.concatenate([flat[:, None, :], out], axis=1).reshape(len(theta), len(dirs), s_samples, 2 * n + 1)
+    NQ, NV = traj[..., :-1].copy(), traj[..., -1].copy()
+    # samples in the boundary layer of the box (phi < 1/2) or after a failed integration are outside the region
+    xa_all = NQ[..., 1:n]
+    margin = np.minimum(np.min(xa_all - lo, axis=-1), np.min(hi - xa_all, axis=-1))
+    bad = ~np.all(np.isfinite(traj), axis=-1) | (margin < 0.6 * width) | (np.abs(NQ).max(axis=-1) > 1e8)
+    cut = np.cumsum(bad, axis=-1) > 0
+    NQ[cut], NV[cut] = np.nan, np.nan
     return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol)
 
 
@@ -191,10 +265,7 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     Qs = -XH.reshape(NQ.shape)
     tangents = [Qth, Qs]
     if n >= 3 and dirs.shape[1] == 2:
-        Nd = len(dirs)
-        dphi = 2 * np.pi / Nd
-        Qphi = (np.roll(NQ, -1, axis=1) - np.roll(NQ, 1, axis=1)) / (2 * dphi)
-        tangents.append(Qphi)
+        tangents.append(_dtheta(NQ, 2 * np.pi, axis=1))
     # Jacobian determinant of the projection (x-components), sign changes bound the region
     Jx = np.stack([t[..., :n] for t in tangents[:n]], axis=-1) if len(tangents) >= n else None
     det = np.linalg.det(np.nan_to_num(Jx)) if Jx is not None else np.ones(finite.shape)
@@ -205,10 +276,15 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     if okq.any():
         Hv[okq] = np.array(ham.H_fn.map(int(okq.sum()))(flatq[okq].T), dtype=float).ravel()
     Hv = Hv.reshape(finite.shape)
-    dV = _dtheta(NV, T)
-    p_dx = np.sum(NQ[..., n:] * Qth[..., :n], -1)
     pnorm = np.linalg.norm(NQ[..., n:], axis=-1)
-    mis = np.abs(dV - p_dx) / np.maximum(pnorm * np.linalg.norm(Qth[..., :n], axis=-1), 1e-300)
+
+    def mismatch(dV, Qa):  # |dV - p . dx| / (|p| |dx|) along one parameter direction
+        return np.abs(dV - np.sum(NQ[..., n:] * Qa[..., :n], -1)) / np.maximum(
+            pnorm * np.linalg.norm(Qa[..., :n], axis=-1), 1e-300)
+
+    mis = mismatch(_dtheta(NV, T), Qth)
+    if len(tangents) == 3:  # also along the direction angle: catches an under-resolved fan of directions
+        mis = np.fmax(mis, mismatch(_dtheta(NV, 2 * np.pi, axis=1), tangents[2]))
     Lscale = np.maximum(np.abs(NV), 1e-300)
     accurate = finite & (np.abs(Hv) <= tol * np.maximum(1.0, Lscale)) & ((mis <= tol) | (pnorm < 1e-8))
     valid = np.zeros_like(finite)

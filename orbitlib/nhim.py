@@ -80,6 +80,8 @@ class NHIMSplitting:
         Largest principal angle between the bases at neighbouring phases, divided by the phase step.
     closure:
         Largest principal angle between the bases at ``t = 0`` and ``t = tau`` (transported once around).
+    monodromy_at_zero, segment_matrices:
+        ``DPhi_H(tau)`` from ``q(0)`` and the ``N`` segment transition matrices it is the product of.
     """
 
     e: float
@@ -99,6 +101,8 @@ class NHIMSplitting:
     growth: dict = field(repr=False)
     continuity: float
     closure: float
+    monodromy_at_zero: np.ndarray = field(repr=False, default=None)
+    segment_matrices: np.ndarray = field(repr=False, default=None)
 
     @property
     def n(self) -> int:
@@ -154,4 +158,4 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
     C_u = float(np.max(gu / a_safe**ks)) if lam_u.size else 0.0
     C_c = float(np.max(gc / (1 + ks)))
     return NHIMSplitting(circle.e, circle.tau, times, pts, Tc, Ts, Tu, lam_c, lam_s, lam_u, a, C_s, C_u, C_c,
-                         {"k": ks, "stable": gs, "unstable": gu, "center": gc}, cont, closure)
+                         {"k": ks, "stable": gs, "unstable": gu, "center": gc}, cont, closure, M, mats)

@@ -6,9 +6,10 @@ corresponding quantity with orbitlib; :func:`build_report` joins the two into ro
 ``id, quantity, paper_value, computed_value, rel_error, tolerance, status, note`` with ``status`` one of
 ``match`` (``|computed - printed| <= tolerance``), ``differs`` or ``not-yet`` (no provider computes it yet).
 
-Command line (used by ``make report``, ``make tables``, ``make figures``)::
+Command line (used by ``make report``, ``make tables``, ``make figures``, ``make beyond``)::
 
     python -m orbitlib.reproduction report   # book/_generated/reproduction.csv + summary fragment
+    python -m orbitlib.reproduction beyond   # book/_generated/beyond/<case>.json (orbitlib.beyond)
 """
 
 from __future__ import annotations
@@ -323,9 +324,9 @@ def write_report(out_dir: Path, rows: list[ReportRow] | None = None) -> Path:
 
 
 def main(argv=None) -> int:
-    """``python -m orbitlib.reproduction {report,tables,figures} [--out DIR]``."""
+    """``python -m orbitlib.reproduction {report,tables,figures,beyond} [--out DIR]``."""
     parser = argparse.ArgumentParser(prog="python -m orbitlib.reproduction", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["report", "tables", "figures"])
+    parser.add_argument("what", choices=["report", "tables", "figures", "beyond"])
     parser.add_argument("--out", default="book/_generated", help="output folder (default book/_generated)")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -338,6 +339,11 @@ def main(argv=None) -> int:
 
         for p in write_tables(out / "tables"):
             print(f"table: {p}")
+    elif args.what == "beyond":
+        from .beyond import write_beyond
+
+        for p in write_beyond(out / "beyond"):
+            print(f"beyond the paper: {p}")
     else:
         from .figures import write_figures
 

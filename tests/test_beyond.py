@@ -5,10 +5,11 @@ import pytest
 
 import orbitlib as ol
 from orbitlib import examples
+from orbitlib.beyond import CASES, analyse_case, build_case
 from orbitlib.collocation import DirectCollocation, multistart
 from orbitlib.continuation import continue_family, hyperbolicity_gap, invariant_circle
-from orbitlib.feedback import OutsideRegionError, hje_residual, lamination_feedback, simulate_state_feedback
-from orbitlib.lamination import compute_lamination
+from orbitlib.feedback import OutsideRegionError, _PeriodicCubicGrid, hje_residual, simulate_state_feedback
+from orbitlib.lamination import LaminationError, _box_factor, compute_lamination
 from orbitlib.nhim import nhim_splitting
 from orbitlib.plant import Plant
 
@@ -23,9 +24,8 @@ def ms():
 
 @pytest.fixture(scope="module")
 def ms_lamination(ms):
-    problem, ham, ric = ms
-    lam = compute_lamination(ham, ric, phases=128, s_max=15.0, s_samples=201, xa_lower=[-0.95], xa_upper=[60])
-    return lam, lamination_feedback(lam, ric)
+    objs = build_case("mass-spring")  # phases=128, s_max=15, s_samples=201, 0.95 < 1 + x1 < 61
+    return objs["lamination"], objs["feedback"]
 
 
 def test_family_of_invariant_circles(ms):
@@ -115,4 +115,74 @@ def test_hje_residual_inside_the_certified_region(ms_lamination):
     lam, fb = ms_lamination
     X0, X1 = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(-0.6, 3.0, 20))
     res = hje_residual(fb, np.column_stack([X0.ravel(), X1.ravel()]))
-    assert res["coverage"] > 0.5 and res["max_relative"] <= fb.tol * 1.0001
+    # certified at the interpolation nodes: |H| <= atol + tol * scale; between them within 50 % of that
+    assert res["coverage"] > 0.5 and res["max_excess"] <= 1.5 and res["max_relative"] <= 1.5 * fb.tol
+
+
+def test_periodic_cubic_grid_is_fourth_order():
+    """The n = 3 feedback's interpolant: periodic in x0 and the angle, error falling like h^4 on a smooth function."""
+    f = lambda x0, a, w: np.sin(x0) * np.cos(2 * a) * w**2 + np.cos(a + x0)  # noqa: E731
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([0, 0, 0.2], [2 * np.pi, 2 * np.pi, 1.8], size=(50, 3))
+    errs = []
+    for N in (16, 32):
+        w = np.linspace(0.0, 2.0, N + 1)
+        X0, A, W = np.meshgrid(np.arange(N) * 2 * np.pi / N, np.arange(N) * 2 * np.pi / N, w, indexing="ij")
+        grid = _PeriodicCubicGrid(f(X0, A, W)[..., None], 2 * np.pi, w)
+        errs.append(max(abs(grid(*p)[0] - f(*p)) for p in pts))
+        assert abs(grid(2 * np.pi + 0.3, -0.2, 1.0)[0] - f(0.3, -0.2, 1.0)) < 10 * errs[-1]  # periodic in both
+    assert errs[1] < errs[0] / 8 and errs[1] < 5e-3  # linear interpolation would give a ratio of 4
+
+
+def test_box_factor_freezes_trajectories_at_the_faces():
+    """The time reparametrisation of the backward sweep: 1 inside, 0 on the faces of the box."""
+    import casadi as ca
+
+    q = ca.SX.sym("q", 4)
+    fn = ca.Function("phi", [q], [_box_factor(q, 2, np.array([-1.0]), np.array([2.0]), 1e3, 1e-2)])
+    assert abs(float(fn([0, 0.5, 0, 0])) - 1.0) < 1e-12
+    assert float(fn([0, -1.0, 0, 0])) == 0.0 and float(fn([0, 2.0, 0, 0])) == 0.0
+    assert 0.0 < float(fn([0, 1.995, 0, 0])) < 0.3
+
+
+def test_negative_stable_multiplier_is_refused():
+    """A fibre that turns over once per period (negative multiplier) gets a clear error, not a wrong L."""
+    from orbitlib.lamination import _stable_floquet_frame
+
+    class FakeSplitting:  # N^s spanned by e_1 with multiplier -0.5
+        T_s = np.array([np.eye(4)[:, :1]] * 3)
+        monodromy_at_zero = np.diag([-0.5, 1.0, 1.0, -2.0])
+        segment_matrices = np.array([np.eye(4)] * 2)
+
+    with pytest.raises(LaminationError, match="negative"):
+        _stable_floquet_frame(FakeSplitting(), 2 * np.pi)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_beyond_the_paper_end_to_end(case):
+    """Issue acceptance for both paper examples and a 3-state system: tau(e), NHIM rates, L with max|omega|,
+    the HJE residual and the closed-loop costs (nonlinear feedback vs collocation optimum vs linear PRE feedback)."""
+    s = analyse_case(case).summary
+    T = s["period"]
+    fam = s["continuation"]["family"]
+    e = np.array([f["e"] for f in fam])
+    assert e.min() < 0 < e.max() and np.all(np.diff(e) > 0)
+    assert abs(fam[int(np.argmin(np.abs(e)))]["tau"] - T) < 1e-9  # tau(0) = T (Gamma_0 itself)
+    assert max(f["residual"] for f in fam) <= 1e-10
+    assert all(min(abs(np.array(f["normal_multipliers_abs"]) - 1)) > 1e-3 for f in fam)  # hyperbolic members
+    if case == "satellite":  # the continuation finds its own limit for e > 0
+        assert "normal hyperbolicity lost" in s["continuation"]["stop_reason"]
+    g0 = s["nhim"]["gamma0"]
+    assert 0 < g0["a"] < 1 and g0["closure_angle"] < 1e-8
+    assert g0["lemma_5_1_max_p0_component"] < 1e-8 and g0["lemma_5_3_min_projectability"] > 0.05
+    for name in ("e_min", "e_max"):
+        assert s["nhim"][name]["a"] < 1
+    lam = s["lamination"]
+    assert lam["max_H"] < 1e-6 * max(1.0, lam["V_max"]) and lam["max_omega"] < 1e-2
+    assert lam["valid_fraction"] > 0.8
+    hje = s["hje_residual"]
+    assert hje["coverage"] > 0.5 and hje["max_excess"] <= 1.5
+    for row in s["costs"]:
+        assert row["inside_region"] and row["J_optimal_verified"]
+        assert abs(row["feedback_vs_optimal"]) < 1e-2  # within 1 % of the collocation optimum
+        assert row["J_nonlinear_feedback"] <= row["J_linear"] * (1 + 1e-6)
