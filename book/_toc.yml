@@ -12,10 +12,17 @@ parts:
       - file: notebooks/02_hamiltonian
       - file: notebooks/03_monodromy
       - file: notebooks/04_periodic_riccati
+  - caption: Beyond the paper
+    chapters:
+      - file: notebooks/05_continuation
+      - file: notebooks/06_nhim
+      - file: notebooks/07_lamination
+      - file: notebooks/08_hje_feedback
   - caption: The paper's examples
     chapters:
       - file: notebooks/09_example_mass_spring
       - file: notebooks/10_example_satellite
+      - file: notebooks/11_three_state_system
   - caption: Reproducibility
     chapters:
       - file: reproducibility

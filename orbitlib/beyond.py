@@ -50,6 +50,7 @@ class BeyondCase:
     grid: dict = field(repr=False)
 
 
+#: The cases run by :func:`analyse_case`: both paper examples and a 3-state system the paper does not treat.
 CASES: dict[str, BeyondCase] = {
     "mass-spring": BeyondCase(
         "mass-spring", "Mass-spring (Sec. 6.1, model derived from the stated coordinates)",

@@ -70,7 +70,7 @@ class LaminationFeedback:
 
     The costate correction is resampled on a structured grid ``(x0, direction, w)`` with ``xa = d r(w)``,
     ``r = delta (e^w - 1)`` (dense near the orbit), where evaluation is fast; the grid points whose HJE residual
-    exceeds ``atol + tol * scale`` (``scale`` the size of the HJE's terms, see :func:`_relative_residual`) cut each
+    exceeds ``atol + tol * scale`` (``scale`` the size of the HJE's terms, see ``_relative_residual``) cut each
     ray ``(x0, d)``, and the region of the feedback is the star-shaped set inside
     those cuts. Outside it :class:`OutsideRegionError` is raised.
     """

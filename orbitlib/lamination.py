@@ -67,6 +67,9 @@ class Lamination:
     max_H, max_omega, max_dV_mismatch:
         ``max |H|`` on the valid samples; ``max |omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` over pairs of tangent vectors;
         ``max |dV/dtheta - p . dx/dtheta| / (|p| |dx/dtheta|)``.
+    omega:
+        ``(N_theta, N_v, N_s)``: the largest ``|omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` at each valid sample (``NaN``
+        outside the region), whose maximum is ``max_omega``.
     """
 
     hamiltonian: HamiltonianSystem = field(repr=False)
@@ -81,6 +84,7 @@ class Lamination:
     max_omega: float
     max_dV_mismatch: float
     boundary_s: np.ndarray = field(repr=False)
+    omega: np.ndarray = field(repr=False, default=None)
 
     @property
     def n(self) -> int:
@@ -183,7 +187,7 @@ def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, di
         instead of all turning into the fastest direction.
     xa_lower, xa_upper:
         A box for ``xa`` (sequences of ``n - 1`` bounds, ``None`` for none), e.g. where the coordinates or the
-        model are singular; trajectories are slowed down to a halt at its faces (:func:`_box_factor`).
+        model are singular; trajectories are slowed down to a halt at its faces (``_box_factor``).
     tol:
         Accuracy that bounds the computed region: along each trajectory the region ends at the first sample where
         ``|H| > tol``, ``dV = p dx`` fails by more than ``tol`` (relative; this also catches an under-resolved
@@ -304,13 +308,15 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     def omega(a, b):
         return np.sum(a[..., :n] * b[..., n:], -1) - np.sum(a[..., n:] * b[..., :n], -1)
 
-    om = 0.0
+    om_all = np.zeros(finite.shape)  # per sample: the largest |omega| over pairs of tangent vectors
     for ia in range(len(tangents)):
         for ib in range(ia + 1, len(tangents)):
             a, b = tangents[ia], tangents[ib]
             w = np.abs(omega(a, b)) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
-            om = max(om, float(np.nanmax(w[valid])) if valid.any() else np.nan)
+            om_all = np.fmax(om_all, w)
+    om = float(np.nanmax(om_all[valid])) if valid.any() else np.nan
     inner = valid.copy()
     inner[:, :, 0] = False  # the starting points carry the O(eps) error of the linear fibre
     max_dV = float(np.nanmax(mis[inner])) if inner.any() else np.nan
-    return Lamination(ham, theta, dirs, s_grid, NQ, NV, valid, float(epsilon), max_H, om, max_dV, boundary)
+    return Lamination(ham, theta, dirs, s_grid, NQ, NV, valid, float(epsilon), max_H, om, max_dV, boundary,
+                      np.where(valid, om_all, np.nan))
