@@ -104,7 +104,7 @@ class Lamination:
 
 
 def _stable_floquet_frame(sp, T: float):
-    """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, 0) B W exp(-Lambda theta)``.
+    """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, T) B W exp(Lambda (T - theta))``.
 
     ``B W`` brings the monodromy restricted to ``N^s`` at phase 0 to its real normal form ``exp(Lambda T)``
     (diagonal for real multipliers, ``rho`` times a rotation for a complex pair), so ``F`` is ``T``-periodic and in
@@ -138,12 +138,15 @@ def _stable_floquet_frame(sp, T: float):
     norms = np.linalg.norm(B0 @ W, axis=0)  # a common scale for a complex pair (it must commute with Lambda)
     W = W / (norms if np.allclose(Lam, np.diag(np.diag(Lam))) else np.max(norms))
     mats = sp.segment_matrices
-    h = T / len(mats)
-    F = np.empty((len(mats), B0.shape[0], k))
-    Y = B0 @ W
-    for j in range(len(mats)):
+    N = len(mats)
+    h = T / N
+    F = np.empty((N, B0.shape[0], k))
+    # transported *backward* from theta = T, where the frame is M B W = B W exp(Lambda T): N^s expands backward in
+    # time, so errors in the other directions die out (forward, the fastest stable column would be swamped)
+    Y = B0 @ W @ sla.expm(Lam * T)
+    for j in range(N - 1, -1, -1):
+        Y = np.linalg.solve(mats[j], Y)
         F[j] = Y @ sla.expm(-Lam * (j * h))
-        Y = mats[j] @ Y
     return F, mu
 
 
@@ -248,7 +251,14 @@ def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, di
     bad = ~np.all(np.isfinite(traj), axis=-1) | (margin < 0.6 * width) | (np.abs(NQ).max(axis=-1) > 1e8)
     cut = np.cumsum(bad, axis=-1) > 0
     NQ[cut], NV[cut] = np.nan, np.nan
-    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol)
+    lam = _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol)
+    reach = lam.valid.sum(axis=2)  # valid samples per trajectory (the start counts as one)
+    if np.median(reach) < 3:
+        raise LaminationError(
+            f"the lamination sweep left its region at once on most trajectories (median {np.median(reach):.0f} valid "
+            f"samples of {s_samples}): loosen tol={tol:g}, refine the sampling (s_samples, phases, directions) or "
+            "widen the box (xa_lower, xa_upper)")
+    return lam
 
 
 def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:

@@ -158,6 +158,27 @@ def test_negative_stable_multiplier_is_refused():
         _stable_floquet_frame(FakeSplitting(), 2 * np.pi)
 
 
+@pytest.mark.parametrize("case", ["satellite", "hopf3"])
+def test_floquet_frame_of_the_stable_fibres_is_periodic(case):
+    """The start ring of the sweep: F(theta) = DPhi(theta, T) F(0) exp(Lambda (T - theta)) closes after one period
+    (complex pair: satellite; distinct real rates: hopf3), with M F(0) = F(0) exp(Lambda T)."""
+    from scipy.linalg import expm, logm
+
+    from orbitlib.lamination import _stable_floquet_frame
+
+    ham = build_case(case)["hamiltonian"]
+    T = ham.period
+    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
+    F, mu = _stable_floquet_frame(sp, T)
+    MF = sp.monodromy_at_zero @ F[0]
+    L = np.linalg.lstsq(F[0], MF, rcond=None)[0]  # the monodromy on N^s in the frame's coordinates
+    assert np.allclose(MF, F[0] @ L, atol=1e-9 * np.abs(sp.monodromy_at_zero).max())  # F(0) spans N^s
+    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(L))), np.sort(np.exp(-mu * T)), rtol=1e-8)
+    Lam = np.real(logm(L)) / T
+    F_T = sp.segment_matrices[-1] @ F[-1] @ expm(-Lam * (T / len(F)))  # one more segment: theta = T
+    assert np.allclose(F_T, F[0], atol=1e-7 * np.abs(F[0]).max())
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_beyond_the_paper_end_to_end(case):
     """Issue acceptance for both paper examples and a 3-state system: tau(e), NHIM rates, L with max|omega|,

@@ -64,7 +64,9 @@ def test_cost_map_on_a_small_grid_with_another_joblib_backend(monkeypatch, tmp_p
 
     cache.memory.cache_clear()
     grid = (np.array([[0.0, 1.0], [0.3, 0.0]]), np.array([[0.5, 0.0], [-0.4, 3.0]]))
-    m = cost_ratio_map("mass-spring", "stated", grid, backend="threading", progress=False)
+    m = cost_ratio_map("mass-spring", "stated", grid, backend="multiprocessing", progress=False)
     cache.memory.cache_clear()
     assert m["ratio"].shape == (2, 2)
     assert np.all(m["ratio"] <= 1 + 1e-6) and np.all(m["ratio"] > 0.3)
+    with pytest.raises(ValueError, match="not thread-safe|threads"):
+        cost_ratio_map("mass-spring", "stated", grid, backend="threading", progress=False)
