@@ -226,16 +226,22 @@ def _jsonable(obj):
     return obj
 
 
-def write_beyond(out_dir: Path, keys=None, *, progress: bool = True) -> list[Path]:
-    """Write ``<out_dir>/<case>.json`` (the summaries) for every case."""
-    from tqdm.auto import tqdm
+def _summary(key: str) -> dict:
+    return analyse_case(key).summary
+
+
+def write_beyond(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
+    """Write ``<out_dir>/<case>.json`` (the summaries) for every case; cases run in parallel (joblib processes)."""
+    from .parallel import parallel_map
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    keys = list(keys or CASES)
+    summaries = parallel_map(_summary, [(k,) for k in keys], n_jobs=n_jobs, desc="beyond the paper",
+                             progress=progress)
     paths = []
-    for key in tqdm(list(keys or CASES), desc="beyond the paper", disable=not progress):
-        res = analyse_case(key)
+    for key, summary in zip(keys, summaries):
         path = out_dir / f"{key}.json"
-        path.write_text(json.dumps(_jsonable(res.summary), indent=1) + "\n")
+        path.write_text(json.dumps(_jsonable(summary), indent=1) + "\n")
         paths.append(path)
     return paths

@@ -65,15 +65,10 @@ def _point(example: str, setting: str, a: float, b: float) -> tuple[float, float
 
 def _map(example: str, setting: str, A: np.ndarray, B: np.ndarray, n_jobs: int, backend: str | None,
          progress: bool, version: str) -> dict:
-    from joblib import Parallel, delayed, parallel_config
-    from tqdm import tqdm
+    from .parallel import parallel_map
 
-    pts = list(zip(A.ravel(), B.ravel()))
-    with parallel_config(backend=backend or "loky", n_jobs=n_jobs):
-        # loky streams results (live progress); other backends (multiprocessing, dask, ray) return them at the end
-        ret = "generator" if (backend or "loky") == "loky" else "list"
-        gen = Parallel(return_as=ret)(delayed(_point)(example, setting, float(a), float(b)) for a, b in pts)
-        res = list(tqdm(gen, total=len(pts), desc=f"cost map {example}", disable=not progress, leave=False))
+    pts = [(example, setting, float(a), float(b)) for a, b in zip(A.ravel(), B.ravel())]
+    res = parallel_map(_point, pts, n_jobs=n_jobs, backend=backend, desc=f"cost map {example}", progress=progress)
     J = np.array(res).reshape(*A.shape, 2)
     return {"a": A, "b": B, "J_opt": J[..., 0], "J_linear": J[..., 1], "ratio": J[..., 0] / J[..., 1],
             "example": example, "setting": setting}
@@ -83,13 +78,8 @@ def cost_ratio_map(example: str, setting: str = "stated", grid=None, *, n_jobs: 
                    progress: bool = True) -> dict:
     """``J_opt / J_linear`` over ``grid`` (default :func:`default_grid`); cached on disk with the code version.
 
-    ``backend`` is any process-based joblib backend (``"loky"``, the default, ``"multiprocessing"``, or e.g.
-    ``"dask"``/``"ray"`` once registered): the solves share CasADi functions, which are not thread-safe, so
-    ``"threading"`` is refused.
+    ``backend`` is any process-based joblib backend (:func:`orbitlib.parallel.parallel_map`).
     """
-    if backend == "threading":
-        raise ValueError("backend='threading' is not supported: CasADi functions must not be called from several "
-                         "threads at once; use a process-based backend ('loky', 'multiprocessing', dask, ray)")
     A, B = grid if grid is not None else default_grid(example)
     cached = memory().cache(_map, ignore=["n_jobs", "backend", "progress"])
     return cached(example, setting, np.asarray(A), np.asarray(B), n_jobs, backend, progress, code_version())

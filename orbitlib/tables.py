@@ -179,17 +179,16 @@ def solve_row(table: str, row: int) -> dict:
 def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, progress: bool = True) -> dict:
     """All rows of ``table`` (both settings): ``{"stated": DataFrame, "reproducing": DataFrame}``.
 
-    Rows run in parallel through joblib; ``backend`` selects the joblib backend (``'loky'`` by default, or e.g.
-    ``'dask'`` / ``'ray'`` when their joblib integration is registered).
+    Rows run in parallel through joblib; ``backend`` selects a process-based joblib backend (``'loky'`` by default,
+    or e.g. ``'dask'`` / ``'ray'`` when their joblib integration is registered; :func:`orbitlib.parallel.parallel_map`).
     """
     import pandas as pd
-    from joblib import Parallel, delayed, parallel_config
-    from tqdm import tqdm
+
+    from .parallel import parallel_map
 
     rows = [i.row for i in table_inputs(table)]
-    with parallel_config(backend=backend or "loky", n_jobs=n_jobs):
-        gen = Parallel(return_as="generator")(delayed(solve_row)(table, r) for r in rows)
-        results = list(tqdm(gen, total=len(rows), desc=TABLES[table][1], disable=not progress, leave=False))
+    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend,
+                           desc=TABLES[table][1], progress=progress)
     out = {}
     for key in ("stated", "reproducing"):
         out[key] = pd.DataFrame([dict(r[key], row=r["row"], a=r["a"], b=r["b"]) for r in results]).set_index("row")
