@@ -227,7 +227,6 @@ def _invert_slice(sl: np.ndarray, s_grid: np.ndarray, corr: np.ndarray, targets:
     Nd, Ns, _ = sl.shape
     n = corr.shape[-1]
     finite = np.all(np.isfinite(sl), axis=-1)
-    finite[:, 0] = True if finite[:, 0].all() else finite[:, 0]
     kmax = np.array([np.argmin(np.r_[f, False]) - 1 for f in finite])  # last index of the contiguous valid run
     if np.any(kmax < 3):
         return np.full((targets.shape[0], n), np.nan)
