@@ -150,8 +150,8 @@ def _costs(c: BeyondCase, objs: dict) -> list[dict]:
 
 
 def _analyse(key: str, version: str) -> dict:
-    from .continuation import continue_family, invariant_circle, normal_multipliers
-    from .feedback import _relative_residual, hje_residual
+    from .continuation import continue_family, normal_multipliers
+    from .feedback import hje_residual
     from .nhim import nhim_splitting
 
     c = _case(key)
@@ -165,17 +165,13 @@ def _analyse(key: str, version: str) -> dict:
     for circ in fam.circles:
         pts = ham.flow(circ.q0, np.linspace(0.0, circ.tau, 97), rtol=1e-11)
         circles.append({"e": circ.e, "tau": circ.tau, "points": pts})
-    splits = {"gamma0": nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)}
+    splits = {"gamma0": nhim_splitting(ham, fam.circle(0.0), segments=64)}
     for name, circ in (("e_min", fam.circles[0]), ("e_max", fam.circles[-1])):
         splits[name] = nhim_splitting(ham, circ, segments=64)
     grid = _grid(c, T)
-    hje = hje_residual(fb, grid)
-    inside_mask = np.array([fb.inside(x) for x in grid])
-    rel = np.full(len(grid), np.nan)
-    if inside_mask.any():
-        X = grid[inside_mask]
-        rel[inside_mask] = _relative_residual(ham, np.hstack([X, np.vstack([fb.costate(x) for x in X])]))
-    inside = [x for x in grid if fb.inside(x)]
+    hje = hje_residual(fb, grid, per_point=True)
+    rel = hje.pop("relative_per_point")
+    inside = grid[np.isfinite(rel)]
     t0 = time.perf_counter()
     for x in inside[:200]:
         fb(x)
@@ -208,7 +204,7 @@ def _analyse(key: str, version: str) -> dict:
 
 def analyse_case(key: str) -> BeyondResult:
     """Run (or load from the disk cache) the whole beyond-the-paper pipeline for ``CASES[key]``."""
-    out = memory().cache(_analyse, ignore=[])(key, code_version())
+    out = memory().cache(_analyse)(key, code_version())
     return BeyondResult(key, out["summary"], out["data"])
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -33,6 +34,14 @@ def _squash(xa: np.ndarray, delta: float) -> np.ndarray:
     """Radial log transform of ``xa`` (equalises the geometric spread of the samples for the triangulation)."""
     r = np.linalg.norm(xa, axis=-1, keepdims=True)
     return xa / np.maximum(r, 1e-300) * np.log1p(r / delta)
+
+
+def _linear_costate(riccati, x) -> np.ndarray:
+    """The costate of the linear part ``V = 1/2 xa^T P(x0) xa``: ``(p0, pa) = (1/2 xa^T P'(x0) xa, P(x0) xa)`` (rows)."""
+    x = np.atleast_2d(x)
+    P, dP = riccati(x[:, 0]), riccati.derivative(x[:, 0])
+    xa = x[:, 1:]
+    return np.column_stack([0.5 * np.einsum("ni,nij,nj->n", xa, dP, xa), np.einsum("nij,nj->ni", P, xa)])
 
 
 def _cubic_weights(t: float) -> np.ndarray:
@@ -87,15 +96,6 @@ class LaminationFeedback:
     tol: float
     atol: float = 0.0
 
-    def _linear_costate(self, x: np.ndarray) -> np.ndarray:
-        x = np.atleast_2d(x)
-        P = self.riccati(x[:, 0])
-        dP = self.riccati.derivative(x[:, 0])
-        xa = x[:, 1:]
-        pa = np.einsum("nij,nj->ni", P, xa)
-        p0 = 0.5 * np.einsum("ni,nij,nj->n", xa, dP, xa)
-        return np.column_stack([p0, pa])
-
     def _locate(self, x: np.ndarray):
         T = self.lamination.period
         x0 = np.mod(x[0], T)
@@ -134,7 +134,7 @@ class LaminationFeedback:
             corr = np.array([sp.ev(x0, w) for sp in self.splines[j]])
         else:
             corr = self.splines(x0, (j + frac) * 2 * np.pi / len(self.dirs), w)
-        return self._linear_costate(x)[0] + corr
+        return _linear_costate(self.riccati, x)[0] + corr
 
     def __call__(self, x) -> np.ndarray:
         """``u(x) = ubar(x, xi(x))``."""
@@ -166,15 +166,21 @@ def _hje_scale(ham):
     return ca.Function("hje_scale", [qs], [ca.fabs(ham.H_fn(qs)), scale])
 
 
-def _relative_residual(ham, q: np.ndarray) -> np.ndarray:
-    """``|H| / scale`` for rows ``q = (x, p)`` (:func:`_hje_scale`)."""
+def _hje_terms(ham, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(|H|, scale)`` at the rows ``q = (x, p)`` (:func:`_hje_scale`), in one evaluation."""
     H, scale = (np.array(v, dtype=float).ravel() for v in _hje_scale(ham).map(q.shape[0])(q.T))
+    return H, scale
+
+
+def _relative_residual(ham, q: np.ndarray) -> np.ndarray:
+    """``|H| / scale`` for rows ``q = (x, p)``."""
+    H, scale = _hje_terms(ham, q)
     return H / (scale + 1e-300)
 
 
 def _residual_excess(ham, q: np.ndarray, tol: float, atol: float) -> np.ndarray:
     """``|H| / (atol + tol * scale)``: at most 1 where the HJE residual is within tolerance."""
-    H, scale = (np.array(v, dtype=float).ravel() for v in _hje_scale(ham).map(q.shape[0])(q.T))
+    H, scale = _hje_terms(ham, q)
     return H / (atol + tol * scale + 1e-300)
 
 
@@ -297,11 +303,7 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
     phases = phases or (129 if k == 1 else 33)
     radii = radii or (240 if k == 1 else 100)
 
-    def linear(xx):
-        P, dP = riccati(xx[:, 0]), riccati.derivative(xx[:, 0])
-        xa = xx[:, 1:]
-        return np.column_stack([0.5 * np.einsum("ni,nij,nj->n", xa, dP, xa), np.einsum("nij,nj->ni", P, xa)])
-
+    linear = partial(_linear_costate, riccati)
     r_max = float(np.max(np.linalg.norm(x[:, 1:], axis=1)))
     x0_grid = np.linspace(0.0, T, phases)
     w_grid = np.linspace(0.0, np.log1p(r_max / delta), radii)
@@ -371,23 +373,28 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
     return res
 
 
-def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray) -> dict:
+def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray, *, per_point: bool = False) -> dict:
     """HJE residual ``H(x, xi(x))`` on the grid points inside the certified region: max and RMS, absolute and
     relative to the size of the HJE's terms, ``max_excess = max |H| / (atol + tol * scale)`` (at most 1 on the
-    certified grid, near 1 between its nodes), and the fraction of the grid inside the region."""
+    certified grid, near 1 between its nodes), and the fraction of the grid inside the region. With ``per_point``
+    also ``relative_per_point``: ``|H| / scale`` at every grid point (``NaN`` outside the region)."""
     pts = np.atleast_2d(x_grid)
     inside = np.array([fb.inside(x) for x in pts])
+    rel_all = np.full(len(pts), np.nan)
     if not inside.any():
-        return {"max": np.nan, "rms": np.nan, "max_relative": np.nan, "max_excess": np.nan, "points": 0,
-                "coverage": 0.0}
-    X = pts[inside]
-    P = np.vstack([fb.costate(x) for x in X])
-    ham = fb.lamination.hamiltonian
-    H = np.array(ham.H_fn.map(X.shape[0])(np.hstack([X, P]).T), dtype=float).ravel()
-    rel = _relative_residual(ham, np.hstack([X, P]))
-    excess = _residual_excess(ham, np.hstack([X, P]), fb.tol, fb.atol)
-    off = np.linalg.norm(X[:, 1:], axis=1) > 10 * fb.lamination.epsilon  # on the orbit itself H = 0 = its scale
-    return {"max": float(np.max(np.abs(H))), "rms": float(np.sqrt(np.mean(H**2))),
-            "max_relative": float(rel[off].max()) if off.any() else 0.0, "max_excess": float(excess.max()),
-            "points": int(X.shape[0]),
-            "coverage": float(inside.mean())}
+        out = {"max": np.nan, "rms": np.nan, "max_relative": np.nan, "max_excess": np.nan, "points": 0,
+               "coverage": 0.0}
+    else:
+        X = pts[inside]
+        P = np.vstack([fb.costate(x) for x in X])
+        H, scale = _hje_terms(fb.lamination.hamiltonian, np.hstack([X, P]))
+        rel = H / (scale + 1e-300)
+        rel_all[inside] = rel
+        excess = H / (fb.atol + fb.tol * scale + 1e-300)
+        off = np.linalg.norm(X[:, 1:], axis=1) > 10 * fb.lamination.epsilon  # on the orbit itself H = 0 = its scale
+        out = {"max": float(np.max(H)), "rms": float(np.sqrt(np.mean(H**2))),
+               "max_relative": float(rel[off].max()) if off.any() else 0.0, "max_excess": float(excess.max()),
+               "points": int(X.shape[0]), "coverage": float(inside.mean())}
+    if per_point:
+        out["relative_per_point"] = rel_all
+    return out

@@ -2,11 +2,11 @@
 
 ``L = union over x0 of L(x0)``, ``L(x0) = W^ss(x0, 0)``: the states whose Hamiltonian trajectory converges to the
 trajectory ``(x0 + t, 0)`` on Gamma_0. Near Gamma_0 the fibre ``L(x0)`` is tangent to ``N^s`` (Theorem B.1), so
-points ``q(theta, v) = (theta, 0) + eps B_s(theta) v`` (``v`` a unit vector in ``N^s``) lie on ``L`` up to
-``O(eps^2)``; integrating ``X_H`` *backward* in time from them sweeps out ``L``, because the flow maps fibres to
-fibres. ``L`` is parametrised by ``(theta, v, s)`` with ``s`` the backward time; along each trajectory the
-cost-to-go is ``V = 1/2 xa^T P xa (start) + int_0^s L ds`` (``dV/dt = -L`` forward), so ``V`` is computed with
-``L`` itself.
+points ``q(theta, v) = (theta, 0) + F(theta) (eps_i v_i)`` on a small ellipse in a periodic Floquet frame ``F`` of
+``N^s`` (``_stable_floquet_frame``) lie on ``L`` up to ``O(eps^2)``; integrating ``X_H`` *backward* in time from
+them sweeps out ``L``, because the flow maps fibres to fibres. ``L`` is parametrised by ``(theta, v, s)`` with
+``s`` the (reparametrised) backward time; along each trajectory the cost-to-go is
+``V = 1/2 xa^T P xa (start) + int_0^s L ds`` (``dV/dt = -L`` forward), so ``V`` is computed with ``L`` itself.
 
 Checks returned with the result: ``H = 0`` on ``L``; the Lagrangian property ``omega|L = 0`` from the tangent
 vectors of the parametrisation; ``dV = p dx`` along the parametrisation (``p = dV/dx``); projectability
@@ -81,10 +81,9 @@ class Lamination:
     valid: np.ndarray = field(repr=False)
     epsilon: float
     max_H: float
-    max_omega: float
     max_dV_mismatch: float
     boundary_s: np.ndarray = field(repr=False)
-    omega: np.ndarray = field(repr=False, default=None)
+    omega: np.ndarray = field(repr=False)
 
     @property
     def n(self) -> int:
@@ -95,6 +94,11 @@ class Lamination:
     def period(self) -> float:
         """``T``."""
         return self.hamiltonian.period
+
+    @property
+    def max_omega(self) -> float:
+        """``max |omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` over the valid samples (Proposition 5.4: zero on ``L``)."""
+        return float(np.nanmax(self.omega)) if self.valid.any() else np.nan
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x, p, V)`` of the valid samples as flat arrays."""
@@ -271,11 +275,14 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     per[..., 0] -= theta[:, None, None]
     Qth = _dtheta(per, T)
     Qth[..., 0] += 1.0
-    flat = NQ.reshape(-1, 2 * n)
-    ok = np.all(np.isfinite(flat), axis=1)
+    # X_H and H at every finite sample, in one pass each
+    flat, ok = NQ.reshape(-1, 2 * n), finite.reshape(-1)
     XH = np.full_like(flat, np.nan)
+    Hv = np.full(flat.shape[0], np.nan)
     if ok.any():
         XH[ok] = np.array(ham.vector_field_fn.map(int(ok.sum()))(flat[ok].T), dtype=float).T
+        Hv[ok] = np.array(ham.H_fn.map(int(ok.sum()))(flat[ok].T), dtype=float).ravel()
+    Hv = Hv.reshape(finite.shape)
     Qs = -XH.reshape(NQ.shape)
     tangents = [Qth, Qs]
     if n >= 3 and dirs.shape[1] == 2:
@@ -284,12 +291,6 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     Jx = np.stack([t[..., :n] for t in tangents[:n]], axis=-1) if len(tangents) >= n else None
     det = np.linalg.det(np.nan_to_num(Jx)) if Jx is not None else np.ones(finite.shape)
     # pointwise accuracy: |H| small and dV = p dx along theta (which also fails where theta under-resolves the sheet)
-    flatq = NQ.reshape(-1, 2 * n)
-    okq = np.all(np.isfinite(flatq), axis=1)
-    Hv = np.full(flatq.shape[0], np.nan)
-    if okq.any():
-        Hv[okq] = np.array(ham.H_fn.map(int(okq.sum()))(flatq[okq].T), dtype=float).ravel()
-    Hv = Hv.reshape(finite.shape)
     pnorm = np.linalg.norm(NQ[..., n:], axis=-1)
 
     def mismatch(dV, Qa):  # |dV - p . dx| / (|p| |dx|) along one parameter direction
@@ -324,9 +325,8 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
             a, b = tangents[ia], tangents[ib]
             w = np.abs(omega(a, b)) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
             om_all = np.fmax(om_all, w)
-    om = float(np.nanmax(om_all[valid])) if valid.any() else np.nan
     inner = valid.copy()
     inner[:, :, 0] = False  # the starting points carry the O(eps) error of the linear fibre
     max_dV = float(np.nanmax(mis[inner])) if inner.any() else np.nan
-    return Lamination(ham, theta, dirs, s_grid, NQ, NV, valid, float(epsilon), max_H, om, max_dV, boundary,
+    return Lamination(ham, theta, dirs, s_grid, NQ, NV, valid, float(epsilon), max_H, max_dV, boundary,
                       np.where(valid, om_all, np.nan))
