@@ -6,7 +6,7 @@
 2. Monodromy of a 3-state system at rtol 1e-10: time per call.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts (cache off, 2 joblib workers), and collocation against shooting on the Hamiltonian system.
-4. Beyond the paper (orbitlib.beyond's cases): time to compute the lamination L (targets: < 30 s for n = 2,
+4. Beyond the paper (orbitlib.paper.cases's cases): time to compute the lamination L (targets: < 30 s for n = 2,
    < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
    optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.
 
@@ -25,8 +25,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import orbitlib as ol  # noqa: E402
-from orbitlib import examples  # noqa: E402
-from orbitlib.riccati import solve_periodic_riccati, solve_periodic_riccati_backward  # noqa: E402
+from orbitlib import examples
+from orbitlib.paper import systems  # noqa: E402
+from orbitlib.core.riccati import solve_periodic_riccati, solve_periodic_riccati_backward  # noqa: E402
 
 
 def median_time(fn, repeats: int = 5) -> tuple[float, object]:
@@ -47,11 +48,11 @@ def _hopf3_problem(Q_scale: float = 1.0):
 
 
 def bench_riccati() -> list[dict]:
-    cases = [("mass-spring (Sec. 6.1)", examples.mass_spring_problem()),
-             ("satellite (Sec. 6.2)", examples.satellite_problem()),
+    cases = [("mass-spring (Sec. 6.1)", systems.mass_spring_problem()),
+             ("satellite (Sec. 6.2)", systems.satellite_problem()),
              ("Hopf + unstable direction, n = 3", _hopf3_problem()),
-             ("mass-spring, Q = 0.02 (slower decay)", examples.mass_spring_problem().with_cost(Q=[[0.02]])),
-             ("mass-spring, Q = 1e-4 (multiplier near 1)", examples.mass_spring_problem().with_cost(Q=[[1e-4]]))]
+             ("mass-spring, Q = 0.02 (slower decay)", systems.mass_spring_problem().with_cost(Q=[[0.02]])),
+             ("mass-spring, Q = 1e-4 (multiplier near 1)", systems.mass_spring_problem().with_cost(Q=[[1e-4]]))]
     rows = []
     for name, problem in cases:
         lq = ol.linearize(ol.hamiltonian_system(problem)).periodic_lq()
@@ -76,12 +77,12 @@ def bench_monodromy() -> dict:
 def bench_tables() -> dict:
     import os
 
-    from orbitlib import cache
-    from orbitlib.collocation import initial_guesses
-    from orbitlib.stable_manifold import cost_to_go_by_shooting
-    from orbitlib.tables import compute_table, initial_state, setup, table_inputs
+    from orbitlib.tools import cache
+    from orbitlib.control.collocation import initial_guesses
+    from orbitlib.synthesis.stable_manifold import cost_to_go_by_shooting
+    from orbitlib.paper.tables import compute_table, initial_state, setup, table_inputs
 
-    from orbitlib.collocation import multistart
+    from orbitlib.control.collocation import multistart
 
     out = {}
     for table in ("t1", "t2"):
@@ -114,11 +115,11 @@ def bench_tables() -> dict:
 
 
 def bench_beyond() -> list[dict]:
-    from orbitlib.beyond import CASES
-    from orbitlib.collocation import DirectCollocation
-    from orbitlib.feedback import lamination_feedback
-    from orbitlib.lamination import compute_lamination
-    from orbitlib.plant import Plant
+    from orbitlib.paper.cases import CASES
+    from orbitlib.control.collocation import DirectCollocation
+    from orbitlib.synthesis.feedback import lamination_feedback
+    from orbitlib.synthesis.lamination import compute_lamination
+    from orbitlib.control.plant import Plant
 
     rows = []
     for key, case in CASES.items():

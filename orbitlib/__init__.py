@@ -1,36 +1,58 @@
 """orbitlib: optimal orbital stabilization of periodic orbits (Beck & Sakamoto), made computable.
 
-The pipeline, one module per concept of the paper:
+The package is layered; each layer imports only the ones below it (checked by import-linter in the tests):
 
-* :mod:`orbitlib.system` - ``z' = f(z) + g(z) u`` (eq. controlSys) and transverse form (eq. controlSys_transformed)
-* :mod:`orbitlib.orbit` - the periodic orbit of the unforced system
-* :mod:`orbitlib.frame` - Hale's moving orthonormal frame (eq. def_trafo_Hale)
-* :mod:`orbitlib.problem` - the cost (eq. cost_new_coordinates) and Problem 1
-* :mod:`orbitlib.conventions` - time/phase conventions and the paper's normalisation
-* :mod:`orbitlib.hamiltonian` - ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys), Lemma 3.1
-* :mod:`orbitlib.linearization` - ``calH(t)`` (eq. lin_hamiltoniansys) and its blocks
-* :mod:`orbitlib.monodromy` - ``DPhi_H(T)`` and ``M_Ham`` (Lemma 3.2, Proposition 3.2)
-* :mod:`orbitlib.riccati` - the periodic Riccati equation (eq. p1Riccati, Proposition A.2)
-* :mod:`orbitlib.hypotheses` - stabilizability / detectability (Theorem 5.5, Definition A.2)
-* :mod:`orbitlib.examples` - the paper's examples and systems it does not treat
+1. :mod:`orbitlib.core` - the generic theory along one orbit: system (eq. controlSys), orbit, Hale frame
+   (eq. def_trafo_Hale), cost and Problem 1, ``H`` and ``X_H`` (eq. hamiltoniansys), ``calH(t)``
+   (eq. lin_hamiltoniansys), monodromy (Proposition 3.2), periodic Riccati equation (eq. p1Riccati), hypotheses
+   (Theorem 5.5);
+2. :mod:`orbitlib.synthesis` - the nonlinear feedback: continuation of ``Gamma(e)`` (Proposition 3.3), NHIM
+   (Theorem 4.1), lamination ``L`` (Proposition 5.4), feedback and HJE residual (Theorem 5.5), shooting;
+   :mod:`orbitlib.control` - plants, closed-loop simulation, direct collocation, cost comparisons;
+3. :mod:`orbitlib.examples` - systems the paper does not treat;
+4. :mod:`orbitlib.paper` - the paper's examples, registry, tables, figures, errata and cases;
+5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``) and :mod:`orbitlib.reproduction` (the make targets).
+
+Everything a user of their own system needs is importable from here (``import orbitlib as ol``); every exception
+is a subclass of :class:`OrbitlibError` defined in :mod:`orbitlib.errors`.
 """
 
 from .errors import *  # noqa: F401,F403
-from .system import ControlSystem, TransverseSystem
-from .problem import OrbitalProblem, QuadraticCost
-from .orbit import PeriodicOrbit, find_periodic_orbit
-from .frame import MovingFrame, hale_frame, transverse_system
-from .hamiltonian import HamiltonianSystem, hamiltonian_system
-from .linearization import LinearizationAlongOrbit, linearize
-from .monodromy import MonodromyResult, monodromy
-from .riccati import PeriodicLQ, PeriodicRiccatiSolution, solve_periodic_riccati
-from .hypotheses import HypothesisReport, check_hypotheses
+from .errors import __all__ as _errors_all
+from .core.system import ControlSystem, TransverseSystem
+from .core.problem import OrbitalProblem, QuadraticCost
+from .core.orbit import PeriodicOrbit, find_periodic_orbit, orbit_from_function
+from .core.frame import MovingFrame, hale_frame, transverse_system
+from .core.hamiltonian import HamiltonianSystem, hamiltonian_system
+from .core.linearization import LinearizationAlongOrbit, linearize
+from .core.monodromy import MonodromyResult, monodromy
+from .core.riccati import PeriodicLQ, PeriodicRiccatiSolution, solve_periodic_riccati
+from .core.hypotheses import HypothesisReport, check_hypotheses
+from .synthesis.continuation import InvariantCircle, OrbitFamily, continue_family, invariant_circle
+from .synthesis.nhim import NHIMSplitting, nhim_splitting
+from .synthesis.lamination import Lamination, compute_lamination
+from .synthesis.feedback import LaminationFeedback, hje_residual, lamination_feedback
+from .synthesis.stable_manifold import ShootingSolution, cost_to_go_by_shooting
+from .control.plant import Plant
+from .control.simulate import (ClosedLoopResult, converged_linear_cost, simulate_feedback, simulate_linear_feedback,
+                               simulate_state_feedback)
+from .control.collocation import DirectCollocation, MultiStartResult, OCPSolution, multistart
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
+    # core
     "ControlSystem", "TransverseSystem", "OrbitalProblem", "QuadraticCost", "PeriodicOrbit", "find_periodic_orbit",
-    "MovingFrame", "hale_frame", "transverse_system", "HamiltonianSystem", "hamiltonian_system",
-    "LinearizationAlongOrbit", "linearize", "MonodromyResult", "monodromy", "PeriodicLQ",
+    "orbit_from_function", "MovingFrame", "hale_frame", "transverse_system", "HamiltonianSystem",
+    "hamiltonian_system", "LinearizationAlongOrbit", "linearize", "MonodromyResult", "monodromy", "PeriodicLQ",
     "PeriodicRiccatiSolution", "solve_periodic_riccati", "HypothesisReport", "check_hypotheses",
+    # synthesis
+    "InvariantCircle", "OrbitFamily", "continue_family", "invariant_circle", "NHIMSplitting", "nhim_splitting",
+    "Lamination", "compute_lamination", "LaminationFeedback", "lamination_feedback", "hje_residual",
+    "ShootingSolution", "cost_to_go_by_shooting",
+    # control
+    "Plant", "ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "simulate_state_feedback",
+    "converged_linear_cost", "DirectCollocation", "OCPSolution", "MultiStartResult", "multistart",
+    # errors
+    *_errors_all,
 ]

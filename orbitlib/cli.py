@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OrbitlibError
+from .errors import OrbitlibError, SystemFileError
 
-__all__ = ["main", "analyse", "load_system_file", "SystemFileError"]
+__all__ = ["main", "analyse", "load_system_file"]
 
 REQUIRED = {
     "n": "the state dimension",
@@ -41,10 +41,6 @@ REQUIRED = {
     "z_guess": "a state near the periodic orbit",
     "period_guess": "a guess of the orbit's period",
 }
-
-
-class SystemFileError(OrbitlibError, ValueError):
-    """The system file is missing a name or defines one with the wrong type or shape."""
 
 
 def _complex_list(values) -> list:
@@ -95,7 +91,7 @@ def load_system_file(path: str | Path) -> dict:
 
 def _continuation(ham, energies: list[float]) -> list[dict]:
     """``tau(e)`` at the requested energies (Proposition 3.3), continuing from ``e = 0``."""
-    from .continuation import ContinuationError, continue_family, invariant_circle
+    from .synthesis.continuation import ContinuationError, continue_family, invariant_circle
 
     pos = [e for e in energies if e > 0]
     neg = [e for e in energies if e < 0]
@@ -116,13 +112,14 @@ def _continuation(ham, energies: list[float]) -> list[dict]:
 
 def _compare(spec, system, frame, problem, lin, sol, z_init) -> dict:
     """Costs from a state ``z``: linear PRE feedback, collocation optimum, nonlinear feedback from the lamination."""
-    from .collocation import DirectCollocation, multistart
+    from .control.collocation import DirectCollocation, multistart
     from .errors import IntegrationError, IpoptError, OutsideTubeError
-    from .feedback import OutsideRegionError, lamination_feedback, simulate_state_feedback
-    from .hamiltonian import hamiltonian_system
-    from .lamination import LaminationError, compute_lamination
-    from .plant import Plant
-    from .simulate import converged_linear_cost
+    from .control.simulate import simulate_state_feedback
+    from .synthesis.feedback import OutsideRegionError, lamination_feedback
+    from .core.hamiltonian import hamiltonian_system
+    from .synthesis.lamination import LaminationError, compute_lamination
+    from .control.plant import Plant
+    from .control.simulate import converged_linear_cost
 
     x_init = frame.to_x(np.asarray(z_init, dtype=float))
     plant = Plant.from_transverse(problem)

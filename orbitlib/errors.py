@@ -21,6 +21,10 @@ __all__ = [
     "IntegrationError",
     "IpoptError",
     "ShootingError",
+    "ContinuationError",
+    "OutsideRegionError",
+    "LaminationError",
+    "SystemFileError",
 ]
 
 
@@ -95,3 +99,19 @@ class IpoptError(OrbitlibError):
 
 class ShootingError(OrbitlibError):
     """Shooting on the Hamiltonian system (the stable-manifold boundary value problem) did not converge."""
+
+
+class ContinuationError(OrbitlibError):
+    """The continuation of Gamma(e) failed (the Newton corrector did not converge, the step collapsed)."""
+
+
+class OutsideRegionError(OrbitlibError, ValueError):
+    """The state lies outside the region where the lamination L was computed (the feedback is not defined there)."""
+
+
+class LaminationError(OrbitlibError):
+    """The lamination could not be computed or lost projectability before covering the requested region."""
+
+
+class SystemFileError(OrbitlibError, ValueError):
+    """The system file is missing a name or defines one with the wrong type or shape."""

@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, settings
 
 import orbitlib as ol
 from orbitlib import examples
+from orbitlib.paper import systems
 
 settings.register_profile("ci", max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow],
                           derandomize=True)
@@ -20,13 +21,13 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 @pytest.fixture(scope="session")
 def ms_lin():
     """Linearization of the mass-spring problem as printed (Section 6.1)."""
-    return ol.linearize(ol.hamiltonian_system(examples.mass_spring_problem("printed")))
+    return ol.linearize(ol.hamiltonian_system(systems.mass_spring_problem("printed")))
 
 
 @pytest.fixture(scope="session")
 def sat_lin():
     """Linearization of the satellite problem as printed (Section 6.2)."""
-    return ol.linearize(ol.hamiltonian_system(examples.satellite_problem("printed")))
+    return ol.linearize(ol.hamiltonian_system(systems.satellite_problem("printed")))
 
 
 @pytest.fixture(scope="session")

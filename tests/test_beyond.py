@@ -4,19 +4,21 @@ import numpy as np
 import pytest
 
 import orbitlib as ol
-from orbitlib import examples
-from orbitlib.beyond import CASES, analyse_case, build_case
-from orbitlib.collocation import DirectCollocation, multistart
-from orbitlib.continuation import continue_family, hyperbolicity_gap, invariant_circle
-from orbitlib.feedback import OutsideRegionError, _PeriodicCubicGrid, hje_residual, simulate_state_feedback
-from orbitlib.lamination import LaminationError, _box_factor, compute_lamination
-from orbitlib.nhim import nhim_splitting
-from orbitlib.plant import Plant
+from orbitlib.paper import systems
+from orbitlib.paper.cases import CASES, analyse_case, build_case
+from orbitlib.control.collocation import DirectCollocation, multistart
+from orbitlib.synthesis.continuation import continue_family, hyperbolicity_gap, invariant_circle
+from orbitlib.errors import OutsideRegionError
+from orbitlib.synthesis.feedback import _PeriodicCubicGrid, hje_residual
+from orbitlib.control.simulate import simulate_state_feedback
+from orbitlib.synthesis.lamination import LaminationError, _box_factor
+from orbitlib.synthesis.nhim import nhim_splitting
+from orbitlib.control.plant import Plant
 
 
 @pytest.fixture(scope="module")
 def ms():
-    problem = examples.mass_spring_problem("derived")
+    problem = systems.mass_spring_problem("derived")
     ham = ol.hamiltonian_system(problem)
     ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
     return problem, ham, ric
@@ -44,7 +46,7 @@ def test_family_of_invariant_circles(ms):
 
 
 def test_satellite_family_loses_normal_hyperbolicity_for_positive_e():
-    ham = ol.hamiltonian_system(examples.satellite_problem())
+    ham = ol.hamiltonian_system(systems.satellite_problem())
     fam = continue_family(ham, 0.2, step=0.02)
     assert "normal hyperbolicity lost" in fam.stop_reason and "reached e = -0.2" in fam.stop_reason
     assert 0.005 < fam.e.max() < 0.1
@@ -71,7 +73,7 @@ def test_nhim_splitting_is_invariant_off_gamma0(ms):
     problem, ham, _ = ms
     c = invariant_circle(ham, 0.2)
     sp = nhim_splitting(ham, c, segments=32)
-    from orbitlib.nhim import circle_transition_matrices
+    from orbitlib.synthesis.nhim import circle_transition_matrices
 
     _, _, mats = circle_transition_matrices(ham, c, 32)
     M = np.eye(4)
@@ -147,7 +149,7 @@ def test_box_factor_freezes_trajectories_at_the_faces():
 
 def test_negative_stable_multiplier_is_refused():
     """A fibre that turns over once per period (negative multiplier) gets a clear error, not a wrong L."""
-    from orbitlib.lamination import _stable_floquet_frame
+    from orbitlib.synthesis.lamination import _stable_floquet_frame
 
     class FakeSplitting:  # N^s spanned by e_1 with multiplier -0.5
         T_s = np.array([np.eye(4)[:, :1]] * 3)
@@ -164,7 +166,7 @@ def test_floquet_frame_of_the_stable_fibres_is_periodic(case):
     (complex pair: satellite; distinct real rates: hopf3), with M F(0) = F(0) exp(Lambda T)."""
     from scipy.linalg import expm, logm
 
-    from orbitlib.lamination import _stable_floquet_frame
+    from orbitlib.synthesis.lamination import _stable_floquet_frame
 
     ham = build_case(case)["hamiltonian"]
     T = ham.period

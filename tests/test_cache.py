@@ -1,6 +1,6 @@
 """The disk cache's key: code changes invalidate it, docstring and comment edits do not."""
 
-from orbitlib.cache import _code_fingerprint
+from orbitlib.tools.cache import _code_fingerprint
 
 
 def test_fingerprint_ignores_docstrings_and_comments_but_not_code():

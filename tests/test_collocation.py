@@ -4,16 +4,16 @@ import numpy as np
 import pytest
 
 import orbitlib as ol
-from orbitlib import examples
-from orbitlib.collocation import SCHEMES, DirectCollocation, multistart
+from orbitlib.paper import systems
+from orbitlib.control.collocation import SCHEMES, DirectCollocation, multistart
 from orbitlib.errors import IpoptError
-from orbitlib.simulate import simulate_linear_feedback
-from orbitlib.stable_manifold import cost_to_go_by_shooting
+from orbitlib.control.simulate import simulate_linear_feedback
+from orbitlib.synthesis.stable_manifold import cost_to_go_by_shooting
 
 
 @pytest.fixture(scope="module")
 def ms():
-    plant = examples.mass_spring_plant()
+    plant = systems.mass_spring_plant()
     ham = ol.hamiltonian_system(plant.problem)
     ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
     return plant, ham, ric

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from orbitlib.fourier import PeriodicInterpolant, uniform_nodes
+from orbitlib.core.fourier import PeriodicInterpolant, uniform_nodes
 
 
 def _trig(t, T, coeffs):

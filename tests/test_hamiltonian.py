@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, strategies as st
 
 import orbitlib as ol
-from orbitlib import examples
-from orbitlib.hamiltonian import conservation_error, gamma0_invariance_error
+from orbitlib.paper import systems
+from orbitlib.core.hamiltonian import conservation_error, gamma0_invariance_error
 
 
 def _printed_mass_spring_flow(q):
@@ -33,14 +33,14 @@ def _printed_satellite_flow(q):
 
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4))
 def test_mass_spring_vector_field_equals_the_printed_flow(v):
-    ham = ol.hamiltonian_system(examples.mass_spring_problem("printed"))
+    ham = ol.hamiltonian_system(systems.mass_spring_problem("printed"))
     q = np.array([3 * v[0], 0.3 * v[1], v[2], v[3]])
     assert np.allclose(ham.vector_field(q), _printed_mass_spring_flow(q), atol=1e-12)
 
 
 @given(st.lists(st.floats(-1, 1), min_size=6, max_size=6))
 def test_satellite_vector_field_equals_the_printed_flow(v):
-    ham = ol.hamiltonian_system(examples.satellite_problem("printed"))
+    ham = ol.hamiltonian_system(systems.satellite_problem("printed"))
     q = np.array([3 * v[0], 0.3 * v[1], v[2], v[3], v[4], v[5]])
     assert np.allclose(ham.vector_field(q), _printed_satellite_flow(q), atol=1e-12)
 
@@ -66,7 +66,7 @@ def test_ubar_minimises_the_pre_hamiltonian(rayleigh):
 
 @pytest.mark.parametrize("model", ["printed", "derived", "hale"])
 def test_gamma0_is_invariant_lemma_3_1(model):
-    ham = ol.hamiltonian_system(examples.mass_spring_problem(model))
+    ham = ol.hamiltonian_system(systems.mass_spring_problem(model))
     assert gamma0_invariance_error(ham) < 1e-12
 
 
@@ -77,7 +77,7 @@ def test_gamma0_is_invariant_in_hale_frames(rayleigh, hopf3):
 
 @pytest.mark.parametrize("name", ["ms", "sat"])
 def test_H_is_conserved_along_the_flow(name):
-    problem = examples.mass_spring_problem() if name == "ms" else examples.satellite_problem()
+    problem = systems.mass_spring_problem() if name == "ms" else systems.satellite_problem()
     ham = ol.hamiltonian_system(problem)
     q0 = np.r_[0.3, 0.01 * np.ones(problem.n - 1), 0.005, -0.01 * np.ones(problem.n - 1)]
     assert abs(ham.H(q0)) > 1e-3  # a non-trivial level set

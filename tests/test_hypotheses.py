@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 
 import orbitlib as ol
-from orbitlib import examples
 from orbitlib.errors import NotDetectableError, NotStabilizableError
-from orbitlib.hypotheses import controllability_gramian
-from orbitlib.riccati import PeriodicLQ
+from orbitlib.core.hypotheses import controllability_gramian
+from orbitlib.core.riccati import PeriodicLQ
 
 
 def test_mass_spring_gramian_is_the_printed_integral(ms_lin):

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import orbitlib as ol
-from orbitlib import examples
-from orbitlib.floquet import symplectic_J
-from orbitlib.linearization import assemble_calH, reorder_permutation
+from orbitlib.paper import systems
+from orbitlib.core.floquet import symplectic_J
+from orbitlib.core.linearization import assemble_calH, reorder_permutation
 
 
 @pytest.fixture(scope="module", params=["ms-printed", "ms-derived", "ms-hale", "sat", "rayleigh", "hopf3"])
@@ -16,8 +16,8 @@ def lin(request, rayleigh, hopf3):
     if request.param == "hopf3":
         return hopf3["lin"]
     if request.param == "sat":
-        return ol.linearize(ol.hamiltonian_system(examples.satellite_problem()))
-    return ol.linearize(ol.hamiltonian_system(examples.mass_spring_problem(request.param.split("-")[1])))
+        return ol.linearize(ol.hamiltonian_system(systems.satellite_problem()))
+    return ol.linearize(ol.hamiltonian_system(systems.mass_spring_problem(request.param.split("-")[1])))
 
 
 def test_autodiff_calH_equals_the_block_formula(lin):

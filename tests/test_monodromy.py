@@ -6,8 +6,8 @@ from hypothesis import given, strategies as st
 from scipy.integrate import solve_ivp
 
 import orbitlib as ol
-from orbitlib.floquet import split_multipliers, stable_subspace, symplectic_J, symplecticity_error
-from orbitlib.reproduction import load_registry
+from orbitlib.core.floquet import split_multipliers, stable_subspace, symplectic_J, symplecticity_error
+from orbitlib.paper.registry import load_registry
 
 
 def _printed(prefix):

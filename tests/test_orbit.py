@@ -6,8 +6,9 @@ from scipy.integrate import quad, solve_ivp
 
 import orbitlib as ol
 from orbitlib import examples
+from orbitlib.paper import systems
 from orbitlib.errors import OrbitIsEquilibriumError, OrbitNotClosedError
-from orbitlib.orbit import orbit_from_function
+from orbitlib.core.orbit import orbit_from_function
 
 
 def test_rayleigh_period_matches_poincare_return_times(rayleigh):
@@ -54,8 +55,8 @@ def test_equilibrium_guess_raises():
 
 
 def test_orbit_from_function_checks_the_dynamics():
-    system = examples.mass_spring_system()
-    orb = examples.mass_spring_orbit()
+    system = systems.mass_spring_system()
+    orb = systems.mass_spring_orbit()
     assert orb.interpolation_error < 1e-12 and np.allclose(np.abs(orb.floquet_multipliers), 1.0, atol=1e-8)
     with pytest.raises(OrbitNotClosedError, match="not a periodic orbit"):
         orbit_from_function(system, lambda t: np.array([np.cos(t), np.sin(t)]), 2 * np.pi)

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from orbitlib.reproduction import REPORT_COLUMNS, STATUSES, build_report, load_registry, verdict, write_report
+from orbitlib.paper.registry import STATUSES, load_registry, verdict
+from orbitlib.paper.report import REPORT_COLUMNS, build_report, write_report
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,9 @@ from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 
 import orbitlib as ol
-from orbitlib import examples
+from orbitlib.paper import systems
 from orbitlib.errors import NotStabilizableError, UnitCircleMultiplierError
-from orbitlib.riccati import PeriodicLQ, solve_periodic_riccati, solve_periodic_riccati_backward
+from orbitlib.core.riccati import PeriodicLQ, solve_periodic_riccati, solve_periodic_riccati_backward
 
 
 def test_satellite_periodic_solution_equals_scipy_are(sat_lin):
@@ -109,7 +109,7 @@ def test_backward_integration_baseline_agrees(ms_lin):
 
 def test_multipliers_on_the_unit_circle_raise(sat_lin):
     """Q = 0 on the undamped satellite: the monodromy of Ham has multipliers 1 (Theorem A.1 fails)."""
-    lq = ol.linearize(ol.hamiltonian_system(examples.satellite_problem().with_cost(Q=np.zeros((2, 2))))).periodic_lq()
+    lq = ol.linearize(ol.hamiltonian_system(systems.satellite_problem().with_cost(Q=np.zeros((2, 2))))).periodic_lq()
     with pytest.raises(UnitCircleMultiplierError, match="unit circle"):
         solve_periodic_riccati(lq)
 
@@ -121,8 +121,8 @@ def test_unstabilizable_pair_raises():
 
 
 def test_normalised_convention_keeps_P_and_the_multipliers(ms_lin):
-    """P_1(s) = P(T s) and equal multipliers in the paper's period-1 normalisation (orbitlib.conventions)."""
-    problem = examples.mass_spring_problem()
+    """P_1(s) = P(T s) and equal multipliers in the paper's period-1 normalisation (orbitlib.core.conventions)."""
+    problem = systems.mass_spring_problem()
     norm = problem.normalised()
     assert norm.period == 1.0
     lin1 = ol.linearize(ol.hamiltonian_system(norm))

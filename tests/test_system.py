@@ -2,14 +2,13 @@
 
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 
 import orbitlib as ol
-from orbitlib import examples
+from orbitlib.paper import systems
 from orbitlib.errors import InvalidSystemError, OutsideTubeError
-from orbitlib.integrate import integrate
+from orbitlib.core.integrate import integrate
 
 
 def test_control_system_rejects_wrong_shapes_and_numpy_functions():
@@ -30,7 +29,7 @@ def test_transverse_system_requires_the_x0_axis_to_be_the_orbit():
 
 def test_mass_spring_derived_model_matches_the_hand_derivation():
     """x0 = -arctan(z2/z1), x1 = |z|^2/2 - 1 give x0' = 1 - cos(x0) u / r, x1' = -r sin(x0) u, r = sqrt(2(x1+1))."""
-    sys_d = examples.mass_spring_derived()
+    sys_d = systems.mass_spring_derived()
     rng = np.random.default_rng(1)
     for _ in range(20):
         x = np.r_[rng.uniform(0, 2 * np.pi), rng.uniform(-0.5, 0.5)]
@@ -40,13 +39,13 @@ def test_mass_spring_derived_model_matches_the_hand_derivation():
 
 
 def test_mass_spring_printed_model_is_not_the_derived_one():
-    printed, derived = examples.mass_spring_printed(), examples.mass_spring_derived()
+    printed, derived = systems.mass_spring_printed(), systems.mass_spring_derived()
     x = np.array([0.4, 0.0])
     assert not np.allclose(printed.input_matrix(x), derived.input_matrix(x), atol=1e-3)
 
 
 def test_satellite_printed_model_equals_the_one_derived_from_the_polar_equations():
-    printed, derived = examples.satellite_printed(), examples.satellite_derived()
+    printed, derived = systems.satellite_printed(), systems.satellite_derived()
     rng = np.random.default_rng(2)
     for _ in range(20):
         x = np.r_[rng.uniform(0, 7), rng.uniform(-0.5, 0.5, size=2)]
@@ -56,8 +55,8 @@ def test_satellite_printed_model_equals_the_one_derived_from_the_polar_equations
 
 def test_from_embedding_reproduces_the_z_trajectory():
     """Simulate z' = f + g u and x' = F + G u independently; psi(x(t)) must equal z(t)."""
-    sys_z = examples.mass_spring_system()
-    sys_x = examples.mass_spring_derived()
+    sys_z = systems.mass_spring_system()
+    sys_x = systems.mass_spring_derived()
     u = 0.3
     x0 = np.array([0.2, 0.1])
     z0 = sys_x.to_z(x0)
@@ -69,7 +68,7 @@ def test_from_embedding_reproduces_the_z_trajectory():
 
 @pytest.mark.parametrize("model", ["printed", "derived", "hale"])
 def test_lemma_2_1_holds_for_the_mass_spring_models(model):
-    rep = examples.mass_spring_problem(model).system.lemma_2_1_report()
+    rep = systems.mass_spring_problem(model).system.lemma_2_1_report()
     assert rep.passed(1e-9), rep
 
 

@@ -5,10 +5,10 @@ import csv
 import numpy as np
 import pytest
 
-from orbitlib.costmap import cost_ratio_map
-from orbitlib.figures import paper_fig6_data
-from orbitlib.tables import compute_table, write_tables
-from orbitlib.trajectories import fig6_identification, satellite_fig6_curves
+from orbitlib.paper.costmap import cost_ratio_map
+from orbitlib.paper.registry import paper_fig6_data
+from orbitlib.paper.tables import compute_table, write_tables
+from orbitlib.paper.trajectories import fig6_identification, satellite_fig6_curves
 
 
 @pytest.fixture(scope="module", params=["t1", "t2"])
@@ -33,7 +33,7 @@ def test_the_linear_controller_stabilises_the_orbit_on_the_real_plant(table):
 
 def test_satellite_table_is_reproduced_by_the_identified_setting():
     rp = compute_table("t2", progress=False)["reproducing"]
-    from orbitlib.reproduction import load_registry
+    from orbitlib.paper.registry import load_registry
 
     reg = {r.id: r.paper_value for r in load_registry()}
     printed = np.array([reg[f"t2.r{r:02d}.J_nonlinear"] for r in rp.index])
@@ -60,7 +60,7 @@ def test_table_csv_files(tmp_path):
 
 def test_cost_map_on_a_small_grid_with_another_joblib_backend(monkeypatch, tmp_path):
     monkeypatch.setenv("ORBITLIB_CACHE", "off")
-    from orbitlib import cache
+    from orbitlib.tools import cache
 
     cache.memory.cache_clear()
     grid = (np.array([[0.0, 1.0], [0.3, 0.0]]), np.array([[0.5, 0.0], [-0.4, 3.0]]))

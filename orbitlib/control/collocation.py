@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import IpoptError
+from ..errors import IpoptError
 from .plant import Plant
-from .simulate import simulate_feedback, simulate_linear_feedback
+from .simulate import simulate_feedback
 
 __all__ = ["SCHEMES", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart", "initial_guesses"]
 
@@ -216,7 +216,7 @@ class DirectCollocation:
         return np.arange(self.knots) * self.h
 
     def _block_times(self) -> dict[str, np.ndarray]:
-        N, h = self.knots - 1, self.h
+        h = self.h
         tk = self.knot_times
         out = {"X": tk}
         if self.scheme == "trapezoidal":
@@ -265,7 +265,6 @@ class DirectCollocation:
         if guess is None:
             guess = (np.array([0.0, self.horizon]), np.vstack([s0, s0]), np.zeros((2, self.plant.m)))
         w0 = guess if isinstance(guess, np.ndarray) else self.guess_from_trajectory(*guess)
-        nw = w0.size
         lbx, ubx = self._lbx.copy(), self._ubx.copy()
         lbx[:n] = ubx[:n] = s0  # X[:, 0] comes first
         w0 = w0.copy()

@@ -18,8 +18,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from .continuation import InvariantCircle
-from .hamiltonian import HamiltonianSystem
-from .integrate import _checked, _options
+from ..core.hamiltonian import HamiltonianSystem
+from ..core.integrate import _checked, _options
 
 __all__ = ["NHIMSplitting", "nhim_splitting", "circle_transition_matrices"]
 

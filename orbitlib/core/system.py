@@ -21,7 +21,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from .errors import InvalidSystemError
+from ..errors import InvalidSystemError
 
 __all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix",
            "check_not_nan_everywhere"]

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import IntegrationError, OrbitIsEquilibriumError, OrbitNotClosedError
+from ..errors import IntegrationError, OrbitIsEquilibriumError, OrbitNotClosedError
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _options, integrate
 from .system import ControlSystem

@@ -19,10 +19,7 @@ The linearization ``calH(t)``, ``P(t)`` and every monodromy matrix refer to this
 
 from __future__ import annotations
 
-import casadi as ca
-
-from .problem import OrbitalProblem, QuadraticCost
-from .system import TransverseSystem
+from .problem import OrbitalProblem
 
 __all__ = ["normalise", "to_normalised_time", "to_physical_time"]
 
@@ -38,24 +35,8 @@ def to_physical_time(tau, period: float):
 
 
 def normalise(problem: OrbitalProblem) -> OrbitalProblem:
-    """The problem in the paper's normalised time (period 1), as stated in this module's docstring."""
-    sys = problem.system
-    T = sys.period
-    n = sys.n
-    s = ca.SX.sym("s", n)
-    x = ca.vertcat(T * s[0], s[1:])
-    F = sys.drift_fn(x)
-    G = sys.input_fn(x)
-    scale = ca.vertcat(1, T * ca.DM.ones(n - 1))
-    F1 = F * scale
-    G1 = ca.mtimes(ca.diag(scale), G)
-    sys1 = TransverseSystem(n, sys.m, 1.0, ca.Function("F", [s], [F1]), ca.Function("G", [s], [G1]),
-                            f"{sys.name} (normalised, period 1)", sys.source + "; normalised to period 1",
-                            None)
-    cost = problem.cost
-    k = n - 1
-    if callable(cost.Q):
-        Q1 = lambda s0, _Q=cost.Q: T * problem.cost.Q_expr(T * s0, k)  # noqa: E731
-    else:
-        Q1 = T * cost.Q_at(0.0, k)
-    return OrbitalProblem(sys1, QuadraticCost(Q1, T * problem.R), problem.name + " (normalised)")
+    """The problem in the paper's normalised time (period 1), as stated in this module's docstring.
+
+    The same as :meth:`orbitlib.core.problem.OrbitalProblem.normalised`.
+    """
+    return problem.normalised()

@@ -19,8 +19,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from .problem import OrbitalProblem
-from .system import ControlSystem, TransverseSystem, as_column
+from ..core.problem import OrbitalProblem
+from ..core.system import ControlSystem, as_column
 
 __all__ = ["Plant"]
 

@@ -19,16 +19,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import IntegrationError, OrbitlibError
-from .hamiltonian import HamiltonianSystem
-from .integrate import _options
+from ..errors import ContinuationError, IntegrationError
+from ..core.hamiltonian import HamiltonianSystem
+from ..core.integrate import _options
 
-__all__ = ["InvariantCircle", "OrbitFamily", "ContinuationError", "invariant_circle", "continue_family",
+__all__ = ["InvariantCircle", "OrbitFamily", "invariant_circle", "continue_family",
            "normal_multipliers", "hyperbolicity_gap"]
-
-
-class ContinuationError(OrbitlibError):
-    """The continuation of Gamma(e) failed (the Newton corrector did not converge, the step collapsed)."""
 
 
 def normal_multipliers(monodromy: np.ndarray) -> np.ndarray:

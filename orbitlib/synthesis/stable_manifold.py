@@ -20,9 +20,9 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .errors import IntegrationError, ShootingError
-from .hamiltonian import HamiltonianSystem
-from .integrate import _options
+from ..errors import IntegrationError, ShootingError
+from ..core.hamiltonian import HamiltonianSystem
+from ..core.integrate import _options
 
 __all__ = ["ShootingSolution", "cost_to_go_by_shooting", "adjoint_guess"]
 

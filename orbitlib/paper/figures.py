@@ -6,7 +6,7 @@
 * Figs. 5-6: satellite states and control input from Table 2 row 7's state (the paper's "representative initial
   condition"), with the data that the paper's LaTeX embeds for Fig. 6 overlaid;
 * cost-ratio maps ``J_opt / J_linear`` around each orbit (beyond the paper), with the tables' rows marked;
-* beyond the paper (:mod:`orbitlib.beyond`): the computed M(eps) replacing the schematic Fig. 1, the NHIM growth
+* Sections 3-5 per case (:mod:`orbitlib.paper.cases`): the computed M(eps) replacing the schematic Fig. 1, the NHIM growth
   rates, the lamination L with V, and the HJE residual map, for each case.
 
 Colours are the Okabe-Ito palette (colour-blind safe); maps use ``cividis``.
@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["bump", "write_figures", "figure_bump", "figure_mass_spring_states", "figure_mass_spring_inputs",
-           "figure_satellite_states", "figure_satellite_inputs", "figure_cost_map", "FIGURES", "paper_fig6_data",
+           "figure_satellite_states", "figure_satellite_inputs", "figure_cost_map", "FIGURES",
            "figure_family", "figure_nhim_growth", "figure_lamination", "figure_hje_residual"]
 
-#: Colour-blind-safe palette (Okabe-Ito).
-OKABE_ITO = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"]
+from .style import OKABE_ITO
+from .style import pyplot as _plt
 
 
 def bump(s) -> np.ndarray:
@@ -49,13 +49,6 @@ def figure_bump():
     ax.set_ylabel(r"$\Psi$")
     ax.set_title("Fig. 2: bump function for the boundary modification (Appendix C)", fontsize=10)
     return fig
-
-
-def _plt():
-    # the backend is left alone: inside Jupyter figures display inline, elsewhere matplotlib picks a headless one
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _split_rows(trajs):
@@ -102,17 +95,6 @@ def figure_mass_spring_inputs():
     return fig
 
 
-def paper_fig6_data() -> dict:
-    """The data points of Fig. 6 that the paper's LaTeX embeds (from the reproduction registry)."""
-    from .reproduction import load_registry
-
-    out = {"linear": [], "nonlinear": []}
-    for r in load_registry():
-        if r.id.startswith("fig6."):
-            out[r.id.split(".")[1]].append((r.t, r.paper_value))
-    return {k: np.array(v) for k, v in out.items()}
-
-
 def figure_satellite_states():
     """Fig. 5: satellite states ``x1``, ``x2`` from Table 2 row 7's state (solid: optimal, dashed: linear)."""
     from .trajectories import satellite_fig6_curves
@@ -139,6 +121,8 @@ def figure_satellite_inputs():
 
     plt = _plt()
     rp, st = satellite_fig6_curves("reproducing"), satellite_fig6_curves("stated")
+    from .registry import paper_fig6_data
+
     data = paper_fig6_data()
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
     ax.plot(rp["t"], rp["linear"], color=OKABE_ITO[0], lw=2, ls="--", label="linear control (computed)")
@@ -191,7 +175,7 @@ def figure_cost_map(example: str, setting: str = "stated"):
     return fig
 
 
-# -- beyond the paper (Sections 3-5): computed by orbitlib.beyond ------------------------------------------------
+# -- Sections 3-5 per case: computed by orbitlib.paper.cases ------- ------------------------------------------------
 
 def figure_family(case: str = "mass-spring"):
     """The computed surface M(eps) = union of the circles Gamma(e) (Proposition 3.3) with Gamma_0, and tau(e).
@@ -199,7 +183,7 @@ def figure_family(case: str = "mass-spring"):
     This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p1)``
     (the first transverse coordinate and its costate), coloured by ``e``.
     """
-    from .beyond import analyse_case
+    from .cases import analyse_case
 
     plt = _plt()
     import matplotlib as mpl
@@ -232,7 +216,7 @@ def figure_family(case: str = "mass-spring"):
 def figure_nhim_growth(case: str = "mass-spring"):
     """Growth of ``|DPhi^k|`` on ``N^s``, ``N^u`` (backward) and ``T`` along Gamma_0 and the extreme circles, with the
     bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 4.1)."""
-    from .beyond import analyse_case
+    from .cases import analyse_case
 
     plt = _plt()
     res = analyse_case(case)
@@ -257,7 +241,7 @@ def figure_nhim_growth(case: str = "mass-spring"):
 def figure_lamination(case: str = "mass-spring"):
     """The lamination L (Proposition 5.4) over the state space: samples coloured by ``V`` (n = 2: ``(x0, x1)``
     plane; n = 3: the ``xa``-plane, all phases), and the costate ``p1`` against ``x1`` beside the linear ``P x1``."""
-    from .beyond import analyse_case
+    from .cases import analyse_case
 
     plt = _plt()
     import matplotlib as mpl
@@ -291,7 +275,7 @@ def figure_lamination(case: str = "mass-spring"):
 def figure_hje_residual(case: str = "mass-spring"):
     """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 5.5), relative to the size
     of the HJE's terms, on the check grid (grey: outside the certified region)."""
-    from .beyond import analyse_case
+    from .cases import analyse_case
 
     plt = _plt()
     import matplotlib as mpl
@@ -324,7 +308,7 @@ def figure_hje_residual(case: str = "mass-spring"):
     return fig
 
 
-_BEYOND = {"family": figure_family, "nhim": figure_nhim_growth, "lamination": figure_lamination,
+_CASE_FIGURES = {"family": figure_family, "nhim": figure_nhim_growth, "lamination": figure_lamination,
            "hje": figure_hje_residual}
 
 #: name -> function of every figure that write_figures saves
@@ -337,7 +321,7 @@ FIGURES = {
     "costmap_mass_spring": lambda: figure_cost_map("mass-spring", "stated"),
     "costmap_satellite": lambda: figure_cost_map("satellite", "reproducing"),
     "costmap_satellite_stated": lambda: figure_cost_map("satellite", "stated"),
-    **{f"beyond_{kind}_{case.replace('-', '_')}": (lambda kind=kind, case=case: _BEYOND[kind](case))
+    **{f"case_{kind}_{case.replace('-', '_')}": (lambda kind=kind, case=case: _CASE_FIGURES[kind](case))
        for kind in ("family", "nhim", "lamination", "hje") for case in ("mass-spring", "satellite", "hopf3")},
 }
 

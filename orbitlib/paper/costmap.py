@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .cache import code_version, memory
+from ..tools.cache import code_version, memory
 
 __all__ = ["cost_ratio_map", "default_grid"]
 
@@ -32,7 +32,7 @@ def default_grid(example: str) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=None)
 def _ocp(example: str, setting: str):
-    from .collocation import DirectCollocation
+    from ..control.collocation import DirectCollocation
     from .tables import setup
 
     S = setup({"mass-spring": "t1", "satellite": "t2"}[example])[setting]
@@ -41,9 +41,9 @@ def _ocp(example: str, setting: str):
 
 
 def _point(example: str, setting: str, a: float, b: float) -> tuple[float, float]:
-    from .collocation import initial_guesses
-    from .errors import IntegrationError, IpoptError
-    from .simulate import converged_linear_cost
+    from ..control.collocation import initial_guesses
+    from ..errors import IntegrationError, IpoptError
+    from ..control.simulate import converged_linear_cost
 
     S, ocp = _ocp(example, setting)
     plant, ric = S["plant"], S["riccati"]
@@ -65,7 +65,7 @@ def _point(example: str, setting: str, a: float, b: float) -> tuple[float, float
 
 def _map(example: str, setting: str, A: np.ndarray, B: np.ndarray, n_jobs: int, backend: str | None,
          progress: bool, version: str) -> dict:
-    from .parallel import parallel_map
+    from ..tools.parallel import parallel_map
 
     pts = [(example, setting, float(a), float(b)) for a, b in zip(A.ravel(), B.ravel())]
     res = parallel_map(_point, pts, n_jobs=n_jobs, backend=backend, desc=f"cost map {example}", progress=progress)

@@ -1,8 +1,8 @@
 """Beyond the paper, end to end: Gamma(e), the NHIM, the lamination L, the HJE check and the nonlinear feedback.
 
 For each case of :data:`CASES` (both paper examples and a 3-state system the paper does not treat)
-:func:`analyse_case` runs the pipeline of Sections 3-5 and returns a :class:`BeyondResult`: a JSON-ready
-``summary`` (what ``book/_generated/beyond/<case>.json`` holds) and arrays for the figures.
+:func:`analyse_case` runs the pipeline of Sections 3-5 and returns a :class:`CaseResult`: a JSON-ready
+``summary`` (what ``book/_generated/cases/<case>.json`` holds) and arrays for the figures.
 
 1. Proposition 3.3: the family Gamma(e) of invariant circles on ``H = e`` and its return time ``tau(e)``,
    continued from ``e = 0`` until the requested range or the continuation's own limit;
@@ -28,14 +28,15 @@ from typing import Callable
 
 import numpy as np
 
-from . import examples
-from .cache import code_version, memory
+from .. import examples
+from . import systems
+from ..tools.cache import code_version, memory
 
-__all__ = ["BeyondCase", "BeyondResult", "CASES", "build_case", "analyse_case", "write_beyond"]
+__all__ = ["CaseSettings", "CaseResult", "CASES", "build_case", "analyse_case", "write_cases"]
 
 
 @dataclass(frozen=True)
-class BeyondCase:
+class CaseSettings:
     """The settings of one system's run: problem, continuation range, lamination options, states for the costs."""
 
     key: str
@@ -51,19 +52,19 @@ class BeyondCase:
 
 
 #: The cases run by :func:`analyse_case`: both paper examples and a 3-state system the paper does not treat.
-CASES: dict[str, BeyondCase] = {
-    "mass-spring": BeyondCase(
+CASES: dict[str, CaseSettings] = {
+    "mass-spring": CaseSettings(
         "mass-spring", "Mass-spring (Sec. 6.1, model derived from the stated coordinates)",
-        lambda: examples.mass_spring_problem("derived"), 1.0, 0.1,
+        lambda: systems.mass_spring_problem("derived"), 1.0, 0.1,
         dict(phases=128, s_max=15.0, s_samples=201, xa_lower=[-0.95], xa_upper=[60.0]),
         ((0.5, 0.3), (2.5, -0.3), (4.0, 0.8), (1.0, 2.0)), 10.0, 20.0,
         dict(xa=[np.linspace(-0.6, 3.0, 19)], phases=24)),
-    "satellite": BeyondCase(
-        "satellite", "Satellite (Sec. 6.2, printed model, stated Q and R)", examples.satellite_problem, 0.1, 0.01,
+    "satellite": CaseSettings(
+        "satellite", "Satellite (Sec. 6.2, printed model, stated Q and R)", systems.satellite_problem, 0.1, 0.01,
         dict(phases=64, directions=32, s_samples=121),
         ((0.5, 0.03, 0.03), (1.0, -0.05, 0.02), (2.0, 0.1, -0.05), (3.0, -0.1, -0.1), (0.0, 0.2, 0.0)), 30.0, 80.0,
         dict(xa=[np.linspace(-0.25, 0.25, 9)] * 2, phases=12)),
-    "hopf3": BeyondCase(
+    "hopf3": CaseSettings(
         "hopf3", "Hopf oscillator + open-loop unstable third direction (n = 3, not in the paper)",
         examples.hopf3_problem, 0.5, 0.05, dict(phases=64, directions=32, s_samples=121),
         ((0.0, 0.1, 0.1), (1.0, -0.1, 0.1), (2.0, 0.2, -0.2), (3.0, 0.15, 0.1)), 10.0, 20.0,
@@ -72,7 +73,7 @@ CASES: dict[str, BeyondCase] = {
 
 
 @dataclass(frozen=True)
-class BeyondResult:
+class CaseResult:
     """``summary``: JSON-ready numbers; ``data``: arrays for the figures (circles of the family, growth, samples)."""
 
     case: str
@@ -80,7 +81,7 @@ class BeyondResult:
     data: dict = field(repr=False)
 
 
-def _case(key: str) -> BeyondCase:
+def _case(key: str) -> CaseSettings:
     if key not in CASES:
         raise KeyError(f"unknown case {key!r}; choose one of {sorted(CASES)}")
     return CASES[key]
@@ -89,14 +90,16 @@ def _case(key: str) -> BeyondCase:
 @lru_cache(maxsize=None)
 def build_case(key: str) -> dict:
     """The live objects of a case: problem, Hamiltonian system, PRE solution, lamination L and feedback (in memory)."""
-    import orbitlib as ol
-    from .feedback import lamination_feedback
-    from .lamination import compute_lamination
+    from ..core.hamiltonian import hamiltonian_system
+    from ..core.linearization import linearize
+    from ..core.riccati import solve_periodic_riccati
+    from ..synthesis.feedback import lamination_feedback
+    from ..synthesis.lamination import compute_lamination
 
     c = _case(key)
     problem = c.problem()
-    ham = ol.hamiltonian_system(problem)
-    ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
+    ham = hamiltonian_system(problem)
+    ric = solve_periodic_riccati(linearize(ham).periodic_lq())
     t0 = time.perf_counter()
     lam = compute_lamination(ham, ric, **c.lamination)
     t_lam = time.perf_counter() - t0
@@ -115,18 +118,18 @@ def _nhim_summary(sp) -> dict:
             "lemma_5_3_min_projectability": float(sp.projectability().min())}
 
 
-def _grid(c: BeyondCase, period: float) -> np.ndarray:
+def _grid(c: CaseSettings, period: float) -> np.ndarray:
     axes = [np.linspace(0.0, period, c.grid["phases"], endpoint=False)] + list(c.grid["xa"])
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.column_stack([m.ravel() for m in mesh])
 
 
-def _costs(c: BeyondCase, objs: dict) -> list[dict]:
-    from .collocation import DirectCollocation, multistart
-    from .errors import OrbitlibError
-    from .feedback import simulate_state_feedback
-    from .plant import Plant
-    from .simulate import converged_linear_cost
+def _costs(c: CaseSettings, objs: dict) -> list[dict]:
+    from ..control.collocation import DirectCollocation, multistart
+    from ..errors import OrbitlibError
+    from ..control.simulate import simulate_state_feedback
+    from ..control.plant import Plant
+    from ..control.simulate import converged_linear_cost
 
     problem, ric, fb = objs["problem"], objs["riccati"], objs["feedback"]
     plant = Plant.from_transverse(problem)
@@ -150,9 +153,9 @@ def _costs(c: BeyondCase, objs: dict) -> list[dict]:
 
 
 def _analyse(key: str, version: str) -> dict:
-    from .continuation import continue_family, normal_multipliers
-    from .feedback import hje_residual
-    from .nhim import nhim_splitting
+    from ..synthesis.continuation import continue_family, normal_multipliers
+    from ..synthesis.feedback import hje_residual
+    from ..synthesis.nhim import nhim_splitting
 
     c = _case(key)
     objs = build_case(key)
@@ -202,10 +205,10 @@ def _analyse(key: str, version: str) -> dict:
     return {"summary": summary, "data": data}
 
 
-def analyse_case(key: str) -> BeyondResult:
-    """Run (or load from the disk cache) the whole beyond-the-paper pipeline for ``CASES[key]``."""
+def analyse_case(key: str) -> CaseResult:
+    """Run (or load from the disk cache) Sections 3-5 of the paper end to end for ``CASES[key]``."""
     out = memory().cache(_analyse)(key, code_version())
-    return BeyondResult(key, out["summary"], out["data"])
+    return CaseResult(key, out["summary"], out["data"])
 
 
 def _jsonable(obj):
@@ -226,14 +229,14 @@ def _summary(key: str) -> dict:
     return analyse_case(key).summary
 
 
-def write_beyond(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
+def write_cases(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
     """Write ``<out_dir>/<case>.json`` (the summaries) for every case; cases run in parallel (joblib processes)."""
-    from .parallel import parallel_map
+    from ..tools.parallel import parallel_map
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     keys = list(keys or CASES)
-    summaries = parallel_map(_summary, [(k,) for k in keys], n_jobs=n_jobs, desc="beyond the paper",
+    summaries = parallel_map(_summary, [(k,) for k in keys], n_jobs=n_jobs, desc="Sections 3-5 per case",
                              progress=progress)
     paths = []
     for key, summary in zip(keys, summaries):

@@ -7,17 +7,20 @@ by CVODES; :func:`converged_linear_cost` doubles the horizon until the tail of t
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 import casadi as ca
 import numpy as np
+from scipy.integrate import solve_ivp
 
-from .errors import IntegrationError
-from .integrate import DEFAULT_RTOL, _checked, _options
+from ..errors import IntegrationError
+from ..core.integrate import _checked, _options
 from .plant import Plant
 
-__all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost"]
+__all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost",
+           "simulate_state_feedback"]
 
 
 @dataclass(frozen=True)
@@ -105,3 +108,27 @@ def converged_linear_cost(plant: Plant, riccati, s0, *, horizon: float = 10.0, m
         if res.tail() <= rel_tol * max(1e-300, res.cost) or 2 * horizon > max_horizon:
             return res
         horizon *= 2
+
+
+def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,
+                            rtol: float = 1e-8) -> ClosedLoopResult:
+    """``x' = F(x) + G(x) u(x)`` on the transverse system of ``problem`` with a numpy feedback ``u(x)``, and its cost."""
+    sys = problem.system
+    n = problem.n
+
+    def rhs(t, y):
+        x = y[:n]
+        u = feedback(x)
+        return np.r_[sys.rhs(x, u), problem.stage_cost(x, u)]
+
+    t_eval = np.linspace(0.0, horizon, samples)
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, [0.0, horizon], np.r_[np.asarray(x_init, float), 0.0], t_eval=t_eval, rtol=rtol,
+                    atol=rtol * 1e-3, method="DOP853")
+    if not sol.success:
+        raise IntegrationError(f"closed-loop simulation failed: {sol.message}")
+    x = sol.y[:n].T
+    u = np.array([feedback(v) for v in x])
+    res = ClosedLoopResult(sol.t, x, x, u, sol.y[n], float(horizon), None)
+    object.__setattr__(res, "wall_time", time.perf_counter() - t0)
+    return res

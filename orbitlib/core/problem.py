@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable
 
 import casadi as ca
 import numpy as np
 
-from .errors import InvalidCostError
+from ..errors import InvalidCostError
 from .system import TransverseSystem, as_matrix
 
 __all__ = ["QuadraticCost", "OrbitalProblem"]
@@ -144,7 +143,23 @@ class OrbitalProblem:
                                                          self.cost.R if R is None else R), self.name)
 
     def normalised(self) -> "OrbitalProblem":
-        """The same problem in the paper's normalised convention (period 1); see :func:`orbitlib.conventions.normalise`."""
-        from .conventions import normalise
+        """The same problem in the paper's normalised convention (period 1, :mod:`orbitlib.core.conventions`).
 
-        return normalise(self)
+        With ``s = x0 / T`` and ``tau = t / T``: ``dxa/dtau = T (A xa + fa + ga u)``, ``Q_1 = T Q(T s)``, ``R_1 = T R``.
+        """
+        sys = self.system
+        T = sys.period
+        n = sys.n
+        s = ca.SX.sym("s", n)
+        x = ca.vertcat(T * s[0], s[1:])
+        scale = ca.vertcat(1, T * ca.DM.ones(n - 1))
+        F1 = sys.drift_fn(x) * scale
+        G1 = ca.mtimes(ca.diag(scale), sys.input_fn(x))
+        sys1 = TransverseSystem(n, sys.m, 1.0, ca.Function("F", [s], [F1]), ca.Function("G", [s], [G1]),
+                                f"{sys.name} (normalised, period 1)", sys.source + "; normalised to period 1", None)
+        k = n - 1
+        if callable(self.cost.Q):
+            Q1 = lambda s0: T * self.cost.Q_expr(T * s0, k)  # noqa: E731
+        else:
+            Q1 = T * self.cost.Q_at(0.0, k)
+        return OrbitalProblem(sys1, QuadraticCost(Q1, T * self.R), self.name + " (normalised)")

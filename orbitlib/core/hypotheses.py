@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
+from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
 from .floquet import UNIT_CIRCLE_TOL, split_multipliers
 from .integrate import DEFAULT_RTOL, _checked, _options, segment_transition_matrices
 from .riccati import PeriodicLQ

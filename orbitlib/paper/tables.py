@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import code_version, memory
+from ..tools.cache import code_version, memory
 
 __all__ = ["TABLES", "SETTINGS", "TableInput", "table_inputs", "setup", "initial_state", "solve_row",
            "compute_table", "write_tables"]
@@ -60,8 +60,8 @@ class TableInput:
 
 
 def table_inputs(table: str) -> list[TableInput]:
-    """The printed initial states of ``table`` (``orbitlib/data/table_inputs.csv``)."""
-    text = resources.files("orbitlib").joinpath("data/table_inputs.csv").read_text()
+    """The printed initial states of ``table`` (``orbitlib/paper/data/table_inputs.csv``)."""
+    text = resources.files("orbitlib.paper").joinpath("data/table_inputs.csv").read_text()
     return [TableInput(r["table"], int(r["row"]), float(r["x1"]), float(r["x2"]), r["meaning"])
             for r in csv.DictReader(text.splitlines()) if r["table"] == table]
 
@@ -69,11 +69,11 @@ def table_inputs(table: str) -> list[TableInput]:
 @lru_cache(maxsize=None)
 def setup(table: str) -> dict:
     """Plants, PRE solutions, collocation problems and linear feedback laws of both settings (once per process)."""
-    from . import examples
-    from .collocation import DirectCollocation
-    from .hamiltonian import hamiltonian_system
-    from .linearization import linearize
-    from .riccati import solve_periodic_riccati
+    from . import systems
+    from ..control.collocation import DirectCollocation
+    from ..core.hamiltonian import hamiltonian_system
+    from ..core.linearization import linearize
+    from ..core.riccati import solve_periodic_riccati
 
     def pre(problem):
         return solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())
@@ -84,16 +84,16 @@ def setup(table: str) -> dict:
                 DirectCollocation(plant, scheme="trapezoidal", knots=1000, horizon=10.0, terminal=ric, max_iter=100))
 
     if table == "t1":
-        plant = examples.mass_spring_plant("derived")
+        plant = systems.mass_spring_plant("derived")
         ric = pre(plant.problem)
-        ric_printed = pre(examples.mass_spring_problem("printed"))
+        ric_printed = pre(systems.mass_spring_problem("printed"))
         ocp, ocp10, screen = ocps(plant, ric)
         stated = {"plant": plant, "riccati": ric, "ocp": ocp, "ocp10": ocp10, "screen": screen, "factor": 1.0,
                   "feedback": lambda s: plant.feedback_expr(s, ric)}
         reproducing = dict(stated, factor=1000.0 / 999.0, start="linear closed loop",
                            feedback=lambda s: -plant.feedback_expr(s, ric_printed))
     elif table == "t2":
-        plant = examples.satellite_plant()
+        plant = systems.satellite_plant()
         plant_r = plant.with_problem(plant.problem.with_cost(Q=np.diag([0.2, 0.0]), R=[[0.25]]))
         out = {}
         for key, pl in (("stated", plant), ("reproducing", plant_r)):
@@ -115,7 +115,7 @@ def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
 
 
 def _linear_cost(plant, feedback, s0, *, horizon: float = 10.0, rel_tol: float = 1e-9, max_horizon: float = 640.0):
-    from .simulate import simulate_feedback
+    from ..control.simulate import simulate_feedback
 
     while True:
         lin = simulate_feedback(plant, feedback, s0, horizon)
@@ -125,8 +125,8 @@ def _linear_cost(plant, feedback, s0, *, horizon: float = 10.0, rel_tol: float =
 
 
 def _solve_setting(S: dict, s0: np.ndarray, shared=None) -> dict:
-    from .collocation import multistart
-    from .errors import IntegrationError, IpoptError
+    from ..control.collocation import multistart
+    from ..errors import IntegrationError, IpoptError
 
     f = S["factor"]
     out: dict = {}
@@ -184,7 +184,7 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, pr
     """
     import pandas as pd
 
-    from .parallel import parallel_map
+    from ..tools.parallel import parallel_map
 
     rows = [i.row for i in table_inputs(table)]
     results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend,
@@ -197,7 +197,7 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, pr
 
 def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
     """Write both tables (printed values, both settings, relative errors) as CSV into ``out_dir``."""
-    from .reproduction import load_registry
+    from .registry import load_registry
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

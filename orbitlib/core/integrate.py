@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import IntegrationError
+from ..errors import IntegrationError
 
 __all__ = [
     "DEFAULT_RTOL",

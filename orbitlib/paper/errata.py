@@ -1,7 +1,7 @@
 """Systematic searches behind the errata page: which setting reproduces a printed number that the stated one does not.
 
 Every function here computes; none returns a paper value. The paper's printed values enter only as the
-reference that a candidate is compared against (read from :mod:`orbitlib.reproduction`'s registry).
+reference that a candidate is compared against (read from :mod:`orbitlib.paper.registry`).
 """
 
 from __future__ import annotations
@@ -53,10 +53,10 @@ def satellite_riccati_candidates(P_printed: np.ndarray, factors=(Fraction(1, 4),
 
 def mass_spring_model_comparison() -> dict:
     """Multipliers of ``M_Ham`` for the mass-spring models: as printed, derived from the stated coordinates, Hale frame."""
-    from .examples import mass_spring_hale_problem, mass_spring_problem
-    from .hamiltonian import hamiltonian_system
-    from .linearization import linearize
-    from .monodromy import monodromy
+    from .systems import mass_spring_hale_problem, mass_spring_problem
+    from ..core.hamiltonian import hamiltonian_system
+    from ..core.linearization import linearize
+    from ..core.monodromy import monodromy
 
     out = {}
     for label, problem in [("printed", mass_spring_problem("printed")), ("derived", mass_spring_problem("derived")),

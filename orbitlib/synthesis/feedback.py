@@ -3,31 +3,22 @@
 On ``L = {p = xi(x)}`` (Proposition 5.4) the costate is a function of the state; :class:`LaminationFeedback`
 interpolates it from the samples of :class:`~orbitlib.lamination.Lamination` (periodic in ``x0``; the linear part
 ``(1/2 xa^T P' xa, P xa)`` is subtracted before interpolating, so the interpolant carries only the nonlinear
-correction), and raises :class:`OutsideRegionError` outside the computed region. :func:`simulate_state_feedback`
-runs any numpy feedback law in closed loop on the transverse system with the cost eq. (cost_new_coordinates).
+correction), and raises :class:`OutsideRegionError` outside the computed region. The closed loop of any such feedback
+is simulated by :func:`orbitlib.control.simulate.simulate_state_feedback`.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.interpolate import CloughTocher2DInterpolator
 
-from .errors import OrbitlibError
+from ..errors import OutsideRegionError
 from .lamination import Lamination
-from .simulate import ClosedLoopResult
 
-__all__ = ["OutsideRegionError", "LaminationFeedback", "lamination_feedback", "simulate_state_feedback",
-           "hje_residual"]
-
-
-class OutsideRegionError(OrbitlibError, ValueError):
-    """The state lies outside the region where the lamination L was computed (the feedback is not defined there)."""
+__all__ = ["LaminationFeedback", "lamination_feedback", "hje_residual"]
 
 
 def _squash(xa: np.ndarray, delta: float) -> np.ndarray:
@@ -347,30 +338,6 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
     else:
         splines = _PeriodicCubicGrid(C[:-1], T, w_grid)  # x0_grid's last node repeats the first
     return LaminationFeedback(lam, riccati, delta, x0_grid, dirs, w_grid, splines, w_limit, int(x.shape[0]), tol, atol)
-
-
-def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,
-                            rtol: float = 1e-8) -> ClosedLoopResult:
-    """``x' = F(x) + G(x) u(x)`` on the transverse system of ``problem`` with a numpy feedback ``u(x)``, and its cost."""
-    sys = problem.system
-    n = problem.n
-
-    def rhs(t, y):
-        x = y[:n]
-        u = feedback(x)
-        return np.r_[sys.rhs(x, u), problem.stage_cost(x, u)]
-
-    t_eval = np.linspace(0.0, horizon, samples)
-    t0 = time.perf_counter()
-    sol = solve_ivp(rhs, [0.0, horizon], np.r_[np.asarray(x_init, float), 0.0], t_eval=t_eval, rtol=rtol,
-                    atol=rtol * 1e-3, method="DOP853")
-    if not sol.success:
-        raise OrbitlibError(f"closed-loop simulation failed: {sol.message}")
-    x = sol.y[:n].T
-    u = np.array([feedback(v) for v in x])
-    res = ClosedLoopResult(sol.t, x, x, u, sol.y[n], float(horizon), None)
-    object.__setattr__(res, "wall_time", time.perf_counter() - t0)
-    return res
 
 
 def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray, *, per_point: bool = False) -> dict:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cache import code_version, memory
+from ..tools.cache import code_version, memory
 
 __all__ = ["mass_spring_trajectories", "satellite_fig6_curves", "fig6_identification", "fig6_row", "FIG6_HORIZON"]
 
@@ -21,8 +21,8 @@ FIG6_HORIZON = 17.1
 
 
 def _identify(version: str) -> list[dict]:
-    from .figures import paper_fig6_data
-    from .simulate import simulate_linear_feedback
+    from .registry import paper_fig6_data
+    from ..control.simulate import simulate_linear_feedback
     from .tables import initial_state, setup, table_inputs
 
     data = paper_fig6_data()["linear"]
@@ -55,8 +55,8 @@ def fig6_row() -> int:
 
 
 def _mass_spring(version: str) -> list[dict]:
-    from .collocation import multistart
-    from .simulate import simulate_linear_feedback
+    from ..control.collocation import multistart
+    from ..control.simulate import simulate_linear_feedback
     from .tables import initial_state, setup, table_inputs
 
     S = setup("t1")["stated"]
@@ -76,8 +76,8 @@ def mass_spring_trajectories() -> list[dict]:
 
 
 def _satellite(setting: str, version: str) -> dict:
-    from .collocation import DirectCollocation, multistart
-    from .simulate import simulate_linear_feedback
+    from ..control.collocation import DirectCollocation, multistart
+    from ..control.simulate import simulate_linear_feedback
     from .tables import initial_state, setup, table_inputs
 
     S = setup("t2")[setting]

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import OutsideTubeError
+from ..errors import OutsideTubeError
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _checked, _options
 from .orbit import PeriodicOrbit

@@ -22,7 +22,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .errors import InvalidCostError, NotStabilizableError, RiccatiAccuracyError, UnitCircleMultiplierError
+from ..errors import InvalidCostError, NotStabilizableError, RiccatiAccuracyError, UnitCircleMultiplierError
 from .floquet import MultiplierSplit, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, TransitionMatrices, segment_transition_matrices, _options, _checked

@@ -22,16 +22,12 @@ import numpy as np
 import scipy.linalg as sla
 
 from .continuation import invariant_circle
-from .errors import OrbitlibError
-from .hamiltonian import HamiltonianSystem
-from .integrate import _options
+from ..errors import LaminationError
+from ..core.hamiltonian import HamiltonianSystem
+from ..core.integrate import _options
 from .nhim import nhim_splitting
 
-__all__ = ["Lamination", "LaminationError", "compute_lamination"]
-
-
-class LaminationError(OrbitlibError):
-    """The lamination could not be computed or lost projectability before covering the requested region."""
+__all__ = ["Lamination", "compute_lamination"]
 
 
 def _dtheta(arr: np.ndarray, period: float, axis: int = 0) -> np.ndarray:
