@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import IntegrationError, OrbitIsEquilibriumError, OrbitNotClosedError
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _options, integrate
+from .newton import damped_newton
 from .system import ControlSystem
 
 __all__ = ["PeriodicOrbit", "find_periodic_orbit", "orbit_from_function"]
@@ -158,28 +159,11 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         Jac[-1, :n] = f_ref
         return r, Jac
 
-    it = 0
     try:
-        r, Jac = residual(w)
-        while np.linalg.norm(r) > tol * size and it < max_iter:
-            step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
-            lam = 1.0
-            while lam > 1e-4:
-                w_new = w + lam * step
-                if w_new[-1] > 0:
-                    try:
-                        r_new, J_new = residual(w_new)
-                        if np.linalg.norm(r_new) < (1 - 1e-4 * lam) * np.linalg.norm(r) or lam < 2e-4:
-                            break
-                    except (RuntimeError, IntegrationError):
-                        pass
-                lam *= 0.5
-            else:
-                break
-            w, r, Jac = w_new, r_new, J_new
-            it += 1
+        sol = damped_newton(residual, w, tol=tol * size, max_iter=max_iter, admissible=lambda v: v[-1] > 0)
     except (RuntimeError, IntegrationError) as exc:
         raise OrbitNotClosedError(f"shooting failed while integrating: {exc}") from exc
+    w, r, it = sol.x, sol.residual, sol.iterations
     closure = float(np.linalg.norm(r))
     T = float(w[-1])
     Z = w[:-1].reshape(K, n)

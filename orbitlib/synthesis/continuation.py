@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ContinuationError, IntegrationError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
+from ..core.newton import damped_newton
 
 __all__ = ["InvariantCircle", "OrbitFamily", "invariant_circle", "continue_family",
            "normal_multipliers", "hyperbolicity_gap"]
@@ -128,26 +129,9 @@ def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float
         J[-1, :n2 - 1] = np.array(sh.dH(Q[0]), dtype=float).reshape(-1)[1:]
         return r, J, mono
 
-    w = w0.copy()
-    it = 0
-    r, J, mono = residual(w)
-    while np.max(np.abs(r)) > tol and it < max_iter:
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
-        lam, accepted = 1.0, False
-        while lam >= 1 / 64:
-            try:
-                r_new, J_new, m_new = residual(w + lam * step)
-                if np.linalg.norm(r_new) < np.linalg.norm(r):
-                    accepted = True
-                    break
-            except (RuntimeError, IntegrationError):
-                pass
-            lam /= 2
-        if not accepted:
-            break
-        w, r, J, mono = w + lam * step, r_new, J_new, m_new
-        it += 1
-    return w, float(np.max(np.abs(r))), it, mono
+    sol = damped_newton(residual, w0, tol=tol, max_iter=max_iter, norm=np.linalg.norm,
+                        converged=lambda w, r: np.max(np.abs(r)) <= tol, min_damping=1 / 64, sufficient_decrease=0.0)
+    return sol.x, sol.residual_norm, sol.iterations, sol.extra
 
 
 def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle | None = None, segments: int = 4,

@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from ..errors import IntegrationError, ShootingError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
+from ..core.newton import damped_newton
 
 __all__ = ["ShootingSolution", "cost_to_go_by_shooting", "adjoint_guess"]
 
@@ -153,28 +154,12 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
         Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
         return r, Jac
 
-    it = 0
     try:
-        r, Jac = residual(w)
-        while np.max(np.abs(r)) > tol * max(1.0, np.max(np.abs(w))) and it < max_iter:
-            step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
-            lam = 1.0
-            while True:
-                try:
-                    r_new, J_new = residual(w + lam * step)
-                    if np.linalg.norm(r_new) < (1 - 1e-4 * lam) * np.linalg.norm(r) or lam < 1e-3:
-                        break
-                except (RuntimeError, IntegrationError):
-                    pass
-                lam *= 0.5
-                if lam < 1e-3:
-                    r_new, J_new = residual(w + lam * step)
-                    break
-            w = w + lam * step
-            r, Jac = r_new, J_new
-            it += 1
-    except RuntimeError as exc:
+        sol = damped_newton(residual, w, tol=tol, max_iter=max_iter,
+                            converged=lambda v, r: np.max(np.abs(r)) <= tol * max(1.0, np.max(np.abs(v))))
+    except (RuntimeError, IntegrationError) as exc:
         raise ShootingError(f"Hamiltonian shooting failed while integrating (the guess is too far): {exc}") from exc
+    w, r, it = sol.x, sol.residual, sol.iterations
     res = float(np.max(np.abs(r)))
     if not np.isfinite(res) or res > 1e3 * tol * max(1.0, np.max(np.abs(w))):
         raise ShootingError(f"Hamiltonian shooting did not converge: residual {res:.3g} after {it} Newton steps; "
