@@ -78,20 +78,18 @@ def bench_tables() -> dict:
     import os
 
     from orbitlib.tools import cache
-    from orbitlib.control.collocation import initial_guesses
+    from orbitlib.control.collocation import collocation_solvers, initial_guesses, optimal_cost
     from orbitlib.synthesis.stable_manifold import cost_to_go_by_shooting
-    from orbitlib.paper.tables import compute_table, initial_state, setup, table_inputs
-
-    from orbitlib.control.collocation import multistart
+    from orbitlib.paper.tables import TABLE_OCP, compute_table, initial_state, setup, table_inputs
 
     out = {}
     for table in ("t1", "t2"):
-        S = setup(table)["stated" if table == "t1" else "reproducing"]
+        S = getattr(setup(table), "stated" if table == "t1" else "reproducing")
         single, per_row = [], []
         for inp in table_inputs(table):
-            s0 = initial_state(table, inp, S["plant"])
+            s0 = initial_state(table, inp, S.plant)
             t0 = time.perf_counter()
-            ms = multistart(S["ocp"], s0, S["riccati"], screen=S["screen"])
+            ms = optimal_cost(S.plant, S.riccati, s0, TABLE_OCP)
             per_row.append(time.perf_counter() - t0)
             single.append(ms.best.solve_time)  # the converged Hermite-Simpson solve at 1000 knots
         out[f"{table}_row_median_s"] = statistics.median(single)
@@ -103,12 +101,13 @@ def bench_tables() -> dict:
         compute_table(table, progress=False)
     out["both_tables_s"] = time.perf_counter() - t0
     # collocation vs shooting on the same row (Table 1 row 1)
-    S = setup("t1")["stated"]
-    s0 = initial_state("t1", table_inputs("t1")[0], S["plant"])
-    g = initial_guesses(S["ocp"], s0, S["riccati"])["linear closed loop"]
-    t_col, sol = median_time(lambda: S["ocp"].solve(s0, g), 5)  # Table 1 converges from the linear guess
-    ham = ol.hamiltonian_system(S["plant"].problem)
-    t_sh, sh = median_time(lambda: cost_to_go_by_shooting(ham, S["riccati"], S["plant"].to_x(s0),
+    S = setup("t1").stated
+    s0 = initial_state("t1", table_inputs("t1")[0], S.plant)
+    ocp, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP)
+    g = initial_guesses(ocp, s0, S.riccati)["linear closed loop"]
+    t_col, sol = median_time(lambda: ocp.solve(s0, g), 5)  # Table 1 converges from the linear guess
+    ham = ol.hamiltonian_system(S.plant.problem)
+    t_sh, sh = median_time(lambda: cost_to_go_by_shooting(ham, S.riccati, S.plant.to_x(s0),
                                                           guess=(sol.t, sol.x, sol.u)), 3)
     out.update(collocation_s=t_col, shooting_s=t_sh, J_collocation=sol.cost, J_shooting=sh.cost)
     return out

@@ -2,14 +2,13 @@
 title: "Optimal Stabilization of Periodic Orbits — computed"
 author: orbit-companion
 copyright: "2026"
-exclude_patterns: [_build, .pytest_cache, .venv, "**/.ipynb_checkpoints", "**/README.md"]
+exclude_patterns: [_build, .pytest_cache, .venv, "**/.ipynb_checkpoints", "**/README.md", "**/.*.tmp"]
 only_build_toc_files: true
 
 execute:
-  execute_notebooks: cache          # jupyter-cache under _build/.jupyter_cache
-  timeout: 600
-  allow_errors: false
-  run_in_temp: false
+  # the notebooks are executed by `make notebooks` (orbitlib.tools.notebooks) into book/notebooks/, once per change of
+  # their inputs, and shared with `make test`; the book renders those executed copies and executes nothing itself
+  execute_notebooks: "off"
 
 parse:
   myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution]
@@ -77,3 +76,10 @@ sphinx:
       - [py:class, "Callable"]
       - [py:class, "Fraction"]
       - [py:class, "joblib\\..*"]
+      - [py:class, "dask\\..*"]
+      - [py:class, "nbclient\\..*"]
+      - [py:exc, "nbclient\\..*"]
+      - [py:class, "pathlib\\..*"]
+      # numpydoc type words
+      - [py:class, "optional|array_like|array-like|callable|iterable|sequence|default.*|path-like|object|type"]
+      - [py:class, "(tuple|list|dict|set) of .*"]

@@ -14,7 +14,7 @@ The package is layered; each layer imports only the ones below it (checked by im
 5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``) and :mod:`orbitlib.reproduction` (the make targets).
 
 Everything a user of their own system needs is importable from here (``import orbitlib as ol``); every exception
-is a subclass of :class:`OrbitlibError` defined in :mod:`orbitlib.errors`.
+is a subclass of :class:`~orbitlib.errors.OrbitlibError` defined in :mod:`orbitlib.errors`.
 """
 
 from .errors import *  # noqa: F401,F403

@@ -110,44 +110,32 @@ def _continuation(ham, energies: list[float]) -> list[dict]:
     return out
 
 
-def _compare(spec, system, frame, problem, lin, sol, z_init) -> dict:
+def _compare(frame, problem, sol, z_init) -> dict:
     """Costs from a state ``z``: linear PRE feedback, collocation optimum, nonlinear feedback from the lamination."""
-    from .control.collocation import DirectCollocation, multistart
-    from .errors import IntegrationError, IpoptError, OutsideTubeError
-    from .control.simulate import simulate_state_feedback
-    from .synthesis.feedback import OutsideRegionError, lamination_feedback
-    from .core.hamiltonian import hamiltonian_system
-    from .synthesis.lamination import LaminationError, compute_lamination
+    from .control.costs import compare_costs
     from .control.plant import Plant
-    from .control.simulate import converged_linear_cost
+    from .core.hamiltonian import hamiltonian_system
+    from .errors import IntegrationError, LaminationError, OutsideTubeError
+    from .synthesis.feedback import lamination_feedback
+    from .synthesis.lamination import LaminationSettings, compute_lamination
 
     x_init = frame.to_x(np.asarray(z_init, dtype=float))
-    plant = Plant.from_transverse(problem)
-    out: dict = {"z0": list(map(float, z_init)), "x0": x_init.tolist()}
-    try:
-        out["J_linear"] = converged_linear_cost(plant, sol, x_init).cost
-    except IntegrationError as exc:
-        out.update(J_linear=None, J_linear_error=" ".join(str(exc).split()))
-    try:
-        ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0, terminal=sol)
-        screen = DirectCollocation(plant, scheme="trapezoidal", knots=1000, horizon=10.0, terminal=sol, max_iter=100)
-        ms = multistart(ocp, x_init, sol, screen=screen)
-        out.update(J_optimal=ms.best.cost, J_optimal_verified=bool(ms.verified))
-    except IpoptError as exc:
-        out.update(J_optimal=None, J_optimal_error=" ".join(str(exc).split()))
+    feedback, fb_error = None, None
     if problem.n in (2, 3):
         try:
-            ham = hamiltonian_system(problem)
             half = frame.tube_radius / np.sqrt(problem.n - 1)  # the box |xa_i| < half lies inside the tube
-            lam = compute_lamination(ham, sol, phases=64, directions=32, s_samples=121, radius=3 * frame.tube_radius,
-                                     xa_lower=[-half] * (problem.n - 1), xa_upper=[half] * (problem.n - 1))
-            fb = lamination_feedback(lam, sol)
-            out["J_nonlinear_feedback"] = simulate_state_feedback(problem, fb, x_init, 20.0).cost
-        except (OutsideRegionError, OutsideTubeError, IntegrationError, LaminationError) as exc:
-            out.update(J_nonlinear_feedback=None, J_nonlinear_feedback_error=" ".join(str(exc).split()))
+            settings = LaminationSettings(phases=64, directions=32, s_samples=121, radius=3 * frame.tube_radius,
+                                          xa_lower=(-half,) * (problem.n - 1), xa_upper=(half,) * (problem.n - 1))
+            lam = compute_lamination(hamiltonian_system(problem), sol, settings)
+            feedback = lamination_feedback(lam, sol)
+        except (OutsideTubeError, IntegrationError, LaminationError) as exc:
+            feedback, fb_error = None, " ".join(str(exc).split())
     else:
-        out.update(J_nonlinear_feedback=None,
-                   J_nonlinear_feedback_error="the lamination feedback is implemented for n = 2 and n = 3")
+        fb_error = "the lamination feedback is implemented for n = 2 and n = 3"
+    cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, feedback=feedback, feedback_horizon=20.0)
+    out = {"z0": list(map(float, z_init)), **{k: v for k, v in cmp.as_dict().items() if k != "z0"}}
+    if fb_error is not None:
+        out["J_nonlinear_feedback_error"] = fb_error
     return out
 
 
@@ -227,7 +215,7 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
             result["continuation"] = _continuation(lin.hamiltonian, list(continuation))
         if compare_from is not None:
             bar.set_description("costs")
-            result["costs"] = _compare(spec, system, frame, problem, lin, sol, compare_from)
+            result["costs"] = _compare(frame, problem, sol, compare_from)
     except OrbitlibError as exc:
         exc.partial = result
         raise

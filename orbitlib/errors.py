@@ -25,6 +25,8 @@ __all__ = [
     "OutsideRegionError",
     "LaminationError",
     "SystemFileError",
+    "InvalidSettingsError",
+    "NotebookError",
 ]
 
 
@@ -115,3 +117,11 @@ class LaminationError(OrbitlibError):
 
 class SystemFileError(OrbitlibError, ValueError):
     """The system file is missing a name or defines one with the wrong type or shape."""
+
+
+class InvalidSettingsError(OrbitlibError, ValueError):
+    """A settings object or keyword of a computation (a lamination, an optimal control problem) is malformed."""
+
+
+class NotebookError(OrbitlibError):
+    """A notebook of the book failed to execute (the message holds each failing cell's error and traceback)."""

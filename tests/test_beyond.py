@@ -27,7 +27,7 @@ def ms():
 @pytest.fixture(scope="module")
 def ms_lamination(ms):
     objs = build_case("mass-spring")  # phases=128, s_max=15, s_samples=201, 0.95 < 1 + x1 < 61
-    return objs["lamination"], objs["feedback"]
+    return objs.lamination, objs.feedback
 
 
 def test_family_of_invariant_circles(ms):
@@ -168,7 +168,7 @@ def test_floquet_frame_of_the_stable_fibres_is_periodic(case):
 
     from orbitlib.synthesis.lamination import _stable_floquet_frame
 
-    ham = build_case(case)["hamiltonian"]
+    ham = build_case(case).hamiltonian
     T = ham.period
     sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
     F, mu = _stable_floquet_frame(sp, T)

@@ -22,8 +22,9 @@ def test_every_notebook_is_in_the_toc_and_every_toc_file_exists():
     files = _toc_files()
     for nb in (ROOT / "notebooks").glob("*.ipynb"):
         assert f"notebooks/{nb.stem}" in files, f"{nb.name} is not in book/_toc.yml"
-    for f in files:
-        assert any((BOOK / f"{f}{ext}").exists() for ext in (".md", ".ipynb")), f
+    for f in files:  # book/notebooks/ holds the executed copies of notebooks/ (written by `make notebooks`)
+        source = ROOT / f"{f}.ipynb" if f.startswith("notebooks/") else BOOK / f"{f}.md"
+        assert source.exists(), f
 
 
 def _resolve(dotted: str) -> bool:

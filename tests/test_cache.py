@@ -1,6 +1,18 @@
-"""The disk cache's key: code changes invalidate it, docstring and comment edits do not."""
+"""The disk cache's key: what a result depends on, and nothing else."""
 
-from orbitlib.tools.cache import _code_fingerprint
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orbitlib.tools.cache import _code_fingerprint, cache_dir, dependency_closure
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_fingerprint_ignores_docstrings_and_comments_but_not_code():
@@ -9,3 +21,56 @@ def test_fingerprint_ignores_docstrings_and_comments_but_not_code():
     c = 'def f(x):\n    """Doc."""\n    return x + 2\n'
     assert _code_fingerprint(a) == _code_fingerprint(b)
     assert _code_fingerprint(a) != _code_fingerprint(c)
+
+
+def test_dependency_closure_follows_imports_inside_functions_but_not_into_the_figures():
+    tables = dependency_closure("orbitlib.paper.tables")
+    assert "orbitlib.paper.figures" not in tables and "orbitlib.paper.style" not in tables
+    assert {"orbitlib.control.collocation", "orbitlib.core.riccati", "orbitlib.paper.systems"} <= set(tables)
+    assert "orbitlib.paper.registry" in tables  # imported inside write_tables
+    assert "orbitlib.synthesis.lamination" not in tables
+    assert "orbitlib.paper.tables" in dependency_closure("orbitlib.paper.figures")
+
+
+def _version_in(copy: Path, module: str) -> str:
+    code = f"from orbitlib.tools.cache import code_version; print(code_version({module!r}))"
+    env = dict(os.environ, PYTHONPATH=str(copy))
+    out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_a_table_rows_key_ignores_the_figures_and_prose_but_not_the_collocation_code(tmp_path):
+    shutil.copytree(ROOT / "orbitlib", tmp_path / "orbitlib", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path)
+    base = _version_in(tmp_path, "orbitlib.paper.tables")
+    figures = tmp_path / "orbitlib" / "paper" / "figures.py"
+    figures.write_text(figures.read_text().replace('color=OKABE_ITO[0], lw=2.5', 'color="red", lw=2.5')
+                       + "\n\ndef _new_helper():\n    return 1\n")
+    assert _version_in(tmp_path, "orbitlib.paper.tables") == base
+    assert _version_in(tmp_path, "orbitlib.paper.figures") != _version_in(ROOT, "orbitlib.paper.figures")
+    colloc = tmp_path / "orbitlib" / "control" / "collocation.py"
+    colloc.write_text(colloc.read_text().replace('"""Direct collocation', '"""Edited prose. Direct collocation', 1))
+    assert _version_in(tmp_path, "orbitlib.paper.tables") == base
+    colloc.write_text(colloc.read_text().replace("tol: float = 1e-9", "tol: float = 1e-8", 1))
+    assert _version_in(tmp_path, "orbitlib.paper.tables") != base
+
+
+@pytest.mark.parametrize("value, expect", [("off", None), ("0", None)])
+def test_cache_can_be_switched_off(monkeypatch, value, expect):
+    monkeypatch.setenv("ORBITLIB_CACHE", value)
+    assert cache_dir() is expect
+
+
+def test_cache_lives_outside_the_package(monkeypatch, tmp_path):
+    monkeypatch.delenv("ORBITLIB_CACHE", raising=False)
+    d = cache_dir()
+    assert ROOT / "orbitlib" not in d.parents and d == ROOT / ".cache" / "orbitlib"
+    monkeypatch.setenv("ORBITLIB_CACHE", str(tmp_path / "elsewhere"))
+    assert cache_dir() == tmp_path / "elsewhere"
+
+
+def test_the_top_level_package_depends_on_the_generic_layers_only():
+    top = dependency_closure("orbitlib")
+    assert "orbitlib.core.riccati" in top and "orbitlib.synthesis.lamination" in top
+    assert not [m for m in top if m.startswith("orbitlib.paper")]

@@ -1,17 +1,20 @@
 """Every narrative notebook is stored without outputs and runs top to bottom without error.
 
-Notebooks end with an assertion cell of their claim's numerical check, so executing them tests the claims.
+Notebooks end with an assertion cell of their claim's numerical check, so executing them tests the claims. They are
+executed by :func:`orbitlib.tools.notebooks.execute_notebook` into ``book/notebooks/``, the copies the book renders:
+``make test`` and ``make book`` share one execution, and a notebook whose inputs did not change is not run again.
 """
 
-import os
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
+
+from orbitlib.tools.notebooks import execute_notebook, notebook_key
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+EXECUTED = ROOT / "book" / "notebooks"
 
 
 def test_there_are_notebooks():
@@ -29,10 +32,9 @@ def test_stored_without_outputs(path):
 @pytest.mark.notebooks
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path):
-    nb = nbformat.read(path, as_version=4)
-    env_backend = os.environ.pop("MPLBACKEND", None)
-    try:
-        NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
-    finally:
-        if env_backend is not None:
-            os.environ["MPLBACKEND"] = env_backend
+    run = execute_notebook(path, EXECUTED)
+    nb = nbformat.read(run.output, as_version=4)
+    assert nb.metadata["orbit_companion"]["key"] == notebook_key(path)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.execution_count is not None for c in code if c.source.strip()), "a cell did not run"
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]

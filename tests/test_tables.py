@@ -5,6 +5,8 @@ import csv
 import numpy as np
 import pytest
 
+from orbitlib.errors import InvalidSettingsError
+
 from orbitlib.paper.costmap import cost_ratio_map
 from orbitlib.paper.registry import paper_fig6_data
 from orbitlib.paper.tables import compute_table, write_tables
@@ -68,5 +70,25 @@ def test_cost_map_on_a_small_grid_with_another_joblib_backend(monkeypatch, tmp_p
     cache.memory.cache_clear()
     assert m["ratio"].shape == (2, 2)
     assert np.all(m["ratio"] <= 1 + 1e-6) and np.all(m["ratio"] > 0.3)
-    with pytest.raises(ValueError, match="not thread-safe|threads"):
+    with pytest.raises(InvalidSettingsError, match="not thread-safe|threads"):
         cost_ratio_map("mass-spring", "stated", grid, backend="threading", progress=False)
+    default = cost_ratio_map("mass-spring", "stated", grid, progress=False)
+    assert np.array_equal(m["J_linear"], default["J_linear"]) and np.allclose(m["ratio"], default["ratio"], rtol=1e-12)
+
+
+def test_cost_map_on_a_dask_local_cluster_equals_the_default_backend(monkeypatch):
+    from dask.distributed import LocalCluster
+
+    from orbitlib.tools import cache
+
+    monkeypatch.setenv("ORBITLIB_CACHE", "off")
+    cache.memory.cache_clear()
+    grid = (np.array([[0.0, 1.0]]), np.array([[0.5, -0.4]]))
+    default = cost_ratio_map("mass-spring", "stated", grid, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        monkeypatch.setenv("ORBITLIB_DASK_SCHEDULER", cluster.scheduler_address)  # as on a real cluster
+        on_dask = cost_ratio_map("mass-spring", "stated", grid, progress=False)
+    cache.memory.cache_clear()
+    assert np.isfinite(on_dask["ratio"]).all()
+    assert np.array_equal(on_dask["J_linear"], default["J_linear"])
+    assert np.array_equal(on_dask["J_opt"], default["J_opt"])

@@ -6,7 +6,7 @@ horizon of 10 seconds" solved by IPOPT (Section 6.1). :class:`DirectCollocation`
 ``min int_0^T 1/2 xa^T Q(x0) xa + u^T R u dt  [+ 1/2 xa(T)^T P(x0(T)) xa(T)]``, ``s' = F(s) + G(s) u``,
 ``s(0) = s0``
 
-on a :class:`~orbitlib.plant.Plant` with one of four schemes: ``trapezoidal`` (controls at the knots),
+on a :class:`~orbitlib.control.plant.Plant` with one of four schemes: ``trapezoidal`` (controls at the knots),
 ``hermite-simpson`` (separated form, controls at knots and midpoints), ``legendre`` (Gauss-Legendre collocation
 of degree 3, piecewise-constant controls) and ``piecewise-constant`` (multiple shooting with RK4, piecewise-
 constant controls). The NLP is built once per configuration; each solve only changes the initial state and
@@ -18,6 +18,7 @@ different local optima.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -27,7 +28,8 @@ from ..errors import IpoptError
 from .plant import Plant
 from .simulate import simulate_feedback
 
-__all__ = ["SCHEMES", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart", "initial_guesses"]
+__all__ = ["SCHEMES", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart", "initial_guesses",
+           "OCPSettings", "collocation_solvers", "optimal_cost"]
 
 SCHEMES = ("trapezoidal", "hermite-simpson", "legendre", "piecewise-constant")
 
@@ -92,13 +94,13 @@ class DirectCollocation:
     Parameters
     ----------
     plant:
-        Dynamics and cost (:class:`~orbitlib.plant.Plant`).
+        Dynamics and cost (:class:`~orbitlib.control.plant.Plant`).
     horizon, knots:
         Time horizon and number of knot points (the paper: 10 s and 1000).
     scheme:
         One of ``SCHEMES``: ``'trapezoidal'``, ``'hermite-simpson'``, ``'legendre'``, ``'piecewise-constant'``.
     terminal:
-        ``None`` or a :class:`~orbitlib.riccati.PeriodicRiccatiSolution` for the terminal cost ``1/2 xa^T P xa``.
+        ``None`` or a :class:`~orbitlib.core.riccati.PeriodicRiccatiSolution` for the terminal cost ``1/2 xa^T P xa``.
     tol, max_iter:
         IPOPT's tolerance and iteration limit.
     """
@@ -347,3 +349,99 @@ def multistart(ocp: DirectCollocation, s0, riccati=None, *, guesses: dict | None
     best = sols[int(np.argmin(costs))]
     spread = float((costs.max() - costs.min()) / max(1e-300, abs(best.cost)))
     return MultiStartResult(best, tuple(sols), tuple(fails), spread > rel_tol, spread)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OCPSettings:
+    """How an optimal cost is computed by direct collocation: the transcription, the horizon and the multi-start.
+
+    Attributes
+    ----------
+    scheme : str
+        One of ``SCHEMES`` for the final solve.
+    knots : int
+        Knot points (the paper: 1000).
+    horizon : float
+        Time horizon (the paper: 10 s).
+    terminal_cost : bool
+        Add the PRE terminal cost ``1/2 xa^T P xa`` (an approximation of the infinite-horizon cost-to-go).
+    tol, max_iter : float, int
+        IPOPT's tolerance and iteration limit of the final solve.
+    screen_scheme : str or None
+        A cheaper scheme on which the multi-start runs before polishing each distinct optimum (``None``: none).
+    screen_max_iter : int
+        IPOPT's iteration limit on the screen.
+    guesses : tuple of str or None
+        Labels of :func:`initial_guesses` to start from (``None``: all of them).
+    """
+
+    scheme: str = "hermite-simpson"
+    knots: int = 1000
+    horizon: float = 10.0
+    terminal_cost: bool = True
+    tol: float = 1e-9
+    max_iter: int = 150
+    screen_scheme: str | None = "trapezoidal"
+    screen_max_iter: int = 100
+    guesses: tuple | None = None
+
+
+#: Built NLPs, keyed by the identity of (plant, riccati) and the settings; the objects are kept with them so that
+#: an id is not reused while its entry lives. Bounded: the oldest entries go first.
+_SOLVERS: OrderedDict = OrderedDict()
+_SOLVER_CACHE_SIZE = 32
+
+
+def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettings()) -> tuple:
+    """The (cached) :class:`DirectCollocation` of ``settings`` and its screen (or ``None``): the one place that builds them.
+
+    Building an NLP takes longer than most solves, so each configuration is built once per process.
+    """
+    key = (id(plant), id(riccati), settings)
+    if key in _SOLVERS:
+        _SOLVERS.move_to_end(key)
+        return _SOLVERS[key][2]
+    terminal = riccati if settings.terminal_cost else None
+    ocp = DirectCollocation(plant, scheme=settings.scheme, knots=settings.knots, horizon=settings.horizon,
+                            terminal=terminal, tol=settings.tol, max_iter=settings.max_iter)
+    screen = None
+    if settings.screen_scheme is not None:
+        screen = DirectCollocation(plant, scheme=settings.screen_scheme, knots=settings.knots,
+                                   horizon=settings.horizon, terminal=terminal, tol=settings.tol,
+                                   max_iter=settings.screen_max_iter)
+    _SOLVERS[key] = (plant, riccati, (ocp, screen))
+    while len(_SOLVERS) > _SOLVER_CACHE_SIZE:
+        _SOLVERS.popitem(last=False)
+    return ocp, screen
+
+
+def optimal_cost(plant: Plant, riccati, s0, settings: OCPSettings = OCPSettings()) -> MultiStartResult:
+    """The optimal cost from ``s0`` by multi-start direct collocation as configured by ``settings``.
+
+    Parameters
+    ----------
+    plant : Plant
+        Dynamics and cost.
+    riccati : PeriodicRiccatiSolution
+        The stabilizing PRE solution (initial guesses and the terminal cost).
+    s0 : array_like
+        Initial plant state.
+    settings : OCPSettings, optional
+        Transcription, horizon and multi-start.
+
+    Returns
+    -------
+    MultiStartResult
+        The best converged solution and whether the starts reached different optima.
+
+    Raises
+    ------
+    IpoptError
+        IPOPT failed from every start.
+    """
+    ocp, screen = collocation_solvers(plant, riccati, settings)
+    stage = screen if screen is not None else ocp
+    guesses = initial_guesses(stage, s0, riccati)
+    if settings.guesses is not None:
+        guesses = {k: v for k, v in guesses.items() if k in settings.guesses}
+    return multistart(ocp, s0, riccati, guesses=guesses, screen=screen)

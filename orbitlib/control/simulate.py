@@ -20,7 +20,7 @@ from ..core.integrate import _checked, _options
 from .plant import Plant
 
 __all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost",
-           "simulate_state_feedback"]
+           "converged_feedback_cost", "simulate_state_feedback"]
 
 
 @dataclass(frozen=True)
@@ -100,14 +100,20 @@ def simulate_linear_feedback(plant: Plant, riccati, s0, horizon: float, **kwargs
     return simulate_feedback(plant, lambda s: plant.feedback_expr(s, riccati), s0, horizon, **kwargs)
 
 
-def converged_linear_cost(plant: Plant, riccati, s0, *, horizon: float = 10.0, max_horizon: float = 1280.0,
-                          rel_tol: float = 1e-9, **kwargs) -> ClosedLoopResult:
-    """Double the horizon until the cost of the second half is below ``rel_tol`` of the total (infinite-horizon J)."""
+def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: float = 10.0,
+                            max_horizon: float = 1280.0, rel_tol: float = 1e-9, **kwargs) -> ClosedLoopResult:
+    """The infinite-horizon cost of ``u = feedback(s)``: the horizon doubles until the cost of its second half is below
+    ``rel_tol`` of the total (or ``max_horizon`` is reached; the result's ``tail()`` says how far it converged)."""
     while True:
-        res = simulate_linear_feedback(plant, riccati, s0, horizon, **kwargs)
+        res = simulate_feedback(plant, feedback, s0, horizon, **kwargs)
         if res.tail() <= rel_tol * max(1e-300, res.cost) or 2 * horizon > max_horizon:
             return res
         horizon *= 2
+
+
+def converged_linear_cost(plant: Plant, riccati, s0, **kwargs) -> ClosedLoopResult:
+    """The infinite-horizon cost of the linear PRE controller (:func:`converged_feedback_cost` of its closed loop)."""
+    return converged_feedback_cost(plant, lambda s: plant.feedback_expr(s, riccati), s0, **kwargs)
 
 
 def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,

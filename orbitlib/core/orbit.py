@@ -177,7 +177,7 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         raise OrbitIsEquilibriumError(
             f"shooting converged to an equilibrium near {Z[0]} (|f| = {min(speeds):.2g}); start closer to the periodic "
             "orbit. If the orbit belongs to a continuous family (a conservative oscillator), it is not isolated and "
-            "shooting cannot single it out: build it with orbitlib.orbit.orbit_from_function")
+            "shooting cannot single it out: build it with orbitlib.core.orbit.orbit_from_function")
     # monodromy and samples
     mono = np.eye(n)
     for j in range(K):

@@ -2,7 +2,7 @@
 
 ``J(x(0), u) = int_0^inf 1/2 xa^T Q(x0) xa + u^T R u dt`` with ``Q(x0)`` positive semidefinite and
 ``period``-periodic in the phase ``x0``, and ``R`` positive definite. Time is physical time
-(:mod:`orbitlib.conventions`).
+(:mod:`orbitlib.core.conventions`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Control systems: ``z' = f(z) + g(z) u`` (eq. controlSys) and its transverse form (eq. controlSys_transformed).
 
-Time and phase convention (used everywhere in orbitlib, see also :mod:`orbitlib.conventions`):
+Time and phase convention (used everywhere in orbitlib, see also :mod:`orbitlib.core.conventions`):
 physical time ``t``; the phase ``x0`` is measured in time units along the orbit, so ``x0' = 1`` on the
 orbit and every function is ``T``-periodic in ``x0`` with ``T`` the orbit's physical period. The paper
 normalises ``T = 1`` in Sections 2-5 and keeps ``T = 2 pi`` in its examples; both are the special cases
@@ -188,7 +188,7 @@ class TransverseSystem:
 
     Build one with :meth:`from_callables` (a model stated in transverse coordinates, as the paper prints its
     examples) or :meth:`from_embedding` (derived from ``z' = f(z) + g(z) u`` through a coordinate change
-    ``z = psi(x)``, e.g. Hale's frame of eq. def_trafo_Hale, see :func:`orbitlib.frame.transverse_system`).
+    ``z = psi(x)``, e.g. Hale's frame of eq. def_trafo_Hale, see :func:`orbitlib.core.frame.transverse_system`).
     """
 
     n: int

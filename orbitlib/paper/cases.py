@@ -14,7 +14,7 @@ For each case of :data:`CASES` (both paper examples and a 3-state system the pap
    and the closed-loop costs from states in the region: nonlinear feedback vs collocation optimum (multi-start)
    vs the linear PRE feedback.
 
-Results are cached on disk (:mod:`orbitlib.cache`), keyed by the case and by orbitlib's code.
+Results are cached on disk (:mod:`orbitlib.tools.cache`), keyed by the case and by orbitlib's code.
 """
 
 from __future__ import annotations
@@ -30,45 +30,88 @@ import numpy as np
 
 from .. import examples
 from . import systems
+from ..control.collocation import OCPSettings
+from ..synthesis.lamination import LaminationSettings
 from ..tools.cache import code_version, memory
 
-__all__ = ["CaseSettings", "CaseResult", "CASES", "build_case", "analyse_case", "write_cases"]
+__all__ = ["CaseSettings", "CheckGrid", "CaseObjects", "CaseResult", "CASES", "build_case", "analyse_case",
+           "write_cases"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
+class CheckGrid:
+    """The grid on which the HJE residual is checked: ``phases`` equispaced ``x0`` times the ``xa`` axes."""
+
+    phases: int
+    xa: tuple
+
+    def points(self, period: float) -> np.ndarray:
+        """All grid points ``(x0, xa)``, one per row."""
+        axes = [np.linspace(0.0, period, self.phases, endpoint=False)] + [np.asarray(a, float) for a in self.xa]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.column_stack([m.ravel() for m in mesh])
+
+
+@dataclass(frozen=True, kw_only=True)
 class CaseSettings:
-    """The settings of one system's run: problem, continuation range, lamination options, states for the costs."""
+    """One system's run of Sections 3-5: the problem and every setting of its computations (shown by ``repr``).
+
+    Attributes
+    ----------
+    key, title : str
+        Name and a description.
+    problem : callable
+        Builds the :class:`~orbitlib.core.problem.OrbitalProblem`.
+    e_max, e_step : float
+        Continuation of ``Gamma(e)`` to ``|e| = e_max`` with initial step ``e_step`` (Proposition 3.3).
+    lamination : LaminationSettings
+        The sampling of ``L`` (Proposition 5.4).
+    cost_states : tuple
+        Initial states ``x`` (transverse coordinates) of the cost comparison (Theorem 5.5).
+    ocp : OCPSettings
+        How the collocation optimum is computed.
+    sim_horizon : float
+        Horizon of the nonlinear feedback's closed loop.
+    grid : CheckGrid
+        Where the HJE residual is checked.
+    """
 
     key: str
     title: str
     problem: Callable = field(repr=False)
     e_max: float
     e_step: float
-    lamination: dict = field(repr=False)
-    cost_states: tuple = field(repr=False)
-    ocp_horizon: float
+    lamination: LaminationSettings
+    cost_states: tuple
+    ocp: OCPSettings
     sim_horizon: float
-    grid: dict = field(repr=False)
+    grid: CheckGrid = field(repr=False)
+
+
+def _ocp(horizon: float) -> OCPSettings:
+    return OCPSettings(scheme="hermite-simpson", knots=600, horizon=horizon, screen_scheme=None)
 
 
 #: The cases run by :func:`analyse_case`: both paper examples and a 3-state system the paper does not treat.
 CASES: dict[str, CaseSettings] = {
     "mass-spring": CaseSettings(
-        "mass-spring", "Mass-spring (Sec. 6.1, model derived from the stated coordinates)",
-        lambda: systems.mass_spring_problem("derived"), 1.0, 0.1,
-        dict(phases=128, s_max=15.0, s_samples=201, xa_lower=[-0.95], xa_upper=[60.0]),
-        ((0.5, 0.3), (2.5, -0.3), (4.0, 0.8), (1.0, 2.0)), 10.0, 20.0,
-        dict(xa=[np.linspace(-0.6, 3.0, 19)], phases=24)),
+        key="mass-spring", title="Mass-spring (Sec. 6.1, model derived from the stated coordinates)",
+        problem=lambda: systems.mass_spring_problem("derived"), e_max=1.0, e_step=0.1,
+        lamination=LaminationSettings(phases=128, s_max=15.0, s_samples=201, xa_lower=(-0.95,), xa_upper=(60.0,)),
+        cost_states=((0.5, 0.3), (2.5, -0.3), (4.0, 0.8), (1.0, 2.0)), ocp=_ocp(10.0), sim_horizon=20.0,
+        grid=CheckGrid(phases=24, xa=(tuple(np.linspace(-0.6, 3.0, 19)),))),
     "satellite": CaseSettings(
-        "satellite", "Satellite (Sec. 6.2, printed model, stated Q and R)", systems.satellite_problem, 0.1, 0.01,
-        dict(phases=64, directions=32, s_samples=121),
-        ((0.5, 0.03, 0.03), (1.0, -0.05, 0.02), (2.0, 0.1, -0.05), (3.0, -0.1, -0.1), (0.0, 0.2, 0.0)), 30.0, 80.0,
-        dict(xa=[np.linspace(-0.25, 0.25, 9)] * 2, phases=12)),
+        key="satellite", title="Satellite (Sec. 6.2, printed model, stated Q and R)",
+        problem=systems.satellite_problem, e_max=0.1, e_step=0.01,
+        lamination=LaminationSettings(phases=64, directions=32, s_samples=121),
+        cost_states=((0.5, 0.03, 0.03), (1.0, -0.05, 0.02), (2.0, 0.1, -0.05), (3.0, -0.1, -0.1), (0.0, 0.2, 0.0)),
+        ocp=_ocp(30.0), sim_horizon=80.0, grid=CheckGrid(phases=12, xa=(tuple(np.linspace(-0.25, 0.25, 9)),) * 2)),
     "hopf3": CaseSettings(
-        "hopf3", "Hopf oscillator + open-loop unstable third direction (n = 3, not in the paper)",
-        examples.hopf3_problem, 0.5, 0.05, dict(phases=64, directions=32, s_samples=121),
-        ((0.0, 0.1, 0.1), (1.0, -0.1, 0.1), (2.0, 0.2, -0.2), (3.0, 0.15, 0.1)), 10.0, 20.0,
-        dict(xa=[np.linspace(-0.2, 0.2, 9)] * 2, phases=12)),
+        key="hopf3", title="Hopf oscillator + open-loop unstable third direction (n = 3, not in the paper)",
+        problem=examples.hopf3_problem, e_max=0.5, e_step=0.05,
+        lamination=LaminationSettings(phases=64, directions=32, s_samples=121),
+        cost_states=((0.0, 0.1, 0.1), (1.0, -0.1, 0.1), (2.0, 0.2, -0.2), (3.0, 0.15, 0.1)), ocp=_ocp(10.0),
+        sim_horizon=20.0, grid=CheckGrid(phases=12, xa=(tuple(np.linspace(-0.2, 0.2, 9)),) * 2)),
 }
 
 
@@ -81,6 +124,20 @@ class CaseResult:
     data: dict = field(repr=False)
 
 
+@dataclass(frozen=True, kw_only=True)
+class CaseObjects:
+    """The live objects of a case (in memory): problem, ``H``, PRE solution, lamination ``L``, feedback, timings."""
+
+    settings: CaseSettings = field(repr=False)
+    problem: object = field(repr=False)
+    hamiltonian: object = field(repr=False)
+    riccati: object = field(repr=False)
+    lamination: object = field(repr=False)
+    feedback: object = field(repr=False)
+    time_lamination: float
+    time_feedback_build: float
+
+
 def _case(key: str) -> CaseSettings:
     if key not in CASES:
         raise KeyError(f"unknown case {key!r}; choose one of {sorted(CASES)}")
@@ -88,8 +145,8 @@ def _case(key: str) -> CaseSettings:
 
 
 @lru_cache(maxsize=None)
-def build_case(key: str) -> dict:
-    """The live objects of a case: problem, Hamiltonian system, PRE solution, lamination L and feedback (in memory)."""
+def build_case(key: str) -> CaseObjects:
+    """The live objects of ``CASES[key]``: problem, Hamiltonian system, PRE solution, lamination L and feedback."""
     from ..core.hamiltonian import hamiltonian_system
     from ..core.linearization import linearize
     from ..core.riccati import solve_periodic_riccati
@@ -101,12 +158,12 @@ def build_case(key: str) -> dict:
     ham = hamiltonian_system(problem)
     ric = solve_periodic_riccati(linearize(ham).periodic_lq())
     t0 = time.perf_counter()
-    lam = compute_lamination(ham, ric, **c.lamination)
+    lam = compute_lamination(ham, ric, c.lamination)
     t_lam = time.perf_counter() - t0
     t0 = time.perf_counter()
     fb = lamination_feedback(lam, ric)
-    return {"problem": problem, "hamiltonian": ham, "riccati": ric, "lamination": lam, "feedback": fb,
-            "time_lamination": t_lam, "time_feedback_build": time.perf_counter() - t0}
+    return CaseObjects(settings=c, problem=problem, hamiltonian=ham, riccati=ric, lamination=lam, feedback=fb,
+                       time_lamination=t_lam, time_feedback_build=time.perf_counter() - t0)
 
 
 def _nhim_summary(sp) -> dict:
@@ -118,37 +175,17 @@ def _nhim_summary(sp) -> dict:
             "lemma_5_3_min_projectability": float(sp.projectability().min())}
 
 
-def _grid(c: CaseSettings, period: float) -> np.ndarray:
-    axes = [np.linspace(0.0, period, c.grid["phases"], endpoint=False)] + list(c.grid["xa"])
-    mesh = np.meshgrid(*axes, indexing="ij")
-    return np.column_stack([m.ravel() for m in mesh])
-
-
-def _costs(c: CaseSettings, objs: dict) -> list[dict]:
-    from ..control.collocation import DirectCollocation, multistart
-    from ..errors import OrbitlibError
-    from ..control.simulate import simulate_state_feedback
+def _costs(c: CaseSettings, objs: CaseObjects) -> list[dict]:
+    from ..control.costs import compare_costs
     from ..control.plant import Plant
-    from ..control.simulate import converged_linear_cost
 
-    problem, ric, fb = objs["problem"], objs["riccati"], objs["feedback"]
-    plant = Plant.from_transverse(problem)
-    ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=600, horizon=c.ocp_horizon, terminal=ric)
+    plant = Plant.from_transverse(objs.problem)
     rows = []
     for x0 in c.cost_states:
-        x0 = np.asarray(x0, dtype=float)
-        row: dict = {"x0": x0.tolist(), "inside_region": bool(fb.inside(x0))}
-        row["J_linear"] = converged_linear_cost(plant, ric, x0).cost
-        ms = multistart(ocp, x0, ric)
-        row.update(J_optimal=ms.best.cost, J_optimal_verified=bool(ms.verified))
-        try:
-            row["J_nonlinear_feedback"] = simulate_state_feedback(problem, fb, x0, c.sim_horizon).cost
-        except OrbitlibError as exc:
-            row.update(J_nonlinear_feedback=None, J_nonlinear_feedback_error=" ".join(str(exc).split()))
-        if row["J_nonlinear_feedback"] is not None:
-            row["feedback_vs_optimal"] = row["J_nonlinear_feedback"] / row["J_optimal"] - 1.0
-        row["linear_vs_optimal"] = row["J_linear"] / row["J_optimal"] - 1.0
-        rows.append(row)
+        cmp = compare_costs(plant, objs.riccati, x0, settings=c.ocp, feedback=objs.feedback,
+                            feedback_horizon=c.sim_horizon)
+        rows.append({"x0": list(x0), "inside_region": bool(objs.feedback.inside(np.asarray(x0, float))),
+                     **{k: v for k, v in cmp.as_dict().items() if k not in ("z0", "x0")}})
     return rows
 
 
@@ -159,7 +196,7 @@ def _analyse(key: str, version: str) -> dict:
 
     c = _case(key)
     objs = build_case(key)
-    ham, lam, fb = objs["hamiltonian"], objs["lamination"], objs["feedback"]
+    ham, lam, fb = objs.hamiltonian, objs.lamination, objs.feedback
     T = ham.period
     t0 = time.perf_counter()
     fam = continue_family(ham, c.e_max, step=c.e_step)
@@ -171,7 +208,7 @@ def _analyse(key: str, version: str) -> dict:
     splits = {"gamma0": nhim_splitting(ham, fam.circle(0.0), segments=64)}
     for name, circ in (("e_min", fam.circles[0]), ("e_max", fam.circles[-1])):
         splits[name] = nhim_splitting(ham, circ, segments=64)
-    grid = _grid(c, T)
+    grid = c.grid.points(T)
     hje = hje_residual(fb, grid, per_point=True)
     rel = hje.pop("relative_per_point")
     inside = grid[np.isfinite(rel)]
@@ -192,9 +229,9 @@ def _analyse(key: str, version: str) -> dict:
                        "valid_fraction": float(lam.valid.mean()), "samples": int(lam.valid.sum()),
                        "epsilon": lam.epsilon, "xa_min": x[:, 1:].min(axis=0).tolist(),
                        "xa_max": x[:, 1:].max(axis=0).tolist(), "V_max": float(V.max()),
-                       "seconds": objs["time_lamination"]},
+                       "seconds": objs.time_lamination},
         "hje_residual": {**hje, "grid_points": int(grid.shape[0]), "tol": fb.tol, "atol": fb.atol},
-        "feedback": {"seconds_to_build": objs["time_feedback_build"], "evaluation_ms": 1e3 * t_eval,
+        "feedback": {"seconds_to_build": objs.time_feedback_build, "evaluation_ms": 1e3 * t_eval,
                      "region_radius_quantiles": dict(zip(("min", "q10", "median", "q90", "max"), np.quantile(
                          fb.delta * np.expm1(fb.w_limit), [0, 0.1, 0.5, 0.9, 1.0]).tolist()))},
         "costs": _costs(c, objs),
@@ -207,7 +244,7 @@ def _analyse(key: str, version: str) -> dict:
 
 def analyse_case(key: str) -> CaseResult:
     """Run (or load from the disk cache) Sections 3-5 of the paper end to end for ``CASES[key]``."""
-    out = memory().cache(_analyse)(key, code_version())
+    out = memory().cache(_analyse)(key, code_version(__name__))
     return CaseResult(key, out["summary"], out["data"])
 
 

@@ -83,7 +83,7 @@ def _provide_mass_spring(reg: list[PaperValue]) -> Provided:
     out["ms.Rbar"] = (c, f"max residual of the fit {res:.1e}")
     lq = lin.periodic_lq()
     out["ms.gramian"] = (float(controllability_gramian(lq, 0.0, 2 * np.pi)[0, 0]),
-                         "W_c(0, 2 pi) by the Lyapunov ODE (orbitlib.hypotheses.controllability_gramian)")
+                         "W_c(0, 2 pi) by the Lyapunov ODE (orbitlib.core.hypotheses.controllability_gramian)")
     mono = monodromy(lin)
     cmp = mass_spring_model_comparison()
     other = (f"derived from the stated coordinates instead: multipliers {cmp['derived']['unstable']:.5g}, "

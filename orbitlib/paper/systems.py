@@ -82,7 +82,7 @@ def mass_spring_orbit():
     """The target orbit ``z(t) = sqrt(2) (cos t, -sin t)`` (energy 1), checked against the dynamics.
 
     The undamped oscillator's orbits form a continuous family, so shooting cannot isolate this one; it is
-    given in closed form and verified by :func:`orbitlib.orbit.orbit_from_function`.
+    given in closed form and verified by :func:`orbitlib.core.orbit.orbit_from_function`.
     """
     return orbit_from_function(mass_spring_system(), lambda t: np.sqrt(2.0) * np.array([np.cos(t), -np.sin(t)]),
                                TWO_PI)

@@ -14,23 +14,32 @@ Every row is computed under two settings:
   step 10/1000). Table 2: ``Q = diag(1/5, 0)``, ``R = 1/4`` (the setting that also reproduces the printed ``P``
   and Fig. 6).
 
-Rows run in parallel with joblib (``n_jobs``, ``backend``) and are cached on disk (:mod:`orbitlib.cache`).
+Rows run in parallel (``n_jobs``, ``backend``, ``scheduler``: :func:`orbitlib.tools.parallel.parallel_map`) and are
+cached on disk (:mod:`orbitlib.tools.cache`).
 """
 
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
+from ..control.collocation import OCPSettings, collocation_solvers, optimal_cost
+from ..control.simulate import converged_feedback_cost
+from ..core.hamiltonian import hamiltonian_system
+from ..core.linearization import linearize
+from ..core.riccati import solve_periodic_riccati
+from ..errors import IntegrationError, IpoptError
 from ..tools.cache import code_version, memory
+from . import systems
 
-__all__ = ["TABLES", "SETTINGS", "TableInput", "table_inputs", "setup", "initial_state", "solve_row",
-           "compute_table", "write_tables"]
+__all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TableInput", "TableSetting", "TableSetup", "table_inputs",
+           "setup", "initial_state", "solve_row", "compute_table", "write_tables"]
 
 #: table id -> (file name, caption)
 TABLES = {
@@ -66,45 +75,81 @@ def table_inputs(table: str) -> list[TableInput]:
             for r in csv.DictReader(text.splitlines()) if r["table"] == table]
 
 
+#: The optimal control problem of the tables ("direct collocation with 1000 knot points over 10 s", Section 6.1)
+#: with Hermite-Simpson, the PRE terminal cost (the infinite-horizon approximation) and a trapezoidal screen.
+TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0)
+#: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.
+TABLE_OCP_10S = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, terminal_cost=False, screen_scheme=None)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableSetting:
+    """One setting of a table: the plant, its PRE solution, the linear controller and how the costs are reported.
+
+    Attributes
+    ----------
+    name, description : str
+        ``"stated"`` or ``"reproducing"`` and what it is.
+    plant : Plant
+        Dynamics and cost of the optimal control problem.
+    riccati : PeriodicRiccatiSolution
+        The PRE solution of the plant's problem (guesses, terminal cost).
+    feedback : callable
+        The linear controller as a CasADi expression of the plant state.
+    factor : float
+        A factor applied to both printed costs (``1000/999`` in Table 1's reproducing setting).
+    start : str or None
+        The multi-start label whose optimum the printed ``J_nonlinear`` follows (``None``: the best one).
+    """
+
+    name: str
+    description: str
+    plant: object = field(repr=False)
+    riccati: object = field(repr=False)
+    feedback: Callable = field(repr=False)
+    factor: float = 1.0
+    start: str | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableSetup:
+    """Both settings of a table."""
+
+    stated: TableSetting
+    reproducing: TableSetting
+
+    def settings(self) -> tuple:
+        """``(stated, reproducing)``."""
+        return self.stated, self.reproducing
+
+
+def _pre(problem):
+    return solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())
+
+
 @lru_cache(maxsize=None)
-def setup(table: str) -> dict:
-    """Plants, PRE solutions, collocation problems and linear feedback laws of both settings (once per process)."""
-    from . import systems
-    from ..control.collocation import DirectCollocation
-    from ..core.hamiltonian import hamiltonian_system
-    from ..core.linearization import linearize
-    from ..core.riccati import solve_periodic_riccati
-
-    def pre(problem):
-        return solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())
-
-    def ocps(plant, ric):
-        return (DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0, terminal=ric),
-                DirectCollocation(plant, scheme="hermite-simpson", knots=1000, horizon=10.0),
-                DirectCollocation(plant, scheme="trapezoidal", knots=1000, horizon=10.0, terminal=ric, max_iter=100))
-
+def setup(table: str) -> TableSetup:
+    """Plants, PRE solutions and linear feedback laws of both settings of ``table`` (once per process)."""
     if table == "t1":
         plant = systems.mass_spring_plant("derived")
-        ric = pre(plant.problem)
-        ric_printed = pre(systems.mass_spring_problem("printed"))
-        ocp, ocp10, screen = ocps(plant, ric)
-        stated = {"plant": plant, "riccati": ric, "ocp": ocp, "ocp10": ocp10, "screen": screen, "factor": 1.0,
-                  "feedback": lambda s: plant.feedback_expr(s, ric)}
-        reproducing = dict(stated, factor=1000.0 / 999.0, start="linear closed loop",
-                           feedback=lambda s: -plant.feedback_expr(s, ric_printed))
-    elif table == "t2":
+        ric = _pre(plant.problem)
+        ric_printed = _pre(systems.mass_spring_problem("printed"))
+        stated = TableSetting(name="stated", description=SETTINGS["t1"]["stated"], plant=plant, riccati=ric,
+                              feedback=lambda s: plant.feedback_expr(s, ric))
+        reproducing = TableSetting(name="reproducing", description=SETTINGS["t1"]["reproducing"], plant=plant,
+                                   riccati=ric, feedback=lambda s: -plant.feedback_expr(s, ric_printed),
+                                   factor=1000.0 / 999.0, start="linear closed loop")
+        return TableSetup(stated=stated, reproducing=reproducing)
+    if table == "t2":
         plant = systems.satellite_plant()
         plant_r = plant.with_problem(plant.problem.with_cost(Q=np.diag([0.2, 0.0]), R=[[0.25]]))
         out = {}
         for key, pl in (("stated", plant), ("reproducing", plant_r)):
-            ric = pre(pl.problem)
-            ocp, ocp10, screen = ocps(pl, ric)
-            out[key] = {"plant": pl, "riccati": ric, "ocp": ocp, "ocp10": ocp10, "screen": screen, "factor": 1.0,
-                        "feedback": (lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric)}
-        stated, reproducing = out["stated"], out["reproducing"]
-    else:
-        raise ValueError(f"unknown table {table!r}")
-    return {"stated": stated, "reproducing": reproducing}
+            ric = _pre(pl.problem)
+            out[key] = TableSetting(name=key, description=SETTINGS["t2"][key], plant=pl, riccati=ric,
+                                    feedback=(lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric))
+        return TableSetup(**out)
+    raise ValueError(f"unknown table {table!r}")
 
 
 def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
@@ -114,26 +159,13 @@ def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
     return plant.state_from_x([0.0, inp.a, inp.b])
 
 
-def _linear_cost(plant, feedback, s0, *, horizon: float = 10.0, rel_tol: float = 1e-9, max_horizon: float = 640.0):
-    from ..control.simulate import simulate_feedback
-
-    while True:
-        lin = simulate_feedback(plant, feedback, s0, horizon)
-        if lin.tail() <= rel_tol * max(1e-300, lin.cost) or 2 * horizon > max_horizon:
-            return lin
-        horizon *= 2
-
-
-def _solve_setting(S: dict, s0: np.ndarray, shared=None) -> dict:
-    from ..control.collocation import multistart
-    from ..errors import IntegrationError, IpoptError
-
-    f = S["factor"]
+def _solve_setting(S: TableSetting, s0: np.ndarray, shared=None) -> dict:
+    f = S.factor
     out: dict = {}
     try:
-        ms = shared if shared is not None else multistart(S["ocp"], s0, S["riccati"], screen=S["screen"])
+        ms = shared if shared is not None else optimal_cost(S.plant, S.riccati, s0, TABLE_OCP)
         sols = {s.guess: s for s in ms.solutions}
-        chosen = sols.get(S["start"], ms.best) if "start" in S else ms.best
+        chosen = sols.get(S.start, ms.best) if S.start else ms.best
         out.update(J_opt=f * chosen.cost, J_opt_best=f * ms.best.cost, distinct_optima=bool(ms.distinct_optima),
                    verified=bool(ms.verified), local_optima=sorted({round(f * s.cost, 6) for s in ms.solutions}),
                    starts=len(ms.solutions), failed_starts=len(ms.failures),
@@ -143,12 +175,13 @@ def _solve_setting(S: dict, s0: np.ndarray, shared=None) -> dict:
         out.update(J_opt=np.nan, error=str(exc))
     if "_multistart" in out:
         try:
-            warm = S["ocp10"].solve(s0, chosen.w, label="warm start from the terminal-cost problem")
+            ocp10, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP_10S)
+            warm = ocp10.solve(s0, chosen.w, label="warm start from the terminal-cost problem")
             out["J_opt_10s"] = f * warm.cost
         except IpoptError as exc:  # the plain 10-s problem is only reported alongside
             out.update(J_opt_10s=np.nan, error_10s=str(exc))
     try:
-        lin = _linear_cost(S["plant"], S["feedback"], s0)
+        lin = converged_feedback_cost(S.plant, S.feedback, s0, max_horizon=640.0)
         out.update(J_linear=f * lin.cost, linear_horizon=lin.horizon, linear_final_distance=lin.final_distance,
                    stabilised=bool(lin.final_distance < 1e-3))
     except IntegrationError as exc:
@@ -161,11 +194,10 @@ def _solve_row(table: str, row: int, version: str) -> dict:
     inp = next(i for i in table_inputs(table) if i.row == row)
     settings = setup(table)
     res = {"row": row, "a": inp.a, "b": inp.b}
-    stated = settings["stated"]
-    s0 = initial_state(table, inp, stated["plant"])
-    res["stated"] = _solve_setting(stated, s0)
+    s0 = initial_state(table, inp, settings.stated.plant)
+    res["stated"] = _solve_setting(settings.stated, s0)
     shared = res["stated"].get("_multistart") if table == "t1" else None  # Table 1: the same optimal control problem
-    res["reproducing"] = _solve_setting(settings["reproducing"], s0, shared)
+    res["reproducing"] = _solve_setting(settings.reproducing, s0, shared)
     for key in ("stated", "reproducing"):
         res[key].pop("_multistart", None)
     return res
@@ -173,21 +205,35 @@ def _solve_row(table: str, row: int, version: str) -> dict:
 
 def solve_row(table: str, row: int) -> dict:
     """One row of a table under both settings (cached on disk, keyed by the code version)."""
-    return memory().cache(_solve_row)(table, row, code_version())
+    return memory().cache(_solve_row)(table, row, code_version(__name__))
 
 
-def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, progress: bool = True) -> dict:
+def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, scheduler: str | None = None,
+                  progress: bool = True) -> dict:
     """All rows of ``table`` (both settings): ``{"stated": DataFrame, "reproducing": DataFrame}``.
 
-    Rows run in parallel through joblib; ``backend`` selects a process-based joblib backend (``'loky'`` by default,
-    or e.g. ``'dask'`` / ``'ray'`` when their joblib integration is registered; :func:`orbitlib.parallel.parallel_map`).
+    Parameters
+    ----------
+    table : str
+        ``"t1"`` or ``"t2"``.
+    n_jobs : int, optional
+        Worker processes.
+    backend, scheduler : str, optional
+        A process-based joblib backend or a dask scheduler (:func:`orbitlib.tools.parallel.parallel_map`).
+    progress : bool, optional
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``{"stated": pandas.DataFrame, "reproducing": pandas.DataFrame}`` indexed by row.
     """
     import pandas as pd
 
     from ..tools.parallel import parallel_map
 
     rows = [i.row for i in table_inputs(table)]
-    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend,
+    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend, scheduler=scheduler,
                            desc=TABLES[table][1], progress=progress)
     out = {}
     for key in ("stated", "reproducing"):

@@ -28,12 +28,12 @@ def _identify(version: str) -> list[dict]:
     data = paper_fig6_data()["linear"]
     out = []
     for setting in ("stated", "reproducing"):
-        S = setup("t2")[setting]
+        S = getattr(setup("t2"), setting)
         for inp in table_inputs("t2"):
             for sign in (1.0, -1.0):
-                s0 = initial_state("t2", inp, S["plant"])
+                s0 = initial_state("t2", inp, S.plant)
                 s0[2] *= sign
-                lin = simulate_linear_feedback(S["plant"], S["riccati"], s0, FIG6_HORIZON, samples=1711)
+                lin = simulate_linear_feedback(S.plant, S.riccati, s0, FIG6_HORIZON, samples=1711)
                 dev = float(np.max(np.abs(np.interp(data[:, 0], lin.t, lin.u[:, 0]) - data[:, 1])))
                 out.append({"setting": setting, "row": inp.row, "x2_sign": sign, "max_deviation": dev})
     return sorted(out, key=lambda r: r["max_deviation"])
@@ -45,7 +45,7 @@ def fig6_identification() -> list[dict]:
     Simulates the linear PRE controller from every Table 2 state (and with the sign of ``x2`` flipped) under both
     settings and returns the maximum deviation from the paper's plotted points, best first.
     """
-    return memory().cache(_identify)(code_version())
+    return memory().cache(_identify)(code_version(__name__))
 
 
 def fig6_row() -> int:
@@ -55,16 +55,16 @@ def fig6_row() -> int:
 
 
 def _mass_spring(version: str) -> list[dict]:
-    from ..control.collocation import multistart
+    from ..control.collocation import optimal_cost
     from ..control.simulate import simulate_linear_feedback
-    from .tables import initial_state, setup, table_inputs
+    from .tables import TABLE_OCP, initial_state, setup, table_inputs
 
-    S = setup("t1")["stated"]
+    S = setup("t1").stated
     out = []
     for inp in table_inputs("t1"):
-        s0 = initial_state("t1", inp, S["plant"])
-        best = multistart(S["ocp"], s0, S["riccati"], screen=S["screen"]).best
-        lin = simulate_linear_feedback(S["plant"], S["riccati"], s0, 10.0, samples=1001)
+        s0 = initial_state("t1", inp, S.plant)
+        best = optimal_cost(S.plant, S.riccati, s0, TABLE_OCP).best
+        lin = simulate_linear_feedback(S.plant, S.riccati, s0, 10.0, samples=1001)
         out.append({"row": inp.row, "z0": s0, "t_opt": best.t, "z_opt": best.s, "u_opt": best.u[:, 0],
                     "t_lin": lin.t, "z_lin": lin.s, "u_lin": lin.u[:, 0], "J_opt": best.cost, "J_lin": lin.cost})
     return out
@@ -72,24 +72,21 @@ def _mass_spring(version: str) -> list[dict]:
 
 def mass_spring_trajectories() -> list[dict]:
     """Optimal and linear closed-loop trajectories from every Table 1 initial state (stated setting)."""
-    return memory().cache(_mass_spring)(code_version())
+    return memory().cache(_mass_spring)(code_version(__name__))
 
 
 def _satellite(setting: str, version: str) -> dict:
-    from ..control.collocation import DirectCollocation, multistart
+    from ..control.collocation import OCPSettings, optimal_cost
     from ..control.simulate import simulate_linear_feedback
     from .tables import initial_state, setup, table_inputs
 
-    S = setup("t2")[setting]
-    plant, ric = S["plant"], S["riccati"]
+    S = getattr(setup("t2"), setting)
+    plant, ric = S.plant, S.riccati
     row = fig6_row()
     inp = next(i for i in table_inputs("t2") if i.row == row)
     s0 = initial_state("t2", inp, plant)
     knots = int(round(FIG6_HORIZON * 100)) + 1
-    ocp = DirectCollocation(plant, scheme="hermite-simpson", knots=knots, horizon=FIG6_HORIZON, terminal=ric)
-    screen = DirectCollocation(plant, scheme="trapezoidal", knots=knots, horizon=FIG6_HORIZON, terminal=ric,
-                               max_iter=100)
-    best = multistart(ocp, s0, ric, screen=screen).best
+    best = optimal_cost(plant, ric, s0, OCPSettings(knots=knots, horizon=FIG6_HORIZON)).best
     lin = simulate_linear_feedback(plant, ric, s0, FIG6_HORIZON, samples=knots)
     t = best.t
     return {"t": t, "nonlinear": best.u[:, 0], "linear": np.interp(t, lin.t, lin.u[:, 0]),
@@ -99,4 +96,4 @@ def _satellite(setting: str, version: str) -> dict:
 
 def satellite_fig6_curves(setting: str = "reproducing") -> dict:
     """Control inputs and states of Figs. 5-6 from Table 2 row 7's state, for ``setting`` ``'stated'``/``'reproducing'``."""
-    return memory().cache(_satellite)(setting, code_version())
+    return memory().cache(_satellite)(setting, code_version(__name__))

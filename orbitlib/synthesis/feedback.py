@@ -1,9 +1,9 @@
 """The nonlinear optimal feedback of Theorem 5.5, ``u(x) = ubar(x, xi(x))``, from the computed lamination L.
 
 On ``L = {p = xi(x)}`` (Proposition 5.4) the costate is a function of the state; :class:`LaminationFeedback`
-interpolates it from the samples of :class:`~orbitlib.lamination.Lamination` (periodic in ``x0``; the linear part
+interpolates it from the samples of :class:`~orbitlib.synthesis.lamination.Lamination` (periodic in ``x0``; the linear part
 ``(1/2 xa^T P' xa, P xa)`` is subtracted before interpolating, so the interpolant carries only the nonlinear
-correction), and raises :class:`OutsideRegionError` outside the computed region. The closed loop of any such feedback
+correction), and raises :class:`~orbitlib.errors.OutsideRegionError` outside the computed region. The closed loop of any such feedback
 is simulated by :func:`orbitlib.control.simulate.simulate_state_feedback`.
 """
 
@@ -72,7 +72,7 @@ class LaminationFeedback:
     ``r = delta (e^w - 1)`` (dense near the orbit), where evaluation is fast; the grid points whose HJE residual
     exceeds ``atol + tol * scale`` (``scale`` the size of the HJE's terms, see ``_relative_residual``) cut each
     ray ``(x0, d)``, and the region of the feedback is the star-shaped set inside
-    those cuts. Outside it :class:`OutsideRegionError` is raised.
+    those cuts. Outside it :class:`~orbitlib.errors.OutsideRegionError` is raised.
     """
 
     lamination: Lamination = field(repr=False)
@@ -114,7 +114,7 @@ class LaminationFeedback:
         return w <= lim
 
     def costate(self, x) -> np.ndarray:
-        """``xi(x)`` (``p`` on L above ``x``); raises :class:`OutsideRegionError` outside the certified region."""
+        """``xi(x)`` (``p`` on L above ``x``); raises :class:`~orbitlib.errors.OutsideRegionError` outside the certified region."""
         x = np.asarray(x, dtype=float).reshape(-1)
         if not self.inside(x):
             raise OutsideRegionError(f"state {np.array2string(x, precision=4)} lies outside the region where the "

@@ -22,12 +22,12 @@ import numpy as np
 import scipy.linalg as sla
 
 from .continuation import invariant_circle
-from ..errors import LaminationError
+from ..errors import InvalidSettingsError, LaminationError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from .nhim import nhim_splitting
 
-__all__ = ["Lamination", "compute_lamination"]
+__all__ = ["Lamination", "LaminationSettings", "compute_lamination"]
 
 
 def _dtheta(arr: np.ndarray, period: float, axis: int = 0) -> np.ndarray:
@@ -164,40 +164,88 @@ def _box_factor(q, n: int, lo: np.ndarray, hi: np.ndarray, scale: float, width: 
     return phi
 
 
-def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, directions: int = 8,
-                       s_max: float | None = None, radius: float = 1.0, s_samples: int = 241,
-                       epsilon: float | None = None, xa_lower=None, xa_upper=None, rtol: float = 1e-12,
-                       tol: float = 1e-4, threads: int = 2) -> Lamination:
+@dataclass(frozen=True, kw_only=True)
+class LaminationSettings:
+    """How :func:`compute_lamination` samples ``L`` (hashable: a cache key, and shown in full by its ``repr``).
+
+    Attributes
+    ----------
+    phases : int
+        Number of base phases ``theta`` on Gamma_0 (equispaced over one period).
+    directions : int
+        Number of starting directions in ``N^s`` (``n = 2``: always the two of ``+-``; ``n = 3``: equispaced
+        angles ``phi`` on a rate-adapted ellipse; larger ``n``: a deterministic spherical design).
+    s_max : float or None
+        Backward (reparametrised) time; default: long enough for the slowest stable direction to grow from
+        ``epsilon`` to ``radius``.
+    radius : float
+        The size that the default ``s_max`` aims at.
+    s_samples : int
+        Samples along each trajectory.
+    epsilon : float or None
+        Amplitude of the start on the linear fibre along the slowest stable direction (default ``1e-5``, larger
+        when the rates differ so much that the fastest semi-axis below would fall under ``1e-9``). For ``n >= 3``
+        with distinct stable rates ``mu_1 < mu_2 < ...`` the start ellipse has semi-axes
+        ``radius (epsilon / radius)^(mu_i / mu_1)`` along the Floquet directions, so that every direction needs the
+        same backward time to reach ``radius`` and the trajectories fan out evenly.
+    xa_lower, xa_upper : tuple or None
+        A box for ``xa`` (``n - 1`` bounds, ``None`` for none), e.g. where the coordinates or the model are
+        singular; trajectories are slowed down to a halt at its faces (``_box_factor``).
+    rtol : float
+        CVODES tolerance.
+    tol : float
+        Accuracy that bounds the computed region: along each trajectory the region ends at the first sample where
+        ``|H| > tol``, ``dV = p dx`` fails by more than ``tol`` (relative; this also catches an under-resolved
+        sheet), the projection's Jacobian changes sign (projectability lost) or the box is reached.
+    threads : int
+        Trajectories are integrated in one CasADi ``map`` over this many threads.
+    """
+
+    phases: int = 256
+    directions: int = 8
+    s_max: float | None = None
+    radius: float = 1.0
+    s_samples: int = 241
+    epsilon: float | None = None
+    xa_lower: tuple | None = None
+    xa_upper: tuple | None = None
+    rtol: float = 1e-12
+    tol: float = 1e-4
+    threads: int = 2
+
+
+def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None,
+                       **overrides) -> Lamination:
     """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 5.4).
 
     Parameters
     ----------
-    riccati:
+    ham : HamiltonianSystem
+        ``H`` and ``X_H`` of eq. (hamiltoniansys).
+    riccati : PeriodicRiccatiSolution
         The stabilizing PRE solution (the starting value ``V = 1/2 xa^T P xa``).
-    phases:
-        Number of base phases ``theta`` on Gamma_0 (equispaced over one period).
-    directions:
-        Number of starting directions in ``N^s`` (``n = 2``: always the two of ``+-``; ``n = 3``: equispaced
-        angles ``phi`` on a rate-adapted ellipse; larger ``n``: a deterministic spherical design).
-    s_max, radius, s_samples:
-        Backward time (default: long enough for the slowest stable direction to grow from ``epsilon`` to
-        ``radius``) and number of samples along each trajectory.
-    epsilon:
-        Amplitude of the start on the linear fibre along the slowest stable direction (default ``1e-5``, larger
-        when the rates differ so much that the fastest semi-axis below would fall under ``1e-9``). For ``n >= 3`` with distinct stable rates ``mu_1 < mu_2 < ...`` the start
-        ellipse has semi-axes ``radius (epsilon / radius)^(mu_i / mu_1)`` along the Floquet directions, so that
-        every direction needs the same backward time to reach ``radius`` and the trajectories fan out evenly
-        instead of all turning into the fastest direction.
-    xa_lower, xa_upper:
-        A box for ``xa`` (sequences of ``n - 1`` bounds, ``None`` for none), e.g. where the coordinates or the
-        model are singular; trajectories are slowed down to a halt at its faces (``_box_factor``).
-    tol:
-        Accuracy that bounds the computed region: along each trajectory the region ends at the first sample where
-        ``|H| > tol``, ``dV = p dx`` fails by more than ``tol`` (relative; this also catches an under-resolved
-        sheet), the projection's Jacobian changes sign (projectability lost) or the box is reached.
-    threads:
-        Trajectories are integrated in one CasADi ``map`` over this many threads.
+    settings : LaminationSettings, optional
+        The sampling (default ``LaminationSettings()``).
+    **overrides
+        Fields of :class:`LaminationSettings` that replace those of ``settings`` (e.g. ``phases=128``).
+
+    Returns
+    -------
+    Lamination
+        The samples of ``L`` with ``V`` and the accuracy checks.
+
+    Raises
+    ------
+    LaminationError
+        A negative stable multiplier, or the sweep leaves its region at once.
+    InvalidSettingsError
+        An override that is not a field of :class:`LaminationSettings`.
     """
+    settings = _settings(settings, overrides)
+    phases, directions, s_max, radius = settings.phases, settings.directions, settings.s_max, settings.radius
+    s_samples, epsilon, rtol, tol, threads = (settings.s_samples, settings.epsilon, settings.rtol, settings.tol,
+                                              settings.threads)
+    xa_lower, xa_upper = settings.xa_lower, settings.xa_upper
     n = ham.n
     k = n - 1
     T = ham.period
@@ -259,6 +307,18 @@ def compute_lamination(ham: HamiltonianSystem, riccati, *, phases: int = 256, di
             f"samples of {s_samples}): loosen tol={tol:g}, refine the sampling (s_samples, phases, directions) or "
             "widen the box (xa_lower, xa_upper)")
     return lam
+
+
+def _settings(settings, overrides: dict) -> "LaminationSettings":
+    from dataclasses import fields, replace
+
+    settings = settings if settings is not None else LaminationSettings()
+    unknown = sorted(set(overrides) - {f.name for f in fields(LaminationSettings)})
+    if unknown:
+        raise InvalidSettingsError(f"compute_lamination: unknown setting(s) {unknown}; the fields of "
+                                   f"LaminationSettings are {[f.name for f in fields(LaminationSettings)]}")
+    seqs = {k: (tuple(v) if isinstance(v, (list, np.ndarray)) else v) for k, v in overrides.items()}
+    return replace(settings, **seqs)
 
 
 def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:

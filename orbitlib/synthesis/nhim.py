@@ -1,6 +1,6 @@
 """The normally hyperbolic splitting along M(eps) (Theorems 4.1-4.2) and the structure Lemmas 5.1-5.3 rely on.
 
-Along a circle ``Gamma(e)`` of :mod:`orbitlib.continuation`, ``R^{2n} = T (+) N^s (+) N^u`` is invariant under the
+Along a circle ``Gamma(e)`` of :mod:`orbitlib.synthesis.continuation`, ``R^{2n} = T (+) N^s (+) N^u`` is invariant under the
 monodromy ``DPhi_H(tau(e))``: ``T`` for the double multiplier 1 (tangent to M(eps)), ``N^s``/``N^u`` for the
 ``n - 1`` multipliers inside/outside the unit circle. :func:`nhim_splitting` computes orthonormal bases of the
 three subspaces at every phase: by ordered Schur forms at phase 0 and then by transporting them around the circle

@@ -1,8 +1,19 @@
-"""Disk cache for expensive results (tables, cost maps, laminations), keyed by their inputs and by orbitlib's code.
+"""Disk cache for expensive results (table rows, cost maps, cases), keyed by exactly what a result depends on.
 
-Results are stored with :class:`joblib.Memory` under ``$ORBITLIB_CACHE`` or, by default, ``.cache/orbitlib`` in the
-project folder (next to the ``orbitlib`` package). Every cached function takes :func:`code_version` as an
-argument, so any change to orbitlib's code (not to its docstrings or comments) recomputes. ``ORBITLIB_CACHE=off`` disables caching.
+A cached function takes :func:`code_version` of its own module as an argument. That key hashes
+
+* the code of every orbitlib module the computation can run: the module itself and, transitively, every orbitlib
+  module it imports, at the top or inside a function (syntax trees without docstrings and comments, so editing
+  prose does not recompute anything; ``orbitlib.tools``, which computes nothing, is left out);
+* the data files those modules name (``data/*.csv``);
+* the versions of Python, numpy, scipy and casadi,
+
+so that editing, say, a plot colour in :mod:`orbitlib.paper.figures` leaves every cached table row valid, while a
+change to the collocation code recomputes them. Together with the function's own arguments (hashed by joblib)
+this is the whole key.
+
+Location: ``$ORBITLIB_CACHE`` if set (``off`` disables caching); else ``.cache/orbitlib`` in the project folder when
+orbitlib runs from a source checkout; else the user cache directory (``platformdirs.user_cache_dir("orbitlib")``).
 """
 
 from __future__ import annotations
@@ -10,22 +21,47 @@ from __future__ import annotations
 import ast
 import hashlib
 import os
+import platform
+import re
 from functools import lru_cache
 from pathlib import Path
 
 import joblib
 
-__all__ = ["cache_dir", "code_version", "memory"]
+__all__ = ["cache_dir", "code_version", "dependency_closure", "memory"]
+
+_PACKAGE = "orbitlib"
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+def _project_root() -> Path | None:
+    """The source checkout that holds this package (a ``pyproject.toml`` naming orbitlib next to it), if any."""
+    root = _PACKAGE_DIR.parent
+    pyproject = root / "pyproject.toml"
+    if pyproject.is_file() and re.search(r'^name\s*=\s*"orbitlib"', pyproject.read_text(), flags=re.M):
+        return root
+    return None
 
 
 def cache_dir() -> Path | None:
-    """The cache folder (``None`` when caching is off)."""
+    """The cache folder (``None`` when caching is off).
+
+    Returns
+    -------
+    pathlib.Path or None
+        ``$ORBITLIB_CACHE``, the project's ``.cache/orbitlib``, or the user cache directory.
+    """
     env = os.environ.get("ORBITLIB_CACHE")
     if env and env.lower() in ("off", "0", "none", "false"):
         return None
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / ".cache" / "orbitlib"
+    root = _project_root()
+    if root is not None:
+        return root / ".cache" / "orbitlib"
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("orbitlib"))
 
 
 def _code_fingerprint(source: str) -> str:
@@ -39,22 +75,121 @@ def _code_fingerprint(source: str) -> str:
     return ast.dump(tree)
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """SHA-256 of orbitlib's code (syntax trees without docstrings) and data files: changes whenever the code does."""
-    root = Path(__file__).resolve().parent
+def _module_file(name: str) -> Path | None:
+    parts = name.split(".")
+    if parts[0] != _PACKAGE:
+        return None
+    if len(parts) == 1:
+        return _PACKAGE_DIR / "__init__.py"
+    rel = Path(*parts[1:])
+    for cand in (_PACKAGE_DIR / rel.with_suffix(".py"), _PACKAGE_DIR / rel / "__init__.py"):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _is_package(name: str) -> bool:
+    f = _module_file(name)
+    return f is not None and f.name == "__init__.py"
+
+
+def _imports(name: str) -> set[str]:
+    """The orbitlib modules that module ``name`` imports anywhere in its code (top level and inside functions)."""
+    path = _module_file(name)
+    if path is None:
+        return set()
+    package = name if _is_package(name) else name.rsplit(".", 1)[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name == _PACKAGE or a.name.startswith(_PACKAGE + "."))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if not (mod == _PACKAGE or mod.startswith(_PACKAGE + ".")):
+                continue
+            for alias in node.names:  # "from pkg import submodule" imports the submodule
+                sub = f"{mod}.{alias.name}"
+                out.add(sub if _module_file(sub) is not None else mod)
+    return {m for m in out if _module_file(m) is not None}
+
+
+@lru_cache(maxsize=None)
+def dependency_closure(module: str) -> tuple[str, ...]:
+    """Every orbitlib module that ``module`` imports, directly or indirectly, itself included (sorted).
+
+    Parameters
+    ----------
+    module : str
+        A dotted module name inside orbitlib, e.g. ``"orbitlib.paper.tables"``.
+
+    Returns
+    -------
+    tuple of str
+        The modules whose code a computation in ``module`` can run.
+    """
+    seen: set[str] = set()
+    todo = [module]
+    while todo:
+        m = todo.pop()
+        if m in seen:
+            continue
+        seen.add(m)
+        todo.extend(_imports(m) - seen)
+    return tuple(sorted(seen))
+
+
+def _data_files(path: Path) -> list[Path]:
+    """Data files a module names in a string (``"data/...csv"``), relative to its own folder."""
+    names = set(re.findall(r"""["'](data/[\w./-]+\.(?:csv|json))["']""", path.read_text()))
+    return sorted(p for p in (path.parent / n for n in names) if p.is_file())
+
+
+@lru_cache(maxsize=None)
+def code_version(module: str = _PACKAGE) -> str:
+    """The cache key of a computation in ``module``: its dependency closure's code and data, and the library versions.
+
+    Parameters
+    ----------
+    module : str, optional
+        The module that defines the cached computation (pass ``__name__``).
+
+    Returns
+    -------
+    str
+        A 16-hex-digit SHA-256 prefix.
+    """
+    import casadi
+    import numpy
+    import scipy
+
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        h.update(p.relative_to(root).as_posix().encode())
-        h.update(_code_fingerprint(p.read_text()).encode())
-    for p in sorted(root.rglob("*.csv")):
-        h.update(p.relative_to(root).as_posix().encode())
-        h.update(p.read_bytes())
+    h.update(f"python {platform.python_version()} numpy {numpy.__version__} scipy {scipy.__version__} "
+             f"casadi {casadi.__version__}".encode())
+    for name in dependency_closure(module):
+        if name.startswith(_PACKAGE + ".tools."):  # the cache, the parallel map and Ctrl-C handling compute nothing
+            continue
+        path = _module_file(name)
+        h.update(name.encode())
+        h.update(_code_fingerprint(path.read_text()).encode())
+        for data in _data_files(path):
+            h.update(data.relative_to(_PACKAGE_DIR).as_posix().encode())
+            h.update(data.read_bytes())
     return h.hexdigest()[:16]
 
 
 @lru_cache(maxsize=1)
 def memory() -> joblib.Memory:
-    """The :class:`joblib.Memory` of :func:`cache_dir` (a no-op memory when caching is off)."""
+    """The :class:`joblib.Memory` of :func:`cache_dir` (a no-op memory when caching is off).
+
+    Returns
+    -------
+    joblib.Memory
+        Use as ``memory().cache(fn)(*args, code_version(__name__))``.
+    """
     path = cache_dir()
     return joblib.Memory(location=str(path) if path else None, verbose=0)

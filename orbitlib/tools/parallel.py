@@ -1,28 +1,89 @@
-"""Independent solves (table rows, cost-map points) in parallel through joblib, with a tqdm progress bar.
+"""Independent solves (table rows, cost-map points, cases) in parallel through joblib, with a tqdm progress bar.
 
-Only process-based joblib backends are accepted (``"loky"``, the default, ``"multiprocessing"``, or a registered
-``"dask"``/``"ray"`` backend): the solves call CasADi functions, which must not be called from several threads
-at once, so ``"threading"`` raises a :class:`ValueError` instead of crashing the interpreter.
+Backends: joblib's process-based ones (``"loky"``, the default, ``"multiprocessing"``) on this machine, or a
+``dask.distributed`` cluster (``backend="dask"``): the scheduler address comes from ``scheduler=`` or the environment
+variable ``ORBITLIB_DASK_SCHEDULER`` (e.g. ``tcp://head-node:8786``); without one a ``LocalCluster`` of ``n_jobs``
+worker processes is started for the call. Setting ``ORBITLIB_DASK_SCHEDULER`` alone sends every sweep to that
+cluster. The solves call CasADi functions, which must not run in several threads of one process at once: start
+dask workers with one thread each (``dask worker ADDRESS --nthreads 1``), and ``"threading"`` is refused with an
+:class:`~orbitlib.errors.InvalidSettingsError` instead of crashing the interpreter.
 """
 
 from __future__ import annotations
 
+import os
+from contextlib import contextmanager
 from typing import Callable, Iterable
 
-__all__ = ["parallel_map"]
+from ..errors import InvalidSettingsError
+
+__all__ = ["parallel_map", "DASK_SCHEDULER_ENV"]
+
+#: Environment variable with the address of a dask scheduler that every sweep uses.
+DASK_SCHEDULER_ENV = "ORBITLIB_DASK_SCHEDULER"
+
+
+@contextmanager
+def _dask_client(scheduler: str | None, n_jobs: int):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with LocalCluster(n_workers=max(1, n_jobs), threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        yield client
 
 
 def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backend: str | None = None,
-                 desc: str = "", progress: bool = True) -> list:
-    """``[fn(*a) for a in args]`` evaluated by joblib workers, in order; live progress with loky."""
+                 scheduler: str | None = None, desc: str = "", progress: bool = True) -> list:
+    """``[fn(*a) for a in args]`` evaluated by joblib workers, in order.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (it is pickled by reference).
+    args : iterable of tuple
+        The argument tuples.
+    n_jobs : int, optional
+        Worker processes (loky, multiprocessing, a local dask cluster).
+    backend : str, optional
+        ``"loky"`` (default), ``"multiprocessing"`` or ``"dask"``; ``"dask"`` is implied when ``scheduler`` or
+        ``ORBITLIB_DASK_SCHEDULER`` is set.
+    scheduler : str, optional
+        Address of a running dask scheduler.
+    desc : str, optional
+        Label of the progress bar.
+    progress : bool, optional
+        Show a progress bar (live with loky; other backends report at the end).
+
+    Returns
+    -------
+    list
+        The results, in the order of ``args``.
+
+    Raises
+    ------
+    InvalidSettingsError
+        ``backend="threading"`` (CasADi is not thread-safe) or an unknown backend.
+    """
     from joblib import Parallel, delayed, parallel_config
     from tqdm import tqdm
 
+    scheduler = scheduler or os.environ.get(DASK_SCHEDULER_ENV) or None
+    backend = backend or ("dask" if scheduler else "loky")
     if backend == "threading":
-        raise ValueError("backend='threading' is not supported: CasADi functions must not be called from several "
-                         "threads at once; use a process-based backend ('loky', 'multiprocessing', dask, ray)")
+        raise InvalidSettingsError("backend='threading' is not supported: CasADi functions must not be called from "
+                                   "several threads at once; use a process-based backend ('loky', 'multiprocessing', "
+                                   "'dask')")
+    if backend not in ("loky", "multiprocessing", "dask"):
+        raise InvalidSettingsError(f"unknown backend {backend!r}: use 'loky', 'multiprocessing' or 'dask'")
     args = list(args)
-    ret = "generator" if (backend or "loky") == "loky" else "list"  # other backends return all results at the end
-    with parallel_config(backend=backend or "loky", n_jobs=n_jobs):
-        gen = Parallel(return_as=ret)(delayed(fn)(*a) for a in args)
-        return list(tqdm(gen, total=len(args), desc=desc, disable=not progress, leave=False))
+    bar = dict(total=len(args), desc=desc, disable=not progress, leave=False)
+    if backend == "dask":
+        with _dask_client(scheduler, n_jobs), parallel_config(backend="dask"):
+            return list(tqdm(Parallel(return_as="list")(delayed(fn)(*a) for a in args), **bar))
+    ret = "generator" if backend == "loky" else "list"  # multiprocessing returns all results at the end
+    with parallel_config(backend=backend, n_jobs=n_jobs):
+        return list(tqdm(Parallel(return_as=ret)(delayed(fn)(*a) for a in args), **bar))

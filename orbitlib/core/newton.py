@@ -1,0 +1,134 @@
+"""One damped (Gauss-)Newton iteration for the shooting problems of orbitlib.
+
+The periodic orbit (multiple shooting on ``z' = f(z)``), the invariant circles ``Gamma(e)`` of the continuation
+(Proposition 3.3) and the Hamiltonian boundary value problem of the stable-manifold shooting all solve
+``r(w) = 0`` with Jacobians from CVODES sensitivities. :func:`damped_newton` is the one iteration they share:
+least-squares steps (the systems may be over-determined or rank deficient), backtracking on the residual norm,
+trial points where the integration fails count as "no decrease", and a bounded number of steps. Ctrl-C ends it
+at once, also when it arrives inside a CasADi call (:func:`orbitlib.tools.interrupt.interruptible`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import IntegrationError
+from ..tools.interrupt import interruptible
+
+__all__ = ["NewtonResult", "damped_newton"]
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """The outcome of :func:`damped_newton`.
+
+    Attributes
+    ----------
+    x : numpy.ndarray
+        The last accepted iterate.
+    residual : numpy.ndarray
+        ``r(x)``.
+    jacobian : numpy.ndarray
+        ``dr/dx`` at ``x``.
+    extra : object
+        Whatever the residual function returned beyond ``(r, J)`` at ``x`` (``None`` if nothing).
+    iterations : int
+        Accepted Newton steps.
+    converged : bool
+        ``norm(r) <= tol``.
+    reason : str
+        ``"converged"``, ``"max_iter"`` or ``"no decrease"`` (the line search found no better point).
+    """
+
+    x: np.ndarray = field(repr=False)
+    residual: np.ndarray = field(repr=False)
+    jacobian: np.ndarray = field(repr=False)
+    extra: object = field(repr=False)
+    iterations: int
+    converged: bool
+    reason: str
+
+    @property
+    def residual_norm(self) -> float:
+        """``max |r(x)|``."""
+        return float(np.max(np.abs(self.residual))) if self.residual.size else 0.0
+
+
+def _evaluate(fun: Callable, x: np.ndarray):
+    with interruptible():
+        out = fun(x)
+    r, J = np.asarray(out[0], dtype=float), np.asarray(out[1], dtype=float)
+    return r, J, (out[2] if len(out) > 2 else None)
+
+
+def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callable = np.linalg.norm,
+                  converged: Callable | None = None, admissible: Callable | None = None, min_damping: float = 1e-4,
+                  sufficient_decrease: float = 1e-4,
+                  failures: tuple = (RuntimeError, IntegrationError, np.linalg.LinAlgError)) -> NewtonResult:
+    """Solve ``r(x) = 0`` by Newton steps ``J dx = -r`` (least squares) with backtracking.
+
+    Parameters
+    ----------
+    fun : callable
+        ``x -> (r, J)`` or ``(r, J, extra)``.
+    x0 : array_like
+        Start.
+    tol : float
+        Convergence when ``norm(r) <= tol`` (or when ``converged(x, r)`` is true, if given).
+    max_iter : int
+        At most this many accepted steps.
+    norm : callable, optional
+        Norm of the residual used for the decrease test and the default convergence test.
+    converged : callable, optional
+        ``(x, r) -> bool`` replacing the test ``norm(r) <= tol``.
+    admissible : callable, optional
+        ``x -> bool``; trial points where it is false are rejected (e.g. a positive period).
+    min_damping : float, optional
+        The backtracking halves the step down to this factor.
+    sufficient_decrease : float, optional
+        Armijo constant ``c``: a trial is accepted if ``norm(r_new) < (1 - c lam) norm(r)``.
+    failures : tuple of type, optional
+        Exceptions of a trial evaluation that count as "no decrease" (an integration that failed there).
+
+    Returns
+    -------
+    NewtonResult
+        The last iterate, whether it converged and why it stopped.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Ctrl-C, also when CasADi reported it as a failed integration.
+    """
+    done = converged or (lambda x, r: norm(r) <= tol)
+    x = np.array(x0, dtype=float)
+    r, J, extra = _evaluate(fun, x)
+    it = 0
+    reason = "converged"
+    while not done(x, r):
+        if it >= max_iter:
+            reason = "max_iter"
+            break
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        lam, accepted = 1.0, None
+        while lam >= min_damping:
+            trial = x + lam * step
+            if admissible is None or admissible(trial):
+                try:
+                    cand = _evaluate(fun, trial)
+                except failures:
+                    cand = None
+                if cand is not None and np.all(np.isfinite(cand[0])) and \
+                        norm(cand[0]) < (1.0 - sufficient_decrease * lam) * norm(r):
+                    accepted = (trial, cand)
+                    break
+            lam *= 0.5
+        if accepted is None:
+            reason = "no decrease"
+            break
+        x, (r, J, extra) = accepted
+        it += 1
+    return NewtonResult(x, r, J, extra, it, bool(done(x, r)), "converged" if done(x, r) else reason)

@@ -1,0 +1,48 @@
+"""The notebook runner executes a notebook once per change of its inputs, and a failure leaves no copy behind."""
+
+from __future__ import annotations
+
+import nbformat
+import pytest
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+from orbitlib.errors import NotebookError
+from orbitlib.tools.notebooks import execute_notebook, execute_notebooks, notebook_key
+
+
+def _write(path, code: str, text: str = "# A tiny notebook"):
+    nbformat.write(new_notebook(cells=[new_markdown_cell(text), new_code_cell(code)]), str(path))
+
+
+def test_runs_once_then_reuses_the_copy_and_reruns_when_the_code_changes(tmp_path):
+    src, out = tmp_path / "tiny.ipynb", tmp_path / "out"
+    _write(src, "from orbitlib.paper.style import OKABE_ITO\nprint(len(OKABE_ITO))")
+    first = execute_notebook(src, out)
+    assert first.executed and "8" in nbformat.read(first.output, 4).cells[1].outputs[0]["text"]
+    assert not execute_notebook(src, out).executed
+    _write(src, "from orbitlib.paper.style import OKABE_ITO\nprint(len(OKABE_ITO))", text="# New prose")
+    prose = execute_notebook(src, out)
+    copy = nbformat.read(prose.output, 4)
+    assert not prose.executed and copy.cells[0].source == "# New prose" and copy.cells[1].outputs
+    _write(src, "print(2 + 2)")
+    assert execute_notebook(src, out).executed
+
+
+def test_the_key_follows_the_imported_orbitlib_code_only(tmp_path):
+    a, b = tmp_path / "a.ipynb", tmp_path / "b.ipynb"
+    _write(a, "import orbitlib.paper.style")
+    _write(b, "import orbitlib.paper.style  ")
+    assert notebook_key(a) != notebook_key(b)  # the code is part of the key
+    _write(b, "import orbitlib.paper.style", text="other prose")
+    assert notebook_key(a) == notebook_key(b)  # prose is not
+
+
+def test_a_failing_notebook_raises_and_leaves_no_copy(tmp_path):
+    good, bad, out = tmp_path / "good.ipynb", tmp_path / "bad.ipynb", tmp_path / "out"
+    _write(good, "x = 1")
+    _write(bad, "raise ValueError('the claim does not hold')")
+    out.mkdir()
+    (out / "bad.ipynb").write_text("a stale copy from an earlier run")
+    with pytest.raises(NotebookError, match=r"(?s)bad.ipynb failed.*the claim does not hold"):
+        execute_notebooks([good, bad], out, jobs=2)
+    assert (out / "good.ipynb").exists() and not (out / "bad.ipynb").exists()
