@@ -29,5 +29,6 @@ parts:
       - file: notebooks/errata
   - caption: Reference
     chapters:
+      - file: errors
       - file: api
       - file: bibliography

@@ -6,21 +6,31 @@ constant, acting on ``xa`` in Hale's orthonormal moving frame), ``R`` (``m x m``
 the orbit) and ``period_guess``. Conventions: physical time, cost ``int 1/2 xa^T Q xa + u^T R u dt``.
 
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
-``Gamma(e)`` on ``H = e`` (Proposition 3.3); ``--compare-from z1,...,zn`` adds ``costs`` from that state:
-``J_linear`` (PRE feedback in closed loop), ``J_optimal`` (collocation, multi-start) and ``J_nonlinear_feedback``
-(the feedback from the lamination L, closed loop; ``null`` with a reason outside its certified region).
+``Gamma(e)`` on ``H = e`` (Proposition 3.3; negative values may be given as ``--continuation=-0.1,0.1`` or
+``--continuation -0.1,0.1``); ``--compare-from z1,...,zn`` adds ``costs`` from that state: ``J_linear`` (PRE
+feedback in closed loop), ``J_optimal`` (collocation, multi-start) and ``J_nonlinear_feedback`` (the feedback from
+the lamination L, closed loop; ``null`` with a reason outside its certified region). A state outside the moving
+coordinates' domain keeps the analysis and reports the refused part. ``--no-timings`` leaves the wall-clock times out
+of the JSON, so that reruns are byte-identical. ``--time-budget S`` bounds the continuation (default 120 s).
 
 The pipeline: periodic orbit (shooting) -> Hale frame (eq. def_trafo_Hale) -> transverse system
 (eq. controlSys_transformed) -> ``H``, ``X_H`` (eq. hamiltoniansys) -> ``calH(t)`` (eq. lin_hamiltoniansys)
 -> monodromy (Proposition 3.2) -> hypotheses of Theorem 5.5 -> periodic Riccati solution (Proposition A.2).
-Errors in the file or a failing hypothesis print one line ``error: ...`` and exit with status 2.
+Errors in the file or a failing hypothesis print one line ``error: ...`` and exit with status 2; Ctrl-C prints one
+line and exits with status 130 at any stage. ``--json`` is checked before anything is computed, written atomically
+(strict JSON: no NaN or Infinity), carries ``"status"`` (``ok``, ``partial`` or ``error``), and no earlier file
+survives a failed or interrupted run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import re
 import runpy
+import signal
 import sys
 import time
 from pathlib import Path
@@ -52,8 +62,26 @@ def _complex_list(values) -> list:
 
 
 def load_system_file(path: str | Path) -> dict:
-    """Execute ``SYSTEM.py`` and return its definitions, validated for presence and basic types."""
+    """Execute ``SYSTEM.py`` and return its definitions, validated for presence, types and shapes.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The system file.
+
+    Returns
+    -------
+    dict
+        ``n, m, f, g, Q, R, z_guess, period_guess, name``.
+
+    Raises
+    ------
+    SystemFileError
+        The file is missing, is a directory, does not run, or defines a name with the wrong type or shape.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise SystemFileError(f"{path} is a directory; give the path of a SYSTEM.py file")
     if not path.is_file():
         raise SystemFileError(f"{path}: no such file")
     try:
@@ -65,8 +93,10 @@ def load_system_file(path: str | Path) -> dict:
         raise SystemFileError(f"{path} does not define {', '.join(repr(k) for k in missing)} "
                               f"({'; '.join(REQUIRED[k] for k in missing)})")
     for k in ("n", "m"):
-        if not isinstance(ns[k], (int, np.integer)) or ns[k] < 1:
+        if isinstance(ns[k], bool) or not isinstance(ns[k], (int, np.integer)) or ns[k] < 1:
             raise SystemFileError(f"{path}: {k} must be a positive integer, got {ns[k]!r}")
+    if ns["n"] < 2:
+        raise SystemFileError(f"{path}: a periodic orbit needs n >= 2 states, got n = {ns['n']}")
     for k in ("f", "g"):
         if not callable(ns[k]):
             raise SystemFileError(f"{path}: {k} must be a function of z")
@@ -78,6 +108,9 @@ def load_system_file(path: str | Path) -> dict:
         period = float(ns["period_guess"])
     except (TypeError, ValueError) as exc:
         raise SystemFileError(f"{path}: Q, R, z_guess and period_guess must be numeric ({exc})") from exc
+    for k, v in (("Q", Q), ("R", R), ("z_guess", z_guess), ("period_guess", np.array(period))):
+        if not np.all(np.isfinite(v)):
+            raise SystemFileError(f"{path}: {k} must be finite, got {ns[k]!r}")
     if Q.shape != (n - 1, n - 1):
         raise SystemFileError(f"{path}: Q must be {n - 1}x{n - 1} (it weights the n-1 transverse coordinates), "
                               f"got shape {Q.shape}")
@@ -85,29 +118,34 @@ def load_system_file(path: str | Path) -> dict:
         raise SystemFileError(f"{path}: R must be {m}x{m}, got shape {R.shape}")
     if z_guess.size != n:
         raise SystemFileError(f"{path}: z_guess must have n = {n} entries, got {z_guess.size}")
+    if period <= 0:
+        raise SystemFileError(f"{path}: period_guess must be positive, got {period:g}")
     return {"n": n, "m": m, "f": ns["f"], "g": ns["g"], "Q": Q, "R": R, "z_guess": z_guess, "period_guess": period,
-            "name": ns.get("name", path.stem)}
+            "name": str(ns.get("name", path.stem))}
 
 
-def _continuation(ham, energies: list[float]) -> list[dict]:
-    """``tau(e)`` at the requested energies (Proposition 3.3), continuing from ``e = 0``."""
-    from .synthesis.continuation import ContinuationError, continue_family, invariant_circle
+def _continuation(ham, energies: list[float], time_budget: float) -> dict:
+    """``tau(e)`` at the requested energies (Proposition 3.3), continuing from ``e = 0`` within ``time_budget`` s."""
+    from .errors import ContinuationError
+    from .synthesis.continuation import continue_family, invariant_circle
 
     pos = [e for e in energies if e > 0]
     neg = [e for e in energies if e < 0]
     fam = continue_family(ham, max(pos) if pos else 0.0, e_min=min(neg) if neg else 0.0,
-                          step=max(abs(e) for e in energies) / 4 if any(energies) else None, rtol=1e-10, tol=1e-9)
+                          step=max(abs(e) for e in energies) / 4 if any(energies) else None, rtol=1e-10, tol=1e-9,
+                          time_budget=time_budget)
     out = []
     for e in energies:
         near = fam.circle(e)
         try:
+            if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and (e > fam.e.max() or e < fam.e.min()):
+                raise ContinuationError(f"beyond the computed family, which ends at e = {near.e:.4g} "
+                                        f"({fam.stop_reason})")
             c = near if abs(near.e - e) < 1e-12 else invariant_circle(ham, e, guess=near, rtol=1e-10, tol=1e-9)
-            if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and abs(e) > max(abs(fam.e.min()), abs(fam.e.max())):
-                raise ContinuationError(f"beyond the computed family ({fam.stop_reason})")
             out.append({"e": e, "tau": c.tau, "residual": c.residual})
-        except Exception as exc:  # noqa: BLE001 - reported per energy, the run goes on
+        except (OrbitlibError, RuntimeError) as exc:  # reported per energy, the run goes on
             out.append({"e": e, "tau": None, "error": " ".join(str(exc).split())})
-    return out
+    return {"circles": out, "family_e_range": [float(fam.e.min()), float(fam.e.max())], "stop_reason": fam.stop_reason}
 
 
 def _compare(frame, problem, sol, z_init) -> dict:
@@ -119,7 +157,10 @@ def _compare(frame, problem, sol, z_init) -> dict:
     from .synthesis.feedback import lamination_feedback
     from .synthesis.lamination import LaminationSettings, compute_lamination
 
-    x_init = frame.to_x(np.asarray(z_init, dtype=float))
+    try:
+        x_init = frame.to_x(np.asarray(z_init, dtype=float))
+    except OutsideTubeError as exc:  # the analysis stands; only this part is refused
+        return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}
     feedback, fb_error = None, None
     if problem.n in (2, 3):
         try:
@@ -139,11 +180,36 @@ def _compare(frame, problem, sol, z_init) -> dict:
     return out
 
 
-def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None) -> dict:
+def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
+            time_budget: float = 120.0, on_stage=None) -> dict:
     """Run the pipeline on a loaded system specification; returns the JSON-ready result.
 
-    Raises an :class:`~orbitlib.errors.OrbitlibError` subclass when a step fails (the partial result is
-    attached as ``exc.partial``).
+    Parameters
+    ----------
+    spec : dict
+        What :func:`load_system_file` returns.
+    progress : bool, optional
+        Show a progress bar (only on a terminal).
+    continuation : sequence of float, optional
+        Energies ``e`` for ``tau(e)`` (Proposition 3.3).
+    compare_from : sequence of float, optional
+        A state ``z`` for the cost comparison.
+    progress_file : file, optional
+        Where the progress bar goes (default ``sys.stderr``).
+    time_budget : float, optional
+        Seconds the continuation may take.
+    on_stage : callable, optional
+        Called with the name of each stage as it starts (the CLI uses it for its Ctrl-C message).
+
+    Returns
+    -------
+    dict
+        The results (``timings`` holds the wall-clock times of the stages).
+
+    Raises
+    ------
+    OrbitlibError
+        A step failed; the partial result is attached as ``exc.partial``.
     """
     from tqdm import tqdm
 
@@ -153,28 +219,33 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     result: dict = {"system": spec["name"], "n": spec["n"], "m": spec["m"],
                     "conventions": "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"}
     steps = ["periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati"]
-    bar = tqdm(total=len(steps), desc="analyse", unit="step", disable=not progress, file=progress_file or sys.stderr,
-               leave=False)
-    timings = {}
+    stream = progress_file or sys.stderr
+    bar = tqdm(total=len(steps), desc="analyse", unit="step", file=stream, leave=False,
+               disable=not (progress and hasattr(stream, "isatty") and stream.isatty()))
+    timings: dict = {}
     t_start = time.perf_counter()
 
-    def step(i):
-        bar.set_description(steps[i])
-        timings[steps[i]] = time.perf_counter()
+    def stage(name):
+        bar.set_description(name)
+        if on_stage is not None:
+            on_stage(name)
+        timings[name] = time.perf_counter()
 
-    def done(i):
-        timings[steps[i]] = time.perf_counter() - timings[steps[i]]
+    def done(name):
+        timings[name] = time.perf_counter() - timings[name]
         bar.update(1)
 
     try:
-        step(0)
+        stage(steps[0])
         system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
         orbit = find_periodic_orbit(system, spec["z_guess"], spec["period_guess"])
         result["period"] = orbit.period
         result["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
         result["orbit_closure_error"] = orbit.closure_error
-        done(0)
-        step(1)
+        if orbit.cover_note:
+            result["orbit_note"] = orbit.cover_note
+        done(steps[0])
+        stage(steps[1])
         frame = hale_frame(orbit)
         tsys = transverse_system(system, frame)
         lemma = tsys.lemma_2_1_report()
@@ -182,89 +253,166 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
                            "holonomy_angle": frame.holonomy_angle,
                            "lemma_2_1": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
                                          "dfa_on_orbit": lemma.dfa_on_orbit}}
-        done(1)
-        step(2)
+        done(steps[1])
+        stage(steps[2])
         problem = OrbitalProblem(tsys, QuadraticCost(spec["Q"], spec["R"]), spec["name"])
         lin = linearize(hamiltonian_system(problem))
-        done(2)
-        step(3)
+        done(steps[2])
+        stage(steps[3])
         mono = monodromy(lin)
-        result["hamiltonian_multipliers"] = _complex_list(mono.multipliers.direct)
-        result["symplecticity_error"] = mono.symplecticity_error_Ham
-        result["monodromy"] = {"block_triangular_error": mono.block_triangular_error,
-                               "trivial_multiplier_error": mono.trivial_multiplier_error,
-                               "reciprocal_pair_error": mono.multipliers.reciprocal_pair_error,
-                               "symplecticity_error_full": mono.symplecticity_error}
-        done(3)
-        step(4)
+        split = mono.multipliers
+        result["hamiltonian_multipliers"] = _complex_list(np.r_[split.unstable, split.stable_direct])
+        result["hamiltonian_multipliers_log10_abs"] = [float(v) for v in split.spectrum.log10_modulus]
+        result["symplecticity_error"] = max(mono.symplecticity_error_Ham, mono.symplecticity_error)
+        result["monodromy"] = {k: {"value": v, "bound": b} for k, (v, b) in mono.certificate().items()}
+        done(steps[3])
+        stage(steps[4])
         lq = lin.periodic_lq()
         report = check_hypotheses(lq)
         result["hypotheses"] = report.as_dict()
-        done(4)
+        done(steps[4])
         report.raise_for_failure()
-        step(5)
+        stage(steps[5])
         sol = solve_periodic_riccati(lq)
         tmin, tmax, tmean = sol.trace_stats()
         result["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
                              "periodicity_error": sol.periodicity_error, "segments": sol.segments,
                              "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
                              "P0": sol(0.0).tolist()}
-        done(5)
+        done(steps[5])
         if continuation:
-            bar.set_description("continuation")
-            result["continuation"] = _continuation(lin.hamiltonian, list(continuation))
+            stage("continuation")
+            result["continuation"] = _continuation(lin.hamiltonian, list(continuation), time_budget)
+            done("continuation")
         if compare_from is not None:
-            bar.set_description("costs")
+            stage("costs")
             result["costs"] = _compare(frame, problem, sol, compare_from)
+            done("costs")
     except OrbitlibError as exc:
         exc.partial = result
         raise
     finally:
         bar.close()
-    result["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
-    result["total_time_s"] = round(time.perf_counter() - t_start, 4)
+    result["timings"] = {"stages_s": {k: round(v, 4) for k, v in timings.items()},
+                         "total_s": round(time.perf_counter() - t_start, 4)}
     return result
 
 
 def _summary(res: dict) -> str:
     fmt = lambda vals: ", ".join(f"{v:.6g}" if not isinstance(v, list) else f"{v[0]:.6g}{v[1]:+.6g}j" for v in vals)  # noqa: E731
     lines = [f"system {res['system']} (n = {res['n']}, m = {res['m']})",
-             f"  period T = {res['period']:.10g}   Floquet multipliers: {fmt(res['floquet_multipliers'])}",
-             f"  M_Ham multipliers: {fmt(res['hamiltonian_multipliers'])}   symplecticity error "
-             f"{res['symplecticity_error']:.2e}"]
+             f"  period T = {res['period']:.10g}   Floquet multipliers: {fmt(res['floquet_multipliers'])}"]
+    if res.get("orbit_note"):
+        lines.append(f"  note: {res['orbit_note']}")
+    lines.append(f"  M_Ham multipliers: {fmt(res['hamiltonian_multipliers'])}   (reciprocal pairs to "
+                 f"{res['monodromy']['reciprocal_pair']['value']:.1e}; symplecticity error "
+                 f"{res['symplecticity_error']:.2e})")
     lines += ["  " + m for m in res["hypotheses"]["messages"]]
     r = res.get("riccati")
     if r:
         lines.append(f"  P(t): trace in [{r['trace_min']:.6g}, {r['trace_max']:.6g}], mean {r['trace_mean']:.6g}; "
                      f"residual {r['residual']:.2e}; closed-loop multipliers {fmt(r['closed_loop_multipliers'])}")
-    for c in res.get("continuation", []):
+    for c in res.get("continuation", {}).get("circles", []):
         lines.append(f"  Gamma(e = {c['e']:g}): tau = {c['tau']:.10g}" if c["tau"] is not None
                      else f"  Gamma(e = {c['e']:g}): not computed ({c['error']})")
     if "costs" in res:
         c = res["costs"]
         show = lambda v: "n/a" if v is None else f"{v:.6g}"  # noqa: E731
-        lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal {show(c.get('J_optimal'))}, "
-                     f"nonlinear feedback {show(c.get('J_nonlinear_feedback'))}")
+        if "error" in c:
+            lines.append(f"  costs from z = {c['z0']}: not computed ({c['error']})")
+        else:
+            lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal "
+                         f"{show(c.get('J_optimal'))}, nonlinear feedback {show(c.get('J_nonlinear_feedback'))}")
     return "\n".join(lines)
 
 
 def _floats(text: str, what: str) -> list[float]:
+    """Comma-separated finite numbers (at least one)."""
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError as exc:
         raise SystemFileError(f"{what} takes comma-separated numbers, got {text!r}") from exc
+    if not vals:
+        raise SystemFileError(f"{what} takes comma-separated numbers, got {text!r}")
+    bad = [v for v in vals if not math.isfinite(v)]
+    if bad:
+        raise SystemFileError(f"{what}: every value must be finite, got {bad}")
+    return vals
+
+
+_NUMBER_LIST = re.compile(r"^-[0-9.]")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--continuation -0.1,0.1`` -> ``--continuation=-0.1,0.1`` (argparse takes a leading minus for an option)."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in ("--continuation", "--compare-from") and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+def _strict(obj):
+    """A copy with every non-finite float replaced by ``None`` (strict JSON has no NaN or Infinity)."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _strict(obj.tolist())
+    return obj
+
+
+class _JsonTarget:
+    """The ``--json`` file: checked before computing, removed at the start (no earlier result survives a failure),
+    written atomically (a temporary file in the same folder, then renamed)."""
+
+    def __init__(self, path: str | None):
+        self.path = Path(path) if path else None
+        self.tmp = None
+
+    def check(self) -> None:
+        if self.path is None:
+            return
+        if self.path.is_dir():
+            raise SystemFileError(f"--json {self.path}: is a directory; give a file name")
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.is_dir():
+            raise SystemFileError(f"--json {self.path}: the folder {parent} does not exist")
+        if not os.access(parent, os.W_OK) or (self.path.exists() and not os.access(self.path, os.W_OK)):
+            raise SystemFileError(f"--json {self.path}: not writable")
+        self.path.unlink(missing_ok=True)
+
+    def write(self, result: dict) -> None:
+        if self.path is None:
+            return
+        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self.tmp.write_text(json.dumps(_strict(result), indent=2, allow_nan=False) + "\n")
+        os.replace(self.tmp, self.path)
+        self.tmp = None
+
+    def discard(self) -> None:
+        if self.tmp is not None:
+            self.tmp.unlink(missing_ok=True)
 
 
 class _quiet_stderr:
     """Silence diagnostics written while analysing (CasADi's dumps of a failed integration during a Newton line
     search, SUNDIALS messages), at the Python and the C level, so that the CLI prints only its own lines.
 
-    ``terminal`` stays connected to the real stderr for the progress bar.
+    ``terminal`` stays connected to the real stderr for the progress bar and the CLI's own messages.
     """
 
     def __enter__(self):
         import io
-        import os
 
         sys.stderr.flush()
         self.py_stderr = sys.stderr
@@ -276,8 +424,6 @@ class _quiet_stderr:
         return self
 
     def __exit__(self, *exc):
-        import os
-
         sys.stderr = self.py_stderr
         self.terminal.close()
         os.dup2(self.saved, 2)
@@ -286,8 +432,31 @@ class _quiet_stderr:
         return False
 
 
+def _on_ctrl_c(target: _JsonTarget, state: dict, terminal_fd: int):
+    """A SIGINT handler that ends the run at once, at any stage (also inside CasADi): one line, status 130."""
+
+    def handler(signum, frame):
+        target.discard()
+        msg = f"error: interrupted (Ctrl-C) during {state.get('stage', 'start-up')}; no results written\n"
+        os.write(terminal_fd, msg.encode())
+        os._exit(130)
+
+    return handler
+
+
 def main(argv=None) -> int:
-    """Entry point of ``python -m orbitlib`` and the ``orbitlib`` console script."""
+    """Entry point of ``python -m orbitlib`` and the ``orbitlib`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 on success, 2 on an error (one line ``error: ...``), 130 on Ctrl-C.
+    """
     parser = argparse.ArgumentParser(prog="orbitlib", description="Optimal orbital stabilization, computed.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyse", aliases=["analyze"], help="analyse a user's system file (see orbitlib.cli)")
@@ -298,35 +467,55 @@ def main(argv=None) -> int:
                    help="return times tau(e) of the invariant circles Gamma(e) at these values of H (Prop. 3.3)")
     p.add_argument("--compare-from", metavar="Z1,Z2,...",
                    help="costs from this initial state z: linear PRE feedback, collocation optimum, nonlinear feedback")
-    args = parser.parse_args(argv)
+    p.add_argument("--time-budget", type=float, default=120.0, metavar="S",
+                   help="seconds the continuation may take (default 120)")
+    p.add_argument("--no-timings", action="store_true", help="leave wall-clock times out of the JSON (byte-identical reruns)")
+    args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    target = _JsonTarget(args.json_out)
+    state: dict = {}
+    previous = signal.signal(signal.SIGINT, _on_ctrl_c(target, state, os.dup(2)))
     try:
+        target.check()
         spec = load_system_file(args.system)
-        energies = _floats(args.continuation, "--continuation") if args.continuation else None
-        z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from else None
+        energies = _floats(args.continuation, "--continuation") if args.continuation is not None else None
+        z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from is not None else None
         if z_cmp is not None and len(z_cmp) != spec["n"]:
             raise SystemFileError(f"--compare-from needs n = {spec['n']} numbers, got {len(z_cmp)}")
+        if not (math.isfinite(args.time_budget) and args.time_budget > 0):
+            raise SystemFileError(f"--time-budget must be a positive number of seconds, got {args.time_budget}")
         with _quiet_stderr() as quiet:
             res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,
-                          progress_file=quiet.terminal)
+                          progress_file=quiet.terminal, time_budget=args.time_budget,
+                          on_stage=lambda name: state.__setitem__("stage", name))
+        partial = "error" in res.get("costs", {})
+        res["status"] = "partial" if partial else "ok"
+        if args.no_timings:
+            res.pop("timings", None)
+        target.write(res)
     except OrbitlibError as exc:
-        partial = getattr(exc, "partial", None)
-        if args.json_out and partial:
-            partial["error"] = f"{type(exc).__name__}: {exc}"
-            Path(args.json_out).write_text(json.dumps(partial, indent=2))
         msg = " ".join(str(exc).split())
+        partial = getattr(exc, "partial", None)
+        if partial:
+            try:
+                target.write({**partial, "status": "error", "error": f"{type(exc).__name__}: {msg}"})
+            except OSError:
+                pass
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        target.discard()
+        print(f"error: interrupted (Ctrl-C) during {state.get('stage', 'start-up')}; no results written",
+              file=sys.stderr)
+        return 130
     except Exception as exc:  # an unexpected failure: still one line, never a traceback
+        target.discard()
         msg = " ".join(str(exc).split())
         print(f"error: unexpected {type(exc).__name__} while analysing {args.system}: {msg} "
               "(please report this with the system file)", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGINT, previous)
     print(_summary(res))
-    if args.json_out:
-        Path(args.json_out).write_text(json.dumps(res, indent=2))
-        print(f"  results written to {args.json_out}")
+    if target.path is not None:
+        print(f"  results written to {target.path}")
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

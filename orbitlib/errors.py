@@ -27,6 +27,8 @@ __all__ = [
     "SystemFileError",
     "InvalidSettingsError",
     "NotebookError",
+    "MultiplierAccuracyError",
+    "NonIsolatedOrbitError",
 ]
 
 
@@ -125,3 +127,21 @@ class InvalidSettingsError(OrbitlibError, ValueError):
 
 class NotebookError(OrbitlibError):
     """A notebook of the book failed to execute (the message holds each failing cell's error and traceback)."""
+
+
+class MultiplierAccuracyError(OrbitlibError):
+    """Floquet or Hamiltonian multipliers could not be computed to their stated accuracy (reciprocal pairs, trivial
+    multiplier, symplecticity or the determinant check failed); ``certificate`` holds the measured values."""
+
+    def __init__(self, message: str, certificate=None):
+        super().__init__(message)
+        self.certificate = certificate
+
+
+class NonIsolatedOrbitError(OrbitlibError):
+    """The orbit is not isolated: its trivial Floquet multiplier 1 is not simple, so it belongs to a continuous family
+    (a conservative system); select one by a condition or give it in closed form (``orbit_from_function``)."""
+
+    def __init__(self, message: str, floquet_multipliers=None):
+        super().__init__(message)
+        self.floquet_multipliers = floquet_multipliers

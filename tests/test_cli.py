@@ -33,7 +33,8 @@ def test_rayleigh_analysis_writes_the_documented_json(tmp_path, rayleigh):
     assert abs(res["period"] - rayleigh["orbit"].period) < 1e-9
     assert len(res["floquet_multipliers"]) == 2 and abs(res["floquet_multipliers"][0] - 1) < 1e-8
     ham = np.array(res["hamiltonian_multipliers"], dtype=float)
-    assert ham.size == 2 and abs(np.prod(ham) - 1) < 1e-6  # a reciprocal pair
+    assert ham.size == 2 and abs(np.prod(ham) - 1) < 1e-8  # a reciprocal pair
+    assert res["status"] == "ok" and res["monodromy"]["reciprocal_pair"]["value"] < 1e-8
     ric = res["riccati"]
     assert ric["trace_min"] <= ric["trace_mean"] <= ric["trace_max"]
     assert ric["residual"] < 1e-8 and all(abs(v) < 1 for v in ric["closed_loop_multipliers"])
@@ -80,7 +81,7 @@ def test_continuation_and_cost_comparison_flags(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.strip() == "", proc.stderr  # no C-level chatter reaches the terminal
     res = json.loads(out.read_text())
-    (c,) = res["continuation"]
+    (c,) = res["continuation"]["circles"]
     assert c["e"] == 0.05 and abs(c["tau"] - res["period"]) < 0.5 and c["tau"] > res["period"]
     costs = res["costs"]
     assert costs["J_optimal"] <= costs["J_linear"] * (1 + 1e-9)

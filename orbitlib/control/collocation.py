@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import IpoptError
+from ..tools.interrupt import interruptible
 from .plant import Plant
 from .simulate import simulate_feedback
 
@@ -272,7 +273,8 @@ class DirectCollocation:
         w0 = w0.copy()
         w0[:n] = s0
         t0 = time.perf_counter()
-        res = self.solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng), ubg=np.zeros(self._ng))
+        with interruptible():  # Ctrl-C inside IPOPT ends the solve (IPOPT would report it as a failed status)
+            res = self.solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng), ubg=np.zeros(self._ng))
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
         status = str(stats.get("return_status", "unknown"))

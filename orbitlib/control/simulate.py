@@ -16,7 +16,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..errors import IntegrationError
-from ..core.integrate import _checked, _options
+from ..core.integrate import _checked, _options, failure_reason
+from ..tools.interrupt import interruptible
 from .plant import Plant
 
 __all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost",
@@ -68,9 +69,11 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         integ = ca.integrator("closed_loop", "cvodes", {"x": ca.vertcat(s, Jv), "ode": ode}, 0.0, t[1:],
                               _options(rtol, rtol * 1e-2))
         try:
-            out = _checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
+            with interruptible():
+                out = _checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
         except RuntimeError as exc:
-            raise IntegrationError(f"closed-loop simulation failed (the feedback may not stabilise from here): {exc}") from exc
+            raise IntegrationError("closed-loop simulation failed (the feedback may not stabilise from here): "
+                                   f"{failure_reason(exc)}") from exc
         traj = np.vstack([np.r_[s0, 0.0], out])
         u_fn = ca.Function("u", [s], [u])
         uu = np.array(u_fn.map(len(t))(traj[:, :n].T), dtype=float).T
@@ -85,11 +88,13 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         traj[0] = np.r_[s0, 0.0]
         uu = np.empty((steps + 1, m))
         try:
-            for k in range(steps):
-                uu[k] = np.array(u_fn(traj[k, :n]), dtype=float).reshape(-1)
-                traj[k + 1] = _checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
+            with interruptible():
+                for k in range(steps):
+                    uu[k] = np.array(u_fn(traj[k, :n]), dtype=float).reshape(-1)
+                    traj[k + 1] = _checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
         except RuntimeError as exc:
-            raise IntegrationError(f"sampled-data closed loop failed at t = {k * sample_time:.3g}: {exc}") from exc
+            raise IntegrationError(f"sampled-data closed loop failed at t = {k * sample_time:.3g}: "
+                                   f"{failure_reason(exc)}") from exc
         uu[-1] = uu[-2]
         t = np.arange(steps + 1) * sample_time
     return ClosedLoopResult(t, traj[:, :n], plant.to_x(traj[:, :n]), uu, traj[:, -1], float(horizon), sample_time)

@@ -1,19 +1,23 @@
-"""Floquet multipliers of symplectic monodromy matrices: reciprocal pairs and stable subspaces.
+"""Floquet multipliers of monodromy matrices: reciprocal pairs of symplectic ones, and stable subspaces.
 
-For a Hamiltonian ``Ham(t)`` (eq. simplectic_diff) the monodromy ``M`` is symplectic, so its multipliers
-come in pairs ``lambda, 1/lambda`` (proof of Proposition 3.2). The small multipliers of a matrix with large
-entries lose relative accuracy when computed directly (absolute error ``~ eps |M|``), so the structured
-values take them as reciprocals of the large ones.
+For a Hamiltonian ``Ham(t)`` (eq. simplectic_diff) the monodromy ``M`` is symplectic, so its multipliers come in
+pairs ``lambda, 1/lambda`` (proof of Proposition 3.2). A monodromy is a product of segment transition matrices; when
+the multipliers span many decades the eigenvalues of the formed product lose the small ones (absolute error
+``eps |M|``), so every multiplier here is computed from the segments by the periodic QR iteration
+(:mod:`orbitlib.core.periodic_qr`), with the reciprocal pairs and the determinant checked as its certificate.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["MultiplierSplit", "split_multipliers", "stable_subspace", "symplectic_J", "symplecticity_error"]
+from .periodic_qr import ProductSpectrum, product_eigenvalues
+
+__all__ = ["MultiplierSplit", "split_multipliers", "multipliers", "stable_subspace", "symplectic_J",
+           "symplecticity_error", "segment_symplecticity_error", "UNIT_CIRCLE_TOL"]
 
 #: Multipliers with ``| |lambda| - 1 | < UNIT_CIRCLE_TOL`` count as lying on the unit circle.
 UNIT_CIRCLE_TOL = 1e-7
@@ -25,30 +29,84 @@ def symplectic_J(k: int) -> np.ndarray:
 
 
 def symplecticity_error(M: np.ndarray) -> float:
-    """``max |M^T J M - J|`` (zero for a symplectic matrix)."""
+    """``max |M^T J M - J| / max(1, |M|^2)``: zero for a symplectic matrix, relative to the size of ``M^T J M``.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        A ``2k x 2k`` matrix.
+
+    Returns
+    -------
+    float
+        The relative defect.
+    """
     k = M.shape[0] // 2
     J = symplectic_J(k)
-    return float(np.max(np.abs(M.T @ J @ M - J)))
+    return float(np.max(np.abs(M.T @ J @ M - J)) / max(1.0, float(np.max(np.abs(M))) ** 2))
+
+
+def segment_symplecticity_error(factors) -> float:
+    """The largest :func:`symplecticity_error` of the segment transition matrices (a product of symplectic factors is
+    symplectic, so this bounds the monodromy's defect without forming it).
+
+    Parameters
+    ----------
+    factors : numpy.ndarray or TransitionMatrices
+        ``(N, 2k, 2k)`` segment matrices.
+
+    Returns
+    -------
+    float
+        ``max_j |Phi_j^T J Phi_j - J| / max(1, |Phi_j|^2)``.
+    """
+    F = _factors(factors)
+    return max(symplecticity_error(P) for P in F)
+
+
+def _factors(obj) -> np.ndarray:
+    """``(N, d, d)`` factors from a matrix, a stack of matrices or a :class:`~orbitlib.core.integrate.TransitionMatrices`."""
+    segs = getattr(obj, "segments", obj)
+    F = np.asarray(segs, dtype=float)
+    return F[None] if F.ndim == 2 else F
+
+
+def multipliers(factors) -> ProductSpectrum:
+    """The multipliers of the product of ``factors`` (the monodromy), in log form, by the periodic QR iteration.
+
+    Parameters
+    ----------
+    factors : numpy.ndarray or TransitionMatrices
+        A matrix, or ``(N, d, d)`` segment matrices in the order they act.
+
+    Returns
+    -------
+    ProductSpectrum
+        Log-moduli, angles and the determinant certificate.
+    """
+    return product_eigenvalues(_factors(factors))
 
 
 @dataclass(frozen=True)
 class MultiplierSplit:
-    """Multipliers of a ``2k x 2k`` symplectic matrix split by the unit circle.
+    """Multipliers of a ``2k x 2k`` symplectic monodromy split by the unit circle into reciprocal pairs.
 
     Attributes
     ----------
-    direct:
-        All eigenvalues as computed from the matrix.
-    unstable:
-        The ``k`` multipliers outside the unit circle (sorted by decreasing modulus).
-    stable:
+    direct : numpy.ndarray
+        All ``2k`` multipliers (periodic QR over the segments), by decreasing modulus.
+    unstable : numpy.ndarray
+        The ``k`` multipliers outside the unit circle.
+    stable : numpy.ndarray
         Their reciprocals ``1/lambda`` (the structured stable multipliers).
-    stable_direct:
-        The directly computed multipliers inside the unit circle, matched to ``stable``.
-    on_unit_circle:
+    stable_direct : numpy.ndarray
+        The computed multipliers inside the unit circle, matched to ``stable``.
+    on_unit_circle : numpy.ndarray
         Multipliers with ``| |lambda| - 1 | < UNIT_CIRCLE_TOL`` (Proposition A.2 needs none).
-    reciprocal_pair_error:
-        ``max |lambda_s lambda_u - 1|`` over matched direct pairs.
+    reciprocal_pair_error : float
+        ``max |lambda_u lambda_s - 1|`` over matched pairs (computed in log form: meaningful at any spread).
+    spectrum : ProductSpectrum
+        Log-moduli, angles and the determinant certificate of the periodic QR iteration.
     """
 
     direct: np.ndarray
@@ -57,42 +115,103 @@ class MultiplierSplit:
     stable_direct: np.ndarray
     on_unit_circle: np.ndarray
     reciprocal_pair_error: float
+    spectrum: ProductSpectrum = field(default=None, repr=False)
 
     @property
     def hyperbolic(self) -> bool:
         """No multiplier on the unit circle."""
         return self.on_unit_circle.size == 0
 
-
-def split_multipliers(M: np.ndarray) -> MultiplierSplit:
-    """Split the eigenvalues of a symplectic ``M`` into reciprocal pairs (proof of Proposition 3.2)."""
-    lam = np.linalg.eigvals(M)
-    k = M.shape[0] // 2
-    mod = np.abs(lam)
-    on = lam[np.abs(mod - 1.0) < UNIT_CIRCLE_TOL]
-    order = np.argsort(-mod)
-    unstable = lam[order[:k]]
-    small = lam[order[k:]]
-    if on.size:
-        return MultiplierSplit(lam, unstable, 1.0 / unstable, small, on, float("nan"))
-    stable = 1.0 / unstable
-    # match each structured stable multiplier with the closest direct one
-    remaining = list(small)
-    matched = []
-    for s in stable:
-        j = int(np.argmin([abs(r - s) for r in remaining]))
-        matched.append(remaining.pop(j))
-    matched = np.array(matched)
-    pair_err = float(np.max(np.abs(matched * unstable - 1.0))) if k else 0.0
-    return MultiplierSplit(lam, unstable, stable, matched, on, pair_err)
+    @property
+    def log10_unstable(self) -> np.ndarray:
+        """``log10 |lambda|`` of the unstable multipliers (finite even where ``|lambda|`` overflows a double)."""
+        return self.spectrum.log10_modulus[:len(self.unstable)]
 
 
-def stable_subspace(M: np.ndarray, k: int) -> np.ndarray:
-    """Orthonormal basis (``2k x k``) of the invariant subspace of ``M`` for multipliers inside the unit circle.
+def split_multipliers(factors) -> MultiplierSplit:
+    """Split the multipliers of a symplectic monodromy into reciprocal pairs (proof of Proposition 3.2).
 
-    Computed by the ordered real Schur form; raises ``ValueError`` if there are not exactly ``k`` of them.
+    Parameters
+    ----------
+    factors : numpy.ndarray or TransitionMatrices
+        The monodromy matrix, or (better, for large spreads) its segment matrices.
+
+    Returns
+    -------
+    MultiplierSplit
+        The unstable multipliers, their reciprocals, the computed stable ones and the reciprocal-pair error.
     """
-    T, Z, sdim = sla.schur(M, output="real", sort=lambda re, im: re * re + im * im < 1.0)
-    if sdim != k:
-        raise ValueError(f"expected {k} multipliers inside the unit circle, found {sdim}")
-    return Z[:, :k]
+    sp = multipliers(factors)
+    lam = sp.values
+    k = len(lam) // 2
+    on = lam[np.abs(sp.log_modulus) < np.log1p(UNIT_CIRCLE_TOL)]
+    unstable, small = lam[:k], lam[k:]
+    if on.size:
+        return MultiplierSplit(lam, unstable, 1.0 / unstable, small, on, float("nan"), sp)
+    stable = 1.0 / unstable
+    # match each unstable multiplier with the stable one of opposite log-modulus and conjugate-opposite angle
+    remaining = list(range(k, 2 * k))
+    matched, pair_err = [], 0.0
+    for i in range(k):
+        j = min(remaining, key=lambda r: abs(sp.log_modulus[r] + sp.log_modulus[i])
+                + abs(np.angle(np.exp(1j * (sp.angle[r] + sp.angle[i])))))
+        remaining.remove(j)
+        matched.append(lam[j])
+        log_prod = sp.log_modulus[i] + sp.log_modulus[j]
+        pair_err = max(pair_err, abs(np.expm1(log_prod + 1j * (sp.angle[i] + sp.angle[j]))))
+    return MultiplierSplit(lam, unstable, stable, np.array(matched), on, float(pair_err), sp)
+
+
+def stable_subspace(factors, k: int, *, max_sweeps: int = 50, tol: float = 1e-14) -> np.ndarray:
+    """Orthonormal basis (``2k x k``) of the invariant subspace of the monodromy for multipliers inside the unit circle.
+
+    The ordered real Schur form of the formed product gives a first basis; for a product of several segments it is
+    then refined by backward orthogonal iteration over the segments (``S_j = orth(Phi_j^{-1} S_{j+1})``), the
+    direction in which the stable subspace attracts, so that it stays accurate when the multipliers span many
+    decades.
+
+    Parameters
+    ----------
+    factors : numpy.ndarray or TransitionMatrices
+        The monodromy matrix, or its segment matrices.
+    k : int
+        The expected number of stable multipliers.
+    max_sweeps : int, optional
+        Bound on the backward sweeps.
+    tol : float, optional
+        The refinement stops when a sweep moves the subspace by less than this angle.
+
+    Returns
+    -------
+    numpy.ndarray
+        The basis at the start of the first segment.
+
+    Raises
+    ------
+    ValueError
+        There are not exactly ``k`` multipliers inside the unit circle.
+    """
+    F = _factors(factors)
+    M = np.eye(F.shape[1])
+    with np.errstate(over="ignore", invalid="ignore"):
+        for P in F:
+            M = P @ M
+    sp = multipliers(F)
+    if int(np.sum(sp.log_modulus < 0)) != k:
+        raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
+    if np.all(np.isfinite(M)):
+        _, Z, _ = sla.schur(M, output="real", sort=lambda re, im: re * re + im * im < 1.0)
+        S = Z[:, :k]
+    else:
+        S = np.linalg.qr(np.random.default_rng(0).normal(size=(F.shape[1], k)))[0]
+    if F.shape[0] == 1:
+        return S
+    for _ in range(max_sweeps):
+        S_new = S
+        for P in F[::-1]:
+            S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
+        moved = float(np.max(sla.subspace_angles(S, S_new)))
+        S = S_new
+        if moved < tol:
+            break
+    return S

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
-from .floquet import UNIT_CIRCLE_TOL, split_multipliers
+from .floquet import UNIT_CIRCLE_TOL, multipliers, split_multipliers
 from .integrate import DEFAULT_RTOL, _checked, _options, segment_transition_matrices
 from .riccati import PeriodicLQ
 
@@ -171,17 +171,17 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
                      threshold: float = GRAMIAN_TOL) -> HypothesisReport:
     """Check the hypotheses of Theorem 5.5 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition A.2."""
     T = lq.period
-    MA = segment_transition_matrices(lq.A, T, segments, rtol=rtol).monodromy()
+    tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
+    MA = tm_A.monodromy()
     Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)
     Wo = observability_gramian(lq, 0.0, T, rtol=rtol)
     left = _eigen_groups(MA.T)  # left eigenvectors of M_A
     right = _eigen_groups(MA)
     uncontrollable = tuple(_weakly_reached(left, Wc, threshold))
     unobservable = tuple(_weakly_reached(right, Wo, threshold))
-    MH = segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol).monodromy()
-    split = split_multipliers(MH)
+    split = split_multipliers(segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol))
     return HypothesisReport(
-        open_loop_multipliers=np.linalg.eigvals(MA), stabilizable=not uncontrollable, detectable=not unobservable,
+        open_loop_multipliers=multipliers(tm_A).values, stabilizable=not uncontrollable, detectable=not unobservable,
         uncontrollable=uncontrollable, unobservable=unobservable,
         hamiltonian_unit_circle=tuple(complex(v) for v in split.on_unit_circle),
         controllability_gramian=Wc, observability_gramian=Wo)

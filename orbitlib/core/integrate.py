@@ -13,12 +13,14 @@ import casadi as ca
 import numpy as np
 
 from ..errors import IntegrationError
+from ..tools.interrupt import interruptible
 
 __all__ = [
     "DEFAULT_RTOL",
     "TransitionMatrices",
     "segment_transition_matrices",
     "integrate",
+    "failure_reason",
 ]
 
 #: Relative tolerance of CVODES used throughout unless stated otherwise.
@@ -39,6 +41,25 @@ def _options(rtol: float, atol: float | None, method: str = "bdf") -> dict:
     elif method != "bdf":
         raise ValueError(f"method must be 'adams' or 'bdf', got {method!r}")
     return opts
+
+
+_CVODES_FLAGS = {
+    "CV_TOO_MUCH_WORK": "more than max_num_steps steps were needed (a stiff or exploding solution, or a very long span)",
+    "CV_CONV_FAILURE": "the step size fell below its minimum (the solution blows up or the model is singular there)",
+    "CV_ERR_FAILURE": "the step size fell below its minimum (the solution blows up or the model is singular there)",
+    "CV_RHSFUNC_FAIL": "the right-hand side could not be evaluated (NaN, or outside the model's domain)",
+    "CV_TOO_CLOSE": "the integration interval is too short",
+}
+
+
+def failure_reason(exc: Exception) -> str:
+    """One line saying why a CasADi integrator (CVODES) call failed, from the error text it raised."""
+    text = str(exc)
+    for flag, meaning in _CVODES_FLAGS.items():
+        if flag in text:
+            return f"CVODES stopped: {meaning} [{flag}]"
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and "Error in Function::call" not in ln]
+    return " ".join((lines[-1] if lines else text).split())[:300]
 
 
 def _checked(values, what: str) -> np.ndarray:
@@ -113,9 +134,10 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
                           0.0, h, _options(rtol, atol, method))
     nodes = t_start + np.arange(segments + 1) * h
     try:
-        out = integ.map(segments)(x0=ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments), p=ca.DM(nodes[:-1]).T)
+        with interruptible():
+            out = integ.map(segments)(x0=ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments), p=ca.DM(nodes[:-1]).T)
     except RuntimeError as exc:  # CVODES failure
-        raise IntegrationError(f"CVODES failed on the variational equation: {exc}") from exc
+        raise IntegrationError(f"the variational equation could not be integrated: {failure_reason(exc)}") from exc
     xf = _checked(out["xf"], "transition matrices")
     mats = np.stack([xf[:, j].reshape(d, d, order="F") for j in range(segments)])
     return TransitionMatrices(nodes=nodes, segments=mats)
@@ -146,8 +168,10 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
     if parameters is not None:
         kwargs["p"] = np.asarray(parameters, dtype=float).reshape(-1)
     try:
-        out = integ(**kwargs)
+        with interruptible():
+            out = integ(**kwargs)
     except RuntimeError as exc:
-        raise IntegrationError(f"CVODES failed: {exc}") from exc
+        raise IntegrationError(f"the flow could not be integrated from {np.array2string(x0, precision=4)} over "
+                               f"[{times[0]:.4g}, {times[-1]:.4g}]: {failure_reason(exc)}") from exc
     xf = _checked(out["xf"], "flow")
     return np.vstack([x0[None, :], xf.T])

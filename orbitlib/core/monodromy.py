@@ -2,8 +2,13 @@
 
 ``DPhi_H(T, (x0, 0))`` is the monodromy of ``calH(t)`` (eq. lin_hamiltoniansys); after the reordering it has
 the block-triangular form of eq. (FundamentalMatrix) with ``M_Ham(T, 0)`` in the lower right block, so its
-multipliers are ``{1, 1}`` and those of ``M_Ham`` in reciprocal pairs. Both matrices are computed by
-segment-wise integration (multiple shooting) with CVODES.
+multipliers are ``{1, 1}`` and those of ``M_Ham`` in reciprocal pairs. Both are computed by segment-wise
+integration (multiple shooting) with CVODES, and every claim is checked on the segments, without forming a product
+whose entries may span many decades: the multipliers by the periodic QR iteration
+(:mod:`orbitlib.core.periodic_qr`), symplecticity and the block structure segment by segment (relative to each
+segment's size), the trivial multipliers as products of the segments' diagonal entries in log form.
+:func:`monodromy` returns a result only when these certificates hold (:data:`ACCURACY`), otherwise it raises
+:class:`~orbitlib.errors.MultiplierAccuracyError`.
 """
 
 from __future__ import annotations
@@ -12,11 +17,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .floquet import MultiplierSplit, split_multipliers, symplecticity_error
+from ..errors import MultiplierAccuracyError
+from .floquet import MultiplierSplit, multipliers, segment_symplecticity_error, split_multipliers
 from .integrate import DEFAULT_RTOL, segment_transition_matrices
 from .linearization import LinearizationAlongOrbit, reorder_permutation
 
-__all__ = ["MonodromyResult", "monodromy"]
+__all__ = ["MonodromyResult", "monodromy", "ACCURACY"]
+
+#: The certificates a monodromy must meet: reciprocal pairs ``|lambda_u lambda_s - 1|``, the trivial multipliers
+#: ``|mu - 1|``, the segments' relative symplecticity and block-triangular defects, and the determinant check of
+#: the periodic QR iteration.
+ACCURACY = {"reciprocal_pair": 1e-8, "trivial": 1e-6, "symplecticity": 1e-8, "block": 1e-8, "determinant": 1e-8}
 
 
 @dataclass(frozen=True)
@@ -25,25 +36,33 @@ class MonodromyResult:
 
     Attributes
     ----------
-    full:
-        ``DPhi_H(T, (x0, 0))`` in the order ``(x0, xa, p0, pa)`` (``2n x 2n``).
-    reordered:
+    phase : float
+        The phase the monodromy starts from.
+    period : float
+        ``T``.
+    full : numpy.ndarray
+        ``DPhi_H(T, (x0, 0))`` in the order ``(x0, xa, p0, pa)`` (``2n x 2n``), the formed product (informative;
+        its small entries are not accurate when the multipliers span many decades).
+    reordered : numpy.ndarray
         The same in the order ``(x0, p0, xa, pa)`` (eq. FundamentalMatrix).
-    M_Ham:
-        ``M_Ham(T, 0)``, integrated separately from ``Ham(t)``.
-    multipliers:
-        Reciprocal-pair split of the multipliers of ``M_Ham`` (structured small ones = ``1/large``).
-    eigenvalues_full:
-        Eigenvalues of ``full`` as computed directly.
-    block_triangular_error:
-        Max deviation of ``reordered`` from the form of eq. (FundamentalMatrix): zeros below the leading
-        ``2 x 2`` block's first column and in the ``p0`` row, ones on its diagonal.
-    block_consistency_error:
-        ``max |reordered[2:, 2:] - M_Ham|`` (Lemma 3.2: the lower right block is ``M_Ham``).
-    trivial_multiplier_error:
-        Distance of the two trivial multipliers of ``full`` from 1 (Proposition 3.2: multiplicity 2).
-    symplecticity_error, symplecticity_error_Ham:
-        ``max |M^T J M - J|`` for ``full`` and ``M_Ham``.
+    M_Ham : numpy.ndarray
+        ``M_Ham(T, 0)``, integrated separately from ``Ham(t)`` (formed product, informative).
+    multipliers : MultiplierSplit
+        Reciprocal-pair split of the multipliers of ``M_Ham`` (periodic QR over its segments).
+    eigenvalues_full : numpy.ndarray
+        The multipliers of ``DPhi_H(T)`` (periodic QR over its segments).
+    block_triangular_error : float
+        Largest deviation of a reordered segment matrix from the form of eq. (FundamentalMatrix) (zeros below the
+        leading ``2 x 2`` block's first column and in the ``p0`` row, ones on its diagonal), relative to its size.
+    block_consistency_error : float
+        Largest ``|reordered segment[2:, 2:] - M_Ham segment|`` relative to its size (Lemma 3.2).
+    trivial_multiplier_error : float
+        ``|mu - 1|`` of the two trivial multipliers (Proposition 3.2: multiplicity 2), each the product of the
+        segments' diagonal entries of the ``(x0, p0)`` block.
+    symplecticity_error, symplecticity_error_Ham : float
+        Largest ``|Phi_j^T J Phi_j - J| / |Phi_j|^2`` over the segments of ``DPhi_H`` and of ``M_Ham``.
+    segments : int
+        Number of segments.
     """
 
     phase: float
@@ -65,29 +84,88 @@ class MonodromyResult:
         """``{1, 1}`` followed by the unstable multipliers of ``M_Ham`` and their reciprocals."""
         return np.concatenate([[1.0, 1.0], self.multipliers.unstable, self.multipliers.stable])
 
+    def certificate(self) -> dict:
+        """The accuracy measures checked against :data:`ACCURACY` (the failing ones make :func:`monodromy` raise).
+
+        Returns
+        -------
+        dict
+            ``{name: (value, bound)}``.
+        """
+        return {"reciprocal_pair": (self.multipliers.reciprocal_pair_error, ACCURACY["reciprocal_pair"]),
+                "trivial": (self.trivial_multiplier_error, ACCURACY["trivial"]),
+                "symplecticity": (max(self.symplecticity_error, self.symplecticity_error_Ham),
+                                  ACCURACY["symplecticity"]),
+                "block": (max(self.block_triangular_error, self.block_consistency_error), ACCURACY["block"]),
+                "determinant": (self.multipliers.spectrum.determinant_error, ACCURACY["determinant"])}
+
+
+def _block_errors(full_segments: np.ndarray, ham_segments: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
+    """Block-triangular and consistency defects per segment, and the trivial multipliers' error (log form)."""
+    tri = consist = 0.0
+    log_diag = np.zeros(2)
+    for F, Hs in zip(full_segments, ham_segments):
+        re = S @ F @ S.T
+        scale = max(1.0, float(np.max(np.abs(re))))
+        tri = max(tri, max(float(np.max(np.abs(re[1:, 0]))), float(np.max(np.abs(re[1, 2:])))) / scale)
+        consist = max(consist, float(np.max(np.abs(re[2:, 2:] - Hs))) / scale)
+        log_diag += np.log(np.abs(np.diag(re)[:2]))
+        tri = max(tri, float(np.max(np.abs(np.diag(re)[:2] - 1.0))) / scale)
+    trivial = float(np.max(np.abs(np.expm1(log_diag))))
+    return tri, consist, trivial
+
 
 def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float = DEFAULT_RTOL,
-              phase: float = 0.0) -> MonodromyResult:
+              phase: float = 0.0, check: bool = True) -> MonodromyResult:
     """``DPhi_H(T, (phase, 0))`` and ``M_Ham(T, 0)`` by segment-wise integration, with structure checks.
 
     Computes eq. (FundamentalMatrix) of Lemma 3.2 and the multiplier structure of Proposition 3.2.
+
+    Parameters
+    ----------
+    lin : LinearizationAlongOrbit
+        ``calH(t)`` along Gamma_0 (eq. lin_hamiltoniansys).
+    segments : int, optional
+        Number of segments of the period.
+    rtol : float, optional
+        CVODES relative tolerance.
+    phase : float, optional
+        Start phase.
+    check : bool, optional
+        Raise when a certificate of :data:`ACCURACY` fails (``False``: return the result anyway, for diagnosis).
+
+    Returns
+    -------
+    MonodromyResult
+        The matrices, the multipliers and their certificates.
+
+    Raises
+    ------
+    MultiplierAccuracyError
+        A certificate fails (reciprocal pairs, trivial multipliers, symplecticity, block structure, determinant):
+        more segments or a tighter ``rtol`` may help; the error carries the certificate.
     """
     n = lin.n
     T = lin.period
-    full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase).monodromy()
-    lq = lin.periodic_lq()
-    M_Ham = segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol, t_start=phase).monodromy()
+    tm_full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase)
+    tm_ham = segment_transition_matrices(lin.periodic_lq().Ham_fn, T, segments, rtol=rtol, t_start=phase)
     S = reorder_permutation(n)
-    re = S @ full @ S.T
-    scale = max(1.0, float(np.max(np.abs(re))))
-    tri = max(float(np.max(np.abs(re[1:, 0]))), float(np.max(np.abs(re[1, 2:]))),
-              abs(re[0, 0] - 1.0), abs(re[1, 1] - 1.0)) / scale
-    consist = float(np.max(np.abs(re[2:, 2:] - M_Ham))) / scale
-    eig = np.linalg.eigvals(full)
-    # the two multipliers closest to 1
-    trivial = np.sort(np.abs(eig - 1.0))[:2]
-    return MonodromyResult(
-        phase=float(phase), period=T, full=full, reordered=re, M_Ham=M_Ham, multipliers=split_multipliers(M_Ham),
-        eigenvalues_full=eig, block_triangular_error=tri, block_consistency_error=consist,
-        trivial_multiplier_error=float(trivial.max()), symplecticity_error=symplecticity_error(full),
-        symplecticity_error_Ham=symplecticity_error(M_Ham), segments=segments)
+    with np.errstate(over="ignore", invalid="ignore"):
+        full, M_Ham = tm_full.monodromy(), tm_ham.monodromy()
+    tri, consist, trivial = _block_errors(tm_full.segments, tm_ham.segments, S)
+    res = MonodromyResult(
+        phase=float(phase), period=T, full=full, reordered=S @ full @ S.T, M_Ham=M_Ham,
+        multipliers=split_multipliers(tm_ham), eigenvalues_full=multipliers(tm_full).values,
+        block_triangular_error=tri, block_consistency_error=consist, trivial_multiplier_error=trivial,
+        symplecticity_error=segment_symplecticity_error(tm_full), symplecticity_error_Ham=segment_symplecticity_error(tm_ham),
+        segments=segments)
+    cert = res.certificate()
+    if not res.multipliers.hyperbolic:  # multipliers on the unit circle: no pairs to match (hypotheses report it)
+        cert.pop("reciprocal_pair")
+    failed = {k: v for k, v in cert.items() if not (np.isfinite(v[0]) and v[0] <= v[1])}
+    if check and failed:
+        raise MultiplierAccuracyError(
+            "the monodromy's accuracy could not be certified: " + ", ".join(
+                f"{k} error {v[0]:.2g} > {v[1]:g}" for k, v in failed.items())
+            + f" (segments={segments}, rtol={rtol:g}); use more segments or a tighter rtol", res.certificate())
+    return res

@@ -10,6 +10,7 @@ at once, also when it arrives inside a CasADi call (:func:`orbitlib.tools.interr
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -40,7 +41,8 @@ class NewtonResult:
     converged : bool
         ``norm(r) <= tol``.
     reason : str
-        ``"converged"``, ``"max_iter"`` or ``"no decrease"`` (the line search found no better point).
+        ``"converged"``, ``"max_iter"``, ``"no decrease"`` (the line search found no better point) or
+        ``"deadline"`` (out of time).
     """
 
     x: np.ndarray = field(repr=False)
@@ -67,7 +69,8 @@ def _evaluate(fun: Callable, x: np.ndarray):
 def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callable = np.linalg.norm,
                   converged: Callable | None = None, admissible: Callable | None = None, min_damping: float = 1e-4,
                   sufficient_decrease: float = 1e-4,
-                  failures: tuple = (RuntimeError, IntegrationError, np.linalg.LinAlgError)) -> NewtonResult:
+                  failures: tuple = (RuntimeError, IntegrationError, np.linalg.LinAlgError),
+                  deadline: float | None = None) -> NewtonResult:
     """Solve ``r(x) = 0`` by Newton steps ``J dx = -r`` (least squares) with backtracking.
 
     Parameters
@@ -92,6 +95,8 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
         Armijo constant ``c``: a trial is accepted if ``norm(r_new) < (1 - c lam) norm(r)``.
     failures : tuple of type, optional
         Exceptions of a trial evaluation that count as "no decrease" (an integration that failed there).
+    deadline : float, optional
+        A ``time.monotonic()`` value after which the iteration stops (``reason = "deadline"``).
 
     Returns
     -------
@@ -112,9 +117,12 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
         if it >= max_iter:
             reason = "max_iter"
             break
+        if deadline is not None and time.monotonic() > deadline:
+            reason = "deadline"
+            break
         step = np.linalg.lstsq(J, -r, rcond=None)[0]
         lam, accepted = 1.0, None
-        while lam >= min_damping:
+        while lam >= min_damping and (deadline is None or time.monotonic() <= deadline):
             trial = x + lam * step
             if admissible is None or admissible(trial):
                 try:

@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import IntegrationError, OrbitIsEquilibriumError, OrbitNotClosedError
+from ..errors import (IntegrationError, InvalidSettingsError, InvalidSystemError, NonIsolatedOrbitError,
+                      OrbitIsEquilibriumError, OrbitNotClosedError)
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _options, integrate
 from .newton import damped_newton
+from .periodic_qr import product_eigenvalues
 from .system import ControlSystem
 
 __all__ = ["PeriodicOrbit", "find_periodic_orbit", "orbit_from_function"]
@@ -34,11 +36,16 @@ class PeriodicOrbit:
     gamma:
         Trigonometric interpolant of ``gamma`` (values and derivatives).
     floquet_multipliers:
-        The ``n`` eigenvalues of the monodromy ``D phi_T(gamma(0))``, the trivial one (``~1``) first.
+        The ``n`` eigenvalues of the monodromy ``D phi_T(gamma(0))``, the trivial one (``~1``) first (periodic QR
+        over the shooting segments: accurate also when they span many decades).
     closure_error:
-        ``|phi_T(gamma(0)) - gamma(0)|``.
+        The shooting residual: how far the flow over each segment misses the next node (2-norm over all).
     interpolation_error:
         ``max |gamma'(t) - f(gamma(t))| / max |f|`` at off-node times (accuracy of the interpolant).
+    newton_iterations:
+        Newton steps of the shooting.
+    cover_note:
+        Non-empty when the guess converged to a multiple cover and the prime period was found instead.
     """
 
     system: ControlSystem = field(repr=False)
@@ -48,6 +55,7 @@ class PeriodicOrbit:
     closure_error: float
     interpolation_error: float
     newton_iterations: int
+    cover_note: str = ""
 
     @property
     def z0(self) -> np.ndarray:
@@ -78,11 +86,12 @@ def _flow_function(system: ControlSystem, rtol: float) -> ca.Function:
 
 
 def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float, K: int, rtol: float) -> np.ndarray:
-    """Segment start points from the flow through ``z_guess``: forward, or backward in time for a repelling orbit."""
+    """Segment start points from the flow through ``z_guess``, forward or backward in time, whichever returns closer to
+    ``z_guess`` after the guessed period (forward for an attracting orbit, backward for a repelling one)."""
     f_fn = system.functions[0]
     grid = np.linspace(0, period, K + 1)
     size = 1e3 * max(1.0, float(np.max(np.abs(z_guess))))
-    errors = []
+    errors, candidates = [], []
     for sign in (1.0, -1.0):
         try:
             traj = integrate(lambda z, s=sign: s * f_fn(z), z_guess, grid, rtol=rtol)
@@ -90,50 +99,137 @@ def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float,
             errors.append(str(exc).splitlines()[0])
             continue
         if np.max(np.abs(traj)) < size:
-            return traj if sign > 0 else traj[::-1]
-        errors.append("the trajectory diverged")
+            candidates.append((float(np.linalg.norm(traj[-1] - traj[0])), traj if sign > 0 else traj[::-1]))
+        else:
+            errors.append("the trajectory diverged")
+    if candidates:
+        return min(candidates, key=lambda c: c[0])[1]
     raise OrbitNotClosedError("the flow through z_guess could not be integrated over the guessed period, forward or "
                               f"backward in time ({'; '.join(errors)}); start closer to the orbit")
 
 
+def _validated_guess(system: ControlSystem, z_guess, period_guess) -> tuple[np.ndarray, float]:
+    try:
+        z = np.asarray(z_guess, dtype=float).reshape(-1)
+        T = float(period_guess)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSettingsError(f"z_guess must be {system.n} numbers and period_guess a number ({exc})") from exc
+    if z.size != system.n:
+        raise InvalidSystemError(f"z_guess must have n = {system.n} entries, got {z.size}")
+    if not np.all(np.isfinite(z)):
+        raise InvalidSystemError(f"z_guess must be finite, got {z}")
+    if not (np.isfinite(T) and T > 0):
+        raise InvalidSettingsError(f"period_guess must be a positive finite number, got {period_guess!r}")
+    return z, T
+
+
+def _condition_function(system: ControlSystem, condition) -> ca.Function | None:
+    if condition is None:
+        return None
+    z = ca.SX.sym("z", system.n)
+    try:
+        c = ca.vertcat(condition(z))
+    except Exception as exc:
+        raise InvalidSystemError(f"condition(z) could not be evaluated on CasADi symbols: {exc}") from exc
+    if c.shape != (1, 1):
+        raise InvalidSystemError(f"condition(z) must return one expression, got shape {c.shape}")
+    return ca.Function("condition", [z], [c, ca.jacobian(c, z)])
+
+
+def _dense(system: ControlSystem, Z: np.ndarray, T: float, per_segment: int, rtol: float) -> tuple:
+    """The orbit at ``per_segment`` times in every shooting segment, each integrated from its node."""
+    K = Z.shape[0]
+    h = T / K
+    local = np.linspace(0.0, h, per_segment, endpoint=False)
+    f_fn = system.functions[0]
+    pts = np.concatenate([integrate(lambda z: f_fn(z), Z[j], np.r_[local, h], rtol=rtol)[:-1] for j in range(K)])
+    return np.concatenate([j * h + local for j in range(K)]), pts
+
+
+def _cover_multiplicity(system: ControlSystem, Z: np.ndarray, T: float, rtol: float) -> int:
+    """``k > 1`` if the shooting solution is the ``k``-fold cover of an orbit of period ``T / k`` (its first return to
+    ``Z[0]`` comes at ``T / k``), else 1."""
+    t, pts = _dense(system, Z, T, 128, rtol)
+    d = np.linalg.norm(pts - Z[0], axis=1)
+    amplitude = float(np.ptp(pts, axis=0).max())
+    near = np.flatnonzero((d[1:-1] <= d[:-2]) & (d[1:-1] <= d[2:]) & (d[1:-1] < 0.25 * amplitude)) + 1
+    if not near.size:
+        return 1
+    k = int(round(T / t[near[0]]))
+    if k < 2 or abs(T / t[near[0]] - k) > 0.05:
+        return 1
+    h = T / Z.shape[0]
+    j = min(int((T / k) // h), Z.shape[0] - 1)  # the node just before T / k
+    dt = T / k - j * h
+    z_back = integrate(lambda z: system.functions[0](z), Z[j], [0.0, dt], rtol=rtol)[-1] if dt > 0 else Z[j]
+    return k if np.linalg.norm(z_back - Z[0]) < 1e-6 * amplitude else 1
+
+
 def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, segments: int = 8,
                         tol: float = 1e-10, max_iter: int = 40, rtol: float = DEFAULT_RTOL,
-                        transient_periods: float = 0.0, samples: int | None = None) -> PeriodicOrbit:
+                        transient_periods: float = 0.0, samples: int | None = None,
+                        condition=None) -> PeriodicOrbit:
     """Find the periodic orbit of ``z' = f(z)`` near ``z_guess`` with period near ``period_guess``.
+
+    Multiple shooting over ``segments`` pieces of the period with a damped Newton iteration
+    (:func:`orbitlib.core.newton.damped_newton`). The result is checked: it is not an equilibrium, it is isolated
+    (the trivial Floquet multiplier 1 is simple, unless ``condition`` selects a member of a family), and if the
+    iteration converged to a ``k``-fold cover of an orbit, the orbit with its prime period is returned (and
+    ``cover_note`` says so).
 
     Parameters
     ----------
-    segments:
+    system : ControlSystem
+        The system; only ``f`` is used (the unforced dynamics).
+    z_guess : array_like
+        A state near the orbit.
+    period_guess : float
+        A guess of the period.
+    segments : int, optional
         Number of shooting segments ``K`` (more for strongly unstable orbits).
-    tol:
+    tol : float, optional
         Newton tolerance on the shooting residual (relative to the orbit's size).
-    transient_periods:
+    max_iter : int, optional
+        Bound on the Newton steps.
+    rtol : float, optional
+        CVODES relative tolerance.
+    transient_periods : float, optional
         Integrate this many guessed periods first (useful to fall onto a stable limit cycle).
-    samples:
+    samples : int, optional
         Number of samples (odd) of ``gamma`` for its interpolant; chosen adaptively if ``None``.
+    condition : callable, optional
+        ``c(z)`` (CasADi-compatible, one expression): the orbit must satisfy ``c(gamma(0)) = 0``. Orbits of a
+        conservative system come in families; a condition such as ``energy(z) - E`` selects one.
+
+    Returns
+    -------
+    PeriodicOrbit
+        ``gamma`` as a trigonometric interpolant, its period and Floquet multipliers.
 
     Raises
     ------
+    InvalidSystemError, InvalidSettingsError
+        ``z_guess`` or ``period_guess`` is malformed (wrong size, NaN, a period that is not positive).
     OrbitNotClosedError
         Newton did not close the orbit (the error says by how much).
     OrbitIsEquilibriumError
         The iteration converged to a point with ``f(z) = 0``.
+    NonIsolatedOrbitError
+        The orbit belongs to a continuous family (the multiplier 1 is not simple): give a ``condition`` or use
+        :func:`orbit_from_function`.
     """
     n = system.n
-    z_guess = np.asarray(z_guess, dtype=float).reshape(-1)
-    if z_guess.size != n:
-        raise ValueError(f"z_guess must have {n} entries, got {z_guess.size}")
-    if not (np.isfinite(period_guess) and period_guess > 0):
-        raise ValueError(f"period_guess must be a positive number, got {period_guess}")
+    z_guess, period_guess = _validated_guess(system, z_guess, period_guess)
+    cond_fn = _condition_function(system, condition)
     f_ref = system.drift(z_guess)
     if np.linalg.norm(f_ref) < 1e-12 * max(1.0, np.linalg.norm(z_guess)):
         raise OrbitIsEquilibriumError(f"z_guess = {z_guess} is an equilibrium (f(z_guess) = 0); start on the orbit")
+    K = max(1, int(segments))
     try:
         if transient_periods > 0:
             z_guess = integrate(lambda z: system.functions[0](z), z_guess,
                                 [0.0, transient_periods * period_guess], rtol=rtol)[-1]
             f_ref = system.drift(z_guess)
-        K = max(1, int(segments))
         phi = _flow_function(system, rtol)
     except IntegrationError as exc:
         raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the transient: {exc}") from exc
@@ -141,12 +237,13 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     w = np.r_[guess[:K].reshape(-1), period_guess]
     z_ref = z_guess.copy()
     size = max(1.0, float(np.max(np.abs(guess))))
+    extra = 1 + (cond_fn is not None)
 
     def residual(w):
         Z = w[:-1].reshape(K, n)
         T = w[-1]
-        r = np.empty(K * n + 1)
-        Jac = np.zeros((K * n + 1, K * n + 1))
+        r = np.empty(K * n + extra)
+        Jac = np.zeros((K * n + extra, K * n + 1))
         for j in range(K):
             out = phi(Z[j], T / K)
             zj, dz, dh = (np.array(o, dtype=float) for o in out)
@@ -155,8 +252,11 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             Jac[j * n:(j + 1) * n, j * n:(j + 1) * n] += dz
             Jac[j * n:(j + 1) * n, nxt * n:(nxt + 1) * n] -= np.eye(n)
             Jac[j * n:(j + 1) * n, -1] = dh.reshape(-1) / K
-        r[-1] = f_ref @ (Z[0] - z_ref)
-        Jac[-1, :n] = f_ref
+        r[K * n] = f_ref @ (Z[0] - z_ref)
+        Jac[K * n, :n] = f_ref
+        if cond_fn is not None:
+            c, dc = (np.array(v, dtype=float) for v in cond_fn(Z[0]))
+            r[-1], Jac[-1, :n] = c.item(), dc.reshape(-1)
         return r, Jac
 
     try:
@@ -167,26 +267,75 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     closure = float(np.linalg.norm(r))
     T = float(w[-1])
     Z = w[:-1].reshape(K, n)
-    if not np.isfinite(closure) or closure > max(tol * size, 1e-8 * size):
+    amplitude, guess_amplitude = float(np.ptp(Z, axis=0).max()), float(np.ptp(guess, axis=0).max())
+    collapsed = amplitude < 1e-6 * max(guess_amplitude, 1e-300)
+    failed = not np.isfinite(closure) or closure > max(tol * size, 1e-8 * size)
+    if (collapsed or failed) and cond_fn is None and _conservative(phi, z_guess, period_guess):
+        raise NonIsolatedOrbitError(
+            f"no isolated periodic orbit near z_guess = {np.array2string(z_guess, precision=4)}: the flow's "
+            "multipliers over the guessed period all lie on the unit circle (a conservative system), whose orbits "
+            "come in continuous families that shooting cannot single out. Select one with "
+            "find_periodic_orbit(..., condition=lambda z: <first integral>(z) - <value>) or give it in closed form "
+            "with orbitlib.core.orbit.orbit_from_function")
+    if failed:
         raise OrbitNotClosedError(
             f"no periodic orbit found near z_guess = {np.array2string(z_guess, precision=4)} with period near "
-            f"{period_guess:g}: after {it} Newton steps the orbit still misses closing by {closure:.3g} "
-            "(improve the guess, use more segments, or a transient to fall onto a stable cycle)", closure)
+            f"{period_guess:g}: after {it} Newton steps ({sol.reason}) the orbit still misses closing by "
+            f"{closure:.3g} (improve the guess, use more segments, or a transient to fall onto a stable cycle)",
+            closure)
+    if T < 1e-3 * period_guess:
+        raise OrbitNotClosedError(f"no periodic orbit with a period near {period_guess:g}: the shooting's period "
+                                  f"shrank to {T:.3g} (a fixed point of the flow over no time); improve the guess",
+                                  closure)
     speeds = [np.linalg.norm(system.drift(z)) for z in Z]
-    if min(speeds) < 1e-8 * size or np.ptp(Z, axis=0).max() < 1e-8 * size:
+    if collapsed or min(speeds) < 1e-8 * size:
         raise OrbitIsEquilibriumError(
-            f"shooting converged to an equilibrium near {Z[0]} (|f| = {min(speeds):.2g}); start closer to the periodic "
-            "orbit. If the orbit belongs to a continuous family (a conservative oscillator), it is not isolated and "
-            "shooting cannot single it out: build it with orbitlib.core.orbit.orbit_from_function")
-    # monodromy and samples
-    mono = np.eye(n)
-    for j in range(K):
-        mono = np.array(phi(Z[j], T / K)[1], dtype=float) @ mono
-    mu = np.linalg.eigvals(mono)
-    mu = mu[np.argsort(np.abs(mu - 1.0))]
-    gamma, interp_err, T = _sample_orbit(system, Z[0], T, rtol, samples)
-    end = integrate(lambda z: system.functions[0](z), Z[0], [0.0, T], rtol=rtol)[-1]
-    return PeriodicOrbit(system, T, gamma, mu, float(np.linalg.norm(end - Z[0])), interp_err, it)
+            f"shooting converged to an equilibrium near {np.array2string(Z[0], precision=4)} (|f| = "
+            f"{min(speeds):.2g}, amplitude {amplitude:.2g} from {guess_amplitude:.2g}); start closer to the periodic "
+            "orbit")
+    factors = np.stack([np.array(phi(Z[j], T / K)[1], dtype=float) for j in range(K)])
+    mu = _floquet(factors)
+    unit = int(np.sum(np.abs(mu - 1.0) < 1e-6))
+    if cond_fn is None and unit > 1:
+        raise NonIsolatedOrbitError(
+            f"the orbit through {np.array2string(Z[0], precision=4)} (period {T:.6g}) is not isolated: its Floquet "
+            f"multiplier 1 has multiplicity {unit} ({np.array2string(mu, precision=6)}), so it belongs to a continuous "
+            "family of orbits (a conservative system?) and shooting cannot single one out. Select a member with "
+            "find_periodic_orbit(..., condition=lambda z: <first integral>(z) - <value>) or give it in closed form "
+            "with orbitlib.core.orbit.orbit_from_function", mu)
+    cover = _cover_multiplicity(system, Z, T, rtol)
+    if cover > 1:  # a k-fold cover: the prime period is T / k
+        prime = find_periodic_orbit(system, Z[0], T / cover, segments=segments, tol=tol, max_iter=max_iter,
+                                    rtol=rtol, samples=samples, condition=condition)
+        note = (f"the guess (period {period_guess:g}) converged to the {cover}-fold cover of the orbit (period "
+                f"{T:.6g}); the orbit with its prime period {prime.period:.6g} is returned")
+        return PeriodicOrbit(system, prime.period, prime.gamma, prime.floquet_multipliers, prime.closure_error,
+                             prime.interpolation_error, prime.newton_iterations, note)
+    try:
+        gamma, interp_err, T_ref = _sample_orbit(system, Z, T, rtol, samples)
+    except (IntegrationError, np.linalg.LinAlgError, ValueError) as exc:
+        raise OrbitNotClosedError(f"the orbit (period {T:.10g}) could not be sampled accurately ({exc}); use more "
+                                  "segments or samples", closure) from exc
+    if not (np.isfinite(T_ref) and abs(T_ref - T) <= 1e-6 * T):
+        raise OrbitNotClosedError(f"the orbit's Fourier refinement moved the period from {T:.10g} to {T_ref:.10g}: "
+                                  "it could not be sampled accurately (use more segments or samples)", closure)
+    return PeriodicOrbit(system, T_ref, gamma, mu, closure, interp_err, it)
+
+
+def _conservative(phi: ca.Function, z: np.ndarray, T: float, tol: float = 1e-6) -> bool:
+    """Whether every multiplier of the flow map over ``T`` from ``z`` lies on the unit circle (volume- and, in the
+    plane, area-preserving flows: orbits in families)."""
+    try:
+        J = np.array(phi(z, T)[1], dtype=float)
+    except RuntimeError:
+        return False
+    return bool(np.all(np.abs(np.log(np.abs(np.linalg.eigvals(J)))) < tol)) if np.all(np.isfinite(J)) else False
+
+
+def _floquet(factors: np.ndarray) -> np.ndarray:
+    """Floquet multipliers from the segment Jacobians (periodic QR: exact at any spread), the trivial one first."""
+    mu = product_eigenvalues(factors).values
+    return mu[np.argsort(np.abs(mu - 1.0))]
 
 
 def spectral_differentiation_matrix(count: int) -> np.ndarray:
@@ -234,18 +383,31 @@ def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref
     return g, float(T)
 
 
-def _sample_orbit(system: ControlSystem, z0: np.ndarray, T: float, rtol: float, samples: int | None):
-    """Trigonometric interpolant of the orbit through ``z0``, refined by Fourier collocation, with its error.
+def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, samples: int | None):
+    """Trigonometric interpolant of the orbit through the shooting nodes ``Z``, refined by Fourier collocation.
 
-    The number of samples doubles until the top quarter of the harmonics is negligible (or ``samples`` is given).
+    Each sample is integrated from the shooting node just before it (never over more than one segment), so a
+    repelling or saddle-type orbit is sampled as accurately as an attracting one. The number of samples doubles
+    until the top quarter of the harmonics is negligible (or ``samples`` is given).
     """
     f_fn = system.functions[0]
+    z0 = Z[0]
     f_ref = system.drift(z0)
+    K = Z.shape[0]
+    h = T / K
     count = samples or 33
     while True:
         count += 1 - count % 2
         t = uniform_nodes(T, count)
-        traj = integrate(lambda z: f_fn(z), z0, np.r_[t, T], rtol=rtol)[:-1]
+        seg = np.minimum((t / h).astype(int), K - 1)
+        traj = np.empty((count, system.n))
+        for j in range(K):
+            idx = np.flatnonzero(seg == j)
+            if idx.size:
+                local = t[idx] - j * h
+                times = np.r_[0.0, local[local > 0]]  # the node itself is the first output of the integration
+                out = integrate(lambda z: f_fn(z), Z[j], times, rtol=rtol) if times.size > 1 else Z[j][None]
+                traj[idx] = out[1:] if local[0] > 0 else out
         traj, T = _refine_spectral(system, traj, T, z0, f_ref)
         gamma = PeriodicInterpolant.from_samples(traj, T)
         if samples is not None or gamma.tail_ratio() < 1e-13 or count > 2000:

@@ -13,10 +13,21 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ..errors import InvalidCostError
+from ..errors import InvalidCostError, InvalidSystemError
 from .system import TransverseSystem, as_matrix
 
 __all__ = ["QuadraticCost", "OrbitalProblem"]
+
+
+def _as_weight(value, what: str) -> np.ndarray:
+    """A weight as a finite square 2-D float array, or :class:`~orbitlib.errors.InvalidCostError`."""
+    try:
+        M = np.atleast_2d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise InvalidCostError(f"{what} must be a numeric matrix, got {value!r}") from exc
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.size == 0:
+        raise InvalidCostError(f"{what} must be a square matrix, got shape {M.shape}")
+    return M
 
 
 def _check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
@@ -47,9 +58,14 @@ class QuadraticCost:
     Q: object
     R: object
 
+    def __post_init__(self):
+        _check_symmetric_psd(_as_weight(self.R, "R"), "R", definite=True)
+        if not callable(self.Q):
+            _check_symmetric_psd(_as_weight(self.Q, "Q"), "Q", definite=False)
+
     def R_array(self) -> np.ndarray:
         """``R`` as an array."""
-        return np.atleast_2d(np.asarray(self.R, dtype=float))
+        return _as_weight(self.R, "R")
 
     def Q_expr(self, x0, size: int):
         """``Q(x0)`` as a CasADi matrix (``x0`` a symbol or a number)."""
@@ -66,11 +82,13 @@ class QuadraticCost:
     def validate(self, k: int, m: int, period: float) -> None:
         """Check shapes, ``R > 0`` and ``Q(x0) >= 0`` at 64 phases; raise :class:`~orbitlib.errors.InvalidCostError`."""
         R = self.R_array()
+        if not isinstance(k, (int, np.integer)) or not isinstance(m, (int, np.integer)):
+            raise InvalidCostError(f"the cost needs integer sizes, got k = {k!r}, m = {m!r}")
         if R.shape != (m, m):
             raise InvalidCostError(f"R must be {m}x{m} (one row/column per input), got shape {R.shape}")
         _check_symmetric_psd(R, "R", definite=True)
         if not callable(self.Q):
-            Q = np.atleast_2d(np.asarray(self.Q, dtype=float))
+            Q = _as_weight(self.Q, "Q")
             if Q.shape != (k, k):
                 raise InvalidCostError(f"Q must be {k}x{k} (it weights the n-1 transverse coordinates xa), "
                                        f"got shape {Q.shape}")
@@ -98,6 +116,11 @@ class OrbitalProblem:
     name: str = field(default="")
 
     def __post_init__(self):
+        if not isinstance(self.system, TransverseSystem):
+            raise InvalidSystemError(f"system must be a TransverseSystem (e.g. orbitlib.transverse_system(...)), got "
+                                     f"{type(self.system).__name__}")
+        if not isinstance(self.cost, QuadraticCost):
+            raise InvalidCostError(f"cost must be a QuadraticCost, got {type(self.cost).__name__}")
         self.cost.validate(self.system.n - 1, self.system.m, self.system.period)
 
     @property

@@ -22,8 +22,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ..errors import InvalidCostError, NotStabilizableError, RiccatiAccuracyError, UnitCircleMultiplierError
-from .floquet import MultiplierSplit, split_multipliers, stable_subspace
+from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError, OrbitlibError, RiccatiAccuracyError,
+                      UnitCircleMultiplierError)
+from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, TransitionMatrices, segment_transition_matrices, _options, _checked
 
@@ -46,22 +47,29 @@ def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     return out.reshape(r, times.size, c).transpose(1, 0, 2) if c > 1 else out.reshape(r, times.size).T[:, :, None]
 
 
-def _as_time_function(value, name: str, shape: tuple[int, int] | None = None) -> ca.Function:
+def _as_time_function(value, name: str, error=InvalidSystemError) -> ca.Function:
+    """``value`` (a CasADi function of ``t``, a callable of a CasADi symbol, or a constant matrix) as a function of
+    ``t``; ``error`` (an :class:`~orbitlib.errors.OrbitlibError` subclass) when it cannot be one."""
     t = ca.SX.sym("t")
     if isinstance(value, ca.Function):
         return value
-    if callable(value):
-        expr = value(t)
-        if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
-            from .system import as_matrix
+    try:
+        if callable(value):
+            expr = value(t)
+            if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
+                from .system import as_matrix
 
-            rows = len(expr)
-            cols = len(expr[0]) if isinstance(expr[0], (list, tuple, np.ndarray)) else 1
-            expr = as_matrix(expr, rows, cols, name)
-        return ca.Function(name, [t], [ca.SX(expr) if isinstance(expr, ca.DM) else expr])
-    arr = np.atleast_2d(np.asarray(value, dtype=float))
-    if shape is not None and arr.shape != shape:
-        raise InvalidCostError(f"{name} must have shape {shape}, got {arr.shape}")
+                rows = len(expr)
+                cols = len(expr[0]) if isinstance(expr[0], (list, tuple, np.ndarray)) else 1
+                expr = as_matrix(expr, rows, cols, name)
+            return ca.Function(name, [t], [ca.SX(expr) if isinstance(expr, ca.DM) else expr])
+        arr = np.atleast_2d(np.asarray(value, dtype=float))
+    except OrbitlibError:
+        raise
+    except Exception as exc:
+        raise error(f"{name} must be a matrix, a function of t or a CasADi Function, got {value!r} ({exc})") from exc
+    if arr.ndim != 2:
+        raise error(f"{name} must be a matrix, got shape {arr.shape}")
     return ca.Function(name, [t], [ca.SX(ca.DM(arr))])
 
 
@@ -70,7 +78,18 @@ class PeriodicLQ:
     """The data of eq. (p1Riccati): ``T``-periodic ``A(t)``, ``Rbar(t)``, ``Q(t)`` as CasADi functions of ``t``.
 
     ``input_gain(t)`` (optional) maps ``P(t) xa`` to the input: the linear feedback is
-    ``u = -input_gain(t) P(t) xa`` (for the paper's problems ``input_gain = 1/2 R^{-1} ga(t)^T``).
+    ``u = -input_gain(t) P(t) xa`` (for the paper's problems ``input_gain = 1/2 R^{-1} ga(t)^T``). The constructor
+    checks the shapes, finiteness, symmetry and semidefiniteness of ``Rbar`` and ``Q`` at sample times, and the
+    period.
+
+    Attributes
+    ----------
+    A, Rbar, Q : casadi.Function
+        ``t -> k x k`` matrices.
+    period : float
+        ``T > 0``.
+    input_gain : casadi.Function or None
+        ``t -> m x k``.
     """
 
     A: ca.Function = field(repr=False)
@@ -79,20 +98,81 @@ class PeriodicLQ:
     period: float
     input_gain: ca.Function | None = field(default=None, repr=False)
 
+    def __post_init__(self):
+        T = self.period
+        if isinstance(T, bool) or not isinstance(T, (int, float, np.floating, np.integer)) or not np.isfinite(T) \
+                or T <= 0:
+            raise InvalidSystemError(f"period must be a positive finite number, got {T!r}")
+        for name in ("A", "Rbar", "Q"):
+            fn = getattr(self, name)
+            if not isinstance(fn, ca.Function) or fn.n_in() != 1 or fn.numel_in(0) != 1:
+                raise InvalidSystemError(f"{name} must be a CasADi Function of the scalar time (use from_callables)")
+        k = self.A.size1_out(0)
+        for name in ("A", "Rbar", "Q"):
+            shape = getattr(self, name).size_out(0)
+            if shape != (k, k):
+                raise (InvalidSystemError if name == "A" else InvalidCostError)(
+                    f"{name}(t) must be {k}x{k} like A(t), got {shape[0]}x{shape[1]}")
+        if self.input_gain is not None and self.input_gain.size2_out(0) != k:
+            raise InvalidSystemError(f"input_gain(t) must have {k} columns, got {self.input_gain.size_out(0)}")
+        times = np.linspace(0.0, float(T), 8, endpoint=False)
+        A, Rbar, Q = self.matrices(times)
+        if not np.all(np.isfinite(A)):
+            raise InvalidSystemError("A(t) is not finite at every sampled time")
+        for name, M in (("Rbar", Rbar), ("Q", Q)):
+            if not np.all(np.isfinite(M)):
+                raise InvalidCostError(f"{name}(t) is not finite at every sampled time")
+            scale = max(1.0, float(np.max(np.abs(M))))
+            if np.max(np.abs(M - np.swapaxes(M, 1, 2))) > 1e-10 * scale:
+                raise InvalidCostError(f"{name}(t) must be symmetric")
+            if min(np.linalg.eigvalsh(0.5 * (X + X.T)).min() for X in M) < -1e-10 * scale:
+                raise InvalidCostError(f"{name}(t) must be positive semidefinite (eq. p1Riccati needs Rbar, Q >= 0)")
+
     @classmethod
     def from_callables(cls, A, B, Q, R, period: float) -> "PeriodicLQ":
         """From ``A(t)``, ``B(t)``, ``Q(t)`` (callables of a CasADi time symbol, or constant arrays) and ``R``.
 
         Uses the paper's scaling for the cost ``1/2 x^T Q x + u^T R u``: ``Rbar = 1/2 B R^{-1} B^T`` and the
         feedback gain ``1/2 R^{-1} B^T``.
+
+        Parameters
+        ----------
+        A, B, Q : array_like or callable
+            ``k x k``, ``k x m`` and ``k x k`` (constant, or functions of the CasADi time symbol).
+        R : array_like
+            ``m x m`` symmetric positive definite.
+        period : float
+            ``T > 0``.
+
+        Returns
+        -------
+        PeriodicLQ
+            The data of eq. (p1Riccati).
+
+        Raises
+        ------
+        InvalidSystemError
+            ``A`` or ``B`` malformed, shapes that do not fit, or a period that is not positive.
+        InvalidCostError
+            ``Q`` or ``R`` malformed, ``R`` not positive definite, ``Q`` not positive semidefinite.
         """
+        from .problem import _as_weight, _check_symmetric_psd
+
         A_fn = _as_time_function(A, "A")
         B_fn = _as_time_function(B, "B")
-        Q_fn = _as_time_function(Q, "Q")
-        Rinv = ca.DM(np.linalg.inv(np.atleast_2d(np.asarray(R, dtype=float))))
+        Q_fn = _as_time_function(Q, "Q", InvalidCostError)
+        Rm = _as_weight(R, "R")
+        _check_symmetric_psd(Rm, "R", definite=True)
+        k = A_fn.size1_out(0)
+        if A_fn.size_out(0) != (k, k):
+            raise InvalidSystemError(f"A(t) must be square, got {A_fn.size_out(0)}")
+        if B_fn.size_out(0) != (k, Rm.shape[0]):
+            raise InvalidSystemError(f"B(t) must be {k}x{Rm.shape[0]} (A is {k}x{k}, R is {Rm.shape[0]}x"
+                                     f"{Rm.shape[0]}), got {B_fn.size_out(0)}")
+        Rinv = ca.DM(np.linalg.inv(Rm))
         t = ca.SX.sym("t")
         Bt = B_fn(t)
-        return cls(A_fn, ca.Function("Rbar", [t], [0.5 * ca.mtimes([Bt, Rinv, Bt.T])]), Q_fn, float(period),
+        return cls(A_fn, ca.Function("Rbar", [t], [0.5 * ca.mtimes([Bt, Rinv, Bt.T])]), Q_fn, period,
                    ca.Function("input_gain", [t], [0.5 * ca.mtimes(Rinv, Bt.T)]))
 
     @property
@@ -218,12 +298,10 @@ def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float
 
 
 def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.ndarray:
+    """Multipliers of ``A - Rbar P`` from the segments: on the graph ``[I; P]`` the flow of ``Ham`` is the closed loop."""
     k = P_nodes.shape[1]
-    M = np.eye(k)
-    for j in range(tm.count):
-        Phi = tm.segments[j]
-        M = (Phi[:k, :k] + Phi[:k, k:] @ P_nodes[j]) @ M
-    return np.linalg.eigvals(M)
+    factors = np.stack([tm.segments[j][:k, :k] + tm.segments[j][:k, k:] @ P_nodes[j] for j in range(tm.count)])
+    return multipliers(factors).values
 
 
 def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> float:
@@ -244,7 +322,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         ``A(t), Rbar(t), Q(t)``.
     segments:
         Initial number of segments (odd); doubled (``2N + 1``) until the residual certificate meets ``tol``
-        (or stops improving: the residual's floor is set by the integration tolerance ``rtol``).
+        (or, once the interpolant resolves ``P``, stops improving by 10 % per doubling: the residual's floor is set by
+        the integration tolerance ``rtol``).
     tol:
         Required max relative Riccati residual at the segment midpoints.
     rtol:
@@ -268,15 +347,14 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     previous = np.inf
     while True:
         tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
-        M = tm.monodromy()
-        split = split_multipliers(M)
+        split = split_multipliers(tm)
         if not split.hyperbolic:
             raise UnitCircleMultiplierError(
                 "the monodromy of Ham(t) has multipliers on the unit circle "
                 f"({np.array2string(split.on_unit_circle, precision=8)}): Proposition A.2 needs none. Typically "
                 "(Q, A) is not detectable on the unit circle (Theorem A.1); add weight on the undamped directions",
                 split.on_unit_circle)
-        basis = stable_subspace(M, k)
+        basis = stable_subspace(tm, k)
         X, Y = basis[:k], basis[k:]
         cond = np.linalg.cond(X)
         if not np.isfinite(cond) or cond > 1e10:
@@ -293,7 +371,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
                 break
         interp = PeriodicInterpolant.from_samples(P_all[:N], T)
         residual = _midpoint_residual(lq, interp, N)
-        if residual <= tol or 2 * N + 1 > max_segments or residual > 0.3 * previous:
+        resolved = interp.tail_ratio() < 1e-8  # before that the residual may plateau (a sharp P(t) under-resolved)
+        if residual <= tol or 2 * N + 1 > max_segments or (resolved and residual > 0.9 * previous):
             break
         previous = residual
         N = 2 * N + 1
@@ -347,7 +426,7 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     interp = PeriodicInterpolant.from_samples(P_nodes, T)
     residual = _midpoint_residual(lq, interp, N)
     tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
-    split = split_multipliers(tm.monodromy())
+    split = split_multipliers(tm)
     cl = _closed_loop_multipliers(tm, np.concatenate([P_nodes, P_nodes[:1]]))
     return PeriodicRiccatiSolution(lq, uniform_nodes(T, N), P_nodes, interp, split, cl, residual, change, 0.0, N,
                                    method=f"backward ({periods} periods)")

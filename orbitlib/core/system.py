@@ -108,10 +108,17 @@ class ControlSystem:
     name: str = "system"
 
     def __post_init__(self):
+        for name, low in (("n", 2), ("m", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise InvalidSystemError(f"{name} must be an integer, got {v!r} ({type(v).__name__})")
         if self.n < 2:
-            raise InvalidSystemError("a periodic orbit needs n >= 2 states")
+            raise InvalidSystemError(f"a periodic orbit needs n >= 2 states, got n = {self.n}")
         if self.m < 1:
-            raise InvalidSystemError("need at least one input (m >= 1)")
+            raise InvalidSystemError(f"need at least one input (m >= 1), got m = {self.m}")
+        for name in ("f", "g"):
+            if not callable(getattr(self, name)):
+                raise InvalidSystemError(f"{name} must be a function of z, got {type(getattr(self, name)).__name__}")
         _ = self.functions  # validates shapes once
 
     @cached_property

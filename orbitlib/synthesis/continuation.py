@@ -14,12 +14,13 @@ requested limit or until the step collapses, which marks the limit of the comput
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from ..errors import ContinuationError, IntegrationError
+from ..errors import ContinuationError, IntegrationError, InvalidSettingsError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from ..core.newton import damped_newton
@@ -83,7 +84,7 @@ class _Shooter:
         q = ca.SX.sym("q", n2)
         h = ca.SX.sym("h")
         integ = ca.integrator("xh_flow", "cvodes", {"x": q, "p": h, "ode": h * ham.vector_field_fn(q)}, 0.0, 1.0,
-                              _options(rtol, rtol * 1e-2))
+                              dict(_options(rtol, rtol * 1e-2), max_num_steps=20000))
         qm, hm = ca.MX.sym("q", n2), ca.MX.sym("h")
         out = integ(x0=qm, p=hm)["xf"]
         self.flow = ca.Function("flow", [qm, hm], [out, ca.jacobian(out, qm), ca.jacobian(out, hm)])
@@ -93,7 +94,8 @@ class _Shooter:
         self.n2 = n2
 
 
-def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float, max_iter: int):
+def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float, max_iter: int,
+            deadline: float | None = None):
     """Unknowns ``w = (a (2n-1), q_1..q_{K-1} (2n each), tau)``; returns ``(w, residual, iterations, monodromy)``."""
     n2 = sh.n2
 
@@ -130,7 +132,8 @@ def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float
         return r, J, mono
 
     sol = damped_newton(residual, w0, tol=tol, max_iter=max_iter, norm=np.linalg.norm,
-                        converged=lambda w, r: np.max(np.abs(r)) <= tol, min_damping=1 / 64, sufficient_decrease=0.0)
+                        converged=lambda w, r: np.max(np.abs(r)) <= tol, min_damping=1 / 64, sufficient_decrease=0.0,
+                        deadline=deadline)
     return sol.x, sol.residual_norm, sol.iterations, sol.extra
 
 
@@ -140,7 +143,8 @@ def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle
     return _circle(_Shooter(ham, rtol), ham.period, e, guess, segments, tol, max_iter)
 
 
-def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_iter: int) -> InvariantCircle:
+def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_iter: int,
+            deadline: float | None = None) -> InvariantCircle:
     n2 = sh.n2
     if guess is None:
         q0, tau = np.zeros(n2), T
@@ -150,7 +154,7 @@ def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_ite
     for k in range(1, K):  # intermediate nodes from the guess trajectory
         w0.append(np.array(sh.flow(q0, k * tau / K)[0], dtype=float).reshape(-1))
     w0 = np.concatenate(w0 + [[tau]])
-    w, res, it, mono = _newton(sh, T, e, w0, K, tol, max_iter)
+    w, res, it, mono = _newton(sh, T, e, w0, K, tol, max_iter, deadline)
     if not np.isfinite(res) or res > tol:
         raise ContinuationError(f"Gamma(e) at e = {e:.4g}: Newton residual {res:.2g} after {it} steps")
     return InvariantCircle(float(e), float(w[-1]), np.r_[0.0, w[:n2 - 1]], mono, res, it)
@@ -158,18 +162,60 @@ def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_ite
 
 def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None = None, step: float | None = None,
                     segments: int = 4, min_step: float | None = None, max_circles: int = 200,
-                    rtol: float = 1e-11, tol: float = 1e-10, hyperbolic_tol: float = 1e-3) -> OrbitFamily:
-    """Follow ``Gamma(e)`` from ``e = 0`` up to ``e_max`` and down to ``e_min`` (default ``-e_max``).
+                    rtol: float = 1e-11, tol: float = 1e-10, hyperbolic_tol: float = 1e-3,
+                    time_budget: float | None = None) -> OrbitFamily:
+    """Follow ``Gamma(e)`` from ``e = 0`` up to ``e_max`` and down to ``e_min`` (default ``-e_max``) (Proposition 3.3).
 
     The step starts at ``step`` (default ``e_max / 10``), grows by 1.5 after an easy correction, halves after a
     failed one, and the branch ends when it falls below ``min_step`` or when a circle's normal multipliers come
     within ``hyperbolic_tol`` of the unit circle (normal hyperbolicity, Theorem 4.1, is lost): the continuation's
-    own limit, reported in ``stop_reason``.
+    own limit, reported in ``stop_reason``. Every loop is bounded: at most ``max_circles`` circles and
+    ``4 max_circles`` corrections per branch, and ``time_budget`` seconds in all.
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        ``X_H`` of eq. (hamiltoniansys).
+    e_max : float
+        Upper end of the requested range of ``H = e`` (finite, ``>= 0``).
+    e_min : float, optional
+        Lower end (finite, ``<= 0``; default ``-e_max``).
+    step, min_step : float, optional
+        Initial and smallest step in ``e``.
+    segments : int, optional
+        Shooting segments per circle.
+    max_circles : int, optional
+        Bound on the circles of each branch.
+    rtol, tol : float, optional
+        CVODES tolerance and the Newton tolerance of each circle.
+    hyperbolic_tol : float, optional
+        Distance of the normal multipliers from the unit circle below which a branch ends.
+    time_budget : float, optional
+        Seconds after which the continuation stops where it is (``None``: no limit besides the counts).
+
+    Returns
+    -------
+    OrbitFamily
+        The circles found, sorted by ``e``, and why each branch stopped.
+
+    Raises
+    ------
+    InvalidSettingsError
+        A range or step that is not finite, or ``e_min > 0``, ``e_max < 0``.
+    ContinuationError
+        ``Gamma_0`` itself could not be corrected.
     """
+    e_min = -e_max if e_min is None else e_min
+    for name, v in (("e_max", e_max), ("e_min", e_min), ("step", step if step is not None else 1.0),
+                    ("min_step", min_step if min_step is not None else 1.0)):
+        if not np.isfinite(v):
+            raise InvalidSettingsError(f"continue_family: {name} must be finite, got {v}")
+    if e_max < 0 or e_min > 0:
+        raise InvalidSettingsError(f"continue_family: need e_min <= 0 <= e_max, got [{e_min}, {e_max}]")
+    deadline = None if time_budget is None else time.monotonic() + float(time_budget)
     sh = _Shooter(ham, rtol)
     T = ham.period
-    e_min = -e_max if e_min is None else e_min
-    step0 = step or e_max / 10
+    step0 = step or max(abs(e_max), abs(e_min)) / 10 or 1.0
     min_step = min_step or step0 / 256
     base = _circle(sh, T, 0.0, None, segments, tol, 25)
     branches, reasons = [], []
@@ -180,7 +226,15 @@ def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None
         circles = [base]
         h = step0
         reason = f"reached e = {target:g}"
+        attempts = 0
         while abs(circles[-1].e) < abs(target) - 1e-15 and len(circles) < max_circles:
+            attempts += 1
+            if attempts > 4 * max_circles:
+                reason = f"stopped after {attempts - 1} corrections at e = {circles[-1].e:.4g}"
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                reason = f"time budget of {time_budget:g} s used up at e = {circles[-1].e:.4g}"
+                break
             e_new = circles[-1].e + sign * min(h, abs(target - circles[-1].e))
             if len(circles) >= 2:  # secant predictor on (a, tau) in e
                 c1, c2 = circles[-2], circles[-1]
@@ -190,7 +244,7 @@ def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None
             else:
                 guess = circles[-1]
             try:
-                c = _circle(sh, T, e_new, guess, segments, tol, 12)
+                c = _circle(sh, T, e_new, guess, segments, tol, 12, deadline)
                 if hyperbolicity_gap(c.monodromy) < hyperbolic_tol:
                     if h / 2 < min_step:
                         reason = f"normal hyperbolicity lost near e = {c.e:.4g} (normal multipliers " \
@@ -206,6 +260,9 @@ def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None
                 if h < min_step:
                     reason = f"step collapsed at e = {circles[-1].e:.4g} ({str(exc).splitlines()[0]})"
                     break
+        else:
+            if len(circles) >= max_circles:
+                reason = f"{max_circles} circles computed, up to e = {circles[-1].e:.4g}"
         branches.append(circles[1:])
         reasons.append(reason)
     allc = sorted([base] + [c for b in branches for c in b], key=lambda c: c.e)

@@ -23,6 +23,7 @@ import scipy.linalg as sla
 
 from .continuation import invariant_circle
 from ..errors import InvalidSettingsError, LaminationError
+from ..tools.interrupt import interruptible
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from .nhim import nhim_splitting
@@ -289,7 +290,8 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
             starts[i, j] = np.r_[q0, 0.5 * xa @ Pt[i] @ xa]
     flat = starts.reshape(-1, 2 * n + 1)
     mapped = integ.map(flat.shape[0], "thread", max(int(threads), 1))
-    out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (2n + 1, N_traj * (s_samples - 1))
+    with interruptible():
+        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (2n + 1, N_traj * (s_samples - 1))
     out = out.reshape(2 * n + 1, flat.shape[0], s_samples - 1).transpose(1, 2, 0)
     traj = np.concatenate([flat[:, None, :], out], axis=1).reshape(len(theta), len(dirs), s_samples, 2 * n + 1)
     NQ, NV = traj[..., :-1].copy(), traj[..., -1].copy()
