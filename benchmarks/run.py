@@ -125,14 +125,14 @@ def bench_beyond() -> list[dict]:
         problem = case.problem()
         ham = ol.hamiltonian_system(problem)
         ric = solve_periodic_riccati(ol.linearize(ham).periodic_lq())
-        t_lam, lam = median_time(lambda: compute_lamination(ham, ric, **case.lamination), 1)
+        t_lam, lam = median_time(lambda: compute_lamination(ham, ric, case.lamination), 1)
         t_fb, fb = median_time(lambda: lamination_feedback(lam, ric), 1)
         x0 = np.asarray(case.cost_states[0], dtype=float)
         K = lambda x: -0.5 * np.linalg.solve(problem.R, problem.system.input_matrix(x)[1:].T @ ric(x[0]) @ x[1:])  # noqa
         t_eval, _ = median_time(lambda: [fb(x0) for _ in range(200)])
         t_lin, _ = median_time(lambda: [K(x0) for _ in range(200)])
         ocp = DirectCollocation(Plant.from_transverse(problem), scheme="hermite-simpson", knots=600,
-                                horizon=case.ocp_horizon, terminal=ric)
+                                horizon=case.ocp.horizon, terminal=ric)
         t_ocp, _ = median_time(lambda: ocp.solve(x0), 3)
         rows.append({"case": key, "n": problem.n, "lamination_s": t_lam, "feedback_build_s": t_fb,
                      "eval_ms": t_eval / 200 * 1e3, "linear_eval_ms": t_lin / 200 * 1e3, "ocp_s": t_ocp})

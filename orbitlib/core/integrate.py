@@ -130,15 +130,21 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     Y = ca.SX.sym("Y", d, d)
     rhs = ca.mtimes(matrix(t0 + s), Y)
     h = period / segments
-    integ = ca.integrator("transition", "cvodes", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)},
-                          0.0, h, _options(rtol, atol, method))
     nodes = t_start + np.arange(segments + 1) * h
-    try:
-        with interruptible():
-            out = integ.map(segments)(x0=ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments), p=ca.DM(nodes[:-1]).T)
-    except RuntimeError as exc:  # CVODES failure
-        raise IntegrationError(f"the variational equation could not be integrated: {failure_reason(exc)}") from exc
-    xf = _checked(out["xf"], "transition matrices")
+    x0 = ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments)
+    last = None
+    for m in (method, "bdf") if method != "bdf" else ("bdf",):  # a stiff variational equation: BDF where Adams fails
+        integ = ca.integrator("transition", "cvodes", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)},
+                              0.0, h, _options(rtol, atol, m))
+        try:
+            with interruptible():
+                out = integ.map(segments)(x0=x0, p=ca.DM(nodes[:-1]).T)
+            xf = _checked(out["xf"], "transition matrices")
+            break
+        except (RuntimeError, IntegrationError) as exc:  # CVODES failure
+            last = exc
+    else:
+        raise IntegrationError(f"the variational equation could not be integrated: {failure_reason(last)}") from last
     mats = np.stack([xf[:, j].reshape(d, d, order="F") for j in range(segments)])
     return TransitionMatrices(nodes=nodes, segments=mats)
 

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import (IntegrationError, InvalidSettingsError, InvalidSystemError, NonIsolatedOrbitError,
                       OrbitIsEquilibriumError, OrbitNotClosedError)
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, _options, integrate
+from .integrate import DEFAULT_RTOL, _options, failure_reason, integrate
 from .newton import damped_newton
 from .periodic_qr import product_eigenvalues
 from .system import ControlSystem
@@ -262,15 +262,17 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     try:
         sol = damped_newton(residual, w, tol=tol * size, max_iter=max_iter, admissible=lambda v: v[-1] > 0)
     except (RuntimeError, IntegrationError) as exc:
-        raise OrbitNotClosedError(f"shooting failed while integrating: {exc}") from exc
+        raise OrbitNotClosedError(f"shooting failed while integrating from the guess: {failure_reason(exc)}; start "
+                                  "closer to the orbit or check the model near it") from exc
     w, r, it = sol.x, sol.residual, sol.iterations
     closure = float(np.linalg.norm(r))
     T = float(w[-1])
     Z = w[:-1].reshape(K, n)
     amplitude, guess_amplitude = float(np.ptp(Z, axis=0).max()), float(np.ptp(guess, axis=0).max())
-    collapsed = amplitude < 1e-6 * max(guess_amplitude, 1e-300)
+    collapsed = amplitude < 1e-6 * max(guess_amplitude, 1e-300) or amplitude < 1e-6 * size
     failed = not np.isfinite(closure) or closure > max(tol * size, 1e-8 * size)
-    if (collapsed or failed) and cond_fn is None and _conservative(phi, z_guess, period_guess):
+    moved = guess_amplitude > 1e-3 * size  # over a tiny guessed period every flow map is near the identity
+    if (collapsed or failed) and cond_fn is None and moved and _conservative(phi, z_guess, period_guess):
         raise NonIsolatedOrbitError(
             f"no isolated periodic orbit near z_guess = {np.array2string(z_guess, precision=4)}: the flow's "
             "multipliers over the guessed period all lie on the unit circle (a conservative system), whose orbits "
@@ -283,7 +285,7 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             f"{period_guess:g}: after {it} Newton steps ({sol.reason}) the orbit still misses closing by "
             f"{closure:.3g} (improve the guess, use more segments, or a transient to fall onto a stable cycle)",
             closure)
-    if T < 1e-3 * period_guess:
+    if T < 1e-3 * period_guess or (collapsed and min(np.linalg.norm(system.drift(z)) for z in Z) > 1e-8 * size):
         raise OrbitNotClosedError(f"no periodic orbit with a period near {period_guess:g}: the shooting's period "
                                   f"shrank to {T:.3g} (a fixed point of the flow over no time); improve the guess",
                                   closure)
