@@ -1,4 +1,4 @@
-"""Tables 1-2, Figs. 5-6 and the cost maps: the claims that issue #4 asks to be tested."""
+"""Tables 1-2, Figs. 5-6 and the cost maps: the optimum never above the linear controller, the printed states, Fig. 6."""
 
 import csv
 

@@ -217,7 +217,7 @@ def build_report(registry: list[PaperValue] | None = None, providers=None) -> li
             computed.update(fn(registry))
     rows = []
     for r in registry:
-        value, note = computed.get(r.id, (None, "computed by a later stage (see the issue tracker)"))
+        value, note = computed.get(r.id, (None, "no provider computes this number"))
         status, rel = verdict(r.paper_value, value, r.tolerance)
         rows.append(ReportRow(r.id, r.quantity, r.paper_value, value, rel, r.tolerance, status, note))
     return rows
