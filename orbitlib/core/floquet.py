@@ -204,14 +204,16 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 50, tol: float = 1e-14
         S = Z[:, :k]
     else:
         S = np.linalg.qr(np.random.default_rng(0).normal(size=(F.shape[1], k)))[0]
-    if F.shape[0] == 1:
+    if F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
         return S
+    previous = np.inf
     for _ in range(max_sweeps):
         S_new = S
         for P in F[::-1]:
             S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
         moved = float(np.max(sla.subspace_angles(S, S_new)))
         S = S_new
-        if moved < tol:
+        if moved < tol or moved > 0.5 * previous:  # converged, or at the rounding floor
             break
+        previous = moved
     return S

@@ -22,12 +22,31 @@ from .floquet import MultiplierSplit, multipliers, segment_symplecticity_error, 
 from .integrate import DEFAULT_RTOL, segment_transition_matrices
 from .linearization import LinearizationAlongOrbit, reorder_permutation
 
-__all__ = ["MonodromyResult", "monodromy", "ACCURACY"]
+__all__ = ["MonodromyResult", "monodromy", "ACCURACY", "accuracy_bounds"]
 
-#: The certificates a monodromy must meet: reciprocal pairs ``|lambda_u lambda_s - 1|``, the trivial multipliers
-#: ``|mu - 1|``, the segments' relative symplecticity and block-triangular defects, and the determinant check of
-#: the periodic QR iteration.
+#: The certificates a monodromy must meet at the default CVODES tolerance ``rtol = 1e-12``: reciprocal pairs
+#: ``|lambda_u lambda_s - 1|``, the trivial multipliers ``|mu - 1|``, the segments' relative symplecticity and
+#: block-triangular defects, and the determinant check of the periodic QR iteration. A looser ``rtol`` loosens them in
+#: proportion (:func:`accuracy_bounds`).
 ACCURACY = {"reciprocal_pair": 1e-8, "trivial": 1e-6, "symplecticity": 1e-8, "block": 1e-8, "determinant": 1e-8}
+
+
+def accuracy_bounds(rtol: float = DEFAULT_RTOL) -> dict:
+    """:data:`ACCURACY` scaled to the integration tolerance: the bounds grow with ``rtol / 1e-12`` (never below the
+    defaults).
+
+    Parameters
+    ----------
+    rtol : float, optional
+        CVODES relative tolerance of the segments.
+
+    Returns
+    -------
+    dict
+        ``{name: bound}``.
+    """
+    scale = max(1.0, rtol / DEFAULT_RTOL)
+    return {k: v * scale for k, v in ACCURACY.items()}
 
 
 @dataclass(frozen=True)
@@ -78,6 +97,7 @@ class MonodromyResult:
     symplecticity_error: float
     symplecticity_error_Ham: float
     segments: int
+    rtol: float = DEFAULT_RTOL
 
     @property
     def structured_eigenvalues(self) -> np.ndarray:
@@ -92,12 +112,12 @@ class MonodromyResult:
         dict
             ``{name: (value, bound)}``.
         """
-        return {"reciprocal_pair": (self.multipliers.reciprocal_pair_error, ACCURACY["reciprocal_pair"]),
-                "trivial": (self.trivial_multiplier_error, ACCURACY["trivial"]),
-                "symplecticity": (max(self.symplecticity_error, self.symplecticity_error_Ham),
-                                  ACCURACY["symplecticity"]),
-                "block": (max(self.block_triangular_error, self.block_consistency_error), ACCURACY["block"]),
-                "determinant": (self.multipliers.spectrum.determinant_error, ACCURACY["determinant"])}
+        b = accuracy_bounds(self.rtol)
+        return {"reciprocal_pair": (self.multipliers.reciprocal_pair_error, b["reciprocal_pair"]),
+                "trivial": (self.trivial_multiplier_error, b["trivial"]),
+                "symplecticity": (max(self.symplecticity_error, self.symplecticity_error_Ham), b["symplecticity"]),
+                "block": (max(self.block_triangular_error, self.block_consistency_error), b["block"]),
+                "determinant": (self.multipliers.spectrum.determinant_error, b["determinant"])}
 
 
 def _block_errors(full_segments: np.ndarray, ham_segments: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
@@ -158,7 +178,7 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
         multipliers=split_multipliers(tm_ham), eigenvalues_full=multipliers(tm_full).values,
         block_triangular_error=tri, block_consistency_error=consist, trivial_multiplier_error=trivial,
         symplecticity_error=segment_symplecticity_error(tm_full), symplecticity_error_Ham=segment_symplecticity_error(tm_ham),
-        segments=segments)
+        segments=segments, rtol=rtol)
     cert = res.certificate()
     if not res.multipliers.hyperbolic:  # multipliers on the unit circle: no pairs to match (hypotheses report it)
         cert.pop("reciprocal_pair")

@@ -15,7 +15,8 @@ modulus comes as a sum of logarithms of moderate numbers, accurate to a few ulps
 cluster's block is multiplied out with rescaling; inside a cluster the moduli are close, so that product is
 well conditioned.
 
-Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each
+When every multiplier is resolvable from the formed product (``|lambda_min| > 1e-4 |M|``) its eigenvalues are used
+directly; the iteration runs only for larger spreads. Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each
 ``det Phi_j`` computed directly). The convergence rate per sweep is the ratio of neighbouring moduli, so large
 spreads converge in one or two sweeps; ratios closer to 1 than ``ratio_limit`` stay together in one block.
 """
@@ -40,9 +41,10 @@ class ProductSpectrum:
     angle : numpy.ndarray
         ``arg lambda_i`` in ``(-pi, pi]``.
     blocks : tuple of int
-        Sizes of the diagonal blocks of the periodic Schur form (1: a real multiplier of its own modulus).
+        Sizes of the diagonal blocks of the periodic Schur form (1: a real multiplier of its own modulus); ``(0,)``
+        when every multiplier was resolvable from the formed product and no iteration was needed.
     sweeps : int
-        Sweeps of the orthogonal iteration.
+        Sweeps of the orthogonal iteration (0: the formed product sufficed).
     determinant_error : float
         ``|sum log|lambda_i| - sum_j log|det Phi_j||`` relative to ``max(1, sum_j |log|det Phi_j||)``: the
         certificate that no modulus was lost.
@@ -145,6 +147,9 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         raise ValueError("factors contain NaN or inf")
     sign_det, log_det = np.linalg.slogdet(F)
     log_det_total = float(np.sum(log_det))
+    direct = _direct_if_safe(F, log_det_total, log_det)
+    if direct is not None:
+        return direct
     if group:
         F = group_factors(F)
     d = F.shape[1]
@@ -179,6 +184,24 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     order = np.argsort(-log_mod, kind="stable")
     err = abs(float(np.sum(log_mod)) - log_det_total) / max(1.0, float(np.sum(np.abs(log_det))))
     return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err)
+
+
+def _direct_if_safe(F: np.ndarray, log_det_total: float, log_det: np.ndarray, margin: float = 1e-4):
+    """The eigenvalues of the formed product when every one of them is resolvable (``|lambda_min| > margin |M|``, so
+    the absolute error ``eps |M|`` is at most ``eps / margin`` relative); ``None`` when the spread is too large."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        M = np.eye(F.shape[1])
+        for P in F:
+            M = P @ M
+    if not np.all(np.isfinite(M)):
+        return None
+    lam = np.linalg.eigvals(M)
+    if np.min(np.abs(lam)) <= margin * np.linalg.norm(M, 2):
+        return None
+    log_mod = np.log(np.abs(lam))
+    order = np.argsort(-log_mod, kind="stable")
+    err = abs(float(np.sum(log_mod)) - log_det_total) / max(1.0, float(np.sum(np.abs(log_det))))
+    return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, err)
 
 
 def _stalled(history: list, splits: list[int], ratio_limit: float, window: int = 5) -> bool:
