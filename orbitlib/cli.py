@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .control.collocation import OCPSettings
 from .errors import OrbitlibError, SystemFileError
 
 __all__ = ["main", "analyse", "load_system_file"]
@@ -148,40 +149,76 @@ def _continuation(ham, energies: list[float], time_budget: float) -> dict:
     return {"circles": out, "family_e_range": [float(fam.e.min()), float(fam.e.max())], "stop_reason": fam.stop_reason}
 
 
-def _compare(frame, problem, sol, z_init) -> dict:
-    """Costs from a state ``z``: linear PRE feedback, collocation optimum, nonlinear feedback from the lamination."""
-    from .control.costs import compare_costs
-    from .control.plant import Plant
+#: The optimal control problem of ``--compare-from``: Hermite-Simpson, 300 knots over 10 s with the PRE terminal cost,
+#: started from the linear closed loop, free motion and the closed loop with half the gain (no screen).
+CLI_OCP = OCPSettings(scheme="hermite-simpson", knots=300, horizon=10.0, screen_scheme=None,
+                      guesses=("linear closed loop", "free motion", "gain x0.5"))
+
+
+def _lamination_feedback(frame, problem, sol, x_init):
+    """The lamination L (n = 2, 3) as far as the coordinates allow (their domain, no box), out to a little beyond the
+    state, its region report and its interpolated feedback."""
     from .core.hamiltonian import hamiltonian_system
-    from .errors import IntegrationError, LaminationError, OutsideTubeError
     from .synthesis.feedback import lamination_feedback
     from .synthesis.lamination import LaminationSettings, compute_lamination
+
+    radius = max(1.5 * float(np.linalg.norm(x_init[1:])), frame.tube_radius)
+    settings = LaminationSettings(phases=64, directions=32, s_samples=121, radius=radius)
+    lam = compute_lamination(hamiltonian_system(problem), sol, settings, domain=problem.system.coordinate_domain_fn,
+                             domain_check=frame.in_domain)
+    region = lam.region().summary()
+    report = {"region": region["directions"], "boundary_reason": region["boundary_reason"]}
+    return lamination_feedback(lam, sol), report
+
+
+def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 4) -> tuple[dict, object]:
+    """Costs from a state ``z``: linear PRE feedback, collocation optimum and the nonlinear feedback of Theorem 5.5,
+    from the periodic power series of the HJE (any n; ``method="series"``) or from the lamination L (n = 2, 3;
+    ``"lamination"``, with L's region and why it ends; outside its certified region the series is used).
+    Returns the JSON part and the series solution (for ``--export-feedback``)."""
+    from .control.costs import compare_costs
+    from .control.plant import Plant
+    from .errors import IntegrationError, LaminationError, OutsideTubeError, SeriesError, UnitCircleMultiplierError
+    from .synthesis.series import solve_series
 
     try:
         x_init = frame.to_x(np.asarray(z_init, dtype=float))
     except OutsideTubeError as exc:  # the analysis stands; only this part is refused
-        return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}
-    feedback, fb_error = None, None
-    if problem.n in (2, 3):
-        try:
-            half = frame.tube_radius / np.sqrt(problem.n - 1)  # the box |xa_i| < half lies inside the tube
-            settings = LaminationSettings(phases=64, directions=32, s_samples=121, radius=3 * frame.tube_radius,
-                                          xa_lower=(-half,) * (problem.n - 1), xa_upper=(half,) * (problem.n - 1))
-            lam = compute_lamination(hamiltonian_system(problem), sol, settings)
-            feedback = lamination_feedback(lam, sol)
-        except (OutsideTubeError, IntegrationError, LaminationError) as exc:
-            feedback, fb_error = None, " ".join(str(exc).split())
-    else:
-        fb_error = "the lamination feedback is implemented for n = 2 and n = 3"
-    cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, feedback=feedback, feedback_horizon=20.0)
+        return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}, None
+    extra: dict = {}
+    feedback, series, info = None, None, {}
+    try:
+        series = solve_series(problem, sol, degree=degree)
+        info = {"method": "series", "degree": degree,
+                "hje_residual_at_state": float(np.abs(series.hje_residual(x_init)).max())}
+        feedback = series
+    except (SeriesError, UnitCircleMultiplierError) as exc:
+        extra["series_error"] = " ".join(str(exc).split())
+    if method == "lamination":
+        if problem.n not in (2, 3):
+            extra["lamination_error"] = "the lamination L is computed for n = 2 and n = 3; the series is used"
+        else:
+            try:
+                lam_fb, extra["lamination"] = _lamination_feedback(frame, problem, sol, x_init)
+                if lam_fb.inside(x_init):
+                    feedback, info = lam_fb, {"method": "lamination"}
+                else:
+                    extra["lamination_note"] = "the state lies outside L's certified region; the series is used"
+            except (OutsideTubeError, IntegrationError, LaminationError) as exc:
+                extra["lamination_error"] = " ".join(str(exc).split())
+    cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, settings=CLI_OCP, feedback=feedback,
+                        feedback_horizon=20.0)
     out = {"z0": list(map(float, z_init)), **{k: v for k, v in cmp.as_dict().items() if k != "z0"}}
-    if fb_error is not None:
-        out["J_nonlinear_feedback_error"] = fb_error
-    return out
+    out["nonlinear_feedback"] = info
+    if feedback is None and "J_nonlinear_feedback_error" not in out:
+        out["J_nonlinear_feedback_error"] = extra.get("series_error", "no nonlinear feedback could be built")
+    out.update(extra)
+    return out, series
 
 
 def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
-            time_budget: float = 120.0, on_stage=None) -> dict:
+            time_budget: float = 120.0, on_stage=None, feedback: str = "series", degree: int = 4,
+            export_dir=None) -> dict:
     """Run the pipeline on a loaded system specification; returns the JSON-ready result.
 
     Parameters
@@ -200,6 +237,13 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         Seconds the continuation may take.
     on_stage : callable, optional
         Called with the name of each stage as it starts (the CLI uses it for its Ctrl-C message).
+    feedback : str, optional
+        The nonlinear feedback of the cost comparison: ``"series"`` (the periodic power series of the HJE, any n) or
+        ``"lamination"`` (L, n = 2 and 3, with its region).
+    degree : int, optional
+        Degree of the series.
+    export_dir : path-like, optional
+        Write the series feedback there as a CasADi Function and C code (:func:`orbitlib.tools.codegen.export_feedback`).
 
     Returns
     -------
@@ -284,10 +328,15 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
             stage("continuation")
             result["continuation"] = _continuation(lin.hamiltonian, list(continuation), time_budget)
             done("continuation")
+        series = None
         if compare_from is not None:
             stage("costs")
-            result["costs"] = _compare(frame, problem, sol, compare_from)
+            result["costs"], series = _compare(frame, problem, sol, compare_from, feedback, degree)
             done("costs")
+        if export_dir is not None:
+            stage("export")
+            result["exported_feedback"] = _export(problem, sol, series, degree, export_dir)
+            done("export")
     except OrbitlibError as exc:
         exc.partial = result
         raise
@@ -296,6 +345,19 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     result["timings"] = {"stages_s": {k: round(v, 4) for k, v in timings.items()},
                          "total_s": round(time.perf_counter() - t_start, 4)}
     return result
+
+
+def _export(problem, sol, series, degree: int, directory) -> dict:
+    """The series feedback (eq. HJE_newCordinate, Theorem 5.5) as a CasADi Function and generated C code."""
+    from .synthesis.series import solve_series
+    from .tools.codegen import export_feedback
+
+    series = series or solve_series(problem, sol, degree=degree)
+    ex = export_feedback(series.casadi_feedback(), directory, name="orbit_feedback",
+                         doc=f"u = k(x): the degree-{degree} series feedback in transverse coordinates "
+                             f"x = (x0, xa) of Hale's frame, n = {problem.n}, m = {problem.m}")
+    return {"method": "series", "degree": degree, "input": "x = (x0, xa), transverse coordinates",
+            "files": [str(ex.serialized), str(ex.source), str(ex.header), str(ex.loop_header)]}
 
 
 def _summary(res: dict) -> str:
@@ -321,8 +383,11 @@ def _summary(res: dict) -> str:
         if "error" in c:
             lines.append(f"  costs from z = {c['z0']}: not computed ({c['error']})")
         else:
+            how = c.get("nonlinear_feedback", {})
+            label = f"{how.get('method', '')}{' d = ' + str(how['degree']) if 'degree' in how else ''}"
             lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal "
-                         f"{show(c.get('J_optimal'))}, nonlinear feedback {show(c.get('J_nonlinear_feedback'))}")
+                         f"{show(c.get('J_optimal'))}, nonlinear feedback ({label}) "
+                         f"{show(c.get('J_nonlinear_feedback'))}")
     return "\n".join(lines)
 
 
@@ -470,6 +535,12 @@ def main(argv=None) -> int:
     p.add_argument("--time-budget", type=float, default=120.0, metavar="S",
                    help="seconds the continuation may take (default 120)")
     p.add_argument("--no-timings", action="store_true", help="leave wall-clock times out of the JSON (byte-identical reruns)")
+    p.add_argument("--feedback", choices=["series", "lamination"], default="series",
+                   help="the nonlinear feedback of --compare-from: the power series of the HJE (any n, default) or the "
+                        "lamination L (n = 2, 3; reports where L's region ends and why)")
+    p.add_argument("--degree", type=int, default=4, help="degree of the series (default 4)")
+    p.add_argument("--export-feedback", metavar="DIR",
+                   help="write the series feedback as a CasADi Function and C code with a control-loop header")
     args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     target = _JsonTarget(args.json_out)
     state: dict = {}
@@ -483,10 +554,13 @@ def main(argv=None) -> int:
             raise SystemFileError(f"--compare-from needs n = {spec['n']} numbers, got {len(z_cmp)}")
         if not (math.isfinite(args.time_budget) and args.time_budget > 0):
             raise SystemFileError(f"--time-budget must be a positive number of seconds, got {args.time_budget}")
+        if not 2 <= args.degree <= 12:
+            raise SystemFileError(f"--degree must lie in [2, 12], got {args.degree}")
         with _quiet_stderr() as quiet:
             res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,
                           progress_file=quiet.terminal, time_budget=args.time_budget,
-                          on_stage=lambda name: state.__setitem__("stage", name))
+                          on_stage=lambda name: state.__setitem__("stage", name), feedback=args.feedback,
+                          degree=args.degree, export_dir=args.export_feedback)
         partial = "error" in res.get("costs", {})
         res["status"] = "partial" if partial else "ok"
         if args.no_timings:

@@ -29,6 +29,9 @@ __all__ = [
     "NotebookError",
     "MultiplierAccuracyError",
     "NonIsolatedOrbitError",
+    "SeriesError",
+    "SeriesInputError",
+    "SeriesAccuracyError",
 ]
 
 
@@ -145,3 +148,15 @@ class NonIsolatedOrbitError(OrbitlibError):
     def __init__(self, message: str, floquet_multipliers=None):
         super().__init__(message)
         self.floquet_multipliers = floquet_multipliers
+
+
+class SeriesError(OrbitlibError):
+    """Base class of the errors of the power-series solution."""
+
+
+class SeriesInputError(SeriesError, ValueError):
+    """Bad arguments to :func:`solve_series` (degree, phases, a Riccati solution of another problem)."""
+
+
+class SeriesAccuracyError(SeriesError):
+    """The series coefficients are not resolved in ``x0`` with the allowed number of phases."""

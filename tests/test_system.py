@@ -134,5 +134,5 @@ def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(ho
 
 def test_projection_raises_outside_the_tube(hopf3):
     fr = hopf3["frame"]
-    with pytest.raises(OutsideTubeError, match="tube"):
+    with pytest.raises(OutsideTubeError, match="not unique"):
         fr.to_x(np.array([0.0, 0.0, 0.0]))  # the centre of the circle: every point is a foot point

@@ -107,13 +107,40 @@ class PeriodicInterpolant:
         # numpy is row-major, casadi.reshape column-major: reshape to (c, r) and transpose.
         return ca.reshape(expr, shape[1], shape[0]).T
 
+    def amplitudes(self) -> np.ndarray:
+        """``sqrt(|a_k|^2 + |b_k|^2)`` of every harmonic ``k = 1..K`` (summed over the value's entries)."""
+        return np.sqrt(np.sum(self.cos_coeffs[1:].reshape(self.modes, -1) ** 2, axis=1)
+                       + np.sum(self.sin_coeffs.reshape(self.modes, -1) ** 2, axis=1))
+
+    def trimmed(self, tol: float = 1e-15) -> "PeriodicInterpolant":
+        """The same series without its top harmonics whose amplitudes are all below ``tol`` times the largest
+        coefficient: the same function to that accuracy, cheaper to evaluate (every CasADi expression built on it has
+        fewer terms).
+
+        Parameters
+        ----------
+        tol : float, optional
+            Relative amplitude below which a tail of harmonics is dropped.
+
+        Returns
+        -------
+        PeriodicInterpolant
+            The trimmed series (``self`` when nothing can be dropped).
+        """
+        amp = self.amplitudes()
+        scale = max(float(np.max(np.abs(self.cos_coeffs[0]))), float(amp.max()) if amp.size else 0.0)
+        big = np.flatnonzero(amp > tol * scale)
+        keep = int(big.max()) + 1 if big.size else 0
+        if keep >= self.modes:
+            return self
+        return PeriodicInterpolant(self.period, self.cos_coeffs[:keep + 1].copy(), self.sin_coeffs[:keep].copy())
+
     def tail_ratio(self) -> float:
         """Largest amplitude among the highest quarter of harmonics relative to the largest coefficient.
 
         A spectral resolution check: small (~1e-13) when the samples resolve the function.
         """
-        amp = np.sqrt(np.sum(self.cos_coeffs[1:].reshape(self.modes, -1) ** 2, axis=1)
-                      + np.sum(self.sin_coeffs.reshape(self.modes, -1) ** 2, axis=1))
+        amp = self.amplitudes()
         scale = max(float(np.max(np.abs(self.cos_coeffs[0]))), float(amp.max()))
         quarter = max(1, self.modes // 4)
         return float(amp[-quarter:].max() / scale) if scale > 0 else 0.0

@@ -7,8 +7,9 @@ along the orbit need not close after one period: ``Z`` is first transported with
 the correcting rotation ``expm(-log(R) x0 / T)`` spread evenly over the period closes it smoothly.
 
 The inverse map ``z -> (x0, xa)`` is the nearest-point projection: a global search over the whole orbit
-first (so a stale phase guess cannot lock onto a wrong foot point), then Newton on ``psi(x) = z``; states
-outside the tube on which the map is one-to-one raise :class:`~orbitlib.errors.OutsideTubeError`.
+first (so a stale phase guess cannot lock onto a wrong foot point), then Newton on ``psi(x) = z``. It is used wherever
+the nearest point is unique and the map's Jacobian is nonsingular (the local reach of the orbit); elsewhere it raises
+:class:`~orbitlib.errors.OutsideTubeError`.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ class MovingFrame:
         Rotation angle (rad) of the minimal-rotation transport after one period that the correction removes
         (0 for ``n = 2``).
     tube_radius:
-        Radius ``rho`` of the tube on which eq. (def_trafo_Hale) is used (a conservative estimate from
-        curvature and global self-distance of the orbit).
+        A conservative radius ``rho`` within which eq. (def_trafo_Hale) is certainly one-to-one (half the smallest
+        radius of curvature and of the self-distance of the orbit); :meth:`to_x` accepts every state whose nearest
+        point is unique and where the coordinates are nonsingular, far beyond it on the convex side.
     orthonormality_error:
         ``max |[e0 Z]^T [e0 Z] - I|`` at off-node phases.
     """
@@ -74,42 +76,136 @@ class MovingFrame:
         return self.gamma(x[0]) + self.Z(x[0]) @ x[1:]
 
     def psi_expr(self, x):
-        """eq. (def_trafo_Hale) as a CasADi expression of the symbol ``x``."""
+        """eq. (def_trafo_Hale) as a CasADi expression of the symbol ``x``.
+
+        For ``n = 2`` the frame is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|`` from the orbit's own
+        series (the same function as the interpolant ``Z`` to its accuracy, and much cheaper: no series of its own).
+        """
+        if self.n == 2:
+            d1 = self.gamma.casadi(x[0], 1)
+            e0 = d1 / ca.norm_2(d1)
+            return self.gamma.casadi(x[0]) + ca.vertcat(-e0[1], e0[0]) * x[1]
         return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
 
-    def to_x(self, z, *, tol: float = 1e-13, max_iter: int = 30) -> np.ndarray:
-        """Inverse of :meth:`to_z` by nearest-point projection (global search, then Newton); phase in ``[0, T)``."""
-        z = np.asarray(z, dtype=float).reshape(-1)
+    def _grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Phases and points of the orbit for the global nearest-point search."""
+        grid = np.linspace(0.0, self.period, min(8 * self.gamma.modes + 64, 2048), endpoint=False)
+        return grid, self.gamma(grid)
+
+    def _foot_point(self, z: np.ndarray, x0: float, tol: float, max_iter: int) -> float:
+        """Newton on the foot-point condition ``gamma'(x0)^T (z - gamma(x0)) = 0`` from ``x0``."""
         T = self.period
-        grid = np.linspace(0.0, T, min(8 * self.gamma.modes + 64, 2048), endpoint=False)
-        d = np.linalg.norm(self.gamma(grid) - z, axis=1)
-        j = int(np.argmin(d))
-        if d[j] >= self.tube_radius:
-            raise OutsideTubeError(f"z = {np.array2string(z, precision=4)} is {d[j]:.3g} from the orbit, outside the "
-                                   f"tube of radius {self.tube_radius:.3g} where the moving coordinates are unique")
-        x0 = grid[j]
-        # Newton on the foot-point condition gamma'(x0)^T (z - gamma(x0)) = 0
         for _ in range(max_iter):
             g, g1, g2 = self.gamma(x0), self.gamma(x0, 1), self.gamma(x0, 2)
-            phi = g1 @ (z - g)
-            dphi = g2 @ (z - g) - g1 @ g1
-            step = -phi / dphi
+            curvature_term = g2 @ (z - g) - g1 @ g1
+            if curvature_term >= 0:  # not a minimum of the distance (at or beyond the centre of curvature)
+                break
+            step = -(g1 @ (z - g)) / curvature_term
             x0 += step
             if abs(step) < tol * T:
                 break
+        return float(x0)
+
+    def domain_value(self, x) -> float:
+        """``det Dpsi(x) / det Dpsi(x0, 0)``: 1 on the orbit; the coordinates are singular where it reaches 0 (beyond
+        the centre of curvature on the concave side)."""
+        x = np.asarray(x, dtype=float)
+        D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
+        D0 = np.column_stack([self.gamma(x[0], 1), self.Z(x[0])])
+        return float(np.linalg.det(D) / np.linalg.det(D0))
+
+    def to_x(self, z, *, tol: float = 1e-13, max_iter: int = 30, min_domain: float = 0.05) -> np.ndarray:
+        """Inverse of :meth:`to_z` by nearest-point projection; phase in ``[0, T)``.
+
+        The moving coordinates are used wherever they are what eq. (def_trafo_Hale) needs: the nearest point of the
+        orbit is unique (checked against every local minimum of the distance along the orbit, found by a global
+        search and refined by Newton) and the map's Jacobian is nonsingular there (:meth:`domain_value` above
+        ``min_domain``). This is the local reach (the radius of curvature on the concave side, the distance to other
+        parts of the orbit), not one global radius.
+
+        Parameters
+        ----------
+        z : array_like
+            A state.
+        tol : float, optional
+            Newton tolerance.
+        max_iter : int, optional
+            Bound on each Newton iteration.
+        min_domain : float, optional
+            Smallest accepted :meth:`domain_value`.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(x0, xa)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The nearest point is not unique (``z`` lies on the medial axis of the orbit) or the coordinates are
+            singular at ``z``; the message says how far ``z`` is from that set.
+        """
+        z = np.asarray(z, dtype=float).reshape(-1)
+        T = self.period
+        grid, pts = self._grid()
+        d = np.linalg.norm(pts - z, axis=1)
+        if np.ptp(d) <= 1e-9 * max(1.0, float(d.max())):
+            raise OutsideTubeError(f"z = {np.array2string(z, precision=4)} is equally far ({d[0]:.3g}) from every point "
+                                   "of the orbit: its nearest point is not unique (the centre of a circular orbit), so "
+                                   "the moving coordinates are not defined there")
+        local = np.flatnonzero((d <= np.roll(d, 1)) & (d <= np.roll(d, -1)))
+        local = local[np.argsort(d[local])][:8]  # the deepest basins of the distance along the orbit
+        feet = sorted(((float(np.linalg.norm(self.gamma(s) - z)), s) for s in
+                       (self._foot_point(z, grid[i], tol, max_iter) for i in local)))
+        d1, x0 = feet[0]
+        others = [dd for dd, s in feet[1:] if abs(np.angle(np.exp(2j * np.pi * (s - x0) / T))) * T / (2 * np.pi)
+                  > 1e-6 * T]
+        if others and others[0] - d1 <= 1e-9 * max(1.0, d1):
+            raise OutsideTubeError(
+                f"z = {np.array2string(z, precision=4)} is {d1:.3g} from two points of the orbit at once: its nearest "
+                "point is not unique (z lies on the orbit's medial axis), so the moving coordinates are ambiguous there")
         x = np.r_[x0, self.Z(x0).T @ (z - self.gamma(x0))]
-        # Newton on psi(x) = z (exact inverse of the interpolated embedding)
-        for _ in range(max_iter):
+        for _ in range(max_iter):  # Newton on psi(x) = z (exact inverse of the interpolated embedding)
             r = self.to_z(x) - z
             if np.max(np.abs(r)) < tol * max(1.0, np.max(np.abs(z))):
                 break
             D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
             x = x - np.linalg.solve(D, r)
-        if np.linalg.norm(x[1:]) >= self.tube_radius:
-            raise OutsideTubeError(f"|xa| = {np.linalg.norm(x[1:]):.3g} exceeds the tube radius {self.tube_radius:.3g}")
+        c = self.domain_value(x)
+        if not c > min_domain:
+            raise OutsideTubeError(
+                f"z = {np.array2string(z, precision=4)} is {d1:.3g} from the orbit, beyond the centre of curvature of its "
+                f"foot point: the moving coordinates are singular there (det Dpsi ratio {c:.3g} <= {min_domain:g})")
         x[0] = np.mod(x[0], T)
+        if x[0] > T * (1 - 1e-12):
+            x[0] -= T
         return x
 
+    def in_domain(self, x, *, rtol: float = 1e-6) -> np.ndarray:
+        """For states ``x`` (rows): is ``gamma(x0)`` the nearest point of the orbit to ``psi(x)``? (The coordinates of
+        ``psi(x)`` are then ``x`` itself.)
+
+        Parameters
+        ----------
+        x : array_like
+            ``(N, n)`` or ``(n,)`` transverse states.
+        rtol : float, optional
+            Relative margin on the distance ``|xa|``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N,)`` booleans.
+        """
+        X = np.atleast_2d(np.asarray(x, dtype=float))
+        _, pts = self._grid()
+        out = np.empty(X.shape[0], bool)
+        for a in range(0, X.shape[0], 512):
+            chunk = X[a:a + 512]
+            z = self.gamma(chunk[:, 0]) + np.einsum("...ij,...j->...i", self.Z(chunk[:, 0]), chunk[:, 1:])
+            dist = np.linalg.norm(pts[None, :, :] - z[:, None, :], axis=2).min(axis=1)
+            out[a:a + 512] = dist >= np.linalg.norm(chunk[:, 1:], axis=1) * (1 - rtol) - 1e-12
+        return out
 
 def _minimal_rotation_transport(gamma: PeriodicInterpolant, Z0: np.ndarray, times: np.ndarray, rtol: float):
     n, k = Z0.shape
@@ -173,9 +269,10 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
     """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale).
 
     ``Z`` is sampled at ``samples`` nodes (default: adaptively doubled from twice the orbit's harmonics until its
-    orthonormality error between nodes is below ``tol``).
+    orthonormality error between nodes is below ``tol``). Harmonics below ``1e-15`` of the largest coefficient are
+    trimmed from both series (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.trimmed`).
     """
-    gamma = orbit.gamma
+    gamma = orbit.gamma.trimmed()
     N = samples or (2 * gamma.modes + 1)
     N += 1 - N % 2
     while True:
@@ -185,7 +282,7 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
         if samples is not None or ortho < tol or 2 * N + 1 > max_samples:
             break
         N = 2 * N + 1
-    return MovingFrame(orbit, gamma, Z, angle, _tube_radius(gamma), ortho)
+    return MovingFrame(orbit, gamma, Z.trimmed(), angle, _tube_radius(gamma), ortho)
 
 
 def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:

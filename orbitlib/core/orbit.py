@@ -131,8 +131,8 @@ def _condition_function(system: ControlSystem, condition) -> ca.Function | None:
         c = ca.vertcat(condition(z))
     except Exception as exc:
         raise InvalidSystemError(f"condition(z) could not be evaluated on CasADi symbols: {exc}") from exc
-    if c.shape != (1, 1):
-        raise InvalidSystemError(f"condition(z) must return one expression, got shape {c.shape}")
+    if c.shape[1] != 1 or c.shape[0] < 1:
+        raise InvalidSystemError(f"condition(z) must return one or more expressions (a column), got shape {c.shape}")
     return ca.Function("condition", [z], [c, ca.jacobian(c, z)])
 
 
@@ -198,8 +198,9 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     samples : int, optional
         Number of samples (odd) of ``gamma`` for its interpolant; chosen adaptively if ``None``.
     condition : callable, optional
-        ``c(z)`` (CasADi-compatible, one expression): the orbit must satisfy ``c(gamma(0)) = 0``. Orbits of a
-        conservative system come in families; a condition such as ``energy(z) - E`` selects one.
+        ``c(z)`` (CasADi-compatible, one expression or a list of them): the orbit must satisfy ``c(gamma(0)) = 0``.
+        Orbits of a conservative system come in families; conditions such as ``energy(z) - E`` (and, with further
+        first integrals or symmetries, one condition for each) select one.
 
     Returns
     -------
@@ -237,7 +238,7 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     w = np.r_[guess[:K].reshape(-1), period_guess]
     z_ref = z_guess.copy()
     size = max(1.0, float(np.max(np.abs(guess))))
-    extra = 1 + (cond_fn is not None)
+    extra = 1 + (cond_fn.size1_out(0) if cond_fn is not None else 0)
 
     def residual(w):
         Z = w[:-1].reshape(K, n)
@@ -256,7 +257,8 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         Jac[K * n, :n] = f_ref
         if cond_fn is not None:
             c, dc = (np.array(v, dtype=float) for v in cond_fn(Z[0]))
-            r[-1], Jac[-1, :n] = c.item(), dc.reshape(-1)
+            nc = cond_fn.size1_out(0)
+            r[K * n + 1:], Jac[K * n + 1:, :n] = c.reshape(-1), dc.reshape(nc, n)
         return r, Jac
 
     try:

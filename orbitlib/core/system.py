@@ -85,6 +85,12 @@ def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
             "(casadi.sin, casadi.sqrt, ...)")
 
 
+def _shared(expr, threshold: int = 2000):
+    """``expr`` with its common subexpressions evaluated once (``casadi.cse``) when it is large, as through a
+    numerically computed frame whose series appear many times; small (closed-form) expressions are left as they are."""
+    return ca.cse(expr) if ca.Function("e", ca.symvar(expr), [expr]).n_instructions() > threshold else expr
+
+
 @dataclass(frozen=True)
 class ControlSystem:
     """The control-affine system ``z' = f(z) + g(z) u`` of eq. (controlSys), ``z`` in R^n, ``u`` in R^m.
@@ -249,8 +255,7 @@ class TransverseSystem:
         z = as_column(psi(x), n, "psi(x)")
         Dpsi = ca.jacobian(z, x)
         f_fn, g_fn = system.functions
-        F = ca.solve(Dpsi, f_fn(z))
-        G = ca.solve(Dpsi, g_fn(z))
+        F, G = _shared(ca.solve(Dpsi, f_fn(z))), _shared(ca.solve(Dpsi, g_fn(z)))
         return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
                    name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]))
 
@@ -272,6 +277,18 @@ class TransverseSystem:
         if self.embedding_fn is None:
             raise ValueError(f"{self.name} was stated in transverse coordinates; it has no embedding z = psi(x)")
         return np.array(self.embedding_fn(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
+
+    @cached_property
+    def coordinate_domain_fn(self) -> ca.Function | None:
+        """``c(x) = det Dpsi(x) / det Dpsi(x0, 0)`` for a system derived through ``z = psi(x)``: 1 on the orbit, and
+        the coordinates are a local diffeomorphism where it stays positive (``None`` for a model stated directly in
+        transverse coordinates)."""
+        if self.embedding_fn is None:
+            return None
+        x = ca.SX.sym("x", self.n)
+        on_orbit = ca.vertcat(x[0], ca.SX.zeros(self.n - 1))
+        det = ca.det(ca.jacobian(self.embedding_fn(x), x))
+        return ca.Function("coordinate_domain", [x], [ca.cse(det / ca.substitute(det, x, on_orbit))])
 
     @cached_property
     def parts_fn(self) -> ca.Function:

@@ -97,7 +97,8 @@ CASES: dict[str, CaseSettings] = {
     "mass-spring": CaseSettings(
         key="mass-spring", title="Mass-spring (Sec. 6.1, model derived from the stated coordinates)",
         problem=lambda: systems.mass_spring_problem("derived"), e_max=1.0, e_step=0.1,
-        lamination=LaminationSettings(phases=128, s_max=15.0, s_samples=201, xa_lower=(-0.95,), xa_upper=(60.0,)),
+        lamination=LaminationSettings(phases=128, s_max=15.0, s_samples=201, radius=30.0, xa_lower=(-0.95,),
+                                      xa_upper=(60.0,)),
         cost_states=((0.5, 0.3), (2.5, -0.3), (4.0, 0.8), (1.0, 2.0)), ocp=_ocp(10.0), sim_horizon=20.0,
         grid=CheckGrid(phases=24, xa=(tuple(np.linspace(-0.6, 3.0, 19)),))),
     "satellite": CaseSettings(
@@ -226,6 +227,8 @@ def _analyse(key: str, version: str) -> dict:
                          "seconds": t_cont},
         "nhim": {k: _nhim_summary(v) for k, v in splits.items()},
         "lamination": {"max_H": lam.max_H, "max_omega": lam.max_omega, "max_dV_mismatch": lam.max_dV_mismatch,
+                       "region": lam.region().summary()["directions"],
+                       "boundary_reason": lam.region().boundary_reason(), "refinements": lam.refinements,
                        "valid_fraction": float(lam.valid.mean()), "samples": int(lam.valid.sum()),
                        "epsilon": lam.epsilon, "xa_min": x[:, 1:].min(axis=0).tolist(),
                        "xa_max": x[:, 1:].max(axis=0).tolist(), "V_max": float(V.max()),

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
-from scipy.interpolate import CloughTocher2DInterpolator
 
 from ..errors import OutsideRegionError
 from .lamination import Lamination
@@ -180,10 +179,11 @@ def _slices_at_phases(lam: Lamination, x0_grid: np.ndarray):
     ring over base phases ``theta`` is interpolated (cubic, in ``x0``, periodic with the shift ``x0 -> x0 + T``) at
     each ``x0*`` of ``x0_grid``. Returns ``q`` of shape ``(len(x0_grid), N_dir, N_s, 2n)`` (``NaN`` where the ring has
     a gap around ``x0*``)."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
     T = lam.period
     q = np.where(lam.valid[..., None], lam.q, np.nan)
+    dq = lam.dq_dtheta
     Nth, Nd, Ns, d = q.shape
     out = np.full((len(x0_grid), Nd, Ns, d), np.nan)
     for j in range(Nd):
@@ -203,7 +203,13 @@ def _slices_at_phases(lam: Lamination, x0_grid: np.ndarray):
                 continue  # not a graph over x0 (projectability lost along theta)
             ext_vals = np.vstack([vals[-3:], vals, vals[:3]])
             ext_idx = np.r_[idx[-3:], idx, idx[:3]]
-            spline = CubicSpline(ext_x0, ext_vals, axis=0)
+            if dq is not None and np.all(np.isfinite(dq[ext_idx, j, k])):
+                # exact slopes along the ring: dq/dx0 = (dq/dtheta) / (dx0/dtheta); Hermite cubic, O(h^4)
+                slope = dq[ext_idx, j, k] / dq[ext_idx, j, k, :1]
+                slope[:, 0] = 0.0
+                spline = CubicHermiteSpline(ext_x0, ext_vals, slope, axis=0)
+            else:
+                spline = CubicSpline(ext_x0, ext_vals, axis=0)
             targets = x0[0] + np.mod(x0_grid - x0[0], T)
             pos = np.searchsorted(ext_x0, targets)
             gap = (np.mod(ext_idx[pos] - ext_idx[pos - 1], Nth) != 1)  # a missing base phase between the neighbours
@@ -282,6 +288,31 @@ def _resample_slices(lam: Lamination, x0_grid, dirs, w_grid, delta, linear) -> n
     return C
 
 
+def _resample_curves(lam: Lamination, x0_grid, dirs, w_grid, delta, linear) -> np.ndarray:
+    """Costate correction on the structured grid ``(x0, direction, w)`` for ``n = 2``: at each ``x0`` the re-cut
+    samples (:func:`_slices_at_phases`) form one curve ``s -> (xa, p)`` per direction; along its part where ``|xa|``
+    grows strictly (the sheet is a graph over ``xa`` there), the correction is a cubic spline in ``|xa|``."""
+    from scipy.interpolate import CubicSpline
+
+    n = lam.n
+    sl = _slices_at_phases(lam, x0_grid)
+    R = delta * np.expm1(w_grid)
+    C = np.full((len(x0_grid), len(dirs), len(w_grid), n), np.nan)
+    for i in range(len(x0_grid)):
+        for j, d in enumerate(dirs):
+            curve = sl[i, j]
+            fin = np.all(np.isfinite(curve), axis=1)
+            end = int(np.argmin(np.r_[fin, False]))  # the contiguous valid run from the start
+            r = curve[:end, 1] * d[0]
+            grow = int(np.argmin(np.r_[np.diff(r) > 0, False])) + 1 if end > 1 else end
+            if grow < 4:
+                continue
+            corr = curve[:grow, n:] - linear(curve[:grow, :n])
+            inside = (R >= r[0]) & (R <= r[grow - 1])
+            C[i, j, inside] = CubicSpline(r[:grow], corr, axis=0)(R[inside])
+    return C
+
+
 def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases: int | None = None,
                         radii: int | None = None, angles: int = 32, tol: float = 1e-2,
                         atol: float = 1e-6) -> LaminationFeedback:
@@ -306,12 +337,7 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
     XA = dirs[J] * R[..., None]
     Xg = np.concatenate([X0[..., None], XA], axis=-1).reshape(-1, n)
     if k == 1:
-        corr = p - linear(x)
-        coords = np.column_stack([np.mod(x[:, 0], T), _squash(x[:, 1:], delta)])
-        pts = np.vstack([coords + np.r_[sh * T, np.zeros(k)] for sh in (-1, 0, 1)])
-        vals = np.vstack([corr] * 3)
-        keep = (pts[:, 0] > -0.1 * T) & (pts[:, 0] < 1.1 * T)
-        Cg = CloughTocher2DInterpolator(pts[keep], vals[keep])(np.column_stack([Xg[:, 0], _squash(Xg[:, 1:], delta)]))
+        Cg = _resample_curves(lam, x0_grid, dirs, w_grid, delta, linear).reshape(-1, n)
     elif k == 2:
         Cg = _resample_slices(lam, x0_grid, dirs, w_grid, delta, linear).reshape(-1, n)
     else:

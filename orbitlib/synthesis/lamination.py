@@ -15,7 +15,7 @@ vectors of the parametrisation; ``dV = p dx`` along the parametrisation (``p = d
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -28,24 +28,7 @@ from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from .nhim import nhim_splitting
 
-__all__ = ["Lamination", "LaminationSettings", "compute_lamination"]
-
-
-def _dtheta(arr: np.ndarray, period: float, axis: int = 0) -> np.ndarray:
-    """Periodic derivative along ``axis``: spectral (FFT) on every ring of samples that is finite all the way round,
-    fourth-order central differences on the others (so that NaN stays local)."""
-    N = arr.shape[axis]
-    h = period / N
-    r = lambda m: np.roll(arr, -m, axis=axis)  # noqa: E731
-    fd = (8 * (r(1) - r(-1)) - (r(2) - r(-2))) / (12 * h)
-    whole = np.all(np.isfinite(arr), axis=axis, keepdims=True)
-    k = np.fft.fftfreq(N, d=h) * 2 * np.pi
-    if N % 2 == 0:
-        k[N // 2] = 0.0  # the Nyquist mode has no well-defined derivative
-    shape = [1] * arr.ndim
-    shape[axis] = N
-    spec = np.real(np.fft.ifft(1j * k.reshape(shape) * np.fft.fft(np.where(whole, arr, 0.0), axis=axis), axis=axis))
-    return np.where(whole, spec, fd)
+__all__ = ["Lamination", "LaminationSettings", "LaminationRegion", "STOP_REASONS", "compute_lamination"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +50,13 @@ class Lamination:
     omega:
         ``(N_theta, N_v, N_s)``: the largest ``|omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` at each valid sample (``NaN``
         outside the region), whose maximum is ``max_omega``.
+    stop_reason:
+        ``(N_theta, N_v)`` codes into :data:`STOP_REASONS`: why each trajectory's part of the region ends.
+    refinements:
+        How often the sampling was refined or extended (see :func:`compute_lamination`).
+    dq_dtheta:
+        ``(N_theta, N_v, N_s, 2n)``: the exact tangent ``dq/dtheta`` along the base phase (variational equation),
+        used for Hermite interpolation across trajectories.
     """
 
     hamiltonian: HamiltonianSystem = field(repr=False)
@@ -81,6 +71,9 @@ class Lamination:
     max_dV_mismatch: float
     boundary_s: np.ndarray = field(repr=False)
     omega: np.ndarray = field(repr=False)
+    stop_reason: np.ndarray = field(repr=False, default=None)
+    refinements: int = 0
+    dq_dtheta: np.ndarray = field(repr=False, default=None)
 
     @property
     def n(self) -> int:
@@ -103,6 +96,67 @@ class Lamination:
         q = self.q[m]
         return q[:, :self.n], q[:, self.n:], self.V[m]
 
+    def region(self) -> "LaminationRegion":
+        """Where the computed region of ``L`` ends and why (per starting direction).
+
+        Returns
+        -------
+        LaminationRegion
+            The largest ``|xa|`` reached by each trajectory and the reason its part of the region ends.
+        """
+        xa = np.linalg.norm(np.where(self.valid[..., None], self.q[..., 1:self.n], np.nan), axis=-1)
+        with np.errstate(all="ignore"):
+            reach = np.nanmax(np.where(self.valid, xa, np.nan), axis=2)
+        return LaminationRegion(reach=reach, reasons=self.stop_reason, directions=self.directions,
+                                theta=self.theta)
+
+
+#: Why a trajectory's part of the computed region of ``L`` ends (codes of :attr:`Lamination.stop_reason`).
+STOP_REASONS = ("the requested extent (radius, s_max)", "the coordinates' domain (singular or non-unique moving coordinates)",
+                "blow-up or integration failure", "a fold of L (projectability lost, Lemma 5.3)",
+                "accuracy (|H| or dV = p dx beyond tol: the sampling no longer resolves L)",
+                "the box of xa given in the settings")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LaminationRegion:
+    """The extent of the computed region of ``L`` and the reasons it ends.
+
+    Attributes
+    ----------
+    reach : numpy.ndarray
+        ``(N_theta, N_v)``: the largest ``|xa|`` of the valid samples along each trajectory.
+    reasons : numpy.ndarray
+        ``(N_theta, N_v)`` codes into :data:`STOP_REASONS`.
+    directions : numpy.ndarray
+        The starting directions in ``N^s`` (``n = 2``: ``+1`` and ``-1``).
+    theta : numpy.ndarray
+        The base phases.
+    """
+
+    reach: np.ndarray = field(repr=False)
+    reasons: np.ndarray = field(repr=False)
+    directions: np.ndarray = field(repr=False)
+    theta: np.ndarray = field(repr=False)
+
+    def boundary_reason(self) -> str:
+        """The most frequent reason the region ends (over all trajectories), with its share."""
+        counts = np.bincount(self.reasons.ravel(), minlength=len(STOP_REASONS))
+        code = int(np.argmax(counts))
+        return f"{STOP_REASONS[code]} ({100 * counts[code] / counts.sum():.0f} % of the trajectories)"
+
+    def summary(self) -> dict:
+        """JSON-ready: per direction the smallest, median and largest ``|xa|`` reached, and the reasons' counts."""
+        out = []
+        for j, d in enumerate(self.directions):
+            r = self.reach[:, j]
+            counts = np.bincount(self.reasons[:, j], minlength=len(STOP_REASONS))
+            out.append({"direction": [float(v) for v in np.atleast_1d(d)],
+                        "xa_reach_min": float(np.nanmin(r)), "xa_reach_median": float(np.nanmedian(r)),
+                        "xa_reach_max": float(np.nanmax(r)),
+                        "reasons": {STOP_REASONS[c]: int(counts[c]) for c in np.flatnonzero(counts)}})
+        return {"directions": out, "boundary_reason": self.boundary_reason()}
+
 
 def _stable_floquet_frame(sp, T: float):
     """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, T) B W exp(Lambda (T - theta))``.
@@ -113,7 +167,8 @@ def _stable_floquet_frame(sp, T: float):
     ``sum w_i^2 / eps_i^2`` (real rates) grows strictly along every backward trajectory. Starting the lamination on
     such a level set makes ``(theta, phi, s)`` a regular parametrisation (an orthonormal basis of ``N^s`` in general
     does not: its Euclidean norm need not grow monotonically, and the start curves then fold). Returns ``F`` at the
-    ``N`` phases and the decay rates ``mu_i > 0`` (equal for a complex pair).
+    ``N`` phases, the decay rates ``mu_i > 0`` (equal for a complex pair) and ``Lambda``; the frame satisfies
+    ``F' = calH(theta) F - F Lambda``.
     """
     B0 = sp.T_s[-1]  # basis of N^s at phase 0 (= tau): the monodromy from phase 0 is sp.monodromy_at_zero
     k = B0.shape[1]
@@ -148,7 +203,7 @@ def _stable_floquet_frame(sp, T: float):
     for j in range(N - 1, -1, -1):
         Y = np.linalg.solve(mats[j], Y)
         F[j] = Y @ sla.expm(-Lam * (j * h))
-    return F, mu
+    return F, mu, Lam
 
 
 def _box_factor(q, n: int, lo: np.ndarray, hi: np.ndarray, scale: float, width: float):
@@ -200,6 +255,8 @@ class LaminationSettings:
         sheet), the projection's Jacobian changes sign (projectability lost) or the box is reached.
     threads : int
         Trajectories are integrated in one CasADi ``map`` over this many threads.
+    method : str
+        CVODES' method: ``"adams"`` (the Hamiltonian flow is not stiff) or ``"bdf"``.
     """
 
     phases: int = 256
@@ -213,11 +270,19 @@ class LaminationSettings:
     rtol: float = 1e-12
     tol: float = 1e-4
     threads: int = 2
+    method: str = "adams"
 
 
-def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None,
+def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None, *,
+                       domain: ca.Function | None = None, domain_check=None, refine: int = 2,
                        **overrides) -> Lamination:
     """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 5.4).
+
+    The region of ``L`` ends, along each trajectory, for a reason that is recorded (:data:`STOP_REASONS`): the end of
+    the sweep, the coordinates' domain (``domain``, or the box of the settings), a blow-up, a fold of ``L``
+    (the projection ``L -> x`` stops being a local diffeomorphism, Lemma 5.3) or accuracy. Where most trajectories
+    stop for accuracy (an under-resolved sheet), the sampling is refined (phases and samples doubled); where they end
+    with the sweep before reaching ``settings.radius``, the sweep goes twice as far; at most ``refine`` times.
 
     Parameters
     ----------
@@ -227,13 +292,22 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
         The stabilizing PRE solution (the starting value ``V = 1/2 xa^T P xa``).
     settings : LaminationSettings, optional
         The sampling (default ``LaminationSettings()``).
+    domain : casadi.Function, optional
+        ``c(x)``, positive where the transverse coordinates are valid and 1 on the orbit (e.g.
+        :meth:`orbitlib.core.system.TransverseSystem.coordinate_domain_fn`); trajectories halt where it falls to
+        ``0.05``.
+    domain_check : callable, optional
+        ``x (rows) -> bool array``: samples where it is false are outside the coordinates' domain (e.g. a state whose
+        nearest point on the orbit is not its own foot point, :meth:`orbitlib.core.frame.MovingFrame.in_domain`).
+    refine : int, optional
+        At most this many refinements or extensions of the sweep.
     **overrides
         Fields of :class:`LaminationSettings` that replace those of ``settings`` (e.g. ``phases=128``).
 
     Returns
     -------
     Lamination
-        The samples of ``L`` with ``V`` and the accuracy checks.
+        The samples of ``L`` with ``V``, the accuracy checks and the stop reasons.
 
     Raises
     ------
@@ -243,72 +317,154 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
         An override that is not a field of :class:`LaminationSettings`.
     """
     settings = _settings(settings, overrides)
-    phases, directions, s_max, radius = settings.phases, settings.directions, settings.s_max, settings.radius
-    s_samples, epsilon, rtol, tol, threads = (settings.s_samples, settings.epsilon, settings.rtol, settings.tol,
-                                              settings.threads)
-    xa_lower, xa_upper = settings.xa_lower, settings.xa_upper
-    n = ham.n
-    k = n - 1
-    T = ham.period
-    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=phases)
-    E, mu = _stable_floquet_frame(sp, T)
-    if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
-        epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))
-    if s_max is None:
-        s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
-    theta = sp.times[:-1]
-    if k == 1:
-        dirs = np.array([[1.0], [-1.0]])
-    elif k == 2:
-        ang = np.linspace(0, 2 * np.pi, directions, endpoint=False)
-        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    else:
-        rng = np.random.default_rng(0)
-        dirs = rng.normal(size=(directions, k))
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    semi = radius * (epsilon / radius) ** (mu / mu.min()) if mu.size == k else np.full(k, epsilon)
-    s_samples = 1 + 4 * ((s_samples - 1 + 3) // 4)
-    s_grid = np.linspace(0.0, s_max, s_samples)
-    lo = np.full(k, -np.inf) if xa_lower is None else np.array([-np.inf if v is None else v for v in xa_lower], float)
-    hi = np.full(k, np.inf) if xa_upper is None else np.array([np.inf if v is None else v for v in xa_upper], float)
-    q = ca.SX.sym("q", 2 * n)
-    Vs = ca.SX.sym("V")
-    problem = ham.problem
-    ub = ham.ubar_fn(q)
-    Lexpr = 0.5 * ca.mtimes([q[1:n].T, problem.Q_expr(q[0]), q[1:n]]) + ca.mtimes([ub.T, ca.DM(problem.R), ub])
-    width = 1e-2 * max(radius, 1e-12)
-    phi = _box_factor(q, n, lo, hi, 1e3 * max(radius, 1.0), width)
-    ode = ca.vertcat(-phi * ham.vector_field_fn(q), phi * Lexpr)
-    opts = dict(_options(rtol, rtol * 1e-2), max_num_steps=50000, error_on_fail=False)
-    integ = ca.integrator("backward", "cvodes", {"x": ca.vertcat(q, Vs), "ode": ode}, 0.0, s_grid[1:], opts)
-    Pt = riccati(theta)  # (N_theta, k, k)
-    starts = np.empty((len(theta), len(dirs), 2 * n + 1))
-    for i in range(len(theta)):
-        for j, v in enumerate(dirs):
-            q0 = np.r_[theta[i], np.zeros(2 * n - 1)] + E[i] @ (semi * v)
-            xa = q0[1:n]
-            starts[i, j] = np.r_[q0, 0.5 * xa @ Pt[i] @ xa]
-    flat = starts.reshape(-1, 2 * n + 1)
-    mapped = integ.map(flat.shape[0], "thread", max(int(threads), 1))
-    with interruptible():
-        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (2n + 1, N_traj * (s_samples - 1))
-    out = out.reshape(2 * n + 1, flat.shape[0], s_samples - 1).transpose(1, 2, 0)
-    traj = np.concatenate([flat[:, None, :], out], axis=1).reshape(len(theta), len(dirs), s_samples, 2 * n + 1)
-    NQ, NV = traj[..., :-1].copy(), traj[..., -1].copy()
-    # samples in the boundary layer of the box (phi < 1/2) or after a failed integration are outside the region
-    xa_all = NQ[..., 1:n]
-    margin = np.minimum(np.min(xa_all - lo, axis=-1), np.min(hi - xa_all, axis=-1))
-    bad = ~np.all(np.isfinite(traj), axis=-1) | (margin < 0.6 * width) | (np.abs(NQ).max(axis=-1) > 1e8)
-    cut = np.cumsum(bad, axis=-1) > 0
-    NQ[cut], NV[cut] = np.nan, np.nan
-    lam = _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol)
+    s_max = settings.s_max
+    for level in range(max(0, int(refine)) + 1):
+        lam = replace(_sweep(ham, riccati, replace(settings, s_max=s_max), domain, domain_check), refinements=level)
+        if level == refine:
+            break
+        if np.mean(lam.stop_reason == 4) > 0.25:  # under-resolved: more phases and samples
+            settings = replace(settings, phases=2 * settings.phases, s_samples=2 * settings.s_samples - 1)
+        elif np.mean(lam.stop_reason == 0) > 0.5 and np.nanquantile(lam.region().reach, 0.25) < settings.radius:
+            s_max = 2 * lam.s[-1]  # the sweep ended before the requested radius: sweep twice as far
+            settings = replace(settings, s_samples=2 * settings.s_samples - 1)
+        else:
+            break
     reach = lam.valid.sum(axis=2)  # valid samples per trajectory (the start counts as one)
     if np.median(reach) < 3:
         raise LaminationError(
             f"the lamination sweep left its region at once on most trajectories (median {np.median(reach):.0f} valid "
-            f"samples of {s_samples}): loosen tol={tol:g}, refine the sampling (s_samples, phases, directions) or "
-            "widen the box (xa_lower, xa_upper)")
+            f"samples of {settings.s_samples}; {lam.region().boundary_reason()}): loosen tol={settings.tol:g}, refine "
+            "the sampling (s_samples, phases, directions) or widen the box (xa_lower, xa_upper)")
     return lam
+
+
+def _directions(k: int, count: int) -> np.ndarray:
+    """Starting directions in ``N^s``: ``+-1`` (k = 1), equispaced angles (k = 2), a deterministic design (k > 2)."""
+    if k == 1:
+        return np.array([[1.0], [-1.0]])
+    if k == 2:
+        ang = np.linspace(0, 2 * np.pi, count, endpoint=False)
+        return np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    dirs = np.random.default_rng(0).normal(size=(count, k))
+    return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain, domain_check) -> Lamination:
+    """One sweep of ``L`` with the sampling of ``settings`` (see :func:`compute_lamination`)."""
+    n, k, T = ham.n, ham.n - 1, ham.period
+    radius, tol = settings.radius, settings.tol
+    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=settings.phases)
+    E, mu, Lam = _stable_floquet_frame(sp, T)
+    epsilon = settings.epsilon
+    if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
+        epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))
+    s_max = settings.s_max
+    if s_max is None:
+        s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
+    theta = sp.times[:-1]
+    dirs = _directions(k, settings.directions)
+    semi = radius * (epsilon / radius) ** (mu / mu.min()) if mu.size == k else np.full(k, epsilon)
+    s_samples = 1 + 4 * ((settings.s_samples - 1 + 3) // 4)
+    s_grid = np.linspace(0.0, s_max, s_samples)
+    lo = np.full(k, -np.inf) if settings.xa_lower is None else \
+        np.array([-np.inf if v is None else v for v in settings.xa_lower], float)
+    hi = np.full(k, np.inf) if settings.xa_upper is None else \
+        np.array([np.inf if v is None else v for v in settings.xa_upper], float)
+    width = 1e-2 * max(radius, 1e-12)
+    p = 2 if k == 2 else 1  # tangents integrated along: theta (and the direction angle for n = 3)
+    integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, s_grid, settings)
+    starts = _start_points(ham, riccati, theta, dirs, semi, E, Lam, p)
+    flat = starts.reshape(-1, starts.shape[-1])
+    mapped = integ.map(flat.shape[0], "thread", max(int(settings.threads), 1))
+    with interruptible():
+        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (dim, N_traj * (s_samples - 1))
+    dim = flat.shape[1]
+    out = out.reshape(dim, flat.shape[0], s_samples - 1).transpose(1, 2, 0)
+    traj = np.concatenate([flat[:, None, :], out], axis=1).reshape(len(theta), len(dirs), s_samples, dim)
+    m = 2 * n + 1
+    NQ, NV = traj[..., :2 * n].copy(), traj[..., 2 * n].copy()
+    tangents = [traj[..., m * (j + 1):m * (j + 2)] for j in range(p)]  # (dq, dV) along each parameter
+    # outside: the boundary layer of the box or of the domain, after a failed integration, or (domain_check) a state
+    # whose moving coordinates are not its own
+    xa_all = NQ[..., 1:n]
+    margin = np.minimum(np.min(xa_all - lo, axis=-1), np.min(hi - xa_all, axis=-1))
+    blown = ~np.all(np.isfinite(traj), axis=-1) | (np.abs(NQ).max(axis=-1) > 1e8)
+    off_domain = np.zeros_like(blown)
+    finite = ~blown
+    if domain is not None and finite.any():
+        c = np.full(blown.shape, np.nan)
+        c[finite] = np.array(domain.map(int(finite.sum()))(NQ[finite][:, :n].T), dtype=float).ravel()
+        off_domain |= finite & (c < DOMAIN_FLOOR + 0.03)
+    if domain_check is not None and finite.any():
+        ok = np.ones(blown.shape, bool)
+        ok[finite] = np.asarray(domain_check(NQ[finite][:, :n]), dtype=bool)
+        off_domain |= ~ok
+    codes = np.zeros(blown.shape, np.int8)  # per sample: why it is outside (0: it is not)
+    codes[np.linalg.norm(xa_all, axis=-1) > 0.9 * RADIUS_CAP * radius] = 7
+    codes[margin < 0.6 * width] = 6
+    codes[off_domain] = 2
+    codes[blown] = 3
+    cut = np.cumsum(codes > 0, axis=-1) > 0
+    NQ[cut], NV[cut] = np.nan, np.nan
+    for tg in tangents:
+        tg[cut] = np.nan
+    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents)
+
+
+def _sweep_integrator(ham, lo, hi, radius, width, domain, p: int, s_grid, settings) -> ca.Function:
+    """CVODES for ``(q, V)`` backward along ``X_H`` with the time reparametrisation ``phi`` (box, domain, infinity),
+    together with the exact tangent vectors ``(dq, dV)`` along ``p`` parameters (the variational equation)."""
+    n = ham.n
+    problem = ham.problem
+    q, Vs = ca.SX.sym("q", 2 * n), ca.SX.sym("V")
+    ub = ham.ubar_fn(q)
+    Lexpr = 0.5 * ca.mtimes([q[1:n].T, problem.Q_expr(q[0]), q[1:n]]) + ca.mtimes([ub.T, ca.DM(problem.R), ub])
+    phi = _box_factor(q, n, lo, hi, 1e3 * max(radius, 1.0), width)
+    if domain is not None:  # halt where the coordinates degenerate (c -> DOMAIN_FLOOR), as at a face of the box
+        phi = phi * ca.tanh(ca.fmax(domain(q[:n]) - DOMAIN_FLOOR, 0.0) / 0.02) ** 2
+    cap = RADIUS_CAP * radius  # and at the requested extent: sampling effort goes where it was asked for
+    phi = phi * ca.tanh(ca.fmax(cap - ca.norm_2(q[1:n]), 0.0) / (0.05 * cap)) ** 2
+    XH = ham.vector_field_fn(q)
+    state, rhs = [q, Vs], [-phi * XH, phi * Lexpr]
+    for j in range(p):
+        dq, dV = ca.SX.sym(f"dq{j}", 2 * n), ca.SX.sym(f"dV{j}")
+        dphi = ca.dot(ca.gradient(phi, q), dq)
+        state += [dq, dV]
+        rhs += [-(phi * ca.jtimes(XH, q, dq) + XH * dphi), phi * ca.dot(ca.gradient(Lexpr, q), dq) + Lexpr * dphi]
+    opts = dict(_options(settings.rtol, settings.rtol * 1e-2, settings.method), max_num_steps=50000,
+                error_on_fail=False)
+    return ca.integrator("backward", "cvodes", {"x": ca.vertcat(*state), "ode": ca.cse(ca.vertcat(*rhs))}, 0.0,
+                         s_grid[1:], opts)
+
+
+def _start_points(ham, riccati, theta, dirs, semi, E, Lam, p: int) -> np.ndarray:
+    """``(q, V)`` on the linear fibres, ``q = (theta, 0) + E(theta) (semi v)``, ``V = 1/2 xa^T P xa``, and their exact
+    derivatives along ``theta`` (``E' = calH E - E Lambda``) and, for ``p = 2``, along the direction angle."""
+    from ..core.linearization import linearize
+
+    n = ham.n
+    lin = linearize(ham)
+    Pt, dPt = riccati(theta), riccati.derivative(theta)
+    out = np.empty((len(theta), len(dirs), (2 * n + 1) * (1 + p)))
+    for i, th in enumerate(theta):
+        dE = lin.calH(th) @ E[i] - E[i] @ Lam
+        for j, v in enumerate(dirs):
+            w = semi * v
+            q0 = np.r_[th, np.zeros(2 * n - 1)] + E[i] @ w
+            xa = q0[1:n]
+            dq_th = np.r_[1.0, np.zeros(2 * n - 1)] + dE @ w
+            parts = [q0, [0.5 * xa @ Pt[i] @ xa], dq_th, [xa @ Pt[i] @ dq_th[1:n] + 0.5 * xa @ dPt[i] @ xa]]
+            if p == 2:
+                dq_phi = E[i] @ (semi * np.array([-v[1], v[0]]))
+                parts += [dq_phi, [xa @ Pt[i] @ dq_phi[1:n]]]
+            out[i, j] = np.concatenate(parts)
+    return out
+
+
+#: Where the coordinates' domain function ``c(x)`` (1 on the orbit) is considered to end.
+DOMAIN_FLOOR = 0.05
+#: Trajectories halt at ``|xa| = RADIUS_CAP * radius`` (the requested extent).
+RADIUS_CAP = 2.0
 
 
 def _settings(settings, overrides: dict) -> "LaminationSettings":
@@ -323,16 +479,11 @@ def _settings(settings, overrides: dict) -> "LaminationSettings":
     return replace(settings, **seqs)
 
 
-def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
+def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, param_tangents) -> Lamination:
     n = ham.n
-    T = ham.period
     finite = np.all(np.isfinite(NQ), axis=-1)
-    # tangent vectors: d/dtheta, d/ds = -X_H, d/dv (n >= 3: periodic in the direction angle). x0 - theta is
-    # periodic in theta (L(theta + T) = L(theta) shifted by T in x0), so it is differentiated and 1 added back.
-    per = NQ.copy()
-    per[..., 0] -= theta[:, None, None]
-    Qth = _dtheta(per, T)
-    Qth[..., 0] += 1.0
+    # tangent vectors: d/dtheta and (n = 3) d/dangle integrated exactly along each trajectory, d/ds = -X_H
+    Qth, dV_th = param_tangents[0][..., :2 * n], param_tangents[0][..., 2 * n]
     # X_H and H at every finite sample, in one pass each
     flat, ok = NQ.reshape(-1, 2 * n), finite.reshape(-1)
     XH = np.full_like(flat, np.nan)
@@ -342,9 +493,7 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
         Hv[ok] = np.array(ham.H_fn.map(int(ok.sum()))(flat[ok].T), dtype=float).ravel()
     Hv = Hv.reshape(finite.shape)
     Qs = -XH.reshape(NQ.shape)
-    tangents = [Qth, Qs]
-    if n >= 3 and dirs.shape[1] == 2:
-        tangents.append(_dtheta(NQ, 2 * np.pi, axis=1))
+    tangents = [Qth, Qs] + [t[..., :2 * n] for t in param_tangents[1:]]
     # Jacobian determinant of the projection (x-components), sign changes bound the region
     Jx = np.stack([t[..., :n] for t in tangents[:n]], axis=-1) if len(tangents) >= n else None
     det = np.linalg.det(np.nan_to_num(Jx)) if Jx is not None else np.ones(finite.shape)
@@ -355,23 +504,28 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
         return np.abs(dV - np.sum(NQ[..., n:] * Qa[..., :n], -1)) / np.maximum(
             pnorm * np.linalg.norm(Qa[..., :n], axis=-1), 1e-300)
 
-    mis = mismatch(_dtheta(NV, T), Qth)
-    if len(tangents) == 3:  # also along the direction angle: catches an under-resolved fan of directions
-        mis = np.fmax(mis, mismatch(_dtheta(NV, 2 * np.pi, axis=1), tangents[2]))
+    mis = mismatch(dV_th, Qth)
+    for t in param_tangents[1:]:  # also along the direction angle
+        mis = np.fmax(mis, mismatch(t[..., 2 * n], t[..., :2 * n]))
     Lscale = np.maximum(np.abs(NV), 1e-300)
     accurate = finite & (np.abs(Hv) <= tol * np.maximum(1.0, Lscale)) & ((mis <= tol) | (pnorm < 1e-8))
     valid = np.zeros_like(finite)
     boundary = np.full(finite.shape[:2], s_grid[-1])
+    reasons = np.zeros(finite.shape[:2], np.int8)
     for i in range(finite.shape[0]):
         for j in range(finite.shape[1]):
             d = det[i, j]
             good = accurate[i, j]
             ref = np.sign(d[1]) if good[1] else 0.0
-            stop = np.where(~good | (np.sign(d) != ref))[0]
+            fold = (np.sign(d) != ref) & good
+            stop = np.where(~good | fold)[0]
             stop = stop[stop > 0]
             end = stop[0] if stop.size else len(s_grid)
             valid[i, j, :end] = True
             boundary[i, j] = s_grid[end - 1]
+            if end < len(s_grid):  # the reason at the first sample outside (see STOP_REASONS)
+                c = int(codes[i, j, end])
+                reasons[i, j] = {7: 0, 6: 5, 2: 1, 3: 2}.get(c, 3 if fold[end] else 4)
     max_H = float(np.nanmax(np.abs(Hv[valid]))) if valid.any() else np.nan
     # omega between tangent vectors
     def omega(a, b):
@@ -387,4 +541,4 @@ def _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol) -> Lamination:
     inner[:, :, 0] = False  # the starting points carry the O(eps) error of the linear fibre
     max_dV = float(np.nanmax(mis[inner])) if inner.any() else np.nan
     return Lamination(ham, theta, dirs, s_grid, NQ, NV, valid, float(epsilon), max_H, max_dV, boundary,
-                      np.where(valid, om_all, np.nan))
+                      np.where(valid, om_all, np.nan), reasons, 0, np.where(valid[..., None], Qth, np.nan))

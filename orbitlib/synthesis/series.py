@@ -1,0 +1,833 @@
+"""Periodic power-series solution of the HJE (orbital Al'brekht method), for any state dimension ``n``.
+
+Near the orbit the solution of the HJE ``H(x, dV/dx) = 0`` (eq. HJE_newCordinate) whose differential is the
+Lagrangian submanifold ``L`` of Proposition 5.4 has the Taylor expansion in the transverse coordinates
+
+``V(x0, xa) = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa) + O(|xa|^(d+1))``,
+
+``V_j`` homogeneous of degree ``j`` in ``xa`` (``n - 1`` variables) with ``T``-periodic coefficients in the phase
+``x0``; ``P`` is the stabilizing solution of the periodic Riccati equation (eq. p1Riccati). The optimal feedback of
+Theorem 5.5 is ``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx``. orbitlib's conventions hold (physical time,
+``x0' = 1`` on the orbit; :mod:`orbitlib.conventions`).
+
+**Equations per order.** Write ``F = (1 + f0, A xa + fa)`` and ``G = (g0; ga)`` (eq. controlSys_transformed),
+``Rbar = 1/2 ga R^{-1} ga^T`` and ``A_cl = A - Rbar P`` on the orbit. ``p0 = dV/dx0`` is ``O(|xa|^2)`` and
+``pa = dV/dxa`` is ``O(|xa|)``; so in ``H = p0 (1 + f0) + pa^T Fa - 1/4 (G^T p)^T R^{-1} (G^T p) + 1/2 xa^T Q xa``
+the degree-2 terms are ``1/2 xa^T (P' + A^T P + P A - P Rbar P + Q) xa`` (eq. p1Riccati) and, for ``j >= 3``,
+``V_j`` enters the degree-``j`` terms only through the linear operator
+
+``L_j V_j = dV_j/dx0 + dV_j/dxa . A_cl(x0) xa``.
+
+Hence, with ``V^{<j} = V_2 + ... + V_{j-1}``, the homological equation of order ``j`` is
+
+``L_j V_j = r_j := -[H(x, dV^{<j}/dx)]_j``        (degree-``j`` part),
+
+a linear ``T``-periodic ODE for the coefficients of ``V_j``, driven by the lower orders.
+
+**Periodic solution.** ``L_j`` is the derivative along the closed loop ``xa' = A_cl xa``: with ``Phi`` its
+transition matrix, ``V_j(t, xi) = V_j(t + h, Phi(t + h, t) xi) - int_t^{t+h} r_j(s, Phi(s, t) xi) ds``. On the
+grid ``t_i = i T / N`` this is ``c_i = C_j(Phi_i) c_{i+1} - w_i`` for the coefficient vectors, where ``C_j(Phi)`` is
+the matrix of the substitution ``xa -> Phi xa`` on degree-``j`` polynomials (induced operator) and ``w_i`` is a
+Gauss-Legendre quadrature of the transported source. This recursion runs *backward* in time, its stable direction:
+the monodromy ``C_j(M_cl)`` of the induced operator has the eigenvalues ``mu^alpha`` (products of ``j`` closed-loop
+multipliers, ``|alpha| = j``), all inside the unit circle when the PRE feedback is stabilizing, so
+``(I - C_j(M_cl)) c_0 = z_0`` is well conditioned (no multiplier product equals 1) and gives the unique periodic
+solution; one backward sweep then gives ``c_i`` at every node.
+
+**Representation.** Coefficients of ``V_j`` in the monomial basis ``xa^alpha``, ``|alpha| = j`` (``binom(n-2+j, j)``
+per degree: 35 for ``n = 4, j = 4``, 210 for ``n = 6, j = 6``), sampled at ``N`` equispaced phases and stored as a
+trigonometric interpolant (:class:`~orbitlib.fourier.PeriodicInterpolant`, spectral in ``x0``). ``F``, ``G`` are
+expanded about ``xa = 0`` by automatic differentiation (CasADi, one directional derivative per monomial), the
+polynomial arithmetic of ``H`` is truncated at degree ``d`` and vectorised over the phase samples.
+
+**Certificate.** At phases *between* the nodes the degree-``j`` Taylor coefficients of ``H(x, dV/dx)``
+(``j = 2..d``, with spectral ``x0``-derivatives) are evaluated from scratch: they vanish up to the resolution and the
+Riccati residual, so that ``H(x, dV/dx) = O(|xa|^(d+1))`` (:attr:`SeriesCertificate.order_residuals`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
+from itertools import combinations_with_replacement
+from math import comb, factorial
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sps
+
+from ..core.fourier import PeriodicInterpolant, uniform_nodes
+from ..core.hamiltonian import hamiltonian_system
+from ..core.integrate import DEFAULT_RTOL, _checked, _options
+from ..core.problem import OrbitalProblem
+from ..core.riccati import PeriodicRiccatiSolution
+from ..errors import SeriesAccuracyError, SeriesInputError, UnitCircleMultiplierError
+
+__all__ = ["SeriesCertificate", "SeriesSolution", "MonomialBasis", "solve_series", "monomial_count"]
+
+#: Largest degree accepted by :func:`solve_series` (bounds the work; ``binom(n-2+d, d)`` coefficients per degree).
+MAX_DEGREE = 12
+
+
+
+
+def monomial_count(variables: int, degree: int) -> int:
+    """Number of monomials of exactly ``degree`` in ``variables`` variables, ``binom(variables - 1 + degree, degree)``."""
+    return comb(variables - 1 + degree, degree)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# monomial bookkeeping and truncated polynomial arithmetic (coefficients over a graded monomial basis)
+# --------------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MonomialBasis:
+    """Graded basis ``xa^alpha``, ``0 <= |alpha| <= degree``, in ``k`` variables (graded lexicographic order).
+
+    A polynomial is an array ``(..., size)`` of coefficients; leading axes (phase samples) broadcast. ``exponents``
+    has shape ``(size, k)``; ``offsets[j]:offsets[j+1]`` are the monomials of degree ``j``.
+    """
+
+    k: int
+    degree: int
+
+    @cached_property
+    def _tables(self):
+        k, D = self.k, self.degree
+        exps = [np.array([np.bincount(c, minlength=k) for c in combinations_with_replacement(range(k), j)],
+                         dtype=np.int64).reshape(-1, k) for j in range(D + 1)]
+        return exps
+
+    @property
+    def exponents_by_degree(self) -> list[np.ndarray]:
+        """Exponent arrays per degree ``j`` (shape ``(binom(k-1+j, j), k)``)."""
+        return self._tables
+
+    @cached_property
+    def exponents(self) -> np.ndarray:
+        """All exponents, shape ``(size, k)``."""
+        return np.vstack(self._tables)
+
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """Start index of each degree (length ``degree + 2``)."""
+        return np.r_[0, np.cumsum([len(e) for e in self._tables])]
+
+    @property
+    def size(self) -> int:
+        """Number of monomials of degree ``<= degree``."""
+        return int(self.offsets[-1])
+
+    def slice(self, j: int) -> slice:
+        """Index range of the degree-``j`` monomials."""
+        return slice(int(self.offsets[j]), int(self.offsets[j + 1]))
+
+    @cached_property
+    def _codes(self) -> tuple[np.ndarray, np.ndarray]:
+        base = (self.degree + 1) ** np.arange(self.k)
+        codes = self.exponents @ base
+        order = np.argsort(codes)
+        return codes[order], order
+
+    def index_of(self, exps: np.ndarray) -> np.ndarray:
+        """Global indices of exponent vectors (last axis ``k``); all must have degree ``<= degree``."""
+        base = (self.degree + 1) ** np.arange(self.k)
+        codes, order = self._codes
+        c = np.asarray(exps) @ base
+        pos = np.searchsorted(codes, c)
+        return order[pos]
+
+    @cached_property
+    def degrees(self) -> np.ndarray:
+        """Degree of every basis monomial."""
+        return self.exponents.sum(axis=1)
+
+    @cached_property
+    def _product(self):
+        """Pairs ``(a, b)`` with ``deg a + deg b <= degree``, sorted by the product's degree, and the sparse matrices
+        ``S_j`` (pairs of product degree ``<= j`` -> basis) used by :meth:`mul`."""
+        D = self.degree
+        rows, cols, outs, deg = [], [], [], []
+        for s in range(D + 1):
+            for da in range(s + 1):
+                db = s - da
+                ea, eb = self._tables[da], self._tables[db]
+                ia = np.arange(len(ea)) + self.offsets[da]
+                ib = np.arange(len(eb)) + self.offsets[db]
+                A, B = np.meshgrid(ia, ib, indexing="ij")
+                E = ea[:, None, :] + eb[None, :, :]
+                rows.append(A.ravel())
+                cols.append(B.ravel())
+                outs.append(self.index_of(E.reshape(-1, self.k)))
+                deg.append(np.full(A.size, s))
+        rows, cols, outs, deg = (np.concatenate(v) for v in (rows, cols, outs, deg))
+        counts = np.searchsorted(deg, np.arange(D + 1), side="right")
+        mats = [sps.csr_matrix((np.ones(c), (np.arange(c), outs[:c])), shape=(c, self.size)) for c in counts]
+        return rows, cols, counts, mats
+
+    def mul(self, a: np.ndarray, b: np.ndarray, upto: int | None = None) -> np.ndarray:
+        """Product truncated at degree ``upto`` (default ``degree``); leading axes broadcast."""
+        upto = self.degree if upto is None else min(int(upto), self.degree)
+        rows, cols, counts, mats = self._product
+        c = counts[upto]
+        a, b = np.broadcast_arrays(a, b)
+        lead = a.shape[:-1]
+        prod = (a[..., rows[:c]] * b[..., cols[:c]]).reshape(-1, c)
+        out = (mats[upto].T @ prod.T).T
+        return np.asarray(out).reshape(*lead, self.size)
+
+    @cached_property
+    def _derivative(self):
+        tabs = []
+        E = self.exponents
+        for v in range(self.k):
+            src = np.flatnonzero(E[:, v] > 0)
+            e = E[src].copy()
+            e[:, v] -= 1
+            tabs.append((src, self.index_of(e), E[src, v].astype(float)))
+        return tabs
+
+    def diff(self, a: np.ndarray, var: int) -> np.ndarray:
+        """``d a / d xa_var``."""
+        src, dst, fac = self._derivative[var]
+        out = np.zeros_like(a)
+        out[..., dst] = a[..., src] * fac
+        return out
+
+    def _powers(self, xa: np.ndarray) -> np.ndarray:
+        """``xa_l^e`` for ``e = 0..degree``, shape ``(B, k, degree + 1)``."""
+        return np.asarray(xa, dtype=float)[..., :, None] ** np.arange(self.degree + 1)
+
+    def monomials(self, xa: np.ndarray) -> np.ndarray:
+        """``xa^alpha`` for all basis monomials; ``xa`` of shape ``(B, k)`` -> ``(B, size)``."""
+        pw = self._powers(np.atleast_2d(xa))
+        return np.prod(pw[:, np.arange(self.k)[None, :], self.exponents], axis=-1)
+
+    def monomials_and_gradients(self, xa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``xa^alpha`` (``(B, size)``) and ``d xa^alpha / d xa_l`` (``(B, k, size)``) in one pass."""
+        pw = self._powers(np.atleast_2d(xa))
+        E = self.exponents
+        cols = np.arange(self.k)[None, :]
+        fac = pw[:, cols, E]                                   # (B, size, k)
+        mon = np.prod(fac, axis=-1)
+        grads = np.empty((fac.shape[0], self.k, self.size))
+        for v in range(self.k):
+            dl = fac.copy()
+            dl[:, :, v] = E[:, v] * pw[:, v, np.maximum(E[:, v] - 1, 0)]
+            grads[:, v] = np.prod(dl, axis=-1)
+        return mon, grads
+
+    def monomial_gradients(self, xa: np.ndarray) -> np.ndarray:
+        """``d xa^alpha / d xa_l``, shape ``(B, k, size)``."""
+        return self.monomials_and_gradients(xa)[1]
+
+    def casadi_monomials(self, xa) -> ca.SX:
+        """The basis monomials of the CasADi column ``xa`` (built by one multiplication each)."""
+        vals = [ca.SX(1.0)]
+        for j in range(1, self.degree + 1):
+            for e in self._tables[j]:
+                v = int(np.flatnonzero(e)[0])
+                parent = e.copy()
+                parent[v] -= 1
+                vals.append(vals[int(self.index_of(parent[None])[0])] * xa[v])
+        return ca.vertcat(*vals)
+
+    @lru_cache(maxsize=None)
+    def _induced_tables(self, j: int):
+        """For degree ``j``: the first variable ``l`` of each monomial, the local index of ``alpha - e_l`` in degree
+        ``j - 1``, and for each variable ``m`` the local index of ``beta + e_m`` (``beta`` of degree ``j - 1``)."""
+        Ej, Ep = self._tables[j], self._tables[j - 1]
+        first = np.argmax(Ej > 0, axis=1)
+        parent = Ej.copy()
+        parent[np.arange(len(Ej)), first] -= 1
+        loc = lambda E, d: self.index_of(E) - self.offsets[d]  # noqa: E731
+        shift = []
+        for m in range(self.k):
+            e = Ep.copy()
+            e[:, m] += 1
+            shift.append(loc(e, j))
+        return first, loc(parent, j - 1), shift
+
+    def induced(self, Phi: np.ndarray, j: int) -> np.ndarray:
+        """Matrices ``C_j(Phi)`` of ``V(xa) -> V(Phi xa)`` on degree-``j`` coefficients; ``Phi`` ``(B, k, k)`` ->
+        ``(B, M_j, M_j)`` with ``C[b, beta, alpha]`` the coefficient of ``xa^beta`` in ``(Phi_b xa)^alpha``.
+
+        ``C_j(Phi1 Phi2) = C_j(Phi2) C_j(Phi1)``; the eigenvalues of ``C_j(Phi)`` are the products ``mu^alpha`` of
+        ``j`` eigenvalues of ``Phi``.
+        """
+        Phi = np.asarray(Phi, dtype=float)
+        B = Phi.shape[0]
+        if j == 0:
+            return np.ones((B, 1, 1))
+        Y = Phi.copy()  # degree 1: Y[b, alpha = e_l, beta = e_m] = Phi[b, l, m]
+        for a in range(2, j + 1):
+            first, parent, shift = self._induced_tables(a)
+            Yp = Y[:, parent, :]  # (B, M_a, M_{a-1})
+            Yn = np.zeros((B, len(first), len(self._tables[a])))
+            for m in range(self.k):
+                Yn[:, :, shift[m]] += Phi[:, first, m][:, :, None] * Yp
+            Y = Yn
+        return np.swapaxes(Y, 1, 2)
+
+    @lru_cache(maxsize=None)
+    def _tensor_tables(self, j: int):
+        """Symmetric-tensor form of degree ``j``: for each of the ``k^j`` multi-indices the local monomial index, the
+        multinomial coefficients ``j! / alpha!`` and one (sorted) multi-index per monomial."""
+        k = self.k
+        flat = np.indices((k,) * j).reshape(j, -1).T                       # (k^j, j)
+        E = np.zeros((flat.shape[0], k), dtype=np.int64)
+        for pos in range(j):
+            np.add.at(E, (np.arange(flat.shape[0]), flat[:, pos]), 1)
+        idx = self.index_of(E) - self.offsets[j]
+        Ej = self._tables[j]
+        multin = np.array([factorial(j) / np.prod([factorial(int(v)) for v in e]) for e in Ej])
+        canon = np.array([np.ravel_multi_index(tuple(np.repeat(np.arange(k), e)), (k,) * j) for e in Ej]
+                         if j > 0 else [0], dtype=np.int64)
+        return idx, multin, canon
+
+    def compose(self, Phi: np.ndarray, coeffs: np.ndarray, j: int) -> np.ndarray:
+        """Coefficients of ``xi -> r_b(Phi_b xi)`` for degree-``j`` coefficient vectors ``coeffs`` ``(B, M_j)`` and
+        ``Phi`` ``(B, k, k)``: ``C_j(Phi_b) r_b`` without forming ``C_j``.
+
+        Through the symmetric tensor of ``r`` (Kronecker form, as in Al'brekht's method in Kronecker products): ``j``
+        mode products with ``Phi^T``, ``O(j k^(j+1))`` per polynomial, then back to monomial coefficients.
+        """
+        Phi = np.asarray(Phi, dtype=float)
+        coeffs = np.asarray(coeffs, dtype=float)
+        B, k = Phi.shape[0], self.k
+        if j == 0:
+            return coeffs.copy()
+        idx, multin, canon = self._tensor_tables(j)
+        T = (coeffs / multin)[:, idx]                                        # (B, k^j), symmetric
+        PhT = np.swapaxes(Phi, 1, 2)
+        for _ in range(j):  # contract the leading index with Phi, move the new index to the end
+            T = np.matmul(PhT, T.reshape(B, k, -1))
+            T = np.swapaxes(T, 1, 2).reshape(B, -1)
+        return T[:, canon] * multin
+
+
+@lru_cache(maxsize=None)
+def _basis(k: int, degree: int) -> MonomialBasis:
+    return MonomialBasis(k, degree)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Taylor coefficients of F, G about xa = 0 by automatic differentiation
+# --------------------------------------------------------------------------------------------------------------
+def _taylor_function(problem: OrbitalProblem, basis: MonomialBasis, order: int) -> ca.Function:
+    """CasADi function ``x0 -> (F, G)`` Taylor coefficients in ``xa`` up to degree ``order``: ``F`` as an
+    ``n x size`` matrix, ``G`` (``vec``, column-major ``n x m``) as an ``(n m) x size`` matrix (zero columns above
+    ``order``). Each coefficient ``d^alpha E(x0, 0) / alpha!`` is one directional derivative of its parent's."""
+    n = problem.n
+    k = n - 1
+    x0 = ca.SX.sym("x0")
+    xa = ca.SX.sym("xa", k)
+    x = ca.vertcat(x0, xa)
+    E = ca.vertcat(problem.system.drift_fn(x), ca.vec(problem.system.input_fn(x)))
+    cols = [None] * basis.size
+    level = {(): E}
+    cols[0] = E
+    for deg in range(1, order + 1):
+        nxt = {}
+        for key, expr in level.items():
+            for v in range(key[-1] if key else 0, k):
+                nxt[key + (v,)] = ca.jacobian(expr, xa[v])
+        for key, expr in nxt.items():
+            e = np.bincount(np.array(key), minlength=k)
+            idx = int(basis.index_of(e[None])[0])
+            cols[idx] = expr / float(np.prod([factorial(v) for v in e]))
+        level = nxt
+    zero = ca.SX.zeros(E.shape[0], 1)
+    M = ca.horzcat(*[c if c is not None else zero for c in cols])
+    M = ca.substitute(M, xa, ca.DM.zeros(k))
+    return ca.Function("taylor", [x0], [M[:n, :], M[n:, :]])
+
+
+@dataclass(frozen=True)
+class _PhaseData:
+    """Taylor data at phase samples: ``F`` ``(N, n, size)``, ``G`` ``(N, n, m, size)``, ``Q`` ``(N, k, k)``."""
+
+    t: np.ndarray
+    F: np.ndarray
+    G: np.ndarray
+    Q: np.ndarray
+
+
+def _phase_data(problem, taylor: ca.Function, basis: MonomialBasis, t: np.ndarray) -> _PhaseData:
+    n, m, k = problem.n, problem.m, problem.n - 1
+    N = len(t)
+    Fm, Gm = taylor.map(N)(ca.DM(t).T)
+    # mapped outputs are concatenated horizontally: column i * size + c is phase i, monomial c
+    F = np.array(Fm, dtype=float).reshape(n, N, basis.size).transpose(1, 0, 2)
+    G = np.array(Gm, dtype=float).reshape(n * m, N, basis.size).transpose(1, 0, 2)
+    G = G.reshape(N, m, n, basis.size).transpose(0, 2, 1, 3)  # vec is column-major: entry (i, u) at u * n + i
+    s = ca.SX.sym("s")
+    Qf = ca.Function("Q", [s], [problem.Q_expr(s)])
+    Q = np.array(Qf.map(N)(ca.DM(t).T), dtype=float).reshape(k, N, k).transpose(1, 0, 2)
+    if not (np.all(np.isfinite(F)) and np.all(np.isfinite(G)) and np.all(np.isfinite(Q))):
+        raise SeriesInputError("the Taylor coefficients of F, G or Q about the orbit are not finite at some phase: "
+                               "the model is not smooth at xa = 0")
+    return _PhaseData(t, F, G, 0.5 * (Q + np.swapaxes(Q, 1, 2)))
+
+
+def _quadratic_poly(basis: MonomialBasis, S: np.ndarray) -> np.ndarray:
+    """Coefficients of ``1/2 xa^T S xa`` (``S`` of shape ``(N, k, k)``, symmetrised)."""
+    k = basis.k
+    out = np.zeros(S.shape[:-2] + (basis.size,))
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    for a in range(k):
+        for b in range(a, k):
+            e = np.zeros(k, dtype=np.int64)
+            e[a] += 1
+            e[b] += 1
+            idx = int(basis.index_of(e[None])[0])
+            out[..., idx] = 0.5 * S[..., a, a] if a == b else S[..., a, b]
+    return out
+
+
+def _hamiltonian_terms(basis, data: _PhaseData, Rinv, p0, pa, upto, scale: bool = False):
+    """Truncated polynomial ``H(x, p)`` at the phase samples (and, with ``scale``, the size of its terms).
+
+    ``p0`` ``(N, size)``, ``pa`` ``(N, k, size)``; ``H = p0 F0 + pa . Fa - 1/4 (G^T p)^T R^{-1} (G^T p)
+    + 1/2 xa^T Q xa``. The size is the same polynomial arithmetic on the absolute values of all coefficients
+    (an upper bound of the monomial products that have to cancel), or ``None``.
+    """
+    def evaluate(F, G, Q, q0, qa, Ri, sign):
+        n, m = G.shape[1], G.shape[2]
+        p = np.concatenate([q0[:, None, :], qa], axis=1)  # (N, n, size)
+        out = basis.mul(q0, F[:, 0], upto)
+        for v in range(n - 1):
+            out = out + basis.mul(qa[:, v], F[:, 1 + v], upto)
+        Gp = [sum(basis.mul(G[:, i, u], p[:, i], upto) for i in range(n)) for u in range(m)]
+        for u in range(m):
+            for v in range(m):
+                if Ri[u, v] != 0.0:
+                    out = out - sign * 0.25 * Ri[u, v] * basis.mul(Gp[u], Gp[v], upto)
+        return out + _quadratic_poly(basis, Q)
+
+    H = evaluate(data.F, data.G, data.Q, p0, pa, Rinv, 1.0)
+    if not scale:
+        return H, None
+    size = evaluate(np.abs(data.F), np.abs(data.G), np.abs(data.Q), np.abs(p0), np.abs(pa), np.abs(Rinv), -1.0)
+    return H, size
+
+
+def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on ``[0, 1]``."""
+    x, w = np.polynomial.legendre.leggauss(points)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def _closed_loop_fn(riccati: PeriodicRiccatiSolution) -> ca.Function:
+    """``t -> A_cl(t) = A(t) - Rbar(t) P(t)`` (eq. closed_loop) with ``P`` the PRE interpolant."""
+    t = ca.SX.sym("t")
+    lq = riccati.lq
+    return ca.Function("A_cl", [t], [lq.A(t) - ca.mtimes(lq.Rbar(t), riccati.interpolant.casadi(t))])
+
+
+def _closed_loop_transitions(Acl: ca.Function, T: float, N: int, sigma: np.ndarray, rtol: float):
+    """``Phi(t_i + h sigma_q, t_i)`` (``(N, Q, k, k)``) and ``Phi_i = Phi(t_{i+1}, t_i)`` (``(N, k, k)``), every segment
+    from the identity (forward: the closed loop's stable direction), all segments in one mapped CVODES call."""
+    k = Acl.size1_out(0)
+    h = T / N
+    s, t0 = ca.SX.sym("s"), ca.SX.sym("t0")
+    Y = ca.SX.sym("Y", k, k)
+    grid = [float(h * v) for v in sigma] + [h]
+    integ = ca.integrator("closed_loop_transition", "cvodes",
+                          {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(ca.mtimes(Acl(t0 + s), Y))},
+                          0.0, grid, _options(rtol, rtol * 1e-2, "adams"))
+    nodes = uniform_nodes(T, N)
+    out = integ.map(N)(x0=ca.repmat(ca.vec(ca.DM.eye(k)), 1, N), p=ca.DM(nodes).T)
+    xf = _checked(out["xf"], "closed-loop transition matrices")  # (k k, N * (Q + 1))
+    # column i * (Q + 1) + g is segment i at grid point g; row a + k b is entry (a, b) (vec is column-major)
+    mats = xf.reshape(k, k, N, len(grid)).transpose(2, 3, 1, 0)
+    return mats[:, :-1], mats[:, -1]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SeriesCertificate:
+    """A-posteriori accuracy of the series.
+
+    Attributes
+    ----------
+    order_residuals:
+        For ``j = 2..d``: ``max |[H(x, dV/dx)]_j|`` over the degree-``j`` Taylor coefficients at ``phases``
+        check phases between the nodes, relative to the size of the HJE's terms (``j = 2`` is the Riccati residual
+        of eq. p1Riccati). All small means ``H(x, dV/dx) = O(|xa|^(d+1))``.
+    periodicity_errors:
+        For ``j = 3..d``: ``|c_0 - c_N| / max(1, |c_0|)`` after the backward sweep of the homological equation.
+    tail_ratio:
+        Spectral resolution of the coefficients in ``x0`` (:meth:`PeriodicInterpolant.tail_ratio`).
+    phases, quadrature_points:
+        Phase samples ``N`` and Gauss points per segment.
+    closed_loop_multipliers:
+        Floquet multipliers of ``A_cl`` (from the computed transition matrices).
+    induced_spectral_radius:
+        For ``j = 3..d``: the spectral radius ``max |mu|^j`` of the induced monodromy ``C_j(M_cl)`` (< 1: hyperbolic).
+    seconds:
+        Wall time of :func:`solve_series`.
+    """
+
+    order_residuals: tuple
+    periodicity_errors: tuple
+    tail_ratio: float
+    phases: int
+    quadrature_points: int
+    closed_loop_multipliers: np.ndarray = field(repr=False)
+    induced_spectral_radius: tuple = ()
+    seconds: float = 0.0
+
+    @property
+    def max_order_residual(self) -> float:
+        """``max(order_residuals)``."""
+        return float(max(self.order_residuals))
+
+    def passed(self, tol: float = 1e-7) -> bool:
+        """All order residuals and periodicity errors below ``tol``."""
+        return self.max_order_residual <= tol and max(self.periodicity_errors, default=0.0) <= tol
+
+
+@dataclass(frozen=True)
+class SeriesSolution:
+    """``V = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa)``, a truncated solution of eq. (HJE_newCordinate).
+
+    ``coefficients[j - 2]`` holds the coefficients of ``V_j`` in the monomials ``exponents[j - 2]`` (``xa^alpha``)
+    at the phases ``nodes`` (shape ``(N, binom(n-2+j, j))``); ``interpolant`` is their trigonometric interpolant
+    over the whole graded basis of degree ``<= d``. The feedback of Theorem 5.5 is :meth:`feedback`.
+    """
+
+    degree: int
+    coefficients: tuple = field(repr=False)
+    exponents: tuple = field(repr=False)
+    nodes: np.ndarray = field(repr=False)
+    period: float
+    riccati: PeriodicRiccatiSolution = field(repr=False)
+    certificate: SeriesCertificate
+    problem: OrbitalProblem = field(repr=False)
+    interpolant: PeriodicInterpolant = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        """State dimension ``n``."""
+        return self.problem.n
+
+    @property
+    def basis(self) -> MonomialBasis:
+        """The graded monomial basis in ``xa`` of degree ``<= degree``."""
+        return _basis(self.n - 1, self.degree)
+
+    @cached_property
+    def _hamiltonian(self):
+        return hamiltonian_system(self.problem)
+
+    def truncated(self, degree: int) -> "SeriesSolution":
+        """The same series truncated at ``degree`` (``2 <= degree <= self.degree``): ``V_j`` do not depend on ``d``."""
+        if not 2 <= degree <= self.degree:
+            raise SeriesInputError(f"degree must lie in [2, {self.degree}], got {degree}")
+        b = _basis(self.n - 1, degree)
+        cert = self.certificate
+        cert = SeriesCertificate(cert.order_residuals[:degree - 1], cert.periodicity_errors[:degree - 2],
+                                 cert.tail_ratio, cert.phases, cert.quadrature_points, cert.closed_loop_multipliers,
+                                 cert.induced_spectral_radius[:degree - 2], cert.seconds)
+        ip = self.interpolant
+        interp = PeriodicInterpolant(ip.period, ip.cos_coeffs[:, :b.size], ip.sin_coeffs[:, :b.size])
+        return SeriesSolution(degree, self.coefficients[:degree - 1], self.exponents[:degree - 1], self.nodes,
+                              self.period, self.riccati, cert, self.problem, interp)
+
+    def _prepare(self, x):
+        x = np.asarray(x, dtype=float)
+        single = x.ndim == 1
+        X = np.atleast_2d(x)
+        if X.shape[-1] != self.n:
+            raise SeriesInputError(f"states must have n = {self.n} entries, got shape {x.shape}")
+        return X, single
+
+    def V(self, x):
+        """``V(x)`` (eq. HJE_newCordinate's solution, truncated at degree ``d``); ``x`` of shape ``(n,)`` or ``(B, n)``."""
+        X, single = self._prepare(x)
+        val = np.einsum("bi,bi->b", self._coefficients_at(X[:, 0])[0], self.basis.monomials(X[:, 1:]))
+        return float(val[0]) if single else val
+
+    @cached_property
+    def _fourier(self):
+        ip = self.interpolant
+        K = ip.modes
+        w = 2.0 * np.pi / ip.period * np.arange(1, K + 1)
+        return w, ip.cos_coeffs[0], ip.cos_coeffs[1:], ip.sin_coeffs
+
+    def _coefficients_at(self, x0: np.ndarray):
+        """Coefficients and their ``x0``-derivatives at the phases ``x0`` (one evaluation of the harmonics)."""
+        w, a0, a, b = self._fourier
+        ph = np.multiply.outer(x0, w)
+        cs, sn = np.cos(ph), np.sin(ph)
+        c = a0 + cs @ a + sn @ b
+        dc = (cs * w) @ b - (sn * w) @ a
+        return c, dc
+
+    def gradient(self, x):
+        """The costate ``p = dV/dx = (dV/dx0, dV/dxa)`` (the graph of ``L``, Proposition 5.4), shape ``(n,)``/``(B, n)``."""
+        X, single = self._prepare(x)
+        c, dc = self._coefficients_at(X[:, 0])
+        mon, grads = self.basis.monomials_and_gradients(X[:, 1:])
+        p0 = np.einsum("bi,bi->b", dc, mon)
+        pa = np.einsum("bi,bli->bl", c, grads)
+        p = np.column_stack([p0, pa])
+        return p[0] if single else p
+
+    def feedback(self, x):
+        """``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 5.5), shape ``(m,)`` or ``(B, m)``."""
+        X, single = self._prepare(x)
+        p = np.atleast_2d(self.gradient(X))
+        G = self._input_matrices(X)
+        u = -0.5 * np.einsum("uv,biv,bi->bu", self.problem.R_inv, G, p)
+        return u[0] if single else u
+
+    def __call__(self, x):
+        """:meth:`feedback` (so that a solution can be passed to :func:`orbitlib.feedback.simulate_state_feedback`)."""
+        return self.feedback(x)
+
+    def _input_matrices(self, X: np.ndarray) -> np.ndarray:
+        sys = self.problem.system
+        if X.shape[0] == 1:
+            return np.array(sys.input_fn(X[0]), dtype=float).reshape(1, self.n, self.problem.m)
+        G = np.array(sys.input_fn.map(X.shape[0])(X.T), dtype=float)  # n x (B m), column b m + u
+        return G.reshape(self.n, X.shape[0], self.problem.m).transpose(1, 0, 2)
+
+    def hje_residual(self, x):
+        """``H(x, dV/dx)`` (eq. HJE_newCordinate) with the exact model: ``O(|xa|^(d+1))``; shape ``()`` or ``(B,)``."""
+        X, single = self._prepare(x)
+        q = np.hstack([X, np.atleast_2d(self.gradient(X))])
+        H = np.array(self._hamiltonian.H_fn.map(q.shape[0])(q.T), dtype=float).ravel()
+        return float(H[0]) if single else H
+
+    def residual_profile(self, radii, *, phases: int = 16, directions: int = 8, seed: int = 0) -> dict:
+        """``max |H(x, dV/dx)|`` over ``phases x directions`` states with ``|xa| = r`` for every ``r`` in ``radii``, and
+        the least-squares slope of ``log max|H|`` against ``log r`` (``d + 1`` where the truncation error dominates)."""
+        radii = np.asarray(radii, dtype=float)
+        rng = np.random.default_rng(seed)
+        k = self.n - 1
+        dirs = rng.normal(size=(directions, k))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        x0 = np.linspace(0.0, self.period, phases, endpoint=False)
+        res = []
+        for r in radii:
+            X = np.array([np.r_[a, r * d] for a in x0 for d in dirs])
+            res.append(float(np.max(np.abs(self.hje_residual(X)))))
+        res = np.array(res)
+        slope = float(np.polyfit(np.log(radii), np.log(res), 1)[0]) if len(radii) >= 2 else np.nan
+        return {"radii": radii, "max_abs_residual": res, "slope": slope}
+
+    def casadi_value(self) -> ca.Function:
+        """CasADi ``x -> V(x)`` (the coefficients' trigonometric series and the monomials as expressions)."""
+        x = ca.SX.sym("x", self.n)
+        return ca.Function("series_V", [x], [self._V_expr(x)], ["x"], ["V"])
+
+    def _V_expr(self, x):
+        c = self.interpolant.casadi(x[0])
+        return ca.dot(c, self.basis.casadi_monomials(x[1:]))
+
+    def casadi_feedback(self) -> ca.Function:
+        """CasADi ``x -> u = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 5.5), ready for ``Function.generate`` (C code)."""
+        x = ca.SX.sym("x", self.n)
+        p = ca.gradient(self._V_expr(x), x)
+        u = -0.5 * ca.mtimes([ca.DM(self.problem.R_inv), self.problem.system.input_fn(x).T, p])
+        return ca.Function("series_feedback", [x], [u], ["x"], ["u"])
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the solver
+# --------------------------------------------------------------------------------------------------------------
+def _check_inputs(problem, riccati, degree, phases, quadrature_points):
+    if not isinstance(problem, OrbitalProblem):
+        raise SeriesInputError(f"problem must be an OrbitalProblem, got {type(problem).__name__}")
+    if not isinstance(riccati, PeriodicRiccatiSolution):
+        raise SeriesInputError("riccati must be the PeriodicRiccatiSolution of the problem (solve_periodic_riccati)")
+    if not (isinstance(degree, (int, np.integer)) and 2 <= degree <= MAX_DEGREE):
+        raise SeriesInputError(f"degree must be an integer in [2, {MAX_DEGREE}], got {degree!r}")
+    k = problem.n - 1
+    if riccati.lq.k != k or abs(riccati.period - problem.period) > 1e-9 * problem.period:
+        raise SeriesInputError(f"the Riccati solution (k = {riccati.lq.k}, T = {riccati.period:.6g}) does not belong "
+                               f"to this problem (n - 1 = {k}, T = {problem.period:.6g})")
+    if phases is not None and (int(phases) < 5):
+        raise SeriesInputError(f"phases must be >= 5, got {phases}")
+    if not 1 <= int(quadrature_points) <= 20:
+        raise SeriesInputError(f"quadrature_points must lie in [1, 20], got {quadrature_points}")
+
+
+def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk_bytes):
+    """One pass of the order-by-order solution on ``N`` equispaced phases; returns node coefficients and stats."""
+    k = problem.n - 1
+    T = problem.period
+    h = T / N
+    t = uniform_nodes(T, N)
+    data = _phase_data(problem, taylor, basis, t)
+    Rinv = problem.R_inv
+    # linear data from the Taylor coefficients: A (degree-1 part of Fa), ga0, Rbar, A_cl
+    lin = basis.slice(1)
+    A = data.F[:, 1:, lin]                                  # (N, k, k): Fa_l = sum_m A_lm x_m
+    ga0 = data.G[:, 1:, :, 0]                               # (N, k, m)
+    Rbar = 0.5 * np.einsum("niu,uv,njv->nij", ga0, Rinv, ga0)
+    P = riccati(t)
+    dP = riccati.derivative(t)
+    Acl = A - Rbar @ P
+    lq_A = np.stack([np.array(riccati.lq.A(v), dtype=float).reshape(k, k) for v in t[:: max(1, N // 8)]])
+    if np.max(np.abs(lq_A - A[:: max(1, N // 8)])) > 1e-6 * max(1.0, np.max(np.abs(A))):
+        raise SeriesInputError("the Riccati solution's A(t) differs from the problem's linearization: pass the PRE "
+                               "solution of this problem (linearize(hamiltonian_system(problem)).periodic_lq())")
+    sigma, omega = _gauss(quad)
+    Phi_q, Phi_seg = _closed_loop_transitions(_closed_loop_fn(riccati), T, N, sigma, rtol)
+    M_cl = np.eye(k)
+    for i in range(N):
+        M_cl = Phi_seg[i] @ M_cl
+    mult = np.linalg.eigvals(M_cl)
+    rho = float(np.max(np.abs(mult)))
+    if not rho < 1.0 - 1e-12:
+        raise UnitCircleMultiplierError(
+            f"the PRE closed loop A - Rbar P is not asymptotically stable (largest multiplier modulus {rho:.6g}): the "
+            "induced operators of the homological equations have a multiplier product 1 or larger. Pass the "
+            "*stabilizing* Riccati solution (Theorem 5.5 needs (A, Rbar) stabilizable and (Q, A) detectable)", mult)
+    # A_cl xa as k degree-1 polynomials: (N, k, size)
+    Acl_poly = np.zeros((N, k, basis.size))
+    Acl_poly[:, :, lin] = Acl
+    V = _quadratic_poly(basis, P)        # (N, size): V_2
+    p0 = _quadratic_poly(basis, dP)      # dV/dx0 so far
+    coeffs = [V[:, basis.slice(2)].copy()]
+    periodicity, radii = [], []
+    gauss_t = (t[:, None] + h * sigma[None, :]).ravel()
+    for j in range(3, degree + 1):
+        sj = basis.slice(j)
+        pa = np.stack([basis.diff(V, v) for v in range(k)], axis=1)
+        H, _ = _hamiltonian_terms(basis, data, Rinv, p0, pa, j)
+        r = -H[:, sj]                                                       # (N, M_j): L_j V_j = r_j
+        rq = PeriodicInterpolant.from_samples(r, T)(gauss_t).reshape(N, quad, -1)
+        Mj = r.shape[1]
+        per = max(1, int(chunk_bytes // (24 * k ** j * quad)))             # segments per chunk (tensor memory)
+        w = np.zeros((N, Mj))
+        for a in range(0, N, per):
+            b = min(N, a + per)
+            y = basis.compose(Phi_q[a:b].reshape(-1, k, k), rq[a:b].reshape(-1, Mj), j).reshape(b - a, quad, Mj)
+            w[a:b] = h * np.einsum("q,iqb->ib", omega, y)
+        CM = basis.induced(M_cl[None], j)[0]                                # C_j(M_cl): eigenvalues mu^alpha
+        radii.append(rho ** j)
+        z = np.zeros(Mj)
+        for i in range(N - 1, -1, -1):                                      # backward: the stable direction
+            z = basis.compose(Phi_seg[i:i + 1], z[None], j)[0] - w[i]
+        c0 = np.linalg.solve(np.eye(Mj) - CM, z)
+        c = np.empty((N + 1, Mj))
+        c[N] = c0
+        for i in range(N - 1, -1, -1):
+            c[i] = basis.compose(Phi_seg[i:i + 1], c[i + 1][None], j)[0] - w[i]
+        periodicity.append(float(np.max(np.abs(c[0] - c0)) / max(1.0, np.max(np.abs(c0)))))
+        cj = c[:N]
+        coeffs.append(cj)
+        Vj = np.zeros((N, basis.size))
+        Vj[:, sj] = cj
+        # dV_j/dx0 from the homological equation itself: r_j - dV_j/dxa . A_cl xa
+        adv = sum(basis.mul(basis.diff(Vj, v), Acl_poly[:, v], j) for v in range(k))
+        dVj = np.zeros((N, basis.size))
+        dVj[:, sj] = r - adv[:, sj]
+        V = V + Vj
+        p0 = p0 + dVj
+    return t, coeffs, periodicity, mult, radii
+
+
+def _order_residuals(problem, basis, taylor, interp: PeriodicInterpolant, degree: int, t_check: np.ndarray):
+    """``max |[H(x, dV/dx)]_j| / scale_j`` for ``j = 2..d`` at the check phases, from the interpolant alone."""
+    k = problem.n - 1
+    data = _phase_data(problem, taylor, basis, t_check)
+    V = interp(t_check)
+    p0 = interp(t_check, derivative=1)
+    pa = np.stack([basis.diff(V, v) for v in range(k)], axis=1)
+    H, scale = _hamiltonian_terms(basis, data, problem.R_inv, p0, pa, degree, scale=True)
+    out = []
+    for j in range(2, degree + 1):
+        sj = basis.slice(j)
+        out.append(float(np.max(np.abs(H[:, sj])) / max(np.max(scale[:, sj]), 1e-300)))
+    return tuple(out)
+
+
+def solve_series(problem: OrbitalProblem, riccati: PeriodicRiccatiSolution, degree: int = 4, *,
+                 phases: int | None = None, quadrature_points: int = 6, tail_tol: float = 1e-10,
+                 max_phases: int = 1025, rtol: float = DEFAULT_RTOL, chunk_bytes: float = 64e6) -> SeriesSolution:
+    """Periodic power-series solution of the HJE (eq. HJE_newCordinate) up to degree ``degree`` in ``xa``.
+
+    Solves the homological equations ``L_j V_j = -[H(x, dV^{<j}/dx)]_j``, ``j = 3..degree``, for the unique
+    ``T``-periodic ``V_j`` (module docstring), starting from ``V_2 = 1/2 xa^T P xa`` with ``P`` the stabilizing
+    solution of eq. (p1Riccati). The truncated ``V`` satisfies ``H(x, dV/dx) = O(|xa|^(degree+1))`` and its
+    feedback ``ubar(x, dV/dx)`` approximates the optimal feedback of Theorem 5.5 to ``O(|xa|^degree)``.
+
+    Parameters
+    ----------
+    problem, riccati:
+        The problem and the stabilizing PRE solution of its linearization
+        (``solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())``).
+    degree:
+        ``d >= 2`` (``d = 2`` is the quadratic value function of the linear PRE feedback).
+    phases:
+        Number ``N`` of equispaced phase samples (odd; default ``max(65, riccati.segments)``); doubled to ``2N + 1``
+        while the coefficients' trigonometric tail exceeds ``tail_tol``, at most to ``max_phases``.
+    quadrature_points:
+        Gauss-Legendre points per segment for the transported source.
+    rtol:
+        CVODES tolerance of the closed-loop transition matrices.
+
+    Raises
+    ------
+    SeriesInputError
+        Bad arguments, or a Riccati solution of another problem, or a model that is not smooth at ``xa = 0``.
+    UnitCircleMultiplierError
+        The PRE closed loop is not asymptotically stable (the homological equations are then not uniquely solvable).
+    SeriesAccuracyError
+        The coefficients are not resolved in ``x0`` with ``max_phases`` phases.
+    """
+    t_start = time.perf_counter()
+    _check_inputs(problem, riccati, degree, phases, quadrature_points)
+    k = problem.n - 1
+    basis = _basis(k, degree)
+    taylor = _taylor_function(problem, basis, degree - 1)
+    N = int(phases or max(65, riccati.segments))
+    N += 1 - N % 2
+    T = problem.period
+    for _ in range(8):  # bounded: N -> 2N + 1 at most 8 times
+        t, coeffs, periodicity, mult, radii = _solve_on_grid(problem, riccati, basis, taylor, degree, N,
+                                                             int(quadrature_points), rtol, chunk_bytes)
+        full = np.concatenate(coeffs, axis=1)  # degrees 2..d
+        nodes_all = np.zeros((N, basis.size))
+        nodes_all[:, basis.offsets[2]:] = full
+        interp = PeriodicInterpolant.from_samples(nodes_all, T)
+        tail = _coefficient_tail(interp, basis, degree)
+        if tail <= tail_tol or 2 * N + 1 > max_phases:
+            break
+        N = 2 * N + 1
+    if not np.isfinite(tail) or tail > max(tail_tol, 1e-6):
+        raise SeriesAccuracyError(f"the series coefficients are not resolved in x0 (trigonometric tail {tail:.3g} with "
+                                  f"{N} phases, max_phases = {max_phases}); raise max_phases or loosen tail_tol")
+    t_check = t + 0.5 * T / N
+    res = _order_residuals(problem, basis, taylor, interp, degree, t_check[:: max(1, N // 33)])
+    cert = SeriesCertificate(res, tuple(periodicity), tail, N, int(quadrature_points), mult, tuple(radii),
+                             time.perf_counter() - t_start)
+    exps = tuple(basis.exponents_by_degree[j] for j in range(2, degree + 1))
+    return SeriesSolution(int(degree), tuple(coeffs), exps, t, T, riccati, cert, problem, interp)
+
+
+def _coefficient_tail(interp: PeriodicInterpolant, basis: MonomialBasis, degree: int) -> float:
+    """Largest trigonometric tail ratio over the degrees ``3..d``: the top quarter of harmonics relative to the
+    degree's own size; degrees whose size is below ``1e-6`` times that of ``P`` (e.g. ``V_j = 0``) are skipped."""
+    out = 0.0
+    K = interp.modes
+    q = max(1, K // 4)
+    floor = 0.0
+    for j in range(2, degree + 1):
+        sj = basis.slice(j)
+        a, b = interp.cos_coeffs[:, sj], interp.sin_coeffs[:, sj]
+        amp = np.sqrt(np.sum(a[1:] ** 2, axis=1) + np.sum(b ** 2, axis=1))
+        scale = max(float(np.max(np.abs(a[0]))), float(amp.max()))
+        if j == 2:
+            floor = 1e-6 * scale
+            continue
+        if scale > floor:  # a degree that vanishes (numerically) is not resolved, it is zero
+            out = max(out, float(amp[-q:].max() / scale))
+    return out
