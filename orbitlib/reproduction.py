@@ -23,11 +23,17 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     if args.what == "report":
-        from .paper.report import build_report, summary, write_report
+        from .paper.report import build_report, group_summary, reproduced_summary, summary, write_report
 
         rows = build_report()
         path = write_report(out, rows)
-        print(f"reproduction report: {path}  {summary(rows)}")
+        print(f"reproduction report: {path}")
+        print(f"{len(rows)} printed numbers, reproduced: " + ", ".join(f"{v} {k}" for k, v in reproduced_summary(rows).items()))
+        print(f"{'group':<28} {'as stated':>9} {'under E':>8} {'errata':<8} {'unexplained':>11}  tolerance")
+        for g in group_summary(rows):
+            print(f"{g['group']:<28} {g['as stated']:>9} {g['under E']:>8} {g['errata']:<8} {g['unexplained']:>11}  "
+                  f"{g['tolerance']}")
+        print(f"stated setting alone (printed precision): {summary(rows)}")
     elif args.what == "tables":
         from .paper.tables import write_tables
 

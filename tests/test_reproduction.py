@@ -1,4 +1,4 @@
-"""The reproduction registry and report: well-formed, and every `match` row within its tolerance."""
+"""The reproduction registry and report: well-formed, both verdicts consistent with their tolerances."""
 
 import csv
 import math
@@ -6,8 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from orbitlib.paper.registry import STATUSES, load_registry, verdict
-from orbitlib.paper.report import REPORT_COLUMNS, build_report, write_report
+from orbitlib.errors import InvalidSettingsError
+from orbitlib.paper.registry import (STATUSES, PaperValue, ReproductionTolerance, load_registry, load_tolerances,
+                                     reproduced_verdict, tolerance_for, verdict)
+from orbitlib.paper.report import (REPORT_COLUMNS, Computed, build_report, group_summary, reproduced_summary,
+                                   write_report)
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +28,16 @@ def test_registry_is_well_formed():
     assert sum(r.id.startswith("t1.") for r in reg) == 36 and sum(r.id.startswith("t2.") for r in reg) == 24
 
 
+def test_every_registry_entry_has_a_group_tolerance():
+    tols = load_tolerances()
+    for r in load_registry():
+        tol = tolerance_for(r, tols)
+        assert tol.absolute(r) > 0 and tol.reason
+    bogus = PaperValue("zz.1", "g", "", "", 1.0, 0.1, None, "")
+    with pytest.raises(InvalidSettingsError):
+        tolerance_for(bogus, tols)
+
+
 def test_match_rows_are_within_tolerance(report):
     assert report, "empty report"
     for row in report:
@@ -36,14 +49,56 @@ def test_match_rows_are_within_tolerance(report):
             assert row.note, f"{row.id}: a differing row needs a note"
 
 
-def test_core_acceptance_rows(report):
+def test_reproduced_verdicts_are_backed_by_the_values(report):
+    for row in report:
+        if row.reproduced == "as stated":
+            assert abs(row.computed_value - row.paper_value) <= row.reproduced_tolerance, row
+        elif row.reproduced.startswith("under E"):
+            assert abs(row.reproducing_value - row.paper_value) <= row.reproduced_tolerance, row
+        else:
+            assert row.reproduced == "unexplained" and "tried" in row.note, row
+
+
+def test_a_curve_is_reproduced_only_as_a_whole(report):
+    """The stated weights' Fig. 6 curve crosses the printed one at a few points: those do not count as reproduced."""
+    fig6 = [r for r in report if r.id.startswith("fig6.")]
+    crossings = [r for r in fig6 if r.status == "match"]
+    assert crossings and all(r.reproduced == "under E7" for r in crossings)
+    assert all("curve as a whole" in r.note for r in crossings)
+
+
+def test_acceptance_counts_and_tables(report):
     rows = {r.id: r for r in report}
-    assert rows["ms.eig.large"].status == "match" and rows["ms.eig.small"].status == "match"
-    assert all(rows[f"ms.monodromy.{i}{j}"].status == "match" for i in range(4) for j in range(4))
-    # the satellite P: whatever it is, the report says so with the reproducing setting
-    for ij in ("00", "01", "10", "11"):
-        assert rows[f"sat.P.{ij}"].status in ("match", "differs")
-        assert "scipy ARE" in rows[f"sat.P.{ij}"].note
+    rep = reproduced_summary(report)
+    assert rep["unexplained"] == 0 and sum(rep.values()) == len(report)
+    assert rows["ms.eig.large"].reproduced == "as stated" and rows["sat.P.00"].reproduced == "under E3"
+    for q, tol in (("J_nonlinear", 1e-4), ("J_linear", 1e-3)):
+        t1 = [r for r in report if r.id.startswith("t1.") and r.id.endswith(q)]
+        assert len(t1) == 12 and all(r.reproduced == "under E6" and r.reproducing_rel_error <= tol for r in t1)
+    assert "corrected ratio" in rows["t1.r09.ratio"].note
+    groups = {g["group"]: g for g in group_summary(report)}
+    assert groups["Table 2 (satellite)"]["under E"] == 24
+
+
+def test_reproduced_verdict():
+    assert reproduced_verdict(True, False, None) == "as stated"
+    assert reproduced_verdict(False, True, "E6") == "under E6"
+    assert reproduced_verdict(False, True, None) == "unexplained"
+    assert reproduced_verdict(False, False, "E7") == "unexplained"
+
+
+def test_a_number_no_setting_reproduces_is_unexplained_with_what_was_tried():
+    reg = [PaperValue("t1.r01.J_linear", "Table 1 (mass-spring)", "", "", 100.0, 5e-5, None, "")]
+    rows = build_report(reg, {"t": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 95.0, "E6", "gain x 2")}})
+    assert rows[0].reproduced == "unexplained" and "tried: gain x 2" in rows[0].note
+    rows = build_report(reg, {"t": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 100.05, "E6")}})
+    assert rows[0].reproduced == "under E6" and rows[0].status == "differs"
+
+
+def test_tolerance_kinds():
+    entry = PaperValue("x.1", "g", "", "", -200.0, 5e-5, None, "")
+    assert ReproductionTolerance("x.*", "relative", 1e-3, "number", "r").absolute(entry) == pytest.approx(0.2)
+    assert ReproductionTolerance("x.*", "printed", None, "number", "r").absolute(entry) == 5e-5
 
 
 def test_verdict():
@@ -56,6 +111,9 @@ def test_written_report_has_the_documented_columns(tmp_path, report):
     path = write_report(tmp_path, report)
     with Path(path).open() as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0].keys()) == REPORT_COLUMNS
+    assert list(rows[0].keys()) == REPORT_COLUMNS and "reproduced" in REPORT_COLUMNS
     assert len(rows) == len(report)
-    assert (tmp_path / "reproduction_summary.md").read_text().startswith("**")
+    text = (tmp_path / "reproduction_summary.md").read_text()
+    assert text.startswith("**") and "unexplained" in text.splitlines()[0]
+    assert "| Table 1 (mass-spring) | 36 | 0 | 36 | E6 | 0 |" in text
+    assert (tmp_path / "figures" / "reproduction_deviations.png").stat().st_size > 10_000

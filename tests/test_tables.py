@@ -33,13 +33,68 @@ def test_the_linear_controller_stabilises_the_orbit_on_the_real_plant(table):
         assert (df["linear_final_distance"] < 1e-3).all()
 
 
-def test_satellite_table_is_reproduced_by_the_identified_setting():
-    rp = compute_table("t2", progress=False)["reproducing"]
+def _printed(table, q, index):
     from orbitlib.paper.registry import load_registry
 
     reg = {r.id: r.paper_value for r in load_registry()}
-    printed = np.array([reg[f"t2.r{r:02d}.J_nonlinear"] for r in rp.index])
-    assert np.max(np.abs(rp["J_opt"].values / printed - 1)) < 5e-4
+    return np.array([reg[f"{table}.r{r:02d}.{q}"] for r in index])
+
+
+def test_satellite_table_is_reproduced_by_the_identified_setting():
+    rp = compute_table("t2", progress=False)["reproducing"]
+    assert np.max(np.abs(rp["J_opt"].values / _printed("t2", "J_nonlinear", rp.index) - 1)) < 1e-4
+    assert np.max(np.abs(rp["J_linear"].values / _printed("t2", "J_linear", rp.index) - 1)) < 1e-3
+
+
+def test_table2_linear_rows_1_to_3_carry_ode45s_error():
+    """E7: the printed J_lin of rows 1-3 is ode45 + trapz at default tolerances, not the exact integral."""
+    rp = compute_table("t2", progress=False)["reproducing"].loc[[1, 2, 3]]
+    printed = _printed("t2", "J_linear", rp.index)
+    assert np.all(np.abs(rp["J_linear"].values / printed - 1) < 1e-4)
+    assert np.all(np.abs(rp["J_linear_exact"].values / printed - 1) > 2e-3)
+
+
+def test_satellite_optima_are_certified_infinite_horizon_values():
+    frames = compute_table("t2", progress=False)
+    for setting, df in frames.items():
+        assert (df["truncation_bound"] <= 1e-6).all(), setting
+        assert (df["horizon_certified"] >= 40).all()
+        assert (np.abs(df["J_opt_upper"] / df["J_opt"] - 1) <= 1e-6).all()
+    st = frames["stated"]
+    too_low = st["J_opt_terminal_10s"] / st["J_opt"] - 1  # the 10-s value with the quadratic terminal cost
+    assert (too_low < -1e-3).all() and (too_low > -2e-2).all()
+
+
+def test_table1_is_reproduced_by_the_sampled_data_setting():
+    rp = compute_table("t1", progress=False)["reproducing"]
+    assert np.max(np.abs(rp["J_opt"].values / _printed("t1", "J_nonlinear", rp.index) - 1)) < 1e-4
+    assert np.max(np.abs(rp["J_linear"].values / _printed("t1", "J_linear", rp.index) - 1)) < 1e-3
+    st = compute_table("t1", progress=False)["stated"]
+    assert st.loc[9, "distinct_optima"] and st.loc[9, "ratio_global"] < 0.95 < rp.loc[9, "ratio"]
+
+
+def test_exact_circle_states():
+    from orbitlib.errors import InvalidSettingsError
+    from orbitlib.paper.tables import TableInput, exact_circle_state, table_inputs
+
+    states = np.array([exact_circle_state(i) for i in table_inputs("t1")])
+    assert np.allclose(np.hypot(*states.T), [10.0] * 6 + [0.5] * 6, rtol=1e-15)
+    assert np.allclose(states[1], [5.0, 5.0 * np.sqrt(3.0)])
+    with pytest.raises(InvalidSettingsError):
+        exact_circle_state(TableInput("t1", 1, 0.1, 9.0, ""))
+
+
+def test_ode45_port():
+    from orbitlib.paper.ode45 import Ode45Options, ode45, trapz_cost
+
+    res = ode45(lambda t, y: -y, [0.0, 10.0], [1.0])
+    assert res.t[0] == 0.0 and res.t[-1] == 10.0 and len(res.t) == 4 * res.steps + 1  # Refine 4
+    assert np.max(np.abs(res.y[:, 0] - np.exp(-res.t))) < 1e-3
+    assert np.max(np.diff(res.t[:-4:4])) <= 1.0 + 1e-12  # MaxStep = 0.1 |tspan| (the last step may stretch by 10 %)
+    first = res.t[4]  # MATLAB's initial step 0.8 rtol^(1/5) / max|f/y| for y' = -y
+    assert first == pytest.approx(0.8 * 1e-3 ** 0.2, rel=1e-12)
+    tight = ode45(lambda t, y: -y, [0.0, 10.0], [1.0], Ode45Options(rtol=1e-8, atol=1e-10))
+    assert trapz_cost(tight.t, tight.y[:, 0]) == pytest.approx(1 - np.exp(-10.0), rel=1e-3)
 
 
 def test_fig6_is_table2_row7_with_the_identified_weights():

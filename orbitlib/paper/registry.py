@@ -1,9 +1,20 @@
-"""The reproduction registry: every number the paper prints, with its location and a tolerance.
+"""The reproduction registry: every number the paper prints, with its location and tolerances.
 
 ``orbitlib/paper/data/paper_values.csv`` lists each printed number once (id, group, where in the paper, what it
 is, the printed value and a tolerance, by default half a unit of the last printed digit). The printed values are
 *references* that computed values are compared against (:mod:`orbitlib.paper.report`); no computation reads one
 as a result.
+
+Two verdicts per number:
+
+* the *stated-setting* status (:func:`verdict`): ``match`` if the value computed under the setting the paper
+  states lies within the printed precision, else ``differs``;
+* the ``reproduced`` verdict (:func:`reproduced_verdict`): ``as stated``, ``under E<k>`` (the errata entry whose
+  setting reproduces it) or ``unexplained``, judged with the tolerance of the number's group
+  (``orbitlib/paper/data/reproduction_tolerances.csv``, :class:`ReproductionTolerance`): the printed precision where
+  the setting is fully known, a stated looser one where the paper's discretisation can only be inferred. A plotted
+  curve is reproduced by a setting only as a whole: a curve computed with other weights that happens to cross the
+  printed one at a few points does not reproduce those points.
 """
 
 from __future__ import annotations
@@ -11,13 +22,19 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
+from fnmatch import fnmatchcase
 from importlib import resources
 
 import numpy as np
 
-__all__ = ["PaperValue", "load_registry", "verdict", "paper_fig6_data", "STATUSES"]
+from ..errors import InvalidSettingsError
+
+__all__ = ["PaperValue", "ReproductionTolerance", "load_registry", "load_tolerances", "tolerance_for", "verdict",
+           "reproduced_verdict", "within", "unit_of", "paper_fig6_data", "STATUSES", "REPRODUCED"]
 
 STATUSES = ("match", "differs", "not-yet")
+#: The kinds of ``reproduced`` verdict (``under E<k>`` names the errata entry).
+REPRODUCED = ("as stated", "under E", "unexplained")
 
 
 @dataclass(frozen=True)
@@ -43,6 +60,71 @@ def load_registry() -> list[PaperValue]:
         out.append(PaperValue(r["id"], r["group"], r["location"], r["quantity"], float(r["paper_value"]),
                               float(r["tolerance"]), float(r["t"]) if r["t"] else None, r["note"]))
     return out
+
+
+@dataclass(frozen=True)
+class ReproductionTolerance:
+    """The tolerance of the ``reproduced`` verdict for the registry ids matching ``ids`` (a glob).
+
+    ``kind`` is ``"printed"`` (the registry's own tolerance, the printed precision) or ``"relative"`` (``value``
+    relative to the printed number); ``unit`` is ``"number"`` or ``"curve"`` (all points of a curve, the ids up to
+    their last dot, are judged together); ``reason`` says why this tolerance.
+    """
+
+    ids: str
+    kind: str
+    value: float | None
+    unit: str
+    reason: str
+
+    def absolute(self, entry: PaperValue) -> float:
+        """The absolute tolerance for ``entry``."""
+        if self.kind == "printed":
+            return entry.tolerance
+        return self.value * abs(entry.paper_value)
+
+    def describe(self) -> str:
+        """``"printed precision"`` or ``"1e-04 relative"``."""
+        return "printed precision" if self.kind == "printed" else f"{self.value:.0e} relative"
+
+
+def load_tolerances() -> list[ReproductionTolerance]:
+    """Read ``orbitlib/paper/data/reproduction_tolerances.csv`` (first matching glob wins)."""
+    text = resources.files("orbitlib.paper").joinpath("data/reproduction_tolerances.csv").read_text()
+    out = []
+    for r in csv.DictReader(text.splitlines()):
+        if r["kind"] not in ("printed", "relative") or r["unit"] not in ("number", "curve"):
+            raise InvalidSettingsError(f"reproduction_tolerances.csv: bad row {r}")
+        out.append(ReproductionTolerance(r["ids"], r["kind"], float(r["value"]) if r["value"] else None, r["unit"],
+                                         r["reason"]))
+    return out
+
+
+def tolerance_for(entry: PaperValue, tolerances: list[ReproductionTolerance]) -> ReproductionTolerance:
+    """The group tolerance of a registry entry (:class:`~orbitlib.errors.InvalidSettingsError` if none matches)."""
+    for tol in tolerances:
+        if fnmatchcase(entry.id, tol.ids):
+            return tol
+    raise InvalidSettingsError(f"no reproduction tolerance covers {entry.id!r}")
+
+
+def unit_of(entry: PaperValue, tol: ReproductionTolerance) -> str:
+    """The unit judged as a whole: the id itself, or for a curve the id up to its last dot (``fig6.linear``)."""
+    return entry.id.rsplit(".", 1)[0] if tol.unit == "curve" else entry.id
+
+
+def within(paper: float, computed: float | None, absolute_tolerance: float) -> bool:
+    """``|computed - paper| <= absolute_tolerance`` (``False`` for a missing or non-finite value)."""
+    return computed is not None and math.isfinite(computed) and abs(computed - paper) <= absolute_tolerance
+
+
+def reproduced_verdict(stated_ok: bool, reproducing_ok: bool, erratum: str | None) -> str:
+    """``as stated`` / ``under E<k>`` / ``unexplained`` from whether each setting reproduces the number's unit."""
+    if stated_ok:
+        return "as stated"
+    if reproducing_ok and erratum:
+        return f"under {erratum}"
+    return "unexplained"
 
 
 def verdict(paper: float, computed: float | None, tolerance: float) -> tuple[str, float | None]:

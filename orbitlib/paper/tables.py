@@ -3,16 +3,23 @@
 Every row is computed under two settings:
 
 * ``stated``: what the paper states. Table 1: the mass-spring ``z``-dynamics with the stated coordinates
-  (``x1 = |z|^2/2 - 1``), ``Q = 2``, ``R = 1``; Table 2: the polar satellite model, ``Q = diag(1/10, 0)``,
-  ``R = 1``. ``J_opt`` is the infinite-horizon optimum approximated by direct collocation (Hermite-Simpson,
-  1000 knots, 10 s) with the terminal cost ``1/2 xa^T P xa`` (multi-start; ``J_opt_10s`` is the plain 10-s
-  problem of Section 6.1), ``J_linear`` the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on the
-  plant, integrated until its cost has converged.
-* ``reproducing``: the setting the errata search found to reproduce the printed numbers. Table 1: the same
-  optimum, and the *printed* model's PRE controller with the plant's sign of ``ga``, both costs scaled by
-  ``1000/999`` (a cost summed with the step of 1000 knots over 999 intervals, 10/999, over a trajectory with
-  step 10/1000). Table 2: ``Q = diag(1/5, 0)``, ``R = 1/4`` (the setting that also reproduces the printed ``P``
-  and Fig. 6).
+  (``x1 = |z|^2/2 - 1``), ``Q = 2``, ``R = 1``, the printed initial states; Table 2: the polar satellite model,
+  ``Q = diag(1/10, 0)``, ``R = 1``. ``J_opt`` is the infinite-horizon optimum. Table 1: direct collocation
+  (Hermite-Simpson, 1000 knots, 10 s) with the terminal cost ``1/2 xa^T P xa`` of eq. (p1Riccati)'s stabilizing
+  solution (multi-start; the cost has converged at 10 s, ``J_opt_10s`` is the plain 10-s problem of Section 6.1).
+  Table 2: the 10-s problem is *not* converged (the quadratic terminal cost underestimates the remaining cost by
+  0.2-1 %), so the optimum is continued to longer horizons by shooting on the Hamiltonian system (eq.
+  hamiltoniansys) with ``p(T)`` on the linear stable fibre, and certified as an infinite-horizon value
+  (:func:`certified_optimum`). ``J_linear`` is the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on
+  the plant, integrated until its cost has converged.
+* ``reproducing``: the setting that the errata search found behind the printed numbers. Table 1 (errata entry E6,
+  "sampled data, exact circle states"): the initial states exactly on the circles ``|z| = 10`` and ``0.5`` at the
+  printed angles; ``J_nonlinear`` the optimum over inputs held constant on the 1000-knot grid (999 intervals of
+  10/999 s); ``J_linear`` the *printed* model's PRE controller with the plant's sign of ``ga``, run as a sampled-
+  data controller (zero-order hold at 10/999 s, exact cost integral); both costs times ``1000/999``. Table 2
+  (errata entry E7): ``Q = diag(1/5, 0)``, ``R = 1/4`` (they also reproduce the printed ``P`` and Fig. 6), the
+  certified infinite-horizon optimum, and ``J_linear`` integrated as the paper did, by MATLAB's ``ode45`` at its
+  default tolerances with ``trapz`` over its output (:mod:`orbitlib.paper.ode45`).
 
 Rows run in parallel (``n_jobs``, ``backend``, ``scheduler``: :func:`orbitlib.tools.parallel.parallel_map`) and are
 cached on disk (:mod:`orbitlib.tools.cache`).
@@ -30,16 +37,20 @@ from typing import Callable
 import numpy as np
 
 from ..control.collocation import OCPSettings, collocation_solvers, optimal_cost
-from ..control.simulate import converged_feedback_cost
+from ..control.simulate import converged_feedback_cost, converged_linear_cost, simulate_feedback, \
+    simulate_linear_feedback
 from ..core.hamiltonian import hamiltonian_system
 from ..core.linearization import linearize
 from ..core.riccati import solve_periodic_riccati
-from ..errors import IntegrationError, IpoptError
+from ..errors import IntegrationError, InvalidSettingsError, IpoptError, ShootingError
 from ..tools.cache import code_version, memory
 from . import systems
+from .ode45 import Ode45Options, ode45, trapz_cost
 
-__all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TableInput", "TableSetting", "TableSetup", "table_inputs",
-           "setup", "initial_state", "solve_row", "compute_table", "write_tables"]
+__all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TABLE1_SAMPLED_OCP", "TableInput", "TableSetting",
+           "TableSetup", "SampledData", "Ode45Cost", "HorizonCertificate", "CertifiedOptimum", "table_inputs",
+           "setup", "initial_state", "exact_circle_state", "certified_optimum", "ode45_linear_cost", "solve_row",
+           "compute_table", "write_tables"]
 
 #: table id -> (file name, caption)
 TABLES = {
@@ -49,11 +60,13 @@ TABLES = {
 
 #: table id -> setting -> description
 SETTINGS = {
-    "t1": {"stated": "z-dynamics, x1 = |z|^2/2 - 1, Q = 2, R = 1; PRE controller of that model",
-           "reproducing": "optimum from the linear closed-loop guess; PRE controller of the printed model (plant's "
-                          "sign of ga); costs x 1000/999"},
-    "t2": {"stated": "polar model, Q = diag(1/10, 0), R = 1 (as stated)",
-           "reproducing": "polar model, Q = diag(1/5, 0), R = 1/4 (reproduces the printed P and Fig. 6)"},
+    "t1": {"stated": "z-dynamics, x1 = |z|^2/2 - 1, Q = 2, R = 1, printed states; PRE controller of that model",
+           "reproducing": "E6 sampled data: exact circle states; optimum over inputs held constant on the 1000-knot "
+                          "grid; printed model's PRE controller (plant's sign of ga) with zero-order hold 10/999 s; "
+                          "costs x 1000/999"},
+    "t2": {"stated": "polar model, Q = diag(1/10, 0), R = 1 (as stated); certified infinite-horizon optimum",
+           "reproducing": "E7: polar model, Q = diag(1/5, 0), R = 1/4; certified infinite-horizon optimum; J_lin by "
+                          "MATLAB's ode45 (default tolerances) on (x1, x2) and trapz over its output"},
 }
 
 
@@ -66,12 +79,19 @@ class TableInput:
     a: float
     b: float
     meaning: str
+    rounding: tuple = (0.0, 0.0)
+
+
+def _half_unit(text: str) -> float:
+    """Half a unit of the last printed digit of a decimal number; 0 for an integer (read as exact)."""
+    return 0.5 * 10.0 ** -len(text.split(".")[1]) if "." in text else 0.0
 
 
 def table_inputs(table: str) -> list[TableInput]:
-    """The printed initial states of ``table`` (``orbitlib/paper/data/table_inputs.csv``)."""
+    """The printed initial states of ``table`` (``orbitlib/paper/data/table_inputs.csv``) and their rounding."""
     text = resources.files("orbitlib.paper").joinpath("data/table_inputs.csv").read_text()
-    return [TableInput(r["table"], int(r["row"]), float(r["x1"]), float(r["x2"]), r["meaning"])
+    return [TableInput(r["table"], int(r["row"]), float(r["x1"]), float(r["x2"]), r["meaning"],
+                       (_half_unit(r["x1"]), _half_unit(r["x2"])))
             for r in csv.DictReader(text.splitlines()) if r["table"] == table]
 
 
@@ -80,11 +100,91 @@ def table_inputs(table: str) -> list[TableInput]:
 TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0)
 #: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.
 TABLE_OCP_10S = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, terminal_cost=False, screen_scheme=None)
+#: E6: inputs held constant on the 1000 knots (999 intervals of 10/999 s), the dynamics and the cost integrated by
+#: RK4 (two steps) inside each interval, the same terminal cost; warm-started from the Hermite-Simpson optima.
+TABLE1_SAMPLED_OCP = OCPSettings(scheme="piecewise-constant", knots=1000, horizon=10.0, screen_scheme=None,
+                                 max_iter=500)
+
+
+@dataclass(frozen=True)
+class SampledData:
+    """Table 1's reproducing computation (errata E6): inputs held on the knot grid, a sampled-data linear controller.
+
+    Attributes
+    ----------
+    ocp : OCPSettings
+        The optimal control problem over piecewise-constant inputs.
+    sample_time : float
+        Zero-order hold of the linear controller (the knot spacing 10/999 s).
+    horizon : float
+        Length of the sampled-data simulation (its cost has converged long before: the 10-s value is the same).
+    """
+
+    ocp: OCPSettings = TABLE1_SAMPLED_OCP
+    sample_time: float = 10.0 / 999.0
+    horizon: float = 20.0
+
+
+@dataclass(frozen=True)
+class Ode45Cost:
+    """Table 2's reproducing ``J_linear`` (errata E7): ``ode45`` on ``(x1, x2)`` over ``[0, horizon]``, ``trapz``.
+
+    Any ``horizon >= 25`` s gives the same value to 2e-7 (``ode45``'s largest step is a tenth of the span).
+    """
+
+    options: Ode45Options = Ode45Options()
+    horizon: float = 50.0
+
+
+@dataclass(frozen=True)
+class HorizonCertificate:
+    """How an optimum of the 10-s problem with the terminal cost is certified as the infinite-horizon value.
+
+    The horizon runs through ``horizons``. At each ``T`` the problem with the terminal cost ``1/2 xa^T P xa`` is
+    solved by multiple shooting on the Hamiltonian system (``segments_per_second`` segments per second, CVODES at
+    ``rtol``: no discretisation error to speak of), started from the previous solution continued by the linear
+    closed loop; at the first horizon that guess is first polished by Hermite-Simpson collocation with
+    ``collocation_per_second`` knots per second. It stops at the first ``T`` whose certified bound (:func:`certified_optimum`) is below ``rel_tol``.
+    """
+
+    horizons: tuple = (40.0, 80.0, 160.0)
+    collocation_per_second: int = 25
+    segments_per_second: float = 1.0
+    rel_tol: float = 1e-6
+    rtol: float = 1e-11
+
+
+@dataclass(frozen=True)
+class CertifiedOptimum:
+    """An infinite-horizon optimal cost with its certificate (:func:`certified_optimum`).
+
+    Attributes
+    ----------
+    value : float
+        ``J_T`` at the certified horizon (shooting; no discretisation beyond CVODES' tolerance).
+    horizon : float
+        The horizon ``T`` it took.
+    bound : float
+        Certified bound of the relative truncation error ``|J_inf - J_T| / J_T``.
+    upper : float
+        ``U_T``, the cost of a feasible control on ``[0, inf)``.
+    history : tuple
+        ``(T, J_T, U_T, |xa(T)|)`` for every horizon, ``T = 10`` being the collocation solution.
+    collocation_10s : float
+        The 10-s collocation optimum with the terminal cost that the certificate starts from.
+    """
+
+    value: float
+    horizon: float
+    bound: float
+    upper: float
+    history: tuple
+    collocation_10s: float
 
 
 @dataclass(frozen=True, kw_only=True)
 class TableSetting:
-    """One setting of a table: the plant, its PRE solution, the linear controller and how the costs are reported.
+    """One setting of a table: the plant, its PRE solution, the linear controller and how the costs are computed.
 
     Attributes
     ----------
@@ -100,6 +200,14 @@ class TableSetting:
         A factor applied to both printed costs (``1000/999`` in Table 1's reproducing setting).
     start : str or None
         The multi-start label whose optimum the printed ``J_nonlinear`` follows (``None``: the best one).
+    sampled : SampledData or None
+        Table 1's E6 computation (exact circle states, inputs on the knot grid, zero-order hold).
+    linear_ode45 : Ode45Cost or None
+        Compute ``J_linear`` as MATLAB's ``ode45`` + ``trapz`` would (Table 2, E7).
+    certificate : HorizonCertificate or None
+        Certify the optimum as an infinite-horizon value by longer horizons (Table 2).
+    erratum : str or None
+        The errata entry that documents this setting (``"E6"``, ``"E7"``).
     """
 
     name: str
@@ -109,6 +217,10 @@ class TableSetting:
     feedback: Callable = field(repr=False)
     factor: float = 1.0
     start: str | None = None
+    sampled: SampledData | None = None
+    linear_ode45: Ode45Cost | None = None
+    certificate: HorizonCertificate | None = None
+    erratum: str | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,6 +239,11 @@ def _pre(problem):
     return solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())
 
 
+#: Table 2's horizon sequences of the certificate: the stated weights make the closed loop decay slowly (``|xa|``
+#: is still 1e-2 at 40 s), the reproducing ones four times faster.
+T2_HORIZONS = {"stated": (40.0, 80.0, 160.0), "reproducing": (20.0, 40.0, 80.0)}
+
+
 @lru_cache(maxsize=None)
 def setup(table: str) -> TableSetup:
     """Plants, PRE solutions and linear feedback laws of both settings of ``table`` (once per process)."""
@@ -138,7 +255,8 @@ def setup(table: str) -> TableSetup:
                               feedback=lambda s: plant.feedback_expr(s, ric))
         reproducing = TableSetting(name="reproducing", description=SETTINGS["t1"]["reproducing"], plant=plant,
                                    riccati=ric, feedback=lambda s: -plant.feedback_expr(s, ric_printed),
-                                   factor=1000.0 / 999.0, start="linear closed loop")
+                                   factor=1000.0 / 999.0, start="linear closed loop", sampled=SampledData(),
+                                   erratum="E6")
         return TableSetup(stated=stated, reproducing=reproducing)
     if table == "t2":
         plant = systems.satellite_plant()
@@ -147,9 +265,12 @@ def setup(table: str) -> TableSetup:
         for key, pl in (("stated", plant), ("reproducing", plant_r)):
             ric = _pre(pl.problem)
             out[key] = TableSetting(name=key, description=SETTINGS["t2"][key], plant=pl, riccati=ric,
-                                    feedback=(lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric))
+                                    feedback=(lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric),
+                                    certificate=HorizonCertificate(horizons=T2_HORIZONS[key]),
+                                    linear_ode45=Ode45Cost() if key == "reproducing" else None,
+                                    erratum="E7" if key == "reproducing" else None)
         return TableSetup(**out)
-    raise ValueError(f"unknown table {table!r}")
+    raise InvalidSettingsError(f"unknown table {table!r}: 't1' or 't2'")
 
 
 def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
@@ -159,34 +280,192 @@ def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
     return plant.state_from_x([0.0, inp.a, inp.b])
 
 
-def _solve_setting(S: TableSetting, s0: np.ndarray, shared=None) -> dict:
+def exact_circle_state(inp: TableInput) -> np.ndarray:
+    """Table 1's state exactly on its circle: radius ``|z|`` to two significant digits, angle to a multiple of 30 deg.
+
+    The printed states (``8.66``, ``0.433``, ...) are these rounded; :class:`~orbitlib.errors.InvalidSettingsError`
+    if the printed state is not the rounding of the exact one to its printed digits.
+    """
+    z = np.array([inp.a, inp.b])
+    radius = float(f"{np.hypot(*z):.2g}")
+    angle = np.radians(30.0 * round(np.degrees(np.arctan2(z[1], z[0])) / 30.0))
+    exact = radius * np.array([np.cos(angle), np.sin(angle)])
+    if np.max(np.abs(exact - z)) > 5e-4 * max(1.0, radius / 10.0) + 1e-12:
+        raise InvalidSettingsError(f"Table 1 row {inp.row}: {z} is not a rounded state on a circle")
+    return exact
+
+
+# --- the infinite-horizon certificate ------------------------------------------------------------------
+def _linear_tail(plant, ric, x_end) -> float:
+    return converged_linear_cost(plant, ric, plant.state_from_x(x_end), horizon=20.0, rel_tol=1e-12).cost
+
+
+def _continued(plant, ric, t, x, u, T_new):
+    """A trajectory on ``[0, t[-1]]`` continued by the linear closed loop up to ``T_new`` (a warm start)."""
+    tail = simulate_linear_feedback(plant, ric, plant.state_from_x(x[-1]), T_new - t[-1],
+                                    samples=int(20 * (T_new - t[-1])) + 1)
+    return np.r_[t, t[-1] + tail.t[1:]], np.vstack([x, tail.x[1:]]), np.vstack([u, tail.u[1:]])
+
+
+def certified_optimum(S: TableSetting, solution) -> CertifiedOptimum:
+    """Continue a 10-s optimum (collocation with the terminal cost) to the infinite-horizon value with a certificate.
+
+    For a horizon ``T`` with the terminal cost ``V_lin = 1/2 xa^T P xa`` (``P`` the stabilizing solution of eq.
+    p1Riccati), ``J_T`` is the optimum and ``U_T = J_T - V_lin(x(T)) + V_cl(x(T))``, ``V_cl`` the converged cost of
+    the linear closed loop from ``x(T)``: the cost of a feasible control on ``[0, inf)``, so ``J_inf <= U_T``. From
+    below, the horizon doubling: the truncation error decays geometrically with ``T`` (``|xa(T)|`` does), so
+    ``J_T - J_inf <= |J_T - J_{T/2}|``. The certified bound of ``|J_inf - J_T| / J_T`` is therefore
+    ``max(|U_T - J_T|, |J_T - J_{T/2}|) / J_T``. Each ``J_T`` is computed by
+    :func:`~orbitlib.synthesis.stable_manifold.cost_to_go_by_shooting` (``p(T)`` on the linear stable fibre, the
+    stable-manifold route; CVODES at ``rtol``), started from a coarse Hermite-Simpson solution of the same problem.
+
+    Raises :class:`~orbitlib.errors.ShootingError` if a shooting fails, :class:`~orbitlib.errors.IntegrationError`
+    if a linear tail does, :class:`~orbitlib.errors.IpoptError` if a collocation guess does.
+    """
+    from ..synthesis.stable_manifold import cost_to_go_by_shooting
+
+    cert = S.certificate
+    plant, ric = S.plant, S.riccati
+    ham = hamiltonian_system(plant.problem)
+    t, x, u = solution.t, solution.x, solution.u
+    J_prev = None
+    history = [(float(solution.horizon), float(solution.cost),
+                float(solution.cost - solution.terminal_cost + _linear_tail(plant, ric, x[-1])),
+                float(np.linalg.norm(x[-1, 1:])))]
+    bound = np.inf
+    for T in cert.horizons:
+        guess = _continued(plant, ric, t, x, u, T)
+        if J_prev is None:  # from the 10-s solution: a collocation solve on the longer horizon first
+            ocp, _ = collocation_solvers(plant, ric, OCPSettings(
+                knots=int(round(cert.collocation_per_second * T)) + 1, horizon=T, screen_scheme=None, max_iter=500))
+            hs = ocp.solve(solution.s[0], (guess[0], np.array([plant.state_from_x(v) for v in guess[1]]), guess[2]),
+                           label=f"continued to {T:g} s")
+            guess = (hs.t, hs.x, hs.u)
+        sh = cost_to_go_by_shooting(ham, ric, x[0], horizon=T, segments=int(round(cert.segments_per_second * T)),
+                                    guess=guess, rtol=cert.rtol)
+        U = sh.cost - sh.terminal_cost + _linear_tail(plant, ric, sh.x[-1])
+        history.append((float(T), float(sh.cost), float(U), float(np.linalg.norm(sh.x[-1, 1:]))))
+        if J_prev is not None:
+            bound = max(abs(U - sh.cost), abs(sh.cost - J_prev)) / sh.cost
+        J_prev, t, x, u = sh.cost, sh.t, sh.x, sh.u
+        if bound <= cert.rel_tol:
+            break
+    return CertifiedOptimum(float(J_prev), float(history[-1][0]), float(bound), float(history[-1][2]),
+                            tuple(history), float(solution.cost))
+
+
+# --- the linear controller -----------------------------------------------------------------------------
+def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
+    """``J_linear`` as MATLAB's ``ode45`` (defaults) + ``trapz`` give it: ``(cost, steps)`` (errata E7).
+
+    Integrates only ``xa = (x1, x2)`` under ``u = -1/2 R^{-1} ga^T P xa``, with ``x0 = t``: the satellite's
+    ``xa``-dynamics, ``ga`` and ``P`` do not depend on ``x0``. The running cost is that of eq.
+    (cost_new_coordinates).
+    """
+    import casadi as ca
+
+    problem = S.plant.problem
+    sys = problem.system
+    x = ca.SX.sym("x", sys.n)
+    u = -ca.mtimes([S.riccati.lq.input_gain(x[0]), S.riccati.interpolant.casadi(x[0]), x[1:]])
+    xdot = sys.drift_fn(x) + ca.mtimes(sys.input_fn(x), u)
+    L = 0.5 * ca.mtimes([x[1:].T, problem.Q_expr(x[0]), x[1:]]) + ca.mtimes([u.T, ca.DM(problem.R), u])
+    fn = ca.Function("closed_loop", [x], [xdot[1:], L])
+    rhs = lambda t, y: np.array(fn(np.r_[t, y])[0], dtype=float).reshape(-1)  # noqa: E731
+    res = ode45(rhs, [0.0, S.linear_ode45.horizon], np.asarray(xa0, dtype=float), S.linear_ode45.options)
+    running = np.array([float(fn(np.r_[t, y])[1]) for t, y in zip(res.t, res.y)])
+    return trapz_cost(res.t, running), res.steps
+
+
+def ode45_rounding_range(S: TableSetting, xa0, rounding, samples: int = 21) -> tuple[float, float]:
+    """``(min, max)`` of :func:`ode45_linear_cost` over the rounding box of a printed state (``rounding``: half-widths).
+
+    ``ode45``'s step sequence, hence its error, changes with the state, so a printed ``J_linear`` computed from the
+    unrounded state may differ from the value at the rounded one by more than the printed precision.
+    """
+    xa0 = np.asarray(xa0, dtype=float)
+    values = []
+    for k, half in enumerate(rounding):
+        for d in np.linspace(-half, half, samples if half > 0 else 1):
+            x = xa0.copy()
+            x[k] += d
+            values.append(ode45_linear_cost(S, x)[0])
+    return float(min(values)), float(max(values))
+
+
+def _linear(S: TableSetting, s0: np.ndarray, rounding=(0.0, 0.0)) -> dict:
     f = S.factor
-    out: dict = {}
+    try:
+        if S.sampled is not None:
+            lin = simulate_feedback(S.plant, S.feedback, s0, S.sampled.horizon, sample_time=S.sampled.sample_time)
+        else:
+            lin = converged_feedback_cost(S.plant, S.feedback, s0, max_horizon=640.0)
+    except IntegrationError as exc:
+        return {"J_linear": np.inf, "stabilised": False, "error_linear": str(exc)}
+    out = {"J_linear": f * lin.cost, "linear_horizon": lin.horizon, "linear_final_distance": lin.final_distance,
+           "stabilised": bool(lin.final_distance < 1e-3)}
+    if S.linear_ode45 is not None:
+        xa0 = S.plant.to_x(s0)[1:]
+        cost, steps = ode45_linear_cost(S, xa0)
+        lo, hi = ode45_rounding_range(S, xa0, rounding)
+        out.update(J_linear=f * cost, J_linear_exact=f * lin.cost, ode45_steps=steps,
+                   J_linear_rounding_range=(f * lo, f * hi))
+    return out
+
+
+# --- the optimum -----------------------------------------------------------------------------------------
+def _sampled_optima(S: TableSetting, s0: np.ndarray, ms, chosen) -> dict:
+    """E6: the optimum over inputs held on the knot grid from the exact state, warm-started at the chosen and the best
+    Hermite-Simpson optimum."""
+    ocp, _ = collocation_solvers(S.plant, S.riccati, S.sampled.ocp)
+    out = {}
+    for key, sol in (("J_opt", chosen), ("J_opt_best", ms.best)):
+        out[key] = S.factor * ocp.solve(s0, (sol.t, sol.s, sol.u), label=sol.guess).cost
+    out["J_opt_best"] = min(out["J_opt_best"], out["J_opt"])
+    return out
+
+
+def _optimum(S: TableSetting, s0: np.ndarray, s_opt: np.ndarray, shared=None) -> dict:
+    f = S.factor
     try:
         ms = shared if shared is not None else optimal_cost(S.plant, S.riccati, s0, TABLE_OCP)
-        sols = {s.guess: s for s in ms.solutions}
-        chosen = sols.get(S.start, ms.best) if S.start else ms.best
-        out.update(J_opt=f * chosen.cost, J_opt_best=f * ms.best.cost, distinct_optima=bool(ms.distinct_optima),
-                   verified=bool(ms.verified), local_optima=sorted({round(f * s.cost, 6) for s in ms.solutions}),
-                   starts=len(ms.solutions), failed_starts=len(ms.failures),
-                   solve_time=float(np.median([s.solve_time for s in ms.solutions])), start=chosen.guess)
-        out["_multistart"] = ms
     except IpoptError as exc:
-        out.update(J_opt=np.nan, error=str(exc))
-    if "_multistart" in out:
-        try:
-            ocp10, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP_10S)
-            warm = ocp10.solve(s0, chosen.w, label="warm start from the terminal-cost problem")
-            out["J_opt_10s"] = f * warm.cost
-        except IpoptError as exc:  # the plain 10-s problem is only reported alongside
-            out.update(J_opt_10s=np.nan, error_10s=str(exc))
+        return {"J_opt": np.nan, "error": str(exc)}
+    sols = {s.guess: s for s in ms.solutions}
+    chosen = sols.get(S.start, ms.best) if S.start else ms.best
+    out = {"J_opt": f * chosen.cost, "J_opt_best": f * ms.best.cost, "distinct_optima": bool(ms.distinct_optima),
+           "verified": bool(ms.verified), "local_optima": sorted({round(f * s.cost, 6) for s in ms.solutions}),
+           "starts": len(ms.solutions), "failed_starts": len(ms.failures),
+           "solve_time": float(np.median([s.solve_time for s in ms.solutions])), "start": chosen.guess,
+           "_multistart": ms}
     try:
-        lin = converged_feedback_cost(S.plant, S.feedback, s0, max_horizon=640.0)
-        out.update(J_linear=f * lin.cost, linear_horizon=lin.horizon, linear_final_distance=lin.final_distance,
-                   stabilised=bool(lin.final_distance < 1e-3))
-    except IntegrationError as exc:
-        out.update(J_linear=np.inf, stabilised=False, error_linear=str(exc))
+        ocp10, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP_10S)
+        out["J_opt_10s"] = f * ocp10.solve(s0, chosen.w, label="warm start from the terminal-cost problem").cost
+    except IpoptError as exc:  # the plain 10-s problem is only reported alongside
+        out.update(J_opt_10s=np.nan, error_10s=str(exc))
+    if S.sampled is not None:
+        try:
+            out.update(_sampled_optima(S, s_opt, ms, chosen))
+        except IpoptError as exc:
+            out.update(J_opt=np.nan, error=f"E6 optimum: {exc}")
+    if S.certificate is not None:
+        out["J_opt_terminal_10s"] = f * chosen.cost
+        try:
+            c = certified_optimum(S, chosen)
+            out.update(J_opt=f * c.value, J_opt_best=f * c.value, horizon_certified=c.horizon,
+                       truncation_bound=c.bound, J_opt_upper=f * c.upper,
+                       certificate=[list(h) for h in c.history])
+        except (ShootingError, IntegrationError) as exc:
+            out.update(horizon_certified=np.nan, truncation_bound=np.inf, error_certificate=str(exc))
+    return out
+
+
+def _solve_setting(S: TableSetting, s0: np.ndarray, s_exact: np.ndarray, shared=None, rounding=(0.0, 0.0)) -> dict:
+    s_use = s_exact if S.sampled is not None else s0
+    out = _optimum(S, s0, s_use, shared)
+    out.update(_linear(S, s_use, rounding))
     out["ratio"] = out["J_opt"] / out["J_linear"]
+    out["ratio_global"] = out.get("J_opt_best", out["J_opt"]) / out["J_linear"]
     return out
 
 
@@ -195,9 +474,10 @@ def _solve_row(table: str, row: int, version: str) -> dict:
     settings = setup(table)
     res = {"row": row, "a": inp.a, "b": inp.b}
     s0 = initial_state(table, inp, settings.stated.plant)
-    res["stated"] = _solve_setting(settings.stated, s0)
+    s_exact = exact_circle_state(inp) if table == "t1" else s0
+    res["stated"] = _solve_setting(settings.stated, s0, s_exact)
     shared = res["stated"].get("_multistart") if table == "t1" else None  # Table 1: the same optimal control problem
-    res["reproducing"] = _solve_setting(settings.reproducing, s0, shared)
+    res["reproducing"] = _solve_setting(settings.reproducing, s0, s_exact, shared, inp.rounding)
     for key in ("stated", "reproducing"):
         res[key].pop("_multistart", None)
     return res
@@ -241,8 +521,34 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
     return out
 
 
+def _csv_columns(table: str) -> list[str]:
+    cols = ["row", "x1(0)", "x2(0)"]
+    for q in ("J_nonlinear", "J_linear", "ratio"):
+        cols += [f"{q}_paper", f"{q}_stated", f"rel_err_stated_{q}", f"{q}_reproducing", f"rel_err_reproducing_{q}"]
+    cols += ["ratio_global_stated", "ratio_global_reproducing", "distinct_local_optima", "local_optima_stated",
+             "linear_stabilises"]
+    if table == "t2":
+        cols += ["horizon_stated", "truncation_bound_stated", "horizon_reproducing", "truncation_bound_reproducing",
+                 "J_nonlinear_10s_terminal_stated"]
+    return cols
+
+
+def _csv_row(table: str, row: int, st, rp, reg) -> list:
+    line = [row, st["a"], st["b"]]
+    for q, key in (("J_nonlinear", "J_opt"), ("J_linear", "J_linear"), ("ratio", "ratio")):
+        paper = reg[f"{table}.r{row:02d}.{q}"].paper_value
+        rel = lambda v: abs(v - paper) / abs(paper)  # noqa: E731
+        line += [f"{paper:.4f}", f"{st[key]:.8f}", f"{rel(st[key]):.2e}", f"{rp[key]:.8f}", f"{rel(rp[key]):.2e}"]
+    line += [f"{st['ratio_global']:.6f}", f"{rp['ratio_global']:.6f}", bool(st["distinct_optima"]),
+             ";".join(f"{c:.6f}" for c in st["local_optima"]), bool(st["stabilised"])]
+    if table == "t2":
+        line += [st["horizon_certified"], f"{st['truncation_bound']:.1e}", rp["horizon_certified"],
+                 f"{rp['truncation_bound']:.1e}", f"{st['J_opt_terminal_10s']:.8f}"]
+    return line
+
+
 def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
-    """Write both tables (printed values, both settings, relative errors) as CSV into ``out_dir``."""
+    """Write both tables (printed values, both settings, relative errors, certificates) as CSV into ``out_dir``."""
     from .registry import load_registry
 
     out_dir = Path(out_dir)
@@ -252,23 +558,10 @@ def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> li
     for table, (fname, _caption) in TABLES.items():
         frames = compute_table(table, n_jobs=n_jobs, progress=progress)
         path = out_dir / fname
-        cols = ["row", "x1(0)", "x2(0)"]
-        for q in ("J_nonlinear", "J_linear", "ratio"):
-            cols += [f"{q}_paper", f"{q}_stated", f"rel_err_stated_{q}", f"{q}_reproducing", f"rel_err_reproducing_{q}"]
-        cols += ["distinct_local_optima", "local_optima_stated", "linear_stabilises"]
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(cols)
+            w.writerow(_csv_columns(table))
             for row in frames["stated"].index:
-                st, rp = frames["stated"].loc[row], frames["reproducing"].loc[row]
-                line = [row, st["a"], st["b"]]
-                for q, key in (("J_nonlinear", "J_opt"), ("J_linear", "J_linear"), ("ratio", "ratio")):
-                    paper = reg[f"{table}.r{row:02d}.{q}"].paper_value
-                    rel = lambda v: abs(v - paper) / abs(paper)  # noqa: E731
-                    line += [f"{paper:.4f}", f"{st[key]:.6f}", f"{rel(st[key]):.2e}", f"{rp[key]:.6f}",
-                             f"{rel(rp[key]):.2e}"]
-                line += [bool(st["distinct_optima"]), ";".join(f"{c:.6f}" for c in st["local_optima"]),
-                         bool(st["stabilised"])]
-                w.writerow(line)
+                w.writerow(_csv_row(table, row, frames["stated"].loc[row], frames["reproducing"].loc[row], reg))
         paths.append(path)
     return paths
