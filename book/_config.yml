@@ -50,6 +50,8 @@ sphinx:
     nb_output_stderr: remove
     nb_merge_streams: true
     mathjax_path: mathjax/tex-chtml.js
+    # the book's own figure numbers must not read like the paper's ("Fig. 2"): captions name the paper's figure
+    numfig_format: {figure: "Book figure %s"}
     autodoc_member_order: bysource
     autodoc_typehints: none
     autodoc_default_options:

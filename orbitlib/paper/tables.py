@@ -49,7 +49,8 @@ from .ode45 import Ode45Options, ode45, trapz_cost
 
 __all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TABLE1_SAMPLED_OCP", "TableInput", "TableSetting",
            "TableSetup", "SampledData", "Ode45Cost", "HorizonCertificate", "CertifiedOptimum", "table_inputs",
-           "setup", "initial_state", "exact_circle_state", "certified_optimum", "ode45_linear_cost", "solve_row",
+           "setup", "initial_state", "exact_circle_state", "certified_optimum", "ode45_closed_loop", "ode45_linear_cost",
+           "ode45_rounding_range", "solve_row",
            "compute_table", "write_tables"]
 
 #: table id -> (file name, caption)
@@ -355,13 +356,7 @@ def certified_optimum(S: TableSetting, solution) -> CertifiedOptimum:
 
 
 # --- the linear controller -----------------------------------------------------------------------------
-def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
-    """``J_linear`` as MATLAB's ``ode45`` (defaults) + ``trapz`` give it: ``(cost, steps)`` (errata E7).
-
-    Integrates only ``xa = (x1, x2)`` under ``u = -1/2 R^{-1} ga^T P xa``, with ``x0 = t``: the satellite's
-    ``xa``-dynamics, ``ga`` and ``P`` do not depend on ``x0``. The running cost is that of eq.
-    (cost_new_coordinates).
-    """
+def _closed_loop_fn(S: TableSetting):
     import casadi as ca
 
     problem = S.plant.problem
@@ -370,10 +365,26 @@ def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
     u = -ca.mtimes([S.riccati.lq.input_gain(x[0]), S.riccati.interpolant.casadi(x[0]), x[1:]])
     xdot = sys.drift_fn(x) + ca.mtimes(sys.input_fn(x), u)
     L = 0.5 * ca.mtimes([x[1:].T, problem.Q_expr(x[0]), x[1:]]) + ca.mtimes([u.T, ca.DM(problem.R), u])
-    fn = ca.Function("closed_loop", [x], [xdot[1:], L])
+    return ca.Function("closed_loop", [x], [xdot[1:], L, u])
+
+
+def ode45_closed_loop(S: TableSetting, xa0) -> tuple:
+    """The linear closed loop by MATLAB's ``ode45`` (defaults) from ``xa0``: ``(Ode45Result, running cost, u)``.
+
+    Integrates only ``xa = (x1, x2)`` under ``u = -1/2 R^{-1} ga^T P xa``, with ``x0 = t``: the satellite's
+    ``xa``-dynamics, ``ga`` and ``P`` do not depend on ``x0``. The running cost is that of eq.
+    (cost_new_coordinates).
+    """
+    fn = _closed_loop_fn(S)
     rhs = lambda t, y: np.array(fn(np.r_[t, y])[0], dtype=float).reshape(-1)  # noqa: E731
     res = ode45(rhs, [0.0, S.linear_ode45.horizon], np.asarray(xa0, dtype=float), S.linear_ode45.options)
-    running = np.array([float(fn(np.r_[t, y])[1]) for t, y in zip(res.t, res.y)])
+    out = [fn(np.r_[t, y]) for t, y in zip(res.t, res.y)]
+    return res, np.array([float(o[1]) for o in out]), np.array([float(o[2]) for o in out])
+
+
+def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
+    """``J_linear`` as MATLAB's ``ode45`` (defaults) + ``trapz`` give it: ``(cost, steps)`` (errata E7)."""
+    res, running, _ = ode45_closed_loop(S, xa0)
     return trapz_cost(res.t, running), res.steps
 
 
