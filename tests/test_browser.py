@@ -1,4 +1,4 @@
-"""The built book in headless Chromium: typeset math, loaded images, no broken internal links, nothing from a CDN.
+"""The built book in headless Chromium: typeset math, no raw TeX, loaded images, no broken links, nothing from a CDN.
 
 Run after ``make book`` with ``make browser-check`` (``pytest -m browser``); needs Debian's ``chromium`` and
 ``chromium-driver`` (``.ci/run`` installs them). Screenshots of every page go to ``book/_build/screenshots/``.
@@ -158,10 +158,44 @@ return {raw: raw, math: document.querySelectorAll('.math, span.math, div.math').
         typeset: document.querySelectorAll('mjx-container').length};
 """
 
+#: The visible text outside rendered math and code: whatever MathJax typeset (mjx-container) is removed, so any TeX
+#: left is raw (a $...$ that Markdown split, a BibTeX title's {$H_\infty$}, a \frac in plain text).
+_VISIBLE_TEXT = """
+const clone = document.body.cloneNode(true);
+clone.querySelectorAll('pre, code, script, style, textarea, .highlight, mjx-container, mjx-assistive-mml, '
+                       + 'noscript, .headerlink').forEach(e => e.remove());
+return clone.textContent;
+"""
+
+#: TeX that must not be visible outside rendered math: a $...$ with TeX inside, or a TeX command.
+RAW_TEX = re.compile(r"\$[^$\n]{0,200}?[\\^_{][^$\n]{0,200}?\$"
+                     r"|\\(?:frac|tfrac|dfrac|partial|left|right|mathrm|mathbf|mathscr|mathcal|mathbb|infty|sqrt"
+                     r"|begin|end|cdot|ldots|quad|text|operatorname|alpha|beta|gamma|delta|varepsilon|epsilon|lambda"
+                     r"|sigma|tau|Psi|Gamma|bar|tilde|hat|top|leq|geq|le|ge|in|oplus|times|sum|int)(?![A-Za-z])")
+
+
+def raw_tex(text: str) -> list[str]:
+    """The snippets of ``text`` that look like unrendered TeX (with 30 characters of context)."""
+    return [text[max(0, m.start() - 30):m.end() + 30].replace("\n", " ") for m in RAW_TEX.finditer(text)]
+
+
+def test_raw_tex_detector():
+    """The detector finds what the errata and bibliography pages once showed, and nothing in ordinary prose."""
+    assert raw_tex(r"Printed. $H = \frac{\partial V}{\partial x_0}(1+f_0) - \frac14\left(")
+    assert raw_tex(r"On a state space approach to nonlinear $H_\infty$ control")
+    assert raw_tex(r"the cost \int x dt")
+    assert not raw_tex("costs $5 and $6; a path C:\\Users; 1/2 xa^T P xa; H∞ control; L₂-gain")
+
+
 _IMAGES = """
+const done = arguments[arguments.length - 1];
 const imgs = Array.from(document.images);
 imgs.forEach(i => { i.loading = 'eager'; });
-return imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.currentSrc || i.src);
+const settled = () => imgs.every(i => i.complete);
+const report = () => done(imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.currentSrc || i.src));
+let waited = 0;
+const poll = () => { if (settled() || waited > 20000) { report(); } else { waited += 100; setTimeout(poll, 100); } };
+poll();
 """
 
 
@@ -174,10 +208,11 @@ def test_page_renders_offline(page, server, driver):
         assert mathjax_loaded, f"{page}: MathJax did not load"
         assert info["typeset"] >= 1, f"{page}: {info['math']} math nodes but nothing typeset"
     assert not info["raw"], f"{page}: raw TeX left in the rendered page: {info['raw']}"
+    raw = raw_tex(driver.execute_script(_VISIBLE_TEXT))
+    assert not raw, f"{page}: raw TeX visible outside rendered math: {raw[:5]}"
     driver.execute_script("window.scrollTo(0, document.body.scrollHeight);")
-    driver.implicitly_wait(0.5)
-    missing = driver.execute_script(_IMAGES)
-    assert not missing, f"{page}: images that did not load: {missing}"
+    missing = driver.execute_async_script(_IMAGES)
+    assert not missing, f"{page}: images that did not load (broken): {missing}"
     SHOTS.mkdir(parents=True, exist_ok=True)
     height = driver.execute_script("return Math.min(document.documentElement.scrollHeight, 12000);")
     driver.set_window_size(1280, max(900, int(height)))
