@@ -1,6 +1,6 @@
 """Benchmarks of orbitlib, as ratios against a baseline measured in the same process (``make benchmarks``).
 
-1. Periodic Riccati equation: the Hamiltonian-monodromy construction (Proposition A.2, multiple shooting)
+1. Periodic Riccati equation: the Hamiltonian-monodromy construction (Proposition I.1, multiple shooting)
    against the classical backward integration of the Riccati ODE over many periods, both driven to the same
    residual certificate, for the paper's two examples and a 3-state system.
 2. Monodromy of a 3-state system at rtol 1e-10: time per call.
@@ -140,7 +140,7 @@ def bench_beyond() -> list[dict]:
 
 
 def main() -> int:
-    print("Periodic Riccati equation: Hamiltonian monodromy (Prop. A.2) vs backward integration over periods")
+    print("Periodic Riccati equation: Hamiltonian monodromy (Prop. I.1) vs backward integration over periods")
     print(f"{'case':38s} {'monodromy':>10s} {'backward':>10s} {'ratio':>7s} {'res(mono)':>10s} {'res(back)':>10s}  periods")
     for r in bench_riccati():
         print(f"{r['case']:38s} {r['monodromy_s']:9.4f}s {r['backward_s']:9.4f}s {r['ratio']:6.1f}x "
@@ -158,7 +158,7 @@ def main() -> int:
     print(f"  Table 1 row 1: collocation {t['collocation_s']:.3f} s vs shooting on the Hamiltonian system "
           f"{t['shooting_s']:.3f} s (ratio {t['shooting_s'] / t['collocation_s']:.1f}x); "
           f"J {t['J_collocation']:.6f} vs {t['J_shooting']:.6f}")
-    print("\nBeyond the paper: lamination L, interpolated feedback u(x) = ubar(x, xi(x)) (Theorem 5.5)")
+    print("\nBeyond the paper: lamination L, interpolated feedback u(x) = ubar(x, xi(x)) (Theorem 3)")
     print(f"{'case':12s} {'n':>2s} {'L':>8s} {'feedback':>9s} {'u(x)':>9s} {'linear':>9s} {'OCP solve':>10s} "
           f"{'OCP/u(x)':>9s} {'u(x)/linear':>11s}")
     for r in bench_beyond():

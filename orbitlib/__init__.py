@@ -4,10 +4,10 @@ The package is layered; each layer imports only the ones below it (checked by im
 
 1. :mod:`orbitlib.core` - the generic theory along one orbit: system (eq. controlSys), orbit, Hale frame
    (eq. def_trafo_Hale), cost and Problem 1, ``H`` and ``X_H`` (eq. hamiltoniansys), ``calH(t)``
-   (eq. lin_hamiltoniansys), monodromy (Proposition 3.2), periodic Riccati equation (eq. p1Riccati), hypotheses
-   (Theorem 5.5);
-2. :mod:`orbitlib.synthesis` - the nonlinear feedback: continuation of ``Gamma(e)`` (Proposition 3.3), NHIM
-   (Theorem 4.1), lamination ``L`` (Proposition 5.4), feedback and HJE residual (Theorem 5.5), shooting;
+   (eq. lin_hamiltoniansys), monodromy (Proposition 1), periodic Riccati equation (eq. p1Riccati), hypotheses
+   (Theorem 3);
+2. :mod:`orbitlib.synthesis` - the nonlinear feedback: continuation of ``Gamma(e)`` (Proposition 2), NHIM
+   (Theorem 1), lamination ``L`` (Proposition 3), feedback and HJE residual (Theorem 3), shooting;
    :mod:`orbitlib.control` - plants, closed-loop simulation, direct collocation, cost comparisons;
 3. :mod:`orbitlib.examples` - systems the paper does not treat;
 4. :mod:`orbitlib.paper` - the paper's examples, registry, tables, figures, errata and cases;

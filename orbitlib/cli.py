@@ -6,7 +6,7 @@ constant, acting on ``xa`` in Hale's orthonormal moving frame), ``R`` (``m x m``
 the orbit) and ``period_guess``. Conventions: physical time, cost ``int 1/2 xa^T Q xa + u^T R u dt``.
 
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
-``Gamma(e)`` on ``H = e`` (Proposition 3.3; negative values may be given as ``--continuation=-0.1,0.1`` or
+``Gamma(e)`` on ``H = e`` (Proposition 2; negative values may be given as ``--continuation=-0.1,0.1`` or
 ``--continuation -0.1,0.1``); ``--compare-from z1,...,zn`` adds ``costs`` from that state: ``J_linear`` (PRE
 feedback in closed loop), ``J_optimal`` (collocation, multi-start) and ``J_nonlinear_feedback`` (the feedback from
 the lamination L, closed loop; ``null`` with a reason outside its certified region). A state outside the moving
@@ -15,7 +15,7 @@ of the JSON, so that reruns are byte-identical. ``--time-budget S`` bounds the c
 
 The pipeline: periodic orbit (shooting) -> Hale frame (eq. def_trafo_Hale) -> transverse system
 (eq. controlSys_transformed) -> ``H``, ``X_H`` (eq. hamiltoniansys) -> ``calH(t)`` (eq. lin_hamiltoniansys)
--> monodromy (Proposition 3.2) -> hypotheses of Theorem 5.5 -> periodic Riccati solution (Proposition A.2).
+-> monodromy (Proposition 1) -> hypotheses of Theorem 3 -> periodic Riccati solution (Proposition I.1).
 Errors in the file or a failing hypothesis print one line ``error: ...`` and exit with status 2; Ctrl-C prints one
 line and exits with status 130 at any stage. ``--json`` is checked before anything is computed, written atomically
 (strict JSON: no NaN or Infinity), carries ``"status"`` (``ok``, ``partial`` or ``error``), and no earlier file
@@ -125,7 +125,7 @@ def load_system_file(path: str | Path) -> dict:
 
 
 def _continuation(ham, energies: list[float], time_budget: float) -> dict:
-    """``tau(e)`` at the requested energies (Proposition 3.3), continuing from ``e = 0`` within ``time_budget`` s."""
+    """``tau(e)`` at the requested energies (Proposition 2), continuing from ``e = 0`` within ``time_budget`` s."""
     from .errors import ContinuationError
     from .synthesis.continuation import continue_family, invariant_circle
 
@@ -191,7 +191,7 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     progress : bool, optional
         Show a progress bar (only on a terminal).
     continuation : sequence of float, optional
-        Energies ``e`` for ``tau(e)`` (Proposition 3.3).
+        Energies ``e`` for ``tau(e)`` (Proposition 2).
     compare_from : sequence of float, optional
         A state ``z`` for the cost comparison.
     progress_file : file, optional
@@ -464,7 +464,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", dest="json_out", help="write the results as JSON to this file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--continuation", metavar="E1,E2,...",
-                   help="return times tau(e) of the invariant circles Gamma(e) at these values of H (Prop. 3.3)")
+                   help="return times tau(e) of the invariant circles Gamma(e) at these values of H (Prop. 2)")
     p.add_argument("--compare-from", metavar="Z1,Z2,...",
                    help="costs from this initial state z: linear PRE feedback, collocation optimum, nonlinear feedback")
     p.add_argument("--time-budget", type=float, default=120.0, metavar="S",

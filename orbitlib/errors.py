@@ -61,7 +61,7 @@ class OutsideTubeError(OrbitlibError, ValueError):
 
 
 class UnitCircleMultiplierError(OrbitlibError):
-    """The monodromy matrix of Ham(t) has multipliers on the unit circle (Proposition A.2 does not apply)."""
+    """The monodromy matrix of Ham(t) has multipliers on the unit circle (Proposition I.1 does not apply)."""
 
     def __init__(self, message: str, multipliers=None):
         super().__init__(message)
@@ -69,7 +69,7 @@ class UnitCircleMultiplierError(OrbitlibError):
 
 
 class NotStabilizableError(OrbitlibError):
-    """The pair (A(t), Rbar(t)) is not stabilizable (Definition A.2 (iii)); names the uncontrollable multipliers."""
+    """The pair (A(t), Rbar(t)) is not stabilizable (Definition I.2 (iii)); names the uncontrollable multipliers."""
 
     def __init__(self, message: str, uncontrollable_multipliers=None):
         super().__init__(message)
@@ -77,7 +77,7 @@ class NotStabilizableError(OrbitlibError):
 
 
 class NotDetectableError(OrbitlibError):
-    """The pair (Q(t), A(t)) is not detectable (Definition A.2 (iv)); names the unobservable multipliers."""
+    """The pair (Q(t), A(t)) is not detectable (Definition I.2 (iv)); names the unobservable multipliers."""
 
     def __init__(self, message: str, unobservable_multipliers=None):
         super().__init__(message)

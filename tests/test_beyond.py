@@ -31,7 +31,7 @@ def ms_lamination(ms):
 
 
 def test_family_of_invariant_circles(ms):
-    """Proposition 3.3: Gamma(e) on H = e with return time tau(e), tau(0) = T, through a smooth branch."""
+    """Proposition 2: Gamma(e) on H = e with return time tau(e), tau(0) = T, through a smooth branch."""
     problem, ham, _ = ms
     fam = continue_family(ham, 0.3, step=0.1)
     assert "reached e = 0.3" in fam.stop_reason and "reached e = -0.3" in fam.stop_reason
@@ -53,7 +53,7 @@ def test_satellite_family_loses_normal_hyperbolicity_for_positive_e():
 
 
 def test_nhim_splitting_along_gamma0(ms):
-    """Theorem 4.1 and Lemmas 5.1-5.3 on Gamma_0: splitting, rates, p0 = 0 on N^s, projectability."""
+    """Theorem 1 and Lemmas 5–7 on Gamma_0: splitting, rates, p0 = 0 on N^s, projectability."""
     problem, ham, ric = ms
     sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
     mono = ol.monodromy(ol.linearize(ham))
@@ -61,8 +61,8 @@ def test_nhim_splitting_along_gamma0(ms):
     assert np.allclose(sp.multipliers_unstable, mono.multipliers.unstable, rtol=1e-6)
     assert np.allclose(sp.multipliers_center, 1.0, atol=1e-6)
     assert sp.a < 0.01 and sp.closure < 1e-10
-    assert sp.p0_component_of_stable() < 1e-10  # Lemma 5.1
-    assert sp.projectability().min() > 0.1  # Lemma 5.3: N^s projects onto the xa-space
+    assert sp.p0_component_of_stable() < 1e-10  # Lemma 5
+    assert sp.projectability().min() > 0.1  # Lemma 7: N^s projects onto the xa-space
     # the growth estimates of ineq. (nhim_estimates)
     k = sp.growth["k"]
     assert np.all(sp.growth["stable"] <= sp.C_s * sp.a**k * (1 + 1e-9))
@@ -85,7 +85,7 @@ def test_nhim_splitting_is_invariant_off_gamma0(ms):
 
 
 def test_lamination_checks(ms_lamination):
-    """Proposition 5.4: H = 0 on L, omega|L = 0, dV = p dx, projectable region."""
+    """Proposition 3: H = 0 on L, omega|L = 0, dV = p dx, projectable region."""
     lam, _ = ms_lamination
     x, p, V = lam.samples()
     assert lam.max_H < 1e-6 * max(1.0, V.max()) and lam.max_omega < 1e-3 and lam.max_dV_mismatch <= 1e-4

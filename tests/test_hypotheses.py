@@ -1,4 +1,4 @@
-"""Hypotheses of Theorem 5.5: stabilizability, detectability, Gramians (Definition A.2)."""
+"""Hypotheses of Theorem 3: stabilizability, detectability, Gramians (Definition I.2)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Monodromy along Gamma_0: the paper's printed matrix, an independent integrator, Lemma 3.2 and Prop. 3.2."""
+"""Monodromy along Gamma_0: the paper's printed matrix, an independent integrator, Lemma 3 and Prop. 1."""
 
 import numpy as np
 import scipy.linalg as sla

@@ -1,4 +1,4 @@
-"""The periodic Riccati solver (Proposition A.2) against scipy's ARE, exact periodic solutions and invariants."""
+"""The periodic Riccati solver (Proposition I.1) against scipy's ARE, exact periodic solutions and invariants."""
 
 import casadi as ca
 import numpy as np
@@ -30,7 +30,7 @@ def test_mass_spring_solution_certificate_and_closed_loop(ms_lin):
     t = np.linspace(0, 2 * np.pi, 50)
     assert np.max(sol.residual_at(t)) < 1e-9
     assert np.allclose(sol(0.0), sol(2 * np.pi), atol=1e-12)
-    # closed-loop multiplier = the stable multiplier of M_Ham (proof of Proposition 3.2) ...
+    # closed-loop multiplier = the stable multiplier of M_Ham (proof of Proposition 1) ...
     assert np.allclose(sol.closed_loop_multipliers, sol.multipliers.stable, rtol=1e-7)
     # ... and = the monodromy of A - Rbar P integrated independently
     f = lambda s, x: ((np.array(lq.A(s)) - np.array(lq.Rbar(s)) @ sol(s)) @ x.reshape(1, 1)).ravel()  # noqa: E731
@@ -108,7 +108,7 @@ def test_backward_integration_baseline_agrees(ms_lin):
 
 
 def test_multipliers_on_the_unit_circle_raise(sat_lin):
-    """Q = 0 on the undamped satellite: the monodromy of Ham has multipliers 1 (Theorem A.1 fails)."""
+    """Q = 0 on the undamped satellite: the monodromy of Ham has multipliers 1 (Theorem I.1 fails)."""
     lq = ol.linearize(ol.hamiltonian_system(systems.satellite_problem().with_cost(Q=np.zeros((2, 2))))).periodic_lq()
     with pytest.raises(UnitCircleMultiplierError, match="unit circle"):
         solve_periodic_riccati(lq)

@@ -1,4 +1,4 @@
-"""Control systems and transverse coordinates: validation, closed-form transformations, Lemma 2.1."""
+"""Control systems and transverse coordinates: validation, closed-form transformations, Lemma 1."""
 
 import math
 

@@ -3,7 +3,7 @@
 :func:`compare_costs` is the one comparison used by the command line, the cases of Sections 3-5 and the
 examples: ``J_linear`` (the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop until its cost has
 converged), ``J_optimal`` (multi-start direct collocation, :func:`~orbitlib.control.collocation.optimal_cost`) and,
-if a state feedback ``u(x)`` is given (e.g. the lamination feedback of Theorem 5.5), ``J_feedback`` from its closed
+if a state feedback ``u(x)`` is given (e.g. the lamination feedback of Theorem 3), ``J_feedback`` from its closed
 loop. A failing part is reported with its error instead of ending the comparison.
 """
 
@@ -97,7 +97,7 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
     settings : OCPSettings, optional
         How the optimum is computed (default: Hermite-Simpson, 1000 knots, 10 s, PRE terminal cost, multi-start).
     feedback : callable, optional
-        A state feedback ``u(x)`` in transverse coordinates (numpy), e.g. the lamination feedback of Theorem 5.5;
+        A state feedback ``u(x)`` in transverse coordinates (numpy), e.g. the lamination feedback of Theorem 3;
         its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``.
     feedback_horizon : float, optional
         Horizon of the feedback's closed loop.

@@ -1,6 +1,6 @@
 """Closed-loop simulation of a feedback law on a plant, with the cost eq. (cost_new_coordinates) accumulated.
 
-The linear PRE controller ``u = -K(x0) xa``, ``K = 1/2 R^{-1} ga^T P`` (the linear counterpart of Theorem 5.5),
+The linear PRE controller ``u = -K(x0) xa``, ``K = 1/2 R^{-1} ga^T P`` (the linear counterpart of Theorem 3),
 runs continuously or as a sampled-data controller (zero-order hold). The cost is integrated as an extra state
 by CVODES; :func:`converged_linear_cost` doubles the horizon until the tail of the cost is negligible.
 """

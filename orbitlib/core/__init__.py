@@ -7,11 +7,11 @@ with a periodic orbit of the unforced dynamics:
 * :mod:`~orbitlib.core.orbit`: the periodic orbit of the unforced system (eq. p-orbitParameterization)
 * :mod:`~orbitlib.core.frame`: Hale's moving orthonormal frame (eq. def_trafo_Hale)
 * :mod:`~orbitlib.core.problem`, :mod:`~orbitlib.core.conventions`: the cost (eq. cost_new_coordinates), Problem 1, time conventions
-* :mod:`~orbitlib.core.hamiltonian`: ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys), Lemma 3.1
+* :mod:`~orbitlib.core.hamiltonian`: ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys), Lemma 2
 * :mod:`~orbitlib.core.linearization`: ``calH(t)`` (eq. lin_hamiltoniansys) and its blocks
-* :mod:`~orbitlib.core.monodromy`, :mod:`~orbitlib.core.floquet`: ``DPhi_H(T)``, ``M_Ham`` and their multipliers (Lemma 3.2, Proposition 3.2)
-* :mod:`~orbitlib.core.riccati`: the periodic Riccati equation (eq. p1Riccati, Proposition A.2)
-* :mod:`~orbitlib.core.hypotheses`: stabilizability and detectability (Theorem 5.5, Definition A.2)
+* :mod:`~orbitlib.core.monodromy`, :mod:`~orbitlib.core.floquet`: ``DPhi_H(T)``, ``M_Ham`` and their multipliers (Lemma 3, Proposition 1)
+* :mod:`~orbitlib.core.riccati`: the periodic Riccati equation (eq. p1Riccati, Proposition I.1)
+* :mod:`~orbitlib.core.hypotheses`: stabilizability and detectability (Theorem 3, Definition I.2)
 * numerical helpers: :mod:`~orbitlib.core.integrate` (CVODES), :mod:`~orbitlib.core.fourier` (periodic interpolation)
 
 Nothing here imports from the layers above (synthesis, control, examples, paper, cli).

@@ -1,7 +1,7 @@
 """Floquet multipliers of monodromy matrices: reciprocal pairs of symplectic ones, and stable subspaces.
 
 For a Hamiltonian ``Ham(t)`` (eq. simplectic_diff) the monodromy ``M`` is symplectic, so its multipliers come in
-pairs ``lambda, 1/lambda`` (proof of Proposition 3.2). A monodromy is a product of segment transition matrices; when
+pairs ``lambda, 1/lambda`` (proof of Proposition 1). A monodromy is a product of segment transition matrices; when
 the multipliers span many decades the eigenvalues of the formed product lose the small ones (absolute error
 ``eps |M|``), so every multiplier here is computed from the segments by the periodic QR iteration
 (:mod:`orbitlib.core.periodic_qr`), with the reciprocal pairs and the determinant checked as its certificate.
@@ -102,7 +102,7 @@ class MultiplierSplit:
     stable_direct : numpy.ndarray
         The computed multipliers inside the unit circle, matched to ``stable``.
     on_unit_circle : numpy.ndarray
-        Multipliers with ``| |lambda| - 1 | < UNIT_CIRCLE_TOL`` (Proposition A.2 needs none).
+        Multipliers with ``| |lambda| - 1 | < UNIT_CIRCLE_TOL`` (Proposition I.1 needs none).
     reciprocal_pair_error : float
         ``max |lambda_u lambda_s - 1|`` over matched pairs (computed in log form: meaningful at any spread).
     spectrum : ProductSpectrum
@@ -129,7 +129,7 @@ class MultiplierSplit:
 
 
 def split_multipliers(factors) -> MultiplierSplit:
-    """Split the multipliers of a symplectic monodromy into reciprocal pairs (proof of Proposition 3.2).
+    """Split the multipliers of a symplectic monodromy into reciprocal pairs (proof of Proposition 1).
 
     Parameters
     ----------

@@ -74,7 +74,7 @@ def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
 
 
 def gamma0_invariance_error(ham: HamiltonianSystem, phases: int = 64) -> float:
-    """Lemma 3.1: ``max |X_H(x0, 0) - (1, 0, ..., 0)|`` over sampled phases (zero iff Gamma_0 is invariant)."""
+    """Lemma 2: ``max |X_H(x0, 0) - (1, 0, ..., 0)|`` over sampled phases (zero iff Gamma_0 is invariant)."""
     n = ham.n
     e = np.zeros(2 * n)
     e[0] = 1.0

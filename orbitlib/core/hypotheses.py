@@ -1,6 +1,6 @@
-"""Hypotheses of Theorem 5.5 (and Theorem A.1): periodic stabilizability of ``(A, Rbar)``, detectability of ``(Q, A)``.
+"""Hypotheses of Theorem 3 (and Theorem I.1): periodic stabilizability of ``(A, Rbar)``, detectability of ``(Q, A)``.
 
-Definition A.2 of the paper: a multiplier ``lambda`` of ``M_A(T, 0)`` is ``(A, B)``-controllable if no left
+Definition I.2 of the paper: a multiplier ``lambda`` of ``M_A(T, 0)`` is ``(A, B)``-controllable if no left
 eigenvector ``xi`` (``M_A^T xi = lambda xi``) satisfies ``B(t)^T M_A(t, 0)^{-T} xi = 0`` on ``[0, T]``;
 ``(A, B)`` is stabilizable if every multiplier with ``|lambda| >= 1`` is controllable, and dually for
 detectability. The test used here is exact in exact arithmetic: ``xi`` annihilates ``B^T M_A(t,0)^{-T}`` on
@@ -92,18 +92,18 @@ def _weakly_reached(eigvals_basis, gram: np.ndarray, threshold: float) -> list[t
 
 @dataclass(frozen=True)
 class HypothesisReport:
-    """Which hypothesis of Theorem 5.5 / Theorem A.1 / Proposition A.2 holds, with the numbers behind it.
+    """Which hypothesis of Theorem 3 / Theorem I.1 / Proposition I.1 holds, with the numbers behind it.
 
     Attributes
     ----------
     open_loop_multipliers:
         Eigenvalues of ``M_A(T, 0)``.
     stabilizable, detectable:
-        Definition A.2 (iii) and (iv).
+        Definition I.2 (iii) and (iv).
     uncontrollable, unobservable:
         ``(multiplier, relative Gramian measure)`` of the failing multipliers (``|lambda| >= 1``).
     hamiltonian_unit_circle:
-        Multipliers of ``M_Ham(T, 0)`` on the unit circle (Proposition A.2 needs none).
+        Multipliers of ``M_Ham(T, 0)`` on the unit circle (Proposition I.1 needs none).
     controllability_gramian, observability_gramian:
         ``W_c(0, T)`` and ``W_o(0, T)``.
     """
@@ -119,7 +119,7 @@ class HypothesisReport:
 
     @property
     def ok(self) -> bool:
-        """All hypotheses of Theorem 5.5 hold and ``M_Ham`` is hyperbolic."""
+        """All hypotheses of Theorem 3 hold and ``M_Ham`` is hyperbolic."""
         return self.stabilizable and self.detectable and not self.hamiltonian_unit_circle
 
     def messages(self) -> list[str]:
@@ -169,7 +169,7 @@ class HypothesisReport:
 
 def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAULT_RTOL,
                      threshold: float = GRAMIAN_TOL) -> HypothesisReport:
-    """Check the hypotheses of Theorem 5.5 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition A.2."""
+    """Check the hypotheses of Theorem 3 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition I.1."""
     T = lq.period
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()

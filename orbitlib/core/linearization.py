@@ -1,6 +1,6 @@
 """Linearization of eq. (hamiltoniansys) along Gamma_0: ``calH(t)`` (eq. lin_hamiltoniansys) and its blocks.
 
-Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 3.1) the variational equation is
+Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 2) the variational equation is
 ``d/dt (x0, xa, p0, pa) = calH(t) (x0, xa, p0, pa)`` with
 
 ``calH(t) = [[0, f0tilde^T, W00, W0a], [0, A, Wa0, -Rbar], [0, 0, 0, 0], [0, -Q, -f0tilde, -A^T]]``,

@@ -1,4 +1,4 @@
-"""Monodromy of the linearized Hamiltonian system along Gamma_0 (Lemma 3.2, Proposition 3.2).
+"""Monodromy of the linearized Hamiltonian system along Gamma_0 (Lemma 3, Proposition 1).
 
 ``DPhi_H(T, (x0, 0))`` is the monodromy of ``calH(t)`` (eq. lin_hamiltoniansys); after the reordering it has
 the block-triangular form of eq. (FundamentalMatrix) with ``M_Ham(T, 0)`` in the lower right block, so its
@@ -32,7 +32,7 @@ ACCURACY = {"reciprocal_pair": 1e-8, "trivial": 1e-6, "symplecticity": 1e-8, "bl
 
 @dataclass(frozen=True)
 class MonodromyResult:
-    """Monodromy matrices along Gamma_0 and the structure claimed by Lemma 3.2 and Proposition 3.2.
+    """Monodromy matrices along Gamma_0 and the structure claimed by Lemma 3 and Proposition 1.
 
     Attributes
     ----------
@@ -55,9 +55,9 @@ class MonodromyResult:
         Largest deviation of a reordered segment matrix from the form of eq. (FundamentalMatrix) (zeros below the
         leading ``2 x 2`` block's first column and in the ``p0`` row, ones on its diagonal), relative to its size.
     block_consistency_error : float
-        Largest ``|reordered segment[2:, 2:] - M_Ham segment|`` relative to its size (Lemma 3.2).
+        Largest ``|reordered segment[2:, 2:] - M_Ham segment|`` relative to its size (Lemma 3).
     trivial_multiplier_error : float
-        ``|mu - 1|`` of the two trivial multipliers (Proposition 3.2: multiplicity 2), each the product of the
+        ``|mu - 1|`` of the two trivial multipliers (Proposition 1: multiplicity 2), each the product of the
         segments' diagonal entries of the ``(x0, p0)`` block.
     symplecticity_error, symplecticity_error_Ham : float
         Largest ``|Phi_j^T J Phi_j - J| / |Phi_j|^2`` over the segments of ``DPhi_H`` and of ``M_Ham``.
@@ -119,7 +119,7 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
               phase: float = 0.0, check: bool = True) -> MonodromyResult:
     """``DPhi_H(T, (phase, 0))`` and ``M_Ham(T, 0)`` by segment-wise integration, with structure checks.
 
-    Computes eq. (FundamentalMatrix) of Lemma 3.2 and the multiplier structure of Proposition 3.2.
+    Computes eq. (FundamentalMatrix) of Lemma 3 and the multiplier structure of Proposition 1.
 
     Parameters
     ----------

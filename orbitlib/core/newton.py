@@ -1,7 +1,7 @@
 """One damped (Gauss-)Newton iteration for the shooting problems of orbitlib.
 
 The periodic orbit (multiple shooting on ``z' = f(z)``), the invariant circles ``Gamma(e)`` of the continuation
-(Proposition 3.3) and the Hamiltonian boundary value problem of the stable-manifold shooting all solve
+(Proposition 2) and the Hamiltonian boundary value problem of the stable-manifold shooting all solve
 ``r(w) = 0`` with Jacobians from CVODES sensitivities. :func:`damped_newton` is the one iteration they share:
 least-squares steps (the systems may be over-determined or rank deficient), backtracking on the residual norm,
 trial points where the integration fails count as "no decrease", and a bounded number of steps. Ctrl-C ends it

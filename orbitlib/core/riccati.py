@@ -1,7 +1,7 @@
 """The periodic Riccati differential equation (eq. p1Riccati, Appendix A) and its stabilizing solution.
 
 ``P' + A(t)^T P + P A(t) - P Rbar(t) P + Q(t) = 0`` with ``A, Rbar, Q`` periodic, ``Rbar, Q >= 0``.
-:func:`solve_periodic_riccati` constructs the stabilizing periodic solution by Proposition A.2:
+:func:`solve_periodic_riccati` constructs the stabilizing periodic solution by Proposition I.1:
 ``P(t) = Y_s(t) X_s(t)^{-1}`` from the stable invariant subspace of the monodromy of
 ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``. The transition matrices are computed segment-wise (multiple
 shooting over ``N`` segments), the stable subspace at ``t = 0`` by an ordered Schur form, and the nodes
@@ -218,7 +218,7 @@ class PeriodicRiccatiSolution:
     interpolant:
         Trigonometric interpolant of ``P`` (value and derivative at any ``t``).
     multipliers:
-        Multipliers of the monodromy of ``Ham`` (reciprocal pairs, Proposition 3.2).
+        Multipliers of the monodromy of ``Ham`` (reciprocal pairs, Proposition 1).
     closed_loop_multipliers:
         Floquet multipliers of ``A(t) - Rbar(t) P(t)`` (inside the unit circle for the stabilizing solution).
     residual:
@@ -314,7 +314,7 @@ def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> f
 def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-9,
                            rtol: float = DEFAULT_RTOL, max_segments: int = 4097, sweeps: int = 3
                            ) -> PeriodicRiccatiSolution:
-    """Stabilizing periodic solution of eq. (p1Riccati) by Proposition A.2 with multiple shooting.
+    """Stabilizing periodic solution of eq. (p1Riccati) by Proposition I.1 with multiple shooting.
 
     Parameters
     ----------
@@ -334,7 +334,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     UnitCircleMultiplierError
         ``M_Ham(T, 0)`` has multipliers on the unit circle (no hyperbolic splitting).
     NotStabilizableError
-        The stable subspace is not a graph over the ``xa``-space (``X_s`` singular), which by Proposition A.2
+        The stable subspace is not a graph over the ``xa``-space (``X_s`` singular), which by Proposition I.1
         means ``(A, Rbar)`` is not stabilizable.
     RiccatiAccuracyError
         The residual stays above ``tol`` at ``max_segments``.
@@ -351,8 +351,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         if not split.hyperbolic:
             raise UnitCircleMultiplierError(
                 "the monodromy of Ham(t) has multipliers on the unit circle "
-                f"({np.array2string(split.on_unit_circle, precision=8)}): Proposition A.2 needs none. Typically "
-                "(Q, A) is not detectable on the unit circle (Theorem A.1); add weight on the undamped directions",
+                f"({np.array2string(split.on_unit_circle, precision=8)}): Proposition I.1 needs none. Typically "
+                "(Q, A) is not detectable on the unit circle (Theorem I.1); add weight on the undamped directions",
                 split.on_unit_circle)
         basis = stable_subspace(tm, k)
         X, Y = basis[:k], basis[k:]

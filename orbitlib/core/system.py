@@ -154,7 +154,7 @@ class ControlSystem:
 
 @dataclass(frozen=True)
 class TransverseParts:
-    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 2.1 (iv))."""
+    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 1 (iv))."""
 
     f0: float
     fa: np.ndarray
@@ -166,7 +166,7 @@ class TransverseParts:
 
 @dataclass(frozen=True)
 class Lemma21Report:
-    """Numerical check of Lemma 2.1 (i)-(iv) for a transverse system (maxima over sampled phases).
+    """Numerical check of Lemma 1 (i)-(iv) for a transverse system (maxima over sampled phases).
 
     ``periodicity_error`` is (i); ``f0_on_orbit`` is (ii) at ``xa = 0``; ``fa_on_orbit`` and ``dfa_on_orbit``
     are (iii); ``f0_linear_remainder = |f0 - f0tilde^T xa| / |xa|^2`` is bounded by (iv); ``x0_rate_error``
@@ -216,7 +216,7 @@ class TransverseSystem:
         if not np.isfinite(err) or err > 1e-6:
             raise InvalidSystemError(
                 f"{self.name}: on xa = 0 the unforced drift must be (1, 0, ..., 0) (the x0-axis is the orbit, "
-                f"traversed with x0' = 1; Remark 2.2 and Lemma 2.1 (ii)-(iii)), but it deviates by {err:.3g}")
+                f"traversed with x0' = 1; Remark 2 and Lemma 1 (ii)-(iii)), but it deviates by {err:.3g}")
 
     # -- constructors -------------------------------------------------------------------------------
     @classmethod
@@ -275,7 +275,7 @@ class TransverseSystem:
 
     @cached_property
     def parts_fn(self) -> ca.Function:
-        """CasADi function ``x -> (f0, fa, A(x0), g0, ga, f0tilde(x0))`` of eq. (controlSys_transformed), Lemma 2.1."""
+        """CasADi function ``x -> (f0, fa, A(x0), g0, ga, f0tilde(x0))`` of eq. (controlSys_transformed), Lemma 1."""
         n = self.n
         x = ca.SX.sym("x", n)
         x0, xa = x[0], x[1:]
@@ -299,7 +299,7 @@ class TransverseSystem:
             ga=np.array(out[4], dtype=float).reshape(k, self.m), f0tilde=np.array(out[5], dtype=float).reshape(k))
 
     def lemma_2_1_report(self, phases: int = 32, radius: float = 1e-3, seed: int = 0) -> Lemma21Report:
-        """Check Lemma 2.1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``."""
+        """Check Lemma 1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``."""
         rng = np.random.default_rng(seed)
         k = self.n - 1
         per = f0o = fao = dfao = rem = rate = 0.0

@@ -4,13 +4,13 @@ For each case of :data:`CASES` (both paper examples and a 3-state system the pap
 :func:`analyse_case` runs the pipeline of Sections 3-5 and returns a :class:`CaseResult`: a JSON-ready
 ``summary`` (what ``book/_generated/cases/<case>.json`` holds) and arrays for the figures.
 
-1. Proposition 3.3: the family Gamma(e) of invariant circles on ``H = e`` and its return time ``tau(e)``,
+1. Proposition 2: the family Gamma(e) of invariant circles on ``H = e`` and its return time ``tau(e)``,
    continued from ``e = 0`` until the requested range or the continuation's own limit;
-2. Theorems 4.1-4.2 and Lemmas 5.1, 5.3: the splitting ``T + N^s + N^u`` along Gamma_0 and along the extreme
+2. Theorems 1–2 and Lemmas 5, 7: the splitting ``T + N^s + N^u`` along Gamma_0 and along the extreme
    members of the family, the rate ``a`` and the constants of ineq. (nhim_estimates);
-3. Proposition 5.4: the lamination L by the stable-manifold method, with ``max |H|``, ``max |omega|_L|`` and
+3. Proposition 3: the lamination L by the stable-manifold method, with ``max |H|``, ``max |omega|_L|`` and
    ``dV = p dx``;
-4. Theorem 5.5: the HJE residual of the interpolated ``V`` on a grid of the region, the feedback's evaluation time,
+4. Theorem 3: the HJE residual of the interpolated ``V`` on a grid of the region, the feedback's evaluation time,
    and the closed-loop costs from states in the region: nonlinear feedback vs collocation optimum (multi-start)
    vs the linear PRE feedback.
 
@@ -63,11 +63,11 @@ class CaseSettings:
     problem : callable
         Builds the :class:`~orbitlib.core.problem.OrbitalProblem`.
     e_max, e_step : float
-        Continuation of ``Gamma(e)`` to ``|e| = e_max`` with initial step ``e_step`` (Proposition 3.3).
+        Continuation of ``Gamma(e)`` to ``|e| = e_max`` with initial step ``e_step`` (Proposition 2).
     lamination : LaminationSettings
-        The sampling of ``L`` (Proposition 5.4).
+        The sampling of ``L`` (Proposition 3).
     cost_states : tuple
-        Initial states ``x`` (transverse coordinates) of the cost comparison (Theorem 5.5).
+        Initial states ``x`` (transverse coordinates) of the cost comparison (Theorem 3).
     ocp : OCPSettings
         How the collocation optimum is computed.
     sim_horizon : float

@@ -178,7 +178,7 @@ def figure_cost_map(example: str, setting: str = "stated"):
 # -- Sections 3-5 per case: computed by orbitlib.paper.cases ------- ------------------------------------------------
 
 def figure_family(case: str = "mass-spring"):
-    """The computed surface M(eps) = union of the circles Gamma(e) (Proposition 3.3) with Gamma_0, and tau(e).
+    """The computed surface M(eps) = union of the circles Gamma(e) (Proposition 2) with Gamma_0, and tau(e).
 
     This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p1)``
     (the first transverse coordinate and its costate), coloured by ``e``.
@@ -215,7 +215,7 @@ def figure_family(case: str = "mass-spring"):
 
 def figure_nhim_growth(case: str = "mass-spring"):
     """Growth of ``|DPhi^k|`` on ``N^s``, ``N^u`` (backward) and ``T`` along Gamma_0 and the extreme circles, with the
-    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 4.1)."""
+    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 1)."""
     from .cases import analyse_case
 
     plt = _plt()
@@ -239,7 +239,7 @@ def figure_nhim_growth(case: str = "mass-spring"):
 
 
 def figure_lamination(case: str = "mass-spring"):
-    """The lamination L (Proposition 5.4) over the state space: samples coloured by ``V`` (n = 2: ``(x0, x1)``
+    """The lamination L (Proposition 3) over the state space: samples coloured by ``V`` (n = 2: ``(x0, x1)``
     plane; n = 3: the ``xa``-plane, all phases), and the costate ``p1`` against ``x1`` beside the linear ``P x1``."""
     from .cases import analyse_case
 
@@ -273,7 +273,7 @@ def figure_lamination(case: str = "mass-spring"):
 
 
 def figure_hje_residual(case: str = "mass-spring"):
-    """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 5.5), relative to the size
+    """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 3), relative to the size
     of the HJE's terms, on the check grid (grey: outside the certified region)."""
     from .cases import analyse_case
 

@@ -5,7 +5,7 @@
   :func:`fig6_identification` as a Table 2 state, over the 17 s the paper plots, under the stated and the
   reproducing weights.
   The optimal trajectory is the infinite-horizon optimum (collocation with the PRE terminal cost); in exact
-  arithmetic it is also the closed loop of the optimal feedback of Theorem 5.5 from that state.
+  arithmetic it is also the closed loop of the optimal feedback of Theorem 3 from that state.
 """
 
 from __future__ import annotations

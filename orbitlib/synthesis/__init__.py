@@ -1,9 +1,9 @@
 """Synthesis of the nonlinear optimal feedback (Sections 3.2-5 of Beck & Sakamoto), on any orbit.
 
-* :mod:`~orbitlib.synthesis.continuation`: the family ``Gamma(e)`` and ``M(eps)`` (Proposition 3.3)
-* :mod:`~orbitlib.synthesis.nhim`: the splitting ``T + N^s + N^u`` and its rates (Theorems 4.1-4.2, Lemmas 5.1, 5.3)
-* :mod:`~orbitlib.synthesis.lamination`: the lamination ``L`` and ``V`` on it (Proposition 5.4)
-* :mod:`~orbitlib.synthesis.feedback`: the feedback ``u(x) = ubar(x, xi(x))`` of Theorem 5.5 and the HJE residual
+* :mod:`~orbitlib.synthesis.continuation`: the family ``Gamma(e)`` and ``M(eps)`` (Proposition 2)
+* :mod:`~orbitlib.synthesis.nhim`: the splitting ``T + N^s + N^u`` and its rates (Theorems 1–2, Lemmas 5, 7)
+* :mod:`~orbitlib.synthesis.lamination`: the lamination ``L`` and ``V`` on it (Proposition 3)
+* :mod:`~orbitlib.synthesis.feedback`: the feedback ``u(x) = ubar(x, xi(x))`` of Theorem 3 and the HJE residual
 * :mod:`~orbitlib.synthesis.stable_manifold`: the cost-to-go by shooting on the Hamiltonian system
 
 Imports only :mod:`orbitlib.core` (and the errors and tools).

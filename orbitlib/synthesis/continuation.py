@@ -1,4 +1,4 @@
-"""Continuation of Gamma_0 into the family Gamma(e) of invariant circles of X_H (Proposition 3.3) and the surface M(eps).
+"""Continuation of Gamma_0 into the family Gamma(e) of invariant circles of X_H (Proposition 2) and the surface M(eps).
 
 For each energy ``e`` the circle ``Gamma(e)`` is the trajectory of eq. (hamiltoniansys) from ``q(0) = (0, a(e))``
 that returns to ``x0 = T`` after the return time ``tau(e)`` with the same ``(xa, p)``:
@@ -36,7 +36,7 @@ def normal_multipliers(monodromy: np.ndarray) -> np.ndarray:
 
 
 def hyperbolicity_gap(monodromy: np.ndarray) -> float:
-    """``min | |lambda| - 1 |`` over the normal multipliers: positive iff Theorem 4.1's splitting exists."""
+    """``min | |lambda| - 1 |`` over the normal multipliers: positive iff Theorem 1's splitting exists."""
     nm = normal_multipliers(monodromy)
     return float(np.min(np.abs(np.abs(nm) - 1.0))) if nm.size else np.inf
 
@@ -139,7 +139,7 @@ def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float
 
 def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle | None = None, segments: int = 4,
                      tol: float = 1e-10, max_iter: int = 25, rtol: float = 1e-11) -> InvariantCircle:
-    """The member ``Gamma(e)`` of Proposition 3.3 near ``guess`` (default: Gamma_0 itself)."""
+    """The member ``Gamma(e)`` of Proposition 2 near ``guess`` (default: Gamma_0 itself)."""
     return _circle(_Shooter(ham, rtol), ham.period, e, guess, segments, tol, max_iter)
 
 
@@ -164,11 +164,11 @@ def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None
                     segments: int = 4, min_step: float | None = None, max_circles: int = 200,
                     rtol: float = 1e-11, tol: float = 1e-10, hyperbolic_tol: float = 1e-3,
                     time_budget: float | None = None) -> OrbitFamily:
-    """Follow ``Gamma(e)`` from ``e = 0`` up to ``e_max`` and down to ``e_min`` (default ``-e_max``) (Proposition 3.3).
+    """Follow ``Gamma(e)`` from ``e = 0`` up to ``e_max`` and down to ``e_min`` (default ``-e_max``) (Proposition 2).
 
     The step starts at ``step`` (default ``e_max / 10``), grows by 1.5 after an easy correction, halves after a
     failed one, and the branch ends when it falls below ``min_step`` or when a circle's normal multipliers come
-    within ``hyperbolic_tol`` of the unit circle (normal hyperbolicity, Theorem 4.1, is lost): the continuation's
+    within ``hyperbolic_tol`` of the unit circle (normal hyperbolicity, Theorem 1, is lost): the continuation's
     own limit, reported in ``stop_reason``. Every loop is bounded: at most ``max_circles`` circles and
     ``4 max_circles`` corrections per branch, and ``time_budget`` seconds in all.
 

@@ -1,6 +1,6 @@
-"""The nonlinear optimal feedback of Theorem 5.5, ``u(x) = ubar(x, xi(x))``, from the computed lamination L.
+"""The nonlinear optimal feedback of Theorem 3, ``u(x) = ubar(x, xi(x))``, from the computed lamination L.
 
-On ``L = {p = xi(x)}`` (Proposition 5.4) the costate is a function of the state; :class:`LaminationFeedback`
+On ``L = {p = xi(x)}`` (Proposition 3) the costate is a function of the state; :class:`LaminationFeedback`
 interpolates it from the samples of :class:`~orbitlib.synthesis.lamination.Lamination` (periodic in ``x0``; the linear part
 ``(1/2 xa^T P' xa, P xa)`` is subtracted before interpolating, so the interpolant carries only the nonlinear
 correction), and raises :class:`~orbitlib.errors.OutsideRegionError` outside the computed region. The closed loop of any such feedback
@@ -66,7 +66,7 @@ class _PeriodicCubicGrid:
 
 @dataclass
 class LaminationFeedback:
-    """``u(x) = -1/2 R^{-1} G(x)^T xi(x)`` with ``xi`` interpolated on the lamination (Theorem 5.5).
+    """``u(x) = -1/2 R^{-1} G(x)^T xi(x)`` with ``xi`` interpolated on the lamination (Theorem 3).
 
     The costate correction is resampled on a structured grid ``(x0, direction, w)`` with ``xa = d r(w)``,
     ``r = delta (e^w - 1)`` (dense near the orbit), where evaluation is fast; the grid points whose HJE residual

@@ -1,7 +1,7 @@
-"""The lamination L (Proposition 5.4) by a generalised stable manifold method, and the HJE solution V on it.
+"""The lamination L (Proposition 3) by a generalised stable manifold method, and the HJE solution V on it.
 
 ``L = union over x0 of L(x0)``, ``L(x0) = W^ss(x0, 0)``: the states whose Hamiltonian trajectory converges to the
-trajectory ``(x0 + t, 0)`` on Gamma_0. Near Gamma_0 the fibre ``L(x0)`` is tangent to ``N^s`` (Theorem B.1), so
+trajectory ``(x0 + t, 0)`` on Gamma_0. Near Gamma_0 the fibre ``L(x0)`` is tangent to ``N^s`` (the stable-manifold theorem of Appendix B (`thm:stable_manifold_NHIM_appx`)), so
 points ``q(theta, v) = (theta, 0) + F(theta) (eps_i v_i)`` on a small ellipse in a periodic Floquet frame ``F`` of
 ``N^s`` (``_stable_floquet_frame``) lie on ``L`` up to ``O(eps^2)``; integrating ``X_H`` *backward* in time from
 them sweeps out ``L``, because the flow maps fibres to fibres. ``L`` is parametrised by ``(theta, v, s)`` with
@@ -94,7 +94,7 @@ class Lamination:
 
     @property
     def max_omega(self) -> float:
-        """``max |omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` over the valid samples (Proposition 5.4: zero on ``L``)."""
+        """``max |omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` over the valid samples (Proposition 3: zero on ``L``)."""
         return float(np.nanmax(self.omega)) if self.valid.any() else np.nan
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -217,7 +217,7 @@ class LaminationSettings:
 
 def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None,
                        **overrides) -> Lamination:
-    """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 5.4).
+    """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 3).
 
     Parameters
     ----------

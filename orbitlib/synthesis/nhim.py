@@ -1,4 +1,4 @@
-"""The normally hyperbolic splitting along M(eps) (Theorems 4.1-4.2) and the structure Lemmas 5.1-5.3 rely on.
+"""The normally hyperbolic splitting along M(eps) (Theorems 1–2) and the structure Lemmas 5–7 rely on.
 
 Along a circle ``Gamma(e)`` of :mod:`orbitlib.synthesis.continuation`, ``R^{2n} = T (+) N^s (+) N^u`` is invariant under the
 monodromy ``DPhi_H(tau(e))``: ``T`` for the double multiplier 1 (tangent to M(eps)), ``N^s``/``N^u`` for the
@@ -61,7 +61,7 @@ def circle_transition_matrices(ham: HamiltonianSystem, circle: InvariantCircle, 
 
 @dataclass(frozen=True)
 class NHIMSplitting:
-    """Bases of ``T``, ``N^s``, ``N^u`` at the phases of one circle, and the measured estimates of Theorem 4.1.
+    """Bases of ``T``, ``N^s``, ``N^u`` at the phases of one circle, and the measured estimates of Theorem 1.
 
     Attributes
     ----------
@@ -110,11 +110,11 @@ class NHIMSplitting:
         return self.points.shape[1] // 2
 
     def p0_component_of_stable(self) -> float:
-        """Lemma 5.1: the ``p0`` component of ``N^s`` (zero on Gamma_0), max over phases."""
+        """Lemma 5: the ``p0`` component of ``N^s`` (zero on Gamma_0), max over phases."""
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
     def projectability(self) -> np.ndarray:
-        """Lemma 5.3: smallest singular value of the ``xa`` block of the ``N^s`` basis at every phase (nonzero iff
+        """Lemma 7: smallest singular value of the ``xa`` block of the ``N^s`` basis at every phase (nonzero iff
         ``N^s`` projects isomorphically to the ``xa``-space)."""
         n = self.n
         return np.array([np.linalg.svd(B[1:n, :], compute_uv=False).min() for B in self.T_s])
@@ -122,7 +122,7 @@ class NHIMSplitting:
 
 def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments: int = 64, powers: int = 8,
                    rtol: float = 1e-11, delta: float = 1e-3) -> NHIMSplitting:
-    """The splitting ``T (+) N^s (+) N^u`` of Theorem 4.1 along ``circle`` and its growth estimates."""
+    """The splitting ``T (+) N^s (+) N^u`` of Theorem 1 along ``circle`` and its growth estimates."""
     times, pts, mats = circle_transition_matrices(ham, circle, segments, rtol)
     M = np.eye(mats.shape[1])
     for P in mats:

@@ -4,7 +4,7 @@ For an initial state ``x(0)``, find ``p(0)`` such that the trajectory of ``X_H``
 linear stable fibre of Gamma_0 after a horizon ``T``: ``p(T) = dV_lin/dx (x(T))`` with
 ``V_lin = 1/2 xa^T P(x0) xa`` from the stabilizing PRE solution. These are exactly Pontryagin's conditions of
 the finite-horizon problem with terminal cost ``V_lin``; for long horizons the trajectory approximates the one on
-the lamination ``L`` (Proposition 5.4) and its cost the optimal infinite-horizon cost, so this is a second,
+the lamination ``L`` (Proposition 3) and its cost the optimal infinite-horizon cost, so this is a second,
 independent route to the numbers that direct collocation computes.
 
 The boundary value problem is solved by multiple shooting (the Hamiltonian flow is unstable forward in time)
