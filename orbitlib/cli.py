@@ -194,7 +194,7 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         Energies ``e`` for ``tau(e)`` (Proposition 2).
     compare_from : sequence of float, optional
         A state ``z`` for the cost comparison.
-    progress_file : file, optional
+    progress_file : object, optional
         Where the progress bar goes (default ``sys.stderr``).
     time_budget : float, optional
         Seconds the continuation may take.

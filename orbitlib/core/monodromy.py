@@ -24,7 +24,7 @@ from .linearization import LinearizationAlongOrbit, reorder_permutation
 
 __all__ = ["MonodromyResult", "monodromy", "ACCURACY"]
 
-#: The certificates a monodromy must meet: reciprocal pairs ``|lambda_u lambda_s - 1|``, the trivial multipliers
+#: The certificates a monodromy must meet, namely reciprocal pairs ``|lambda_u lambda_s - 1|``, the trivial multipliers
 #: ``|mu - 1|``, the segments' relative symplecticity and block-triangular defects, and the determinant check of
 #: the periodic QR iteration.
 ACCURACY = {"reciprocal_pair": 1e-8, "trivial": 1e-6, "symplecticity": 1e-8, "block": 1e-8, "determinant": 1e-8}

@@ -416,7 +416,7 @@ def group_summary(rows: list[ReportRow]) -> list[dict]:
 
 
 def figure_deviations(rows: list[ReportRow]):
-    """Relative deviation |computed / printed - 1| of every number per group: stated setting vs reproducing setting.
+    """Relative deviation ``|computed / printed - 1|`` of every number per group: stated vs reproducing setting.
 
     Open grey circles: the stated setting; filled: the setting that decides ``reproduced`` (stated for ``as stated``,
     the errata entry's otherwise); crosses: unexplained. Numbers whose printed value is 0 are left out.

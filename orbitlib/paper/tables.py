@@ -101,7 +101,7 @@ def table_inputs(table: str) -> list[TableInput]:
 TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0)
 #: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.
 TABLE_OCP_10S = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, terminal_cost=False, screen_scheme=None)
-#: E6: inputs held constant on the 1000 knots (999 intervals of 10/999 s), the dynamics and the cost integrated by
+#: The optimal control problem of E6, with inputs held constant on the 1000 knots (999 intervals of 10/999 s), the dynamics and the cost integrated by
 #: RK4 (two steps) inside each interval, the same terminal cost; warm-started from the Hermite-Simpson optima.
 TABLE1_SAMPLED_OCP = OCPSettings(scheme="piecewise-constant", knots=1000, horizon=10.0, screen_scheme=None,
                                  max_iter=500)
