@@ -23,6 +23,9 @@ parts:
       - file: notebooks/09_example_mass_spring
       - file: notebooks/10_example_satellite
       - file: notebooks/11_three_state_system
+  - caption: Your own system
+    chapters:
+      - file: notebooks/12_your_own_system
   - caption: Reproducibility
     chapters:
       - file: reproducibility

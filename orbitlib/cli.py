@@ -172,7 +172,7 @@ def _lamination_feedback(frame, problem, sol, x_init):
 
 
 def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 4) -> tuple[dict, object]:
-    """Costs from a state ``z``: linear PRE feedback, collocation optimum and the nonlinear feedback of Theorem 5.5,
+    """Costs from a state ``z``: linear PRE feedback, collocation optimum and the nonlinear feedback of Theorem 3,
     from the periodic power series of the HJE (any n; ``method="series"``) or from the lamination L (n = 2, 3;
     ``"lamination"``, with L's region and why it ends; outside its certified region the series is used).
     Returns the JSON part and the series solution (for ``--export-feedback``)."""
@@ -348,7 +348,7 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
 
 
 def _export(problem, sol, series, degree: int, directory) -> dict:
-    """The series feedback (eq. HJE_newCordinate, Theorem 5.5) as a CasADi Function and generated C code."""
+    """The series feedback (eq. HJE_newCordinate, Theorem 3) as a CasADi Function and generated C code."""
     from .synthesis.series import solve_series
     from .tools.codegen import export_feedback
 

@@ -1,8 +1,8 @@
 """The periodic power-series (orbital Al'brekht) solution of the HJE, eq. (HJE_newCordinate): orbitlib.series.
 
 (a) the HJE residual of the degree-d truncation falls like |xa|^(d+1); (b) the series agrees with the lamination L
-(stable-manifold solution, Proposition 5.4) to O(|xa|^(d+1)) in V and O(|xa|^d) in the costate; (c) closed forms
-(V exactly cubic; V exactly quadratic); (d) the closed-loop cost of the series feedback (Theorem 5.5) matches the
+(stable-manifold solution, Proposition 3) to O(|xa|^(d+1)) in V and O(|xa|^d) in the costate; (c) closed forms
+(V exactly cubic; V exactly quadratic); (d) the closed-loop cost of the series feedback (Theorem 3) matches the
 collocation optimum and beats the linear PRE feedback, for n = 3 and n = 4.
 """
 

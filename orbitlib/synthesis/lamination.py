@@ -113,7 +113,7 @@ class Lamination:
 
 #: Why a trajectory's part of the computed region of ``L`` ends (codes of :attr:`Lamination.stop_reason`).
 STOP_REASONS = ("the requested extent (radius, s_max)", "the coordinates' domain (singular or non-unique moving coordinates)",
-                "blow-up or integration failure", "a fold of L (projectability lost, Lemma 5.3)",
+                "blow-up or integration failure", "a fold of L (projectability lost, Lemma 7)",
                 "accuracy (|H| or dV = p dx beyond tol: the sampling no longer resolves L)",
                 "the box of xa given in the settings")
 
@@ -280,7 +280,7 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
 
     The region of ``L`` ends, along each trajectory, for a reason that is recorded (:data:`STOP_REASONS`): the end of
     the sweep, the coordinates' domain (``domain``, or the box of the settings), a blow-up, a fold of ``L``
-    (the projection ``L -> x`` stops being a local diffeomorphism, Lemma 5.3) or accuracy. Where most trajectories
+    (the projection ``L -> x`` stops being a local diffeomorphism, Lemma 7) or accuracy. Where most trajectories
     stop for accuracy (an under-resolved sheet), the sampling is refined (phases and samples doubled); where they end
     with the sweep before reaching ``settings.radius``, the sweep goes twice as far; at most ``refine`` times.
 

@@ -1,13 +1,13 @@
 """Periodic power-series solution of the HJE (orbital Al'brekht method), for any state dimension ``n``.
 
 Near the orbit the solution of the HJE ``H(x, dV/dx) = 0`` (eq. HJE_newCordinate) whose differential is the
-Lagrangian submanifold ``L`` of Proposition 5.4 has the Taylor expansion in the transverse coordinates
+Lagrangian submanifold ``L`` of Proposition 3 has the Taylor expansion in the transverse coordinates
 
 ``V(x0, xa) = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa) + O(|xa|^(d+1))``,
 
 ``V_j`` homogeneous of degree ``j`` in ``xa`` (``n - 1`` variables) with ``T``-periodic coefficients in the phase
 ``x0``; ``P`` is the stabilizing solution of the periodic Riccati equation (eq. p1Riccati). The optimal feedback of
-Theorem 5.5 is ``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx``. orbitlib's conventions hold (physical time,
+Theorem 3 is ``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx``. orbitlib's conventions hold (physical time,
 ``x0' = 1`` on the orbit; :mod:`orbitlib.conventions`).
 
 **Equations per order.** Write ``F = (1 + f0, A xa + fa)`` and ``G = (g0; ga)`` (eq. controlSys_transformed),
@@ -496,7 +496,7 @@ class SeriesSolution:
 
     ``coefficients[j - 2]`` holds the coefficients of ``V_j`` in the monomials ``exponents[j - 2]`` (``xa^alpha``)
     at the phases ``nodes`` (shape ``(N, binom(n-2+j, j))``); ``interpolant`` is their trigonometric interpolant
-    over the whole graded basis of degree ``<= d``. The feedback of Theorem 5.5 is :meth:`feedback`.
+    over the whole graded basis of degree ``<= d``. The feedback of Theorem 3 is :meth:`feedback`.
     """
 
     degree: int
@@ -568,7 +568,7 @@ class SeriesSolution:
         return c, dc
 
     def gradient(self, x):
-        """The costate ``p = dV/dx = (dV/dx0, dV/dxa)`` (the graph of ``L``, Proposition 5.4), shape ``(n,)``/``(B, n)``."""
+        """The costate ``p = dV/dx = (dV/dx0, dV/dxa)`` (the graph of ``L``, Proposition 3), shape ``(n,)``/``(B, n)``."""
         X, single = self._prepare(x)
         c, dc = self._coefficients_at(X[:, 0])
         mon, grads = self.basis.monomials_and_gradients(X[:, 1:])
@@ -578,7 +578,7 @@ class SeriesSolution:
         return p[0] if single else p
 
     def feedback(self, x):
-        """``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 5.5), shape ``(m,)`` or ``(B, m)``."""
+        """``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3), shape ``(m,)`` or ``(B, m)``."""
         X, single = self._prepare(x)
         p = np.atleast_2d(self.gradient(X))
         G = self._input_matrices(X)
@@ -630,7 +630,7 @@ class SeriesSolution:
         return ca.dot(c, self.basis.casadi_monomials(x[1:]))
 
     def casadi_feedback(self) -> ca.Function:
-        """CasADi ``x -> u = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 5.5), ready for ``Function.generate`` (C code)."""
+        """CasADi ``x -> u = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3), ready for ``Function.generate`` (C code)."""
         x = ca.SX.sym("x", self.n)
         p = ca.gradient(self._V_expr(x), x)
         u = -0.5 * ca.mtimes([ca.DM(self.problem.R_inv), self.problem.system.input_fn(x).T, p])
@@ -688,7 +688,7 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
         raise UnitCircleMultiplierError(
             f"the PRE closed loop A - Rbar P is not asymptotically stable (largest multiplier modulus {rho:.6g}): the "
             "induced operators of the homological equations have a multiplier product 1 or larger. Pass the "
-            "*stabilizing* Riccati solution (Theorem 5.5 needs (A, Rbar) stabilizable and (Q, A) detectable)", mult)
+            "*stabilizing* Riccati solution (Theorem 3 needs (A, Rbar) stabilizable and (Q, A) detectable)", mult)
     # A_cl xa as k degree-1 polynomials: (N, k, size)
     Acl_poly = np.zeros((N, k, basis.size))
     Acl_poly[:, :, lin] = Acl
@@ -757,7 +757,7 @@ def solve_series(problem: OrbitalProblem, riccati: PeriodicRiccatiSolution, degr
     Solves the homological equations ``L_j V_j = -[H(x, dV^{<j}/dx)]_j``, ``j = 3..degree``, for the unique
     ``T``-periodic ``V_j`` (module docstring), starting from ``V_2 = 1/2 xa^T P xa`` with ``P`` the stabilizing
     solution of eq. (p1Riccati). The truncated ``V`` satisfies ``H(x, dV/dx) = O(|xa|^(degree+1))`` and its
-    feedback ``ubar(x, dV/dx)`` approximates the optimal feedback of Theorem 5.5 to ``O(|xa|^degree)``.
+    feedback ``ubar(x, dV/dx)`` approximates the optimal feedback of Theorem 3 to ``O(|xa|^degree)``.
 
     Parameters
     ----------
