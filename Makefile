@@ -65,6 +65,7 @@ browser-check: $(STAMP)
 
 benchmarks: $(STAMP)
 	$(PY) benchmarks/run.py
+	$(PY) benchmarks/your_own_system.py
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

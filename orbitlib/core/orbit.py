@@ -128,7 +128,8 @@ def _condition_function(system: ControlSystem, condition) -> ca.Function | None:
         return None
     z = ca.SX.sym("z", system.n)
     try:
-        c = ca.vertcat(condition(z))
+        value = condition(z)
+        c = ca.vertcat(*value) if isinstance(value, (list, tuple)) else ca.vertcat(value)
     except Exception as exc:
         raise InvalidSystemError(f"condition(z) could not be evaluated on CasADi symbols: {exc}") from exc
     if c.shape[1] != 1 or c.shape[0] < 1:

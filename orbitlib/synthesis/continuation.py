@@ -77,17 +77,25 @@ class OrbitFamily:
 
 
 class _Shooter:
-    """Segment flows of ``X_H`` with sensitivities, reused across Newton steps and continuation steps."""
+    """Segment flows of ``X_H`` with their sensitivities, reused across Newton steps and continuation steps.
+
+    The variational equation ``Y' = h DX_H(q) Y`` is integrated together with ``q' = h X_H(q)`` (Adams: the
+    Hamiltonian flow is not stiff), and the derivative with respect to the duration ``h`` is ``X_H`` at the end point;
+    this is several times cheaper than CVODES' own forward sensitivities with BDF.
+    """
 
     def __init__(self, ham: HamiltonianSystem, rtol: float):
         n2 = 2 * ham.n
-        q = ca.SX.sym("q", n2)
-        h = ca.SX.sym("h")
-        integ = ca.integrator("xh_flow", "cvodes", {"x": q, "p": h, "ode": h * ham.vector_field_fn(q)}, 0.0, 1.0,
-                              dict(_options(rtol, rtol * 1e-2), max_num_steps=20000))
+        q, h = ca.SX.sym("q", n2), ca.SX.sym("h")
+        Y = ca.SX.sym("Y", n2, n2)
+        XH = ham.vector_field_fn(q)
+        rhs = ca.vertcat(h * XH, ca.vec(h * ca.mtimes(ca.jacobian(XH, q), Y)))
+        integ = ca.integrator("xh_flow", "cvodes", {"x": ca.vertcat(q, ca.vec(Y)), "p": h, "ode": ca.cse(rhs)},
+                              0.0, 1.0, dict(_options(rtol, rtol * 1e-2, "adams"), max_num_steps=50000))
         qm, hm = ca.MX.sym("q", n2), ca.MX.sym("h")
-        out = integ(x0=qm, p=hm)["xf"]
-        self.flow = ca.Function("flow", [qm, hm], [out, ca.jacobian(out, qm), ca.jacobian(out, hm)])
+        out = integ(x0=ca.vertcat(qm, ca.vec(ca.DM.eye(n2))), p=hm)["xf"]
+        end = out[:n2]
+        self.flow = ca.Function("flow", [qm, hm], [end, ca.reshape(out[n2:], n2, n2), ham.vector_field_fn(end)])
         self.H = ham.H_fn
         qs = ca.SX.sym("q", n2)
         self.dH = ca.Function("dH", [qs], [ca.gradient(ham.H_fn(qs), qs)])
