@@ -25,12 +25,38 @@ __all__ = ["normalise", "to_normalised_time", "to_physical_time"]
 
 
 def to_normalised_time(t, period: float):
-    """``tau = t / T`` (also ``s = x0 / T`` for phases)."""
+    """``tau = t / T`` (also ``s = x0 / T`` for phases).
+
+    Parameters
+    ----------
+    t : float or numpy.ndarray
+        Physical time(s) or phase(s).
+    period : float
+        The orbit's physical period ``T``.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        ``t / T``, of the shape of ``t``.
+    """
     return t / period
 
 
 def to_physical_time(tau, period: float):
-    """``t = T tau`` (also ``x0 = T s`` for phases)."""
+    """``t = T tau`` (also ``x0 = T s`` for phases).
+
+    Parameters
+    ----------
+    tau : float or numpy.ndarray
+        Normalised time(s) or phase(s).
+    period : float
+        The orbit's physical period ``T``.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        ``T tau``, of the shape of ``tau``.
+    """
     return tau * period
 
 
@@ -38,5 +64,15 @@ def normalise(problem: OrbitalProblem) -> OrbitalProblem:
     """The problem in the paper's normalised time (period 1), as stated in this module's docstring.
 
     The same as :meth:`orbitlib.core.problem.OrbitalProblem.normalised`.
+
+    Parameters
+    ----------
+    problem : OrbitalProblem
+        A problem of any period ``T``.
+
+    Returns
+    -------
+    OrbitalProblem
+        The same problem in ``tau = t / T``, with period 1.
     """
     return problem.normalised()

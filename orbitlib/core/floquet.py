@@ -24,7 +24,18 @@ UNIT_CIRCLE_TOL = 1e-7
 
 
 def symplectic_J(k: int) -> np.ndarray:
-    """``J = [[0, I], [-I, 0]]`` of size ``2k``."""
+    """``J = [[0, I], [-I, 0]]`` of size ``2k``.
+
+    Parameters
+    ----------
+    k : int
+        Size of each block.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``J``, shape ``(2k, 2k)``.
+    """
     return np.block([[np.zeros((k, k)), np.eye(k)], [-np.eye(k), np.zeros((k, k))]])
 
 

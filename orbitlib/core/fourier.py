@@ -17,7 +17,20 @@ __all__ = ["PeriodicInterpolant", "uniform_nodes"]
 
 
 def uniform_nodes(period: float, count: int) -> np.ndarray:
-    """The ``count`` equally spaced nodes ``t_j = j * period / count``, ``j = 0..count-1``."""
+    """The ``count`` equally spaced nodes ``t_j = j * period / count``, ``j = 0..count-1``.
+
+    Parameters
+    ----------
+    period : float
+        The period ``T``.
+    count : int
+        Number of nodes (odd for :meth:`PeriodicInterpolant.from_samples`).
+
+    Returns
+    -------
+    numpy.ndarray
+        The nodes, shape ``(count,)``.
+    """
     return np.arange(count) * (period / count)
 
 
@@ -27,11 +40,11 @@ class PeriodicInterpolant:
 
     Attributes
     ----------
-    period:
+    period : float
         The period ``T``.
-    cos_coeffs:
+    cos_coeffs : numpy.ndarray
         ``a_0..a_K``, shape ``(K + 1, *shape)``.
-    sin_coeffs:
+    sin_coeffs : numpy.ndarray
         ``b_1..b_K``, shape ``(K, *shape)``.
     """
 
@@ -41,7 +54,25 @@ class PeriodicInterpolant:
 
     @classmethod
     def from_samples(cls, samples, period: float) -> "PeriodicInterpolant":
-        """Interpolate samples taken at :func:`uniform_nodes` (an odd number of them, so no Nyquist term)."""
+        """Interpolate samples taken at :func:`uniform_nodes` (an odd number of them, so no Nyquist term).
+
+        Parameters
+        ----------
+        samples : array_like
+            Values at the nodes ``t_j = j T / N``, shape ``(N, *shape)`` with ``N`` odd.
+        period : float
+            The period ``T``.
+
+        Returns
+        -------
+        PeriodicInterpolant
+            The interpolant with ``K = (N - 1) / 2`` harmonics.
+
+        Raises
+        ------
+        ValueError
+            An even number (or fewer than 3) of samples, or samples that are not finite.
+        """
         samples = np.asarray(samples, dtype=float)
         count = samples.shape[0]
         if count % 2 == 0 or count < 3:
@@ -88,6 +119,18 @@ class PeriodicInterpolant:
         """The same series as a CasADi expression of the scalar symbol ``t``, shaped as a matrix.
 
         Values of shape ``(r,)`` give an ``r x 1`` column, ``(r, c)`` an ``r x c`` matrix.
+
+        Parameters
+        ----------
+        t : casadi.SX or casadi.MX
+            The scalar time symbol.
+        derivative : int, optional
+            Order of the time derivative of the series (0: the series itself).
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            ``F(t)`` or its ``derivative``-th derivative.
         """
         k = np.arange(1, self.modes + 1)
         w = self._omega()
@@ -108,7 +151,13 @@ class PeriodicInterpolant:
         return ca.reshape(expr, shape[1], shape[0]).T
 
     def amplitudes(self) -> np.ndarray:
-        """``sqrt(|a_k|^2 + |b_k|^2)`` of every harmonic ``k = 1..K`` (summed over the value's entries)."""
+        """``sqrt(|a_k|^2 + |b_k|^2)`` of every harmonic ``k = 1..K`` (summed over the value's entries).
+
+        Returns
+        -------
+        numpy.ndarray
+            The ``K`` amplitudes.
+        """
         return np.sqrt(np.sum(self.cos_coeffs[1:].reshape(self.modes, -1) ** 2, axis=1)
                        + np.sum(self.sin_coeffs.reshape(self.modes, -1) ** 2, axis=1))
 
@@ -139,6 +188,11 @@ class PeriodicInterpolant:
         """Largest amplitude among the highest quarter of harmonics relative to the largest coefficient.
 
         A spectral resolution check: small (~1e-13) when the samples resolve the function.
+
+        Returns
+        -------
+        float
+            The ratio (0 for a zero function).
         """
         amp = self.amplitudes()
         scale = max(float(np.max(np.abs(self.cos_coeffs[0]))), float(amp.max()))

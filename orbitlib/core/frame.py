@@ -35,16 +35,18 @@ class MovingFrame:
 
     Attributes
     ----------
-    gamma, Z:
+    orbit : PeriodicOrbit
+        The orbit the frame moves along.
+    gamma, Z : PeriodicInterpolant
         Trigonometric interpolants of ``gamma(x0)`` (``n``) and ``Z(x0)`` (``n x (n-1)``).
-    holonomy_angle:
+    holonomy_angle : float
         Rotation angle (rad) of the minimal-rotation transport after one period that the correction removes
         (0 for ``n = 2``).
-    tube_radius:
+    tube_radius : float
         A conservative radius ``rho`` within which eq. (def_trafo_Hale) is certainly one-to-one (half the smallest
         radius of curvature and of the self-distance of the orbit); :meth:`to_x` accepts every state whose nearest
         point is unique and where the coordinates are nonsingular, far beyond it on the convex side.
-    orthonormality_error:
+    orthonormality_error : float
         ``max |[e0 Z]^T [e0 Z] - I|`` at off-node phases.
     """
 
@@ -66,12 +68,34 @@ class MovingFrame:
         return self.gamma.period
 
     def e0(self, x0) -> np.ndarray:
-        """Unit tangent ``e0(x0) = gamma'(x0) / |gamma'(x0)|``."""
+        """Unit tangent ``e0(x0) = gamma'(x0) / |gamma'(x0)|``.
+
+        Parameters
+        ----------
+        x0 : float or numpy.ndarray
+            Phase(s) in time units.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``e0``, shape ``(n,)`` (or ``(len(x0), n)``).
+        """
         d = self.gamma(x0, derivative=1)
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def to_z(self, x) -> np.ndarray:
-        """``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale)."""
+        """``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale).
+
+        Parameters
+        ----------
+        x : array_like
+            Moving coordinates ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The state ``z``, shape ``(n,)``.
+        """
         x = np.asarray(x, dtype=float)
         return self.gamma(x[0]) + self.Z(x[0]) @ x[1:]
 
@@ -80,6 +104,16 @@ class MovingFrame:
 
         For ``n = 2`` the frame is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|`` from the orbit's own
         series (the same function as the interpolant ``Z`` to its accuracy, and much cheaper: no series of its own).
+
+        Parameters
+        ----------
+        x : casadi.SX
+            Symbol of the moving coordinates ``(x0, xa)``, ``n x 1``.
+
+        Returns
+        -------
+        casadi.SX
+            ``psi(x) = gamma(x0) + Z(x0) xa``, ``n x 1``.
         """
         if self.n == 2:
             d1 = self.gamma.casadi(x[0], 1)
@@ -107,8 +141,20 @@ class MovingFrame:
         return float(x0)
 
     def domain_value(self, x) -> float:
-        """``det Dpsi(x) / det Dpsi(x0, 0)``: 1 on the orbit; the coordinates are singular where it reaches 0 (beyond
-        the centre of curvature on the concave side)."""
+        """``det Dpsi(x) / det Dpsi(x0, 0)``: 1 on the orbit; the coordinates are singular where it reaches 0.
+
+        That is beyond the centre of curvature on the concave side.
+
+        Parameters
+        ----------
+        x : array_like
+            Moving coordinates ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        float
+            The ratio of the Jacobian determinants.
+        """
         x = np.asarray(x, dtype=float)
         D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
         D0 = np.column_stack([self.gamma(x[0], 1), self.Z(x[0])])
@@ -271,6 +317,29 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
     ``Z`` is sampled at ``samples`` nodes (default: adaptively doubled from twice the orbit's harmonics until its
     orthonormality error between nodes is below ``tol``). Harmonics below ``1e-15`` of the largest coefficient are
     trimmed from both series (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.trimmed`).
+
+    Parameters
+    ----------
+    orbit : PeriodicOrbit
+        The periodic orbit ``gamma``.
+    samples : int or None, optional
+        Fixed number of nodes of ``Z`` (made odd); None chooses it adaptively.
+    rtol : float, optional
+        Relative tolerance of the minimal-rotation transport (``n >= 3``).
+    tol : float, optional
+        Orthonormality error between nodes that stops the adaptive doubling.
+    max_samples : int, optional
+        Bound on the adaptive number of nodes.
+
+    Returns
+    -------
+    MovingFrame
+        The frame, with its holonomy angle, tube radius and orthonormality error.
+
+    Raises
+    ------
+    IntegrationError
+        The transport equation of the frame (``n >= 3``) could not be integrated.
     """
     gamma = orbit.gamma.trimmed()
     N = samples or (2 * gamma.modes + 1)
@@ -308,7 +377,27 @@ def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:
 
 
 def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | None = None) -> TransverseSystem:
-    """The transformed system eq. (controlSys_transformed) of ``system`` in Hale's coordinates ``frame``."""
+    """The transformed system eq. (controlSys_transformed) of ``system`` in Hale's coordinates ``frame``.
+
+    Parameters
+    ----------
+    system : ControlSystem
+        ``z' = f(z) + g(z) u`` (eq. controlSys).
+    frame : MovingFrame
+        Hale's frame along a periodic orbit of ``system``'s drift.
+    name : str or None, optional
+        A label; None names it after ``system``.
+
+    Returns
+    -------
+    TransverseSystem
+        ``x' = F(x) + G(x) u`` with ``z = psi(x)`` of eq. (def_trafo_Hale) as its embedding.
+
+    Raises
+    ------
+    InvalidSystemError
+        The orbit of ``frame`` is not an orbit of ``system`` (the drift on ``xa = 0`` is not ``(1, 0, ..., 0)``).
+    """
     return TransverseSystem.from_embedding(system, frame.psi_expr, frame.period,
                                            name=name or f"{system.name} (Hale frame)",
                                            source="derived from z' = f(z) + g(z) u in Hale's moving orthonormal frame")

@@ -22,7 +22,19 @@ __all__ = ["HamiltonianSystem", "hamiltonian_system", "gamma0_invariance_error",
 
 @dataclass(frozen=True)
 class HamiltonianSystem:
-    """``H``, ``ubar`` and ``X_H`` of Section 3 as compiled CasADi functions of ``q = (x, p)``."""
+    """``H``, ``ubar`` and ``X_H`` of Section 3 as compiled CasADi functions of ``q = (x, p)``.
+
+    Attributes
+    ----------
+    problem : OrbitalProblem
+        The optimal control problem the Hamiltonian belongs to.
+    H_fn : casadi.Function
+        ``q -> H(x, p)``.
+    ubar_fn : casadi.Function
+        ``q -> ubar(x, p)``, the minimizing input, ``m x 1``.
+    vector_field_fn : casadi.Function
+        ``q -> X_H(q)`` (eq. hamiltoniansys), ``2n x 1``.
+    """
 
     problem: OrbitalProblem
     H_fn: ca.Function = field(repr=False)
@@ -40,24 +52,88 @@ class HamiltonianSystem:
         return self.problem.period
 
     def H(self, q) -> float:
-        """``H(x, p)`` (Section 3)."""
+        """``H(x, p)`` (Section 3).
+
+        Parameters
+        ----------
+        q : array_like
+            ``(x, p)``, shape ``(2n,)``.
+
+        Returns
+        -------
+        float
+            The value of the Hamiltonian.
+        """
         return float(self.H_fn(np.asarray(q, dtype=float)))
 
     def ubar(self, q) -> np.ndarray:
-        """``ubar(x, p) = -1/2 R^{-1} (g0^T p0 + ga^T pa)``."""
+        """``ubar(x, p) = -1/2 R^{-1} (g0^T p0 + ga^T pa)``.
+
+        Parameters
+        ----------
+        q : array_like
+            ``(x, p)``, shape ``(2n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The minimizing input, shape ``(m,)``.
+        """
         return np.array(self.ubar_fn(np.asarray(q, dtype=float)), dtype=float).reshape(-1)
 
     def vector_field(self, q) -> np.ndarray:
-        """``X_H(q)``, the right side of eq. (hamiltoniansys)."""
+        """``X_H(q)``, the right side of eq. (hamiltoniansys).
+
+        Parameters
+        ----------
+        q : array_like
+            ``(x, p)``, shape ``(2n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``q'``, shape ``(2n,)``.
+        """
         return np.array(self.vector_field_fn(np.asarray(q, dtype=float)), dtype=float).reshape(-1)
 
     def flow(self, q0, times, *, rtol: float = 1e-12) -> np.ndarray:
-        """``Phi_H(t, q0)`` at ``times`` (array ``(len(times), 2n)``)."""
+        """``Phi_H(t, q0)`` at ``times`` (array ``(len(times), 2n)``).
+
+        Parameters
+        ----------
+        q0 : array_like
+            Initial ``(x, p)``, shape ``(2n,)``.
+        times : array_like
+            Increasing output times, starting at the initial time.
+        rtol : float, optional
+            Relative tolerance of the integrator.
+
+        Returns
+        -------
+        numpy.ndarray
+            The trajectory, shape ``(len(times), 2n)``.
+
+        Raises
+        ------
+        IntegrationError
+            The flow could not be integrated (it blew up or the integrator failed).
+        """
         return integrate(lambda q: self.vector_field_fn(q), q0, times, rtol=rtol)
 
 
 def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
-    """Build ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys) for ``problem`` by automatic differentiation."""
+    """Build ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys) for ``problem`` by automatic differentiation.
+
+    Parameters
+    ----------
+    problem : OrbitalProblem
+        The transverse system with its cost weights.
+
+    Returns
+    -------
+    HamiltonianSystem
+        The compiled functions.
+    """
     n = problem.n
     q = ca.SX.sym("q", 2 * n)
     x, p = q[:n], q[n:]
@@ -75,7 +151,20 @@ def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
 
 
 def gamma0_invariance_error(ham: HamiltonianSystem, phases: int = 64) -> float:
-    """Lemma 2: ``max |X_H(x0, 0) - (1, 0, ..., 0)|`` over sampled phases (zero iff Gamma_0 is invariant)."""
+    """Lemma 2: ``max |X_H(x0, 0) - (1, 0, ..., 0)|`` over sampled phases (zero iff Gamma_0 is invariant).
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system.
+    phases : int, optional
+        Number of equally spaced phases in ``[0, T)``.
+
+    Returns
+    -------
+    float
+        The largest deviation.
+    """
     n = ham.n
     e = np.zeros(2 * n)
     e[0] = 1.0
@@ -88,7 +177,31 @@ def gamma0_invariance_error(ham: HamiltonianSystem, phases: int = 64) -> float:
 
 
 def conservation_error(ham: HamiltonianSystem, q0, t_final: float, samples: int = 101, rtol: float = 1e-12) -> float:
-    """``max_t |H(Phi_H(t, q0)) - H(q0)|`` over ``[0, t_final]``: ``H`` is a first integral of ``X_H``."""
+    """``max_t |H(Phi_H(t, q0)) - H(q0)|`` over ``[0, t_final]``: ``H`` is a first integral of ``X_H``.
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system.
+    q0 : array_like
+        Initial ``(x, p)``, shape ``(2n,)``.
+    t_final : float
+        Length of the time interval.
+    samples : int, optional
+        Number of equally spaced sample times.
+    rtol : float, optional
+        Relative tolerance of the integrator.
+
+    Returns
+    -------
+    float
+        The largest drift of ``H``.
+
+    Raises
+    ------
+    IntegrationError
+        The flow could not be integrated.
+    """
     traj = ham.flow(q0, np.linspace(0.0, t_final, samples), rtol=rtol)
     H0 = ham.H(traj[0])
     return float(max(abs(ham.H(q) - H0) for q in traj))

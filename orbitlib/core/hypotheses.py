@@ -31,6 +31,25 @@ def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float
     """``W_c(t0, t1) = int_{t0}^{t1} M_A(t1, s) Rbar(s) Rbar(s)^T M_A(t1, s)^T ds`` (Section 6.1).
 
     Solves the Lyapunov ODE ``W' = A W + W A^T + Rbar Rbar^T``, ``W(t0) = 0``.
+
+    Parameters
+    ----------
+    lq : PeriodicLQ
+        The data of eq. (p1Riccati).
+    t0, t1 : float
+        The time interval.
+    rtol : float, optional
+        Relative tolerance of the integration.
+
+    Returns
+    -------
+    numpy.ndarray
+        The symmetric Gramian, shape ``(k, k)``.
+
+    Raises
+    ------
+    IntegrationError
+        The Lyapunov equation could not be integrated.
     """
     k = lq.k
     t = ca.SX.sym("t")
@@ -45,7 +64,27 @@ def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float
 
 
 def observability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float = DEFAULT_RTOL) -> np.ndarray:
-    """``W_o(t0, t1) = int_{t0}^{t1} M_A(s, t0)^T Q(s) M_A(s, t0) ds`` by the backward Lyapunov ODE."""
+    """``W_o(t0, t1) = int_{t0}^{t1} M_A(s, t0)^T Q(s) M_A(s, t0) ds`` by the backward Lyapunov ODE.
+
+    Parameters
+    ----------
+    lq : PeriodicLQ
+        The data of eq. (p1Riccati).
+    t0, t1 : float
+        The time interval.
+    rtol : float, optional
+        Relative tolerance of the integration.
+
+    Returns
+    -------
+    numpy.ndarray
+        The symmetric Gramian, shape ``(k, k)``.
+
+    Raises
+    ------
+    IntegrationError
+        The Lyapunov equation could not be integrated.
+    """
     k = lq.k
     sig = ca.SX.sym("sigma")
     Nv = ca.SX.sym("N", k * k)
@@ -96,15 +135,15 @@ class HypothesisReport:
 
     Attributes
     ----------
-    open_loop_multipliers:
+    open_loop_multipliers : numpy.ndarray
         Eigenvalues of ``M_A(T, 0)``.
-    stabilizable, detectable:
+    stabilizable, detectable : bool
         Definition I.2 (iii) and (iv).
-    uncontrollable, unobservable:
+    uncontrollable, unobservable : tuple
         ``(multiplier, relative Gramian measure)`` of the failing multipliers (``|lambda| >= 1``).
-    hamiltonian_unit_circle:
+    hamiltonian_unit_circle : tuple
         Multipliers of ``M_Ham(T, 0)`` on the unit circle (Proposition I.1 needs none).
-    controllability_gramian, observability_gramian:
+    controllability_gramian, observability_gramian : numpy.ndarray
         ``W_c(0, T)`` and ``W_o(0, T)``.
     """
 
@@ -123,7 +162,13 @@ class HypothesisReport:
         return self.stabilizable and self.detectable and not self.hamiltonian_unit_circle
 
     def messages(self) -> list[str]:
-        """One line per hypothesis: what holds, what fails and why."""
+        """One line per hypothesis: what holds, what fails and why.
+
+        Returns
+        -------
+        list of str
+            Stabilizability, detectability and the unit-circle condition, in this order.
+        """
         fmt = lambda v: f"{complex(v).real:.6g}{complex(v).imag:+.6g}j" if abs(complex(v).imag) > 1e-12 else f"{complex(v).real:.6g}"  # noqa: E731
         out = []
         if self.stabilizable:
@@ -152,7 +197,14 @@ class HypothesisReport:
             raise UnitCircleMultiplierError(self.messages()[2], np.array(self.hamiltonian_unit_circle))
 
     def as_dict(self) -> dict:
-        """JSON-friendly summary."""
+        """JSON-friendly summary.
+
+        Returns
+        -------
+        dict
+            The verdicts, the multipliers as ``[real, imag]`` pairs, the eigenvalues of the controllability Gramian and
+            :meth:`messages`.
+        """
         c = lambda v: [float(np.real(v)), float(np.imag(v))]  # noqa: E731
         return {
             "stabilizable": bool(self.stabilizable),
@@ -169,7 +221,30 @@ class HypothesisReport:
 
 def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAULT_RTOL,
                      threshold: float = GRAMIAN_TOL) -> HypothesisReport:
-    """Check the hypotheses of Theorem 3 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition I.1."""
+    """Check the hypotheses of Theorem 3 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition I.1.
+
+    Parameters
+    ----------
+    lq : PeriodicLQ
+        The data of eq. (p1Riccati).
+    segments : int, optional
+        Number of shooting segments of the transition matrices over one period.
+    rtol : float, optional
+        Relative tolerance of the integrations.
+    threshold : float, optional
+        Relative Gramian measure below which a multiplier with ``|lambda| >= 1`` counts as uncontrollable
+        (unobservable).
+
+    Returns
+    -------
+    HypothesisReport
+        The verdicts with the multipliers and Gramians behind them.
+
+    Raises
+    ------
+    IntegrationError
+        A variational or Lyapunov equation could not be integrated.
+    """
     T = lq.period
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()

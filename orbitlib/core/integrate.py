@@ -53,7 +53,18 @@ _CVODES_FLAGS = {
 
 
 def failure_reason(exc: Exception) -> str:
-    """One line saying why a CasADi integrator (CVODES) call failed, from the error text it raised."""
+    """One line saying why a CasADi integrator (CVODES) call failed, from the error text it raised.
+
+    Parameters
+    ----------
+    exc : Exception
+        The error raised by the integrator call.
+
+    Returns
+    -------
+    str
+        The meaning of the CVODES flag, or the last line of the error text (at most 300 characters).
+    """
     text = str(exc)
     for flag, meaning in _CVODES_FLAGS.items():
         if flag in text:
@@ -76,9 +87,9 @@ class TransitionMatrices:
 
     Attributes
     ----------
-    nodes:
+    nodes : numpy.ndarray
         ``t_0 = 0 < t_1 < ... < t_N = T``.
-    segments:
+    segments : numpy.ndarray
         Array of shape ``(N, d, d)`` with ``segments[j] = M(t_{j+1}, t_j)``.
     """
 
@@ -96,7 +107,18 @@ class TransitionMatrices:
         return self.segments.shape[0]
 
     def monodromy(self, start: int = 0) -> np.ndarray:
-        """Monodromy ``M(t_start + T, t_start)`` as the cyclic product of the segment matrices."""
+        """Monodromy ``M(t_start + T, t_start)`` as the cyclic product of the segment matrices.
+
+        Parameters
+        ----------
+        start : int, optional
+            Index of the node ``t_start`` the product starts (and ends) at.
+
+        Returns
+        -------
+        numpy.ndarray
+            The monodromy matrix, shape ``(d, d)``.
+        """
         d = self.segments.shape[1]
         out = np.eye(d)
         for j in range(self.count):
@@ -104,7 +126,15 @@ class TransitionMatrices:
         return out
 
     def fundamental(self) -> np.ndarray:
-        """``M(t_j, 0)`` for every node, shape ``(N + 1, d, d)`` (forward products; ill-conditioned for large multipliers)."""
+        """``M(t_j, 0)`` for every node, shape ``(N + 1, d, d)``.
+
+        Forward products; ill-conditioned for large multipliers.
+
+        Returns
+        -------
+        numpy.ndarray
+            The fundamental matrices at the nodes, the identity first.
+        """
         d = self.segments.shape[1]
         out = np.empty((self.count + 1, d, d))
         out[0] = np.eye(d)
@@ -121,6 +151,35 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     ``matrix`` is a CasADi function of the scalar time returning a square matrix. Every segment is
     integrated from the identity by CVODES (Adams by default: the variational equations here are not stiff;
     ``method='bdf'`` for stiff ones); all segments run in one mapped call.
+
+    Parameters
+    ----------
+    matrix : casadi.Function
+        ``t -> d x d`` coefficient matrix.
+    period : float
+        Length of the interval.
+    segments : int
+        Number of equal segments ``N >= 1``.
+    rtol : float, optional
+        Relative tolerance of CVODES.
+    atol : float or None, optional
+        Absolute tolerance (None: the default derived from ``rtol``).
+    t_start : float, optional
+        Start of the interval.
+    method : str, optional
+        ``"adams"`` (falls back to BDF where it fails) or ``"bdf"``.
+
+    Returns
+    -------
+    TransitionMatrices
+        The nodes and the ``N`` segment matrices.
+
+    Raises
+    ------
+    ValueError
+        ``segments < 1`` or an unknown ``method``.
+    IntegrationError
+        The variational equation could not be integrated (nor by BDF).
     """
     if segments < 1:
         raise ValueError("segments must be >= 1")
@@ -153,7 +212,34 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
               time_dependent: bool = False) -> np.ndarray:
     """States of ``x' = rhs(x[, p])`` (or ``rhs(t, x[, p])`` if ``time_dependent``) at ``times`` (first = start).
 
-    Returns an array of shape ``(len(times), dim)``; the first row is ``x0``.
+    Parameters
+    ----------
+    rhs : callable
+        Right-hand side, called once on CasADi symbols ``(x)``, ``(x, p)``, ``(t, x)`` or ``(t, x, p)``.
+    x0 : array_like
+        Initial state, shape ``(dim,)``.
+    times : array_like
+        Output times, at least two; the first is the initial time.
+    parameters : array_like or None, optional
+        Parameter vector ``p`` passed to ``rhs``; None for none.
+    rtol : float, optional
+        Relative tolerance of CVODES (BDF).
+    atol : float or None, optional
+        Absolute tolerance (None: the default derived from ``rtol``).
+    time_dependent : bool, optional
+        Whether ``rhs`` takes the time as its first argument.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(len(times), dim)``; the first row is ``x0``.
+
+    Raises
+    ------
+    ValueError
+        Fewer than two times.
+    IntegrationError
+        CVODES failed or the solution blew up (NaN/inf).
     """
     times = np.asarray(times, dtype=float)
     x0 = np.asarray(x0, dtype=float).reshape(-1)

@@ -25,14 +25,37 @@ __all__ = ["LinearizationAlongOrbit", "linearize", "reorder_permutation", "assem
 
 
 def reorder_permutation(n: int) -> np.ndarray:
-    """Permutation matrix ``S`` with ``S (x0, xa, p0, pa) = (x0, p0, xa, pa)`` (the paper's 'reordering')."""
+    """Permutation matrix ``S`` with ``S (x0, xa, p0, pa) = (x0, p0, xa, pa)`` (the paper's 'reordering').
+
+    Parameters
+    ----------
+    n : int
+        State dimension.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``S``, shape ``(2n, 2n)``.
+    """
     order = [0, n] + list(range(1, n)) + list(range(n + 1, 2 * n))
     return np.eye(2 * n)[order]
 
 
 @dataclass(frozen=True)
 class Blocks:
-    """The blocks of eq. (lin_hamiltoniansys) at one time ``t``."""
+    """The blocks of eq. (lin_hamiltoniansys) at one time ``t``.
+
+    Attributes
+    ----------
+    A, Rbar, Q : numpy.ndarray
+        ``k x k`` blocks of ``Ham(t)`` (``k = n - 1``).
+    W00 : float
+        ``-1/2 g0 R^{-1} g0^T``.
+    W0a, Wa0 : numpy.ndarray
+        ``-1/2 g0 R^{-1} ga^T`` and ``-1/2 ga R^{-1} g0^T``, shape ``(k,)``.
+    f0tilde : numpy.ndarray
+        ``f0tilde(t)`` of Lemma 1 (iv), shape ``(k,)``.
+    """
 
     A: np.ndarray
     Rbar: np.ndarray
@@ -44,7 +67,18 @@ class Blocks:
 
 
 def assemble_calH(b: Blocks) -> np.ndarray:
-    """``calH(t)`` of eq. (lin_hamiltoniansys) assembled from its blocks by the paper's formula."""
+    """``calH(t)`` of eq. (lin_hamiltoniansys) assembled from its blocks by the paper's formula.
+
+    Parameters
+    ----------
+    b : Blocks
+        The blocks at one time.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``calH(t)``, shape ``(2n, 2n)``.
+    """
     k = b.A.shape[0]
     n = k + 1
     M = np.zeros((2 * n, 2 * n))
@@ -62,7 +96,17 @@ def assemble_calH(b: Blocks) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LinearizationAlongOrbit:
-    """``calH(t)`` (eq. lin_hamiltoniansys), its reordering (eq. lin_hamiltoniansys_new) and blocks along Gamma_0."""
+    """``calH(t)`` (eq. lin_hamiltoniansys), its reordering (eq. lin_hamiltoniansys_new) and blocks along Gamma_0.
+
+    Attributes
+    ----------
+    hamiltonian : HamiltonianSystem
+        The Hamiltonian system that is linearized.
+    calH_fn : casadi.Function
+        ``t -> calH(t)``, ``2n x 2n``.
+    blocks_fn : casadi.Function
+        ``t -> (A, Rbar, Q, W00, W0a, Wa0, f0tilde, input_gain)``.
+    """
 
     hamiltonian: HamiltonianSystem
     calH_fn: ca.Function = field(repr=False)
@@ -79,29 +123,79 @@ class LinearizationAlongOrbit:
         return self.hamiltonian.period
 
     def calH(self, t: float) -> np.ndarray:
-        """``calH(t)`` of eq. (lin_hamiltoniansys) by automatic differentiation of ``X_H`` at ``(t, 0, 0, 0)``."""
+        """``calH(t)`` of eq. (lin_hamiltoniansys) by automatic differentiation of ``X_H`` at ``(t, 0, 0, 0)``.
+
+        Parameters
+        ----------
+        t : float
+            Time (= phase ``x0``).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``calH(t)``, shape ``(2n, 2n)``.
+        """
         d = 2 * self.n
         return np.array(self.calH_fn(float(t)), dtype=float).reshape(d, d)
 
     def calH_reordered(self, t: float) -> np.ndarray:
-        """``tilde calH(t)`` of eq. (lin_hamiltoniansys_new): ``S calH(t) S^T`` with the reordering ``S``."""
+        """``tilde calH(t)`` of eq. (lin_hamiltoniansys_new): ``S calH(t) S^T`` with the reordering ``S``.
+
+        Parameters
+        ----------
+        t : float
+            Time (= phase ``x0``).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``tilde calH(t)``, shape ``(2n, 2n)``.
+        """
         S = reorder_permutation(self.n)
         return S @ self.calH(t) @ S.T
 
     def blocks(self, t: float) -> Blocks:
-        """``A, Rbar, Q, W00, W0a, Wa0, f0tilde`` at time ``t`` (phase ``x0 = t``)."""
+        """``A, Rbar, Q, W00, W0a, Wa0, f0tilde`` at time ``t`` (phase ``x0 = t``).
+
+        Parameters
+        ----------
+        t : float
+            Time (= phase ``x0``).
+
+        Returns
+        -------
+        Blocks
+            The blocks of eq. (lin_hamiltoniansys).
+        """
         k = self.n - 1
         out = [np.array(v, dtype=float) for v in self.blocks_fn(float(t))]
         return Blocks(A=out[0].reshape(k, k), Rbar=out[1].reshape(k, k), Q=out[2].reshape(k, k),
                       W00=float(out[3].item()), W0a=out[4].reshape(k), Wa0=out[5].reshape(k), f0tilde=out[6].reshape(k))
 
     def Ham(self, t: float) -> np.ndarray:
-        """``Ham(t) = [[A, -Rbar], [-Q, -A^T]]`` (Section 3)."""
+        """``Ham(t) = [[A, -Rbar], [-Q, -A^T]]`` (Section 3).
+
+        Parameters
+        ----------
+        t : float
+            Time (= phase ``x0``).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``Ham(t)``, shape ``(2(n - 1), 2(n - 1))``.
+        """
         b = self.blocks(t)
         return np.block([[b.A, -b.Rbar], [-b.Q, -b.A.T]])
 
     def periodic_lq(self) -> PeriodicLQ:
-        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. p1Riccati)."""
+        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. p1Riccati).
+
+        Returns
+        -------
+        PeriodicLQ
+            With the input gain ``1/2 R^{-1} ga(t)^T`` of the linear feedback ``u = -input_gain(t) P(t) xa``.
+        """
         t = ca.SX.sym("t")
         out = self.blocks_fn(t)
         A, Rbar, Q, gain = out[0], out[1], out[2], out[7]
@@ -110,7 +204,18 @@ class LinearizationAlongOrbit:
 
 
 def linearize(ham: HamiltonianSystem) -> LinearizationAlongOrbit:
-    """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. lin_hamiltoniansys)."""
+    """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. lin_hamiltoniansys).
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system of an orbital problem.
+
+    Returns
+    -------
+    LinearizationAlongOrbit
+        ``calH(t)`` and its blocks as CasADi functions of ``t``.
+    """
     problem = ham.problem
     n = problem.n
     q = ca.SX.sym("q", 2 * n)

@@ -82,6 +82,8 @@ class MonodromyResult:
         Largest ``|Phi_j^T J Phi_j - J| / |Phi_j|^2`` over the segments of ``DPhi_H`` and of ``M_Ham``.
     segments : int
         Number of segments.
+    rtol : float
+        CVODES relative tolerance of the integrations.
     """
 
     phase: float

@@ -31,20 +31,22 @@ class PeriodicOrbit:
 
     Attributes
     ----------
-    period:
+    system : ControlSystem
+        The system whose unforced flow has the orbit.
+    period : float
         Physical period ``T``.
-    gamma:
+    gamma : PeriodicInterpolant
         Trigonometric interpolant of ``gamma`` (values and derivatives).
-    floquet_multipliers:
+    floquet_multipliers : numpy.ndarray
         The ``n`` eigenvalues of the monodromy ``D phi_T(gamma(0))``, the trivial one (``~1``) first (periodic QR
         over the shooting segments: accurate also when they span many decades).
-    closure_error:
+    closure_error : float
         The shooting residual: how far the flow over each segment misses the next node (2-norm over all).
-    interpolation_error:
+    interpolation_error : float
         ``max |gamma'(t) - f(gamma(t))| / max |f|`` at off-node times (accuracy of the interpolant).
-    newton_iterations:
+    newton_iterations : int
         Newton steps of the shooting.
-    cover_note:
+    cover_note : str
         Non-empty when the guess converged to a multiple cover and the prime period was found instead.
     """
 
@@ -429,7 +431,36 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
     """A known orbit ``gamma(t)`` (numpy callable, period ``period``) checked against ``z' = f(z)``.
 
     For orbits that shooting cannot isolate (members of a continuous family, e.g. the mass-spring's energy
-    levels). Raises :class:`~orbitlib.errors.OrbitNotClosedError` if ``gamma`` is not periodic or ``gamma' != f(gamma)``.
+    levels).
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The system.
+    gamma : callable
+        ``gamma(t)`` returning the ``n`` coordinates of the orbit at the time ``t`` (floats).
+    period : float
+        The period ``T``.
+    samples : int, optional
+        Number of interpolation nodes (made odd).
+    tol : float, optional
+        Tolerance on the closure error and on ``max |gamma' - f(gamma)| / max |f|``.
+    rtol : float, optional
+        Relative tolerance of the monodromy integration.
+
+    Returns
+    -------
+    PeriodicOrbit
+        The orbit with its Floquet multipliers.
+
+    Raises
+    ------
+    ValueError
+        ``gamma(t)`` does not have ``n`` entries.
+    OrbitNotClosedError
+        ``gamma`` is not periodic or ``gamma' != f(gamma)``.
+    IntegrationError
+        The variational equation could not be integrated.
     """
     samples += 1 - samples % 2
     t = uniform_nodes(period, samples)

@@ -47,12 +47,17 @@ def _check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
 class QuadraticCost:
     """Weights of eq. (cost_new_coordinates): ``1/2 xa^T Q(x0) xa + u^T R u``.
 
-    Parameters
+    Attributes
     ----------
-    Q:
+    Q : array_like or callable
         ``(n-1) x (n-1)`` array, or a callable ``Q(x0)`` (CasADi-compatible, periodic in ``x0``) returning one.
-    R:
+    R : array_like
         ``m x m`` symmetric positive definite array.
+
+    Raises
+    ------
+    InvalidCostError
+        ``R`` is not symmetric positive definite or a constant ``Q`` not symmetric positive semidefinite.
     """
 
     Q: object
@@ -64,23 +69,76 @@ class QuadraticCost:
             _check_symmetric_psd(_as_weight(self.Q, "Q"), "Q", definite=False)
 
     def R_array(self) -> np.ndarray:
-        """``R`` as an array."""
+        """``R`` as an array.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``R``, shape ``(m, m)``.
+        """
         return _as_weight(self.R, "R")
 
     def Q_expr(self, x0, size: int):
-        """``Q(x0)`` as a CasADi matrix (``x0`` a symbol or a number)."""
+        """``Q(x0)`` as a CasADi matrix (``x0`` a symbol or a number).
+
+        Parameters
+        ----------
+        x0 : casadi.SX or float
+            The phase.
+        size : int
+            ``k = n - 1``, the size of ``Q``.
+
+        Returns
+        -------
+        casadi.SX
+            ``Q(x0)``, ``size x size``.
+
+        Raises
+        ------
+        InvalidSystemError
+            A callable ``Q`` does not return a ``size x size`` matrix.
+        """
         if callable(self.Q):
             return as_matrix(self.Q(x0), size, size, "Q(x0)")
         return ca.SX(ca.DM(np.atleast_2d(np.asarray(self.Q, dtype=float))))
 
     def Q_at(self, x0: float, size: int) -> np.ndarray:
-        """``Q(x0)`` as a numpy array."""
+        """``Q(x0)`` as a numpy array.
+
+        Parameters
+        ----------
+        x0 : float
+            The phase.
+        size : int
+            ``k = n - 1``, the size of ``Q``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``Q(x0)``, shape ``(size, size)``.
+        """
         s = ca.SX.sym("s")
         fn = ca.Function("Q", [s], [self.Q_expr(s, size)])
         return np.array(fn(float(x0)), dtype=float).reshape(size, size)
 
     def validate(self, k: int, m: int, period: float) -> None:
-        """Check shapes, ``R > 0`` and ``Q(x0) >= 0`` at 64 phases; raise :class:`~orbitlib.errors.InvalidCostError`."""
+        """Check shapes, ``R > 0`` and ``Q(x0) >= 0`` at 64 phases, and the periodicity of a callable ``Q``.
+
+        Parameters
+        ----------
+        k : int
+            Number of transverse coordinates ``n - 1``.
+        m : int
+            Number of inputs.
+        period : float
+            The orbit's period ``T``.
+
+        Raises
+        ------
+        InvalidCostError
+            A weight has the wrong shape, ``R`` is not positive definite, ``Q(x0)`` is not positive semidefinite or not
+            ``T``-periodic, or ``Q(x0)`` cannot be evaluated.
+        """
         R = self.R_array()
         if not isinstance(k, (int, np.integer)) or not isinstance(m, (int, np.integer)):
             raise InvalidCostError(f"the cost needs integer sizes, got k = {k!r}, m = {m!r}")
@@ -109,7 +167,24 @@ class QuadraticCost:
 
 @dataclass(frozen=True)
 class OrbitalProblem:
-    """Problem 1 of the paper: stabilize the ``x0``-axis of ``system`` minimising ``cost``."""
+    """Problem 1 of the paper: stabilize the ``x0``-axis of ``system`` minimising ``cost``.
+
+    Attributes
+    ----------
+    system : TransverseSystem
+        The system in transverse coordinates (eq. controlSys_transformed).
+    cost : QuadraticCost
+        The weights of eq. (cost_new_coordinates).
+    name : str
+        A label used in reports.
+
+    Raises
+    ------
+    InvalidSystemError
+        ``system`` is not a :class:`~orbitlib.core.system.TransverseSystem`.
+    InvalidCostError
+        ``cost`` is not a :class:`QuadraticCost` or does not fit the system (see :meth:`QuadraticCost.validate`).
+    """
 
     system: TransverseSystem
     cost: QuadraticCost
@@ -149,11 +224,35 @@ class OrbitalProblem:
         return np.linalg.inv(self.R)
 
     def Q_expr(self, x0):
-        """``Q(x0)`` as a CasADi expression."""
+        """``Q(x0)`` as a CasADi expression.
+
+        Parameters
+        ----------
+        x0 : casadi.SX or float
+            The phase.
+
+        Returns
+        -------
+        casadi.SX
+            ``Q(x0)``, ``(n-1) x (n-1)``.
+        """
         return self.cost.Q_expr(x0, self.n - 1)
 
     def stage_cost(self, x, u) -> float:
-        """The integrand ``1/2 xa^T Q(x0) xa + u^T R u`` of eq. (cost_new_coordinates)."""
+        """The integrand ``1/2 xa^T Q(x0) xa + u^T R u`` of eq. (cost_new_coordinates).
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+        u : array_like
+            Input, shape ``(m,)``.
+
+        Returns
+        -------
+        float
+            The running cost.
+        """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float).reshape(-1)
         Q = self.cost.Q_at(x[0], self.n - 1)
@@ -161,7 +260,25 @@ class OrbitalProblem:
         return float(0.5 * xa @ Q @ xa + u @ self.R @ u)
 
     def with_cost(self, Q=None, R=None) -> "OrbitalProblem":
-        """The same system with other weights."""
+        """The same system with other weights.
+
+        Parameters
+        ----------
+        Q : array_like or callable, optional
+            New ``Q`` (None keeps the current one).
+        R : array_like, optional
+            New ``R`` (None keeps the current one).
+
+        Returns
+        -------
+        OrbitalProblem
+            The new problem, with the same name.
+
+        Raises
+        ------
+        InvalidCostError
+            The new weights violate the standing assumptions.
+        """
         return OrbitalProblem(self.system, QuadraticCost(self.cost.Q if Q is None else Q,
                                                          self.cost.R if R is None else R), self.name)
 
@@ -169,6 +286,11 @@ class OrbitalProblem:
         """The same problem in the paper's normalised convention (period 1, :mod:`orbitlib.core.conventions`).
 
         With ``s = x0 / T`` and ``tau = t / T``: ``dxa/dtau = T (A xa + fa + ga u)``, ``Q_1 = T Q(T s)``, ``R_1 = T R``.
+
+        Returns
+        -------
+        OrbitalProblem
+            The problem in ``(s, tau)``, with period 1.
         """
         sys = self.system
         T = sys.period

@@ -40,7 +40,20 @@ __all__ = [
 
 
 def evaluate_many(fn: ca.Function, times) -> np.ndarray:
-    """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``."""
+    """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        ``t -> rows x cols`` matrix.
+    times : float or array_like
+        The times.
+
+    Returns
+    -------
+    numpy.ndarray
+        The values, shape ``(len(times), rows, cols)``.
+    """
     times = np.atleast_1d(np.asarray(times, dtype=float))
     r, c = fn.size1_out(0), fn.size2_out(0)
     out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c * N)
@@ -188,18 +201,51 @@ class PeriodicLQ:
         return ca.Function("Ham", [t], [ca.vertcat(ca.horzcat(A, -self.Rbar(t)), ca.horzcat(-self.Q(t), -A.T))])
 
     def matrices(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``A, Rbar, Q`` at ``times``, each of shape ``(len(times), k, k)``."""
+        """``A, Rbar, Q`` at ``times``, each of shape ``(len(times), k, k)``.
+
+        Parameters
+        ----------
+        times : float or array_like
+            The times.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(A, Rbar, Q)``.
+        """
         return evaluate_many(self.A, times), evaluate_many(self.Rbar, times), evaluate_many(self.Q, times)
 
 
 def riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
-    """``P' + A^T P + P A - P Rbar P + Q`` (eq. p1Riccati), batched over a leading axis."""
+    """``P' + A^T P + P A - P Rbar P + Q`` (eq. p1Riccati), batched over a leading axis.
+
+    Parameters
+    ----------
+    A, Rbar, Q, P, Pdot : numpy.ndarray
+        The matrices at the same times, shape ``(..., k, k)``; ``Pdot`` is ``P'``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The residual matrices, shape ``(..., k, k)``.
+    """
     At = np.swapaxes(A, -1, -2)
     return Pdot + At @ P + P @ A - P @ Rbar @ P + Q
 
 
 def relative_riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
-    """Residual of eq. (p1Riccati) relative to the size of its terms (Frobenius norms), per time."""
+    """Residual of eq. (p1Riccati) relative to the size of its terms (Frobenius norms), per time.
+
+    Parameters
+    ----------
+    A, Rbar, Q, P, Pdot : numpy.ndarray
+        The matrices at the same times, shape ``(..., k, k)``; ``Pdot`` is ``P'``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``|residual| / sum of |terms|``, shape ``(...)``.
+    """
     At = np.swapaxes(A, -1, -2)
     terms = [Pdot, At @ P, P @ A, P @ Rbar @ P, Q]
     scale = sum(np.linalg.norm(x, axis=(-2, -1)) for x in terms)
@@ -213,20 +259,26 @@ class PeriodicRiccatiSolution:
 
     Attributes
     ----------
-    nodes, P_nodes:
+    lq : PeriodicLQ
+        The data of eq. (p1Riccati).
+    nodes, P_nodes : numpy.ndarray
         The ``N`` nodes ``t_j = j T / N`` and ``P(t_j)`` (shape ``(N, k, k)``).
-    interpolant:
+    interpolant : PeriodicInterpolant
         Trigonometric interpolant of ``P`` (value and derivative at any ``t``).
-    multipliers:
+    multipliers : MultiplierSplit
         Multipliers of the monodromy of ``Ham`` (reciprocal pairs, Proposition 1).
-    closed_loop_multipliers:
+    closed_loop_multipliers : numpy.ndarray
         Floquet multipliers of ``A(t) - Rbar(t) P(t)`` (inside the unit circle for the stabilizing solution).
-    residual:
+    residual : float
         Max relative residual of eq. (p1Riccati) of the interpolant at the segment midpoints.
-    periodicity_error:
+    periodicity_error : float
         ``|P(T) - P(0)| / max(1, |P(0)|)`` after propagating once around the period.
-    symmetry_error:
+    symmetry_error : float
         Max ``|P - P^T| / max(1, |P|)`` before symmetrisation.
+    segments : int
+        The number ``N`` of shooting segments (of nodes).
+    method : str
+        How ``P`` was computed (``"hamiltonian-monodromy"`` or ``"backward (k periods)"``).
     """
 
     lq: PeriodicLQ = field(repr=False)
@@ -251,11 +303,38 @@ class PeriodicRiccatiSolution:
         return self.interpolant(t)
 
     def derivative(self, t) -> np.ndarray:
-        """``P'(t)`` of the interpolant."""
+        """``P'(t)`` of the interpolant.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(k, k)``, or ``(len(t), k, k)`` for an array.
+        """
         return self.interpolant(t, derivative=1)
 
     def gain(self, t) -> np.ndarray:
-        """Feedback gain ``K(t) = input_gain(t) P(t)``; the linear PRE controller is ``u = -K(t) xa``."""
+        """Feedback gain ``K(t) = input_gain(t) P(t)``; the linear PRE controller is ``u = -K(t) xa``.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(m, k)``, or ``(len(t), m, k)`` for an array.
+
+        Raises
+        ------
+        ValueError
+            The :class:`PeriodicLQ` carries no ``input_gain``.
+        """
         if self.lq.input_gain is None:
             raise ValueError("this PeriodicLQ carries no input_gain (build it with from_callables or from a problem)")
         t_arr = np.atleast_1d(np.asarray(t, dtype=float))
@@ -264,13 +343,35 @@ class PeriodicRiccatiSolution:
         return K[0] if np.ndim(t) == 0 else K
 
     def residual_at(self, t) -> np.ndarray:
-        """Relative residual of eq. (p1Riccati) at times ``t``."""
+        """Relative residual of eq. (p1Riccati) at times ``t``.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s).
+
+        Returns
+        -------
+        numpy.ndarray
+            One relative residual per time, shape ``(len(t),)``.
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         A, Rbar, Q = self.lq.matrices(t)
         return relative_riccati_residual(A, Rbar, Q, self(t), self.derivative(t))
 
     def trace_stats(self, samples: int = 1001) -> tuple[float, float, float]:
-        """``(min, max, time-average)`` of ``trace P(t)`` over one period."""
+        """``(min, max, time-average)`` of ``trace P(t)`` over one period.
+
+        Parameters
+        ----------
+        samples : int, optional
+            Number of equally spaced sample times for the minimum and maximum (the average is exact).
+
+        Returns
+        -------
+        tuple of float
+            ``(min, max, mean)``.
+        """
         t = np.linspace(0.0, self.period, samples, endpoint=False)
         tr = np.trace(self(t), axis1=1, axis2=2)
         return float(tr.min()), float(tr.max()), float(self.interpolant.cos_coeffs[0].trace())
@@ -318,16 +419,25 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
 
     Parameters
     ----------
-    lq:
+    lq : PeriodicLQ
         ``A(t), Rbar(t), Q(t)``.
-    segments:
-        Initial number of segments (odd); doubled (``2N + 1``) until the residual certificate meets ``tol``
+    segments : int or None, optional
+        Initial number of segments (odd; None: 65); doubled (``2N + 1``) until the residual certificate meets ``tol``
         (or, once the interpolant resolves ``P``, stops improving by 10 % per doubling: the residual's floor is set by
         the integration tolerance ``rtol``).
-    tol:
+    tol : float, optional
         Required max relative Riccati residual at the segment midpoints.
-    rtol:
+    rtol : float, optional
         CVODES relative tolerance of the segment transition matrices.
+    max_segments : int, optional
+        Bound on the number of segments.
+    sweeps : int, optional
+        Most backward sweeps through the segments that refine ``P(0)`` until it is periodic.
+
+    Returns
+    -------
+    PeriodicRiccatiSolution
+        ``P(t)`` with its multipliers and certificate.
 
     Raises
     ------
@@ -338,6 +448,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         means ``(A, Rbar)`` is not stabilizable.
     RiccatiAccuracyError
         The residual stays above ``tol`` at ``max_segments``.
+    IntegrationError
+        The variational equation of ``Ham`` could not be integrated.
     """
     k = lq.k
     T = lq.period
@@ -389,9 +501,31 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     """Classical baseline: integrate eq. (p1Riccati) backward from ``P(T) = 0`` period after period until periodic.
 
     Stops when ``P(0)`` changes by less than ``tol`` (relative) over one period, or when the change has stopped
-    decreasing for three periods below ``1e-8`` (the integration's noise floor). Converges, for a stabilizable and detectable
-    problem, at the rate of the squared largest stable multiplier per period. Returns the same result type as
-    :func:`solve_periodic_riccati` (``method='backward (k periods)'``).
+    decreasing for three periods below ``1e-8`` (the integration's noise floor). Converges, for a stabilizable and
+    detectable problem, at the rate of the squared largest stable multiplier per period.
+
+    Parameters
+    ----------
+    lq : PeriodicLQ
+        ``A(t), Rbar(t), Q(t)``.
+    samples : int, optional
+        Number of nodes of ``P`` over one period (made odd).
+    tol : float, optional
+        Relative change of ``P(0)`` over one period that stops the iteration.
+    rtol : float, optional
+        CVODES relative tolerance.
+    max_periods : int, optional
+        Bound on the number of periods integrated.
+
+    Returns
+    -------
+    PeriodicRiccatiSolution
+        The same result type as :func:`solve_periodic_riccati` (``method='backward (k periods)'``).
+
+    Raises
+    ------
+    IntegrationError
+        The Riccati equation blew up or could not be integrated.
     """
     k = lq.k
     T = lq.period

@@ -28,7 +28,27 @@ __all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Repor
 
 
 def as_column(value, rows: int, what: str) -> ca.SX:
-    """Turn a list / array / CasADi value into an ``rows x 1`` SX column, or raise InvalidSystemError."""
+    """Turn a list / array / CasADi value into an ``rows x 1`` SX column.
+
+    Parameters
+    ----------
+    value : array_like or casadi.SX or casadi.MX or casadi.DM
+        The ``rows`` entries (a row vector is transposed).
+    rows : int
+        The expected number of entries.
+    what : str
+        What the value is (e.g. ``"f(z)"``), for the error message.
+
+    Returns
+    -------
+    casadi.SX
+        The ``rows x 1`` column.
+
+    Raises
+    ------
+    InvalidSystemError
+        The value cannot be turned into a vector, or it does not have ``rows`` entries.
+    """
     try:
         if isinstance(value, (ca.SX, ca.MX, ca.DM)):
             expr = ca.SX(value) if isinstance(value, ca.DM) else value
@@ -45,7 +65,27 @@ def as_column(value, rows: int, what: str) -> ca.SX:
 
 
 def as_matrix(value, rows: int, cols: int, what: str) -> ca.SX:
-    """Turn a nested list / array / CasADi value into a ``rows x cols`` SX matrix, or raise InvalidSystemError."""
+    """Turn a nested list / array / CasADi value into a ``rows x cols`` SX matrix.
+
+    Parameters
+    ----------
+    value : array_like or casadi.SX or casadi.MX or casadi.DM
+        A nested list of ``rows`` rows with ``cols`` entries each, or a CasADi matrix.
+    rows, cols : int
+        The expected shape.
+    what : str
+        What the value is (e.g. ``"g(z)"``), for the error message.
+
+    Returns
+    -------
+    casadi.SX
+        The ``rows x cols`` matrix.
+
+    Raises
+    ------
+    InvalidSystemError
+        The value cannot be turned into a matrix, or its shape is not ``rows x cols``.
+    """
     if isinstance(value, (ca.SX, ca.MX, ca.DM)):
         expr = ca.SX(value) if isinstance(value, ca.DM) else value
         if expr.shape == (rows * cols, 1) and cols == 1:
@@ -73,6 +113,20 @@ def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
 
     ``math.sin(z)`` of a CasADi symbol silently returns ``nan`` (the symbol is converted to a float);
     this catches such expressions, which are NaN everywhere, without rejecting ones with a restricted domain.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        A function of one vector argument (the state).
+    what : str
+        What ``fn`` is (e.g. ``"f(z)"``), for the error message.
+    seed : int, optional
+        Seed of the random states (six normal samples shifted by 0.5).
+
+    Raises
+    ------
+    InvalidSystemError
+        Some output entry is NaN at all sampled states.
     """
     rng = np.random.default_rng(seed)
     n = fn.size1_in(0)
@@ -95,16 +149,25 @@ def _shared(expr, threshold: int = 2000):
 class ControlSystem:
     """The control-affine system ``z' = f(z) + g(z) u`` of eq. (controlSys), ``z`` in R^n, ``u`` in R^m.
 
-    Parameters
+    The constructor compiles ``f`` and ``g`` on CasADi symbols and checks their shapes.
+
+    Attributes
     ----------
-    f:
-        Callable ``f(z)`` returning ``n`` expressions (list, array or CasADi column).
-    g:
-        Callable ``g(z)`` returning an ``n x m`` nested list (or CasADi matrix).
-    n, m:
-        State and input dimensions.
-    name:
+    f : callable
+        ``f(z)`` returning ``n`` expressions (list, array or CasADi column), written with arithmetic and casadi
+        functions.
+    g : callable
+        ``g(z)`` returning an ``n x m`` nested list (or CasADi matrix).
+    n, m : int
+        State and input dimensions (``n >= 2``, ``m >= 1``).
+    name : str
         A label used in reports.
+
+    Raises
+    ------
+    InvalidSystemError
+        Dimensions that are not integers or too small, ``f``/``g`` not callable, of the wrong shape, not evaluable on
+        CasADi symbols or NaN everywhere.
     """
 
     f: Callable
@@ -146,21 +209,72 @@ class ControlSystem:
         return fns
 
     def drift(self, z) -> np.ndarray:
-        """``f(z)`` as a numpy vector."""
+        """``f(z)`` as a numpy vector.
+
+        Parameters
+        ----------
+        z : array_like
+            State, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``f(z)``, shape ``(n,)``.
+        """
         return np.array(self.functions[0](np.asarray(z, dtype=float)), dtype=float).reshape(-1)
 
     def input_matrix(self, z) -> np.ndarray:
-        """``g(z)`` as a numpy ``n x m`` array."""
+        """``g(z)`` as a numpy ``n x m`` array.
+
+        Parameters
+        ----------
+        z : array_like
+            State, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``g(z)``, shape ``(n, m)``.
+        """
         return np.array(self.functions[1](np.asarray(z, dtype=float)), dtype=float).reshape(self.n, self.m)
 
     def rhs(self, z, u) -> np.ndarray:
-        """``f(z) + g(z) u``."""
+        """``f(z) + g(z) u``, the right-hand side of eq. (controlSys).
+
+        Parameters
+        ----------
+        z : array_like
+            State, shape ``(n,)``.
+        u : array_like
+            Input, shape ``(m,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``z'``, shape ``(n,)``.
+        """
         return self.drift(z) + self.input_matrix(z) @ np.asarray(u, dtype=float).reshape(-1)
 
 
 @dataclass(frozen=True)
 class TransverseParts:
-    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 1 (iv))."""
+    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 1 (iv)).
+
+    Attributes
+    ----------
+    f0 : float
+        ``f0(x)``, the deviation of ``x0'`` from 1 without input.
+    fa : numpy.ndarray
+        ``fa(x) = F_a(x) - A(x0) xa``, the nonlinear part of the transverse drift, shape ``(n - 1,)``.
+    A : numpy.ndarray
+        ``A(x0)``, the linearization of the transverse drift on the orbit, shape ``(n - 1, n - 1)``.
+    g0 : numpy.ndarray
+        First row of ``G(x)``, shape ``(m,)``.
+    ga : numpy.ndarray
+        Transverse rows of ``G(x)``, shape ``(n - 1, m)``.
+    f0tilde : numpy.ndarray
+        ``f0tilde(x0)`` with ``f0 = f0tilde^T xa + O(|xa|^2)``, shape ``(n - 1,)``.
+    """
 
     f0: float
     fa: np.ndarray
@@ -174,9 +288,18 @@ class TransverseParts:
 class Lemma21Report:
     """Numerical check of Lemma 1 (i)-(iv) for a transverse system (maxima over sampled phases).
 
-    ``periodicity_error`` is (i); ``f0_on_orbit`` is (ii) at ``xa = 0``; ``fa_on_orbit`` and ``dfa_on_orbit``
-    are (iii); ``f0_linear_remainder = |f0 - f0tilde^T xa| / |xa|^2`` is bounded by (iv); ``x0_rate_error``
-    is ``|x0' - 1|`` on the orbit.
+    Attributes
+    ----------
+    periodicity_error : float
+        (i): ``|F(x0 + T, xa) - F(x0, xa)|`` and the same for ``G``.
+    f0_on_orbit : float
+        (ii): ``|f0|`` at ``xa = 0``.
+    fa_on_orbit, dfa_on_orbit : float
+        (iii): ``|fa|`` and ``|d fa / d xa|`` at ``xa = 0``.
+    f0_linear_remainder : float
+        ``|f0 - f0tilde^T xa| / |xa|^2``, bounded by (iv).
+    x0_rate_error : float
+        ``|x0' - 1|`` on the orbit.
     """
 
     periodicity_error: float
@@ -187,7 +310,18 @@ class Lemma21Report:
     x0_rate_error: float
 
     def passed(self, tol: float = 1e-8) -> bool:
-        """True if every item holds to ``tol``."""
+        """Whether every item of Lemma 1 holds to ``tol``.
+
+        Parameters
+        ----------
+        tol : float, optional
+            Bound on the errors of (i)-(iii) and on ``x0_rate_error``; (iv) needs a finite remainder.
+
+        Returns
+        -------
+        bool
+            True if every item holds.
+        """
         return (max(self.periodicity_error, self.f0_on_orbit, self.fa_on_orbit, self.dfa_on_orbit,
                     self.x0_rate_error) <= tol and np.isfinite(self.f0_linear_remainder))
 
@@ -202,6 +336,29 @@ class TransverseSystem:
     Build one with :meth:`from_callables` (a model stated in transverse coordinates, as the paper prints its
     examples) or :meth:`from_embedding` (derived from ``z' = f(z) + g(z) u`` through a coordinate change
     ``z = psi(x)``, e.g. Hale's frame of eq. def_trafo_Hale, see :func:`orbitlib.core.frame.transverse_system`).
+
+    Attributes
+    ----------
+    n, m : int
+        State and input dimensions.
+    period : float
+        Period ``T`` of the orbit in the phase ``x0``.
+    drift_fn : casadi.Function
+        ``x -> F(x)``, ``n x 1``.
+    input_fn : casadi.Function
+        ``x -> G(x)``, ``n x m``.
+    name : str
+        A label used in reports.
+    source : str
+        How the model was obtained (stated directly or derived through ``z = psi(x)``).
+    embedding_fn : casadi.Function
+        ``x -> z = psi(x)``, or None for a model stated in transverse coordinates.
+
+    Raises
+    ------
+    InvalidSystemError
+        The period is not positive, or the unforced drift on ``xa = 0`` is not ``(1, 0, ..., 0)`` (Remark 2, Lemma 1
+        (ii)-(iii)).
     """
 
     n: int
@@ -228,7 +385,34 @@ class TransverseSystem:
     @classmethod
     def from_callables(cls, n: int, m: int, period: float, drift: Callable, input_matrix: Callable, *,
                        name: str = "transverse system", source: str = "stated in transverse coordinates"):
-        """A model given directly in transverse coordinates: ``drift(x)`` (n entries) and ``input_matrix(x)`` (n x m)."""
+        """A model given directly in transverse coordinates: ``drift(x)`` (n entries) and ``input_matrix(x)`` (n x m).
+
+        Parameters
+        ----------
+        n, m : int
+            State and input dimensions.
+        period : float
+            Period ``T`` in the phase ``x0``.
+        drift : callable
+            ``F(x)`` of eq. (controlSys_transformed), written with arithmetic and casadi functions.
+        input_matrix : callable
+            ``G(x)``, an ``n x m`` nested list or CasADi matrix.
+        name : str, optional
+            A label used in reports.
+        source : str, optional
+            How the model was obtained.
+
+        Returns
+        -------
+        TransverseSystem
+            The compiled model.
+
+        Raises
+        ------
+        InvalidSystemError
+            ``drift`` or ``input_matrix`` has the wrong shape, cannot be evaluated on CasADi symbols or is NaN everywhere,
+            or the model does not have the orbit as its ``x0``-axis.
+        """
         x = ca.SX.sym("x", n)
         try:
             F = as_column(drift(x), n, "drift(x)")
@@ -249,6 +433,29 @@ class TransverseSystem:
 
         This is the derivation of eq. (controlSys_transformed) from eq. (controlSys) ([Hale], p. 217)
         for any local diffeomorphism ``psi`` whose ``x0``-axis parametrises the orbit by time.
+
+        Parameters
+        ----------
+        system : ControlSystem
+            The system in the original coordinates ``z``.
+        psi : callable
+            ``psi(x)`` returning ``n`` expressions, a local diffeomorphism with ``psi(x0, 0)`` on the orbit.
+        period : float
+            Period ``T`` of the orbit.
+        name : str or None, optional
+            A label; None names it after ``system``.
+        source : str, optional
+            How the model was obtained.
+
+        Returns
+        -------
+        TransverseSystem
+            The transformed system, with ``embedding_fn = psi``.
+
+        Raises
+        ------
+        InvalidSystemError
+            ``psi`` has the wrong shape, or the transformed drift on ``xa = 0`` is not ``(1, 0, ..., 0)``.
         """
         n, m = system.n, system.m
         x = ca.SX.sym("x", n)
@@ -261,19 +468,70 @@ class TransverseSystem:
 
     # -- evaluation ---------------------------------------------------------------------------------
     def drift(self, x) -> np.ndarray:
-        """``F(x) = (1 + f0(x), A(x0) xa + fa(x))``."""
+        """``F(x) = (1 + f0(x), A(x0) xa + fa(x))``.
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``F(x)``, shape ``(n,)``.
+        """
         return np.array(self.drift_fn(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
 
     def input_matrix(self, x) -> np.ndarray:
-        """``G(x) = (g0(x); ga(x))``, shape ``n x m``."""
+        """``G(x) = (g0(x); ga(x))``, shape ``n x m``.
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``G(x)``, shape ``(n, m)``.
+        """
         return np.array(self.input_fn(np.asarray(x, dtype=float)), dtype=float).reshape(self.n, self.m)
 
     def rhs(self, x, u) -> np.ndarray:
-        """``F(x) + G(x) u``."""
+        """``F(x) + G(x) u``, the right-hand side of eq. (controlSys_transformed).
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+        u : array_like
+            Input, shape ``(m,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``x'``, shape ``(n,)``.
+        """
         return self.drift(x) + self.input_matrix(x) @ np.asarray(u, dtype=float).reshape(-1)
 
     def to_z(self, x) -> np.ndarray:
-        """``z = psi(x)`` for a system built by :meth:`from_embedding`."""
+        """``z = psi(x)`` for a system built by :meth:`from_embedding`.
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``z``, shape ``(n,)``.
+
+        Raises
+        ------
+        ValueError
+            The system was stated in transverse coordinates and has no embedding.
+        """
         if self.embedding_fn is None:
             raise ValueError(f"{self.name} was stated in transverse coordinates; it has no embedding z = psi(x)")
         return np.array(self.embedding_fn(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
@@ -307,7 +565,18 @@ class TransverseSystem:
                            ["x"], ["f0", "fa", "A", "g0", "ga", "f0tilde"])
 
     def parts(self, x) -> TransverseParts:
-        """``f0, fa, A, g0, ga, f0tilde`` at the state ``x`` (``A`` and ``f0tilde`` at its phase)."""
+        """``f0, fa, A, g0, ga, f0tilde`` at the state ``x`` (``A`` and ``f0tilde`` at its phase).
+
+        Parameters
+        ----------
+        x : array_like
+            State ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        TransverseParts
+            The pieces of eq. (controlSys_transformed) at ``x``.
+        """
         out = self.parts_fn(np.asarray(x, dtype=float))
         k = self.n - 1
         return TransverseParts(
@@ -316,7 +585,22 @@ class TransverseSystem:
             ga=np.array(out[4], dtype=float).reshape(k, self.m), f0tilde=np.array(out[5], dtype=float).reshape(k))
 
     def lemma_2_1_report(self, phases: int = 32, radius: float = 1e-3, seed: int = 0) -> Lemma21Report:
-        """Check Lemma 1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``."""
+        """Check Lemma 1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``.
+
+        Parameters
+        ----------
+        phases : int, optional
+            Number of equally spaced phases in ``[0, T)``.
+        radius : float, optional
+            ``|xa|`` of the random transverse states at which (i) and (iv) are checked.
+        seed : int, optional
+            Seed of the random directions.
+
+        Returns
+        -------
+        Lemma21Report
+            The maxima of the errors over the sampled phases.
+        """
         rng = np.random.default_rng(seed)
         k = self.n - 1
         per = f0o = fao = dfao = rem = rate = 0.0
