@@ -37,7 +37,39 @@ SCHEMES = ("trapezoidal", "hermite-simpson", "legendre", "piecewise-constant")
 
 @dataclass(frozen=True)
 class OCPSolution:
-    """A solved transcription: trajectory at the knots, cost, and IPOPT's report."""
+    """A solved transcription: trajectory at the knots, cost, and IPOPT's report.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Knot times, shape ``(knots,)``.
+    s, x : numpy.ndarray
+        Plant states and their transverse coordinates at the knots, shape ``(knots, n)``.
+    u : numpy.ndarray
+        Inputs at the knots, shape ``(knots, m)``.
+    cost : float
+        The optimal cost, terminal cost included.
+    terminal_cost : float
+        The terminal cost ``1/2 xa^T P xa`` at the horizon (0 without one).
+    status : str
+        IPOPT's return status.
+    success : bool
+        Whether IPOPT converged.
+    iterations : int
+        IPOPT's iteration count.
+    solve_time : float
+        Wall time of the solve in seconds.
+    scheme : str
+        The transcription.
+    knots : int
+        Number of knot points.
+    horizon : float
+        Time horizon.
+    guess : str
+        Label of the initial guess.
+    w : numpy.ndarray
+        The NLP's solution vector (for warm starts).
+    """
 
     t: np.ndarray = field(repr=False)
     s: np.ndarray = field(repr=False)
@@ -58,7 +90,21 @@ class OCPSolution:
 
 @dataclass(frozen=True)
 class MultiStartResult:
-    """Solutions from several initial guesses; ``best`` is the cheapest converged one."""
+    """Solutions from several initial guesses; ``best`` is the cheapest converged one.
+
+    Attributes
+    ----------
+    best : OCPSolution
+        The cheapest converged solution.
+    solutions : tuple
+        Every converged :class:`OCPSolution`.
+    failures : tuple
+        ``(label, message)`` of the guesses from which IPOPT failed.
+    distinct_optima : bool
+        Whether the converged costs differ by more than the relative tolerance.
+    cost_spread : float
+        ``(max cost - min cost) / best cost``.
+    """
 
     best: OCPSolution
     solutions: tuple
@@ -94,16 +140,27 @@ class DirectCollocation:
 
     Parameters
     ----------
-    plant:
+    plant : Plant
         Dynamics and cost (:class:`~orbitlib.control.plant.Plant`).
-    horizon, knots:
-        Time horizon and number of knot points (the paper: 10 s and 1000).
-    scheme:
+    horizon : float, optional
+        Time horizon (the paper: 10 s).
+    knots : int, optional
+        Number of knot points, at least 3 (the paper: 1000).
+    scheme : str, optional
         One of ``SCHEMES``: ``'trapezoidal'``, ``'hermite-simpson'``, ``'legendre'``, ``'piecewise-constant'``.
-    terminal:
+    terminal : PeriodicRiccatiSolution or None, optional
         ``None`` or a :class:`~orbitlib.core.riccati.PeriodicRiccatiSolution` for the terminal cost ``1/2 xa^T P xa``.
-    tol, max_iter:
-        IPOPT's tolerance and iteration limit.
+    tol : float, optional
+        IPOPT's tolerance.
+    max_iter : int, optional
+        IPOPT's iteration limit.
+    rk4_substeps : int, optional
+        RK4 steps per interval of the ``'piecewise-constant'`` scheme.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``scheme`` or fewer than 3 knots.
     """
 
     def __init__(self, plant: Plant, *, horizon: float = 10.0, knots: int = 1000, scheme: str = "trapezoidal",
@@ -233,7 +290,22 @@ class DirectCollocation:
         return out
 
     def guess_from_trajectory(self, t, s, u) -> np.ndarray:
-        """Initial guess vector from a (simulated) trajectory: linear interpolation at the variables' times."""
+        """Initial guess vector from a (simulated) trajectory: linear interpolation at the variables' times.
+
+        Parameters
+        ----------
+        t : array_like
+            Increasing times, shape ``(N,)``.
+        s : array_like
+            Plant states at ``t``, shape ``(N, n)``.
+        u : array_like
+            Inputs at ``t``, shape ``(N, m)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The NLP's variable vector.
+        """
         t, s, u = np.asarray(t), np.atleast_2d(s), np.atleast_2d(u)
         interp = lambda arr, tt: np.stack([np.interp(tt, t, arr[:, i]) for i in range(arr.shape[1])])  # noqa: E731
         parts = []
@@ -261,7 +333,25 @@ class DirectCollocation:
     def solve(self, s0, guess=None, *, label: str = "") -> OCPSolution:
         """Solve from the initial state ``s0``; ``guess`` is a vector, ``(t, s, u)`` trajectory, or ``None`` (constant).
 
-        Raises :class:`~orbitlib.errors.IpoptError` when IPOPT does not converge.
+        Parameters
+        ----------
+        s0 : array_like
+            Initial plant state, shape ``(n,)``.
+        guess : numpy.ndarray or tuple or None, optional
+            The NLP's variable vector, a trajectory ``(t, s, u)`` (see :meth:`guess_from_trajectory`), or None for the
+            constant state ``s0`` with zero input.
+        label : str, optional
+            Name of the guess, for reports and error messages.
+
+        Returns
+        -------
+        OCPSolution
+            The optimal trajectory at the knots, its cost and IPOPT's report.
+
+        Raises
+        ------
+        IpoptError
+            IPOPT does not converge.
         """
         s0 = np.asarray(s0, dtype=float).reshape(-1)
         n = self.plant.n
@@ -295,7 +385,26 @@ class DirectCollocation:
 
 
 def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 2001) -> dict[str, tuple]:
-    """Trajectories to start from: free motion, the linear PRE closed loop, and closed loops with the gain halved/doubled."""
+    """Trajectories to start from: free motion, the linear PRE closed loop, and closed loops with the gain halved/doubled.
+
+    Guesses whose simulation fails are skipped; the constant state is always there.
+
+    Parameters
+    ----------
+    ocp : DirectCollocation
+        The transcription (its plant and horizon).
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    riccati : PeriodicRiccatiSolution or None, optional
+        For the closed-loop guesses (None: free motion and the constant state only).
+    samples : int, optional
+        Number of output times of the simulations.
+
+    Returns
+    -------
+    dict
+        ``{label: (t, s, u)}``.
+    """
     plant = ocp.plant
     out = {}
     zero = lambda s: ca.DM.zeros(plant.m)  # noqa: E731
@@ -322,6 +431,31 @@ def multistart(ocp: DirectCollocation, s0, riccati=None, *, guesses: dict | None
 
     With ``screen`` (a cheaper :class:`DirectCollocation` of the same problem, e.g. trapezoidal), the starts run on
     it and each distinct local optimum found is then polished on ``ocp`` from the screened trajectory.
+
+    Parameters
+    ----------
+    ocp : DirectCollocation
+        The transcription of the final solves.
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    riccati : PeriodicRiccatiSolution or None, optional
+        For the linear closed-loop guesses (None: free motion and the constant state only).
+    guesses : dict or None, optional
+        ``{label: guess}`` to start from instead of :func:`initial_guesses`.
+    screen : DirectCollocation or None, optional
+        A cheaper transcription for the starts.
+    rel_tol : float, optional
+        Relative cost difference beyond which two optima count as distinct.
+
+    Returns
+    -------
+    MultiStartResult
+        The solutions, the failures and the best solution.
+
+    Raises
+    ------
+    IpoptError
+        IPOPT failed from every guess.
     """
     stage = screen if screen is not None else ocp
     guesses = guesses if guesses is not None else initial_guesses(stage, s0, riccati)
@@ -398,6 +532,25 @@ def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettin
     """The (cached) :class:`DirectCollocation` of ``settings`` and its screen (or ``None``): the one place that builds them.
 
     Building an NLP takes longer than most solves, so each configuration is built once per process.
+
+    Parameters
+    ----------
+    plant : Plant
+        Dynamics and cost.
+    riccati : PeriodicRiccatiSolution
+        For the terminal cost (if ``settings.terminal_cost``).
+    settings : OCPSettings, optional
+        The transcription, horizon and screen.
+
+    Returns
+    -------
+    tuple
+        ``(ocp, screen)``: the final transcription and the screen (None without ``settings.screen_scheme``).
+
+    Raises
+    ------
+    ValueError
+        An unknown scheme or fewer than 3 knots in ``settings``.
     """
     key = (id(plant), id(riccati), settings)
     if key in _SOLVERS:

@@ -70,7 +70,14 @@ class CostComparison:
         return None if None in (self.J_feedback, self.J_optimal) else self.J_feedback / self.J_optimal - 1.0
 
     def as_dict(self) -> dict:
-        """JSON-ready summary."""
+        """JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            The initial state, the three costs, their ratios, the optimal-control settings and the errors of the parts
+            that failed.
+        """
         out = {"z0": self.s0.tolist(), "x0": self.x0.tolist(), "J_linear": self.J_linear,
                "J_optimal": self.J_optimal, "J_optimal_verified": self.optimal_verified,
                "J_nonlinear_feedback": self.J_feedback, "linear_vs_optimal": self.linear_vs_optimal,

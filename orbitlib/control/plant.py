@@ -27,7 +27,25 @@ __all__ = ["Plant"]
 
 @dataclass(frozen=True)
 class Plant:
-    """``s' = F(s) + G(s) u`` with transverse coordinates ``x = phi(s)`` and the cost of ``problem``."""
+    """``s' = F(s) + G(s) u`` with transverse coordinates ``x = phi(s)`` and the cost of ``problem``.
+
+    Attributes
+    ----------
+    problem : OrbitalProblem
+        The problem whose cost (and periodic Riccati data) the plant carries.
+    n, m : int
+        State and input dimensions of the plant.
+    rhs_fn : casadi.Function
+        ``(s, u) -> s'``.
+    to_x_fn : casadi.Function
+        ``s -> x = (x0, xa)``.
+    name : str
+        A label used in reports.
+    from_x : callable
+        ``x -> s`` (numpy), for initial states given in transverse coordinates; None if there is none.
+    lower, upper : tuple
+        Bounds on ``s`` that optimal control keeps (e.g. a positive radius); None for no bounds.
+    """
 
     problem: OrbitalProblem = field(repr=False)
     n: int
@@ -41,7 +59,20 @@ class Plant:
 
     @classmethod
     def from_transverse(cls, problem: OrbitalProblem, *, name: str | None = None) -> "Plant":
-        """The transverse model of ``problem`` itself (``s = x``)."""
+        """The transverse model of ``problem`` itself (``s = x``).
+
+        Parameters
+        ----------
+        problem : OrbitalProblem
+            The problem.
+        name : str or None, optional
+            A label; None uses the system's name.
+
+        Returns
+        -------
+        Plant
+            The plant with ``phi`` the identity.
+        """
         sys = problem.system
         s = ca.SX.sym("s", sys.n)
         u = ca.SX.sym("u", sys.m)
@@ -56,6 +87,31 @@ class Plant:
 
         ``lower``/``upper`` (sequences with ``None`` or ``+-inf`` for no bound) restrict the states that optimal
         control may visit, e.g. a positive radius where the model is singular at ``z1 = 0``.
+
+        Parameters
+        ----------
+        problem : OrbitalProblem
+            The problem in transverse coordinates whose cost the plant carries.
+        system : ControlSystem
+            The original dynamics.
+        phi : callable
+            ``phi(z)`` returning the ``n`` transverse coordinates ``(x0, xa)``.
+        from_x : callable or None, optional
+            ``x -> z`` (numpy); None uses the embedding of ``problem``'s system if it has one.
+        name : str or None, optional
+            A label; None uses the system's name.
+        lower, upper : sequence of float, optional
+            Bounds on ``z`` for optimal control.
+
+        Returns
+        -------
+        Plant
+            The plant in the original coordinates.
+
+        Raises
+        ------
+        InvalidSystemError
+            ``phi(z)`` does not return ``n`` entries.
         """
         z = ca.SX.sym("z", system.n)
         u = ca.SX.sym("u", system.m)
@@ -69,33 +125,97 @@ class Plant:
                    tuple(lower) if lower is not None else None, tuple(upper) if upper is not None else None)
 
     def with_problem(self, problem: OrbitalProblem) -> "Plant":
-        """The same dynamics with the cost (and PRE data) of another problem, e.g. other weights."""
+        """The same dynamics with the cost (and PRE data) of another problem, e.g. other weights.
+
+        Parameters
+        ----------
+        problem : OrbitalProblem
+            The other problem (same transverse coordinates).
+
+        Returns
+        -------
+        Plant
+            A copy with ``problem`` replaced.
+        """
         from dataclasses import replace
 
         return replace(self, problem=problem)
 
     # -- evaluation -----------------------------------------------------------------------------------------
     def to_x(self, s) -> np.ndarray:
-        """Transverse coordinates ``x = phi(s)`` (for an array of states, row by row)."""
+        """Transverse coordinates ``x = phi(s)`` (for an array of states, row by row).
+
+        Parameters
+        ----------
+        s : array_like
+            A plant state, shape ``(n,)``, or states, shape ``(N, n)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``x``, of the shape of ``s``.
+        """
         s = np.asarray(s, dtype=float)
         if s.ndim == 1:
             return np.array(self.to_x_fn(s), dtype=float).reshape(-1)
         return np.array(self.to_x_fn.map(s.shape[0])(s.T), dtype=float).T
 
     def state_from_x(self, x) -> np.ndarray:
-        """The plant state with transverse coordinates ``x`` (raises if the plant has no inverse map)."""
+        """The plant state with transverse coordinates ``x``.
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse coordinates ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The plant state ``s``, shape ``(n,)``.
+
+        Raises
+        ------
+        ValueError
+            The plant has no inverse map ``from_x``.
+        """
         if self.from_x is None:
             raise ValueError(f"{self.name}: no map from transverse coordinates to the plant state; give from_x")
         return np.asarray(self.from_x(x), dtype=float).reshape(-1)
 
     def stage_cost_expr(self, s, u):
-        """``1/2 xa^T Q(x0) xa + u^T R u`` at ``x = phi(s)`` (eq. cost_new_coordinates) as a CasADi expression."""
+        """``1/2 xa^T Q(x0) xa + u^T R u`` at ``x = phi(s)`` (eq. cost_new_coordinates) as a CasADi expression.
+
+        Parameters
+        ----------
+        s : casadi.SX or casadi.MX
+            Plant state symbol, ``n x 1``.
+        u : casadi.SX or casadi.MX
+            Input symbol, ``m x 1``.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            The running cost.
+        """
         x = self.to_x_fn(s)
         xa = x[1:]
         return 0.5 * ca.mtimes([xa.T, self.problem.Q_expr(x[0]), xa]) + ca.mtimes([u.T, ca.DM(self.problem.R), u])
 
     def feedback_expr(self, s, riccati):
-        """The linear PRE feedback ``u = -K(x0) xa`` (``K = 1/2 R^{-1} ga^T P``) at ``x = phi(s)``, as an expression."""
+        """The linear PRE feedback ``u = -K(x0) xa`` (``K = 1/2 R^{-1} ga^T P``) at ``x = phi(s)``, as an expression.
+
+        Parameters
+        ----------
+        s : casadi.SX or casadi.MX
+            Plant state symbol, ``n x 1``.
+        riccati : PeriodicRiccatiSolution
+            The periodic Riccati solution ``P`` of the plant's problem.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            The input, ``m x 1``.
+        """
         x = self.to_x_fn(s)
         gain = riccati.lq.input_gain(x[0])
         return -ca.mtimes([gain, riccati.interpolant.casadi(x[0]), x[1:]])

@@ -26,7 +26,23 @@ __all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", 
 
 @dataclass(frozen=True)
 class ClosedLoopResult:
-    """A closed-loop trajectory: times, plant states ``s``, transverse ``x``, inputs ``u`` and the cost ``J(t)``."""
+    """A closed-loop trajectory: times, plant states ``s``, transverse ``x``, inputs ``u`` and the cost ``J(t)``.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Output times, shape ``(N,)``.
+    s, x : numpy.ndarray
+        Plant states and their transverse coordinates, shape ``(N, n)``.
+    u : numpy.ndarray
+        Inputs, shape ``(N, m)``.
+    cost_history : numpy.ndarray
+        Accumulated cost ``J(t)``, shape ``(N,)``.
+    horizon : float
+        Length of the simulation.
+    sample_time : float
+        Hold time of a sampled-data loop; None for a continuous one.
+    """
 
     t: np.ndarray = field(repr=False)
     s: np.ndarray = field(repr=False)
@@ -47,7 +63,18 @@ class ClosedLoopResult:
         return float(np.linalg.norm(self.x[-1, 1:]))
 
     def tail(self, fraction: float = 0.5) -> float:
-        """Cost accumulated over the last ``fraction`` of the horizon (small when the cost has converged)."""
+        """Cost accumulated over the last ``fraction`` of the horizon (small when the cost has converged).
+
+        Parameters
+        ----------
+        fraction : float, optional
+            Fraction of the horizon, counted from its end.
+
+        Returns
+        -------
+        float
+            ``J(horizon) - J((1 - fraction) horizon)``.
+        """
         k = int(round((1 - fraction) * (len(self.t) - 1)))
         return float(self.cost_history[-1] - self.cost_history[k])
 
@@ -57,6 +84,33 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     """Simulate ``s' = F(s) + G(s) u`` under ``u = feedback(s)`` (a CasADi expression of the symbol ``s``).
 
     With ``sample_time`` the input is computed at ``t_k = k * sample_time`` and held (zero-order hold).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant and its cost.
+    feedback : callable
+        ``feedback(s)`` returning the ``m`` inputs as a CasADi expression of the state symbol.
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    horizon : float
+        Length of the simulation.
+    sample_time : float or None, optional
+        Hold time of a sampled-data loop; None for a continuous loop.
+    samples : int, optional
+        Number of output times of a continuous loop.
+    rtol : float, optional
+        CVODES relative tolerance.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The trajectory and its cost.
+
+    Raises
+    ------
+    IntegrationError
+        The closed loop could not be integrated (the feedback may not stabilise from ``s0``).
     """
     n, m = plant.n, plant.m
     s = ca.SX.sym("s", n)
@@ -101,14 +155,68 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
 
 
 def simulate_linear_feedback(plant: Plant, riccati, s0, horizon: float, **kwargs) -> ClosedLoopResult:
-    """The linear PRE controller ``u = -1/2 R^{-1} ga(x0)^T P(x0) xa`` (Section 6) in closed loop on ``plant``."""
+    """The linear PRE controller ``u = -1/2 R^{-1} ga(x0)^T P(x0) xa`` (Section 6) in closed loop on ``plant``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant and its cost.
+    riccati : PeriodicRiccatiSolution
+        The periodic Riccati solution ``P`` of the plant's problem.
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    horizon : float
+        Length of the simulation.
+    **kwargs
+        Passed to :func:`simulate_feedback` (``sample_time``, ``samples``, ``rtol``).
+
+    Returns
+    -------
+    ClosedLoopResult
+        The trajectory and its cost.
+
+    Raises
+    ------
+    IntegrationError
+        The closed loop could not be integrated.
+    """
     return simulate_feedback(plant, lambda s: plant.feedback_expr(s, riccati), s0, horizon, **kwargs)
 
 
 def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: float = 10.0,
                             max_horizon: float = 1280.0, rel_tol: float = 1e-9, **kwargs) -> ClosedLoopResult:
-    """The infinite-horizon cost of ``u = feedback(s)``: the horizon doubles until the cost of its second half is below
-    ``rel_tol`` of the total (or ``max_horizon`` is reached; the result's ``tail()`` says how far it converged)."""
+    """The infinite-horizon cost of ``u = feedback(s)``, by doubling the horizon until the cost has converged.
+
+    The horizon doubles until the cost of its second half is below ``rel_tol`` of the total (or ``max_horizon`` is
+    reached; the result's ``tail()`` says how far it converged).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant and its cost.
+    feedback : callable
+        ``feedback(s)`` returning the inputs as a CasADi expression of the state symbol.
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    horizon : float, optional
+        First horizon.
+    max_horizon : float, optional
+        Longest horizon.
+    rel_tol : float, optional
+        Relative cost of the second half of the horizon that counts as converged.
+    **kwargs
+        Passed to :func:`simulate_feedback`.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The closed loop over the last horizon tried.
+
+    Raises
+    ------
+    IntegrationError
+        The closed loop could not be integrated.
+    """
     while True:
         res = simulate_feedback(plant, feedback, s0, horizon, **kwargs)
         if res.tail() <= rel_tol * max(1e-300, res.cost) or 2 * horizon > max_horizon:
@@ -117,13 +225,61 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
 
 
 def converged_linear_cost(plant: Plant, riccati, s0, **kwargs) -> ClosedLoopResult:
-    """The infinite-horizon cost of the linear PRE controller (:func:`converged_feedback_cost` of its closed loop)."""
+    """The infinite-horizon cost of the linear PRE controller (:func:`converged_feedback_cost` of its closed loop).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant and its cost.
+    riccati : PeriodicRiccatiSolution
+        The periodic Riccati solution ``P`` of the plant's problem.
+    s0 : array_like
+        Initial plant state, shape ``(n,)``.
+    **kwargs
+        Passed to :func:`converged_feedback_cost`.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The closed loop over the last horizon tried.
+
+    Raises
+    ------
+    IntegrationError
+        The closed loop could not be integrated.
+    """
     return converged_feedback_cost(plant, lambda s: plant.feedback_expr(s, riccati), s0, **kwargs)
 
 
 def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,
                             rtol: float = 1e-8) -> ClosedLoopResult:
-    """``x' = F(x) + G(x) u(x)`` on the transverse system of ``problem`` with a numpy feedback ``u(x)``, and its cost."""
+    """``x' = F(x) + G(x) u(x)`` on the transverse system of ``problem`` with a numpy feedback ``u(x)``, and its cost.
+
+    Parameters
+    ----------
+    problem : OrbitalProblem
+        The problem in transverse coordinates.
+    feedback : callable
+        ``u(x)`` returning the ``m`` inputs (numpy) at the transverse state ``x``.
+    x_init : array_like
+        Initial transverse state, shape ``(n,)``.
+    horizon : float
+        Length of the simulation.
+    samples : int, optional
+        Number of output times.
+    rtol : float, optional
+        Relative tolerance of the DOP853 integrator.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The trajectory (``s = x``) and its cost; its ``wall_time`` attribute holds the seconds taken.
+
+    Raises
+    ------
+    IntegrationError
+        The integrator failed.
+    """
     sys = problem.system
     n = problem.n
 
