@@ -155,7 +155,7 @@ class SeriesError(OrbitlibError):
 
 
 class SeriesInputError(SeriesError, ValueError):
-    """Bad arguments to :func:`solve_series` (degree, phases, a Riccati solution of another problem)."""
+    """Bad arguments to :func:`~orbitlib.synthesis.series.solve_series` (degree, phases, a Riccati solution of another problem)."""
 
 
 class SeriesAccuracyError(SeriesError):

@@ -30,20 +30,58 @@ __all__ = ["InvariantCircle", "OrbitFamily", "invariant_circle", "continue_famil
 
 
 def normal_multipliers(monodromy: np.ndarray) -> np.ndarray:
-    """The multipliers of a circle's monodromy without the two trivial ones (those closest to 1)."""
+    """The multipliers of a circle's monodromy without the two trivial ones (those closest to 1).
+
+    Parameters
+    ----------
+    monodromy : numpy.ndarray
+        ``DPhi_H(tau)`` from a point of the circle, shape ``(2n, 2n)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The ``2n - 2`` normal multipliers (complex).
+    """
     lam = np.linalg.eigvals(monodromy)
     return lam[np.argsort(np.abs(lam - 1.0))][2:]
 
 
 def hyperbolicity_gap(monodromy: np.ndarray) -> float:
-    """``min | |lambda| - 1 |`` over the normal multipliers: positive iff Theorem 1's splitting exists."""
+    """``min | |lambda| - 1 |`` over the normal multipliers: positive iff Theorem 1's splitting exists.
+
+    Parameters
+    ----------
+    monodromy : numpy.ndarray
+        ``DPhi_H(tau)`` from a point of the circle, shape ``(2n, 2n)``.
+
+    Returns
+    -------
+    float
+        The gap (``inf`` without normal multipliers).
+    """
     nm = normal_multipliers(monodromy)
     return float(np.min(np.abs(np.abs(nm) - 1.0))) if nm.size else np.inf
 
 
 @dataclass(frozen=True)
 class InvariantCircle:
-    """One member ``Gamma(e)`` of the family: its start ``q(0) = (0, a(e))``, return time and accuracy."""
+    """One member ``Gamma(e)`` of the family: its start ``q(0) = (0, a(e))``, return time and accuracy.
+
+    Attributes
+    ----------
+    e : float
+        The energy ``H = e`` on the circle.
+    tau : float
+        The return time ``tau(e)`` to ``x0 = T``.
+    q0 : numpy.ndarray
+        The start ``q(0) = (0, a(e))``, shape ``(2n,)``.
+    monodromy : numpy.ndarray
+        ``DPhi_H(tau)`` at ``q(0)``, shape ``(2n, 2n)``.
+    residual : float
+        The Newton residual of the closing conditions.
+    iterations : int
+        Newton steps.
+    """
 
     e: float
     tau: float
@@ -55,7 +93,17 @@ class InvariantCircle:
 
 @dataclass(frozen=True)
 class OrbitFamily:
-    """The computed family ``Gamma(e)``, ``e`` in ``[e_min, e_max]``, and why the continuation stopped there."""
+    """The computed family ``Gamma(e)``, ``e`` in ``[e_min, e_max]``, and why the continuation stopped there.
+
+    Attributes
+    ----------
+    circles : tuple
+        The :class:`InvariantCircle` members, sorted by ``e``.
+    stop_reason : str
+        Why the continuation stopped (limit reached, step collapsed, time budget).
+    period : float
+        The period ``T`` of Gamma_0.
+    """
 
     circles: tuple
     stop_reason: str
@@ -72,7 +120,18 @@ class OrbitFamily:
         return np.array([c.tau for c in self.circles])
 
     def circle(self, e: float) -> InvariantCircle:
-        """The computed member closest to ``e``."""
+        """The computed member closest to ``e``.
+
+        Parameters
+        ----------
+        e : float
+            An energy.
+
+        Returns
+        -------
+        InvariantCircle
+            The member with the nearest energy.
+        """
         return self.circles[int(np.argmin(np.abs(self.e - e)))]
 
 
@@ -139,7 +198,35 @@ def _newton(sh: _Shooter, T: float, e: float, w0: np.ndarray, K: int, tol: float
 
 def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle | None = None, segments: int = 4,
                      tol: float = 1e-10, max_iter: int = 25, rtol: float = 1e-11) -> InvariantCircle:
-    """The member ``Gamma(e)`` of Proposition 2 near ``guess`` (default: Gamma_0 itself)."""
+    """The member ``Gamma(e)`` of Proposition 2 near ``guess`` (default: Gamma_0 itself).
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system of the problem.
+    e : float
+        The energy of the circle.
+    guess : InvariantCircle or None, optional
+        A nearby member to start Newton from (None: Gamma_0, ``q(0) = 0``, ``tau = T``).
+    segments : int, optional
+        Number of multiple-shooting segments of the return time.
+    tol : float, optional
+        Newton tolerance on the closing conditions.
+    max_iter : int, optional
+        Bound on the Newton steps.
+    rtol : float, optional
+        CVODES relative tolerance.
+
+    Returns
+    -------
+    InvariantCircle
+        The circle with its monodromy.
+
+    Raises
+    ------
+    ContinuationError
+        Newton did not converge to the tolerance.
+    """
     return _circle(_Shooter(ham, rtol), ham.period, e, guess, segments, tol, max_iter)
 
 

@@ -72,6 +72,25 @@ class LaminationFeedback:
     exceeds ``atol + tol * scale`` (``scale`` the size of the HJE's terms, see ``_relative_residual``) cut each
     ray ``(x0, d)``, and the region of the feedback is the star-shaped set inside
     those cuts. Outside it :class:`~orbitlib.errors.OutsideRegionError` is raised.
+
+    Attributes
+    ----------
+    lamination : Lamination
+        The sampled lamination ``L``.
+    riccati : PeriodicRiccatiSolution
+        The periodic Riccati solution of the linear part ``p = P(x0) xa``.
+    delta : float
+        Scale of the radial grid ``r = delta (e^w - 1)``.
+    x0_grid, dirs, w_grid : numpy.ndarray
+        The grid's phases, directions in the ``xa``-space and radial coordinates.
+    splines : list
+        Interpolants of the costate correction on the grid.
+    w_limit : numpy.ndarray
+        ``(phases, directions)``: the certified extent of each ray in ``w``.
+    samples : int
+        Number of valid lamination samples the feedback was built from.
+    tol, atol : float
+        Relative and absolute HJE-residual tolerances of the certified region.
     """
 
     lamination: Lamination = field(repr=False)
@@ -103,7 +122,18 @@ class LaminationFeedback:
         return x0, j, frac, w
 
     def inside(self, x) -> bool:
-        """Whether ``x`` lies in the certified region of the feedback."""
+        """Whether ``x`` lies in the certified region of the feedback.
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        bool
+            True inside the region.
+        """
         x = np.asarray(x, dtype=float)
         x0, j, frac, w = self._locate(x)
         h = self.x0_grid[1] - self.x0_grid[0]
@@ -113,7 +143,23 @@ class LaminationFeedback:
         return w <= lim
 
     def costate(self, x) -> np.ndarray:
-        """``xi(x)`` (``p`` on L above ``x``); raises :class:`~orbitlib.errors.OutsideRegionError` outside the certified region."""
+        """``xi(x)`` (``p`` on L above ``x``).
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The costate, shape ``(n,)``.
+
+        Raises
+        ------
+        OutsideRegionError
+            ``x`` is outside the certified region.
+        """
         x = np.asarray(x, dtype=float).reshape(-1)
         if not self.inside(x):
             raise OutsideRegionError(f"state {np.array2string(x, precision=4)} lies outside the region where the "
@@ -133,7 +179,23 @@ class LaminationFeedback:
         return np.array(self.lamination.hamiltonian.ubar_fn(np.r_[x, p]), dtype=float).reshape(-1)
 
     def hje_residual(self, x) -> np.ndarray:
-        """``H(x, xi(x))`` at states ``x`` (rows): zero where ``V`` solves the HJE (eq. HJE_newCordinate)."""
+        """``H(x, xi(x))`` at states ``x`` (rows): zero where ``V`` solves the HJE (eq. HJE_newCordinate).
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse states, shape ``(N, n)`` or ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            One residual per state, shape ``(N,)``.
+
+        Raises
+        ------
+        OutsideRegionError
+            A state is outside the certified region.
+        """
         x = np.atleast_2d(np.asarray(x, dtype=float))
         p = np.vstack([self.costate(v) for v in x])
         ham = self.lamination.hamiltonian
@@ -316,7 +378,37 @@ def _resample_curves(lam: Lamination, x0_grid, dirs, w_grid, delta, linear) -> n
 def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases: int | None = None,
                         radii: int | None = None, angles: int = 32, tol: float = 1e-2,
                         atol: float = 1e-6) -> LaminationFeedback:
-    """Build the interpolated feedback from the valid samples of ``lam`` and certify its region by the HJE residual."""
+    """Build the interpolated feedback from the valid samples of ``lam`` and certify its region by the HJE residual.
+
+    Parameters
+    ----------
+    lam : Lamination
+        The sampled lamination ``L`` (``n = 2`` or ``n = 3``).
+    riccati : PeriodicRiccatiSolution
+        The periodic Riccati solution of the linear part.
+    delta : float, optional
+        Scale of the radial grid ``r = delta (e^w - 1)``.
+    phases : int or None, optional
+        Grid phases (None: 129 for ``n = 2``, 33 for ``n = 3``).
+    radii : int or None, optional
+        Radial grid points (None: 240 for ``n = 2``, 100 for ``n = 3``).
+    angles : int, optional
+        Directions in the ``xa``-plane for ``n = 3``.
+    tol : float, optional
+        Relative HJE-residual tolerance of the certified region.
+    atol : float, optional
+        Absolute HJE-residual tolerance.
+
+    Returns
+    -------
+    LaminationFeedback
+        The feedback with its certified region.
+
+    Raises
+    ------
+    NotImplementedError
+        ``n > 3``.
+    """
     from scipy.interpolate import RectBivariateSpline
 
     x, p, _ = lam.samples()
@@ -367,10 +459,26 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
 
 
 def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray, *, per_point: bool = False) -> dict:
-    """HJE residual ``H(x, xi(x))`` on the grid points inside the certified region: max and RMS, absolute and
-    relative to the size of the HJE's terms, ``max_excess = max |H| / (atol + tol * scale)`` (at most 1 on the
-    certified grid, near 1 between its nodes), and the fraction of the grid inside the region. With ``per_point``
-    also ``relative_per_point``: ``|H| / scale`` at every grid point (``NaN`` outside the region)."""
+    """HJE residual ``H(x, xi(x))`` (eq. HJE_newCordinate) on the grid points inside the certified region.
+
+    Reports the max and RMS, absolute and relative to the size of the HJE's terms, ``max_excess = max |H| / (atol +
+    tol * scale)`` (at most 1 on the certified grid, near 1 between its nodes), and the fraction of the grid inside the
+    region.
+
+    Parameters
+    ----------
+    fb : LaminationFeedback
+        The feedback.
+    x_grid : numpy.ndarray
+        Transverse states, shape ``(N, n)``.
+    per_point : bool, optional
+        Also return ``relative_per_point``: ``|H| / scale`` at every grid point (``NaN`` outside the region).
+
+    Returns
+    -------
+    dict
+        ``max``, ``rms``, ``max_relative``, ``max_excess``, ``points``, ``coverage`` (and ``relative_per_point``).
+    """
     pts = np.atleast_2d(x_grid)
     inside = np.array([fb.inside(x) for x in pts])
     rel_all = np.full(len(pts), np.nan)

@@ -37,24 +37,32 @@ class Lamination:
 
     Attributes
     ----------
-    q:
+    hamiltonian : HamiltonianSystem
+        The Hamiltonian system whose flow sweeps out ``L``.
+    theta, directions, s : numpy.ndarray
+        The grid: base phases on Gamma_0, starting directions in ``N^s`` and backward times along each trajectory.
+    q : numpy.ndarray
         ``(N_theta, N_v, N_s, 2n)`` states ``(x, p)``; ``NaN`` after a trajectory stopped (blow-up or exit).
-    V:
+    V : numpy.ndarray
         ``(N_theta, N_v, N_s)`` cost-to-go along ``L``.
-    valid:
+    valid : numpy.ndarray
         ``(N_theta, N_v, N_s)``: inside the computed region (before the first sample along the trajectory where an
         accuracy check fails or the projection's Jacobian changes sign).
-    max_H, max_omega, max_dV_mismatch:
+    epsilon : float
+        Amplitude of the start on the linear fibre.
+    max_H, max_omega, max_dV_mismatch : float
         ``max |H|`` on the valid samples; ``max |omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` over pairs of tangent vectors;
         ``max |dV/dtheta - p . dx/dtheta| / (|p| |dx/dtheta|)``.
-    omega:
+    boundary_s : numpy.ndarray
+        ``(N_theta, N_v)``: the backward time at which the valid part of each trajectory ends.
+    omega : numpy.ndarray
         ``(N_theta, N_v, N_s)``: the largest ``|omega(Q_a, Q_b)| / (|Q_a| |Q_b|)`` at each valid sample (``NaN``
         outside the region), whose maximum is ``max_omega``.
-    stop_reason:
+    stop_reason : numpy.ndarray
         ``(N_theta, N_v)`` codes into :data:`STOP_REASONS`: why each trajectory's part of the region ends.
-    refinements:
+    refinements : int
         How often the sampling was refined or extended (see :func:`compute_lamination`).
-    dq_dtheta:
+    dq_dtheta : numpy.ndarray
         ``(N_theta, N_v, N_s, 2n)``: the exact tangent ``dq/dtheta`` along the base phase (variational equation),
         used for Hermite interpolation across trajectories.
     """
@@ -91,7 +99,13 @@ class Lamination:
         return float(np.nanmax(self.omega)) if self.valid.any() else np.nan
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(x, p, V)`` of the valid samples as flat arrays."""
+        """``(x, p, V)`` of the valid samples as flat arrays.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``x`` and ``p`` of shape ``(N, n)`` and ``V`` of shape ``(N,)``.
+        """
         m = self.valid
         q = self.q[m]
         return q[:, :self.n], q[:, self.n:], self.V[m]
@@ -140,13 +154,25 @@ class LaminationRegion:
     theta: np.ndarray = field(repr=False)
 
     def boundary_reason(self) -> str:
-        """The most frequent reason the region ends (over all trajectories), with its share."""
+        """The most frequent reason the region ends (over all trajectories), with its share.
+
+        Returns
+        -------
+        str
+            The reason from :data:`STOP_REASONS` and its percentage of the trajectories.
+        """
         counts = np.bincount(self.reasons.ravel(), minlength=len(STOP_REASONS))
         code = int(np.argmax(counts))
         return f"{STOP_REASONS[code]} ({100 * counts[code] / counts.sum():.0f} % of the trajectories)"
 
     def summary(self) -> dict:
-        """JSON-ready: per direction the smallest, median and largest ``|xa|`` reached, and the reasons' counts."""
+        """JSON-ready: per direction the smallest, median and largest ``|xa|`` reached, and the reasons' counts.
+
+        Returns
+        -------
+        dict
+            ``{"directions": [...], "boundary_reason": str}``.
+        """
         out = []
         for j, d in enumerate(self.directions):
             r = self.reach[:, j]

@@ -39,7 +39,29 @@ def _invariant_subspace(M: np.ndarray, select) -> np.ndarray:
 
 def circle_transition_matrices(ham: HamiltonianSystem, circle: InvariantCircle, segments: int,
                                rtol: float = 1e-11) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points ``q(t_j)`` on ``Gamma(e)`` and the segment matrices ``DPhi_H`` over ``[t_j, t_{j+1}]``, ``t_j = j tau / N``."""
+    """Points ``q(t_j)`` on ``Gamma(e)`` and the segment matrices ``DPhi_H`` over ``[t_j, t_{j+1}]``, ``t_j = j tau / N``.
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system of the problem.
+    circle : InvariantCircle
+        The circle.
+    segments : int
+        Number ``N`` of segments of the return time.
+    rtol : float, optional
+        CVODES relative tolerance.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(times, points, matrices)`` of shapes ``(N + 1,)``, ``(N + 1, 2n)`` and ``(N, 2n, 2n)``.
+
+    Raises
+    ------
+    IntegrationError
+        The variational equation could not be integrated.
+    """
     n2 = 2 * ham.n
     q = ca.SX.sym("q", n2)
     Y = ca.SX.sym("Y", n2, n2)
@@ -65,22 +87,24 @@ class NHIMSplitting:
 
     Attributes
     ----------
-    times, points:
+    e, tau : float
+        The circle's energy and return time.
+    times, points : numpy.ndarray
         ``t_j`` and ``q(t_j)`` on the circle (``N + 1`` of them, the last one back at ``x0 = T``).
-    T_c, T_s, T_u:
+    T_c, T_s, T_u : numpy.ndarray
         Orthonormal bases, shape ``(N + 1, 2n, k)`` (``k = 2, n - 1, n - 1``).
-    multipliers_center, multipliers_stable, multipliers_unstable:
+    multipliers_center, multipliers_stable, multipliers_unstable : numpy.ndarray
         Eigenvalues of the monodromy's restrictions.
-    a, C_s, C_u, C_c:
+    a, C_s, C_u, C_c : float
         ``a < 1`` and the constants of ineq. (nhim_estimates): ``|DPhi^k u| <= C a^k |u|`` on ``N^s`` (``C_s``),
         ``|DPhi^{-k} u| <= C a^k |u|`` on ``N^u`` (``C_u``), ``|DPhi^k u| <= C (1 + |k|) |u|`` on ``T`` (``C_c``).
-    growth:
+    growth : dict
         ``{"k": k, "stable": |DPhi^k|_{N^s}|, "unstable": |DPhi^{-k}|_{N^u}|, "center": |DPhi^k|_T|}`` arrays.
-    continuity:
+    continuity : float
         Largest principal angle between the bases at neighbouring phases, divided by the phase step.
-    closure:
+    closure : float
         Largest principal angle between the bases at ``t = 0`` and ``t = tau`` (transported once around).
-    monodromy_at_zero, segment_matrices:
+    monodromy_at_zero, segment_matrices : numpy.ndarray
         ``DPhi_H(tau)`` from ``q(0)`` and the ``N`` segment transition matrices it is the product of.
     """
 
@@ -110,19 +134,58 @@ class NHIMSplitting:
         return self.points.shape[1] // 2
 
     def p0_component_of_stable(self) -> float:
-        """Lemma 5: the ``p0`` component of ``N^s`` (zero on Gamma_0), max over phases."""
+        """Lemma 5: the ``p0`` component of ``N^s`` (zero on Gamma_0), max over phases.
+
+        Returns
+        -------
+        float
+            ``max |p0 row of the N^s basis|``.
+        """
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
     def projectability(self) -> np.ndarray:
-        """Lemma 7: smallest singular value of the ``xa`` block of the ``N^s`` basis at every phase (nonzero iff
-        ``N^s`` projects isomorphically to the ``xa``-space)."""
+        """Lemma 7: smallest singular value of the ``xa`` block of the ``N^s`` basis at every phase.
+
+        It is nonzero iff ``N^s`` projects isomorphically to the ``xa``-space.
+
+        Returns
+        -------
+        numpy.ndarray
+            One singular value per phase, shape ``(N + 1,)``.
+        """
         n = self.n
         return np.array([np.linalg.svd(B[1:n, :], compute_uv=False).min() for B in self.T_s])
 
 
 def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments: int = 64, powers: int = 8,
                    rtol: float = 1e-11, delta: float = 1e-3) -> NHIMSplitting:
-    """The splitting ``T (+) N^s (+) N^u`` of Theorem 1 along ``circle`` and its growth estimates."""
+    """The splitting ``T (+) N^s (+) N^u`` of Theorem 1 along ``circle`` and its growth estimates.
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system of the problem.
+    circle : InvariantCircle
+        A member ``Gamma(e)`` of the family (Proposition 2).
+    segments : int, optional
+        Number ``N`` of phases (segments) along the circle.
+    powers : int, optional
+        Highest power ``k`` of the monodromy in the growth estimates.
+    rtol : float, optional
+        CVODES relative tolerance of the variational equation.
+    delta : float, optional
+        Margin around the unit circle that separates stable, centre and unstable multipliers.
+
+    Returns
+    -------
+    NHIMSplitting
+        The bases and the measured constants of ineq. (nhim_estimates).
+
+    Raises
+    ------
+    IntegrationError
+        The variational equation could not be integrated.
+    """
     times, pts, mats = circle_transition_matrices(ham, circle, segments, rtol)
     M = np.eye(mats.shape[1])
     for P in mats:

@@ -73,7 +73,20 @@ MAX_DEGREE = 12
 
 
 def monomial_count(variables: int, degree: int) -> int:
-    """Number of monomials of exactly ``degree`` in ``variables`` variables, ``binom(variables - 1 + degree, degree)``."""
+    """Number of monomials of exactly ``degree`` in ``variables`` variables, ``binom(variables - 1 + degree, degree)``.
+
+    Parameters
+    ----------
+    variables : int
+        Number of variables.
+    degree : int
+        The degree.
+
+    Returns
+    -------
+    int
+        The count.
+    """
     return comb(variables - 1 + degree, degree)
 
 
@@ -86,6 +99,13 @@ class MonomialBasis:
 
     A polynomial is an array ``(..., size)`` of coefficients; leading axes (phase samples) broadcast. ``exponents``
     has shape ``(size, k)``; ``offsets[j]:offsets[j+1]`` are the monomials of degree ``j``.
+
+    Attributes
+    ----------
+    k : int
+        Number of variables (``n - 1``).
+    degree : int
+        Highest degree.
     """
 
     k: int
@@ -119,7 +139,18 @@ class MonomialBasis:
         return int(self.offsets[-1])
 
     def slice(self, j: int) -> slice:
-        """Index range of the degree-``j`` monomials."""
+        """Index range of the degree-``j`` monomials.
+
+        Parameters
+        ----------
+        j : int
+            A degree ``0 <= j <= degree``.
+
+        Returns
+        -------
+        slice
+            ``offsets[j]:offsets[j+1]``.
+        """
         return slice(int(self.offsets[j]), int(self.offsets[j + 1]))
 
     @cached_property
@@ -130,7 +161,18 @@ class MonomialBasis:
         return codes[order], order
 
     def index_of(self, exps: np.ndarray) -> np.ndarray:
-        """Global indices of exponent vectors (last axis ``k``); all must have degree ``<= degree``."""
+        """Global indices of exponent vectors (last axis ``k``); all must have degree ``<= degree``.
+
+        Parameters
+        ----------
+        exps : numpy.ndarray
+            Exponent vectors, shape ``(..., k)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Their indices in the basis, shape ``(...)``.
+        """
         base = (self.degree + 1) ** np.arange(self.k)
         codes, order = self._codes
         c = np.asarray(exps) @ base
@@ -166,7 +208,20 @@ class MonomialBasis:
         return rows, cols, counts, mats
 
     def mul(self, a: np.ndarray, b: np.ndarray, upto: int | None = None) -> np.ndarray:
-        """Product truncated at degree ``upto`` (default ``degree``); leading axes broadcast."""
+        """Product truncated at degree ``upto`` (default ``degree``); leading axes broadcast.
+
+        Parameters
+        ----------
+        a, b : numpy.ndarray
+            Coefficient arrays, shape ``(..., size)``.
+        upto : int or None, optional
+            Truncation degree (None: ``degree``).
+
+        Returns
+        -------
+        numpy.ndarray
+            The coefficients of ``a b``, shape ``(..., size)``.
+        """
         upto = self.degree if upto is None else min(int(upto), self.degree)
         rows, cols, counts, mats = self._product
         c = counts[upto]
@@ -188,7 +243,20 @@ class MonomialBasis:
         return tabs
 
     def diff(self, a: np.ndarray, var: int) -> np.ndarray:
-        """``d a / d xa_var``."""
+        """``d a / d xa_var``.
+
+        Parameters
+        ----------
+        a : numpy.ndarray
+            Coefficient array, shape ``(..., size)``.
+        var : int
+            Index of the variable, ``0 <= var < k``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The coefficients of the derivative, shape ``(..., size)``.
+        """
         src, dst, fac = self._derivative[var]
         out = np.zeros_like(a)
         out[..., dst] = a[..., src] * fac
@@ -199,12 +267,34 @@ class MonomialBasis:
         return np.asarray(xa, dtype=float)[..., :, None] ** np.arange(self.degree + 1)
 
     def monomials(self, xa: np.ndarray) -> np.ndarray:
-        """``xa^alpha`` for all basis monomials; ``xa`` of shape ``(B, k)`` -> ``(B, size)``."""
+        """``xa^alpha`` for all basis monomials.
+
+        Parameters
+        ----------
+        xa : numpy.ndarray
+            Points, shape ``(B, k)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(B, size)``.
+        """
         pw = self._powers(np.atleast_2d(xa))
         return np.prod(pw[:, np.arange(self.k)[None, :], self.exponents], axis=-1)
 
     def monomials_and_gradients(self, xa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``xa^alpha`` (``(B, size)``) and ``d xa^alpha / d xa_l`` (``(B, k, size)``) in one pass."""
+        """``xa^alpha`` (``(B, size)``) and ``d xa^alpha / d xa_l`` (``(B, k, size)``) in one pass.
+
+        Parameters
+        ----------
+        xa : numpy.ndarray
+            Points, shape ``(B, k)``.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The monomials and their gradients.
+        """
         pw = self._powers(np.atleast_2d(xa))
         E = self.exponents
         cols = np.arange(self.k)[None, :]
@@ -218,11 +308,33 @@ class MonomialBasis:
         return mon, grads
 
     def monomial_gradients(self, xa: np.ndarray) -> np.ndarray:
-        """``d xa^alpha / d xa_l``, shape ``(B, k, size)``."""
+        """``d xa^alpha / d xa_l``, shape ``(B, k, size)``.
+
+        Parameters
+        ----------
+        xa : numpy.ndarray
+            Points, shape ``(B, k)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The gradients of the monomials.
+        """
         return self.monomials_and_gradients(xa)[1]
 
     def casadi_monomials(self, xa) -> ca.SX:
-        """The basis monomials of the CasADi column ``xa`` (built by one multiplication each)."""
+        """The basis monomials of the CasADi column ``xa`` (built by one multiplication each).
+
+        Parameters
+        ----------
+        xa : casadi.SX
+            Column of ``k`` symbols.
+
+        Returns
+        -------
+        casadi.SX
+            The ``size`` monomials as a column.
+        """
         vals = [ca.SX(1.0)]
         for j in range(1, self.degree + 1):
             for e in self._tables[j]:
@@ -249,11 +361,22 @@ class MonomialBasis:
         return first, loc(parent, j - 1), shift
 
     def induced(self, Phi: np.ndarray, j: int) -> np.ndarray:
-        """Matrices ``C_j(Phi)`` of ``V(xa) -> V(Phi xa)`` on degree-``j`` coefficients; ``Phi`` ``(B, k, k)`` ->
-        ``(B, M_j, M_j)`` with ``C[b, beta, alpha]`` the coefficient of ``xa^beta`` in ``(Phi_b xa)^alpha``.
+        """Matrices ``C_j(Phi)`` of ``V(xa) -> V(Phi xa)`` on degree-``j`` coefficients.
 
-        ``C_j(Phi1 Phi2) = C_j(Phi2) C_j(Phi1)``; the eigenvalues of ``C_j(Phi)`` are the products ``mu^alpha`` of
-        ``j`` eigenvalues of ``Phi``.
+        ``C[b, beta, alpha]`` is the coefficient of ``xa^beta`` in ``(Phi_b xa)^alpha``. ``C_j(Phi1 Phi2) = C_j(Phi2)
+        C_j(Phi1)``; the eigenvalues of ``C_j(Phi)`` are the products ``mu^alpha`` of ``j`` eigenvalues of ``Phi``.
+
+        Parameters
+        ----------
+        Phi : numpy.ndarray
+            Linear maps, shape ``(B, k, k)``.
+        j : int
+            The degree.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(B, M_j, M_j)`` with ``M_j`` the number of degree-``j`` monomials.
         """
         Phi = np.asarray(Phi, dtype=float)
         B = Phi.shape[0]
@@ -286,11 +409,24 @@ class MonomialBasis:
         return idx, multin, canon
 
     def compose(self, Phi: np.ndarray, coeffs: np.ndarray, j: int) -> np.ndarray:
-        """Coefficients of ``xi -> r_b(Phi_b xi)`` for degree-``j`` coefficient vectors ``coeffs`` ``(B, M_j)`` and
-        ``Phi`` ``(B, k, k)``: ``C_j(Phi_b) r_b`` without forming ``C_j``.
+        """Coefficients of ``xi -> r_b(Phi_b xi)``: ``C_j(Phi_b) r_b`` without forming ``C_j``.
 
         Through the symmetric tensor of ``r`` (Kronecker form, as in Al'brekht's method in Kronecker products): ``j``
         mode products with ``Phi^T``, ``O(j k^(j+1))`` per polynomial, then back to monomial coefficients.
+
+        Parameters
+        ----------
+        Phi : numpy.ndarray
+            Linear maps, shape ``(B, k, k)``.
+        coeffs : numpy.ndarray
+            Degree-``j`` coefficient vectors ``r_b``, shape ``(B, M_j)``.
+        j : int
+            The degree.
+
+        Returns
+        -------
+        numpy.ndarray
+            The composed coefficients, shape ``(B, M_j)``.
         """
         Phi = np.asarray(Phi, dtype=float)
         coeffs = np.asarray(coeffs, dtype=float)
@@ -453,21 +589,22 @@ class SeriesCertificate:
 
     Attributes
     ----------
-    order_residuals:
+    order_residuals : tuple
         For ``j = 2..d``: ``max |[H(x, dV/dx)]_j|`` over the degree-``j`` Taylor coefficients at ``phases``
         check phases between the nodes, relative to the size of the HJE's terms (``j = 2`` is the Riccati residual
         of eq. p1Riccati). All small means ``H(x, dV/dx) = O(|xa|^(d+1))``.
-    periodicity_errors:
+    periodicity_errors : tuple
         For ``j = 3..d``: ``|c_0 - c_N| / max(1, |c_0|)`` after the backward sweep of the homological equation.
-    tail_ratio:
-        Spectral resolution of the coefficients in ``x0`` (:meth:`PeriodicInterpolant.tail_ratio`).
-    phases, quadrature_points:
+    tail_ratio : float
+        Spectral resolution of the coefficients in ``x0``
+        (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.tail_ratio`).
+    phases, quadrature_points : int
         Phase samples ``N`` and Gauss points per segment.
-    closed_loop_multipliers:
+    closed_loop_multipliers : numpy.ndarray
         Floquet multipliers of ``A_cl`` (from the computed transition matrices).
-    induced_spectral_radius:
+    induced_spectral_radius : tuple
         For ``j = 3..d``: the spectral radius ``max |mu|^j`` of the induced monodromy ``C_j(M_cl)`` (< 1: hyperbolic).
-    seconds:
+    seconds : float
         Wall time of :func:`solve_series`.
     """
 
@@ -486,7 +623,18 @@ class SeriesCertificate:
         return float(max(self.order_residuals))
 
     def passed(self, tol: float = 1e-7) -> bool:
-        """All order residuals and periodicity errors below ``tol``."""
+        """All order residuals and periodicity errors below ``tol``.
+
+        Parameters
+        ----------
+        tol : float, optional
+            The bound.
+
+        Returns
+        -------
+        bool
+            True if the certificate passes.
+        """
         return self.max_order_residual <= tol and max(self.periodicity_errors, default=0.0) <= tol
 
 
@@ -494,9 +642,29 @@ class SeriesCertificate:
 class SeriesSolution:
     """``V = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa)``, a truncated solution of eq. (HJE_newCordinate).
 
-    ``coefficients[j - 2]`` holds the coefficients of ``V_j`` in the monomials ``exponents[j - 2]`` (``xa^alpha``)
-    at the phases ``nodes`` (shape ``(N, binom(n-2+j, j))``); ``interpolant`` is their trigonometric interpolant
-    over the whole graded basis of degree ``<= d``. The feedback of Theorem 3 is :meth:`feedback`.
+    The feedback of Theorem 3 is :meth:`feedback`.
+
+    Attributes
+    ----------
+    degree : int
+        The truncation degree ``d``.
+    coefficients : tuple of numpy.ndarray
+        ``coefficients[j - 2]``: the coefficients of ``V_j`` in the monomials ``exponents[j - 2]`` (``xa^alpha``) at
+        the phases ``nodes``, shape ``(N, binom(n-2+j, j))``.
+    exponents : tuple of numpy.ndarray
+        The exponents ``alpha`` of the degree-``j`` monomials, ``j = 2..d``.
+    nodes : numpy.ndarray
+        The ``N`` equispaced phases.
+    period : float
+        The orbit's period ``T``.
+    riccati : PeriodicRiccatiSolution
+        The stabilizing solution ``P`` of eq. (p1Riccati) (``V_2 = 1/2 xa^T P xa``).
+    certificate : SeriesCertificate
+        The a-posteriori accuracy.
+    problem : OrbitalProblem
+        The problem whose HJE is solved.
+    interpolant : PeriodicInterpolant
+        Trigonometric interpolant of the coefficients over the whole graded basis of degree ``<= d``.
     """
 
     degree: int
@@ -524,7 +692,23 @@ class SeriesSolution:
         return hamiltonian_system(self.problem)
 
     def truncated(self, degree: int) -> "SeriesSolution":
-        """The same series truncated at ``degree`` (``2 <= degree <= self.degree``): ``V_j`` do not depend on ``d``."""
+        """The same series truncated at ``degree`` (``2 <= degree <= self.degree``): ``V_j`` do not depend on ``d``.
+
+        Parameters
+        ----------
+        degree : int
+            The new truncation degree.
+
+        Returns
+        -------
+        SeriesSolution
+            The truncated series with its truncated certificate.
+
+        Raises
+        ------
+        SeriesInputError
+            ``degree`` outside ``[2, self.degree]``.
+        """
         if not 2 <= degree <= self.degree:
             raise SeriesInputError(f"degree must lie in [2, {self.degree}], got {degree}")
         b = _basis(self.n - 1, degree)
@@ -546,7 +730,23 @@ class SeriesSolution:
         return X, single
 
     def V(self, x):
-        """``V(x)`` (eq. HJE_newCordinate's solution, truncated at degree ``d``); ``x`` of shape ``(n,)`` or ``(B, n)``."""
+        """``V(x)`` (eq. HJE_newCordinate's solution, truncated at degree ``d``).
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state(s), shape ``(n,)`` or ``(B, n)``.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            ``V``, a float or shape ``(B,)``.
+
+        Raises
+        ------
+        SeriesInputError
+            States without ``n`` entries.
+        """
         X, single = self._prepare(x)
         val = np.einsum("bi,bi->b", self._coefficients_at(X[:, 0])[0], self.basis.monomials(X[:, 1:]))
         return float(val[0]) if single else val
@@ -568,7 +768,23 @@ class SeriesSolution:
         return c, dc
 
     def gradient(self, x):
-        """The costate ``p = dV/dx = (dV/dx0, dV/dxa)`` (the graph of ``L``, Proposition 3), shape ``(n,)``/``(B, n)``."""
+        """The costate ``p = dV/dx = (dV/dx0, dV/dxa)`` (the graph of ``L``, Proposition 3).
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state(s), shape ``(n,)`` or ``(B, n)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``p``, shape ``(n,)`` or ``(B, n)``.
+
+        Raises
+        ------
+        SeriesInputError
+            States without ``n`` entries.
+        """
         X, single = self._prepare(x)
         c, dc = self._coefficients_at(X[:, 0])
         mon, grads = self.basis.monomials_and_gradients(X[:, 1:])
@@ -578,7 +794,23 @@ class SeriesSolution:
         return p[0] if single else p
 
     def feedback(self, x):
-        """``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3), shape ``(m,)`` or ``(B, m)``."""
+        """``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3).
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state(s), shape ``(n,)`` or ``(B, n)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``u``, shape ``(m,)`` or ``(B, m)``.
+
+        Raises
+        ------
+        SeriesInputError
+            States without ``n`` entries.
+        """
         X, single = self._prepare(x)
         p = np.atleast_2d(self.gradient(X))
         G = self._input_matrices(X)
@@ -597,15 +829,50 @@ class SeriesSolution:
         return G.reshape(self.n, X.shape[0], self.problem.m).transpose(1, 0, 2)
 
     def hje_residual(self, x):
-        """``H(x, dV/dx)`` (eq. HJE_newCordinate) with the exact model: ``O(|xa|^(d+1))``; shape ``()`` or ``(B,)``."""
+        """``H(x, dV/dx)`` (eq. HJE_newCordinate) with the exact model: ``O(|xa|^(d+1))``.
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state(s), shape ``(n,)`` or ``(B, n)``.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The residual, a float or shape ``(B,)``.
+
+        Raises
+        ------
+        SeriesInputError
+            States without ``n`` entries.
+        """
         X, single = self._prepare(x)
         q = np.hstack([X, np.atleast_2d(self.gradient(X))])
         H = np.array(self._hamiltonian.H_fn.map(q.shape[0])(q.T), dtype=float).ravel()
         return float(H[0]) if single else H
 
     def residual_profile(self, radii, *, phases: int = 16, directions: int = 8, seed: int = 0) -> dict:
-        """``max |H(x, dV/dx)|`` over ``phases x directions`` states with ``|xa| = r`` for every ``r`` in ``radii``, and
-        the least-squares slope of ``log max|H|`` against ``log r`` (``d + 1`` where the truncation error dominates)."""
+        """``max |H(x, dV/dx)|`` on spheres ``|xa| = r`` and its order of decay.
+
+        The maximum is over ``phases x directions`` states with ``|xa| = r`` for every ``r`` in ``radii``; the slope is the
+        least-squares slope of ``log max|H|`` against ``log r`` (``d + 1`` where the truncation error dominates).
+
+        Parameters
+        ----------
+        radii : array_like
+            The radii ``r > 0``.
+        phases : int, optional
+            Equispaced phases per radius.
+        directions : int, optional
+            Random unit directions in the ``xa``-space per phase.
+        seed : int, optional
+            Seed of the directions.
+
+        Returns
+        -------
+        dict
+            ``{"radii", "max_abs_residual", "slope"}``.
+        """
         radii = np.asarray(radii, dtype=float)
         rng = np.random.default_rng(seed)
         k = self.n - 1
@@ -621,7 +888,13 @@ class SeriesSolution:
         return {"radii": radii, "max_abs_residual": res, "slope": slope}
 
     def casadi_value(self) -> ca.Function:
-        """CasADi ``x -> V(x)`` (the coefficients' trigonometric series and the monomials as expressions)."""
+        """CasADi ``x -> V(x)`` (the coefficients' trigonometric series and the monomials as expressions).
+
+        Returns
+        -------
+        casadi.Function
+            ``series_V`` with input ``x`` (``n x 1``) and output ``V``.
+        """
         x = ca.SX.sym("x", self.n)
         return ca.Function("series_V", [x], [self._V_expr(x)], ["x"], ["V"])
 
@@ -630,7 +903,13 @@ class SeriesSolution:
         return ca.dot(c, self.basis.casadi_monomials(x[1:]))
 
     def casadi_feedback(self) -> ca.Function:
-        """CasADi ``x -> u = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3), ready for ``Function.generate`` (C code)."""
+        """CasADi ``x -> u = -1/2 R^{-1} G(x)^T dV/dx`` (Theorem 3), ready for ``Function.generate`` (C code).
+
+        Returns
+        -------
+        casadi.Function
+            ``series_feedback`` with input ``x`` (``n x 1``) and output ``u`` (``m x 1``).
+        """
         x = ca.SX.sym("x", self.n)
         p = ca.gradient(self._V_expr(x), x)
         u = -0.5 * ca.mtimes([ca.DM(self.problem.R_inv), self.problem.system.input_fn(x).T, p])
@@ -761,18 +1040,31 @@ def solve_series(problem: OrbitalProblem, riccati: PeriodicRiccatiSolution, degr
 
     Parameters
     ----------
-    problem, riccati:
-        The problem and the stabilizing PRE solution of its linearization
+    problem : OrbitalProblem
+        The problem.
+    riccati : PeriodicRiccatiSolution
+        The stabilizing PRE solution of its linearization
         (``solve_periodic_riccati(linearize(hamiltonian_system(problem)).periodic_lq())``).
-    degree:
+    degree : int, optional
         ``d >= 2`` (``d = 2`` is the quadratic value function of the linear PRE feedback).
-    phases:
+    phases : int or None, optional
         Number ``N`` of equispaced phase samples (odd; default ``max(65, riccati.segments)``); doubled to ``2N + 1``
         while the coefficients' trigonometric tail exceeds ``tail_tol``, at most to ``max_phases``.
-    quadrature_points:
+    quadrature_points : int, optional
         Gauss-Legendre points per segment for the transported source.
-    rtol:
+    tail_tol : float, optional
+        Trigonometric tail of the coefficients that counts as resolved.
+    max_phases : int, optional
+        Bound on ``N``.
+    rtol : float, optional
         CVODES tolerance of the closed-loop transition matrices.
+    chunk_bytes : float, optional
+        Memory budget (bytes) of the tensors of one chunk of segments.
+
+    Returns
+    -------
+    SeriesSolution
+        The truncated value function with its certificate.
 
     Raises
     ------

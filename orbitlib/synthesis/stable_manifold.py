@@ -30,7 +30,29 @@ __all__ = ["ShootingSolution", "cost_to_go_by_shooting", "adjoint_guess"]
 
 @dataclass(frozen=True)
 class ShootingSolution:
-    """A solution of the Hamiltonian boundary value problem and its cost."""
+    """A solution of the Hamiltonian boundary value problem and its cost.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Output times, shape ``(N,)``.
+    x, p : numpy.ndarray
+        State and costate, shape ``(N, n)``.
+    u : numpy.ndarray
+        The input ``ubar(x, p)``, shape ``(N, m)``.
+    cost : float
+        Running cost plus terminal cost.
+    terminal_cost : float
+        ``1/2 xa^T P(x0) xa`` at the horizon.
+    residual : float
+        Max residual of the shooting equations.
+    iterations : int
+        Newton steps.
+    horizon : float
+        Length of the time interval.
+    hamiltonian_drift : float
+        ``max |H(q(t)) - H(q(0))|`` along the solution.
+    """
 
     t: np.ndarray = field(repr=False)
     x: np.ndarray = field(repr=False)
@@ -51,7 +73,31 @@ def _terminal_expr(riccati, x):
 
 
 def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
-    """Costate along a given trajectory by the adjoint equation ``p' = -dH_d/dx`` backward from ``p(T) = dV_lin/dx``."""
+    """Costate along a given trajectory by the adjoint equation ``p' = -dH_d/dx`` backward from ``p(T) = dV_lin/dx``.
+
+    Parameters
+    ----------
+    ham : HamiltonianSystem
+        The Hamiltonian system (transverse coordinates).
+    riccati : PeriodicRiccatiSolution
+        Stabilizing PRE solution (``V_lin = 1/2 xa^T P(x0) xa``).
+    t : array_like
+        Increasing times, shape ``(N,)``.
+    x : array_like
+        Transverse states at ``t``, shape ``(N, n)``.
+    u : array_like
+        Inputs at ``t``, shape ``(N, m)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The costate at ``t``, shape ``(N, n)``.
+
+    Raises
+    ------
+    ShootingError
+        The adjoint equation could not be integrated.
+    """
     problem = ham.problem
     n = problem.n
     xs, ps, us = ca.SX.sym("x", n), ca.SX.sym("p", n), ca.SX.sym("u", problem.m)
@@ -77,14 +123,33 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
 
     Parameters
     ----------
-    ham:
+    ham : HamiltonianSystem
         The Hamiltonian system (transverse coordinates).
-    riccati:
+    riccati : PeriodicRiccatiSolution
         Stabilizing PRE solution (terminal cost ``1/2 xa^T P(x0) xa`` and its gradient as ``p(T)``).
-    guess:
+    x_init : array_like
+        Initial transverse state, shape ``(n,)``.
+    horizon : float, optional
+        Length of the time interval.
+    segments : int, optional
+        Number of shooting segments.
+    guess : tuple or None, optional
         ``(t, x, u)``: a state and input trajectory in transverse coordinates (e.g. from direct collocation) from
         which the costate guess is computed by :func:`adjoint_guess`; without it, the linear guess
         ``p = dV_lin/dx`` along ``x = x_init``.
+    tol : float, optional
+        Newton tolerance (relative to the size of the unknowns).
+    max_iter : int, optional
+        Bound on the Newton steps.
+    rtol : float, optional
+        CVODES relative tolerance.
+    samples_per_segment : int, optional
+        Output times per segment of the dense trajectory.
+
+    Returns
+    -------
+    ShootingSolution
+        The trajectory, its cost and the shooting residual.
 
     Raises
     ------
