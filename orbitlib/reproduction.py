@@ -16,7 +16,19 @@ __all__ = ["main"]
 
 
 def main(argv=None) -> int:
-    """``python -m orbitlib.reproduction {report,tables,figures,cases} [--out DIR]``."""
+    """``python -m orbitlib.reproduction {report,tables,figures,cases} [--out DIR]``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``): the target (``report``, ``tables``, ``figures``, ``cases`` or
+        ``beyond``) and ``--out DIR`` (default ``book/_generated``).
+
+    Returns
+    -------
+    int
+        0 once the target's files are written (argparse exits with status 2 on bad arguments).
+    """
     parser = argparse.ArgumentParser(prog="python -m orbitlib.reproduction", description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=["report", "tables", "figures", "cases", "beyond"])
     parser.add_argument("--out", default="book/_generated", help="output folder (default book/_generated)")

@@ -46,7 +46,18 @@ class CheckGrid:
     xa: tuple
 
     def points(self, period: float) -> np.ndarray:
-        """All grid points ``(x0, xa)``, one per row."""
+        """All grid points ``(x0, xa)``, one per row.
+
+        Parameters
+        ----------
+        period : float
+            The period ``T``: the ``phases`` values of ``x0`` are equispaced on ``[0, T)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(phases * prod(len(a) for a in xa), 1 + len(xa))``.
+        """
         axes = [np.linspace(0.0, period, self.phases, endpoint=False)] + [np.asarray(a, float) for a in self.xa]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.column_stack([m.ravel() for m in mesh])
@@ -246,7 +257,23 @@ def _analyse(key: str, version: str) -> dict:
 
 
 def analyse_case(key: str) -> CaseResult:
-    """Run (or load from the disk cache) Sections 3-5 of the paper end to end for ``CASES[key]``."""
+    """Run (or load from the disk cache) Sections 3-5 of the paper end to end for ``CASES[key]``.
+
+    Parameters
+    ----------
+    key : str
+        A key of :data:`CASES` (``"mass-spring"``, ``"satellite"``, ``"hopf3"``).
+
+    Returns
+    -------
+    CaseResult
+        The JSON-ready ``summary`` and the arrays of the figures.
+
+    Raises
+    ------
+    KeyError
+        For an unknown ``key``.
+    """
     out = memory().cache(_analyse)(key, code_version(__name__))
     return CaseResult(key, out["summary"], out["data"])
 
@@ -270,7 +297,24 @@ def _summary(key: str) -> dict:
 
 
 def write_cases(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
-    """Write ``<out_dir>/<case>.json`` (the summaries) for every case; cases run in parallel (joblib processes)."""
+    """Write ``<out_dir>/<case>.json`` (the summaries) for every case; cases run in parallel (joblib processes).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The folder (created if missing).
+    keys : iterable of str, optional
+        The cases (default every key of :data:`CASES`).
+    n_jobs : int, optional
+        Worker processes.
+    progress : bool, optional
+        Show a progress bar.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The JSON files written, in the order of ``keys``.
+    """
     from ..tools.parallel import parallel_map
 
     out_dir = Path(out_dir)

@@ -18,7 +18,23 @@ __all__ = ["cost_ratio_map", "default_grid"]
 
 
 def default_grid(example: str) -> tuple[np.ndarray, np.ndarray]:
-    """The grid of printed-state coordinates ``(a, b)`` of a map: ``z`` (mass-spring), ``(x1, x2)`` (satellite)."""
+    """The grid of printed-state coordinates ``(a, b)`` of a map: ``z`` (mass-spring), ``(x1, x2)`` (satellite).
+
+    Parameters
+    ----------
+    example : str
+        ``"mass-spring"`` (12 radii from 0.3 to 10.5 times 20 angles) or ``"satellite"`` (12 x 13 points).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(A, B)``: the two coordinates of the points, each of the grid's shape.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``example``.
+    """
     if example == "mass-spring":
         r = np.geomspace(0.3, 10.5, 12)
         th = np.linspace(-np.pi, np.pi, 20, endpoint=False)

@@ -39,6 +39,18 @@ def satellite_riccati_candidates(P_printed: np.ndarray, factors=(Fraction(1, 4),
     The stated setting is ``Q = diag(1/10, 0)``, ``R = 1`` (``Rbar = 1/2 B R^{-1} B^T``); candidates scale ``Q``
     and ``R`` by each pair of factors (a slip of a factor 2 in ``1/2 x^T Q x``, in ``Rbar`` or in ``V = 1/2 x^T P x``
     is among them). Sorted by the max deviation from ``P_printed``.
+
+    Parameters
+    ----------
+    P_printed : numpy.ndarray
+        The printed ``P``, shape ``(2, 2)``: the reference the candidates are compared against.
+    factors : tuple of Fraction, optional
+        The scale factors of ``Q`` and of ``R`` (every pair is tried; default 1/4, 1/2, 1, 2, 4).
+
+    Returns
+    -------
+    list of RiccatiCandidate
+        One candidate per pair of factors, the smallest ``max |P - P_printed|`` first.
     """
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
     B = np.array([[0.0], [1.0]])
@@ -52,7 +64,15 @@ def satellite_riccati_candidates(P_printed: np.ndarray, factors=(Fraction(1, 4),
 
 
 def mass_spring_model_comparison() -> dict:
-    """Multipliers of ``M_Ham`` for the mass-spring models: as printed, derived from the stated coordinates, Hale frame."""
+    """Multipliers of ``M_Ham`` for the mass-spring models: as printed, derived from the stated coordinates, Hale frame.
+
+    Returns
+    -------
+    dict
+        ``{"printed": ..., "derived": ..., "hale": ...}``, each a dict with the ``unstable`` and ``stable``
+        multiplier (real parts), ``W00(0.7)`` and ``Rbar(0.7)`` (the blocks at ``t = 0.7``) and the full
+        ``monodromy`` matrix.
+    """
     from .systems import mass_spring_hale_problem, mass_spring_problem
     from ..core.hamiltonian import hamiltonian_system
     from ..core.linearization import linearize

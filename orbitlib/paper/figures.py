@@ -27,7 +27,18 @@ from .style import pyplot as _plt
 
 
 def bump(s) -> np.ndarray:
-    """``exp(1 - 1/(1 - s^2))`` on ``|s| < 1`` and 0 outside: the smooth bump with value 1 at ``s = 0`` (Appendix C)."""
+    """``exp(1 - 1/(1 - s^2))`` on ``|s| < 1`` and 0 outside: the smooth bump with value 1 at ``s = 0`` (Appendix C).
+
+    Parameters
+    ----------
+    s : array_like
+        Where to evaluate.
+
+    Returns
+    -------
+    numpy.ndarray
+        The values, of the shape of ``s``.
+    """
     s = np.asarray(s, dtype=float)
     out = np.zeros_like(s)
     inside = np.abs(s) < 1
@@ -36,7 +47,13 @@ def bump(s) -> np.ndarray:
 
 
 def figure_bump():
-    """Fig. 2: ``Psi = +1`` on ``dM(delta_2)``, ``-1`` on ``dM(delta_3)``, supported between ``dM(delta_1)`` and ``dM(delta_4)``."""
+    """Fig. 2: ``Psi = +1`` on ``dM(delta_2)``, ``-1`` on ``dM(delta_3)``, supported between ``dM(delta_1)`` and ``dM(delta_4)``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     plt = _plt()
     s = np.linspace(-1.5, 4.5, 1201)
     psi = bump(s) - bump(s - 2.0)
@@ -58,7 +75,13 @@ def _split_rows(trajs):
 
 
 def figure_mass_spring_states():
-    """Fig. 3: trajectories in the ``z1-z2`` plane (solid: optimal, dashed: linear PRE controller)."""
+    """Fig. 3: trajectories in the ``z1-z2`` plane (solid: optimal, dashed: linear PRE controller).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .trajectories import mass_spring_trajectories
 
     plt = _plt()
@@ -80,7 +103,13 @@ def figure_mass_spring_states():
 
 
 def figure_mass_spring_inputs():
-    """Fig. 4: control inputs for the initial states of Table 1 (solid: optimal, dashed: linear)."""
+    """Fig. 4: control inputs for the initial states of Table 1 (solid: optimal, dashed: linear).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .trajectories import mass_spring_trajectories
 
     plt = _plt()
@@ -96,7 +125,13 @@ def figure_mass_spring_inputs():
 
 
 def figure_satellite_states():
-    """Fig. 5: satellite states ``x1``, ``x2`` from Table 2 row 7's state (solid: optimal, dashed: linear)."""
+    """Fig. 5: satellite states ``x1``, ``x2`` from Table 2 row 7's state (solid: optimal, dashed: linear).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .trajectories import satellite_fig6_curves
 
     plt = _plt()
@@ -116,7 +151,13 @@ def figure_satellite_states():
 
 
 def figure_satellite_inputs():
-    """Fig. 6: control inputs from Table 2 row 7's state, computed curves with the paper's embedded data overlaid."""
+    """Fig. 6: control inputs from Table 2 row 7's state, computed curves with the paper's embedded data overlaid.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .trajectories import satellite_fig6_curves
 
     plt = _plt()
@@ -139,7 +180,20 @@ def figure_satellite_inputs():
 
 
 def figure_cost_map(example: str, setting: str = "stated"):
-    """``J_opt / J_linear`` over initial states around the orbit, the tables' rows marked (beyond the paper)."""
+    """``J_opt / J_linear`` over initial states around the orbit, the tables' rows marked (beyond the paper).
+
+    Parameters
+    ----------
+    example : str
+        ``"mass-spring"`` (polar axes: angle and radius of ``z(0)``) or ``"satellite"`` (``x1(0)``, ``x2(0)``).
+    setting : str, optional
+        ``"stated"`` or ``"reproducing"`` (:func:`orbitlib.paper.costmap.cost_ratio_map`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .costmap import cost_ratio_map
     from .tables import table_inputs
 
@@ -182,6 +236,16 @@ def figure_family(case: str = "mass-spring"):
 
     This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p1)``
     (the first transverse coordinate and its costate), coloured by ``e``.
+
+    Parameters
+    ----------
+    case : str, optional
+        A key of :data:`orbitlib.paper.cases.CASES` (``"mass-spring"``, ``"satellite"``, ``"hopf3"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     from .cases import analyse_case
 
@@ -215,7 +279,18 @@ def figure_family(case: str = "mass-spring"):
 
 def figure_nhim_growth(case: str = "mass-spring"):
     """Growth of ``|DPhi^k|`` on ``N^s``, ``N^u`` (backward) and ``T`` along Gamma_0 and the extreme circles, with the
-    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 1)."""
+    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 1).
+
+    Parameters
+    ----------
+    case : str, optional
+        A key of :data:`orbitlib.paper.cases.CASES` (``"mass-spring"``, ``"satellite"``, ``"hopf3"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .cases import analyse_case
 
     plt = _plt()
@@ -240,7 +315,18 @@ def figure_nhim_growth(case: str = "mass-spring"):
 
 def figure_lamination(case: str = "mass-spring"):
     """The lamination L (Proposition 3) over the state space: samples coloured by ``V`` (n = 2: ``(x0, x1)``
-    plane; n = 3: the ``xa``-plane, all phases), and the costate ``p1`` against ``x1`` beside the linear ``P x1``."""
+    plane; n = 3: the ``xa``-plane, all phases), and the costate ``p1`` against ``x1`` beside the linear ``P x1``.
+
+    Parameters
+    ----------
+    case : str, optional
+        A key of :data:`orbitlib.paper.cases.CASES` (``"mass-spring"``, ``"satellite"``, ``"hopf3"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .cases import analyse_case
 
     plt = _plt()
@@ -274,7 +360,18 @@ def figure_lamination(case: str = "mass-spring"):
 
 def figure_hje_residual(case: str = "mass-spring"):
     """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 3), relative to the size
-    of the HJE's terms, on the check grid (grey: outside the certified region)."""
+    of the HJE's terms, on the check grid (grey: outside the certified region).
+
+    Parameters
+    ----------
+    case : str, optional
+        A key of :data:`orbitlib.paper.cases.CASES` (``"mass-spring"``, ``"satellite"``, ``"hopf3"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     from .cases import analyse_case
 
     plt = _plt()
@@ -327,7 +424,20 @@ FIGURES = {
 
 
 def write_figures(out_dir: Path, names=None) -> list[Path]:
-    """Save every figure (or those in ``names``) as PNG and SVG into ``out_dir``; returns the paths."""
+    """Save every figure (or those in ``names``) as PNG and SVG into ``out_dir``; returns the paths.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The folder (created if missing).
+    names : list of str, optional
+        Keys of :data:`FIGURES` to save (default all).
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``<name>.png`` and ``<name>.svg`` per figure, in the order of :data:`FIGURES`.
+    """
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

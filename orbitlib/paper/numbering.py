@@ -56,7 +56,18 @@ def _strip_comments(text: str) -> str:
 
 
 def results_from_tex(text: str) -> list[PaperResult]:
-    """Every numbered theorem-like environment of a LaTeX source, in order, with the number LaTeX gives it."""
+    """Every numbered theorem-like environment of a LaTeX source, in order, with the number LaTeX gives it.
+
+    Parameters
+    ----------
+    text : str
+        The LaTeX source (comments are ignored).
+
+    Returns
+    -------
+    list of PaperResult
+        In the order of the source; ``number`` is empty where it depends on the document class.
+    """
     text = _strip_comments(text)
     envs: dict[str, tuple[str, str, str | None]] = {}   # env -> (name, counter, within)
     hooked: set[str] = set()
@@ -103,7 +114,13 @@ def results_from_tex(text: str) -> list[PaperResult]:
 
 
 def load_paper_results() -> list[PaperResult]:
-    """``orbitlib/paper/data/paper_results.csv``: the results of ``paper.tex`` (:func:`results_from_tex`)."""
+    """``orbitlib/paper/data/paper_results.csv``: the results of ``paper.tex`` (:func:`results_from_tex`).
+
+    Returns
+    -------
+    list of PaperResult
+        The rows of the file, in its order.
+    """
     text = resources.files("orbitlib.paper").joinpath("data/paper_results.csv").read_text()
     return [PaperResult(r["kind"], r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
 
@@ -125,7 +142,18 @@ def _expand(nums: str) -> list[str]:
 
 
 def named_results(text: str) -> list[tuple[str, str]]:
-    """Every ``(kind, number)`` that ``text`` names (``"Theorems 1-2"`` gives two, ``"Prop. 2"`` a Proposition)."""
+    """Every ``(kind, number)`` that ``text`` names (``"Theorems 1-2"`` gives two, ``"Prop. 2"`` a Proposition).
+
+    Parameters
+    ----------
+    text : str
+        Text that names results (the book's Markdown, a docstring).
+
+    Returns
+    -------
+    list of tuple of str
+        ``(kind, number)`` per named result, in order, abbreviations expanded (:data:`ABBREVIATIONS`).
+    """
     out = []
     for m in _NAMED.finditer(text):
         kind = ABBREVIATIONS.get(m.group("kind"), m.group("kind"))

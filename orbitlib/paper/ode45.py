@@ -77,7 +77,29 @@ def _initial_step(f0, y, t0, hmax, htspan, opts: Ode45Options) -> float:
 def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> Ode45Result:
     """``[t, y] = ode45(fun, [t0, tfinal], y0, options)`` with ``fun(t, y)`` returning ``y'`` (output: refined steps).
 
-    Raises :class:`~orbitlib.errors.IntegrationError` when the step size falls below MATLAB's ``hmin``.
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, y)``: the right-hand side, returning ``y'`` as an array of the shape of ``y``.
+    tspan : sequence of float
+        ``[t0, tfinal]`` (only the first and last entries are used; ``tfinal > t0``).
+    y0 : array_like
+        The initial state.
+    options : Ode45Options, optional
+        ``RelTol``, ``AbsTol`` and ``Refine`` (default MATLAB's; ``rtol`` is raised to at least ``100 eps``).
+
+    Returns
+    -------
+    Ode45Result
+        The output times (every step's end and ``refine - 1`` interpolated points inside it), the states, and the
+        numbers of successful and failed steps.
+
+    Raises
+    ------
+    InvalidSettingsError
+        If ``tspan[-1] <= tspan[0]``.
+    IntegrationError
+        When the step size falls below MATLAB's ``hmin``.
     """
     t0, tfinal = float(tspan[0]), float(tspan[-1])
     if not tfinal > t0:
@@ -143,6 +165,19 @@ def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> O
 
 
 def trapz_cost(t: np.ndarray, running_cost: np.ndarray) -> float:
-    """MATLAB's ``trapz(t, L)``: the trapezoidal sum of the running cost over the output points."""
+    """MATLAB's ``trapz(t, L)``: the trapezoidal sum of the running cost over the output points.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The output times (``Ode45Result.t``).
+    running_cost : numpy.ndarray
+        The running cost ``L`` at those times.
+
+    Returns
+    -------
+    float
+        ``sum(diff(t) * (L[1:] + L[:-1]) / 2)``.
+    """
     t, L = np.asarray(t, dtype=float), np.asarray(running_cost, dtype=float)
     return float(np.sum(0.5 * np.diff(t) * (L[1:] + L[:-1])))

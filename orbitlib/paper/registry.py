@@ -53,7 +53,13 @@ class PaperValue:
 
 
 def load_registry() -> list[PaperValue]:
-    """Read ``orbitlib/paper/data/paper_values.csv``."""
+    """Read ``orbitlib/paper/data/paper_values.csv``.
+
+    Returns
+    -------
+    list of PaperValue
+        Every printed number, in the order of the file.
+    """
     text = resources.files("orbitlib.paper").joinpath("data/paper_values.csv").read_text()
     out = []
     for r in csv.DictReader(text.splitlines()):
@@ -78,18 +84,46 @@ class ReproductionTolerance:
     reason: str
 
     def absolute(self, entry: PaperValue) -> float:
-        """The absolute tolerance for ``entry``."""
+        """The absolute tolerance for ``entry``.
+
+        Parameters
+        ----------
+        entry : PaperValue
+            A registry entry matched by the glob ``ids``.
+
+        Returns
+        -------
+        float
+            The entry's own tolerance (``kind`` ``"printed"``) or ``value * |paper_value|`` (``"relative"``).
+        """
         if self.kind == "printed":
             return entry.tolerance
         return self.value * abs(entry.paper_value)
 
     def describe(self) -> str:
-        """``"printed precision"`` or ``"1e-04 relative"``."""
+        """``"printed precision"`` or ``"1e-04 relative"``.
+
+        Returns
+        -------
+        str
+            The tolerance in words, for the report's ``tolerance_basis`` column.
+        """
         return "printed precision" if self.kind == "printed" else f"{self.value:.0e} relative"
 
 
 def load_tolerances() -> list[ReproductionTolerance]:
-    """Read ``orbitlib/paper/data/reproduction_tolerances.csv`` (first matching glob wins)."""
+    """Read ``orbitlib/paper/data/reproduction_tolerances.csv`` (first matching glob wins).
+
+    Returns
+    -------
+    list of ReproductionTolerance
+        The rows, in the order of the file.
+
+    Raises
+    ------
+    InvalidSettingsError
+        A row with a ``kind`` other than ``printed``/``relative`` or a ``unit`` other than ``number``/``curve``.
+    """
     text = resources.files("orbitlib.paper").joinpath("data/reproduction_tolerances.csv").read_text()
     out = []
     for r in csv.DictReader(text.splitlines()):
@@ -101,7 +135,25 @@ def load_tolerances() -> list[ReproductionTolerance]:
 
 
 def tolerance_for(entry: PaperValue, tolerances: list[ReproductionTolerance]) -> ReproductionTolerance:
-    """The group tolerance of a registry entry (:class:`~orbitlib.errors.InvalidSettingsError` if none matches)."""
+    """The group tolerance of a registry entry (:class:`~orbitlib.errors.InvalidSettingsError` if none matches).
+
+    Parameters
+    ----------
+    entry : PaperValue
+        The registry entry.
+    tolerances : list of ReproductionTolerance
+        The candidates (:func:`load_tolerances`), tried in order.
+
+    Returns
+    -------
+    ReproductionTolerance
+        The first whose glob ``ids`` matches ``entry.id``.
+
+    Raises
+    ------
+    InvalidSettingsError
+        If no glob matches.
+    """
     for tol in tolerances:
         if fnmatchcase(entry.id, tol.ids):
             return tol
@@ -109,17 +161,61 @@ def tolerance_for(entry: PaperValue, tolerances: list[ReproductionTolerance]) ->
 
 
 def unit_of(entry: PaperValue, tol: ReproductionTolerance) -> str:
-    """The unit judged as a whole: the id itself, or for a curve the id up to its last dot (``fig6.linear``)."""
+    """The unit judged as a whole: the id itself, or for a curve the id up to its last dot (``fig6.linear``).
+
+    Parameters
+    ----------
+    entry : PaperValue
+        The registry entry.
+    tol : ReproductionTolerance
+        Its group tolerance (:func:`tolerance_for`), whose ``unit`` is ``"number"`` or ``"curve"``.
+
+    Returns
+    -------
+    str
+        The id of the unit.
+    """
     return entry.id.rsplit(".", 1)[0] if tol.unit == "curve" else entry.id
 
 
 def within(paper: float, computed: float | None, absolute_tolerance: float) -> bool:
-    """``|computed - paper| <= absolute_tolerance`` (``False`` for a missing or non-finite value)."""
+    """``|computed - paper| <= absolute_tolerance`` (``False`` for a missing or non-finite value).
+
+    Parameters
+    ----------
+    paper : float
+        The printed value.
+    computed : float or None
+        The computed value (``None``: not computed).
+    absolute_tolerance : float
+        The allowed absolute deviation.
+
+    Returns
+    -------
+    bool
+        Whether ``computed`` is finite and within the tolerance.
+    """
     return computed is not None and math.isfinite(computed) and abs(computed - paper) <= absolute_tolerance
 
 
 def reproduced_verdict(stated_ok: bool, reproducing_ok: bool, erratum: str | None) -> str:
-    """``as stated`` / ``under E<k>`` / ``unexplained`` from whether each setting reproduces the number's unit."""
+    """``as stated`` / ``under E<k>`` / ``unexplained`` from whether each setting reproduces the number's unit.
+
+    Parameters
+    ----------
+    stated_ok : bool
+        The stated setting reproduces the unit within its group tolerance.
+    reproducing_ok : bool
+        The reproducing setting does.
+    erratum : str or None
+        The errata entry of the reproducing setting (``"E7"``), ``None`` if there is none.
+
+    Returns
+    -------
+    str
+        ``"as stated"`` if ``stated_ok``, else ``"under <erratum>"`` if ``reproducing_ok`` and an erratum is given,
+        else ``"unexplained"``.
+    """
     if stated_ok:
         return "as stated"
     if reproducing_ok and erratum:
@@ -128,7 +224,23 @@ def reproduced_verdict(stated_ok: bool, reproducing_ok: bool, erratum: str | Non
 
 
 def verdict(paper: float, computed: float | None, tolerance: float) -> tuple[str, float | None]:
-    """``(status, relative error)`` of a computed value against a printed one."""
+    """``(status, relative error)`` of a computed value against a printed one.
+
+    Parameters
+    ----------
+    paper : float
+        The printed value.
+    computed : float or None
+        The computed value (``None`` or non-finite: not computed).
+    tolerance : float
+        The absolute tolerance of ``match``.
+
+    Returns
+    -------
+    tuple
+        ``(status, rel)``: ``status`` one of ``STATUSES`` (``"not-yet"`` without a finite value) and ``rel`` the
+        relative error (the absolute one for ``paper == 0``; ``None`` with ``"not-yet"``).
+    """
     if computed is None or not math.isfinite(computed):
         return "not-yet", None
     err = abs(computed - paper)
@@ -138,7 +250,13 @@ def verdict(paper: float, computed: float | None, tolerance: float) -> tuple[str
 
 
 def paper_fig6_data() -> dict:
-    """The data points of Fig. 6 that the paper's LaTeX embeds (from the registry): ``{"linear": (t, u), ...}``."""
+    """The data points of Fig. 6 that the paper's LaTeX embeds (from the registry): ``{"linear": (t, u), ...}``.
+
+    Returns
+    -------
+    dict
+        ``"linear"`` and ``"nonlinear"``: numpy.ndarray of rows ``(t, u)``, in registry order.
+    """
     out = {"linear": [], "nonlinear": []}
     for r in load_registry():
         if r.id.startswith("fig6."):

@@ -59,7 +59,13 @@ class ReportRow:
         return None if v is None else abs(v - self.paper_value) / self.reproduced_tolerance
 
     def as_csv(self) -> dict:
-        """Row for the CSV writer."""
+        """Row for the CSV writer.
+
+        Returns
+        -------
+        dict
+            One string per column of ``REPORT_COLUMNS`` (numbers as ``repr``, empty for ``None``).
+        """
         fmt = lambda v: "" if v is None else repr(float(v))  # noqa: E731
         return {"id": self.id, "group": self.group, "quantity": self.quantity, "paper_value": repr(self.paper_value),
                 "computed_value": fmt(self.computed_value), "rel_error": fmt(self.rel_error),
@@ -335,7 +341,26 @@ def _unit_ok(registry: list[PaperValue], computed: dict, attr: str) -> dict[str,
 
 
 def build_report(registry: list[PaperValue] | None = None, providers=None) -> list[ReportRow]:
-    """Join the registry with every provider's values (rows without a provider are ``not-yet`` and ``unexplained``)."""
+    """Join the registry with every provider's values (rows without a provider are ``not-yet`` and ``unexplained``).
+
+    Parameters
+    ----------
+    registry : list of PaperValue, optional
+        The printed numbers (default :func:`~orbitlib.paper.registry.load_registry`).
+    providers : dict, optional
+        Id prefix -> function of the registry returning ``{id: Computed or (value, note)}`` (default
+        :data:`PROVIDERS`); a provider runs only if some registry id starts with its prefix.
+
+    Returns
+    -------
+    list of ReportRow
+        One row per registry entry, in registry order, with both verdicts.
+
+    Raises
+    ------
+    InvalidSettingsError
+        If no group tolerance covers a registry entry (:func:`~orbitlib.paper.registry.tolerance_for`).
+    """
     registry = registry if registry is not None else load_registry()
     providers = PROVIDERS if providers is None else providers
     computed: dict[str, Computed] = {}
@@ -367,7 +392,18 @@ def build_report(registry: list[PaperValue] | None = None, providers=None) -> li
 
 
 def md_escape(text: str) -> str:
-    """Backslash-escape every ASCII punctuation character so that Markdown shows ``text`` literally."""
+    """Backslash-escape every ASCII punctuation character so that Markdown shows ``text`` literally.
+
+    Parameters
+    ----------
+    text : str
+        Plain text.
+
+    Returns
+    -------
+    str
+        ``text`` with a backslash before each ASCII punctuation character.
+    """
     return "".join("\\" + ch if (ch.isascii() and not ch.isalnum() and not ch.isspace()) else ch for ch in text)
 
 
@@ -376,7 +412,18 @@ def _num(v: float | None) -> str:
 
 
 def summary(rows: list[ReportRow]) -> dict[str, int]:
-    """Count of rows per stated-setting status."""
+    """Count of rows per stated-setting status.
+
+    Parameters
+    ----------
+    rows : list of ReportRow
+        The report (:func:`build_report`).
+
+    Returns
+    -------
+    dict
+        ``{status: count}`` for every status of ``STATUSES`` (:mod:`orbitlib.paper.registry`).
+    """
     return {s: sum(r.status == s for r in rows) for s in STATUSES}
 
 
@@ -385,13 +432,37 @@ def _kind(verdict_text: str) -> str:
 
 
 def reproduced_summary(rows: list[ReportRow]) -> dict[str, int]:
-    """Count of rows per ``reproduced`` verdict: ``as stated``, each ``under E<k>``, ``unexplained``."""
+    """Count of rows per ``reproduced`` verdict: ``as stated``, each ``under E<k>``, ``unexplained``.
+
+    Parameters
+    ----------
+    rows : list of ReportRow
+        The report (:func:`build_report`).
+
+    Returns
+    -------
+    dict
+        ``{verdict: count}``: ``as stated`` first, the ``under E<k>`` verdicts sorted, ``unexplained`` last.
+    """
     keys = ["as stated"] + sorted({r.reproduced for r in rows if r.reproduced.startswith("under ")}) + ["unexplained"]
     return {k: sum(r.reproduced == k for r in rows) for k in keys}
 
 
 def group_summary(rows: list[ReportRow]) -> list[dict]:
-    """Per group, in registry order: the three counts, the errata entries, the tolerance and the worst deviation."""
+    """Per group, in registry order: the three counts, the errata entries, the tolerance and the worst deviation.
+
+    Parameters
+    ----------
+    rows : list of ReportRow
+        The report (:func:`build_report`).
+
+    Returns
+    -------
+    list of dict
+        One dict per group: ``group``, ``numbers``, the counts ``as stated``, ``under E``, ``unexplained`` and
+        ``stated match``, ``errata`` (comma-separated), ``tolerance`` (in words), ``max deviation`` (relative, under
+        the deciding setting) and, where computable, ``max tolerance used``.
+    """
     out: dict[str, dict] = {}
     for r in rows:
         g = out.setdefault(r.group, {"group": r.group, "as stated": 0, "under E": 0, "unexplained": 0,
@@ -420,6 +491,16 @@ def figure_deviations(rows: list[ReportRow]):
 
     Open grey circles: the stated setting; filled: the setting that decides ``reproduced`` (stated for ``as stated``,
     the errata entry's otherwise); crosses: unexplained. Numbers whose printed value is 0 are left out.
+
+    Parameters
+    ----------
+    rows : list of ReportRow
+        The report (:func:`build_report`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, one column of points per group (log scale).
     """
     from .style import OKABE_ITO
     from .style import pyplot as _plt
@@ -476,7 +557,23 @@ def _summary_lines(rows: list[ReportRow]) -> list[str]:
 
 
 def write_report(out_dir: Path, rows: list[ReportRow] | None = None) -> Path:
-    """Write ``reproduction.csv``, the Markdown fragments and ``figures/reproduction_deviations.png`` into ``out_dir``."""
+    """Write ``reproduction.csv``, the Markdown fragments and ``figures/reproduction_deviations.png`` into ``out_dir``.
+
+    The Markdown fragments are ``reproduction_summary.md`` (the counts per group) and ``reproduction_rows.md`` (a
+    list-table of every row).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The folder (created if missing).
+    rows : list of ReportRow, optional
+        The report (default :func:`build_report`, which computes every provider).
+
+    Returns
+    -------
+    pathlib.Path
+        The path of ``reproduction.csv``.
+    """
     from .style import pyplot as _plt
 
     rows = rows if rows is not None else build_report()

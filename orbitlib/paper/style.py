@@ -13,7 +13,13 @@ OKABE_ITO = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "
 
 
 def pyplot():
-    """``matplotlib.pyplot``, imported on first use (the backend is left alone: inline in Jupyter, headless elsewhere)."""
+    """``matplotlib.pyplot``, imported on first use (the backend is left alone: inline in Jupyter, headless elsewhere).
+
+    Returns
+    -------
+    matplotlib.pyplot
+        The module.
+    """
     import matplotlib.pyplot as plt
 
     return plt

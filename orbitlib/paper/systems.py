@@ -49,17 +49,35 @@ TWO_PI = 2.0 * np.pi
 
 # --- mass-spring (Section 6.1) -------------------------------------------------------------------------
 def mass_spring_system() -> ControlSystem:
-    """``z1' = z2``, ``z2' = -z1 + u`` (Section 6.1)."""
+    """``z1' = z2``, ``z2' = -z1 + u`` (Section 6.1).
+
+    Returns
+    -------
+    ControlSystem
+        The ``z``-dynamics (``n = 2``, ``m = 1``).
+    """
     return ControlSystem(lambda z: [z[1], -z[0]], lambda z: [[0.0], [1.0]], 2, 1, "mass-spring")
 
 
 def mass_spring_orbit_guess() -> tuple[np.ndarray, float]:
-    """A state on the target-energy orbit ``1/2 |z|^2 = 1`` and its period."""
+    """A state on the target-energy orbit ``1/2 |z|^2 = 1`` and its period.
+
+    Returns
+    -------
+    tuple
+        ``(z, T)``: the state ``(sqrt(2), 0)`` (numpy.ndarray) and the period ``2 pi`` (float).
+    """
     return np.array([np.sqrt(2.0), 0.0]), TWO_PI
 
 
 def mass_spring_printed() -> TransverseSystem:
-    """The transverse model as printed in Section 6.1: ``x0' = 1 - cos(x0) u``, ``x1' = (2 x1 + 1) sin(x0) u``."""
+    """The transverse model as printed in Section 6.1: ``x0' = 1 - cos(x0) u``, ``x1' = (2 x1 + 1) sin(x0) u``.
+
+    Returns
+    -------
+    TransverseSystem
+        The printed model, period ``2 pi``.
+    """
     return TransverseSystem.from_callables(
         2, 1, TWO_PI, lambda x: [1.0, 0.0], lambda x: [[-ca.cos(x[0])], [(2 * x[1] + 1) * ca.sin(x[0])]],
         name="mass-spring (as printed)", source="printed in Section 6.1")
@@ -72,7 +90,13 @@ def _mass_spring_psi(x):
 
 
 def mass_spring_derived() -> TransverseSystem:
-    """The transverse model derived from ``z`` by the stated coordinates of Section 6.1 (not the printed one)."""
+    """The transverse model derived from ``z`` by the stated coordinates of Section 6.1 (not the printed one).
+
+    Returns
+    -------
+    TransverseSystem
+        ``x0' = 1 - cos(x0) u / r``, ``x1' = -r sin(x0) u`` with ``r = sqrt(2 (x1 + 1))``, period ``2 pi``.
+    """
     return TransverseSystem.from_embedding(
         mass_spring_system(), _mass_spring_psi, TWO_PI, name="mass-spring (derived from stated coordinates)",
         source="derived from z1' = z2, z2' = -z1 + u with x0 = -arctan(z2/z1), x1 = |z|^2/2 - 1")
@@ -83,25 +107,54 @@ def mass_spring_orbit():
 
     The undamped oscillator's orbits form a continuous family, so shooting cannot isolate this one; it is
     given in closed form and verified by :func:`orbitlib.core.orbit.orbit_from_function`.
+
+    Returns
+    -------
+    PeriodicOrbit
+        The orbit of period ``2 pi`` with its Floquet multipliers.
     """
     return orbit_from_function(mass_spring_system(), lambda t: np.sqrt(2.0) * np.array([np.cos(t), -np.sin(t)]),
                                TWO_PI)
 
 
 def mass_spring_hale() -> TransverseSystem:
-    """The mass-spring in Hale's moving orthonormal frame (eq. def_trafo_Hale) along the energy-1 orbit."""
+    """The mass-spring in Hale's moving orthonormal frame (eq. def_trafo_Hale) along the energy-1 orbit.
+
+    Returns
+    -------
+    TransverseSystem
+        The ``z``-dynamics in the frame of :func:`orbitlib.core.frame.hale_frame` along :func:`mass_spring_orbit`.
+    """
     orbit = mass_spring_orbit()
     return transverse_system(mass_spring_system(), hale_frame(orbit), name="mass-spring (Hale frame)")
 
 
 def mass_spring_problem(model: str = "printed") -> OrbitalProblem:
-    """The mass-spring problem with ``Q = 2``, ``R = 1`` on the ``'printed'``, ``'derived'`` or ``'hale'`` model."""
+    """The mass-spring problem with ``Q = 2``, ``R = 1`` on the ``'printed'``, ``'derived'`` or ``'hale'`` model.
+
+    Parameters
+    ----------
+    model : str, optional
+        ``"printed"`` (:func:`mass_spring_printed`), ``"derived"`` (:func:`mass_spring_derived`) or ``"hale"``
+        (:func:`mass_spring_hale`).
+
+    Returns
+    -------
+    OrbitalProblem
+        The model with the cost ``Q = 2``, ``R = 1``.
+    """
     system = {"printed": mass_spring_printed, "derived": mass_spring_derived, "hale": mass_spring_hale}[model]()
     return OrbitalProblem(system, QuadraticCost([[2.0]], [[1.0]]), f"mass-spring ({model})")
 
 
 def mass_spring_hale_problem() -> OrbitalProblem:
-    """:func:`mass_spring_problem` on Hale's frame (``Q = 2`` weighting the distance from the orbit)."""
+    """:func:`mass_spring_problem` on Hale's frame (``Q = 2`` weighting the distance from the orbit).
+
+    Returns
+    -------
+    OrbitalProblem
+        ``mass_spring_problem("hale")``.
+    """
     return mass_spring_problem("hale")
 
 
@@ -111,6 +164,18 @@ def satellite_polar_system(h: float = 1.0, drag: float = 0.0) -> ControlSystem:
 
     ``z1' = z3``, ``z2' = (h - drag z2) / z1^2``, ``z3' = (h - drag z2)^2 / z1^3 - (drag z3 + 1) / z1^2 + u``;
     the paper writes it for ``h = 1``. With ``drag > 0`` there is no periodic orbit (the paper's remark).
+
+    Parameters
+    ----------
+    h : float, optional
+        The conserved quantity ``h`` (1: the orbit ``z1 = 1``).
+    drag : float, optional
+        The drag coefficient (0: drag-free).
+
+    Returns
+    -------
+    ControlSystem
+        The polar model (``n = 3``, ``m = 1``).
     """
     return ControlSystem(
         lambda z: [z[2], (h - drag * z[1]) / z[0] ** 2,
@@ -119,14 +184,31 @@ def satellite_polar_system(h: float = 1.0, drag: float = 0.0) -> ControlSystem:
 
 
 def satellite_printed() -> TransverseSystem:
-    """As printed: ``x0' = 1/(x1+1)^2``, ``x1' = x2``, ``x2' = 1/(x1+1)^3 - 1/(x1+1)^2 + u``."""
+    """As printed: ``x0' = 1/(x1+1)^2``, ``x1' = x2``, ``x2' = 1/(x1+1)^3 - 1/(x1+1)^2 + u``.
+
+    Returns
+    -------
+    TransverseSystem
+        The printed model, period ``2 pi``.
+    """
     return TransverseSystem.from_callables(
         3, 1, TWO_PI, lambda x: [1 / (x[1] + 1) ** 2, x[2], 1 / (x[1] + 1) ** 3 - 1 / (x[1] + 1) ** 2],
         lambda x: [[0.0], [0.0], [1.0]], name="satellite (as printed)", source="printed in Section 6.2")
 
 
 def satellite_derived(h: float = 1.0) -> TransverseSystem:
-    """Derived from the polar model by the stated coordinates ``x = (z2, z1 - 1, z3)``."""
+    """Derived from the polar model by the stated coordinates ``x = (z2, z1 - 1, z3)``.
+
+    Parameters
+    ----------
+    h : float, optional
+        The conserved quantity of the drag-free polar model (:func:`satellite_polar_system`).
+
+    Returns
+    -------
+    TransverseSystem
+        The derived model, period ``2 pi``.
+    """
     return TransverseSystem.from_embedding(
         satellite_polar_system(h=h), lambda x: [1 + x[1], x[0], x[2]], TWO_PI,
         name="satellite (derived from the polar model)",
@@ -134,7 +216,18 @@ def satellite_derived(h: float = 1.0) -> TransverseSystem:
 
 
 def satellite_problem(model: str = "printed") -> OrbitalProblem:
-    """The satellite problem with ``Q = diag(1/10, 0)``, ``R = 1`` (``int 1/20 x1^2 + u^2 dt``)."""
+    """The satellite problem with ``Q = diag(1/10, 0)``, ``R = 1`` (``int 1/20 x1^2 + u^2 dt``).
+
+    Parameters
+    ----------
+    model : str, optional
+        ``"printed"`` (:func:`satellite_printed`) or ``"derived"`` (:func:`satellite_derived`).
+
+    Returns
+    -------
+    OrbitalProblem
+        The model with the stated cost.
+    """
     system = {"printed": satellite_printed, "derived": satellite_derived}[model]()
     return OrbitalProblem(system, QuadraticCost(np.diag([0.1, 0.0]), [[1.0]]), f"satellite ({model})")
 
@@ -145,6 +238,17 @@ def mass_spring_plant(model: str = "derived"):
 
     ``model`` selects the transverse model whose PRE data and cost the plant carries (``'derived'``: the one
     that the coordinates give; ``'printed'`` is not equivalent to the ``z``-dynamics, see the errata).
+
+    Parameters
+    ----------
+    model : str, optional
+        ``"derived"`` or ``"printed"``: the model of :func:`mass_spring_problem` whose PRE data and cost the plant
+        carries.
+
+    Returns
+    -------
+    Plant
+        The ``z``-dynamics with the stated coordinates and their inverse.
     """
     return Plant.from_system(mass_spring_problem(model), mass_spring_system(),
                              lambda z: [-ca.atan2(z[1], z[0]), 0.5 * (z[0] ** 2 + z[1] ** 2) - 1],
@@ -153,7 +257,14 @@ def mass_spring_plant(model: str = "derived"):
 
 
 def satellite_plant():
-    """The drag-free polar model with ``x = (z2, z1 - 1, z3)`` (equivalent to the printed transverse model)."""
+    """The drag-free polar model with ``x = (z2, z1 - 1, z3)`` (equivalent to the printed transverse model).
+
+    Returns
+    -------
+    Plant
+        The polar model carrying :func:`satellite_problem`'s printed model and cost; optimal control keeps
+        ``z1 >= 0.05``.
+    """
     return Plant.from_system(satellite_problem("printed"), satellite_polar_system(),
                              lambda z: [z[1], z[0] - 1, z[2]],
                              from_x=lambda x: np.array([1 + x[1], x[0], x[2]], dtype=float),

@@ -89,7 +89,18 @@ def _half_unit(text: str) -> float:
 
 
 def table_inputs(table: str) -> list[TableInput]:
-    """The printed initial states of ``table`` (``orbitlib/paper/data/table_inputs.csv``) and their rounding."""
+    """The printed initial states of ``table`` (``orbitlib/paper/data/table_inputs.csv``) and their rounding.
+
+    Parameters
+    ----------
+    table : str
+        ``"t1"`` or ``"t2"``.
+
+    Returns
+    -------
+    list of TableInput
+        The table's rows in file order, each with the half-units of its printed digits as ``rounding``.
+    """
     text = resources.files("orbitlib.paper").joinpath("data/table_inputs.csv").read_text()
     return [TableInput(r["table"], int(r["row"]), float(r["x1"]), float(r["x2"]), r["meaning"],
                        (_half_unit(r["x1"]), _half_unit(r["x2"])))
@@ -232,7 +243,13 @@ class TableSetup:
     reproducing: TableSetting
 
     def settings(self) -> tuple:
-        """``(stated, reproducing)``."""
+        """``(stated, reproducing)``.
+
+        Returns
+        -------
+        tuple of TableSetting
+            Both settings, the stated one first.
+        """
         return self.stated, self.reproducing
 
 
@@ -275,7 +292,22 @@ def setup(table: str) -> TableSetup:
 
 
 def initial_state(table: str, inp: TableInput, plant) -> np.ndarray:
-    """The plant state of a printed initial condition."""
+    """The plant state of a printed initial condition.
+
+    Parameters
+    ----------
+    table : str
+        ``"t1"`` (the printed state is ``z`` itself) or ``"t2"`` (it is ``(x1, x2)``, taken at ``x0 = 0``).
+    inp : TableInput
+        The printed row.
+    plant : Plant
+        The table's plant (unused for ``"t1"``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The state ``s`` of the plant.
+    """
     if table == "t1":
         return np.array([inp.a, inp.b])
     return plant.state_from_x([0.0, inp.a, inp.b])
@@ -286,6 +318,21 @@ def exact_circle_state(inp: TableInput) -> np.ndarray:
 
     The printed states (``8.66``, ``0.433``, ...) are these rounded; :class:`~orbitlib.errors.InvalidSettingsError`
     if the printed state is not the rounding of the exact one to its printed digits.
+
+    Parameters
+    ----------
+    inp : TableInput
+        A row of Table 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        The exact state ``z``, shape ``(2,)``.
+
+    Raises
+    ------
+    InvalidSettingsError
+        If the printed state is not the rounding of a state on such a circle.
     """
     z = np.array([inp.a, inp.b])
     radius = float(f"{np.hypot(*z):.2g}")
@@ -320,8 +367,26 @@ def certified_optimum(S: TableSetting, solution) -> CertifiedOptimum:
     :func:`~orbitlib.synthesis.stable_manifold.cost_to_go_by_shooting` (``p(T)`` on the linear stable fibre, the
     stable-manifold route; CVODES at ``rtol``), started from a coarse Hermite-Simpson solution of the same problem.
 
-    Raises :class:`~orbitlib.errors.ShootingError` if a shooting fails, :class:`~orbitlib.errors.IntegrationError`
-    if a linear tail does, :class:`~orbitlib.errors.IpoptError` if a collocation guess does.
+    Parameters
+    ----------
+    S : TableSetting
+        The setting; its ``certificate`` (:class:`HorizonCertificate`) gives the horizons and tolerances.
+    solution : OCPSolution
+        The 10-s collocation optimum with the terminal cost (:class:`~orbitlib.control.collocation.OCPSolution`).
+
+    Returns
+    -------
+    CertifiedOptimum
+        ``J_T`` at the first horizon whose bound is below ``rel_tol`` (or the last one), with its bound and history.
+
+    Raises
+    ------
+    ShootingError
+        If a shooting fails.
+    IntegrationError
+        If a linear tail does.
+    IpoptError
+        If a collocation guess does.
     """
     from ..synthesis.stable_manifold import cost_to_go_by_shooting
 
@@ -374,6 +439,24 @@ def ode45_closed_loop(S: TableSetting, xa0) -> tuple:
     Integrates only ``xa = (x1, x2)`` under ``u = -1/2 R^{-1} ga^T P xa``, with ``x0 = t``: the satellite's
     ``xa``-dynamics, ``ga`` and ``P`` do not depend on ``x0``. The running cost is that of eq.
     (cost_new_coordinates).
+
+    Parameters
+    ----------
+    S : TableSetting
+        A setting with ``linear_ode45`` (:class:`Ode45Cost`: horizon and ``ode45`` options).
+    xa0 : array_like
+        The initial ``xa = (x1, x2)``.
+
+    Returns
+    -------
+    tuple
+        ``(result, running_cost, u)``: the :class:`~orbitlib.paper.ode45.Ode45Result` and the running cost and
+        input at its output times (numpy.ndarray).
+
+    Raises
+    ------
+    IntegrationError
+        If ``ode45``'s step size falls below its ``hmin``.
     """
     fn = _closed_loop_fn(S)
     rhs = lambda t, y: np.array(fn(np.r_[t, y])[0], dtype=float).reshape(-1)  # noqa: E731
@@ -383,7 +466,25 @@ def ode45_closed_loop(S: TableSetting, xa0) -> tuple:
 
 
 def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
-    """``J_linear`` as MATLAB's ``ode45`` (defaults) + ``trapz`` give it: ``(cost, steps)`` (errata E7)."""
+    """``J_linear`` as MATLAB's ``ode45`` (defaults) + ``trapz`` give it: ``(cost, steps)`` (errata E7).
+
+    Parameters
+    ----------
+    S : TableSetting
+        A setting with ``linear_ode45`` (:class:`Ode45Cost`).
+    xa0 : array_like
+        The initial ``xa = (x1, x2)``.
+
+    Returns
+    -------
+    tuple
+        ``(cost, steps)``: the trapezoidal cost over ``ode45``'s output (float) and its number of steps (int).
+
+    Raises
+    ------
+    IntegrationError
+        If ``ode45``'s step size falls below its ``hmin``.
+    """
     res, running, _ = ode45_closed_loop(S, xa0)
     return trapz_cost(res.t, running), res.steps
 
@@ -393,6 +494,27 @@ def ode45_rounding_range(S: TableSetting, xa0, rounding, samples: int = 21) -> t
 
     ``ode45``'s step sequence, hence its error, changes with the state, so a printed ``J_linear`` computed from the
     unrounded state may differ from the value at the rounded one by more than the printed precision.
+
+    Parameters
+    ----------
+    S : TableSetting
+        A setting with ``linear_ode45`` (:class:`Ode45Cost`).
+    xa0 : array_like
+        The printed ``xa = (x1, x2)``.
+    rounding : tuple of float
+        Half-widths of the box per coordinate (``TableInput.rounding``); a coordinate with 0 is not varied.
+    samples : int, optional
+        Points per coordinate on ``[-half, half]`` (one coordinate varied at a time).
+
+    Returns
+    -------
+    tuple of float
+        ``(min, max)`` of the cost.
+
+    Raises
+    ------
+    IntegrationError
+        If ``ode45``'s step size falls below its ``hmin``.
     """
     xa0 = np.asarray(xa0, dtype=float)
     values = []
@@ -495,7 +617,22 @@ def _solve_row(table: str, row: int, version: str) -> dict:
 
 
 def solve_row(table: str, row: int) -> dict:
-    """One row of a table under both settings (cached on disk, keyed by the code version)."""
+    """One row of a table under both settings (cached on disk, keyed by the code version).
+
+    Parameters
+    ----------
+    table : str
+        ``"t1"`` or ``"t2"``.
+    row : int
+        The row number (``TableInput.row``).
+
+    Returns
+    -------
+    dict
+        ``row``, the printed state ``a``, ``b`` and, under ``"stated"`` and ``"reproducing"``, a dict of the row's
+        results (``J_opt``, ``J_linear``, ``ratio``, ``ratio_global``, diagnostics; an ``error...`` entry where a
+        computation failed).
+    """
     return memory().cache(_solve_row)(table, row, code_version(__name__))
 
 
@@ -559,7 +696,22 @@ def _csv_row(table: str, row: int, st, rp, reg) -> list:
 
 
 def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> list[Path]:
-    """Write both tables (printed values, both settings, relative errors, certificates) as CSV into ``out_dir``."""
+    """Write both tables (printed values, both settings, relative errors, certificates) as CSV into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The folder (created if missing).
+    n_jobs : int, optional
+        Worker processes (:func:`compute_table`).
+    progress : bool, optional
+        Show a progress bar.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The CSV files of Table 1 and Table 2 (:data:`TABLES`).
+    """
     from .registry import load_registry
 
     out_dir = Path(out_dir)

@@ -44,12 +44,24 @@ def fig6_identification() -> list[dict]:
 
     Simulates the linear PRE controller from every Table 2 state (and with the sign of ``x2`` flipped) under both
     settings and returns the maximum deviation from the paper's plotted points, best first.
+
+    Returns
+    -------
+    list of dict
+        One dict per setting, row and sign of ``x2``: ``setting``, ``row``, ``x2_sign`` and ``max_deviation``
+        (of the linear input from the embedded points), sorted by ``max_deviation``.
     """
     return memory().cache(_identify)(code_version(__name__))
 
 
 def fig6_row() -> int:
-    """The Table 2 row whose state Figs. 5-6 show: the best match of :func:`fig6_identification`."""
+    """The Table 2 row whose state Figs. 5-6 show: the best match of :func:`fig6_identification`.
+
+    Returns
+    -------
+    int
+        The row number.
+    """
     best = fig6_identification()[0]
     return int(best["row"])
 
@@ -71,7 +83,14 @@ def _mass_spring(version: str) -> list[dict]:
 
 
 def mass_spring_trajectories() -> list[dict]:
-    """Optimal and linear closed-loop trajectories from every Table 1 initial state (stated setting)."""
+    """Optimal and linear closed-loop trajectories from every Table 1 initial state (stated setting).
+
+    Returns
+    -------
+    list of dict
+        One dict per Table 1 row: ``row``, ``z0``, the optimum ``t_opt``, ``z_opt``, ``u_opt``, ``J_opt`` and the
+        linear closed loop over 10 s ``t_lin``, ``z_lin``, ``u_lin``, ``J_lin``.
+    """
     return memory().cache(_mass_spring)(code_version(__name__))
 
 
@@ -95,5 +114,18 @@ def _satellite(setting: str, version: str) -> dict:
 
 
 def satellite_fig6_curves(setting: str = "reproducing") -> dict:
-    """Control inputs and states of Figs. 5-6 from Table 2 row 7's state, for ``setting`` ``'stated'``/``'reproducing'``."""
+    """Control inputs and states of Figs. 5-6 from Table 2 row 7's state, for ``setting`` ``'stated'``/``'reproducing'``.
+
+    Parameters
+    ----------
+    setting : str, optional
+        ``"stated"`` or ``"reproducing"`` (:func:`orbitlib.paper.tables.setup`).
+
+    Returns
+    -------
+    dict
+        On the optimum's time grid ``t`` over :data:`FIG6_HORIZON`: the inputs ``nonlinear`` (optimal) and ``linear``,
+        the states ``x_nonlinear`` and ``x_linear``, the costs ``J_nonlinear`` and ``J_linear``, the ``row``
+        (:func:`fig6_row`) and its printed ``state``.
+    """
     return memory().cache(_satellite)(setting, code_version(__name__))

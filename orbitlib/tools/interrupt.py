@@ -47,13 +47,32 @@ def _install() -> None:
 
 
 def interrupt_count() -> int:
-    """Number of SIGINTs seen since the handler was installed."""
+    """Number of SIGINTs seen since the handler was installed.
+
+    Returns
+    -------
+    int
+        The count (0 before the first :func:`interruptible` block installs the handler).
+    """
     return _count
 
 
 @contextmanager
 def interruptible():
-    """Raise ``KeyboardInterrupt`` if Ctrl-C arrived while the block ran, also when CasADi swallowed it."""
+    """Raise ``KeyboardInterrupt`` if Ctrl-C arrived while the block ran, also when CasADi swallowed it.
+
+    Yields
+    ------
+    None
+        Control passes to the ``with`` block.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        At the end of the block, or instead of a ``RuntimeError`` raised in it, if a SIGINT arrived meanwhile.
+    RuntimeError
+        Re-raised unchanged if it was raised in the block without a SIGINT.
+    """
     _install()
     start = _count
     try:

@@ -218,7 +218,19 @@ def _run(source: Path, out_dir, timeout: int):
 
 
 def main(argv=None) -> int:
-    """Command line of :func:`execute_notebooks`; prints one line per notebook."""
+    """Command line of :func:`execute_notebooks`; prints one line per notebook.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``): the notebooks, ``--out DIR`` (required), ``--jobs N`` (default 2)
+        and ``--timeout SECONDS`` per cell (default 600).
+
+    Returns
+    -------
+    int
+        0 if every notebook is up to date or executed, 1 if one or more failed (the errors go to stderr).
+    """
     parser = argparse.ArgumentParser(prog="python -m orbitlib.tools.notebooks", description=__doc__.splitlines()[0])
     parser.add_argument("notebooks", nargs="+")
     parser.add_argument("--out", required=True, help="folder of the executed copies (book/notebooks)")
