@@ -66,6 +66,7 @@ browser-check: $(STAMP)
 benchmarks: $(STAMP)
 	$(PY) benchmarks/run.py
 	$(PY) benchmarks/your_own_system.py
+	$(PY) benchmarks/feedback_any_n.py
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

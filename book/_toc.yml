@@ -26,6 +26,7 @@ parts:
   - caption: Your own system
     chapters:
       - file: notebooks/12_your_own_system
+      - file: notebooks/13_cartpole
   - caption: Reproducibility
     chapters:
       - file: reproducibility

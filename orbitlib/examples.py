@@ -2,7 +2,12 @@
 
 * :func:`rayleigh_system`: the Rayleigh oscillator (a stable limit cycle, numerically computed Hale frame);
 * :func:`hopf_unstable_direction_system` and :func:`hopf3_problem`: a 3-state system with a stable planar limit
-  cycle and an open-loop unstable, controllable third direction (closed-form Hale frame).
+  cycle and an open-loop unstable, controllable third direction (closed-form Hale frame);
+* :func:`hopf4_system` and :func:`hopf4_problem`: the same with a fourth, stable direction (n = 4);
+* :func:`cubic_value_problem`: an n = 2 problem whose value function is known in closed form;
+* :func:`cartpole_system`, :func:`cartpole_orbit` and :func:`cartpole_problem`: the cart-pole (n = 4, m = 1,
+  underactuated) with its pendulum swinging at a chosen amplitude, an orbit of a conservative system selected by
+  its energy, momentum and centre of mass.
 
 The paper's own examples (mass-spring, satellite) are in :mod:`orbitlib.paper.systems`.
 """
@@ -12,18 +17,33 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .core.frame import hale_frame, transverse_system
+from .core.orbit import PeriodicOrbit, find_periodic_orbit
 from .core.problem import OrbitalProblem, QuadraticCost
 from .core.system import ControlSystem, TransverseSystem
+from .errors import InvalidSystemError
 
 __all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
-           "cubic_value_problem"]
+           "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
+           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem"]
 
 TWO_PI = 2.0 * np.pi
 
 
 # --- systems the paper does not treat ------------------------------------------------------------------
 def rayleigh_system(mu: float = 1.0) -> ControlSystem:
-    """Rayleigh oscillator ``z1' = z2``, ``z2' = -z1 + mu (1 - z2^2) z2 + u`` (stable limit cycle)."""
+    """Rayleigh oscillator ``z1' = z2``, ``z2' = -z1 + mu (1 - z2^2) z2 + u`` (stable limit cycle).
+
+    Parameters
+    ----------
+    mu : float, optional
+        The damping parameter (``mu > 0``: a stable limit cycle).
+
+    Returns
+    -------
+    ControlSystem
+        ``z' = f(z) + g(z) u`` with ``n = 2``, ``m = 1``.
+    """
     return ControlSystem(lambda z: [z[1], -z[0] + mu * (1 - z[1] ** 2) * z[1]], lambda z: [[0.0], [1.0]], 2, 1,
                          f"Rayleigh (mu={mu:g})")
 
@@ -34,6 +54,18 @@ def hopf_unstable_direction_system(a: float = 0.3, c: float = 0.5) -> ControlSys
     ``z1' = z1 - z2 - z1 r2``, ``z2' = z1 + z2 - z2 r2``, ``z3' = a z3 + c z1 z3 + u`` with
     ``r2 = z1^2 + z2^2``: the unit circle in ``z3 = 0`` is a periodic orbit (period ``2 pi``) whose
     Floquet multiplier along ``z3`` is ``exp(2 pi a) > 1``; the input acts on ``z3`` only.
+
+    Parameters
+    ----------
+    a : float, optional
+        The open-loop growth rate of ``z3`` on the orbit.
+    c : float, optional
+        The coupling of ``z3``'s rate to ``z1`` (a nonlinearity along the orbit).
+
+    Returns
+    -------
+    ControlSystem
+        ``z' = f(z) + g(z) u`` with ``n = 3``, ``m = 1``.
     """
     return ControlSystem(
         lambda z: [z[0] - z[1] - z[0] * (z[0] ** 2 + z[1] ** 2), z[0] + z[1] - z[1] * (z[0] ** 2 + z[1] ** 2),
@@ -52,6 +84,20 @@ def hopf3_problem(a: float = 0.3, c: float = 0.5, Q=None, R=None) -> OrbitalProb
 
     Transverse coordinates: ``x1 = r - 1`` (the attracting radial direction) and ``x2 = z3`` (open-loop unstable,
     multiplier ``exp(2 pi a)``, controlled): stabilizable, and a system the paper does not treat.
+
+    Parameters
+    ----------
+    a, c : float, optional
+        The parameters of :func:`hopf_unstable_direction_system`.
+    Q : array_like or None, optional
+        The state weight (``2 x 2``); None for ``I``.
+    R : array_like or None, optional
+        The input weight (``1 x 1``); None for ``1``.
+
+    Returns
+    -------
+    OrbitalProblem
+        The transverse system eq. (controlSys_transformed) with its cost.
     """
     system = TransverseSystem.from_embedding(
         hopf_unstable_direction_system(a, c), _hopf3_psi, TWO_PI, name=f"Hopf + unstable direction (a={a:g})",
@@ -66,6 +112,24 @@ def hopf4_system(a: float = 0.3, c: float = 0.5, b: float = 0.5, d: float = 1.0,
 
     ``z1, z2`` as there (stable unit circle, period ``2 pi``), ``z3' = a z3 + c z1 z3 + u`` (unstable, controlled),
     ``z4' = -b z4 + d z3^2 + e z1 z4 + input_z4 u``; the unit circle in ``z3 = z4 = 0`` stays a periodic orbit.
+
+    Parameters
+    ----------
+    a, c : float, optional
+        The parameters of :func:`hopf_unstable_direction_system`.
+    b : float, optional
+        The decay rate of ``z4``.
+    d : float, optional
+        The quadratic forcing of ``z4`` by ``z3``.
+    e : float, optional
+        The coupling of ``z4``'s rate to ``z1``.
+    input_z4 : float, optional
+        How strongly the input acts on ``z4``.
+
+    Returns
+    -------
+    ControlSystem
+        ``z' = f(z) + g(z) u`` with ``n = 4``, ``m = 1``.
     """
     return ControlSystem(
         lambda z: [z[0] - z[1] - z[0] * (z[0] ** 2 + z[1] ** 2), z[0] + z[1] - z[1] * (z[0] ** 2 + z[1] ** 2),
@@ -80,7 +144,22 @@ def _hopf4_psi(x):
 
 
 def hopf4_problem(Q=None, R=None, **params) -> OrbitalProblem:
-    """:func:`hopf4_system` in Hale's frame (closed form), ``Q = I_3``, ``R = 1``: a 4-state problem (``n - 1 = 3``)."""
+    """:func:`hopf4_system` in Hale's frame (closed form), ``Q = I_3``, ``R = 1``: a 4-state problem (``n - 1 = 3``).
+
+    Parameters
+    ----------
+    Q : array_like or None, optional
+        The state weight (``3 x 3``); None for ``I``.
+    R : array_like or None, optional
+        The input weight (``1 x 1``); None for ``1``.
+    **params
+        Keyword parameters of :func:`hopf4_system`.
+
+    Returns
+    -------
+    OrbitalProblem
+        The transverse system eq. (controlSys_transformed) with its cost.
+    """
     system = TransverseSystem.from_embedding(
         hopf4_system(**params), _hopf4_psi, TWO_PI, name="Hopf + unstable + stable direction (n = 4)",
         source="z = gamma(x0) + Z(x0) xa along the unit circle (Hale's frame in closed form)")
@@ -96,6 +175,20 @@ def cubic_value_problem(p_amp: float = 0.3, beta_amp: float = 0.5, q: float = 2.
     has ``V = 1/2 P(x0) x1^2 + 1/3 beta(x0) x1^3`` exactly (``H(x, dV/dx) = 0``, eq. HJE_newCordinate); ``P`` is the
     stabilizing periodic Riccati solution, so the power series of the HJE solution is ``V_3 = beta x1^3 / 3`` and
     ``V_j = 0`` for ``j >= 4``. Valid for ``|x1| < (1 - p_amp) / beta_amp``.
+
+    Parameters
+    ----------
+    p_amp : float, optional
+        The amplitude of ``P(x0)``'s oscillation (``< 1``).
+    beta_amp : float, optional
+        The amplitude of the cubic coefficient ``beta(x0)``.
+    q : float, optional
+        The state weight ``Q = q``.
+
+    Returns
+    -------
+    OrbitalProblem
+        The transverse system (already in the paper's normal form) with its cost.
     """
     def drift(x):
         P = 1 + p_amp * ca.sin(x[0])
@@ -109,3 +202,199 @@ def cubic_value_problem(p_amp: float = 0.3, beta_amp: float = 0.5, q: float = 2.
                                              name="cubic value function (closed form)",
                                              source="constructed so that V = P x1^2 / 2 + beta x1^3 / 3")
     return OrbitalProblem(system, QuadraticCost([[q]], [[1.0]]), "cubic value function (n = 2)")
+
+
+# --- an underactuated mechanical system: the cart-pole ------------------------------------------------
+#: The cart-pole of Barto, Sutton & Anderson (1983), "Neuronlike adaptive elements that can solve difficult learning
+#: control problems", IEEE Trans. SMC 13(5): cart mass 1 kg, pole mass 0.1 kg, length 0.5 m, g = 9.8 m/s^2 (here
+#: with the pole's mass at its end, the point-mass model of Tedrake's "Underactuated Robotics", ch. 3).
+CARTPOLE_PARAMETERS = {"cart_mass": 1.0, "pole_mass": 0.1, "length": 0.5, "gravity": 9.8}
+
+
+def _trig(z):
+    return (ca.sin, ca.cos) if isinstance(z, (ca.SX, ca.MX, ca.DM)) else (np.sin, np.cos)
+
+
+def cartpole_system(mass_ratio: float | None = None) -> ControlSystem:
+    """The cart-pole in nondimensional form: ``z = (X, theta, X', theta')``, a force ``U`` on the cart (n = 4, m = 1).
+
+    With the pole length ``l`` as the unit of length, ``sqrt(l / g)`` as the unit of time and ``m_c g`` as the unit
+    of force (``x = l X``, ``t = sqrt(l / g) tau``, ``F = m_c g U``), the point-mass cart-pole
+    (``theta = 0`` hanging down) is, with ``mu = m_p / m_c`` and ``d = 1 + mu sin^2 theta``,
+
+    ``X'' = (U + mu sin theta (theta'^2 + cos theta)) / d``,
+    ``theta'' = (-U cos theta - mu theta'^2 sin theta cos theta - (1 + mu) sin theta) / d``.
+
+    Unforced, it conserves :func:`cartpole_energy` and :func:`cartpole_momentum`, and the centre of mass
+    (:func:`cartpole_center_of_mass`) moves uniformly: its periodic orbits (the pendulum swinging, the cart
+    rocking against it) come in a three-parameter family, and the input is a single force (underactuated).
+
+    Parameters
+    ----------
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c``; None for the parameters of :data:`CARTPOLE_PARAMETERS` (``0.1``).
+
+    Returns
+    -------
+    ControlSystem
+        ``z' = f(z) + g(z) U``.
+
+    Raises
+    ------
+    InvalidSystemError
+        The mass ratio is not positive.
+    """
+    mu = _mass_ratio(mass_ratio)
+
+    def drift(z):
+        s, c = ca.sin(z[1]), ca.cos(z[1])
+        d = 1 + mu * s ** 2
+        return [z[2], z[3], mu * s * (z[3] ** 2 + c) / d, (-mu * z[3] ** 2 * s * c - (1 + mu) * s) / d]
+
+    def input_field(z):
+        s, c = ca.sin(z[1]), ca.cos(z[1])
+        d = 1 + mu * s ** 2
+        return [[0.0], [0.0], [1 / d], [-c / d]]
+
+    return ControlSystem(drift, input_field, 4, 1, f"cart-pole (mu={mu:g})")
+
+
+def _mass_ratio(mass_ratio):
+    p = CARTPOLE_PARAMETERS
+    mu = p["pole_mass"] / p["cart_mass"] if mass_ratio is None else float(mass_ratio)
+    if not mu > 0:
+        raise InvalidSystemError(f"mass_ratio = {mass_ratio!r}: the pole-to-cart mass ratio must be positive")
+    return mu
+
+
+def cartpole_energy(z, mass_ratio: float | None = None):
+    """The cart-pole's energy ``E = (1+mu) X'^2 / 2 + mu X' theta' cos theta + mu theta'^2 / 2 - mu cos theta``.
+
+    In units of ``m_c g l``; conserved by the unforced system (:func:`cartpole_system`).
+
+    Parameters
+    ----------
+    z : array_like or casadi.SX or casadi.MX
+        The state ``(X, theta, X', theta')``.
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+
+    Returns
+    -------
+    float or casadi expression
+        ``E(z)``.
+    """
+    mu = _mass_ratio(mass_ratio)
+    sin, cos = _trig(z)
+    return (0.5 * (1 + mu) * z[2] ** 2 + mu * z[2] * z[3] * cos(z[1]) + 0.5 * mu * z[3] ** 2
+            - mu * cos(z[1]))
+
+
+def cartpole_momentum(z, mass_ratio: float | None = None):
+    """The horizontal momentum ``(1 + mu) X' + mu theta' cos theta`` (units ``m_c sqrt(g l)``), conserved unforced.
+
+    Parameters
+    ----------
+    z : array_like or casadi.SX or casadi.MX
+        The state ``(X, theta, X', theta')``.
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+
+    Returns
+    -------
+    float or casadi expression
+        The momentum at ``z``.
+    """
+    mu = _mass_ratio(mass_ratio)
+    sin, cos = _trig(z)
+    return (1 + mu) * z[2] + mu * z[3] * cos(z[1])
+
+
+def cartpole_center_of_mass(z, mass_ratio: float | None = None):
+    """The horizontal centre of mass times the total mass, ``(1 + mu) X + mu sin theta`` (units ``m_c l``).
+
+    Unforced, it moves with the (constant) momentum; at zero momentum it stays put.
+
+    Parameters
+    ----------
+    z : array_like or casadi.SX or casadi.MX
+        The state ``(X, theta, X', theta')``.
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+
+    Returns
+    -------
+    float or casadi expression
+        ``(1 + mu) X + mu sin theta`` at ``z``.
+    """
+    mu = _mass_ratio(mass_ratio)
+    sin, cos = _trig(z)
+    return (1 + mu) * z[0] + mu * sin(z[1])
+
+
+def cartpole_orbit(amplitude: float = 1.0, mass_ratio: float | None = None) -> PeriodicOrbit:
+    """The cart-pole's swing of amplitude ``theta_max = amplitude`` at rest overall (zero momentum, centre at 0).
+
+    The unforced cart-pole's orbits form a family (energy, momentum, centre of mass); this one is selected by the
+    three conditions ``E(z) = -mu cos(amplitude)`` (the energy of the pendulum at rest at ``theta = amplitude``),
+    zero momentum and the centre of mass at the origin (:func:`orbitlib.core.orbit.find_periodic_orbit` with
+    ``condition``). The guess of the period is the small-swing period ``2 pi / sqrt(1 + mu)`` with the pendulum's
+    amplitude correction.
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        The pendulum's largest angle (rad), in ``(0, pi)``.
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+
+    Returns
+    -------
+    PeriodicOrbit
+        The orbit; all four Floquet multipliers are 1 (a conservative system with a symmetry).
+
+    Raises
+    ------
+    InvalidSystemError
+        ``amplitude`` is not in ``(0, pi)`` or the mass ratio is not positive.
+    OrbitNotClosedError
+        Shooting did not close the orbit (very large amplitudes, near the upright position).
+    """
+    a = float(amplitude)
+    if not 0.0 < a < np.pi:
+        raise InvalidSystemError(f"amplitude = {amplitude!r}: the swing's largest angle must lie in (0, pi) (rad)")
+    mu = _mass_ratio(mass_ratio)
+    energy = -mu * np.cos(a)
+
+    def condition(z):
+        return [cartpole_energy(z, mu) - energy, cartpole_momentum(z, mu), cartpole_center_of_mass(z, mu)]
+
+    z_guess = [-mu * np.sin(a) / (1 + mu), a, 0.0, 0.0]
+    period_guess = TWO_PI / np.sqrt(1 + mu) * (1 + a ** 2 / 16)
+    return find_periodic_orbit(cartpole_system(mu), z_guess, period_guess, condition=condition)
+
+
+def cartpole_problem(amplitude: float = 1.0, mass_ratio: float | None = None, Q=None, R=None) -> OrbitalProblem:
+    """The cart-pole around :func:`cartpole_orbit` in Hale's (numerically computed) frame, ``Q = I_3``, ``R = 1``.
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        The pendulum's largest angle on the orbit (rad).
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+    Q : array_like or None, optional
+        The state weight (``3 x 3``, transverse coordinates); None for ``I``.
+    R : array_like or None, optional
+        The input weight (``1 x 1``); None for ``1``.
+
+    Returns
+    -------
+    OrbitalProblem
+        The transverse system eq. (controlSys_transformed) with its cost.
+    """
+    orbit = cartpole_orbit(amplitude, mass_ratio)
+    system = transverse_system(orbit.system, hale_frame(orbit),
+                               name=f"cart-pole swinging at {amplitude:g} rad (Hale frame)")
+    return OrbitalProblem(system, QuadraticCost(np.eye(3) if Q is None else Q, [[1.0]] if R is None else R),
+                          f"cart-pole swinging at {amplitude:g} rad (n = 4, m = 1)")

@@ -319,7 +319,7 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         return PeriodicOrbit(system, prime.period, prime.gamma, prime.floquet_multipliers, prime.closure_error,
                              prime.interpolation_error, prime.newton_iterations, note)
     try:
-        gamma, interp_err, T_ref = _sample_orbit(system, Z, T, rtol, samples)
+        gamma, interp_err, T_ref = _sample_orbit(system, Z, T, rtol, samples, cond_fn)
     except (IntegrationError, np.linalg.LinAlgError, ValueError) as exc:
         raise OrbitNotClosedError(f"the orbit (period {T:.10g}) could not be sampled accurately ({exc}); use more "
                                   "segments or samples", closure) from exc
@@ -356,11 +356,12 @@ def spectral_differentiation_matrix(count: int) -> np.ndarray:
 
 
 def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref: np.ndarray, f_ref: np.ndarray,
-                     max_iter: int = 8) -> tuple[np.ndarray, float]:
+                     max_iter: int = 8, cond_fn: ca.Function | None = None) -> tuple[np.ndarray, float]:
     """Newton on the Fourier collocation equations ``(2 pi / T) D gamma = f(gamma)`` plus the phase condition.
 
     The interpolant through the refined samples satisfies ``gamma' = f(gamma)`` exactly at the nodes, so its
-    accuracy is set by the Fourier truncation alone (not by the integrator's noise).
+    accuracy is set by the Fourier truncation alone (not by the integrator's noise). The conditions ``c(gamma(0))
+    = 0`` that select a member of a family (``cond_fn``) are kept, so the refinement cannot slide along the family.
     """
     N, n = samples.shape
     D = spectral_differentiation_matrix(N)
@@ -375,14 +376,19 @@ def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref
         Jv = Jv.reshape(n, N, n).transpose(1, 0, 2)  # (N, n, n)
         w = 2 * np.pi / T
         r = np.concatenate([(w * (D @ g) - fv).reshape(-1), [f_ref @ (g[0] - z_ref)]])
+        if cond_fn is not None:
+            c, dc = (np.array(v, dtype=float) for v in cond_fn(g[0]))
+            r = np.concatenate([r, c.reshape(-1)])
         if np.max(np.abs(r)) < 1e-13 * max(1.0, np.max(np.abs(fv))):
             break
-        Jac = np.zeros((N * n + 1, N * n + 1))
+        Jac = np.zeros((r.size, N * n + 1))
         Jac[:N * n, :N * n] = w * np.kron(D, np.eye(n))
         for i in range(N):
             Jac[i * n:(i + 1) * n, i * n:(i + 1) * n] -= Jv[i]
         Jac[:N * n, -1] = (-(2 * np.pi / T**2) * (D @ g)).reshape(-1)
-        Jac[-1, :n] = f_ref
+        Jac[N * n, :n] = f_ref
+        if cond_fn is not None:
+            Jac[N * n + 1:, :n] = dc.reshape(-1, n)
         # least squares: for an orbit in a continuous family (not isolated) the Jacobian is singular
         step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
         g = g + step[:-1].reshape(N, n)
@@ -390,7 +396,8 @@ def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref
     return g, float(T)
 
 
-def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, samples: int | None):
+def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, samples: int | None,
+                  cond_fn: ca.Function | None = None):
     """Trigonometric interpolant of the orbit through the shooting nodes ``Z``, refined by Fourier collocation.
 
     Each sample is integrated from the shooting node just before it (never over more than one segment), so a
@@ -415,7 +422,7 @@ def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, s
                 times = np.r_[0.0, local[local > 0]]  # the node itself is the first output of the integration
                 out = integrate(lambda z: f_fn(z), Z[j], times, rtol=rtol) if times.size > 1 else Z[j][None]
                 traj[idx] = out[1:] if local[0] > 0 else out
-        traj, T = _refine_spectral(system, traj, T, z0, f_ref)
+        traj, T = _refine_spectral(system, traj, T, z0, f_ref, cond_fn=cond_fn)
         gamma = PeriodicInterpolant.from_samples(traj, T)
         if samples is not None or gamma.tail_ratio() < 1e-13 or count > 2000:
             break

@@ -188,7 +188,8 @@ def _stable_floquet_frame(sp, T: float):
     """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, T) B W exp(Lambda (T - theta))``.
 
     ``B W`` brings the monodromy restricted to ``N^s`` at phase 0 to its real normal form ``exp(Lambda T)``
-    (diagonal for real multipliers, ``rho`` times a rotation for a complex pair), so ``F`` is ``T``-periodic and in
+    (block diagonal: a ``1 x 1`` block for a real multiplier, ``rho`` times a rotation for a complex pair, in any
+    number and order, slowest first), so ``F`` is ``T``-periodic and in
     the coordinates ``w`` of ``F`` the linearized flow is ``w' = Lambda w``: ``|w|`` (complex pair) or
     ``sum w_i^2 / eps_i^2`` (real rates) grows strictly along every backward trajectory. Starting the lamination on
     such a level set makes ``(theta, phi, s)`` a regular parametrisation (an orthonormal basis of ``N^s`` in general
@@ -198,27 +199,30 @@ def _stable_floquet_frame(sp, T: float):
     """
     B0 = sp.T_s[-1]  # basis of N^s at phase 0 (= tau): the monodromy from phase 0 is sp.monodromy_at_zero
     k = B0.shape[1]
-    Ls = B0.T @ sp.monodromy_at_zero @ B0
-    lam, vec = np.linalg.eig(Ls)
-    if np.any(np.abs(np.imag(lam)) > 1e-12 * np.abs(lam)):
-        if k != 2:
-            raise LaminationError("complex stable multipliers are supported for n = 3 (N^s of dimension 2)")
-        w = vec[:, np.argmax(np.imag(lam))]
-        W = np.column_stack([np.real(w), np.imag(w)])
-        rho, alpha = np.abs(lam).max(), np.abs(np.angle(lam)).max()
-        Lam = (np.log(rho) * np.eye(2) + alpha * np.array([[0.0, 1.0], [-1.0, 0.0]])) / T
-        mu = np.full(2, -np.log(rho) / T)
-    else:
-        lam, vec = np.real(lam), np.real(vec)
-        if np.any(lam <= 0):
-            raise LaminationError(f"stable multipliers {lam} include a negative one: its fibre turns over once per "
-                                  "period and the lamination is periodic only over two periods (not supported)")
-        order = np.argsort(-lam)  # slowest (largest multiplier) first
-        lam, W = lam[order], vec[:, order]
-        Lam = np.diag(np.log(lam)) / T
-        mu = -np.log(lam) / T
-    norms = np.linalg.norm(B0 @ W, axis=0)  # a common scale for a complex pair (it must commute with Lambda)
-    W = W / (norms if np.allclose(Lam, np.diag(np.diag(Lam))) else np.max(norms))
+    lam, vec = np.linalg.eig(B0.T @ sp.monodromy_at_zero @ B0)
+    columns, blocks, rates = [], [], []
+    for i in np.argsort(-np.abs(lam), kind="stable"):  # slowest (largest |multiplier|) first
+        li, vi = lam[i], vec[:, i]
+        if abs(li.imag) > 1e-12 * abs(li):  # a complex pair: one 2 x 2 block rho * rotation, from its upper member
+            if li.imag < 0:
+                continue
+            rho, alpha = abs(li), float(np.angle(li))
+            W = np.column_stack([vi.real, vi.imag])
+            columns.append(W / np.max(np.linalg.norm(B0 @ W, axis=0)))  # one scale: it commutes with the block
+            blocks.append((np.log(rho) * np.eye(2) + alpha * np.array([[0.0, 1.0], [-1.0, 0.0]])) / T)
+            rates += [-np.log(rho) / T] * 2
+        else:
+            if li.real <= 0:
+                raise LaminationError(f"stable multipliers {lam} include a negative one: its fibre turns over once "
+                                      "per period and the lamination is periodic only over two periods (not "
+                                      "supported)")
+            w = vi.real[:, None]
+            columns.append(w / np.linalg.norm(B0 @ w))
+            blocks.append(np.array([[np.log(li.real) / T]]))
+            rates.append(-np.log(li.real) / T)
+    W, Lam, mu = np.hstack(columns), sla.block_diag(*blocks), np.array(rates)
+    if W.shape[1] != k:
+        raise LaminationError(f"the stable multipliers {lam} could not be brought to a real normal form")
     mats = sp.segment_matrices
     N = len(mats)
     h = T / N

@@ -8,7 +8,7 @@ Lagrangian submanifold ``L`` of Proposition 3 has the Taylor expansion in the tr
 ``V_j`` homogeneous of degree ``j`` in ``xa`` (``n - 1`` variables) with ``T``-periodic coefficients in the phase
 ``x0``; ``P`` is the stabilizing solution of the periodic Riccati equation (eq. p1Riccati). The optimal feedback of
 Theorem 3 is ``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx``. orbitlib's conventions hold (physical time,
-``x0' = 1`` on the orbit; :mod:`orbitlib.conventions`).
+``x0' = 1`` on the orbit; :mod:`orbitlib.core.conventions`).
 
 **Equations per order.** Write ``F = (1 + f0, A xa + fa)`` and ``G = (g0; ga)`` (eq. controlSys_transformed),
 ``Rbar = 1/2 ga R^{-1} ga^T`` and ``A_cl = A - Rbar P`` on the orbit. ``p0 = dV/dx0`` is ``O(|xa|^2)`` and
@@ -36,7 +36,7 @@ solution; one backward sweep then gives ``c_i`` at every node.
 
 **Representation.** Coefficients of ``V_j`` in the monomial basis ``xa^alpha``, ``|alpha| = j`` (``binom(n-2+j, j)``
 per degree: 35 for ``n = 4, j = 4``, 210 for ``n = 6, j = 6``), sampled at ``N`` equispaced phases and stored as a
-trigonometric interpolant (:class:`~orbitlib.fourier.PeriodicInterpolant`, spectral in ``x0``). ``F``, ``G`` are
+trigonometric interpolant (:class:`~orbitlib.core.fourier.PeriodicInterpolant`, spectral in ``x0``). ``F``, ``G`` are
 expanded about ``xa = 0`` by automatic differentiation (CasADi, one directional derivative per monomial), the
 polynomial arithmetic of ``H`` is truncated at degree ``d`` and vectorised over the phase samples.
 
