@@ -1,4 +1,4 @@
-"""Benchmark: the nonlinear feedback for any n (issue 13): building it, evaluating it, and the lamination's growth.
+"""Benchmark: the nonlinear feedback for any n: building it, evaluating it, and the lamination's growth.
 
 Printed, each against a baseline run in the same process:
 
