@@ -281,7 +281,7 @@ def cartpole_energy(z, mass_ratio: float | None = None):
 
     Returns
     -------
-    float or casadi expression
+    float or casadi.SX or casadi.MX
         ``E(z)``.
     """
     mu = _mass_ratio(mass_ratio)
@@ -302,7 +302,7 @@ def cartpole_momentum(z, mass_ratio: float | None = None):
 
     Returns
     -------
-    float or casadi expression
+    float or casadi.SX or casadi.MX
         The momentum at ``z``.
     """
     mu = _mass_ratio(mass_ratio)
@@ -324,7 +324,7 @@ def cartpole_center_of_mass(z, mass_ratio: float | None = None):
 
     Returns
     -------
-    float or casadi expression
+    float or casadi.SX or casadi.MX
         ``(1 + mu) X + mu sin theta`` at ``z``.
     """
     mu = _mass_ratio(mass_ratio)
