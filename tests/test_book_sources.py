@@ -61,3 +61,18 @@ def test_bibliography_has_the_cited_works():
     for key in re.findall(r"\{cite:[pt]\}`([^`]+)`", "".join(p.read_text() for p in BOOK.glob("*.md"))):
         for k in key.split(","):
             assert f"{{{k.strip()}," in bib, k
+
+
+def test_page_titles_have_no_math():
+    """Titles appear in every page's navigation, where MathJax runs only if the page has math of its own: TeX in a
+    title shows raw on the others (the browser check caught it on the API page)."""
+    import json
+
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads(nb.read_text())["cells"]
+        title = next(line for c in cells if c["cell_type"] == "markdown"
+                     for line in "".join(c["source"]).splitlines() if line.startswith("# "))
+        assert "$" not in title, f"{nb.name}: {title}"
+    for md in sorted(BOOK.glob("*.md")):
+        title = next((line for line in md.read_text().splitlines() if line.startswith("# ")), "")
+        assert "$" not in title, f"{md.name}: {title}"

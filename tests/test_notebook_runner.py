@@ -46,3 +46,14 @@ def test_a_failing_notebook_raises_and_leaves_no_copy(tmp_path):
     with pytest.raises(NotebookError, match=r"(?s)bad.ipynb failed.*the claim does not hold"):
         execute_notebooks([good, bad], out, jobs=2)
     assert (out / "good.ipynb").exists() and not (out / "bad.ipynb").exists()
+
+
+def test_an_error_output_without_a_failing_cell_fails(tmp_path):
+    """A figure whose TeX matplotlib cannot parse fails in the display hook: the cell 'succeeds' and the figure is
+    missing (or an error output is left). The runner refuses it too, and leaves no copy."""
+    src, out = tmp_path / "figure.ipynb", tmp_path / "out"
+    _write(src, "import matplotlib.pyplot as plt\nfig, ax = plt.subplots()\nax.set_ylabel(r'$|V_d - V_{\\mathscr L}|$')\n"
+                "plt.show()")
+    with pytest.raises(NotebookError, match=r"(?s)error outputs.*a figure did not render"):
+        execute_notebook(src, out)
+    assert not (out / "figure.ipynb").exists()

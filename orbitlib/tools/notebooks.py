@@ -117,6 +117,22 @@ def _write_atomically(nb, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _error_outputs(nb) -> list[str]:
+    """``cell k: ...`` for every error output of an executed notebook, and for every figure that did not render
+    (a ``<Figure ...>`` display without an image: matplotlib failed in the display hook, e.g. on TeX it cannot
+    parse, and the cell still "succeeded")."""
+    found = []
+    for k, cell in enumerate(nb.cells):
+        for o in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            if o.get("output_type") == "error":
+                found.append(f"cell {k}: {o.get('ename', '?')}: {str(o.get('evalue', '')).strip()[:300]}")
+            data = o.get("data", {})
+            if str(data.get("text/plain", "")).startswith("<Figure") and not any(m.startswith("image/")
+                                                                                  for m in data):
+                found.append(f"cell {k}: a figure did not render ({data['text/plain']}): check its labels' TeX")
+    return found
+
+
 def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False) -> NotebookRun:
     """Execute ``source`` into ``out_dir`` unless an executed copy with the same key is there.
 
@@ -140,6 +156,9 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
     ------
     nbclient.exceptions.CellExecutionError
         A cell failed (the error and its traceback are in the message); no copy is left behind.
+    NotebookError
+        Every cell ran but an output is an error (a figure that failed to render in the display hook); no copy is
+        left behind.
     """
     import nbformat
     from nbclient import NotebookClient
@@ -171,6 +190,10 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
         if env_backend is not None:
             os.environ["MPLBACKEND"] = env_backend
     seconds = time.perf_counter() - t0
+    errors = _error_outputs(src_nb)
+    if errors:  # e.g. a figure that failed to render: the cell "succeeded", its output is an error
+        raise NotebookError(f"{source.name}: the executed notebook holds error outputs although no cell failed:\n"
+                            + "\n".join(errors))
     src_nb.metadata[_META] = {"key": key, "seconds": round(seconds, 2)}
     _write_atomically(src_nb, out)
     return NotebookRun(source, out, key, True, seconds)
