@@ -93,23 +93,18 @@ def test_series_matches_the_lamination_for_n_4(cart):
                              domain=cart["problem"].system.coordinate_domain_fn, domain_check=cart["frame"].in_domain,
                              refine=0)
     assert lam.max_H < 1e-8 and lam.max_omega < 1e-8
-    n = cart["problem"].n
+    q = lam.q[np.isfinite(lam.V)]
+    r = np.linalg.norm(q[:, 1:cart["problem"].n], axis=1)
+    in_band = (r > 0.05) & (r < 0.1)
     band = []
     for d in (2, 3, 4, 5):
         series = cart["series"].truncated(d)
-        slopes, worst = [], 0.0
-        for q, V in zip(lam.q.reshape(-1, *lam.q.shape[2:]), lam.V.reshape(-1, lam.V.shape[-1])):
-            ok = np.isfinite(V)
-            r = np.linalg.norm(q[ok, 1:n], axis=1)
-            err = np.abs(series.V(q[ok, :n]) - V[ok])
-            m = (r > 0.03) & (r < 0.25) & (err > 1e-13)
-            if m.sum() >= 4:
-                slopes.append(np.polyfit(np.log(r[m]), np.log(err[m]), 1)[0])
-            worst = max(worst, float(err[(r > 0.05) & (r < 0.1)].max(initial=0.0)))
+        slopes = series.slopes_along(lam)
         assert len(slopes) > 0.8 * lam.q.shape[0] * lam.q.shape[1]
         if d <= 4:
             assert abs(np.median(slopes) - (d + 1)) < 0.5, (d, np.median(slopes))
-        band.append(worst)
+        err = np.abs(series.V(q[in_band, :cart["problem"].n]) - lam.V[np.isfinite(lam.V)][in_band])
+        band.append(float(err.max(initial=0.0)))
     assert all(b < a for a, b in zip(band, band[1:])), band  # degree by degree closer to L
 
 

@@ -154,6 +154,15 @@ def test_closed_form_cubic_value_function(solved):
     assert np.max(np.abs(sol.hje_residual(x))) < 1e-9  # exact at finite distance, not only to O(|xa|^6)
 
 
+def test_slopes_along_the_lamination_closed_form(solved):
+    """SeriesSolution.slopes_along on the cubic closed form: V - V_2 = beta x1^3 / 3 exactly, so the median slope
+    along L's trajectories is 3."""
+    problem, ric, sol = solved["cubic"]
+    lam = compute_lamination(ol.hamiltonian_system(problem), ric, phases=16, s_samples=61, radius=0.5, refine=0)
+    slopes = sol.truncated(2).slopes_along(lam)
+    assert len(slopes) == 32 and abs(np.median(slopes) - 3.0) < 0.05, slopes
+
+
 def test_closed_form_quadratic_value_function():
     """A linear periodic transverse model with x0' = 1 has V = 1/2 xa^T P xa exactly: all V_j (j >= 3) vanish.
 

@@ -817,8 +817,45 @@ class SeriesSolution:
         u = -0.5 * np.einsum("uv,biv,bi->bu", self.problem.R_inv, G, p)
         return u[0] if single else u
 
+    def slopes_along(self, lamination, *, r_min: float = 0.03, r_max: float = 0.25, floor: float = 1e-13,
+                     min_points: int = 4) -> np.ndarray:
+        """Per trajectory of ``L``, the log-log slope of ``|V - V_L|`` against ``|xa|`` (Proposition 3: ``d + 1``).
+
+        The truncation at degree ``d`` differs from the stable-manifold solution by ``O(|xa|^(d+1))``; along one
+        trajectory of the lamination the direction of ``xa`` changes little, so the least-squares slope of
+        ``log |V_d - V_L|`` over ``log |xa|`` estimates the order without mixing directions.
+
+        Parameters
+        ----------
+        lamination : Lamination
+            The samples of ``L`` (:func:`orbitlib.synthesis.lamination.compute_lamination`).
+        r_min, r_max : float, optional
+            The band of ``|xa|`` fitted.
+        floor : float, optional
+            Differences below it (rounding level) are left out.
+        min_points : int, optional
+            Trajectories with fewer samples in the band are skipped.
+
+        Returns
+        -------
+        numpy.ndarray
+            One slope per trajectory with enough samples.
+        """
+        n = self.n
+        slopes = []
+        for q, V in zip(lamination.q.reshape(-1, *lamination.q.shape[2:]),
+                        lamination.V.reshape(-1, lamination.V.shape[-1])):
+            ok = np.isfinite(V)
+            r = np.linalg.norm(q[ok, 1:n], axis=1)
+            err = np.abs(self.V(q[ok, :n]) - V[ok])
+            m = (r > r_min) & (r < r_max) & (err > floor)
+            if m.sum() >= min_points:
+                slopes.append(np.polyfit(np.log(r[m]), np.log(err[m]), 1)[0])
+        return np.array(slopes)
+
     def __call__(self, x):
-        """:meth:`feedback` (so that a solution can be passed to :func:`orbitlib.feedback.simulate_state_feedback`)."""
+        """:meth:`feedback` (so that a solution can be passed to
+        :func:`orbitlib.control.simulate.simulate_state_feedback`)."""
         return self.feedback(x)
 
     def _input_matrices(self, X: np.ndarray) -> np.ndarray:
