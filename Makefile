@@ -11,6 +11,12 @@ STAMP  := $(VENV)/.installed
 BOOK   := book
 HTML   := $(BOOK)/_build/html
 EXECUTED := $(BOOK)/notebooks
+# one BLAS/OpenMP thread per process: test workers and notebook kernels run two at a time on two cores, and the
+# OpenBLAS threads of two processes contending for the same cores made a least-squares solve ~2x slower than one
+# thread each (and one robustness test 25x slower). Set them in the environment to override.
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
 # figures shown with plt.show() vanish from executed notebooks when MPLBACKEND is forced (toolchain notes)
 unexport MPLBACKEND
 

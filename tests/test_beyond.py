@@ -168,7 +168,7 @@ def test_floquet_frame_of_the_stable_fibres_is_periodic(case):
 
     from orbitlib.synthesis.lamination import _stable_floquet_frame
 
-    ham = build_case(case).hamiltonian
+    ham = ol.hamiltonian_system(CASES[case].problem())  # H alone: the case's lamination is not needed
     T = ham.period
     sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
     F, mu, _ = _stable_floquet_frame(sp, T)

@@ -74,3 +74,32 @@ def test_the_top_level_package_depends_on_the_generic_layers_only():
     top = dependency_closure("orbitlib")
     assert "orbitlib.core.riccati" in top and "orbitlib.synthesis.lamination" in top
     assert not [m for m in top if m.startswith("orbitlib.paper")]
+
+
+_SLOW = '''
+import sys, time
+from pathlib import Path
+from orbitlib.tools.cache import cached_call
+
+def slow(x, log, version):
+    with open(log, "a") as fh:
+        fh.write("computed\\n")
+    time.sleep(1.5)
+    return x * 2
+
+if __name__ == "__main__":
+    print(cached_call(slow, 21, sys.argv[1], "v1"))
+'''
+
+
+def test_concurrent_callers_compute_a_result_once(tmp_path):
+    """Two processes asking for the same uncached result at the same time: one computes, the other waits and loads."""
+    (tmp_path / "slowmod.py").write_text(_SLOW)
+    log = tmp_path / "log.txt"
+    env = {**os.environ, "ORBITLIB_CACHE": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path)}
+    procs = [subprocess.Popen([sys.executable, "-c", f"import runpy, sys; sys.argv = ['slowmod', {str(log)!r}]; "
+                               "runpy.run_module('slowmod', run_name='__main__')"],
+                              cwd=tmp_path, env=env, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    assert outs == ["42", "42"]
+    assert log.read_text().count("computed") == 1

@@ -130,7 +130,7 @@ def test_a_multiple_cover_returns_the_prime_period_and_says_so(factor, rayleigh)
     assert abs(orbit.floquet_multipliers[1] / rayleigh["orbit"].floquet_multipliers[1] - 1) < 1e-6
 
 
-@pytest.mark.parametrize("guess", [0.5, 100.0, 1e4])
+@pytest.mark.parametrize("guess", [0.5, 1e4])
 def test_far_period_guesses_end_in_a_typed_error_or_the_orbit(guess, rayleigh):
     from orbitlib import examples
 
@@ -140,6 +140,18 @@ def test_far_period_guesses_end_in_a_typed_error_or_the_orbit(guess, rayleigh):
         assert isinstance(exc, (ol.OrbitNotClosedError, ol.OrbitIsEquilibriumError))
     else:
         assert abs(orbit.period - rayleigh["orbit"].period) < 1e-9
+
+
+@pytest.mark.parametrize("guess, k", [(50.0, 8), (100.0, 15)])
+def test_a_high_cover_is_recognised(guess, k, rayleigh):
+    """A guess of ~k periods converges to the k-fold cover; the prime orbit comes back. k = 15: the dense sampling
+    resolves the first return only to a step, so T / t_return is not near an integer; k = 8 = segments: all the
+    shooting nodes coincide (they alias the cover), which is not a period that shrank to a fixed point."""
+    from orbitlib import examples
+
+    orbit = ol.find_periodic_orbit(examples.rayleigh_system(), [0.0, 1.2], guess)
+    assert abs(orbit.period - rayleigh["orbit"].period) < 1e-9
+    assert f"{k}-fold cover" in orbit.cover_note
 
 
 def test_cli_reports_the_cover(tmp_path):

@@ -151,21 +151,32 @@ def _dense(system: ControlSystem, Z: np.ndarray, T: float, per_segment: int, rto
 
 def _cover_multiplicity(system: ControlSystem, Z: np.ndarray, T: float, rtol: float) -> int:
     """``k > 1`` if the shooting solution is the ``k``-fold cover of an orbit of period ``T / k`` (its first return to
-    ``Z[0]`` comes at ``T / k``), else 1."""
+    ``Z[0]`` comes at ``T / k``), else 1.
+
+    Candidates come from the near returns to ``Z[0]`` on a dense sampling (``k`` = the nearest integers to ``T /
+    t_return``: the sampling resolves ``t_return`` only to a step, so for a large ``k`` the ratio is not near an
+    integer); each candidate is certified by integrating to ``T / k`` and checking the return to ``Z[0]``.
+    """
     t, pts = _dense(system, Z, T, 128, rtol)
     d = np.linalg.norm(pts - Z[0], axis=1)
     amplitude = float(np.ptp(pts, axis=0).max())
     near = np.flatnonzero((d[1:-1] <= d[:-2]) & (d[1:-1] <= d[2:]) & (d[1:-1] < 0.25 * amplitude)) + 1
-    if not near.size:
-        return 1
-    k = int(round(T / t[near[0]]))
-    if k < 2 or abs(T / t[near[0]] - k) > 0.05:
-        return 1
     h = T / Z.shape[0]
-    j = min(int((T / k) // h), Z.shape[0] - 1)  # the node just before T / k
-    dt = T / k - j * h
-    z_back = integrate(lambda z: system.functions[0](z), Z[j], [0.0, dt], rtol=rtol)[-1] if dt > 0 else Z[j]
-    return k if np.linalg.norm(z_back - Z[0]) < 1e-6 * amplitude else 1
+    step = t[1] - t[0]
+    tried: set[int] = set()
+    for i in near[:8]:
+        ratio = T / t[i]
+        for k in sorted({int(np.floor(ratio)), int(np.ceil(ratio)), int(round(T / (t[i] + step))),
+                         int(round(T / max(t[i] - step, step)))}):
+            if k < 2 or k in tried:
+                continue
+            tried.add(k)
+            j = min(int((T / k) // h), Z.shape[0] - 1)  # the node just before T / k
+            dt = T / k - j * h
+            z_back = integrate(lambda z: system.functions[0](z), Z[j], [0.0, dt], rtol=rtol)[-1] if dt > 0 else Z[j]
+            if np.linalg.norm(z_back - Z[0]) < 1e-6 * amplitude:
+                return k
+    return 1
 
 
 def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, segments: int = 8,
@@ -290,7 +301,11 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             f"{period_guess:g}: after {it} Newton steps ({sol.reason}) the orbit still misses closing by "
             f"{closure:.3g} (improve the guess, use more segments, or a transient to fall onto a stable cycle)",
             closure)
-    if T < 1e-3 * period_guess or (collapsed and min(np.linalg.norm(system.drift(z)) for z in Z) > 1e-8 * size):
+    if collapsed and not failed and T >= 1e-3 * period_guess and _moving(system, Z, size):
+        # the nodes coincide on a moving state: T / K is a period, the nodes alias a cover (K divides k); the dense
+        # orbit tells a cover from a period that shrank to a fixed point of the flow
+        collapsed = float(np.ptp(_dense(system, Z, T, 32, rtol)[1], axis=0).max()) < 1e-6 * size
+    if T < 1e-3 * period_guess or (collapsed and _moving(system, Z, size)):
         raise OrbitNotClosedError(f"no periodic orbit with a period near {period_guess:g}: the shooting's period "
                                   f"shrank to {T:.3g} (a fixed point of the flow over no time); improve the guess",
                                   closure)
@@ -327,6 +342,11 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         raise OrbitNotClosedError(f"the orbit's Fourier refinement moved the period from {T:.10g} to {T_ref:.10g}: "
                                   "it could not be sampled accurately (use more segments or samples)", closure)
     return PeriodicOrbit(system, T_ref, gamma, mu, closure, interp_err, it)
+
+
+def _moving(system: ControlSystem, Z: np.ndarray, size: float) -> bool:
+    """Whether the flow moves at every node (``|f(z_j)|`` above round-off of the orbit's size)."""
+    return min(np.linalg.norm(system.drift(z)) for z in Z) > 1e-8 * size
 
 
 def _conservative(phi: ca.Function, z: np.ndarray, T: float, tol: float = 1e-6) -> bool:

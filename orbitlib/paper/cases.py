@@ -32,7 +32,7 @@ from .. import examples
 from . import systems
 from ..control.collocation import OCPSettings
 from ..synthesis.lamination import LaminationSettings
-from ..tools.cache import code_version, memory
+from ..tools.cache import cached_call, code_version
 
 __all__ = ["CaseSettings", "CheckGrid", "CaseObjects", "CaseResult", "CASES", "build_case", "analyse_case",
            "write_cases"]
@@ -158,7 +158,16 @@ def _case(key: str) -> CaseSettings:
 
 @lru_cache(maxsize=None)
 def build_case(key: str) -> CaseObjects:
-    """The live objects of ``CASES[key]``: problem, Hamiltonian system, PRE solution, lamination L and feedback."""
+    """The live objects of ``CASES[key]``: problem, Hamiltonian system, PRE solution, lamination L and feedback.
+
+    Loaded from the disk cache when computed before (by any process; they pickle), so notebooks and tests that need
+    the same case's lamination share one computation.
+    """
+    parts = cached_call(_build, key, code_version(__name__))
+    return CaseObjects(settings=_case(key), **parts)
+
+
+def _build(key: str, version: str) -> dict:
     from ..core.hamiltonian import hamiltonian_system
     from ..core.linearization import linearize
     from ..core.riccati import solve_periodic_riccati
@@ -174,8 +183,8 @@ def build_case(key: str) -> CaseObjects:
     t_lam = time.perf_counter() - t0
     t0 = time.perf_counter()
     fb = lamination_feedback(lam, ric)
-    return CaseObjects(settings=c, problem=problem, hamiltonian=ham, riccati=ric, lamination=lam, feedback=fb,
-                       time_lamination=t_lam, time_feedback_build=time.perf_counter() - t0)
+    return {"problem": problem, "hamiltonian": ham, "riccati": ric, "lamination": lam, "feedback": fb,
+            "time_lamination": t_lam, "time_feedback_build": time.perf_counter() - t0}
 
 
 def _nhim_summary(sp) -> dict:
@@ -274,7 +283,7 @@ def analyse_case(key: str) -> CaseResult:
     KeyError
         For an unknown ``key``.
     """
-    out = memory().cache(_analyse)(key, code_version(__name__))
+    out = cached_call(_analyse, key, code_version(__name__))
     return CaseResult(key, out["summary"], out["data"])
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.collocation import OCPSettings
-from ..tools.cache import code_version, memory
+from ..tools.cache import cached_call, code_version
 
 __all__ = ["cost_ratio_map", "default_grid"]
 
@@ -99,6 +99,5 @@ def cost_ratio_map(example: str, setting: str = "stated", grid=None, *, n_jobs: 
         ``a``, ``b``, ``J_opt`` (``NaN`` where no optimum converged), ``J_linear``, ``ratio``.
     """
     A, B = grid if grid is not None else default_grid(example)
-    cached = memory().cache(_map, ignore=["n_jobs", "backend", "scheduler", "progress"])
-    return cached(example, setting, np.asarray(A), np.asarray(B), n_jobs, backend, scheduler, progress,
-                  code_version(__name__))
+    return cached_call(_map, example, setting, np.asarray(A), np.asarray(B), n_jobs, backend, scheduler, progress,
+                       code_version(__name__), ignore=("n_jobs", "backend", "scheduler", "progress"))

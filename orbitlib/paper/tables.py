@@ -43,7 +43,7 @@ from ..core.hamiltonian import hamiltonian_system
 from ..core.linearization import linearize
 from ..core.riccati import solve_periodic_riccati
 from ..errors import IntegrationError, InvalidSettingsError, IpoptError, ShootingError
-from ..tools.cache import code_version, memory
+from ..tools.cache import cached_call, code_version
 from . import systems
 from .ode45 import Ode45Options, ode45, trapz_cost
 
@@ -633,7 +633,7 @@ def solve_row(table: str, row: int) -> dict:
         results (``J_opt``, ``J_linear``, ``ratio``, ``ratio_global``, diagnostics; an ``error...`` entry where a
         computation failed).
     """
-    return memory().cache(_solve_row)(table, row, code_version(__name__))
+    return cached_call(_solve_row, table, row, code_version(__name__))
 
 
 def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, scheduler: str | None = None,

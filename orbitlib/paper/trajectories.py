@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..tools.cache import code_version, memory
+from ..tools.cache import cached_call, code_version
 
 __all__ = ["mass_spring_trajectories", "satellite_fig6_curves", "fig6_identification", "fig6_row", "FIG6_HORIZON"]
 
@@ -51,7 +51,7 @@ def fig6_identification() -> list[dict]:
         One dict per setting, row and sign of ``x2``: ``setting``, ``row``, ``x2_sign`` and ``max_deviation``
         (of the linear input from the embedded points), sorted by ``max_deviation``.
     """
-    return memory().cache(_identify)(code_version(__name__))
+    return cached_call(_identify, code_version(__name__))
 
 
 def fig6_row() -> int:
@@ -91,7 +91,7 @@ def mass_spring_trajectories() -> list[dict]:
         One dict per Table 1 row: ``row``, ``z0``, the optimum ``t_opt``, ``z_opt``, ``u_opt``, ``J_opt`` and the
         linear closed loop over 10 s ``t_lin``, ``z_lin``, ``u_lin``, ``J_lin``.
     """
-    return memory().cache(_mass_spring)(code_version(__name__))
+    return cached_call(_mass_spring, code_version(__name__))
 
 
 def _satellite(setting: str, version: str) -> dict:
@@ -128,4 +128,4 @@ def satellite_fig6_curves(setting: str = "reproducing") -> dict:
         the states ``x_nonlinear`` and ``x_linear``, the costs ``J_nonlinear`` and ``J_linear``, the ``row``
         (:func:`fig6_row`) and its printed ``state``.
     """
-    return memory().cache(_satellite)(setting, code_version(__name__))
+    return cached_call(_satellite, setting, code_version(__name__))

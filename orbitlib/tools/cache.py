@@ -12,6 +12,10 @@ so that editing, say, a plot colour in :mod:`orbitlib.paper.figures` leaves ever
 change to the collocation code recomputes them. Together with the function's own arguments (hashed by joblib)
 this is the whole key.
 
+:func:`cached_call` computes a result once even when several processes (test workers, notebook kernels, the book's
+parallel jobs) ask for it at the same time: the first computes it under a per-call file lock, the others wait and
+load it.
+
 Location: ``$ORBITLIB_CACHE`` if set (``off`` disables caching); else ``.cache/orbitlib`` in the project folder when
 orbitlib runs from a source checkout; else the user cache directory (``platformdirs.user_cache_dir("orbitlib")``).
 """
@@ -19,6 +23,7 @@ orbitlib runs from a source checkout; else the user cache directory (``platformd
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import os
 import platform
@@ -28,7 +33,7 @@ from pathlib import Path
 
 import joblib
 
-__all__ = ["cache_dir", "code_version", "dependency_closure", "memory"]
+__all__ = ["cache_dir", "cached_call", "code_version", "dependency_closure", "memory"]
 
 _PACKAGE = "orbitlib"
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -193,3 +198,55 @@ def memory() -> joblib.Memory:
     """
     path = cache_dir()
     return joblib.Memory(location=str(path) if path else None, verbose=0)
+
+
+@contextlib.contextmanager
+def _exclusive(path: Path):
+    """Hold an exclusive lock on ``path`` (POSIX ``flock``; released if the process dies). Ctrl-C interrupts the wait.
+    Without ``fcntl`` (Windows) nothing is locked: concurrent callers may then compute the same result twice."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def cached_call(fn, *args, ignore: tuple[str, ...] = ()):
+    """``memory().cache(fn, ignore=ignore)(*args)``, computed at most once across concurrent processes.
+
+    A call already in the cache is loaded. Otherwise the caller takes a lock named by the call (``fn`` and the
+    arguments not in ``ignore``) in ``<cache_dir>/locks``, then loads the result if another process stored it
+    meanwhile, or computes and stores it. With caching off, ``fn(*args)`` runs.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function whose last argument is :func:`code_version` of its module.
+    *args
+        Its arguments, positionally.
+    ignore : tuple of str, optional
+        Names of arguments that do not change the result (worker counts, progress bars).
+
+    Returns
+    -------
+    object
+        ``fn(*args)``.
+    """
+    mem = memory()
+    cached = mem.cache(fn, ignore=list(ignore))
+    if mem.location is None or cached.check_call_in_cache(*args):
+        return cached(*args)
+    import inspect
+
+    bound = inspect.signature(fn).bind(*args)
+    key = joblib.hash((fn.__module__, fn.__qualname__,
+                       {k: v for k, v in bound.arguments.items() if k not in ignore}))
+    with _exclusive(Path(mem.location) / "locks" / f"{key}.lock"):
+        return cached(*args)
