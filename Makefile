@@ -60,7 +60,7 @@ book: $(STAMP) tables cases figures report notebooks
 	@echo "book: $(HTML)/index.html"
 
 test: $(STAMP)
-	$(PY) -m pytest -n 2 -m "not browser"
+	$(PY) -m pytest -n 2 --maxschedchunk 1 -m "not browser"
 
 test-quick: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not browser and not notebooks"

@@ -52,3 +52,26 @@ def hopf3():
     problem = ol.OrbitalProblem(tsys, ol.QuadraticCost(np.eye(2), [[1.0]]))
     return {"system": system, "orbit": orbit, "frame": frame, "tsys": tsys, "problem": problem,
             "lin": ol.linearize(ol.hamiltonian_system(problem))}
+
+
+# Wall time only (what is tested does not change): the longest items start first and `make test` hands the two
+# workers one item at a time (--maxschedchunk 1), so no long item starts last while the other worker idles.
+_LONG_FIRST = (
+    "tests/test_reproduction.py",  # the tables and the cases, shared through the disk cache with the notebooks
+    "test_notebook_executes[13_cartpole]",
+    "test_notebook_executes[10_example_satellite]",
+    "test_notebook_executes[09_example_mass_spring]",
+    "test_notebook_executes[12_your_own_system]",
+    "tests/test_cartpole.py::test_series_matches_the_lamination_for_n_4",
+    "tests/test_your_own_system.py::test_the_lamination_region_and_its_end_are_reported",
+    "test_notebook_executes[05_continuation]",
+    "tests/test_beyond.py::test_beyond_the_paper_end_to_end",
+    "test_notebook_executes[11_three_state_system]",
+)
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        return next((i for i, key in enumerate(_LONG_FIRST) if key in item.nodeid), len(_LONG_FIRST))
+
+    items.sort(key=rank)  # stable: the rest keeps its order

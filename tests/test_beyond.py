@@ -209,3 +209,22 @@ def test_beyond_the_paper_end_to_end(case):
         assert row["inside_region"] and row["J_optimal_verified"]
         assert abs(row["feedback_vs_optimal"]) < 1e-2  # within 1 % of the collocation optimum
         assert row["J_nonlinear_feedback"] <= row["J_linear"] * (1 + 1e-6)
+
+
+def test_an_extended_sweep_continues_its_trajectories():
+    """L's sweep that ends before the requested radius is extended by continuing its trajectories from their last
+    samples (the reparametrised flow is autonomous): the same samples as one sweep over the whole grid."""
+    from dataclasses import replace
+
+    from orbitlib.synthesis.lamination import _sweep, compute_lamination
+
+    c = CASES["mass-spring"]
+    ham = ol.hamiltonian_system(c.problem())
+    ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
+    lam = compute_lamination(ham, ric, c.lamination)
+    assert lam.refinements == 1 and lam.s[-1] > 1.9 * c.lamination.s_max  # it was extended once
+    ref, _ = _sweep(ham, ric, replace(c.lamination, s_max=lam.s[-1], s_samples=lam.q.shape[2]), None, None)
+    assert np.array_equal(np.isfinite(lam.V), np.isfinite(ref.V))
+    both = np.isfinite(lam.V)
+    assert np.max(np.abs(lam.V[both] - ref.V[both])) <= 1e-9 * np.max(ref.V[both])
+    assert np.max(np.abs(lam.q[both] - ref.q[both])) <= 1e-9

@@ -147,3 +147,19 @@ def test_cost_map_on_a_dask_local_cluster_equals_the_default_backend(monkeypatch
     assert np.isfinite(on_dask["ratio"]).all()
     assert np.array_equal(on_dask["J_linear"], default["J_linear"])
     assert np.array_equal(on_dask["J_opt"], default["J_opt"])
+
+
+def test_a_converged_cost_continues_its_loop_and_equals_one_long_simulation():
+    """converged_linear_cost doubles the horizon by continuing the loop from its last state (the loop is autonomous):
+    the joined loop has the cost, the tail and the end state of one simulation over the whole horizon."""
+    from orbitlib.control.simulate import converged_linear_cost, simulate_linear_feedback
+    from orbitlib.paper.tables import setup
+
+    S = setup("t2").stated
+    s0 = S.plant.state_from_x([0.0, 1.0, -1.0])
+    res = converged_linear_cost(S.plant, S.riccati, s0, horizon=10.0, max_horizon=80.0, rel_tol=1e-30)
+    assert res.horizon == 80.0 and np.all(np.diff(res.t) > 0) and res.t[-1] == pytest.approx(80.0)
+    one = simulate_linear_feedback(S.plant, S.riccati, s0, 80.0)
+    assert res.cost == pytest.approx(one.cost, rel=1e-8)
+    assert res.tail() == pytest.approx(one.tail(), rel=1e-6, abs=1e-12 * one.cost)
+    assert np.allclose(res.s[-1], one.s[-1], rtol=1e-7, atol=1e-9)

@@ -75,8 +75,27 @@ class ClosedLoopResult:
         float
             ``J(horizon) - J((1 - fraction) horizon)``.
         """
-        k = int(round((1 - fraction) * (len(self.t) - 1)))
+        k = min(int(np.searchsorted(self.t, self.t[0] + (1 - fraction) * (self.t[-1] - self.t[0]) - 1e-12 *
+                                    max(1.0, abs(self.t[-1])))), len(self.t) - 1)
         return float(self.cost_history[-1] - self.cost_history[k])
+
+    def continued(self, later: "ClosedLoopResult") -> "ClosedLoopResult":
+        """This loop followed by ``later``, a loop started from this one's last state (its times and cost shifted).
+
+        Parameters
+        ----------
+        later : ClosedLoopResult
+            The continuation (``later.s[0]`` equal to ``self.s[-1]``).
+
+        Returns
+        -------
+        ClosedLoopResult
+            The joined loop over ``self.horizon + later.horizon``.
+        """
+        return ClosedLoopResult(np.r_[self.t, later.t[1:] + self.t[-1]], np.vstack([self.s, later.s[1:]]),
+                                np.vstack([self.x, later.x[1:]]), np.vstack([self.u, later.u[1:]]),
+                                np.r_[self.cost_history, later.cost_history[1:] + self.cost_history[-1]],
+                                self.horizon + later.horizon, self.sample_time)
 
 
 def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, sample_time: float | None = None,
@@ -188,7 +207,8 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
     """The infinite-horizon cost of ``u = feedback(s)``, by doubling the horizon until the cost has converged.
 
     The horizon doubles until the cost of its second half is below ``rel_tol`` of the total (or ``max_horizon`` is
-    reached; the result's ``tail()`` says how far it converged).
+    reached; the result's ``tail()`` says how far it converged). The loop is autonomous, so each doubling continues
+    the simulation from the last state instead of starting again (a sampled-data loop starts again).
 
     Parameters
     ----------
@@ -217,11 +237,14 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
     IntegrationError
         The closed loop could not be integrated.
     """
-    while True:
-        res = simulate_feedback(plant, feedback, s0, horizon, **kwargs)
-        if res.tail() <= rel_tol * max(1e-300, res.cost) or 2 * horizon > max_horizon:
-            return res
+    res = simulate_feedback(plant, feedback, s0, horizon, **kwargs)
+    while res.tail() > rel_tol * max(1e-300, res.cost) and 2 * horizon <= max_horizon:
+        if kwargs.get("sample_time") is None:
+            res = res.continued(simulate_feedback(plant, feedback, res.s[-1], horizon, **kwargs))
+        else:
+            res = simulate_feedback(plant, feedback, s0, 2 * horizon, **kwargs)
         horizon *= 2
+    return res
 
 
 def converged_linear_cost(plant: Plant, riccati, s0, **kwargs) -> ClosedLoopResult:

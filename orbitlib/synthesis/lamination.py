@@ -348,15 +348,20 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
     """
     settings = _settings(settings, overrides)
     s_max = settings.s_max
+    splittings: dict = {}  # phases -> the NHIM splitting of Gamma_0 at those phases (shared by the sweeps)
+    raw = None  # the last sweep's trajectories, continued when the sweep is extended
     for level in range(max(0, int(refine)) + 1):
-        lam = replace(_sweep(ham, riccati, replace(settings, s_max=s_max), domain, domain_check), refinements=level)
+        lam, traj = _sweep(ham, riccati, replace(settings, s_max=s_max), domain, domain_check, splittings, raw)
+        lam = replace(lam, refinements=level)
         if level == refine:
             break
         if np.mean(lam.stop_reason == 4) > 0.25:  # under-resolved: more phases and samples
             settings = replace(settings, phases=2 * settings.phases, s_samples=2 * settings.s_samples - 1)
+            raw = None
         elif np.mean(lam.stop_reason == 0) > 0.5 and np.nanquantile(lam.region().reach, 0.25) < settings.radius:
-            s_max = 2 * lam.s[-1]  # the sweep ended before the requested radius: sweep twice as far
-            settings = replace(settings, s_samples=2 * settings.s_samples - 1)
+            s_max = 2 * lam.s[-1]  # the sweep ended before the requested radius: sweep twice as far, continuing
+            settings = replace(settings, s_samples=2 * settings.s_samples - 1)  # the trajectories (same spacing)
+            raw = (lam.s, traj)
         else:
             break
     reach = lam.valid.sum(axis=2)  # valid samples per trajectory (the start counts as one)
@@ -379,11 +384,21 @@ def _directions(k: int, count: int) -> np.ndarray:
     return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
 
 
-def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain, domain_check) -> Lamination:
-    """One sweep of ``L`` with the sampling of ``settings`` (see :func:`compute_lamination`)."""
+def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain, domain_check,
+           splittings: dict | None = None, previous: tuple | None = None) -> tuple[Lamination, np.ndarray]:
+    """One sweep of ``L`` with the sampling of ``settings`` (see :func:`compute_lamination`).
+
+    Returns the lamination and the raw trajectories (``phases x directions x s_samples x state``, before the region
+    is cut). ``previous = (s, trajectories)`` of a shorter sweep on a prefix of this sweep's grid: its trajectories
+    are continued from their last samples instead of integrated again (the reparametrised flow is autonomous).
+    ``splittings`` caches the NHIM splitting of Gamma_0 per number of phases.
+    """
     n, k, T = ham.n, ham.n - 1, ham.period
     radius, tol = settings.radius, settings.tol
-    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=settings.phases)
+    splittings = {} if splittings is None else splittings
+    if settings.phases not in splittings:
+        splittings[settings.phases] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=settings.phases)
+    sp = splittings[settings.phases]
     E, mu, Lam = _stable_floquet_frame(sp, T)
     epsilon = settings.epsilon
     if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
@@ -402,15 +417,29 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
         np.array([np.inf if v is None else v for v in settings.xa_upper], float)
     width = 1e-2 * max(radius, 1e-12)
     p = 2 if k == 2 else 1  # tangents integrated along: theta (and the direction angle for n = 3)
-    integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, s_grid, settings)
-    starts = _start_points(ham, riccati, theta, dirs, semi, E, Lam, p)
-    flat = starts.reshape(-1, starts.shape[-1])
+    m0 = 0
+    if previous is not None:
+        s_old, traj_old = previous
+        m0 = len(s_old)
+        if not (1 < m0 < s_samples and traj_old.shape[:2] == (len(theta), len(dirs))
+                and np.allclose(s_old, s_grid[:m0], rtol=1e-12, atol=0.0)):
+            m0 = 0  # not a prefix of this grid: integrate from the start
+    if m0:
+        flat = traj_old[:, :, -1, :].reshape(-1, traj_old.shape[-1])
+        ext_grid = s_grid[m0 - 1:] - s_grid[m0 - 1]
+    else:
+        flat = _start_points(ham, riccati, theta, dirs, semi, E, Lam, p).reshape(len(theta) * len(dirs), -1)
+        ext_grid = s_grid
+    integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, ext_grid, settings)
     mapped = integ.map(flat.shape[0], "thread", max(int(settings.threads), 1))
     with interruptible():
-        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (dim, N_traj * (s_samples - 1))
+        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (dim, N_traj * (len(ext_grid) - 1))
     dim = flat.shape[1]
-    out = out.reshape(dim, flat.shape[0], s_samples - 1).transpose(1, 2, 0)
-    traj = np.concatenate([flat[:, None, :], out], axis=1).reshape(len(theta), len(dirs), s_samples, dim)
+    out = out.reshape(dim, flat.shape[0], len(ext_grid) - 1).transpose(1, 2, 0).reshape(
+        len(theta), len(dirs), len(ext_grid) - 1, dim)
+    first = traj_old if m0 else flat.reshape(len(theta), len(dirs), 1, dim)
+    traj = np.concatenate([first, out], axis=2)
+    raw = traj.copy()
     m = 2 * n + 1
     NQ, NV = traj[..., :2 * n].copy(), traj[..., 2 * n].copy()
     tangents = [traj[..., m * (j + 1):m * (j + 2)] for j in range(p)]  # (dq, dV) along each parameter
@@ -438,7 +467,7 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     NQ[cut], NV[cut] = np.nan, np.nan
     for tg in tangents:
         tg[cut] = np.nan
-    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents)
+    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents), raw
 
 
 def _sweep_integrator(ham, lo, hi, radius, width, domain, p: int, s_grid, settings) -> ca.Function:
