@@ -27,9 +27,16 @@ all: book
 
 venv: $(STAMP)
 
+# The pinned wheels are installed by uv (from PyPI, like the wheels themselves: ~10 s against ~60 s with pip); if uv
+# cannot be installed or fails (an index only pip is configured for, say), pip installs them. UV=0 skips uv.
+UV ?= 1
+UV_VERSION := 0.13.15
+
 $(STAMP): requirements.txt pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	@if [ "$(UV)" = 1 ] && $(PY) -m pip install --disable-pip-version-check -q uv==$(UV_VERSION) >/dev/null 2>&1 \
+	    && $(VENV)/bin/uv pip install --python $(PY) -q -r requirements.txt; then echo "installed with uv"; \
+	  else $(PY) -m pip install --disable-pip-version-check -q -r requirements.txt; fi
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
 	@touch $@
 
