@@ -17,7 +17,6 @@ Run with ``make benchmarks`` (or ``python benchmarks/feedback_any_n.py``).
 from __future__ import annotations
 
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -37,6 +36,7 @@ from orbitlib.paper import systems  # noqa: E402
 from orbitlib.synthesis.lamination import LaminationSettings, compute_lamination  # noqa: E402
 from orbitlib.synthesis.series import solve_series  # noqa: E402
 from orbitlib.tools.codegen import export_feedback  # noqa: E402
+from run import median_time  # noqa: E402  (benchmarks/run.py, beside this script)
 
 PROBLEMS = {"n = 2 mass-spring": lambda: systems.mass_spring_problem("derived"),
             "n = 3 hopf3": examples.hopf3_problem,
@@ -61,16 +61,6 @@ int main(void) {
 """
 
 
-def median_time(fn, repeats: int = 3):
-    """Median wall time of ``fn()`` and its last result."""
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
-
-
 def _riccati(problem):
     return ol.solve_periodic_riccati(ol.linearize(ol.hamiltonian_system(problem)).periodic_lq())
 
@@ -81,7 +71,7 @@ def bench_series() -> dict:
     for key, make in PROBLEMS.items():
         problem = make()
         ric = _riccati(problem)
-        t, sol = median_time(lambda: solve_series(problem, ric, degree=4))
+        t, sol = median_time(lambda: solve_series(problem, ric, degree=4), repeats=3)
         out[key] = (t, problem, ric, sol)
     return out
 
@@ -105,8 +95,8 @@ def bench_evaluation(problem, ric, sol) -> dict:
     """One feedback evaluation at a state 0.2 off the orbit, four ways."""
     x = np.r_[0.7, 0.2 * np.ones(problem.n - 1) / np.sqrt(problem.n - 1)]
     fn = sol.casadi_feedback()
-    python = median_time(lambda: [sol.feedback(x) for _ in range(200)])[0] / 200
-    casadi_call = median_time(lambda: [fn(x) for _ in range(2000)])[0] / 2000
+    python = median_time(lambda: [sol.feedback(x) for _ in range(200)], repeats=3)[0] / 200
+    casadi_call = median_time(lambda: [fn(x) for _ in range(2000)], repeats=3)[0] / 2000
     plant = ol.Plant.from_transverse(problem)
     settings = OCPSettings(scheme="hermite-simpson", knots=300, horizon=10.0, screen_scheme=None,
                            guesses=("linear closed loop",))

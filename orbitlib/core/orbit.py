@@ -301,15 +301,16 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             f"{period_guess:g}: after {it} Newton steps ({sol.reason}) the orbit still misses closing by "
             f"{closure:.3g} (improve the guess, use more segments, or a transient to fall onto a stable cycle)",
             closure)
-    if collapsed and not failed and T >= 1e-3 * period_guess and _moving(system, Z, size):
+    speeds = [np.linalg.norm(system.drift(z)) for z in Z]
+    moving = min(speeds) > 1e-8 * size  # the flow moves at every node
+    if collapsed and moving and T >= 1e-3 * period_guess:
         # the nodes coincide on a moving state: T / K is a period, the nodes alias a cover (K divides k); the dense
         # orbit tells a cover from a period that shrank to a fixed point of the flow
         collapsed = float(np.ptp(_dense(system, Z, T, 32, rtol)[1], axis=0).max()) < 1e-6 * size
-    if T < 1e-3 * period_guess or (collapsed and _moving(system, Z, size)):
+    if T < 1e-3 * period_guess or (collapsed and moving):
         raise OrbitNotClosedError(f"no periodic orbit with a period near {period_guess:g}: the shooting's period "
                                   f"shrank to {T:.3g} (a fixed point of the flow over no time); improve the guess",
                                   closure)
-    speeds = [np.linalg.norm(system.drift(z)) for z in Z]
     if collapsed or min(speeds) < 1e-8 * size:
         raise OrbitIsEquilibriumError(
             f"shooting converged to an equilibrium near {np.array2string(Z[0], precision=4)} (|f| = "
@@ -342,11 +343,6 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         raise OrbitNotClosedError(f"the orbit's Fourier refinement moved the period from {T:.10g} to {T_ref:.10g}: "
                                   "it could not be sampled accurately (use more segments or samples)", closure)
     return PeriodicOrbit(system, T_ref, gamma, mu, closure, interp_err, it)
-
-
-def _moving(system: ControlSystem, Z: np.ndarray, size: float) -> bool:
-    """Whether the flow moves at every node (``|f(z_j)|`` above round-off of the orbit's size)."""
-    return min(np.linalg.norm(system.drift(z)) for z in Z) > 1e-8 * size
 
 
 def _conservative(phi: ca.Function, z: np.ndarray, T: float, tol: float = 1e-6) -> bool:
