@@ -20,8 +20,8 @@ export MKL_NUM_THREADS ?= 1
 # figures shown with plt.show() vanish from executed notebooks when MPLBACKEND is forced (toolchain notes)
 unexport MPLBACKEND
 
-.PHONY: all book test test-quick notebooks figures tables cases beyond report kernel lab browser-check benchmarks \
-        clean distclean venv
+.PHONY: all book test test-quick notebooks generated figures tables cases beyond report kernel lab browser-check \
+        benchmarks clean distclean venv
 
 all: book
 
@@ -61,8 +61,12 @@ report: $(STAMP)
 notebooks: $(STAMP)
 	$(PY) -m orbitlib.tools.notebooks --out $(EXECUTED) --jobs 2 notebooks/*.ipynb
 
+## everything the book shows that the notebooks do not compute, in one process (what one target loads, the next reuses)
+generated: $(STAMP)
+	$(PY) -m orbitlib.reproduction tables cases figures report
+
 ## Sphinx rebuilds only the pages whose sources changed; _build is never deleted wholesale
-book: $(STAMP) tables cases figures report notebooks
+book: $(STAMP) generated notebooks
 	$(VENV)/bin/jupyter-book build $(BOOK) -W -n --keep-going
 	@echo "book: $(HTML)/index.html"
 

@@ -7,7 +7,7 @@
 * :func:`cubic_value_problem`: an n = 2 problem whose value function is known in closed form;
 * :func:`cartpole_system`, :func:`cartpole_orbit` and :func:`cartpole_problem`: the cart-pole (n = 4, m = 1,
   underactuated) with its pendulum swinging at a chosen amplitude, an orbit of a conservative system selected by
-  its energy, momentum and centre of mass.
+  its energy, momentum and centre of mass; :func:`cartpole_lamination`: its lamination ``L`` (disk-cached).
 
 The paper's own examples (mass-spring, satellite) are in :mod:`orbitlib.paper.systems`.
 """
@@ -25,7 +25,7 @@ from .errors import InvalidSystemError
 
 __all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
            "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
-           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem"]
+           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -398,3 +398,45 @@ def cartpole_problem(amplitude: float = 1.0, mass_ratio: float | None = None, Q=
                                name=f"cart-pole swinging at {amplitude:g} rad (Hale frame)")
     return OrbitalProblem(system, QuadraticCost(np.eye(3) if Q is None else Q, [[1.0]] if R is None else R),
                           f"cart-pole swinging at {amplitude:g} rad (n = 4, m = 1)")
+
+
+def cartpole_lamination(settings, amplitude: float = 1.0, mass_ratio: float | None = None):
+    """The lamination ``L`` (Proposition 3) of :func:`cartpole_problem` inside its coordinates' domain; disk-cached.
+
+    ``L`` is swept as :func:`orbitlib.synthesis.lamination.compute_lamination` does it, without refinement, halted
+    where Hale's coordinates end (the domain function of the transverse system and the frame's nearest-point
+    check). The sweep takes tens of seconds (the numerically computed frame inside ``X_H``), so the result is kept in
+    the disk cache (:mod:`orbitlib.tools.cache`) and shared by every caller with the same arguments.
+
+    Parameters
+    ----------
+    settings : LaminationSettings
+        The sampling (:class:`orbitlib.synthesis.lamination.LaminationSettings`).
+    amplitude : float, optional
+        The pendulum's largest angle on the orbit (rad).
+    mass_ratio : float or None, optional
+        ``mu = m_p / m_c`` (None: :data:`CARTPOLE_PARAMETERS`).
+
+    Returns
+    -------
+    Lamination
+        The samples of ``L`` with ``V``, their checks and stop reasons.
+    """
+    from .tools.cache import cached_call, code_version
+
+    return cached_call(_cartpole_lamination, settings, float(amplitude), mass_ratio, code_version(__name__))
+
+
+def _cartpole_lamination(settings, amplitude: float, mass_ratio: float | None, version: str):
+    from .core.hamiltonian import hamiltonian_system
+    from .core.linearization import linearize
+    from .core.riccati import solve_periodic_riccati
+    from .synthesis.lamination import compute_lamination
+
+    orbit = cartpole_orbit(amplitude, mass_ratio)
+    frame = hale_frame(orbit)
+    problem = OrbitalProblem(transverse_system(orbit.system, frame), QuadraticCost(np.eye(3), [[1.0]]))
+    ham = hamiltonian_system(problem)
+    ric = solve_periodic_riccati(linearize(ham).periodic_lq())
+    return compute_lamination(ham, ric, settings, domain=problem.system.coordinate_domain_fn,
+                              domain_check=frame.in_domain, refine=0)

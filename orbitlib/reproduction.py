@@ -1,4 +1,4 @@
-"""Make targets of the paper's reproduction: ``python -m orbitlib.reproduction {report,tables,figures,cases}``.
+"""Make targets of the paper's reproduction: ``python -m orbitlib.reproduction {report,tables,figures,cases} ...``.
 
 * ``report``: ``book/_generated/reproduction.csv`` and the summary fragments (:mod:`orbitlib.paper.report`);
 * ``tables``: Tables 1-2 as CSV (:mod:`orbitlib.paper.tables`);
@@ -15,52 +15,66 @@ from pathlib import Path
 __all__ = ["main"]
 
 
+def _report(out: Path) -> None:
+    from .paper.report import build_report, group_summary, reproduced_summary, summary, write_report
+
+    rows = build_report()
+    path = write_report(out, rows)
+    print(f"reproduction report: {path}")
+    print(f"{len(rows)} printed numbers, reproduced: " + ", ".join(f"{v} {k}" for k, v in reproduced_summary(rows).items()))
+    print(f"{'group':<28} {'as stated':>9} {'under E':>8} {'errata':<8} {'unexplained':>11}  tolerance")
+    for g in group_summary(rows):
+        print(f"{g['group']:<28} {g['as stated']:>9} {g['under E']:>8} {g['errata']:<8} {g['unexplained']:>11}  "
+              f"{g['tolerance']}")
+    print(f"stated setting alone (printed precision): {summary(rows)}")
+
+
+def _tables(out: Path) -> None:
+    from .paper.tables import write_tables
+
+    for p in write_tables(out / "tables"):
+        print(f"table: {p}")
+
+
+def _cases(out: Path) -> None:
+    from .paper.cases import write_cases
+
+    for p in write_cases(out / "cases"):
+        print(f"case: {p}")
+
+
+def _figures(out: Path) -> None:
+    from .paper.figures import write_figures
+
+    for p in write_figures(out / "figures"):
+        print(f"figure: {p}")
+
+
+_TARGETS = {"report": _report, "tables": _tables, "figures": _figures, "cases": _cases, "beyond": _cases}
+
+
 def main(argv=None) -> int:
-    """``python -m orbitlib.reproduction {report,tables,figures,cases} [--out DIR]``.
+    """``python -m orbitlib.reproduction TARGET [TARGET ...] [--out DIR]``: the targets in the order given.
 
     Parameters
     ----------
     argv : list of str, optional
-        The arguments (default ``sys.argv[1:]``): the target (``report``, ``tables``, ``figures``, ``cases`` or
-        ``beyond``) and ``--out DIR`` (default ``book/_generated``).
+        The arguments (default ``sys.argv[1:]``): one or more targets (``report``, ``tables``, ``figures``,
+        ``cases`` or ``beyond``; several in one process share what each loads) and ``--out DIR`` (default
+        ``book/_generated``).
 
     Returns
     -------
     int
-        0 once the target's files are written (argparse exits with status 2 on bad arguments).
+        0 once the targets' files are written (argparse exits with status 2 on bad arguments).
     """
     parser = argparse.ArgumentParser(prog="python -m orbitlib.reproduction", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["report", "tables", "figures", "cases", "beyond"])
+    parser.add_argument("what", nargs="+", choices=sorted(_TARGETS))
     parser.add_argument("--out", default="book/_generated", help="output folder (default book/_generated)")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    if args.what == "report":
-        from .paper.report import build_report, group_summary, reproduced_summary, summary, write_report
-
-        rows = build_report()
-        path = write_report(out, rows)
-        print(f"reproduction report: {path}")
-        print(f"{len(rows)} printed numbers, reproduced: " + ", ".join(f"{v} {k}" for k, v in reproduced_summary(rows).items()))
-        print(f"{'group':<28} {'as stated':>9} {'under E':>8} {'errata':<8} {'unexplained':>11}  tolerance")
-        for g in group_summary(rows):
-            print(f"{g['group']:<28} {g['as stated']:>9} {g['under E']:>8} {g['errata']:<8} {g['unexplained']:>11}  "
-                  f"{g['tolerance']}")
-        print(f"stated setting alone (printed precision): {summary(rows)}")
-    elif args.what == "tables":
-        from .paper.tables import write_tables
-
-        for p in write_tables(out / "tables"):
-            print(f"table: {p}")
-    elif args.what in ("cases", "beyond"):
-        from .paper.cases import write_cases
-
-        for p in write_cases(out / "cases"):
-            print(f"case: {p}")
-    else:
-        from .paper.figures import write_figures
-
-        for p in write_figures(out / "figures"):
-            print(f"figure: {p}")
+    for target in dict.fromkeys(_TARGETS[w] for w in args.what):  # each once, in the order given
+        target(out)
     return 0
 
 

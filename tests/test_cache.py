@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from orbitlib.tools.cache import _code_fingerprint, cache_dir, dependency_closure
+from orbitlib.tools.cache import _code_fingerprint, cache_dir, cached_call, dependency_closure, is_cached, memory
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,28 +32,51 @@ def test_dependency_closure_follows_imports_inside_functions_but_not_into_the_fi
     assert "orbitlib.paper.tables" in dependency_closure("orbitlib.paper.figures")
 
 
-def _version_in(copy: Path, module: str) -> str:
-    code = f"from orbitlib.tools.cache import code_version; print(code_version({module!r}))"
-    env = dict(os.environ, PYTHONPATH=str(copy))
-    out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    return out.stdout.strip()
+_EDITS_AND_KEYS = """
+import sys
+from pathlib import Path
+from orbitlib.tools import cache
+
+def key(module):
+    cache.code_version.cache_clear()
+    cache.dependency_closure.cache_clear()
+    return cache.code_version(module)
+
+pkg = Path(sys.argv[1]) / "orbitlib"
+base = key("orbitlib.paper.tables")
+print(base)
+print(key("orbitlib.paper.figures"))
+figures = pkg / "paper" / "figures.py"
+figures.write_text(figures.read_text().replace("color=OKABE_ITO[0], lw=2.5", 'color="red", lw=2.5')
+                   + "\\n\\ndef _new_helper():\\n    return 1\\n")
+print(key("orbitlib.paper.tables"))
+print(key("orbitlib.paper.figures"))
+colloc = pkg / "control" / "collocation.py"
+colloc.write_text(colloc.read_text().replace('\"\"\"Direct collocation', '\"\"\"Edited prose. Direct collocation', 1))
+print(key("orbitlib.paper.tables"))
+colloc.write_text(colloc.read_text().replace("tol: float = 1e-9", "tol: float = 1e-8", 1))
+print(key("orbitlib.paper.tables"))
+"""
 
 
 def test_a_table_rows_key_ignores_the_figures_and_prose_but_not_the_collocation_code(tmp_path):
+    """In a copy of the package: a plot colour and a new helper in the figures module, then prose in the collocation
+    module, leave a table row's key alone; a change to the collocation code changes it (one process edits and asks)."""
     shutil.copytree(ROOT / "orbitlib", tmp_path / "orbitlib", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path)
-    base = _version_in(tmp_path, "orbitlib.paper.tables")
-    figures = tmp_path / "orbitlib" / "paper" / "figures.py"
-    figures.write_text(figures.read_text().replace('color=OKABE_ITO[0], lw=2.5', 'color="red", lw=2.5')
-                       + "\n\ndef _new_helper():\n    return 1\n")
-    assert _version_in(tmp_path, "orbitlib.paper.tables") == base
-    assert _version_in(tmp_path, "orbitlib.paper.figures") != _version_in(ROOT, "orbitlib.paper.figures")
-    colloc = tmp_path / "orbitlib" / "control" / "collocation.py"
-    colloc.write_text(colloc.read_text().replace('"""Direct collocation', '"""Edited prose. Direct collocation', 1))
-    assert _version_in(tmp_path, "orbitlib.paper.tables") == base
-    colloc.write_text(colloc.read_text().replace("tol: float = 1e-9", "tol: float = 1e-8", 1))
-    assert _version_in(tmp_path, "orbitlib.paper.tables") != base
+    (tmp_path / "keys.py").write_text(_EDITS_AND_KEYS)
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    out = subprocess.run([sys.executable, str(tmp_path / "keys.py"), str(tmp_path)], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    tables, figures, tables_after_plot, figures_after_plot, tables_after_prose, tables_after_code = \
+        out.stdout.split()
+    colloc = (tmp_path / "orbitlib" / "control" / "collocation.py").read_text()
+    assert (tmp_path / "orbitlib" / "paper" / "figures.py").read_text().count('color="red"') == 1  # edits applied
+    assert colloc.startswith('"""Edited prose.') and "tol: float = 1e-8" in colloc
+    assert tables_after_plot == tables and figures_after_plot != figures
+    assert tables_after_prose == tables
+    assert tables_after_code != tables
 
 
 @pytest.mark.parametrize("value, expect", [("off", None), ("0", None)])
@@ -103,3 +126,23 @@ def test_concurrent_callers_compute_a_result_once(tmp_path):
     outs = [p.communicate(timeout=120)[0].strip() for p in procs]
     assert outs == ["42", "42"]
     assert log.read_text().count("computed") == 1
+
+
+def _twice(x, version):
+    return 2 * x
+
+
+def test_is_cached_tells_a_stored_call_from_a_new_one(monkeypatch, tmp_path):
+    """What callers use to load stored results in process instead of starting workers for them."""
+    monkeypatch.setenv("ORBITLIB_CACHE", str(tmp_path / "cache"))
+    memory.cache_clear()
+    try:
+        assert not is_cached(_twice, 3, "v1")
+        assert cached_call(_twice, 3, "v1") == 6
+        assert is_cached(_twice, 3, "v1")
+        assert not is_cached(_twice, 3, "v2") and not is_cached(_twice, 4, "v1")  # another key, another result
+        monkeypatch.setenv("ORBITLIB_CACHE", "off")
+        memory.cache_clear()
+        assert not is_cached(_twice, 3, "v1")  # caching off: nothing is ever stored
+    finally:
+        memory.cache_clear()  # the next caller builds the memory of the restored environment

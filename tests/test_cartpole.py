@@ -13,7 +13,7 @@ import orbitlib as ol
 from orbitlib import examples
 from orbitlib.control.collocation import OCPSettings, optimal_cost
 from orbitlib.errors import InvalidSystemError
-from orbitlib.synthesis.lamination import LaminationSettings, compute_lamination
+from orbitlib.synthesis.lamination import LaminationSettings
 from orbitlib.synthesis.series import solve_series
 
 MU = 0.1
@@ -88,10 +88,8 @@ def test_series_matches_the_lamination_for_n_4(cart):
     """L with 3-dimensional fibres (a complex pair of stable multipliers) against the series: H = 0 and omega = 0 on
     L; along each trajectory of L, |V_d - V_L| falls like |xa|^(d+1) (median slope); each degree is closer to L."""
     assert np.any(np.abs(np.imag(cart["ric"].closed_loop_multipliers)) > 1e-6)  # the complex normal form is used
-    lam = compute_lamination(cart["ham"], cart["ric"], LaminationSettings(phases=8, directions=12, s_samples=61,
-                                                                          radius=0.5),
-                             domain=cart["problem"].system.coordinate_domain_fn, domain_check=cart["frame"].in_domain,
-                             refine=0)
+    # the L of notebook 13 (disk-cached): compute_lamination on this problem inside Hale's coordinates
+    lam = examples.cartpole_lamination(LaminationSettings(phases=8, directions=12, s_samples=61, radius=0.5))
     assert lam.max_H < 1e-8 and lam.max_omega < 1e-8
     q = lam.q[np.isfinite(lam.V)]
     r = np.linalg.norm(q[:, 1:cart["problem"].n], axis=1)

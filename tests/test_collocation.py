@@ -1,14 +1,15 @@
-"""Direct collocation: convergence to the Hamiltonian-shooting value, schemes, typed IPOPT errors, multi-start."""
+"""Direct collocation: convergence to the Hamiltonian-shooting value, schemes, typed IPOPT errors, multi-start and its
+initial guesses, the adjoint guess of the shooting."""
 
 import numpy as np
 import pytest
 
 import orbitlib as ol
 from orbitlib.paper import systems
-from orbitlib.control.collocation import SCHEMES, DirectCollocation, multistart
-from orbitlib.errors import IpoptError
+from orbitlib.control.collocation import GUESS_LABELS, SCHEMES, DirectCollocation, initial_guesses, multistart
+from orbitlib.errors import InvalidSettingsError, IpoptError, ShootingError
 from orbitlib.control.simulate import simulate_linear_feedback
-from orbitlib.synthesis.stable_manifold import cost_to_go_by_shooting
+from orbitlib.synthesis.stable_manifold import adjoint_guess, cost_to_go_by_shooting
 
 
 @pytest.fixture(scope="module")
@@ -73,3 +74,34 @@ def test_zero_order_hold_cost_converges_to_the_continuous_one(ms):
     cont = simulate_linear_feedback(plant, ric, z0, 10.0).cost
     gaps = [abs(simulate_linear_feedback(plant, ric, z0, 10.0, sample_time=dt).cost - cont) for dt in (0.2, 0.1, 0.05)]
     assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-2 * cont
+
+
+def test_only_the_requested_initial_guesses_are_built(ms):
+    """``labels`` selects guesses in the multi-start's order; an unknown label is a typed error that lists them."""
+    plant, _, ric = ms
+    ocp = DirectCollocation(plant, scheme="trapezoidal", knots=50, terminal=ric)
+    z0 = np.array([0.0, 0.5])
+    every = initial_guesses(ocp, z0, ric)
+    assert tuple(every) == GUESS_LABELS
+    some = initial_guesses(ocp, z0, ric, labels=("linear closed loop", "free motion"))
+    assert tuple(some) == ("free motion", "linear closed loop")
+    for label in some:
+        assert all(np.array_equal(a, b) for a, b in zip(some[label], every[label]))
+    assert tuple(initial_guesses(ocp, z0, None)) == ("free motion", "constant state")  # no PRE: no closed loops
+    with pytest.raises(InvalidSettingsError, match="choose from"):
+        initial_guesses(ocp, z0, ric, labels=("linear  closed loop",))
+
+
+def test_adjoint_guess_recovers_the_costate_of_a_pontryagin_solution(ms):
+    """Along the shooting solution (x, u, p satisfy Pontryagin's conditions), the adjoint equation integrated backward
+    from p(T) = dV_lin/dx gives p back, up to the linear interpolation of x and u between the output times."""
+    plant, ham, ric = ms
+    z0 = np.array([0.0, 0.5])
+    ref = DirectCollocation(plant, scheme="hermite-simpson", knots=400, terminal=ric).solve(z0)
+    shoot = cost_to_go_by_shooting(ham, ric, plant.to_x(z0), guess=(ref.t, ref.x, ref.u))
+    p = adjoint_guess(ham, ric, shoot.t, shoot.x, shoot.u)
+    assert p.shape == shoot.p.shape
+    assert np.max(np.abs(p - shoot.p)) < 1e-4 * np.max(np.abs(shoot.p))
+    assert np.max(np.abs(p[-1] - shoot.p[-1])) < 1e-10  # the terminal condition itself
+    with pytest.raises(ShootingError, match="strictly increasing"):
+        adjoint_guess(ham, ric, shoot.t[::-1], shoot.x, shoot.u)

@@ -24,13 +24,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import IpoptError
+from ..errors import InvalidSettingsError, IpoptError
 from ..tools.interrupt import interruptible
 from .plant import Plant
 from .simulate import simulate_feedback
 
-__all__ = ["SCHEMES", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart", "initial_guesses",
-           "OCPSettings", "collocation_solvers", "optimal_cost"]
+__all__ = ["SCHEMES", "GUESS_LABELS", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart",
+           "initial_guesses", "OCPSettings", "collocation_solvers", "optimal_cost"]
 
 SCHEMES = ("trapezoidal", "hermite-simpson", "legendre", "piecewise-constant")
 
@@ -384,10 +384,16 @@ class DirectCollocation:
                            int(stats.get("iter_count", -1)), elapsed, self.scheme, self.knots, self.horizon, label, w)
 
 
-def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 2001) -> dict[str, tuple]:
+#: The labels of :func:`initial_guesses`, in the order the multi-start tries them.
+GUESS_LABELS = ("free motion", "linear closed loop", "gain x0.5", "gain x2", "constant state")
+
+
+def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 2001,
+                    labels: tuple | None = None) -> dict[str, tuple]:
     """Trajectories to start from: free motion, the linear PRE closed loop, and closed loops with the gain halved/doubled.
 
-    Guesses whose simulation fails are skipped; the constant state is always there.
+    Guesses whose simulation fails are skipped; the constant state is always there (if asked for). Only the guesses
+    in ``labels`` are simulated.
 
     Parameters
     ----------
@@ -399,29 +405,41 @@ def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 
         For the closed-loop guesses (None: free motion and the constant state only).
     samples : int, optional
         Number of output times of the simulations.
+    labels : tuple of str or None, optional
+        The guesses to build, from :data:`GUESS_LABELS` (``None``: all of them).
 
     Returns
     -------
     dict
-        ``{label: (t, s, u)}``.
+        ``{label: (t, s, u)}``, in the order of :data:`GUESS_LABELS`.
+
+    Raises
+    ------
+    InvalidSettingsError
+        A label that is not in :data:`GUESS_LABELS`.
     """
+    wanted = GUESS_LABELS if labels is None else tuple(labels)
+    unknown = [label for label in wanted if label not in GUESS_LABELS]
+    if unknown:
+        raise InvalidSettingsError(f"unknown initial guess {unknown[0]!r}: choose from {GUESS_LABELS}")
     plant = ocp.plant
+    gains = {"free motion": 0.0, "linear closed loop": 1.0, "gain x0.5": 0.5, "gain x2": 2.0}
     out = {}
-    zero = lambda s: ca.DM.zeros(plant.m)  # noqa: E731
-    try:
-        r = simulate_feedback(plant, zero, s0, ocp.horizon, samples=samples)
-        out["free motion"] = (r.t, r.s, r.u)
-    except Exception:  # noqa: BLE001 - an unusable guess is simply skipped
-        pass
-    if riccati is not None:
-        for label, scale in [("linear closed loop", 1.0), ("gain x0.5", 0.5), ("gain x2", 2.0)]:
-            try:
-                r = simulate_feedback(plant, lambda s, c=scale: c * plant.feedback_expr(s, riccati), s0, ocp.horizon,
-                                      samples=samples)
-                out[label] = (r.t, r.s, r.u)
-            except Exception:  # noqa: BLE001
-                pass
-    out["constant state"] = (np.array([0.0, ocp.horizon]), np.vstack([s0, s0]), np.zeros((2, plant.m)))
+    for label in GUESS_LABELS:
+        if label not in wanted or (riccati is None and label not in ("free motion", "constant state")):
+            continue
+        if label == "constant state":
+            out[label] = (np.array([0.0, ocp.horizon]), np.vstack([s0, s0]), np.zeros((2, plant.m)))
+            continue
+        if label == "free motion":
+            law = lambda s: ca.DM.zeros(plant.m)  # noqa: E731
+        else:
+            law = lambda s, c=gains[label]: c * plant.feedback_expr(s, riccati)  # noqa: E731
+        try:
+            r = simulate_feedback(plant, law, s0, ocp.horizon, samples=samples)
+            out[label] = (r.t, r.s, r.u)
+        except Exception:  # noqa: BLE001 - an unusable guess is simply skipped
+            pass
     return out
 
 
@@ -596,7 +614,5 @@ def optimal_cost(plant: Plant, riccati, s0, settings: OCPSettings = OCPSettings(
     """
     ocp, screen = collocation_solvers(plant, riccati, settings)
     stage = screen if screen is not None else ocp
-    guesses = initial_guesses(stage, s0, riccati)
-    if settings.guesses is not None:
-        guesses = {k: v for k, v in guesses.items() if k in settings.guesses}
+    guesses = initial_guesses(stage, s0, riccati, labels=settings.guesses)
     return multistart(ocp, s0, riccati, guesses=guesses, screen=screen)

@@ -32,7 +32,7 @@ from .. import examples
 from . import systems
 from ..control.collocation import OCPSettings
 from ..synthesis.lamination import LaminationSettings
-from ..tools.cache import cached_call, code_version
+from ..tools.cache import cached_call, code_version, is_cached
 
 __all__ = ["CaseSettings", "CheckGrid", "CaseObjects", "CaseResult", "CASES", "build_case", "analyse_case",
            "write_cases"]
@@ -329,8 +329,11 @@ def write_cases(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = T
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     keys = list(keys or CASES)
-    summaries = parallel_map(_summary, [(k,) for k in keys], n_jobs=n_jobs, desc="Sections 3-5 per case",
-                             progress=progress)
+    version = code_version(__name__)
+    missing = [k for k in keys if not is_cached(_analyse, k, version)]  # stored cases load here
+    computed = dict(zip(missing, parallel_map(_summary, [(k,) for k in missing], n_jobs=n_jobs,
+                                              desc="Sections 3-5 per case", progress=progress))) if missing else {}
+    summaries = [computed[k] if k in computed else _summary(k) for k in keys]
     paths = []
     for key, summary in zip(keys, summaries):
         path = out_dir / f"{key}.json"

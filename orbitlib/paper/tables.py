@@ -43,7 +43,7 @@ from ..core.hamiltonian import hamiltonian_system
 from ..core.linearization import linearize
 from ..core.riccati import solve_periodic_riccati
 from ..errors import IntegrationError, InvalidSettingsError, IpoptError, ShootingError
-from ..tools.cache import cached_call, code_version
+from ..tools.cache import cached_call, code_version, is_cached
 from . import systems
 from .ode45 import Ode45Options, ode45, trapz_cost
 
@@ -661,8 +661,11 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
     from ..tools.parallel import parallel_map
 
     rows = [i.row for i in table_inputs(table)]
-    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend, scheduler=scheduler,
-                           desc=TABLES[table][1], progress=progress)
+    version = code_version(__name__)
+    missing = [(table, r) for r in rows if not is_cached(_solve_row, table, r, version)]  # stored rows load here
+    computed = dict(zip(missing, parallel_map(solve_row, missing, n_jobs=n_jobs, backend=backend, scheduler=scheduler,
+                                              desc=TABLES[table][1], progress=progress))) if missing else {}
+    results = [computed[(table, r)] if (table, r) in computed else solve_row(table, r) for r in rows]
     out = {}
     for key in ("stated", "reproducing"):
         out[key] = pd.DataFrame([dict(r[key], row=r["row"], a=r["a"], b=r["b"]) for r in results]).set_index("row")

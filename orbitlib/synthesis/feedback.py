@@ -312,16 +312,21 @@ def _invert_slice(sl: np.ndarray, s_grid: np.ndarray, corr: np.ndarray, targets:
     ph, ss = J_idx[nearest] * dphi, s_grid[K_idx[nearest]].astype(float)
     ds_max = 4 * (s_grid[1] - s_grid[0])
     scale = np.linalg.norm(targets, axis=1) + 1e-300
+    active = np.ones(targets.shape[0], bool)  # a point leaves once its Newton step is below 1e-14 of the grid step
     for _ in range(40):
-        r = np.stack([sp.ev(ph, ss) for sp in Xs], axis=1) - targets
-        a, b = Xs[0].ev(ph, ss, dx=1), Xs[0].ev(ph, ss, dy=1)
-        c, d = Xs[1].ev(ph, ss, dx=1), Xs[1].ev(ph, ss, dy=1)
+        if not active.any():
+            break
+        pa, sa = ph[active], ss[active]
+        r = np.stack([sp.ev(pa, sa) for sp in Xs], axis=1) - targets[active]
+        a, b = Xs[0].ev(pa, sa, dx=1), Xs[0].ev(pa, sa, dy=1)
+        c, d = Xs[1].ev(pa, sa, dx=1), Xs[1].ev(pa, sa, dy=1)
         det = a * d - b * c
         det = np.where(np.abs(det) > 1e-300, det, 1e-300)
         dph = -(d * r[:, 0] - b * r[:, 1]) / det
         dss = -(-c * r[:, 0] + a * r[:, 1]) / det
         dph, dss = np.clip(dph, -dphi, dphi), np.clip(dss, -ds_max, ds_max)
-        ph, ss = np.mod(ph + dph, 2 * np.pi), np.clip(ss + dss, s_grid[0], s_grid[-1])
+        ph[active], ss[active] = np.mod(pa + dph, 2 * np.pi), np.clip(sa + dss, s_grid[0], s_grid[-1])
+        active[active] = (np.abs(dph) > 1e-14 * dphi) | (np.abs(dss) > 1e-14 * ds_max)
     r = np.stack([sp.ev(ph, ss) for sp in Xs], axis=1) - targets
     ok = np.linalg.norm(r, axis=1) <= 1e-8 * np.maximum(scale, 1e-3)
     jl = np.floor(ph / dphi).astype(int) % Nd

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..errors import IntegrationError, ShootingError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from ..core.newton import damped_newton
+from ..tools.interrupt import interruptible
 
 __all__ = ["ShootingSolution", "cost_to_go_by_shooting", "adjoint_guess"]
 
@@ -99,21 +99,35 @@ def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
         The adjoint equation could not be integrated.
     """
     problem = ham.problem
-    n = problem.n
-    xs, ps, us = ca.SX.sym("x", n), ca.SX.sym("p", n), ca.SX.sym("u", problem.m)
+    n, m = problem.n, problem.m
+    t = np.asarray(t, dtype=float).reshape(-1)
+    x = np.asarray(x, dtype=float).reshape(t.size, n)
+    u = np.asarray(u, dtype=float).reshape(t.size, m)
+    if t.size < 2 or np.any(np.diff(t) <= 0):
+        raise ShootingError("the guess for the adjoint equation needs at least two strictly increasing times")
+    xs, ps, us = ca.SX.sym("x", n), ca.SX.sym("p", n), ca.SX.sym("u", m)
     sys = problem.system
     Hd = ca.dot(ps, sys.drift_fn(xs) + ca.mtimes(sys.input_fn(xs), us)) \
         + 0.5 * ca.mtimes([xs[1:].T, problem.Q_expr(xs[0]), xs[1:]]) + ca.mtimes([us.T, ca.DM(problem.R), us])
     dH = ca.Function("dHdx", [xs, ps, us], [ca.gradient(Hd, xs)])
     grad_V = ca.Function("dV", [xs], [ca.gradient(_terminal_expr(riccati, xs), xs)])
-    t = np.asarray(t)
-    interp = lambda arr, s: np.array([np.interp(s, t, arr[:, i]) for i in range(arr.shape[1])])  # noqa: E731
     pT = np.array(grad_V(x[-1]), dtype=float).reshape(-1)
-    sol = solve_ivp(lambda s, p: -np.array(dH(interp(x, s), p, interp(u, s)), dtype=float).reshape(-1),
-                    [t[-1], t[0]], pT, t_eval=t[::-1], rtol=1e-8, atol=1e-10)
-    if not sol.success:
-        raise ShootingError(f"adjoint integration for the initial guess failed: {sol.message}")
-    return sol.y[:, ::-1].T
+    # backward in time s = t[-1] - tau: dp/dtau = dH/dx along the trajectory, interpolated linearly (CVODES)
+    tau = t[-1] - t[::-1]
+    x_of = ca.interpolant("x_of_tau", "linear", [tau], x[::-1].ravel())
+    u_of = ca.interpolant("u_of_tau", "linear", [tau], u[::-1].ravel())
+    tm, pm = ca.MX.sym("tau"), ca.MX.sym("p", n)
+    integ = ca.integrator("adjoint", "cvodes", {"t": tm, "x": pm, "ode": dH(x_of(tm), pm, u_of(tm))}, 0.0, tau[1:],
+                          _options(1e-8, 1e-10))
+    try:
+        with interruptible():
+            back = np.array(integ(x0=pT)["xf"], dtype=float)
+    except RuntimeError as exc:
+        raise ShootingError(f"adjoint integration for the initial guess failed: {' '.join(str(exc).split())}") from exc
+    p = np.column_stack([pT, back]).T  # at tau, i.e. at t reversed
+    if not np.all(np.isfinite(p)):
+        raise ShootingError("adjoint integration for the initial guess gave non-finite values")
+    return p[::-1]
 
 
 def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: float = 10.0, segments: int = 20,

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import joblib
 
-__all__ = ["cache_dir", "cached_call", "code_version", "dependency_closure", "memory"]
+__all__ = ["cache_dir", "cached_call", "code_version", "dependency_closure", "is_cached", "memory"]
 
 _PACKAGE = "orbitlib"
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -250,3 +250,28 @@ def cached_call(fn, *args, ignore: tuple[str, ...] = ()):
                        {k: v for k, v in bound.arguments.items() if k not in ignore}))
     with _exclusive(Path(mem.location) / "locks" / f"{key}.lock"):
         return cached(*args)
+
+
+def is_cached(fn, *args, ignore: tuple[str, ...] = ()) -> bool:
+    """Whether :func:`cached_call` with these arguments would load its result instead of computing it.
+
+    Callers that dispatch many cached calls to worker processes load the stored ones in process (starting workers
+    to load results costs more than loading them).
+
+    Parameters
+    ----------
+    fn : callable
+        As for :func:`cached_call`.
+    *args
+        Its arguments, positionally.
+    ignore : tuple of str, optional
+        As for :func:`cached_call`.
+
+    Returns
+    -------
+    bool
+        True if the result is stored (always False with caching off).
+    """
+    mem = memory()
+    return mem.location is not None and mem.cache(fn, ignore=list(ignore)).check_call_in_cache(*args)
+
