@@ -20,7 +20,7 @@ export MKL_NUM_THREADS ?= 1
 # figures shown with plt.show() vanish from executed notebooks when MPLBACKEND is forced (toolchain notes)
 unexport MPLBACKEND
 
-.PHONY: all book test test-quick notebooks generated figures tables cases beyond report kernel lab browser-check \
+.PHONY: all book book-sources test test-quick notebooks generated figures tables cases beyond report kernel lab browser-check \
         benchmarks clean distclean venv
 
 all: book
@@ -61,12 +61,16 @@ report: $(STAMP)
 notebooks: $(STAMP)
 	$(PY) -m orbitlib.tools.notebooks --out $(EXECUTED) --jobs 2 notebooks/*.ipynb
 
-## everything the book shows that the notebooks do not compute, in one process (what one target loads, the next reuses)
+## tables, cases, figures and report in one process (what one target loads, the next reuses)
 generated: $(STAMP)
 	$(PY) -m orbitlib.reproduction tables cases figures report
 
+## what the book's pages include from book/_generated/: the report and the figures they name (the notebooks draw theirs)
+book-sources: $(STAMP)
+	$(PY) -m orbitlib.reproduction report book-figures
+
 ## Sphinx rebuilds only the pages whose sources changed; _build is never deleted wholesale
-book: $(STAMP) generated notebooks
+book: $(STAMP) book-sources notebooks
 	$(VENV)/bin/jupyter-book build $(BOOK) -W -n --keep-going
 	@echo "book: $(HTML)/index.html"
 

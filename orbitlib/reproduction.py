@@ -4,15 +4,19 @@
 * ``tables``: Tables 1-2 as CSV (:mod:`orbitlib.paper.tables`);
 * ``figures``: every figure as PNG and SVG (:mod:`orbitlib.paper.figures`);
 * ``cases`` (also ``beyond``): Sections 3-5 end to end per case, ``book/_generated/cases/<case>.json``
-  (:mod:`orbitlib.paper.cases`).
+  (:mod:`orbitlib.paper.cases`);
+* ``book-figures``: only the figures the book's pages include (:func:`book_figures`; the notebooks draw theirs).
+
+``make book`` runs ``report book-figures``: the book's pages need nothing else from ``book/_generated/``.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["book_figures", "main"]
 
 
 def _report(out: Path) -> None:
@@ -50,7 +54,35 @@ def _figures(out: Path) -> None:
         print(f"figure: {p}")
 
 
-_TARGETS = {"report": _report, "tables": _tables, "figures": _figures, "cases": _cases, "beyond": _cases}
+def book_figures(book: Path) -> list[str]:
+    """The figures that the book's pages include from ``_generated/figures/`` (the notebooks draw their own).
+
+    Parameters
+    ----------
+    book : path-like
+        The book's folder (its ``*.md`` pages are read).
+
+    Returns
+    -------
+    list of str
+        Keys of :data:`orbitlib.paper.figures.FIGURES`, sorted.
+    """
+    from .paper.figures import FIGURES
+
+    named = {m for page in sorted(Path(book).glob("*.md"))
+             for m in re.findall(r"_generated/figures/([\w-]+)\.png", page.read_text(encoding="utf-8"))}
+    return sorted(named & set(FIGURES))
+
+
+def _book_figures(out: Path) -> None:
+    from .paper.figures import write_figures
+
+    for p in write_figures(out / "figures", book_figures(out.parent)):
+        print(f"figure: {p}")
+
+
+_TARGETS = {"report": _report, "tables": _tables, "figures": _figures, "cases": _cases, "beyond": _cases,
+            "book-figures": _book_figures}
 
 
 def main(argv=None) -> int:
@@ -60,8 +92,8 @@ def main(argv=None) -> int:
     ----------
     argv : list of str, optional
         The arguments (default ``sys.argv[1:]``): one or more targets (``report``, ``tables``, ``figures``,
-        ``cases`` or ``beyond``; several in one process share what each loads) and ``--out DIR`` (default
-        ``book/_generated``).
+        ``cases``, ``beyond`` or ``book-figures``; several in one process share what each loads) and ``--out DIR``
+        (default ``book/_generated``, whose parent is the book's folder).
 
     Returns
     -------

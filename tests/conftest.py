@@ -56,20 +56,21 @@ def hopf3():
 
 # Wall time only (what is tested does not change): the longest items start first and `make test` hands the two
 # workers one item at a time (--maxschedchunk 1, two queued per worker), so no long item starts last while the other
-# worker idles. Worker 1 starts with the first two, worker 2 with the next two: the tables and cases (computed for the
-# report's first test; the module's other tests load them later) and then notebook 10, which reuses table 2, share a
-# worker; the cart-pole's L (disk-cached by its test) and then notebook 13, which loads it, take the other, so neither
-# waits for the other's lock.
+# worker idles. Items that compute a cached result come before the items that load it, so that no worker waits on
+# another's lock: worker 1 starts with the report's tables and then notebook 10 (table 2), worker 2 with the satellite
+# and hopf3 cases (notebooks 05-08 and 11 load them); the cart-pole's L (its test) comes before notebook 13.
 _LONG_FIRST = (
     "tests/test_reproduction.py::test_match_rows_are_within_tolerance",
     "test_notebook_executes[10_example_satellite]",
+    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[satellite]",
+    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[hopf3]",
     "tests/test_cartpole.py::test_series_matches_the_lamination_for_n_4",
     "test_notebook_executes[13_cartpole]",
     "test_notebook_executes[12_your_own_system]",
     "test_notebook_executes[09_example_mass_spring]",
-    "test_notebook_executes[05_continuation]",
+    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[mass-spring]",
     "tests/test_your_own_system.py::test_the_lamination_region_and_its_end_are_reported",
-    "tests/test_beyond.py::test_beyond_the_paper_end_to_end",
+    "test_notebook_executes[05_continuation]",
     "test_notebook_executes[11_three_state_system]",
 )
 

@@ -2,6 +2,7 @@
 
 import csv
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -117,3 +118,17 @@ def test_written_report_has_the_documented_columns(tmp_path, report):
     assert text.startswith("**") and "unexplained" in text.splitlines()[0]
     assert "| Table 1 (mass-spring) | 36 | 0 | 36 | E6 | 0 |" in text
     assert (tmp_path / "figures" / "reproduction_deviations.png").stat().st_size > 10_000
+
+
+def test_the_book_sources_are_every_generated_file_the_pages_include(tmp_path, report):
+    """``make book`` writes only the report and :func:`book_figures`: that must be every ``_generated/`` file a page of
+    the book includes (a page that names another figure would otherwise render a broken image)."""
+    from orbitlib.paper.figures import write_figures
+    from orbitlib.reproduction import book_figures
+
+    book = Path(__file__).resolve().parents[1] / "book"
+    named = {m for page in book.glob("*.md") for m in re.findall(r"_generated/([\w./-]+\.\w+)", page.read_text())}
+    assert "figures/fig2_bump.png" in named and "reproduction.csv" in named
+    write_report(tmp_path, report)
+    write_figures(tmp_path / "figures", book_figures(book))
+    assert sorted(f for f in named if not (tmp_path / f).is_file()) == []
