@@ -7,7 +7,7 @@ import pytest
 import orbitlib as ol
 from orbitlib.paper import systems
 from orbitlib.control.collocation import GUESS_LABELS, SCHEMES, DirectCollocation, initial_guesses, multistart
-from orbitlib.errors import InvalidSettingsError, IpoptError, ShootingError
+from orbitlib.errors import InvalidSettingsError, IpoptError
 from orbitlib.control.simulate import simulate_linear_feedback
 from orbitlib.synthesis.stable_manifold import adjoint_guess, cost_to_go_by_shooting
 
@@ -103,5 +103,7 @@ def test_adjoint_guess_recovers_the_costate_of_a_pontryagin_solution(ms):
     assert p.shape == shoot.p.shape
     assert np.max(np.abs(p - shoot.p)) < 1e-4 * np.max(np.abs(shoot.p))
     assert np.max(np.abs(p[-1] - shoot.p[-1])) < 1e-10  # the terminal condition itself
-    with pytest.raises(ShootingError, match="strictly increasing"):
+    with pytest.raises(InvalidSettingsError, match="strictly increasing"):
         adjoint_guess(ham, ric, shoot.t[::-1], shoot.x, shoot.u)
+    with pytest.raises(InvalidSettingsError, match="shapes"):
+        adjoint_guess(ham, ric, shoot.t, shoot.x[:, :1], shoot.u)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import IntegrationError, ShootingError
+from ..errors import IntegrationError, InvalidSettingsError, ShootingError
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from ..core.newton import damped_newton
@@ -75,6 +75,10 @@ def _terminal_expr(riccati, x):
 def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
     """Costate along a given trajectory by the adjoint equation ``p' = -dH_d/dx`` backward from ``p(T) = dV_lin/dx``.
 
+    ``x`` and ``u`` are interpolated linearly between the given times; CVODES integrates the (linear in ``p``)
+    adjoint equation backward at ``rtol = 1e-8``. Along a solution of Pontryagin's conditions this returns its
+    costate up to the interpolation error.
+
     Parameters
     ----------
     ham : HamiltonianSystem
@@ -95,16 +99,20 @@ def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
 
     Raises
     ------
+    InvalidSettingsError
+        Fewer than two times, times that do not increase strictly, or ``x``, ``u`` of other shapes.
     ShootingError
         The adjoint equation could not be integrated.
     """
     problem = ham.problem
     n, m = problem.n, problem.m
     t = np.asarray(t, dtype=float).reshape(-1)
-    x = np.asarray(x, dtype=float).reshape(t.size, n)
-    u = np.asarray(u, dtype=float).reshape(t.size, m)
+    x, u = np.atleast_2d(np.asarray(x, dtype=float)), np.atleast_2d(np.asarray(u, dtype=float))
     if t.size < 2 or np.any(np.diff(t) <= 0):
-        raise ShootingError("the guess for the adjoint equation needs at least two strictly increasing times")
+        raise InvalidSettingsError("adjoint_guess needs at least two strictly increasing times t")
+    if x.shape != (t.size, n) or u.shape != (t.size, m):
+        raise InvalidSettingsError(f"adjoint_guess: x and u must have shapes ({t.size}, {n}) and ({t.size}, {m}) for "
+                                   f"{t.size} times, got {x.shape} and {u.shape}")
     xs, ps, us = ca.SX.sym("x", n), ca.SX.sym("p", n), ca.SX.sym("u", m)
     sys = problem.system
     Hd = ca.dot(ps, sys.drift_fn(xs) + ca.mtimes(sys.input_fn(xs), us)) \
