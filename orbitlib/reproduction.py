@@ -47,10 +47,10 @@ def _cases(out: Path) -> None:
         print(f"case: {p}")
 
 
-def _figures(out: Path) -> None:
+def _figures(out: Path, names=None) -> None:
     from .paper.figures import write_figures
 
-    for p in write_figures(out / "figures"):
+    for p in write_figures(out / "figures", names):
         print(f"figure: {p}")
 
 
@@ -75,10 +75,7 @@ def book_figures(book: Path) -> list[str]:
 
 
 def _book_figures(out: Path) -> None:
-    from .paper.figures import write_figures
-
-    for p in write_figures(out / "figures", book_figures(out.parent)):
-        print(f"figure: {p}")
+    _figures(out, book_figures(out.parent))
 
 
 _TARGETS = {"report": _report, "tables": _tables, "figures": _figures, "cases": _cases, "beyond": _cases,

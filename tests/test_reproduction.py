@@ -132,3 +132,16 @@ def test_the_book_sources_are_every_generated_file_the_pages_include(tmp_path, r
     write_report(tmp_path, report)
     write_figures(tmp_path / "figures", book_figures(book))
     assert sorted(f for f in named if not (tmp_path / f).is_file()) == []
+
+
+def test_the_book_figures_target_writes_only_what_the_pages_name(tmp_path, capsys):
+    """``python -m orbitlib.reproduction book-figures``: the figures named by the book's pages (read next to the output
+    folder), nothing else; several targets run in one process, each once."""
+    from orbitlib.reproduction import main
+
+    (tmp_path / "page.md").write_text("```{figure} _generated/figures/fig2_bump.png\n```\n"
+                                      "![](_generated/figures/not_a_figure.png)\n")
+    assert main(["book-figures", "book-figures", "--out", str(tmp_path / "_generated")]) == 0
+    written = sorted(p.name for p in (tmp_path / "_generated" / "figures").iterdir())
+    assert written == ["fig2_bump.png", "fig2_bump.svg"]
+    assert capsys.readouterr().out.count("figure: ") == 2
