@@ -393,11 +393,15 @@ def cartpole_problem(amplitude: float = 1.0, mass_ratio: float | None = None, Q=
     OrbitalProblem
         The transverse system eq. (controlSys_transformed) with its cost.
     """
+    return _cartpole_frame_and_problem(amplitude, mass_ratio, Q, R)[1]
+
+
+def _cartpole_frame_and_problem(amplitude: float, mass_ratio: float | None, Q=None, R=None):
     orbit = cartpole_orbit(amplitude, mass_ratio)
-    system = transverse_system(orbit.system, hale_frame(orbit),
-                               name=f"cart-pole swinging at {amplitude:g} rad (Hale frame)")
-    return OrbitalProblem(system, QuadraticCost(np.eye(3) if Q is None else Q, [[1.0]] if R is None else R),
-                          f"cart-pole swinging at {amplitude:g} rad (n = 4, m = 1)")
+    frame = hale_frame(orbit)
+    system = transverse_system(orbit.system, frame, name=f"cart-pole swinging at {amplitude:g} rad (Hale frame)")
+    return frame, OrbitalProblem(system, QuadraticCost(np.eye(3) if Q is None else Q, [[1.0]] if R is None else R),
+                                 f"cart-pole swinging at {amplitude:g} rad (n = 4, m = 1)")
 
 
 def cartpole_lamination(settings, amplitude: float = 1.0, mass_ratio: float | None = None):
@@ -433,9 +437,7 @@ def _cartpole_lamination(settings, amplitude: float, mass_ratio: float | None, v
     from .core.riccati import solve_periodic_riccati
     from .synthesis.lamination import compute_lamination
 
-    orbit = cartpole_orbit(amplitude, mass_ratio)
-    frame = hale_frame(orbit)
-    problem = OrbitalProblem(transverse_system(orbit.system, frame), QuadraticCost(np.eye(3), [[1.0]]))
+    frame, problem = _cartpole_frame_and_problem(amplitude, mass_ratio)
     ham = hamiltonian_system(problem)
     ric = solve_periodic_riccati(linearize(ham).periodic_lq())
     return compute_lamination(ham, ric, settings, domain=problem.system.coordinate_domain_fn,

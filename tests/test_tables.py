@@ -1,6 +1,7 @@
 """Tables 1-2, Figs. 5-6 and the cost maps: the optimum never above the linear controller, the printed states, Fig. 6."""
 
 import csv
+import os
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from orbitlib.paper.costmap import cost_ratio_map
 from orbitlib.paper.registry import paper_fig6_data
 from orbitlib.paper.tables import compute_table, write_tables
 from orbitlib.paper.trajectories import fig6_identification, satellite_fig6_curves
+from orbitlib.tools.parallel import parallel_map
 
 
 @pytest.fixture(scope="module", params=["t1", "t2"])
@@ -163,3 +165,12 @@ def test_a_converged_cost_continues_its_loop_and_equals_one_long_simulation():
     assert res.cost == pytest.approx(one.cost, rel=1e-8)
     assert res.tail() == pytest.approx(one.tail(), rel=1e-6, abs=1e-12 * one.cost)
     assert np.allclose(res.s[-1], one.s[-1], rtol=1e-7, atol=1e-9)
+
+
+def test_parallel_map_runs_the_in_process_arguments_here_and_the_rest_in_workers():
+    """``in_process`` (what the tables and cases use for stored results): those arguments run in this process, in their
+    place among the results; the others in a worker; no worker when every argument runs here."""
+    flags = iter([True, False, True])
+    pids = parallel_map(os.getpid, [(), (), ()], n_jobs=2, progress=False, in_process=lambda: next(flags))
+    assert pids[0] == pids[2] == os.getpid() and pids[1] != os.getpid()
+    assert parallel_map(os.getpid, [(), ()], n_jobs=2, progress=False, in_process=lambda: True) == [os.getpid()] * 2

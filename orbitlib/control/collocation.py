@@ -423,7 +423,7 @@ def initial_guesses(ocp: DirectCollocation, s0, riccati=None, *, samples: int = 
     if unknown:
         raise InvalidSettingsError(f"unknown initial guess {unknown[0]!r}: choose from {GUESS_LABELS}")
     plant = ocp.plant
-    gains = {"free motion": 0.0, "linear closed loop": 1.0, "gain x0.5": 0.5, "gain x2": 2.0}
+    gains = {"linear closed loop": 1.0, "gain x0.5": 0.5, "gain x2": 2.0}  # of the PRE feedback
     out = {}
     for label in GUESS_LABELS:
         if label not in wanted or (riccati is None and label not in ("free motion", "constant state")):

@@ -330,10 +330,8 @@ def write_cases(out_dir: Path, keys=None, *, n_jobs: int = 2, progress: bool = T
     out_dir.mkdir(parents=True, exist_ok=True)
     keys = list(keys or CASES)
     version = code_version(__name__)
-    missing = [k for k in keys if not is_cached(_analyse, k, version)]  # stored cases load here
-    computed = dict(zip(missing, parallel_map(_summary, [(k,) for k in missing], n_jobs=n_jobs,
-                                              desc="Sections 3-5 per case", progress=progress))) if missing else {}
-    summaries = [computed[k] if k in computed else _summary(k) for k in keys]
+    summaries = parallel_map(_summary, [(k,) for k in keys], n_jobs=n_jobs, desc="Sections 3-5 per case",
+                             progress=progress, in_process=lambda k: is_cached(_analyse, k, version))  # stored: here
     paths = []
     for key, summary in zip(keys, summaries):
         path = out_dir / f"{key}.json"

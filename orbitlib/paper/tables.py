@@ -662,10 +662,9 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
 
     rows = [i.row for i in table_inputs(table)]
     version = code_version(__name__)
-    missing = [(table, r) for r in rows if not is_cached(_solve_row, table, r, version)]  # stored rows load here
-    computed = dict(zip(missing, parallel_map(solve_row, missing, n_jobs=n_jobs, backend=backend, scheduler=scheduler,
-                                              desc=TABLES[table][1], progress=progress))) if missing else {}
-    results = [computed[(table, r)] if (table, r) in computed else solve_row(table, r) for r in rows]
+    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend, scheduler=scheduler,
+                           desc=TABLES[table][1], progress=progress,
+                           in_process=lambda t, r: is_cached(_solve_row, t, r, version))  # stored rows load here
     out = {}
     for key in ("stated", "reproducing"):
         out[key] = pd.DataFrame([dict(r[key], row=r["row"], a=r["a"], b=r["b"]) for r in results]).set_index("row")

@@ -37,7 +37,8 @@ def _dask_client(scheduler: str | None, n_jobs: int):
 
 
 def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backend: str | None = None,
-                 scheduler: str | None = None, desc: str = "", progress: bool = True) -> list:
+                 scheduler: str | None = None, desc: str = "", progress: bool = True,
+                 in_process: Callable | None = None) -> list:
     """``[fn(*a) for a in args]`` evaluated by joblib workers, in order.
 
     Parameters
@@ -57,6 +58,10 @@ def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backen
         Label of the progress bar.
     progress : bool, optional
         Show a progress bar (live with loky; other backends report at the end).
+    in_process : callable, optional
+        ``in_process(*a)`` true: ``fn(*a)`` runs in this process, not in a worker (e.g. a result already in the disk
+        cache, :func:`orbitlib.tools.cache.is_cached`: starting workers to load results costs more than loading them).
+        No worker starts when every argument runs here.
 
     Returns
     -------
@@ -80,10 +85,17 @@ def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backen
     if backend not in ("loky", "multiprocessing", "dask"):
         raise InvalidSettingsError(f"unknown backend {backend!r}: use 'loky', 'multiprocessing' or 'dask'")
     args = list(args)
-    bar = dict(total=len(args), desc=desc, disable=not progress, leave=False)
-    if backend == "dask":
+    here = [in_process is not None and bool(in_process(*a)) for a in args]
+    remote = [a for a, h in zip(args, here) if not h]
+    bar = dict(total=len(remote), desc=desc, disable=not progress, leave=False)
+    if not remote:
+        results = []
+    elif backend == "dask":
         with _dask_client(scheduler, n_jobs), parallel_config(backend="dask"):
-            return list(tqdm(Parallel(return_as="list")(delayed(fn)(*a) for a in args), **bar))
-    ret = "generator" if backend == "loky" else "list"  # multiprocessing returns all results at the end
-    with parallel_config(backend=backend, n_jobs=n_jobs):
-        return list(tqdm(Parallel(return_as=ret)(delayed(fn)(*a) for a in args), **bar))
+            results = list(tqdm(Parallel(return_as="list")(delayed(fn)(*a) for a in remote), **bar))
+    else:
+        ret = "generator" if backend == "loky" else "list"  # multiprocessing returns all results at the end
+        with parallel_config(backend=backend, n_jobs=n_jobs):
+            results = list(tqdm(Parallel(return_as=ret)(delayed(fn)(*a) for a in remote), **bar))
+    done = iter(results)
+    return [fn(*a) if h else next(done) for a, h in zip(args, here)]
