@@ -80,9 +80,11 @@ test: $(STAMP)
 test-quick: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not browser and not notebooks"
 
-## headless Chromium over the built site (needs `make book` and the Debian chromium + chromium-driver packages)
+## headless Chromium over the built site (needs `make book` and the Debian chromium + chromium-driver packages);
+## SCREENSHOTS=1 also saves a full-page screenshot of every page in book/_build/screenshots/
+SCREENSHOTS ?= 0
 browser-check: $(STAMP)
-	$(PY) -m pytest -m browser -p no:xdist tests/test_browser.py
+	BROWSER_SCREENSHOTS=$(SCREENSHOTS) $(PY) -m pytest -m browser -p no:xdist tests/test_browser.py
 
 benchmarks: $(STAMP)
 	$(PY) benchmarks/run.py

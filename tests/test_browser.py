@@ -1,13 +1,16 @@
 """The built book in headless Chromium: typeset math, no raw TeX, loaded images, no broken links, nothing from a CDN.
 
 Run after ``make book`` with ``make browser-check`` (``pytest -m browser``); needs Debian's ``chromium`` and
-``chromium-driver`` (``.ci/run`` installs them). Screenshots of every page go to ``book/_build/screenshots/``.
+``chromium-driver`` (``.ci/run`` installs them). With ``BROWSER_SCREENSHOTS=1`` (``make browser-check
+SCREENSHOTS=1``), a full-page screenshot of every page goes to ``book/_build/screenshots/`` for a look by eye; nothing
+asserts on them, and they take a third of the check's time, so CI does not take them.
 """
 
 from __future__ import annotations
 
 import functools
 import http.server
+import os
 import re
 import shutil
 import tempfile
@@ -23,6 +26,7 @@ pytestmark = pytest.mark.browser
 ROOT = Path(__file__).resolve().parents[1]
 HTML = ROOT / "book" / "_build" / "html"
 SHOTS = ROOT / "book" / "_build" / "screenshots"
+SCREENSHOTS = os.environ.get("BROWSER_SCREENSHOTS", "") not in ("", "0")
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 PAGES = sorted(p.relative_to(HTML).as_posix() for p in HTML.rglob("*.html")
@@ -213,6 +217,12 @@ def test_page_renders_offline(page, server, driver):
     driver.execute_script("window.scrollTo(0, document.body.scrollHeight);")
     missing = driver.execute_async_script(_IMAGES)
     assert not missing, f"{page}: images that did not load (broken): {missing}"
+    if SCREENSHOTS:
+        _screenshot(driver, page)
+
+
+def _screenshot(driver, page: str) -> None:
+    """The whole page (up to 12000 px high) as ``book/_build/screenshots/<page>.png``."""
     SHOTS.mkdir(parents=True, exist_ok=True)
     height = driver.execute_script("return Math.min(document.documentElement.scrollHeight, 12000);")
     driver.set_window_size(1280, max(900, int(height)))

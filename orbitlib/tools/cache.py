@@ -69,6 +69,23 @@ def cache_dir() -> Path | None:
     return Path(platformdirs.user_cache_dir("orbitlib"))
 
 
+@lru_cache(maxsize=None)
+def _parsed(path: Path, mtime_ns: int, size: int) -> ast.Module:
+    """The syntax tree of a module file, parsed once per version of the file (``mtime_ns`` and ``size`` are the key)."""
+    return ast.parse(path.read_text())
+
+
+def _tree(path: Path) -> ast.Module:
+    st = path.stat()
+    return _parsed(path, st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=None)
+def _file_fingerprint(path: Path, mtime_ns: int, size: int) -> str:
+    """:func:`_code_fingerprint` of a module file, once per version of the file (every key that includes it reuses it)."""
+    return _code_fingerprint(path.read_text())
+
+
 def _code_fingerprint(source: str) -> str:
     """The module's syntax tree without docstrings: edits to comments and docstrings do not invalidate the cache."""
     tree = ast.parse(source)
@@ -105,7 +122,7 @@ def _imports(name: str) -> set[str]:
         return set()
     package = name if _is_package(name) else name.rsplit(".", 1)[0]
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(_tree(path)):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name == _PACKAGE or a.name.startswith(_PACKAGE + "."))
         elif isinstance(node, ast.ImportFrom):
@@ -179,8 +196,9 @@ def code_version(module: str = _PACKAGE) -> str:
         if name.startswith(_PACKAGE + ".tools."):  # the cache, the parallel map and Ctrl-C handling compute nothing
             continue
         path = _module_file(name)
+        st = path.stat()
         h.update(name.encode())
-        h.update(_code_fingerprint(path.read_text()).encode())
+        h.update(_file_fingerprint(path, st.st_mtime_ns, st.st_size).encode())
         for data in _data_files(path):
             h.update(data.relative_to(_PACKAGE_DIR).as_posix().encode())
             h.update(data.read_bytes())

@@ -133,6 +133,28 @@ def _error_outputs(nb) -> list[str]:
     return found
 
 
+def _reuse(source: Path, out_dir: Path) -> tuple:
+    """``(run, source_notebook)``: the up-to-date executed copy of ``source`` in ``out_dir`` as a
+    :class:`NotebookRun` (``executed=False``; new Markdown merged in), or ``None`` for a missing or stale copy."""
+    import nbformat
+
+    out = out_dir / source.name
+    src_nb = nbformat.read(str(source), as_version=4)
+    if not out.exists():
+        return None, src_nb
+    try:
+        done = nbformat.read(str(out), as_version=4)
+    except Exception:  # noqa: BLE001 - an unreadable copy is stale
+        return None, src_nb
+    meta = done.metadata.get(_META, {})
+    key = notebook_key(source)
+    if meta.get("key") != key or _code_cells(done) != _code_cells(src_nb):
+        return None, src_nb
+    if [c.source for c in done.cells] != [c.source for c in src_nb.cells]:
+        _write_atomically(_merge_markdown(src_nb, done), out)
+    return NotebookRun(source, out, key, False, float(meta.get("seconds", 0.0))), src_nb
+
+
 def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False) -> NotebookRun:
     """Execute ``source`` into ``out_dir`` unless an executed copy with the same key is there.
 
@@ -160,26 +182,18 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
         Every cell ran but an output is an error (a figure that failed to render in the display hook); no copy is
         left behind.
     """
-    import nbformat
     from nbclient import NotebookClient
 
     source, out_dir = Path(source).resolve(), Path(out_dir)
+    run, src_nb = (None, None) if force else _reuse(source, out_dir)
+    if run is not None:
+        return run
+    import nbformat
+
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / source.name
     key = notebook_key(source)
-    src_nb = nbformat.read(str(source), as_version=4)
-    done = None
-    if out.exists() and not force:
-        try:
-            done = nbformat.read(str(out), as_version=4)
-        except Exception:  # noqa: BLE001 - an unreadable copy is stale
-            done = None
-    if done is not None:
-        meta = done.metadata.get(_META, {})
-        if meta.get("key") == key and _code_cells(done) == _code_cells(src_nb):
-            if [c.source for c in done.cells] != [c.source for c in src_nb.cells]:
-                _write_atomically(_merge_markdown(src_nb, done), out)
-            return NotebookRun(source, out, key, False, float(meta.get("seconds", 0.0)))
+    src_nb = src_nb if src_nb is not None else nbformat.read(str(source), as_version=4)
     out.unlink(missing_ok=True)  # a stale copy must not survive a failed run
     env_backend = os.environ.pop("MPLBACKEND", None)  # figures shown with plt.show() vanish under a forced backend
     t0 = time.perf_counter()
@@ -223,9 +237,14 @@ def execute_notebooks(sources, out_dir, *, jobs: int = 2, timeout: int = 600) ->
     NotebookError
         One or more notebooks failed (each with its error and traceback).
     """
-    sources = [Path(s) for s in sources]
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        results = list(pool.map(_run, sources, [out_dir] * len(sources), [timeout] * len(sources)))
+    sources = [Path(s).resolve() for s in sources]
+    results = [(_reuse(s, Path(out_dir))[0], None) for s in sources]  # up-to-date copies: no worker needed
+    stale = [i for i, (run, _) in enumerate(results) if run is None]
+    if stale:
+        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(stale)))) as pool:
+            for i, res in zip(stale, pool.map(_run, [sources[i] for i in stale], [out_dir] * len(stale),
+                                              [timeout] * len(stale))):
+                results[i] = res
     errors = [(s, msg) for s, (_, msg) in zip(sources, results) if msg is not None]
     if errors:
         raise NotebookError("; ".join(f"{s.name} failed:\n{msg}" for s, msg in errors))
