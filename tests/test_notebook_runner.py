@@ -28,6 +28,15 @@ def test_runs_once_then_reuses_the_copy_and_reruns_when_the_code_changes(tmp_pat
     assert execute_notebook(src, out).executed
 
 
+def test_processes_asking_for_the_same_notebook_at_once_execute_it_once(tmp_path):
+    """The tests and ``make book`` side by side: the first process executes the notebook, the other waits and reuses."""
+    src, out, count = tmp_path / "tiny.ipynb", tmp_path / "out", tmp_path / "executions.txt"
+    _write(src, f"import time\nopen({str(count)!r}, 'a').write('x')\ntime.sleep(1.0)")
+    runs = execute_notebooks([src, src], out, jobs=2)  # two worker processes, both started before either finished
+    assert count.read_text() == "x"
+    assert sorted(r.executed for r in runs) == [False, True] and runs[0].key == runs[1].key
+
+
 def test_the_key_follows_the_imported_orbitlib_code_only(tmp_path):
     a, b = tmp_path / "a.ipynb", tmp_path / "b.ipynb"
     _write(a, "import orbitlib.paper.style")

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import joblib
 
-__all__ = ["cache_dir", "cached_call", "code_version", "dependency_closure", "is_cached", "memory"]
+__all__ = ["cache_dir", "cached_call", "code_version", "dependency_closure", "exclusive", "is_cached", "memory"]
 
 _PACKAGE = "orbitlib"
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -219,9 +219,22 @@ def memory() -> joblib.Memory:
 
 
 @contextlib.contextmanager
-def _exclusive(path: Path):
-    """Hold an exclusive lock on ``path`` (POSIX ``flock``; released if the process dies). Ctrl-C interrupts the wait.
-    Without ``fcntl`` (Windows) nothing is locked: concurrent callers may then compute the same result twice."""
+def exclusive(path: Path):
+    """Hold an exclusive lock on the file ``path`` while the ``with`` block runs (other processes wait).
+
+    POSIX ``flock``: released if the process dies; Ctrl-C interrupts the wait. Without ``fcntl`` (Windows) nothing is
+    locked: concurrent callers may then compute the same result twice.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The lock file (created with its folder if missing).
+
+    Yields
+    ------
+    None
+        While the lock is held.
+    """
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX
@@ -266,7 +279,7 @@ def cached_call(fn, *args, ignore: tuple[str, ...] = ()):
     bound = inspect.signature(fn).bind(*args)
     key = joblib.hash((fn.__module__, fn.__qualname__,
                        {k: v for k, v in bound.arguments.items() if k not in ignore}))
-    with _exclusive(Path(mem.location) / "locks" / f"{key}.lock"):
+    with exclusive(Path(mem.location) / "locks" / f"{key}.lock"):
         return cached(*args)
 
 

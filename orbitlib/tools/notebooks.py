@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import NotebookError
-from .cache import code_version
+from .cache import code_version, exclusive
 
 __all__ = ["NotebookRun", "notebook_key", "execute_notebook", "execute_notebooks", "main"]
 
@@ -181,14 +181,22 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
     NotebookError
         Every cell ran but an output is an error (a figure that failed to render in the display hook); no copy is
         left behind.
-    """
-    from nbclient import NotebookClient
 
+    Notes
+    -----
+    Processes that ask for the same notebook at once (the tests and ``make book`` side by side) take turns on a lock in
+    ``out_dir/.locks``: the first executes it, the others find the copy up to date.
+    """
     source, out_dir = Path(source).resolve(), Path(out_dir)
-    run, src_nb = (None, None) if force else _reuse(source, out_dir)
-    if run is not None:
-        return run
+    with exclusive(out_dir / ".locks" / f"{source.stem}.lock"):  # one execution when several processes ask at once
+        run, src_nb = (None, None) if force else _reuse(source, out_dir)
+        return run if run is not None else _execute(source, out_dir, src_nb, timeout)
+
+
+def _execute(source: Path, out_dir: Path, src_nb, timeout: int) -> NotebookRun:
+    """Run ``source`` in a new kernel and write its executed copy to ``out_dir`` (no copy when it fails)."""
     import nbformat
+    from nbclient import NotebookClient
 
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / source.name
