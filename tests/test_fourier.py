@@ -25,6 +25,17 @@ def test_exact_on_trigonometric_polynomials(T, coeffs):
     assert np.allclose(f(t, derivative=1), d, atol=1e-9)
 
 
+@given(st.floats(0.5, 20.0), st.integers(1, 12), st.floats(-50.0, 50.0), st.integers(0, 2 ** 31))
+def test_value_and_derivative_at_one_time_are_the_series_and_its_derivative(T, modes, t, seed):
+    """The feedback's fast path (one evaluation of the harmonics) against the array evaluation, for a matrix series."""
+    rng = np.random.default_rng(seed)
+    f = PeriodicInterpolant.from_samples(rng.normal(size=(2 * modes + 1, 3, 2)), T)
+    value, slope = f.value_and_derivative(t)
+    assert value.shape == slope.shape == (3, 2)
+    assert np.allclose(value, f(t), rtol=1e-12, atol=1e-12)
+    assert np.allclose(slope, f(t, derivative=1), rtol=1e-12, atol=1e-12 * modes * 2 * np.pi / T)
+
+
 def test_spectral_accuracy_and_higher_derivatives():
     T = 3.0
     g = lambda t: np.exp(np.sin(2 * np.pi * t / T))  # noqa: E731

@@ -26,6 +26,13 @@ def _squash(xa: np.ndarray, delta: float) -> np.ndarray:
     return xa / np.maximum(r, 1e-300) * np.log1p(r / delta)
 
 
+def _linear_costate_at(riccati, x: np.ndarray) -> np.ndarray:
+    """:func:`_linear_costate` at one state ``x`` (shape ``(n,)``), from one evaluation of ``P`` and ``P'``."""
+    P, dP = riccati.interpolant.value_and_derivative(float(x[0]))
+    xa = x[1:]
+    return np.r_[0.5 * xa @ dP @ xa, P @ xa]
+
+
 def _linear_costate(riccati, x) -> np.ndarray:
     """The costate of the linear part ``V = 1/2 xa^T P(x0) xa``: ``(p0, pa) = (1/2 xa^T P'(x0) xa, P(x0) xa)`` (rows)."""
     x = np.atleast_2d(x)
@@ -135,7 +142,10 @@ class LaminationFeedback:
             True inside the region.
         """
         x = np.asarray(x, dtype=float)
-        x0, j, frac, w = self._locate(x)
+        return self._inside_at(*self._locate(x))
+
+    def _inside_at(self, x0: float, j: int, frac: float, w: float) -> bool:
+        """:meth:`inside` at a state already located (:meth:`_locate`)."""
         h = self.x0_grid[1] - self.x0_grid[0]
         i = int(np.floor(x0 / h)) % (len(self.x0_grid) - 1)
         js = [j] if self.dirs.shape[1] == 1 else [j, (j + 1) % len(self.dirs)]
@@ -161,16 +171,16 @@ class LaminationFeedback:
             ``x`` is outside the certified region.
         """
         x = np.asarray(x, dtype=float).reshape(-1)
-        if not self.inside(x):
+        x0, j, frac, w = self._locate(x)
+        if not self._inside_at(x0, j, frac, w):
             raise OutsideRegionError(f"state {np.array2string(x, precision=4)} lies outside the region where the "
                                      "lamination L was computed and the HJE residual certified; extend it (s_max, "
                                      "bounds) or use the linear feedback")
-        x0, j, frac, w = self._locate(x)
         if self.dirs.shape[1] == 1:
             corr = np.array([sp.ev(x0, w) for sp in self.splines[j]])
         else:
             corr = self.splines(x0, (j + frac) * 2 * np.pi / len(self.dirs), w)
-        return _linear_costate(self.riccati, x)[0] + corr
+        return _linear_costate_at(self.riccati, x) + corr
 
     def __call__(self, x) -> np.ndarray:
         """``u(x) = ubar(x, xi(x))``."""
