@@ -121,6 +121,21 @@ def test_frame_closes_when_minimal_rotation_transport_has_holonomy():
     assert ol.transverse_system(system, fr).lemma_2_1_report().passed(1e-8)
 
 
+def test_trimming_drops_harmonics_below_the_frames_own_accuracy():
+    """Van der Pol: with the default trim the frame and the orbit have fewer harmonics and agree with the untrimmed ones
+    to the frame's own tolerance (``tol = 1e-11``), and the orthonormality error reported is that of the trimmed frame
+    (measured here anew)."""
+    vdp = ol.ControlSystem(f=lambda z: [z[1], (1 - z[0] ** 2) * z[1] - z[0]], g=lambda z: [[0.0], [1.0]], n=2, m=1)
+    orbit = ol.find_periodic_orbit(vdp, z_guess=[2.0, 0.0], period_guess=6.6)
+    full, fr = ol.hale_frame(orbit, trim=0.0), ol.hale_frame(orbit)
+    assert fr.Z.modes < full.Z.modes and fr.gamma.modes < full.gamma.modes
+    t = np.linspace(0.0, orbit.period, 997)
+    assert np.max(np.abs(fr.Z(t) - full.Z(t))) < 1e-11 and np.max(np.abs(fr.gamma(t) - full.gamma(t))) < 1e-12
+    d = fr.gamma(t, 1)
+    E = np.concatenate([(d / np.linalg.norm(d, axis=1, keepdims=True))[:, :, None], fr.Z(t)], axis=2)
+    assert np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(2))) <= 10 * fr.orthonormality_error < 1e-11
+
+
 def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(hopf3):
     fr = hopf3["frame"]
     rng = np.random.default_rng(3)
