@@ -145,11 +145,19 @@ def driver():
     d.quit()
 
 
+#: After the page's load event, poll (every 20 ms, for up to 3 s) for MathJax's startup promise and wait on it: true once
+#: the math is typeset, false if MathJax never started (at once on a page that does not load it).
 _WAIT_MATHJAX = """
 const done = arguments[arguments.length - 1];
-const ready = () => (window.MathJax && MathJax.startup && MathJax.startup.promise)
-    ? MathJax.startup.promise.then(() => done(true)) : done(false);
-if (document.readyState === 'complete') { setTimeout(ready, 200); } else { window.addEventListener('load', () => setTimeout(ready, 200)); }
+const started = () => window.MathJax && MathJax.startup && MathJax.startup.promise;
+const loads = () => Array.from(document.scripts).some(s => /mathjax/i.test(s.src || ''));
+let waited = 0;
+const poll = () => {
+  if (started()) { MathJax.startup.promise.then(() => done(true)); }
+  else if (!loads() || waited >= 3000) { done(false); }
+  else { waited += 20; setTimeout(poll, 20); }
+};
+if (document.readyState === 'complete') { poll(); } else { window.addEventListener('load', poll); }
 """
 
 _RAW_MATH = """

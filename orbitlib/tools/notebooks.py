@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import ast
 import hashlib
+import json
 import os
 import sys
 import time
@@ -47,8 +48,19 @@ class NotebookRun:
     seconds: float
 
 
+def _source(cell) -> str:
+    src = cell["source"]
+    return src if isinstance(src, str) else "".join(src)
+
+
 def _code_cells(nb) -> list[str]:
-    return [c.source for c in nb.cells if c.cell_type == "code"]
+    return [_source(c) for c in nb["cells"] if c["cell_type"] == "code"]
+
+
+def _load(path: Path) -> dict:
+    """A notebook file as plain JSON, for the up-to-date checks: importing nbformat (its validator loads jsonschema's
+    format checkers) takes ~1.5 s, more than checking every notebook."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
 def _imported_modules(sources: list[str]) -> set[str]:
@@ -82,12 +94,10 @@ def notebook_key(path: Path) -> str:
         A 16-hex-digit SHA-256 prefix.
     """
     import matplotlib
-    import nbformat
 
     from .cache import _module_file
 
-    nb = nbformat.read(str(path), as_version=4)
-    code = _code_cells(nb)
+    code = _code_cells(_load(path))
     h = hashlib.sha256()
     h.update(f"matplotlib {matplotlib.__version__}".encode())
     for src in code:
@@ -134,25 +144,25 @@ def _error_outputs(nb) -> list[str]:
 
 
 def _reuse(source: Path, out_dir: Path) -> tuple:
-    """``(run, source_notebook)``: the up-to-date executed copy of ``source`` in ``out_dir`` as a
-    :class:`NotebookRun` (``executed=False``; new Markdown merged in), or ``None`` for a missing or stale copy."""
-    import nbformat
-
+    """``(run, None)``: the up-to-date executed copy of ``source`` in ``out_dir`` as a :class:`NotebookRun`
+    (``executed=False``; new Markdown merged in), or ``None`` for a missing or stale copy."""
     out = out_dir / source.name
-    src_nb = nbformat.read(str(source), as_version=4)
     if not out.exists():
-        return None, src_nb
+        return None, None
     try:
-        done = nbformat.read(str(out), as_version=4)
-    except Exception:  # noqa: BLE001 - an unreadable copy is stale
-        return None, src_nb
-    meta = done.metadata.get(_META, {})
-    key = notebook_key(source)
-    if meta.get("key") != key or _code_cells(done) != _code_cells(src_nb):
-        return None, src_nb
-    if [c.source for c in done.cells] != [c.source for c in src_nb.cells]:
-        _write_atomically(_merge_markdown(src_nb, done), out)
-    return NotebookRun(source, out, key, False, float(meta.get("seconds", 0.0))), src_nb
+        src, done = _load(source), _load(out)
+        meta = done.get("metadata", {}).get(_META, {})
+        stale = meta.get("key") != notebook_key(source) or _code_cells(done) != _code_cells(src)
+    except (OSError, ValueError, KeyError, TypeError):  # an unreadable copy is stale
+        return None, None
+    if stale:
+        return None, None
+    if [_source(c) for c in done["cells"]] != [_source(c) for c in src["cells"]]:
+        import nbformat
+
+        _write_atomically(_merge_markdown(nbformat.read(str(source), as_version=4),
+                                          nbformat.read(str(out), as_version=4)), out)
+    return NotebookRun(source, out, meta["key"], False, float(meta.get("seconds", 0.0))), None
 
 
 def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False) -> NotebookRun:
