@@ -143,26 +143,26 @@ def _error_outputs(nb) -> list[str]:
     return found
 
 
-def _reuse(source: Path, out_dir: Path) -> tuple:
-    """``(run, None)``: the up-to-date executed copy of ``source`` in ``out_dir`` as a :class:`NotebookRun`
-    (``executed=False``; new Markdown merged in), or ``None`` for a missing or stale copy."""
+def _reuse(source: Path, out_dir: Path) -> NotebookRun | None:
+    """The up-to-date executed copy of ``source`` in ``out_dir`` as a :class:`NotebookRun` (``executed=False``; new
+    Markdown merged in), or ``None`` for a missing or stale copy."""
     out = out_dir / source.name
     if not out.exists():
-        return None, None
+        return None
     try:
         src, done = _load(source), _load(out)
         meta = done.get("metadata", {}).get(_META, {})
         stale = meta.get("key") != notebook_key(source) or _code_cells(done) != _code_cells(src)
     except (OSError, ValueError, KeyError, TypeError):  # an unreadable copy is stale
-        return None, None
+        return None
     if stale:
-        return None, None
+        return None
     if [_source(c) for c in done["cells"]] != [_source(c) for c in src["cells"]]:
         import nbformat
 
         _write_atomically(_merge_markdown(nbformat.read(str(source), as_version=4),
                                           nbformat.read(str(out), as_version=4)), out)
-    return NotebookRun(source, out, meta["key"], False, float(meta.get("seconds", 0.0))), None
+    return NotebookRun(source, out, meta["key"], False, float(meta.get("seconds", 0.0)))
 
 
 def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False) -> NotebookRun:
@@ -199,11 +199,11 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
     """
     source, out_dir = Path(source).resolve(), Path(out_dir)
     with exclusive(out_dir / ".locks" / f"{source.stem}.lock"):  # one execution when several processes ask at once
-        run, src_nb = (None, None) if force else _reuse(source, out_dir)
-        return run if run is not None else _execute(source, out_dir, src_nb, timeout)
+        run = None if force else _reuse(source, out_dir)
+        return run if run is not None else _execute(source, out_dir, timeout)
 
 
-def _execute(source: Path, out_dir: Path, src_nb, timeout: int) -> NotebookRun:
+def _execute(source: Path, out_dir: Path, timeout: int) -> NotebookRun:
     """Run ``source`` in a new kernel and write its executed copy to ``out_dir`` (no copy when it fails)."""
     import nbformat
     from nbclient import NotebookClient
@@ -211,7 +211,7 @@ def _execute(source: Path, out_dir: Path, src_nb, timeout: int) -> NotebookRun:
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / source.name
     key = notebook_key(source)
-    src_nb = src_nb if src_nb is not None else nbformat.read(str(source), as_version=4)
+    src_nb = nbformat.read(str(source), as_version=4)
     out.unlink(missing_ok=True)  # a stale copy must not survive a failed run
     env_backend = os.environ.pop("MPLBACKEND", None)  # figures shown with plt.show() vanish under a forced backend
     t0 = time.perf_counter()
@@ -256,7 +256,7 @@ def execute_notebooks(sources, out_dir, *, jobs: int = 2, timeout: int = 600) ->
         One or more notebooks failed (each with its error and traceback).
     """
     sources = [Path(s).resolve() for s in sources]
-    results = [(_reuse(s, Path(out_dir))[0], None) for s in sources]  # up-to-date copies: no worker needed
+    results = [(_reuse(s, Path(out_dir)), None) for s in sources]  # up-to-date copies: no worker needed
     stale = [i for i, (run, _) in enumerate(results) if run is None]
     if stale:
         with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(stale)))) as pool:
