@@ -206,7 +206,7 @@ imgs.forEach(i => { i.loading = 'eager'; });
 const settled = () => imgs.every(i => i.complete);
 const report = () => done(imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.currentSrc || i.src));
 let waited = 0;
-const poll = () => { if (settled() || waited > 20000) { report(); } else { waited += 100; setTimeout(poll, 100); } };
+const poll = () => { if (settled() || waited > 20000) { report(); } else { waited += 20; setTimeout(poll, 20); } };
 poll();
 """
 

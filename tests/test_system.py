@@ -134,6 +134,8 @@ def test_trimming_drops_harmonics_below_the_frames_own_accuracy():
     d = fr.gamma(t, 1)
     E = np.concatenate([(d / np.linalg.norm(d, axis=1, keepdims=True))[:, :, None], fr.Z(t)], axis=2)
     assert np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(2))) <= 10 * fr.orthonormality_error < 1e-11
+    coarse = ol.hale_frame(orbit, trim=1e-6)  # trimming Z that much would break the tolerance: Z is kept whole
+    assert coarse.orthonormality_error < 1e-11 and coarse.Z.modes > fr.Z.modes
 
 
 def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(hopf3):

@@ -319,7 +319,8 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
     trimmed from both series (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.trimmed`): the default lies a hundred
     times below ``tol``, and every CasADi expression built on the frame (``X_H``, the collocation, the series) has that
     many fewer terms (the cart-pole's frame: 55 -> 39 harmonics, its lamination sweep ~20 % faster). The
-    orthonormality error is that of the trimmed frame.
+    orthonormality error is that of the trimmed frame; where trimming ``Z`` would take it to ``tol`` or above, ``Z`` is
+    kept whole.
 
     Parameters
     ----------
@@ -356,8 +357,11 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
         if samples is not None or ortho < tol or 2 * N + 1 > max_samples:
             break
         N = 2 * N + 1
-    Z = Z.trimmed(trim)
-    return MovingFrame(orbit, gamma, Z, angle, _tube_radius(gamma), max(ortho, _orthonormality_error(gamma, Z, N)))
+    Zt = Z.trimmed(trim)
+    ortho_t = max(ortho, _orthonormality_error(gamma, Zt, N))
+    if ortho_t < tol or ortho_t <= ortho:  # the trimmed frame meets the tolerance, or trimming added no error
+        Z, ortho = Zt, ortho_t
+    return MovingFrame(orbit, gamma, Z, angle, _tube_radius(gamma), ortho)
 
 
 def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:
