@@ -194,8 +194,8 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
 
     Notes
     -----
-    Processes that ask for the same notebook at once (the tests and ``make book`` side by side) take turns on a lock in
-    ``out_dir/.locks``: the first executes it, the others find the copy up to date.
+    Processes that ask for the same notebook at once (``make test`` and ``make book`` run side by side, say) take turns
+    on a lock in ``out_dir/.locks``: the first executes it, the others find the copy up to date.
     """
     source, out_dir = Path(source).resolve(), Path(out_dir)
     with exclusive(out_dir / ".locks" / f"{source.stem}.lock"):  # one execution when several processes ask at once
