@@ -69,15 +69,16 @@ def cache_dir() -> Path | None:
     return Path(platformdirs.user_cache_dir("orbitlib"))
 
 
+def _file_version(path: Path) -> tuple[Path, int, int]:
+    """``(path, mtime_ns, size)``: the key under which a module file's parse and fingerprint are kept in a process."""
+    st = path.stat()
+    return path, st.st_mtime_ns, st.st_size
+
+
 @lru_cache(maxsize=None)
 def _parsed(path: Path, mtime_ns: int, size: int) -> ast.Module:
-    """The syntax tree of a module file, parsed once per version of the file (``mtime_ns`` and ``size`` are the key)."""
+    """The syntax tree of a module file, parsed once per version of the file (:func:`_file_version`)."""
     return ast.parse(path.read_text())
-
-
-def _tree(path: Path) -> ast.Module:
-    st = path.stat()
-    return _parsed(path, st.st_mtime_ns, st.st_size)
 
 
 @lru_cache(maxsize=None)
@@ -122,7 +123,7 @@ def _imports(name: str) -> set[str]:
         return set()
     package = name if _is_package(name) else name.rsplit(".", 1)[0]
     out: set[str] = set()
-    for node in ast.walk(_tree(path)):
+    for node in ast.walk(_parsed(*_file_version(path))):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name == _PACKAGE or a.name.startswith(_PACKAGE + "."))
         elif isinstance(node, ast.ImportFrom):
@@ -196,9 +197,8 @@ def code_version(module: str = _PACKAGE) -> str:
         if name.startswith(_PACKAGE + ".tools."):  # the cache, the parallel map and Ctrl-C handling compute nothing
             continue
         path = _module_file(name)
-        st = path.stat()
         h.update(name.encode())
-        h.update(_file_fingerprint(path, st.st_mtime_ns, st.st_size).encode())
+        h.update(_file_fingerprint(*_file_version(path)).encode())
         for data in _data_files(path):
             h.update(data.relative_to(_PACKAGE_DIR).as_posix().encode())
             h.update(data.read_bytes())
