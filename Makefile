@@ -25,7 +25,7 @@ unexport MPLBACKEND
 unexport PYTHONDONTWRITEBYTECODE
 export PYTHONPYCACHEPREFIX := $(abspath $(VENV))/pycache
 
-.PHONY: all book book-sources test test-quick notebooks generated figures tables cases beyond report kernel lab browser-check \
+.PHONY: all book book-sources test test-quick test-fp-paths notebooks generated figures tables cases beyond report kernel lab browser-check \
         benchmarks clean distclean venv
 
 all: book
@@ -85,6 +85,19 @@ test: $(STAMP)
 
 test-quick: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not browser and not notebooks"
+
+## the core and synthesis tests once more on other floating-point paths (a green run on one kernel set is not the only
+## evidence): OpenBLAS's generic kernels (OPENBLAS_CORETYPE=Prescott on x86; a value the machine already sets is kept,
+## since some processors need it) and numpy without its dispatched SIMD loops (AVX2/FMA3/AVX-512 on x86), the cache
+## off so that everything is recomputed on those paths
+FP_TESTS := tests/test_monodromy.py tests/test_riccati.py tests/test_hamiltonian.py tests/test_linearization.py \
+            tests/test_fourier.py tests/test_orbit.py tests/test_problem.py tests/test_hypotheses.py tests/test_system.py \
+            tests/test_series.py tests/test_beyond.py
+test-fp-paths: $(STAMP)
+	@export NPY_DISABLE_CPU_FEATURES="$$($(PY) tests/fp_paths.py disable)" ORBITLIB_CACHE=off; \
+	  if [ -z "$${OPENBLAS_CORETYPE:-}" ] && uname -m | grep -q -E 'x86_64|i.86'; then export OPENBLAS_CORETYPE=Prescott; fi; \
+	  $(PY) tests/fp_paths.py show && \
+	  $(PY) -m pytest -n 2 --maxschedchunk 1 -m "not notebooks and not browser" $(FP_TESTS) -k "not end_to_end"
 
 ## headless Chromium over the built site (needs `make book` and the Debian chromium + chromium-driver packages);
 ## SCREENSHOTS=1 also saves a full-page screenshot of every page in book/_build/screenshots/

@@ -39,6 +39,7 @@ import numpy as np
 
 from .control.collocation import OCPSettings
 from .errors import OrbitlibError, SystemFileError
+from .tools.outputs import OutputFile, check_export_directory
 
 __all__ = ["main", "analyse", "load_system_file"]
 
@@ -347,13 +348,17 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     return result
 
 
+EXPORT_NAME = "orbit_feedback"
+EXPORT_FILES = tuple(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h"))  # what _export writes
+
+
 def _export(problem, sol, series, degree: int, directory) -> dict:
     """The series feedback (eq. HJE_newCordinate, Theorem 3) as a CasADi Function and generated C code."""
     from .synthesis.series import solve_series
     from .tools.codegen import export_feedback
 
     series = series or solve_series(problem, sol, degree=degree)
-    ex = export_feedback(series.casadi_feedback(), directory, name="orbit_feedback",
+    ex = export_feedback(series.casadi_feedback(), directory, name=EXPORT_NAME,
                          doc=f"u = k(x): the degree-{degree} series feedback in transverse coordinates "
                              f"x = (x0, xa) of Hale's frame, n = {problem.n}, m = {problem.m}")
     return {"method": "series", "degree": degree, "input": "x = (x0, xa), transverse coordinates",
@@ -436,39 +441,6 @@ def _strict(obj):
     return obj
 
 
-class _JsonTarget:
-    """The ``--json`` file: checked before computing, removed at the start (no earlier result survives a failure),
-    written atomically (a temporary file in the same folder, then renamed)."""
-
-    def __init__(self, path: str | None):
-        self.path = Path(path) if path else None
-        self.tmp = None
-
-    def check(self) -> None:
-        if self.path is None:
-            return
-        if self.path.is_dir():
-            raise SystemFileError(f"--json {self.path}: is a directory; give a file name")
-        parent = self.path.parent if str(self.path.parent) else Path(".")
-        if not parent.is_dir():
-            raise SystemFileError(f"--json {self.path}: the folder {parent} does not exist")
-        if not os.access(parent, os.W_OK) or (self.path.exists() and not os.access(self.path, os.W_OK)):
-            raise SystemFileError(f"--json {self.path}: not writable")
-        self.path.unlink(missing_ok=True)
-
-    def write(self, result: dict) -> None:
-        if self.path is None:
-            return
-        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        self.tmp.write_text(json.dumps(_strict(result), indent=2, allow_nan=False) + "\n")
-        os.replace(self.tmp, self.path)
-        self.tmp = None
-
-    def discard(self) -> None:
-        if self.tmp is not None:
-            self.tmp.unlink(missing_ok=True)
-
-
 class _quiet_stderr:
     """Silence diagnostics written while analysing (CasADi's dumps of a failed integration during a Newton line
     search, SUNDIALS messages), at the Python and the C level, so that the CLI prints only its own lines.
@@ -497,12 +469,19 @@ class _quiet_stderr:
         return False
 
 
-def _on_ctrl_c(target: _JsonTarget, state: dict, terminal_fd: int):
+def _error_record(message: str, partial: dict | None = None) -> str:
+    """The JSON of a failed run: ``status: error`` and the message (and the stages' results before it)."""
+    return json.dumps(_strict({**(partial or {}), "status": "error", "error": message}), indent=2,
+                      allow_nan=False) + "\n"
+
+
+def _on_ctrl_c(target: OutputFile, state: dict, terminal_fd: int):
     """A SIGINT handler that ends the run at once, at any stage (also inside CasADi): one line, status 130."""
 
     def handler(signum, frame):
-        target.discard()
-        msg = f"error: interrupted (Ctrl-C) during {state.get('stage', 'start-up')}; no results written\n"
+        stage = state.get("stage", "start-up")
+        target.fail(_error_record(f"interrupted (Ctrl-C) during {stage}"))
+        msg = f"error: interrupted (Ctrl-C) during {stage}; no results written\n"
         os.write(terminal_fd, msg.encode())
         os._exit(130)
 
@@ -542,11 +521,12 @@ def main(argv=None) -> int:
     p.add_argument("--export-feedback", metavar="DIR",
                    help="write the series feedback as a CasADi Function and C code with a control-loop header")
     args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
-    target = _JsonTarget(args.json_out)
+    target = OutputFile(args.json_out, inputs=(args.system,), option="--json")
     state: dict = {}
     previous = signal.signal(signal.SIGINT, _on_ctrl_c(target, state, os.dup(2)))
     try:
         target.check()
+        check_export_directory(args.export_feedback, inputs=(args.system,), names=EXPORT_FILES)
         spec = load_system_file(args.system)
         energies = _floats(args.continuation, "--continuation") if args.continuation is not None else None
         z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from is not None else None
@@ -565,25 +545,28 @@ def main(argv=None) -> int:
         res["status"] = "partial" if partial else "ok"
         if args.no_timings:
             res.pop("timings", None)
-        target.write(res)
+        target.write(json.dumps(_strict(res), indent=2, allow_nan=False) + "\n")
     except OrbitlibError as exc:
         msg = " ".join(str(exc).split())
         partial = getattr(exc, "partial", None)
-        if partial:
+        record = _error_record(f"{type(exc).__name__}: {msg}", partial)
+        if partial:  # the stages that finished, with the error
             try:
-                target.write({**partial, "status": "error", "error": f"{type(exc).__name__}: {msg}"})
+                target.write(record)
             except OSError:
-                pass
+                target.discard()
+        else:
+            target.fail(record)
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        target.discard()
+        target.fail(_error_record(f"interrupted (Ctrl-C) during {state.get('stage', 'start-up')}"))
         print(f"error: interrupted (Ctrl-C) during {state.get('stage', 'start-up')}; no results written",
               file=sys.stderr)
         return 130
     except Exception as exc:  # an unexpected failure: still one line, never a traceback
-        target.discard()
         msg = " ".join(str(exc).split())
+        target.fail(_error_record(f"unexpected {type(exc).__name__}: {msg}"))
         print(f"error: unexpected {type(exc).__name__} while analysing {args.system}: {msg} "
               "(please report this with the system file)", file=sys.stderr)
         return 2

@@ -25,6 +25,7 @@ __all__ = [
     "OutsideRegionError",
     "LaminationError",
     "SystemFileError",
+    "OutputFileError",
     "InvalidSettingsError",
     "NotebookError",
     "MultiplierAccuracyError",
@@ -122,6 +123,11 @@ class LaminationError(OrbitlibError):
 
 class SystemFileError(OrbitlibError, ValueError):
     """The system file is missing a name or defines one with the wrong type or shape."""
+
+
+class OutputFileError(OrbitlibError, ValueError):
+    """An output target (``--json FILE``, ``--export-feedback DIR``) cannot be written safely: empty, the system file
+    itself, a directory, a device, a FIFO or socket, or not writable. Checked before any computation."""
 
 
 class InvalidSettingsError(OrbitlibError, ValueError):

@@ -12,8 +12,10 @@ from orbitlib.errors import OutsideRegionError
 from orbitlib.synthesis.feedback import _PeriodicCubicGrid, hje_residual
 from orbitlib.control.simulate import simulate_state_feedback
 from orbitlib.synthesis.lamination import LaminationError, _box_factor
-from orbitlib.synthesis.nhim import nhim_splitting
+from orbitlib.synthesis.nhim import (circle_transition_matrices, nhim_splitting, splitting_from_segments,
+                                     stable_floquet_frame)
 from orbitlib.control.plant import Plant
+from perturbation import assert_tolerance_above_noise, spread_under_perturbation
 
 
 @pytest.fixture(scope="module")
@@ -149,36 +151,53 @@ def test_box_factor_freezes_trajectories_at_the_faces():
 
 def test_negative_stable_multiplier_is_refused():
     """A fibre that turns over once per period (negative multiplier) gets a clear error, not a wrong L."""
-    from orbitlib.synthesis.lamination import _stable_floquet_frame
 
-    class FakeSplitting:  # N^s spanned by e_1 with multiplier -0.5
+    class FakeSplitting:  # N^s spanned by e_1 with multiplier -0.5 (one segment flips it, the other halves it)
+        tau = 2 * np.pi
         T_s = np.array([np.eye(4)[:, :1]] * 3)
-        monodromy_at_zero = np.diag([-0.5, 1.0, 1.0, -2.0])
-        segment_matrices = np.array([np.eye(4)] * 2)
+        segment_matrices = np.array([np.diag([-1.0, 1.0, 1.0, -1.0]), np.diag([0.5, 1.0, 1.0, 2.0])])
 
     with pytest.raises(LaminationError, match="negative"):
-        _stable_floquet_frame(FakeSplitting(), 2 * np.pi)
+        stable_floquet_frame(FakeSplitting())
+
+
+def _frame_checks(ham, circle, mats, times, points):
+    """The frame's periodicity (one more segment past the last phase), its rates and F(0) from given segments."""
+    from scipy.linalg import expm
+
+    fr = stable_floquet_frame(splitting_from_segments(circle, times, points, mats))
+    F_T = mats[-1] @ fr.F[-1] @ expm(-fr.Lam * (circle.tau / len(fr.F)))  # theta = T
+    return np.r_[np.abs(F_T - fr.F[0]).max() / np.abs(fr.F[0]).max(), fr.mu, fr.F[0].ravel()]
 
 
 @pytest.mark.parametrize("case", ["satellite", "hopf3"])
 def test_floquet_frame_of_the_stable_fibres_is_periodic(case):
-    """The start ring of the sweep: F(theta) = DPhi(theta, T) F(0) exp(Lambda (T - theta)) closes after one period
-    (complex pair: satellite; distinct real rates: hopf3), with M F(0) = F(0) exp(Lambda T)."""
-    from scipy.linalg import expm, logm
-
-    from orbitlib.synthesis.lamination import _stable_floquet_frame
-
+    """The start ring of the sweep: F(theta + h) = DPhi_j F(theta) exp(-Lambda h) closes after one period to 1e-10
+    (complex pair: satellite; distinct real rates 2 and ~0.8: hopf3), with rates that agree with the PRE's
+    closed-loop multipliers and N^s = graph(P) at every phase. The tolerances stand >= 10x above the spread under
+    1e-14 perturbations of the segment matrices (the noise of another machine's rounding)."""
     ham = ol.hamiltonian_system(CASES[case].problem())  # H alone: the case's lamination is not needed
-    T = ham.period
-    sp = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=64)
-    F, mu, _ = _stable_floquet_frame(sp, T)
-    MF = sp.monodromy_at_zero @ F[0]
-    L = np.linalg.lstsq(F[0], MF, rcond=None)[0]  # the monodromy on N^s in the frame's coordinates
-    assert np.allclose(MF, F[0] @ L, atol=1e-9 * np.abs(sp.monodromy_at_zero).max())  # F(0) spans N^s
-    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(L))), np.sort(np.exp(-mu * T)), rtol=1e-8)
-    Lam = np.real(logm(L)) / T
-    F_T = sp.segment_matrices[-1] @ F[-1] @ expm(-Lam * (T / len(F)))  # one more segment: theta = T
-    assert np.allclose(F_T, F[0], atol=1e-7 * np.abs(F[0]).max())
+    T, n = ham.period, ham.n
+    circle = invariant_circle(ham, 0.0)
+    times, points, mats = circle_transition_matrices(ham, circle, 64)
+    fr = stable_floquet_frame(splitting_from_segments(circle, times, points, mats))
+    spread = spread_under_perturbation(lambda m: _frame_checks(ham, circle, m, times, points), (mats,), draws=4)
+    k = len(fr.mu)
+    periodicity, mu = spread.base[0], spread.base[1:1 + k]
+    assert_tolerance_above_noise(1e-10, spread.absolute, what="frame periodicity, rates and F(0)")
+    assert periodicity < 1e-10 and fr.equation_error < 1e-10
+    # the rates against an independent computation: the PRE's closed-loop multipliers exp(-mu T) (and 2 in closed
+    # form for hopf3's uncontrolled radial direction, r' = r - r^3 at r = 1)
+    ric = ol.solve_periodic_riccati(ol.linearize(ham).periodic_lq())
+    cl = np.sort(np.abs(ric.closed_loop_multipliers))[::-1]
+    assert np.allclose(np.exp(-mu * T), cl, rtol=3e-8)  # two integrations: 3.7e-9 apart (hopf3)
+    if case == "hopf3":  # to the segment matrices' integration accuracy (CVODES rtol 1e-11 over 2 pi: ~5e-10)
+        assert abs(mu[1] - 2.0) < 1e-8
+    # N^s is the graph of the stabilizing P(t): pa = P(theta) xa along every column, at every phase
+    xa, pa = fr.F[:, 1:n, :], fr.F[:, n + 1:, :]
+    P = ric(times[:-1])
+    assert np.max(np.abs(pa - P @ xa)) < 1e-9 * np.max(np.abs(fr.F))  # measured 2.5e-11 (hopf3)
+    assert np.max(np.abs(fr.F[:, n, :])) < 1e-10  # Lemma 5: p0 = 0 on N^s
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

@@ -209,7 +209,19 @@ def test_a_far_energy_is_bounded_by_the_time_budget(tmp_path):
     assert c["tau"] is None and "beyond the computed family" in c["error"]
 
 
-def test_ctrl_c_ends_any_stage_with_status_130_and_no_file(tmp_path):
+def _wait_for_cpu_seconds(pid: int, seconds: float, limit: float = 120.0) -> None:
+    """Wait until process ``pid`` has used ``seconds`` of CPU time (a stage reached, not a wall-clock guess)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < limit:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        if (int(fields[11]) + int(fields[12])) / tick >= seconds:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"the process did not use {seconds} s of CPU within {limit} s")
+
+
+def test_ctrl_c_ends_any_stage_with_status_130_and_no_result(tmp_path):
     path = tmp_path / "system.py"
     path.write_text((ROOT / "examples" / "rayleigh.py").read_text())
     out = tmp_path / "out.json"
@@ -217,14 +229,15 @@ def test_ctrl_c_ends_any_stage_with_status_130_and_no_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "orbitlib", "analyse", str(path), "--json", str(out), "--quiet",
                              "--continuation", "0.5,1,2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=ROOT, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(6)  # well inside the continuation
+    _wait_for_cpu_seconds(proc.pid, 6.0)  # well inside the continuation, however loaded the machine is
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and time.perf_counter() - t0 < 5
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: interrupted") and "continuation" in lines[0]
-    assert not out.exists() and not list(tmp_path.glob(".out.json*"))
+    res = _strict_json(out)  # the earlier result is replaced by the error record, and no temporary file is left
+    assert res["status"] == "error" and "interrupted" in res["error"] and not list(tmp_path.glob(".out.json*"))
 
 
 def test_ctrl_c_inside_casadi_reaches_the_library_caller():
@@ -257,9 +270,15 @@ def test_an_unwritable_json_path_is_refused_before_computing(tmp_path):
 
 
 def test_a_failed_run_leaves_no_earlier_result(tmp_path):
+    """An earlier result is replaced by the error record (never unlinked, never left looking like a success)."""
     (tmp_path / "out.json").write_text('{"status": "ok", "period": 1}')
     proc, out, _ = _cli(tmp_path, HOPF.replace("n, m = 2, 1", "n, m = 2.5, 1"))
-    assert proc.returncode == 2 and not out.exists()
+    assert proc.returncode == 2
+    res = _strict_json(out)
+    assert res["status"] == "error" and "SystemFileError" in res["error"] and "period" not in res
+    out.unlink()
+    proc, out, _ = _cli(tmp_path, HOPF.replace("n, m = 2, 1", "n, m = 2.5, 1"))
+    assert proc.returncode == 2 and not out.exists()  # no target before: none after a failure
     proc, out, _ = _cli(tmp_path, HARMONIC)  # fails in the analysis: the JSON says so
     assert proc.returncode == 2
     res = _strict_json(out)

@@ -3,7 +3,7 @@
 ``L = union over x0 of L(x0)``, ``L(x0) = W^ss(x0, 0)``: the states whose Hamiltonian trajectory converges to the
 trajectory ``(x0 + t, 0)`` on Gamma_0. Near Gamma_0 the fibre ``L(x0)`` is tangent to ``N^s`` (the stable-manifold theorem of Appendix B (`thm:stable_manifold_NHIM_appx`)), so
 points ``q(theta, v) = (theta, 0) + F(theta) (eps_i v_i)`` on a small ellipse in a periodic Floquet frame ``F`` of
-``N^s`` (``_stable_floquet_frame``) lie on ``L`` up to ``O(eps^2)``; integrating ``X_H`` *backward* in time from
+``N^s`` (:func:`~orbitlib.synthesis.nhim.stable_floquet_frame`) lie on ``L`` up to ``O(eps^2)``; integrating ``X_H`` *backward* in time from
 them sweeps out ``L``, because the flow maps fibres to fibres. ``L`` is parametrised by ``(theta, v, s)`` with
 ``s`` the (reparametrised) backward time; along each trajectory the cost-to-go is
 ``V = 1/2 xa^T P xa (start) + int_0^s L ds`` (``dV/dt = -L`` forward), so ``V`` is computed with ``L`` itself.
@@ -19,14 +19,13 @@ from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
 
 from .continuation import invariant_circle
 from ..errors import InvalidSettingsError, LaminationError
 from ..tools.interrupt import interruptible
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
-from .nhim import nhim_splitting
+from .nhim import nhim_splitting, stable_floquet_frame
 
 __all__ = ["Lamination", "LaminationSettings", "LaminationRegion", "STOP_REASONS", "compute_lamination"]
 
@@ -182,58 +181,6 @@ class LaminationRegion:
                         "xa_reach_max": float(np.nanmax(r)),
                         "reasons": {STOP_REASONS[c]: int(counts[c]) for c in np.flatnonzero(counts)}})
         return {"directions": out, "boundary_reason": self.boundary_reason()}
-
-
-def _stable_floquet_frame(sp, T: float):
-    """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta) = DPhi(theta, T) B W exp(Lambda (T - theta))``.
-
-    ``B W`` brings the monodromy restricted to ``N^s`` at phase 0 to its real normal form ``exp(Lambda T)``
-    (block diagonal: a ``1 x 1`` block for a real multiplier, ``rho`` times a rotation for a complex pair, in any
-    number and order, slowest first), so ``F`` is ``T``-periodic and in
-    the coordinates ``w`` of ``F`` the linearized flow is ``w' = Lambda w``: ``|w|`` (complex pair) or
-    ``sum w_i^2 / eps_i^2`` (real rates) grows strictly along every backward trajectory. Starting the lamination on
-    such a level set makes ``(theta, phi, s)`` a regular parametrisation (an orthonormal basis of ``N^s`` in general
-    does not: its Euclidean norm need not grow monotonically, and the start curves then fold). Returns ``F`` at the
-    ``N`` phases, the decay rates ``mu_i > 0`` (equal for a complex pair) and ``Lambda``; the frame satisfies
-    ``F' = calH(theta) F - F Lambda``.
-    """
-    B0 = sp.T_s[-1]  # basis of N^s at phase 0 (= tau): the monodromy from phase 0 is sp.monodromy_at_zero
-    k = B0.shape[1]
-    lam, vec = np.linalg.eig(B0.T @ sp.monodromy_at_zero @ B0)
-    columns, blocks, rates = [], [], []
-    for i in np.argsort(-np.abs(lam), kind="stable"):  # slowest (largest |multiplier|) first
-        li, vi = lam[i], vec[:, i]
-        if abs(li.imag) > 1e-12 * abs(li):  # a complex pair: one 2 x 2 block rho * rotation, from its upper member
-            if li.imag < 0:
-                continue
-            rho, alpha = abs(li), float(np.angle(li))
-            W = np.column_stack([vi.real, vi.imag])
-            columns.append(W / np.max(np.linalg.norm(B0 @ W, axis=0)))  # one scale: it commutes with the block
-            blocks.append((np.log(rho) * np.eye(2) + alpha * np.array([[0.0, 1.0], [-1.0, 0.0]])) / T)
-            rates += [-np.log(rho) / T] * 2
-        else:
-            if li.real <= 0:
-                raise LaminationError(f"stable multipliers {lam} include a negative one: its fibre turns over once "
-                                      "per period and the lamination is periodic only over two periods (not "
-                                      "supported)")
-            w = vi.real[:, None]
-            columns.append(w / np.linalg.norm(B0 @ w))
-            blocks.append(np.array([[np.log(li.real) / T]]))
-            rates.append(-np.log(li.real) / T)
-    W, Lam, mu = np.hstack(columns), sla.block_diag(*blocks), np.array(rates)
-    if W.shape[1] != k:
-        raise LaminationError(f"the stable multipliers {lam} could not be brought to a real normal form")
-    mats = sp.segment_matrices
-    N = len(mats)
-    h = T / N
-    F = np.empty((N, B0.shape[0], k))
-    # transported *backward* from theta = T, where the frame is M B W = B W exp(Lambda T): N^s expands backward in
-    # time, so errors in the other directions die out (forward, the fastest stable column would be swamped)
-    Y = B0 @ W @ sla.expm(Lam * T)
-    for j in range(N - 1, -1, -1):
-        Y = np.linalg.solve(mats[j], Y)
-        F[j] = Y @ sla.expm(-Lam * (j * h))
-    return F, mu, Lam
 
 
 def _box_factor(q, n: int, lo: np.ndarray, hi: np.ndarray, scale: float, width: float):
@@ -399,7 +346,8 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     if settings.phases not in splittings:
         splittings[settings.phases] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=settings.phases)
     sp = splittings[settings.phases]
-    E, mu, Lam = _stable_floquet_frame(sp, T)
+    frame = stable_floquet_frame(sp)
+    E, mu, Lam = frame.F, frame.mu, frame.Lam
     epsilon = settings.epsilon
     if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
         epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))

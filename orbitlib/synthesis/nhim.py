@@ -3,10 +3,12 @@
 Along a circle ``Gamma(e)`` of :mod:`orbitlib.synthesis.continuation`, ``R^{2n} = T (+) N^s (+) N^u`` is invariant under the
 monodromy ``DPhi_H(tau(e))``: ``T`` for the double multiplier 1 (tangent to M(eps)), ``N^s``/``N^u`` for the
 ``n - 1`` multipliers inside/outside the unit circle. :func:`nhim_splitting` computes orthonormal bases of the
-three subspaces at every phase: by ordered Schur forms at phase 0 and then by transporting them around the circle
-with the segment transition matrices (Step 2 of the proof), the unstable and center ones forward and the stable
-one backward, the directions in which each is attracting. The growth estimates (ineq. nhim_estimates) are
-measured on the restrictions of the monodromy to the invariant subspaces, where they are computed stably.
+three subspaces at every phase: by ordered Schur forms at phase 0, refined by transporting them around the circle
+with the segment transition matrices (Step 2 of the proof) until they close, the unstable one forward and the
+stable one backward, the directions in which each is attracting; the centre ``T`` is the symplectic complement of
+``N^s (+) N^u``. The growth estimates (ineq. nhim_estimates) are measured on the restrictions of the monodromy to
+the invariant subspaces, formed as products of the restricted segment maps, where they are computed stably.
+:func:`stable_floquet_frame` gives ``N^s`` a periodic Floquet frame, the start of the lamination.
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ import scipy.linalg as sla
 from .continuation import InvariantCircle
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _checked, _options
+from ..core.periodic_qr import product_eigenvalues
+from ..errors import LaminationError
 
-__all__ = ["NHIMSplitting", "nhim_splitting", "circle_transition_matrices"]
+__all__ = ["NHIMSplitting", "nhim_splitting", "splitting_from_segments", "circle_transition_matrices",
+           "restricted_factors", "StableFloquetFrame", "stable_floquet_frame"]
 
 
 def _orth(M: np.ndarray) -> np.ndarray:
@@ -35,6 +40,100 @@ def _orth(M: np.ndarray) -> np.ndarray:
 def _invariant_subspace(M: np.ndarray, select) -> np.ndarray:
     _, Z, sdim = sla.schur(M, output="real", sort=select)
     return Z[:, :sdim]
+
+
+def _subspace_angle(A: np.ndarray, B: np.ndarray) -> float:
+    return float(np.max(sla.subspace_angles(A, B))) if A.shape[1] else 0.0
+
+
+def _periodic_subspace(mats: np.ndarray, B: np.ndarray, *, backward: bool, tol: float = 1e-14,
+                       max_sweeps: int = 20) -> np.ndarray:
+    """Orthonormal bases at the ``N + 1`` phases of the invariant subspace spanned by ``B`` at phase 0.
+
+    Periodic orthogonal iteration: transported once around (forward for ``N^u``, backward for ``N^s``: the direction
+    in which the subspace attracts the others) and restarted from where it ended, until it closes to ``tol`` (or
+    stops improving, at rounding level). The start ``B`` (an ordered Schur basis of the formed monodromy) carries
+    errors of ``eps |M| / gap``; each sweep divides them by the spectral gap, so a few sweeps reach the accuracy of
+    the segment matrices.
+    """
+    N = len(mats)
+    T = np.empty((N + 1, *B.shape))
+    previous = np.inf
+    for _ in range(max_sweeps):
+        if backward:
+            T[N] = B
+            for j in range(N - 1, -1, -1):
+                T[j] = _orth(np.linalg.solve(mats[j], T[j + 1]))
+            B = T[0]
+        else:
+            T[0] = B
+            for j in range(N):
+                T[j + 1] = _orth(mats[j] @ T[j])
+            B = T[N]
+        change = _subspace_angle(T[0], T[N])
+        if change <= tol or change > 0.5 * previous:
+            break
+        previous = change
+    return T
+
+
+def _center_bases(mats: np.ndarray, Ts: np.ndarray, Tu: np.ndarray) -> np.ndarray:
+    """Orthonormal bases of ``T`` (multiplier 1) at the ``N + 1`` phases: the symplectic complement of ``N^s (+) N^u``.
+
+    Eigenvectors of a symplectic map with ``lambda mu != 1`` are ``omega``-orthogonal, so ``T = (N^s (+) N^u)^omega``
+    exactly. Neither direction of transport attracts ``T`` (forward ``N^u`` would swamp it, backward ``N^s``), so it
+    is transported forward for continuity and projected back onto that complement at every phase.
+    """
+    N, n2 = len(mats), mats.shape[1]
+    J = np.block([[np.zeros((n2 // 2, n2 // 2)), np.eye(n2 // 2)], [-np.eye(n2 // 2), np.zeros((n2 // 2, n2 // 2))]])
+
+    def complement(j):
+        W = np.hstack([Ts[j], Tu[j]])
+        _, _, vt = np.linalg.svd(W.T @ J)
+        return vt[W.shape[1]:].T  # null space of W^T J, orthonormal
+
+    Tc = np.empty((N + 1, n2, n2 - Ts.shape[2] - Tu.shape[2]))
+    C = complement(0)
+    Tc[0] = C
+    for j in range(N):
+        C = complement(j + 1)
+        Tc[j + 1] = _orth(C @ (C.T @ (mats[j] @ Tc[j])))
+    return Tc
+
+
+def restricted_factors(mats: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The segment maps restricted to an invariant subspace: ``A_j = T_{j+1}^T DPhi_j T_j``, the last into ``T_0``.
+
+    Their product ``A_{N-1} ... A_0`` is the monodromy restricted to the subspace at phase 0, in the coordinates of
+    the basis ``T_0`` (the last factor maps into ``T_0``'s coordinates, not ``T_N``'s, which span the same subspace
+    in another basis).
+
+    Parameters
+    ----------
+    mats : numpy.ndarray
+        ``(N, 2n, 2n)`` segment transition matrices.
+    T : numpy.ndarray
+        ``(N + 1, 2n, k)`` orthonormal bases of an invariant subspace at the phases ``t_0, ..., t_N``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, k, k)``.
+    """
+    N = len(mats)
+    nxt = [T[j + 1] for j in range(N - 1)] + [T[0]]
+    return np.stack([nxt[j].T @ mats[j] @ T[j] for j in range(N)])
+
+
+def _cyclic_product(factors: np.ndarray) -> np.ndarray:
+    P = np.eye(factors.shape[1])
+    for A in factors:
+        P = A @ P
+    return P
+
+
+def _eigvals(L: np.ndarray) -> np.ndarray:
+    return np.linalg.eigvals(L) if L.size else np.array([])
 
 
 def circle_transition_matrices(ham: HamiltonianSystem, circle: InvariantCircle, segments: int,
@@ -187,29 +286,46 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
         The variational equation could not be integrated.
     """
     times, pts, mats = circle_transition_matrices(ham, circle, segments, rtol)
+    return splitting_from_segments(circle, times, pts, mats, powers=powers, delta=delta)
+
+
+def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.ndarray, mats: np.ndarray, *,
+                            powers: int = 8, delta: float = 1e-3) -> NHIMSplitting:
+    """The splitting of :func:`nhim_splitting` from given segment matrices (``circle_transition_matrices``).
+
+    Parameters
+    ----------
+    circle : InvariantCircle
+        The circle the matrices were computed along.
+    times, pts, mats : numpy.ndarray
+        ``t_j``, ``q(t_j)`` and the segment matrices, as returned by :func:`circle_transition_matrices`.
+    powers : int, optional
+        Highest power ``k`` of the monodromy in the growth estimates.
+    delta : float, optional
+        Margin around the unit circle that separates stable, centre and unstable multipliers.
+
+    Returns
+    -------
+    NHIMSplitting
+        The bases and the measured constants of ineq. (nhim_estimates).
+    """
+    segments = len(mats)
     M = np.eye(mats.shape[1])
     for P in mats:
         M = P @ M
-    c_sel = lambda re, im: abs(complex(re, im) - 1.0) < 10 * delta  # noqa: E731
-    Bc = _invariant_subspace(M, c_sel)
     Bs = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) < 1 - delta)
     Bu = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) > 1 + delta)
+    Ts = _periodic_subspace(mats, Bs, backward=True)  # N^s attracts backward in time, N^u forward
+    Tu = _periodic_subspace(mats, Bu, backward=False)
+    Tc = _center_bases(mats, Ts, Tu)
     N = segments
-    Tc, Ts, Tu = (np.empty((N + 1, *B.shape)) for B in (Bc, Bs, Bu))
-    Tc[0], Tu[0] = Bc, Bu
-    for j in range(N):  # center and unstable: forward
-        Tc[j + 1] = _orth(mats[j] @ Tc[j])
-        Tu[j + 1] = _orth(mats[j] @ Tu[j])
-    Ts[N] = Bs
-    for j in range(N - 1, -1, -1):  # stable: backward
-        Ts[j] = _orth(np.linalg.solve(mats[j], Ts[j + 1]))
     h = circle.tau / N
-    angle = lambda A, B: float(np.max(sla.subspace_angles(A, B))) if A.shape[1] else 0.0  # noqa: E731
-    cont = max(max(angle(T[j], T[j + 1]) for j in range(N)) for T in (Tc, Ts, Tu)) / h
-    closure = max(angle(Tc[0], Tc[N]), angle(Tu[0], Tu[N]), angle(Ts[0], Ts[N]))
-    # restrictions of the monodromy to the invariant subspaces (orthonormal bases: L = B^T M B)
-    Ls, Lu, Lc = Bs.T @ M @ Bs, Bu.T @ M @ Bu, Bc.T @ M @ Bc
-    lam_s, lam_u, lam_c = (np.linalg.eigvals(L) if L.size else np.array([]) for L in (Ls, Lu, Lc))
+    cont = max(max(_subspace_angle(T[j], T[j + 1]) for j in range(N)) for T in (Tc, Ts, Tu)) / h
+    closure = max(_subspace_angle(T[0], T[N]) for T in (Tc, Tu, Ts))
+    # restrictions of the monodromy at phase 0 to the invariant subspaces, as products of the restricted segment
+    # maps (each of moderate norm): the formed M has absolute errors eps |M|, which would swamp a fast stable rate
+    Ls, Lu, Lc = (_cyclic_product(restricted_factors(mats, T)) for T in (Ts, Tu, Tc))
+    lam_s, lam_u, lam_c = (_eigvals(L) for L in (Ls, Lu, Lc))
     a = float(max(np.max(np.abs(lam_s)) if lam_s.size else 0.0, np.max(1 / np.abs(lam_u)) if lam_u.size else 0.0))
     ks = np.arange(powers + 1)
     norm = lambda L, k: float(np.linalg.norm(np.linalg.matrix_power(L, k), 2)) if L.size else 0.0  # noqa: E731
@@ -222,3 +338,203 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
     C_c = float(np.max(gc / (1 + ks)))
     return NHIMSplitting(circle.e, circle.tau, times, pts, Tc, Ts, Tu, lam_c, lam_s, lam_u, a, C_s, C_u, C_c,
                          {"k": ks, "stable": gs, "unstable": gu, "center": gc}, cont, closure, M, mats)
+
+
+@dataclass(frozen=True)
+class StableFloquetFrame:
+    """A periodic Floquet frame of ``N^s`` along Gamma_0: ``F(theta_{j+1}) = DPhi_j F(theta_j) exp(-Lambda h)``.
+
+    Attributes
+    ----------
+    F : numpy.ndarray
+        ``(N, 2n, k)``: the frame at the phases ``theta_j = j h``, ``h = T / N`` (``F(T) = F(0)``).
+    mu : numpy.ndarray
+        The decay rates ``mu_i > 0``, slowest first (equal for the two columns of a complex pair).
+    Lam : numpy.ndarray
+        ``(k, k)`` real normal form (block diagonal: ``-mu_i`` for a real multiplier, ``(log rho I + alpha J2) / T``
+        for a complex pair ``rho exp(+-i alpha)``), so that ``M F(0) = F(0) exp(Lambda T)``.
+    equation_error : float
+        ``max_j |DPhi_j F_j exp(-Lambda h) - F_{j+1}| / max |F|`` over all ``N`` segments, the last one closing the
+        period (``F_N = F_0``): the discrete frame equation and its periodicity.
+    """
+
+    F: np.ndarray = field(repr=False)
+    mu: np.ndarray
+    Lam: np.ndarray = field(repr=False)
+    equation_error: float
+
+
+def _spectral_blocks(factors: np.ndarray, min_log_gap: float = 0.05) -> list[tuple[int, int, float]]:
+    """The real normal form's blocks of the cyclic product, slowest first: ``(start, size, log modulus)``.
+
+    Neighbouring blocks must differ in modulus by ``exp(min_log_gap)`` at least: their directions are separated by
+    orthogonal iteration, whose error falls by that ratio per sweep.
+    """
+    spec = product_eigenvalues(factors)
+    blocks, i, k = [], 0, len(spec.log_modulus)
+    while i < k:
+        ang = spec.angle[i]
+        size = 2 if (i + 1 < k and 1e-12 < abs(ang) < np.pi - 1e-12) else 1
+        if size == 1 and abs(ang) > np.pi / 2:
+            raise LaminationError(f"the stable multipliers {spec.values} include a negative one: its fibre turns "
+                                  "over once per period and the lamination is periodic only over two periods "
+                                  "(not supported)")
+        blocks.append((i, size, float(spec.log_modulus[i])))
+        i += size
+    logs = [b[2] for b in blocks]
+    for a, b in zip(logs, logs[1:]):
+        if a - b < min_log_gap:
+            raise LaminationError(f"the stable multipliers {spec.values} have (nearly) equal moduli in different "
+                                  f"blocks (ratio {np.exp(b - a):.3f} > {np.exp(-min_log_gap):.3f}): their Floquet "
+                                  "directions cannot be separated reliably")
+    return blocks
+
+
+def _dominant_subspaces(factors: np.ndarray, dim: int, *, backward: bool, ratio: float) -> np.ndarray:
+    """Bases ``(N, k, dim)`` of the ``dim``-dimensional subspace that dominates transport forward (or backward).
+
+    Periodic orthogonal iteration on the ``k x k`` factors, sweeps enough for the errors, divided by ``ratio`` (the
+    modulus ratio across the subspace's edge, ``< 1``) per sweep, to fall from 1 to below rounding.
+    """
+    N, k = factors.shape[0], factors.shape[1]
+    sweeps = 2 + int(np.ceil(np.log(1e-17) / np.log(ratio))) if ratio > 0 else 2
+    # start from the ordered Schur basis of the formed product (a start inside a complementary invariant subspace,
+    # e.g. a coordinate axis of a diagonal product, would stay there until rounding errors push it out)
+    moduli = np.sort(np.abs(np.linalg.eigvals(_cyclic_product(factors))))
+    if backward:  # the dim smallest moduli dominate backward
+        edge = np.sqrt(moduli[dim - 1] * moduli[dim]) if dim < k else np.inf
+        Q = _invariant_subspace(_cyclic_product(factors), lambda re, im: abs(complex(re, im)) < edge)
+    else:
+        edge = np.sqrt(moduli[k - dim] * moduli[k - dim - 1]) if dim < k else -np.inf
+        Q = _invariant_subspace(_cyclic_product(factors), lambda re, im: abs(complex(re, im)) > edge)
+    if Q.shape[1] != dim:
+        raise LaminationError(f"the stable multipliers {np.linalg.eigvals(_cyclic_product(factors))} could not be "
+                              "separated into invariant subspaces")
+    out = np.empty((N + 1, k, dim))
+    for _ in range(sweeps):
+        if backward:
+            out[N] = Q
+            for j in range(N - 1, -1, -1):
+                out[j] = _orth(np.linalg.solve(factors[j], out[j + 1]))
+            Q = out[0]
+        else:
+            out[0] = Q
+            for j in range(N):
+                out[j + 1] = _orth(factors[j] @ out[j])
+            Q = out[N]
+    return out[:N]
+
+
+def _block_bases(factors: np.ndarray, start: int, size: int, ratios: tuple[float, float]) -> np.ndarray:
+    """Bases ``(N, k, size)`` of one block's invariant subspace: the forward-dominant subspace of the blocks up to it
+    intersected with the backward-dominant one of the blocks from it on."""
+    N, k = factors.shape[0], factors.shape[1]
+    end = start + size
+    fwd = _dominant_subspaces(factors, end, backward=False, ratio=ratios[1]) if end < k else None
+    bwd = _dominant_subspaces(factors, k - start, backward=True, ratio=ratios[0]) if start > 0 else None
+    if bwd is None:
+        return fwd if fwd is not None else np.broadcast_to(np.eye(k), (N, k, k)).copy()
+    if fwd is None:
+        return bwd
+    S = np.empty((N, k, size))
+    for j in range(N):
+        u, _, _ = np.linalg.svd(fwd[j].T @ bwd[j])
+        S[j] = fwd[j] @ u[:, :size]  # the principal vectors at angle 0: the intersection
+    return S
+
+
+def stable_floquet_frame(sp: NHIMSplitting) -> StableFloquetFrame:
+    """A periodic Floquet frame of ``N^s`` along Gamma_0 in real normal form, each column accurate to rounding.
+
+    ``F(theta) = DPhi(theta, 0) F(0) exp(-Lambda theta)`` with ``M F(0) = F(0) exp(Lambda T)``, so ``F`` is
+    ``T``-periodic and satisfies ``F' = calH(theta) F - F Lambda``: in the coordinates ``w`` of ``F`` the linearized
+    flow on ``N^s`` is ``w' = Lambda w`` (Floquet's theorem restricted to the invariant subspace).
+
+    Computed without the formed monodromy (whose absolute errors ``eps |M|`` would swamp a fast stable rate, and
+    whose backward transport lets the fastest direction swamp the slower ones): in the coordinates of the bases
+    ``T_s`` the segment maps are well conditioned (:func:`restricted_factors`); each real block's direction is the
+    intersection of a forward- and a backward-dominant subspace, both computed by periodic orthogonal iteration, so
+    every direction is accurate to rounding at every phase. Along each direction the scale is carried by the
+    restricted map itself, and the rates come from the sums of its logarithms, so the frame closes after one
+    period to rounding.
+
+    Parameters
+    ----------
+    sp : NHIMSplitting
+        The splitting along Gamma_0 (:func:`nhim_splitting` of ``invariant_circle(ham, 0.0)``).
+
+    Returns
+    -------
+    StableFloquetFrame
+        ``F`` at the ``N`` phases, the rates ``mu`` and ``Lambda``, and the frame equation's residual.
+
+    Raises
+    ------
+    LaminationError
+        A negative stable multiplier (the fibre turns over once per period), a repeated multiplier whose
+        directions cannot be separated, or a frame whose equation residual exceeds ``1e-8``.
+
+    References
+    ----------
+    Beck & Sakamoto, proof of Proposition 3 (prop:lamination): the stable fibres of ``N^s`` seed ``L``.
+    """
+    mats, Ts, T = sp.segment_matrices, sp.T_s, sp.tau
+    N, k = len(mats), Ts.shape[2]
+    h = T / N
+    A = restricted_factors(mats, Ts)
+    blocks = _spectral_blocks(A)
+    logs = [b[2] for b in blocks]
+    columns, Lam_blocks, rates = [], [], []
+    for i, (start, size, log_mod) in enumerate(blocks):
+        ratios = (np.exp(log_mod - logs[i - 1]) if i > 0 else 0.0,
+                  np.exp(logs[i + 1] - log_mod) if i + 1 < len(blocks) else 0.0)
+        S = _block_bases(A, start, size, ratios)
+        nxt = np.concatenate([S[1:], S[:1]])
+        C = np.stack([nxt[j].T @ A[j] @ S[j] for j in range(N)])  # the block's maps, the last into S_0
+        if size == 1:
+            c = C[:, 0, 0].copy()
+            v0 = Ts[0] @ S[0, :, 0]
+            if v0[np.argmax(np.abs(v0))] < 0:  # a reproducible orientation: the largest entry at phase 0 positive
+                S[0] *= -1
+                c[0] *= -1
+                c[-1] *= -1
+            for j in range(N - 1):  # orient the directions so that the map keeps each one's sign
+                if c[j] < 0:
+                    S[j + 1] *= -1
+                    c[j] *= -1
+                    c[j + 1] *= -1
+            if c[-1] <= 0:
+                raise LaminationError(f"the stable multiplier {np.prod(c):.6g} is negative: its fibre turns over "
+                                      "once per period and the lamination is periodic only over two periods (not "
+                                      "supported)")
+            logc = np.log(c)
+            log_lam = float(np.sum(logc))
+            scale = np.exp(np.concatenate([[0.0], np.cumsum(logc)[:-1]]) - log_lam * np.arange(N) / N)
+            W = scale[:, None, None] * np.ones((N, 1, 1))
+            Lam_blocks.append(np.array([[log_lam / T]]))
+            rates.append(-log_lam / T)
+        else:
+            P = _cyclic_product(C)
+            lam, vec = np.linalg.eig(P)
+            up = int(np.argmax(lam.imag))
+            rho, alpha = abs(lam[up]), float(np.angle(lam[up]))
+            block = (np.log(rho) * np.eye(2) + alpha * np.array([[0.0, 1.0], [-1.0, 0.0]])) / T
+            W = np.empty((N, 2, 2))
+            W[0] = np.column_stack([vec[:, up].real, vec[:, up].imag])
+            W[0] /= np.max(np.linalg.norm(W[0], axis=0))  # one scale: it commutes with the block
+            step = sla.expm(-block * h)
+            for j in range(N - 1):
+                W[j + 1] = C[j] @ W[j] @ step
+            Lam_blocks.append(block)
+            rates += [-np.log(rho) / T] * 2
+        columns.append(np.einsum("jab,jbc->jac", S, W))  # in the coordinates of T_s
+    Fs = np.concatenate(columns, axis=2)
+    F = np.einsum("jnk,jkl->jnl", Ts[:N], Fs)
+    Lam = sla.block_diag(*Lam_blocks)
+    step = sla.expm(-Lam * h)
+    F_next = np.concatenate([F[1:], F[:1]])
+    err = max(float(np.max(np.abs(mats[j] @ F[j] @ step - F_next[j]))) for j in range(N)) / float(np.max(np.abs(F)))
+    if not err <= 1e-8:
+        raise LaminationError(f"the Floquet frame of N^s does not satisfy its equation: residual {err:.1e} > 1e-8 "
+                              "(use more phases, or a tighter rtol of the segment matrices)")
+    return StableFloquetFrame(F, np.array(rates), Lam, err)

@@ -1,0 +1,144 @@
+"""The bad-input probe, as tests: each class of unusual input found by a wide probe of the CLI and the API stays fixed.
+
+Classes: outputs that never destroy data; costs that mean something; typed errors for bad arguments. Each CLI case
+runs the real command and checks the exit status, the single ``error:`` line and every file it could have touched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from orbitlib.errors import OutputFileError
+from orbitlib.tools.outputs import OutputFile, check_export_directory
+
+ROOT = Path(__file__).resolve().parents[1]
+HOPF = (ROOT / "examples" / "hopf.py").read_text()
+
+
+def _run(cwd: Path, *args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "orbitlib", "analyse", *map(str, args), "--quiet"],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def _error_line(proc) -> str:
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    return lines[0]
+
+
+def _snapshot(folder: Path) -> dict:
+    """Every entry of ``folder``: kind, size, content (regular files), link target."""
+    out = {}
+    for p in sorted(folder.iterdir()):
+        st = os.lstat(p)
+        entry = (st.st_mode, st.st_ino, st.st_nlink)
+        if p.is_symlink():
+            entry += (os.readlink(p),)
+        elif p.is_file():
+            entry += (p.read_bytes(),)
+        out[p.name] = entry
+    return out
+
+
+# --- outputs that never destroy data -----------------------------------------------------------------------------
+
+def _special(folder: Path, kind: str) -> str:
+    """A target of one unsafe kind in ``folder`` (its name)."""
+    if kind == "system-file":
+        return "victim.py"
+    if kind == "hard-link":
+        os.link(folder / "victim.py", folder / "hard.py")
+        return "hard.py"
+    if kind == "link-to-system-file":
+        os.symlink("victim.py", folder / "link.py")
+        return "link.py"
+    if kind == "fifo":
+        os.mkfifo(folder / "fifo")
+        return "fifo"
+    if kind == "device":
+        os.mknod(folder / "null", 0o666 | 0o020000, os.makedev(1, 3))  # a copy of /dev/null
+        return "null"
+    if kind == "directory":
+        (folder / "sub").mkdir()
+        return "sub"
+    if kind == "empty":
+        return ""
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind", ["system-file", "hard-link", "link-to-system-file", "fifo", "device", "directory",
+                                  "empty"])
+def test_an_unsafe_json_target_is_refused_and_nothing_is_touched(tmp_path, kind):
+    (tmp_path / "victim.py").write_text(HOPF)
+    if kind == "device" and os.geteuid() != 0:
+        pytest.skip("making a device node needs root")
+    name = _special(tmp_path, kind)
+    before = _snapshot(tmp_path)
+    proc = _run(tmp_path, "victim.py", "--json", name, timeout=60)
+    assert proc.returncode == 2 and "OutputFileError" in _error_line(proc), proc.stderr
+    assert _snapshot(tmp_path) == before  # not one file touched, no temporary file left
+
+
+def test_dev_null_itself_is_refused_untouched(tmp_path):
+    (tmp_path / "victim.py").write_text(HOPF)
+    st = os.stat("/dev/null")
+    proc = _run(tmp_path, "victim.py", "--json", "/dev/null", timeout=60)
+    assert proc.returncode == 2 and "character device" in _error_line(proc)
+    assert os.stat("/dev/null").st_ino == st.st_ino and Path("/dev/null").is_char_device()
+
+
+def test_a_symlink_is_written_through_to_its_target(tmp_path):
+    (tmp_path / "victim.py").write_text(HOPF)
+    (tmp_path / "real.json").write_text("stale")
+    os.symlink("real.json", tmp_path / "link.json")
+    proc = _run(tmp_path, "victim.py", "--json", "link.json", "--no-timings")
+    assert proc.returncode == 0, proc.stderr
+    assert os.readlink(tmp_path / "link.json") == "real.json"  # the link stays
+    assert json.loads((tmp_path / "real.json").read_text())["status"] == "ok"  # and its target has the result
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.json", "real.json", "victim.py"]
+
+
+def test_an_unsafe_export_directory_is_refused_before_computing(tmp_path):
+    (tmp_path / "victim.py").write_text(HOPF)
+    before = _snapshot(tmp_path)
+    for target, words in (("victim.py", "not a directory"), ("", "empty"), ("missing/deeper", "does not exist")):
+        proc = _run(tmp_path, "victim.py", "--export-feedback", target, timeout=60)
+        assert proc.returncode == 2 and "OutputFileError" in _error_line(proc) and words in proc.stderr, proc.stderr
+    assert _snapshot(tmp_path) == before
+
+
+def test_an_export_that_would_overwrite_the_system_file_is_refused(tmp_path):
+    (tmp_path / "orbit_feedback.c").write_text(HOPF)
+    with pytest.raises(OutputFileError, match="overwrite the system file"):
+        check_export_directory(str(tmp_path), inputs=(tmp_path / "orbit_feedback.c",), names=("orbit_feedback.c",))
+
+
+def test_writability_is_tested_by_creating_the_temporary_file(tmp_path, monkeypatch):
+    """``os.access`` says yes to root on a read-only mount: only creating the file tells (simulated here)."""
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    with pytest.raises(OutputFileError, match="cannot be written"):
+        OutputFile(str(tmp_path / "out.json")).check()
+    with pytest.raises(OutputFileError, match="cannot be written"):
+        check_export_directory(str(tmp_path / "export"))
+
+
+def test_an_output_keeps_the_mode_of_the_file_it_replaces(tmp_path):
+    out = tmp_path / "out.json"
+    out.write_text("old")
+    os.chmod(out, 0o640)
+    target = OutputFile(str(out))
+    target.check()
+    assert len(list(tmp_path.iterdir())) == 2  # the target and the temporary file
+    target.write("new")
+    assert out.read_text() == "new" and (os.stat(out).st_mode & 0o777) == 0o640
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
