@@ -187,12 +187,13 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
     except OutsideTubeError as exc:  # the analysis stands; only this part is refused
         return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}, None
     extra: dict = {}
-    feedback, series, info = None, None, {}
+    feedback, series, info, check = None, None, {}, None
     try:
         series = solve_series(problem, sol, degree=degree)
         info = {"method": "series", "degree": degree,
-                "hje_residual_at_state": float(np.abs(series.hje_residual(x_init)).max())}
-        feedback = series
+                "hje_residual_at_state": float(np.abs(series.hje_residual(x_init)).max()),
+                "relative_hje_residual_at_state": series.relative_hje_residual(x_init)}
+        feedback, check = series, series.trusted_at
     except (SeriesError, UnitCircleMultiplierError) as exc:
         extra["series_error"] = " ".join(str(exc).split())
     if method == "lamination":
@@ -202,13 +203,13 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
             try:
                 lam_fb, extra["lamination"] = _lamination_feedback(frame, problem, sol, x_init)
                 if lam_fb.inside(x_init):
-                    feedback, info = lam_fb, {"method": "lamination"}
+                    feedback, info, check = lam_fb, {"method": "lamination"}, None
                 else:
                     extra["lamination_note"] = "the state lies outside L's certified region; the series is used"
             except (OutsideTubeError, IntegrationError, LaminationError) as exc:
                 extra["lamination_error"] = " ".join(str(exc).split())
     cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, settings=CLI_OCP, feedback=feedback,
-                        feedback_horizon=20.0)
+                        feedback_horizon=20.0, feedback_check=check)
     out = {"z0": list(map(float, z_init)), **{k: v for k, v in cmp.as_dict().items() if k != "z0"}}
     out["nonlinear_feedback"] = info
     if feedback is None and "J_nonlinear_feedback_error" not in out:

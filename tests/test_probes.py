@@ -13,6 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orbitlib.errors import OutputFileError
@@ -142,3 +143,72 @@ def test_an_output_keeps_the_mode_of_the_file_it_replaces(tmp_path):
     target.write("new")
     assert out.read_text() == "new" and (os.stat(out).st_mode & 0o777) == 0o640
     assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
+
+
+# --- costs that mean something -----------------------------------------------------------------------------------
+
+def _costs(tmp_path, source: str, z: str) -> dict:
+    (tmp_path / "system.py").write_text(source)
+    proc = _run(tmp_path, "system.py", f"--compare-from={z}", "--json", "out.json", "--no-timings", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads((tmp_path / "out.json").read_text())["costs"]
+
+
+def test_a_state_on_the_orbit_costs_zero_and_has_no_ratios(tmp_path):
+    c = _costs(tmp_path, HOPF, "0.0,1.0")
+    assert c["J_linear"] == c["J_optimal"] == c["J_nonlinear_feedback"] == 0.0
+    assert c["linear_vs_optimal"] is None and c["feedback_vs_optimal"] is None and "on the orbit" in c["ratios_note"]
+
+
+def test_zero_weights_give_undefined_ratios_not_minus_one(tmp_path):
+    c = _costs(tmp_path, HOPF.replace("Q = [[1.0]]", "Q = [[0.0]]"), "1.2,0.0")
+    assert c["linear_vs_optimal"] is None and c["feedback_vs_optimal"] is None
+    assert "resolution" in c["ratios_note"] and abs(c["J_linear"]) < 1e-12
+
+
+def test_a_feedback_far_outside_its_validity_is_not_reported_as_a_cost(tmp_path):
+    c = _costs(tmp_path, HOPF, "1000,0")
+    assert c["J_nonlinear_feedback"] is None and c["feedback_vs_optimal"] is None
+    assert "outside the series' region of validity" in c["J_nonlinear_feedback_error"]
+    assert c["nonlinear_feedback"]["relative_hje_residual_at_state"] > 1e3
+
+
+def test_a_verified_optimum_never_costs_more_than_a_feasible_feedback(tmp_path):
+    """A stiff cycle (rate 30): the mesh is refined until it resolves the transient, and the certificate holds."""
+    from orbitlib.control.costs import CERTIFICATE_RTOL
+
+    stiff = HOPF.replace("z[0] - z[1] - z[0] * r2", "15 * (1 - r2) * z[0] - z[1]").replace(
+        "z[0] + z[1] - z[1] * r2", "15 * (1 - r2) * z[1] + z[0]")
+    c = _costs(tmp_path, stiff, "1.2,0.3")
+    assert c["optimal_control"]["knots"] > 300  # refined from the CLI's 300
+    feasible = min(J for J in (c["J_linear"], c["J_nonlinear_feedback"]) if J is not None)
+    assert c["J_optimal_verified"] == (c["J_optimal"] <= feasible * (1 + CERTIFICATE_RTOL) + 1e-12)
+    assert c["J_optimal_verified"], c.get("J_optimal_verified_note")
+
+
+def test_an_optimum_above_a_feasible_cost_is_reported_unverified(monkeypatch, rayleigh):
+    """The certificate can fail: a collocation optimum that costs more than the linear feedback (after the one mesh
+    refinement) is reported with ``optimal_verified = False`` and the reason."""
+    import orbitlib as ol
+    from types import SimpleNamespace
+
+    from orbitlib.control import costs
+    from orbitlib.control.collocation import OCPSettings
+    from orbitlib.control.plant import Plant
+
+    problem = rayleigh["problem"]
+    ric = ol.solve_periodic_riccati(rayleigh["lin"].periodic_lq())
+    plant = Plant.from_transverse(problem)
+    s0 = np.array([0.3, 0.05])  # the plant of the transverse system: its state is x
+    J_lin = costs.converged_linear_cost(plant, ric, s0).cost
+    calls = []
+
+    def too_high(plant, riccati, s0, settings):
+        calls.append(settings.knots)
+        return SimpleNamespace(best=SimpleNamespace(cost=J_lin * 1.01), verified=True)
+
+    monkeypatch.setattr(costs, "optimal_cost", too_high)
+    cmp = costs.compare_costs(plant, ric, s0, settings=OCPSettings(knots=200, screen_scheme=None))
+    assert calls == [200, 400]  # refined once
+    assert cmp.optimal_verified is False and "exceeds the cost" in cmp.notes["verified"]
+    assert cmp.as_dict()["J_optimal_verified_note"] == cmp.notes["verified"]

@@ -5,6 +5,16 @@ examples: ``J_linear`` (the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in clos
 converged), ``J_optimal`` (multi-start direct collocation, :func:`~orbitlib.control.collocation.optimal_cost`) and,
 if a state feedback ``u(x)`` is given (e.g. the lamination feedback of Theorem 3), ``J_feedback`` from its closed
 loop. A failing part is reported with its error instead of ending the comparison.
+
+Every number it reports means something, or is ``None`` with the reason:
+
+- a state on the orbit (``xa = 0``) costs 0 under every controller, and its ratios are undefined;
+- ratios need an optimum above the collocation's resolution (:data:`COST_FLOOR`; ``Q = 0`` gives an optimum of 0);
+- a feedback that its own check (``feedback_check``) does not trust at the state is not simulated;
+- ``optimal_verified`` holds only if the starts agree, the mesh resolves the fastest closed-loop rate
+  (``h * rate <= RESOLUTION``; the mesh is refined up to :data:`MAX_KNOTS` knots to get there) and the optimum
+  costs no more than every feasible feedback that was simulated, within :data:`CERTIFICATE_RTOL`: an optimum above a
+  feasible cost is a discretization or convergence error, not an optimum.
 """
 
 from __future__ import annotations
@@ -19,7 +29,12 @@ from .collocation import OCPSettings, optimal_cost
 from .plant import Plant
 from .simulate import converged_linear_cost, simulate_state_feedback
 
-__all__ = ["CostComparison", "compare_costs"]
+__all__ = ["CostComparison", "compare_costs", "fastest_closed_loop_rate", "COST_FLOOR", "CERTIFICATE_RTOL", "RESOLUTION", "MAX_KNOTS"]
+
+COST_FLOOR = 1e-12  # costs below this are not resolved by a collocation solved to IPOPT's tol 1e-9 at O(1) scale
+CERTIFICATE_RTOL = 1e-5  # the optimum's error floor: on the paper's cases the feedback comes within -2.7e-6 of it
+RESOLUTION = 0.2  # largest knot spacing times the fastest closed-loop rate (Hermite-Simpson error ~ (h rate)^5)
+MAX_KNOTS = 4000  # the mesh refinement's bound
 
 
 def _one_line(exc: Exception) -> str:
@@ -45,9 +60,12 @@ class CostComparison:
     J_feedback : float or None
         Closed-loop cost of the given feedback (``None`` if none was given or it failed).
     settings : OCPSettings
-        How ``J_optimal`` was computed.
+        How ``J_optimal`` was computed (after any mesh refinement).
     errors : dict
-        ``{"J_linear" | "J_optimal" | "J_feedback": message}`` for the parts that failed.
+        ``{"J_linear" | "J_optimal" | "J_feedback": message}`` for the parts that failed or were not trusted.
+    notes : dict
+        ``{"ratios": reason}`` when the ratios are undefined, ``{"verified": reason}`` when the optimum is not
+        verified.
     """
 
     s0: np.ndarray = field(repr=False)
@@ -58,16 +76,22 @@ class CostComparison:
     J_feedback: float | None
     settings: OCPSettings = field(repr=False)
     errors: dict = field(default_factory=dict)
+    notes: dict = field(default_factory=dict)
+
+    def _ratio(self, J) -> float | None:
+        if J is None or self.J_optimal is None or "ratios" in self.notes:
+            return None
+        return J / self.J_optimal - 1.0
 
     @property
     def linear_vs_optimal(self) -> float | None:
-        """``J_linear / J_optimal - 1`` (``>= 0`` up to the optimum's accuracy)."""
-        return None if None in (self.J_linear, self.J_optimal) else self.J_linear / self.J_optimal - 1.0
+        """``J_linear / J_optimal - 1`` (``>= 0`` up to the optimum's accuracy; ``None`` where undefined)."""
+        return self._ratio(self.J_linear)
 
     @property
     def feedback_vs_optimal(self) -> float | None:
-        """``J_feedback / J_optimal - 1``."""
-        return None if None in (self.J_feedback, self.J_optimal) else self.J_feedback / self.J_optimal - 1.0
+        """``J_feedback / J_optimal - 1`` (``None`` where undefined)."""
+        return self._ratio(self.J_feedback)
 
     def as_dict(self) -> dict:
         """JSON-ready summary.
@@ -86,11 +110,46 @@ class CostComparison:
                                    "horizon": self.settings.horizon, "terminal_cost": self.settings.terminal_cost}}
         for key, msg in self.errors.items():
             out[f"{'J_nonlinear_feedback' if key == 'J_feedback' else key}_error"] = msg
+        if "ratios" in self.notes:
+            out["ratios_note"] = self.notes["ratios"]
+        if "verified" in self.notes:
+            out["J_optimal_verified_note"] = self.notes["verified"]
         return out
 
 
+def fastest_closed_loop_rate(riccati) -> float:
+    """``max_i -log |mu_i| / T`` over the closed-loop multipliers of the PRE feedback (eq. p1Riccati).
+
+    Parameters
+    ----------
+    riccati : PeriodicRiccatiSolution
+        The stabilizing solution.
+
+    Returns
+    -------
+    float
+        The fastest decay rate (1/time) of the linear closed loop, which an optimal trajectory near the orbit shares.
+    """
+    mu = np.abs(np.asarray(riccati.closed_loop_multipliers, dtype=complex))
+    return float(np.max(-np.log(np.maximum(mu, 1e-300)))) / float(riccati.period) if mu.size else 0.0
+
+
+def _resolving_settings(settings: OCPSettings, rate: float) -> tuple[OCPSettings, str | None]:
+    """The settings with a mesh fine enough for ``rate`` (``h * rate <= RESOLUTION``), or a reason why not."""
+    from dataclasses import replace
+
+    need = int(np.ceil(settings.horizon * rate / RESOLUTION))
+    if need <= settings.knots:
+        return settings, None
+    if need > MAX_KNOTS:
+        return replace(settings, knots=MAX_KNOTS), (
+            f"the mesh does not resolve the fastest closed-loop rate {rate:.3g}/time: it needs {need} knots over "
+            f"{settings.horizon:g} time units, more than the bound {MAX_KNOTS}")
+    return replace(settings, knots=need), None
+
+
 def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSettings(), feedback: Callable | None = None,
-                  feedback_horizon: float = 20.0) -> CostComparison:
+                  feedback_horizon: float = 20.0, feedback_check: Callable | None = None) -> CostComparison:
     """Costs from the plant state ``s0``: linear PRE feedback, collocation optimum and (optionally) ``feedback``.
 
     Parameters
@@ -108,6 +167,9 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
         its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``.
     feedback_horizon : float, optional
         Horizon of the feedback's closed loop.
+    feedback_check : callable, optional
+        ``reason = feedback_check(x)``: ``None`` where ``feedback`` is trusted at the transverse state ``x``, else why
+        not (then its cost is not computed).
 
     Returns
     -------
@@ -117,21 +179,52 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
     s0 = np.asarray(s0, dtype=float).reshape(-1)
     x0 = plant.to_x(s0)
     errors: dict = {}
+    notes: dict = {}
+    if np.max(np.abs(x0[1:])) <= 1e-12 * max(1.0, float(np.max(np.abs(s0)))):  # on the orbit: nothing to stabilize
+        notes["ratios"] = "the state lies on the orbit: every controller costs 0 and the ratios are undefined"
+        return CostComparison(s0=s0, x0=x0, J_linear=0.0, J_optimal=0.0, optimal_verified=True,
+                              J_feedback=0.0 if feedback is not None else None, settings=settings, errors=errors,
+                              notes=notes)
     J_lin = J_opt = J_fb = None
     verified = False
     try:
         J_lin = converged_linear_cost(plant, riccati, s0).cost
     except IntegrationError as exc:
         errors["J_linear"] = _one_line(exc)
+    if feedback is not None:
+        reason = feedback_check(x0) if feedback_check is not None else None
+        if reason is not None:
+            errors["J_feedback"] = f"not reported: {reason}"
+        else:
+            try:
+                J_fb = simulate_state_feedback(plant.problem, feedback, x0, feedback_horizon).cost
+            except OrbitlibError as exc:
+                errors["J_feedback"] = _one_line(exc)
+    settings, unresolved = _resolving_settings(settings, fastest_closed_loop_rate(riccati))
+    feasible = [J for J in (J_lin, J_fb) if J is not None]
     try:
         ms = optimal_cost(plant, riccati, s0, settings)
         J_opt, verified = ms.best.cost, bool(ms.verified)
+        if feasible and J_opt > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR and 2 * settings.knots <= MAX_KNOTS:
+            from dataclasses import replace
+
+            settings = replace(settings, knots=2 * settings.knots)  # once: a finer mesh
+            ms = optimal_cost(plant, riccati, s0, settings)
+            J_opt, verified = ms.best.cost, bool(ms.verified)
     except IpoptError as exc:
         errors["J_optimal"] = _one_line(exc)
-    if feedback is not None:
-        try:
-            J_fb = simulate_state_feedback(plant.problem, feedback, x0, feedback_horizon).cost
-        except OrbitlibError as exc:
-            errors["J_feedback"] = _one_line(exc)
+    if J_opt is not None:
+        if not verified:
+            notes["verified"] = "the multi-start did not reach one optimum from two or more starts"
+        if unresolved:
+            notes["verified"] = unresolved
+        if feasible and J_opt > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR:
+            notes["verified"] = (f"J_optimal = {J_opt:.10g} exceeds the cost {min(feasible):.10g} of a feasible "
+                                 f"feedback by {J_opt / min(feasible) - 1:.2e} (more than {CERTIFICATE_RTOL:g}): a "
+                                 f"discretization or convergence error of the collocation ({settings.knots} knots)")
+        verified = verified and "verified" not in notes
+        if J_opt <= COST_FLOOR:
+            notes["ratios"] = (f"J_optimal = {J_opt:.3g} is below the collocation's resolution {COST_FLOOR:g} (Q = 0, "
+                               "or a state on the orbit): the ratios are undefined")
     return CostComparison(s0=s0, x0=x0, J_linear=J_lin, J_optimal=J_opt, optimal_verified=verified, J_feedback=J_fb,
-                          settings=settings, errors=errors)
+                          settings=settings, errors=errors, notes=notes)

@@ -888,6 +888,60 @@ class SeriesSolution:
         H = np.array(self._hamiltonian.H_fn.map(q.shape[0])(q.T), dtype=float).ravel()
         return float(H[0]) if single else H
 
+    def relative_hje_residual(self, x) -> float:
+        """``|H(x, dV/dx)|`` relative to the running cost ``l(x, u(x))`` at one state (eq. HJE_newCordinate).
+
+        On the stable manifold ``H = 0`` while its terms are of the size of ``l``; a relative residual of order 1
+        means the truncated series no longer describes ``L`` there.
+
+        Parameters
+        ----------
+        x : array_like
+            One transverse state, shape ``(n,)``.
+
+        Returns
+        -------
+        float
+            ``|H| / l`` (``inf`` where ``l = 0`` and ``H != 0``, ``0`` where both vanish).
+        """
+        X, _ = self._prepare(x)
+        if X.shape[0] != 1 or not np.all(np.isfinite(X)):
+            raise SeriesInputError(f"one finite state of n = {self.n} entries is needed, got {np.asarray(x)!r}")
+        if np.max(np.abs(X[0, 1:])) <= 1e-12:  # on the orbit H and l vanish together (their ratio is rounding)
+            return 0.0
+        H = abs(float(self.hje_residual(X[0])))
+        ell = self.problem.stage_cost(X[0], self.feedback(X[0]))
+        if not np.isfinite(H):
+            return float("inf")
+        return H / ell if ell > 0 else (0.0 if H == 0 else float("inf"))
+
+    def trusted_at(self, x, rtol: float = 0.1) -> str | None:
+        """Why the series feedback is not trusted at ``x`` (``None`` where it is): a relative HJE residual above ``rtol``.
+
+        The relative residual measures the costate's error against the size of the HJE's terms; the closed-loop cost
+        is second-order insensitive to it, so at ``rtol = 0.1`` the cost is still within about 1 % of what the exact
+        costate would give, while far outside (``1e3`` from the orbit: a relative residual of ``2e4``) the series
+        describes nothing.
+
+        Parameters
+        ----------
+        x : array_like
+            One transverse state.
+        rtol : float, optional
+            Largest relative residual (:meth:`relative_hje_residual`) at which the series' costate is trusted.
+
+        Returns
+        -------
+        str or None
+            The reason, naming the residual and the distance ``|xa|`` from the orbit.
+        """
+        rel = self.relative_hje_residual(x)
+        if rel <= rtol:
+            return None
+        xa = float(np.linalg.norm(np.asarray(x, dtype=float)[1:]))
+        return (f"the state lies outside the series' region of validity: its relative HJE residual is {rel:.2e} > "
+                f"{rtol:g} at |xa| = {xa:.3g} (the degree-{self.degree} series describes L only closer to the orbit)")
+
     def residual_profile(self, radii, *, phases: int = 16, directions: int = 8, seed: int = 0) -> dict:
         """``max |H(x, dV/dx)|`` on spheres ``|xa| = r`` and its order of decay.
 
