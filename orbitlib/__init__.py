@@ -17,7 +17,22 @@ Everything a user of their own system needs is importable from here (``import or
 is a subclass of :class:`~orbitlib.errors.OrbitlibError` defined in :mod:`orbitlib.errors`.
 """
 
-from .errors import *  # noqa: F401,F403
+import os as _os
+import signal as _signal
+import sys as _sys
+
+_argv = list(getattr(_sys, "orig_argv", _sys.argv))
+if "orbitlib" in _argv[1:3] and _argv[_argv.index("orbitlib") - 1] == "-m" or \
+        _os.path.basename(_sys.argv[0] if _sys.argv else "") == "orbitlib":
+    # the command line (`python -m orbitlib`, the `orbitlib` script): Ctrl-C during the imports below (numpy, scipy,
+    # CasADi: about a second) ends the run with one line and status 130, as at every later stage (orbitlib.cli)
+    def _interrupted_at_start_up(signum, frame):  # pragma: no cover - exercised by a subprocess test
+        _os.write(2, b"error: interrupted (Ctrl-C) during start-up; no results written\n")
+        _os._exit(130)
+
+    _signal.signal(_signal.SIGINT, _interrupted_at_start_up)
+
+from .errors import *  # noqa: F401,F403,E402
 from .errors import __all__ as _errors_all
 from .core.system import ControlSystem, TransverseSystem
 from .core.problem import OrbitalProblem, QuadraticCost

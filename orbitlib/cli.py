@@ -88,6 +88,14 @@ def load_system_file(path: str | Path) -> dict:
         raise SystemFileError(f"{path}: no such file")
     try:
         ns = runpy.run_path(str(path))
+    except SystemExit as exc:
+        raise SystemFileError(f"{path} called sys.exit({exc.code!r}) while it was executed; a system file should only "
+                              "define n, m, f, g, Q, R, z_guess and period_guess") from None
+    except KeyboardInterrupt:
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # no handler of ours: a real Ctrl-C
+            raise
+        raise SystemFileError(f"{path} raised KeyboardInterrupt itself while it was executed (a Ctrl-C is handled "
+                              "by orbitlib and never reaches the file)") from None
     except Exception as exc:
         raise SystemFileError(f"{path} could not be executed: {type(exc).__name__}: {exc}") from exc
     missing = [k for k in REQUIRED if k not in ns]

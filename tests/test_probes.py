@@ -212,3 +212,30 @@ def test_an_optimum_above_a_feasible_cost_is_reported_unverified(monkeypatch, ra
     assert calls == [200, 400]  # refined once
     assert cmp.optimal_verified is False and "exceeds the cost" in cmp.notes["verified"]
     assert cmp.as_dict()["J_optimal_verified_note"] == cmp.notes["verified"]
+
+
+# --- Ctrl-C from the first instant, and a system file that exits --------------------------------------------------
+
+@pytest.mark.parametrize("delay", [0.15, 0.5, 1.0])
+def test_ctrl_c_during_the_imports_prints_one_line_and_exits_130(tmp_path, delay):
+    import signal
+    import time
+
+    (tmp_path / "victim.py").write_text(HOPF)
+    proc = subprocess.Popen([sys.executable, "-m", "orbitlib", "analyse", "victim.py", "--quiet"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert proc.returncode == 130 and len(lines) == 1 and lines[0].startswith("error: interrupted"), err
+
+
+@pytest.mark.parametrize("body, words", [("import sys\nsys.exit(0)\n", "sys.exit(0)"),
+                                         ("import sys\nsys.exit(3)\n", "sys.exit(3)"),
+                                         ("raise KeyboardInterrupt\n", "raised KeyboardInterrupt itself")])
+def test_a_system_file_that_exits_is_a_system_file_error(tmp_path, body, words):
+    (tmp_path / "bad.py").write_text(body)
+    proc = _run(tmp_path, "bad.py", timeout=60)
+    assert proc.returncode == 2 and "SystemFileError" in _error_line(proc) and words in proc.stderr
