@@ -142,14 +142,15 @@ def _continuation(ham, energies: list[float], time_budget: float) -> dict:
     pos = [e for e in energies if e > 0]
     neg = [e for e in energies if e < 0]
     fam = continue_family(ham, max(pos) if pos else 0.0, e_min=min(neg) if neg else 0.0,
-                          step=max(abs(e) for e in energies) / 4 if any(energies) else None, rtol=1e-10, tol=1e-9,
+                          step=min(max(abs(e) for e in energies) / 4, 0.25) if any(energies) else None, rtol=1e-10,
+                          tol=1e-9,
                           time_budget=time_budget)
     out = []
     for e in energies:
         near = fam.circle(e)
         try:
             if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and (e > fam.e.max() or e < fam.e.min()):
-                raise ContinuationError(f"beyond the computed family, which ends at e = {near.e:.4g} "
+                raise ContinuationError(f"beyond the family's reach: the computed family ends at e = {near.e:.4g} "
                                         f"({fam.stop_reason})")
             c = near if abs(near.e - e) < 1e-12 else invariant_circle(ham, e, guess=near, rtol=1e-10, tol=1e-9)
             out.append({"e": e, "tau": c.tau, "residual": c.residual})
@@ -406,9 +407,12 @@ def _summary(res: dict) -> str:
 
 
 def _floats(text: str, what: str) -> list[float]:
-    """Comma-separated finite numbers (at least one)."""
+    """Comma-separated finite numbers (at least one, no empty items)."""
+    items = text.split(",")
+    if any(not v.strip() for v in items):
+        raise SystemFileError(f"{what} takes comma-separated numbers with no empty items, got {text!r}")
     try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
+        vals = [float(v) for v in items]
     except ValueError as exc:
         raise SystemFileError(f"{what} takes comma-separated numbers, got {text!r}") from exc
     if not vals:
@@ -550,7 +554,8 @@ def main(argv=None) -> int:
                           progress_file=quiet.terminal, time_budget=args.time_budget,
                           on_stage=lambda name: state.__setitem__("stage", name), feedback=args.feedback,
                           degree=args.degree, export_dir=args.export_feedback)
-        partial = "error" in res.get("costs", {})
+        partial = "error" in res.get("costs", {}) or any(
+            c.get("tau") is None for c in res.get("continuation", {}).get("circles", []))
         res["status"] = "partial" if partial else "ok"
         if args.no_timings:
             res.pop("timings", None)

@@ -239,3 +239,23 @@ def test_a_system_file_that_exits_is_a_system_file_error(tmp_path, body, words):
     (tmp_path / "bad.py").write_text(body)
     proc = _run(tmp_path, "bad.py", timeout=60)
     assert proc.returncode == 2 and "SystemFileError" in _error_line(proc) and words in proc.stderr
+
+
+# --- options -------------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("value", ["1,,2", ",1", "1,", "1, ,2"])
+def test_a_list_with_empty_items_is_refused(tmp_path, value):
+    (tmp_path / "victim.py").write_text(HOPF)
+    proc = _run(tmp_path, "victim.py", f"--continuation={value}", timeout=60)
+    assert proc.returncode == 2 and "no empty items" in _error_line(proc)
+
+
+@pytest.mark.parametrize("energy", ["-50", "1e6"])
+def test_an_energy_beyond_the_family_is_partial_not_ok(tmp_path, energy):
+    (tmp_path / "victim.py").write_text(HOPF)
+    proc = _run(tmp_path, "victim.py", f"--continuation={energy}", "--time-budget", "10", "--json", "out.json",
+                timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((tmp_path / "out.json").read_text())
+    (c,) = res["continuation"]["circles"]
+    assert res["status"] == "partial" and c["tau"] is None and "beyond the family's reach" in c["error"]

@@ -205,8 +205,9 @@ def test_a_far_energy_is_bounded_by_the_time_budget(tmp_path):
     proc, out, seconds = _cli(tmp_path, HOPF, "--continuation", "1000", "--time-budget", "5", timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert seconds < 60
-    (c,) = _strict_json(out)["continuation"]["circles"]
-    assert c["tau"] is None and "beyond the computed family" in c["error"]
+    res = _strict_json(out)
+    (c,) = res["continuation"]["circles"]
+    assert c["tau"] is None and "beyond the family's reach" in c["error"] and res["status"] == "partial"
 
 
 def _wait_for_cpu_seconds(pid: int, seconds: float, limit: float = 120.0) -> None:
