@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .control.collocation import OCPSettings
+from .core.integrate import DEFAULT_RTOL
 from .errors import OrbitlibError, SystemFileError
 from .tools.outputs import OutputFile, check_export_directory
 
@@ -229,7 +230,7 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
 
 def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
             time_budget: float = 120.0, on_stage=None, feedback: str = "series", degree: int = 4,
-            export_dir=None) -> dict:
+            export_dir=None, segments: int = 32, rtol: float = DEFAULT_RTOL, transient: float = 0.0) -> dict:
     """Run the pipeline on a loaded system specification; returns the JSON-ready result.
 
     Parameters
@@ -255,6 +256,13 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         Degree of the series.
     export_dir : path-like, optional
         Write the series feedback there as a CasADi Function and C code (:func:`orbitlib.tools.codegen.export_feedback`).
+
+    segments : int, optional
+        Segments of the monodromy and of the hypotheses' variational equations (``--segments``).
+    rtol : float, optional
+        CVODES relative tolerance of every integration (``--rtol``).
+    transient : float, optional
+        Guessed periods integrated before the orbit search, to fall onto a stable cycle (``--transient``).
 
     Returns
     -------
@@ -293,7 +301,9 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     try:
         stage(steps[0])
         system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
-        orbit = find_periodic_orbit(system, spec["z_guess"], spec["period_guess"])
+        orbit = find_periodic_orbit(system, spec["z_guess"], spec["period_guess"], rtol=rtol,
+                                    transient_periods=transient)
+        result["settings"] = {"segments": segments, "rtol": rtol, "transient_periods": transient}
         result["period"] = orbit.period
         result["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
         result["orbit_closure_error"] = orbit.closure_error
@@ -314,7 +324,7 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         lin = linearize(hamiltonian_system(problem))
         done(steps[2])
         stage(steps[3])
-        mono = monodromy(lin)
+        mono = monodromy(lin, segments=segments, rtol=rtol)
         split = mono.multipliers
         result["hamiltonian_multipliers"] = _complex_list(np.r_[split.unstable, split.stable_direct])
         result["hamiltonian_multipliers_log10_abs"] = [float(v) for v in split.spectrum.log10_modulus]
@@ -323,12 +333,12 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         done(steps[3])
         stage(steps[4])
         lq = lin.periodic_lq()
-        report = check_hypotheses(lq)
+        report = check_hypotheses(lq, segments=segments, rtol=rtol)
         result["hypotheses"] = report.as_dict()
         done(steps[4])
         report.raise_for_failure()
         stage(steps[5])
-        sol = solve_periodic_riccati(lq)
+        sol = solve_periodic_riccati(lq, rtol=rtol)
         tmin, tmax, tmean = sol.trace_stats()
         result["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
                              "periodicity_error": sol.periodicity_error, "segments": sol.segments,
@@ -531,6 +541,13 @@ def main(argv=None) -> int:
                    help="the nonlinear feedback of --compare-from: the power series of the HJE (any n, default) or the "
                         "lamination L (n = 2, 3; reports where L's region ends and why)")
     p.add_argument("--degree", type=int, default=4, help="degree of the series (default 4)")
+    p.add_argument("--segments", type=int, default=32, metavar="N",
+                   help="segments of the monodromy and the hypotheses (default 32; more for stiff or strongly unstable "
+                        "orbits)")
+    p.add_argument("--rtol", type=float, default=DEFAULT_RTOL, metavar="R",
+                   help=f"relative tolerance of every integration (default {DEFAULT_RTOL:g})")
+    p.add_argument("--transient", type=float, default=0.0, metavar="PERIODS",
+                   help="guessed periods to integrate before the orbit search, to fall onto a stable cycle (default 0)")
     p.add_argument("--export-feedback", metavar="DIR",
                    help="write the series feedback as a CasADi Function and C code with a control-loop header")
     args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
@@ -549,11 +566,18 @@ def main(argv=None) -> int:
             raise SystemFileError(f"--time-budget must be a positive number of seconds, got {args.time_budget}")
         if not 2 <= args.degree <= 12:
             raise SystemFileError(f"--degree must lie in [2, 12], got {args.degree}")
+        if not 2 <= args.segments <= 4096:
+            raise SystemFileError(f"--segments must lie in [2, 4096], got {args.segments}")
+        if not (math.isfinite(args.rtol) and 1e-14 <= args.rtol <= 1e-4):
+            raise SystemFileError(f"--rtol must lie in [1e-14, 1e-4], got {args.rtol}")
+        if not (math.isfinite(args.transient) and 0 <= args.transient <= 1e4):
+            raise SystemFileError(f"--transient must be a number of periods in [0, 1e4], got {args.transient}")
         with _quiet_stderr() as quiet:
             res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,
                           progress_file=quiet.terminal, time_budget=args.time_budget,
                           on_stage=lambda name: state.__setitem__("stage", name), feedback=args.feedback,
-                          degree=args.degree, export_dir=args.export_feedback)
+                          degree=args.degree, export_dir=args.export_feedback, segments=args.segments,
+                          rtol=args.rtol, transient=args.transient)
         partial = "error" in res.get("costs", {}) or any(
             c.get("tau") is None for c in res.get("continuation", {}).get("circles", []))
         res["status"] = "partial" if partial else "ok"
@@ -562,6 +586,8 @@ def main(argv=None) -> int:
         target.write(json.dumps(_strict(res), indent=2, allow_nan=False) + "\n")
     except OrbitlibError as exc:
         msg = " ".join(str(exc).split())
+        if type(exc).__name__ in ("MultiplierAccuracyError", "RiccatiAccuracyError", "IntegrationError"):
+            msg += " (command line: --segments N, --rtol R)"
         partial = getattr(exc, "partial", None)
         record = _error_record(f"{type(exc).__name__}: {msg}", partial)
         if partial:  # the stages that finished, with the error

@@ -91,6 +91,6 @@ def test_cli_exports_the_feedback_for_a_four_state_system(tmp_path):
     res = json.loads(out.read_text())
     c = res["costs"]
     assert c["nonlinear_feedback"] == {"method": "series", "degree": 4, **{k: c["nonlinear_feedback"][k]
-                                                                           for k in ("hje_residual_at_state",)}}
+                                                                           for k in ("hje_residual_at_state", "relative_hje_residual_at_state")}}
     assert c["J_nonlinear_feedback"] <= c["J_linear"] and abs(c["feedback_vs_optimal"]) < 1e-3
     assert all(Path(f).exists() for f in res["exported_feedback"]["files"])

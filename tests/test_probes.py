@@ -259,3 +259,131 @@ def test_an_energy_beyond_the_family_is_partial_not_ok(tmp_path, energy):
     res = json.loads((tmp_path / "out.json").read_text())
     (c,) = res["continuation"]["circles"]
     assert res["status"] == "partial" and c["tau"] is None and "beyond the family's reach" in c["error"]
+
+
+# --- every public function checks its arguments ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def hopf_objects():
+    import orbitlib as ol
+
+    system = ol.ControlSystem(lambda z: [z[0] - z[1] - z[0] * (z[0] ** 2 + z[1] ** 2),
+                                         z[0] + z[1] - z[1] * (z[0] ** 2 + z[1] ** 2)],
+                              lambda z: [[0.0], [1.0]], 2, 1, "Hopf")
+    orbit = ol.find_periodic_orbit(system, [1.0, 0.0], 6.3)
+    frame = ol.hale_frame(orbit)
+    problem = ol.OrbitalProblem(ol.transverse_system(system, frame), ol.QuadraticCost([[1.0]], [[1.0]]))
+    ham = ol.hamiltonian_system(problem)
+    lin = ol.linearize(ham)
+    ric = ol.solve_periodic_riccati(lin.periodic_lq())
+    return {"system": system, "orbit": orbit, "frame": frame, "problem": problem, "ham": ham, "lin": lin, "ric": ric}
+
+
+def _api_cases():
+    import orbitlib as ol
+    from orbitlib.control.simulate import simulate_state_feedback
+    from orbitlib.synthesis.continuation import invariant_circle
+    from orbitlib.synthesis.series import solve_series
+
+    u0 = lambda x: [0.0]  # noqa: E731
+    return [
+        ("monodromy(None)", lambda o: ol.monodromy(None), ol.InvalidSettingsError, "lin must be"),
+        ("monodromy(segments=0)", lambda o: ol.monodromy(o["lin"], segments=0), ol.InvalidSettingsError, "segments"),
+        ("hale_frame(None)", lambda o: ol.hale_frame(None), ol.InvalidSettingsError, "orbit must be"),
+        ("hale_frame(samples=-5)", lambda o: ol.hale_frame(o["orbit"], samples=-5), ol.InvalidSettingsError,
+         "samples"),
+        ("check_hypotheses('x')", lambda o: ol.check_hypotheses("x"), ol.InvalidSettingsError, "PeriodicLQ"),
+        ("to_x([nan, 0])", lambda o: o["frame"].to_x([np.nan, 0.0]), ol.InvalidSettingsError, "finite"),
+        ("to_x(3 entries)", lambda o: o["frame"].to_x([1.0, 0.0, 0.0]), ol.InvalidSettingsError, "2 entries"),
+        ("find_periodic_orbit(segments=0)", lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, segments=0),
+         ol.InvalidSettingsError, "segments"),
+        ("find_periodic_orbit(tol=nan)", lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, tol=np.nan),
+         ol.InvalidSettingsError, "tol"),
+        ("find_periodic_orbit(tol=-1)", lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, tol=-1.0),
+         ol.InvalidSettingsError, "tol"),
+        ("find_periodic_orbit(rtol=0)", lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, rtol=0.0),
+         ol.InvalidSettingsError, "rtol"),
+        ("find_periodic_orbit(transient_periods=-1)",
+         lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, transient_periods=-1),
+         ol.InvalidSettingsError, "transient_periods"),
+        ("find_periodic_orbit(period_guess=True)", lambda o: ol.find_periodic_orbit(o["system"], [1, 0], True),
+         ol.InvalidSettingsError, "period_guess"),
+        ("find_periodic_orbit(NaN condition)",
+         lambda o: ol.find_periodic_orbit(o["system"], [1, 0], 6.3, condition=lambda z: 0 * z[0] + np.nan),
+         ol.InvalidSettingsError, "condition"),
+        ("orbit_from_function(NaN samples)",
+         lambda o: ol.orbit_from_function(o["system"], lambda t: [np.nan, 0.0], 6.3), ol.InvalidSystemError,
+         "finite"),
+        ("simulate_state_feedback(horizon=nan)",
+         lambda o: simulate_state_feedback(o["problem"], u0, [0.0, 0.1], np.nan), ol.InvalidSettingsError,
+         "horizon"),
+        ("simulate_state_feedback(horizon=-1)",
+         lambda o: simulate_state_feedback(o["problem"], u0, [0.0, 0.1], -1.0), ol.InvalidSettingsError, "horizon"),
+        ("simulate_state_feedback(wrong feedback shape)",
+         lambda o: simulate_state_feedback(o["problem"], lambda x: [0.0, 1.0], [0.0, 0.1], 1.0),
+         ol.InvalidSettingsError, "1 finite inputs"),
+        ("simulate_state_feedback(through the centre)",
+         lambda o: simulate_state_feedback(o["problem"], u0, [0.0, 1.2], 1.0), ol.OutsideTubeError, "tube"),
+        ("invariant_circle(inf)", lambda o: invariant_circle(o["ham"], np.inf), ol.InvalidSettingsError, "finite"),
+        ("solve_series(other weights)",
+         lambda o: solve_series(o["problem"].with_cost(Q=[[5.0]]), o["ric"], degree=3), ol.SeriesInputError,
+         "another problem"),
+    ]
+
+
+@pytest.mark.parametrize("label", [c[0] for c in _api_cases()])
+def test_a_bad_argument_gets_a_typed_error(hopf_objects, label):
+    _, call, error, words = next(c for c in _api_cases() if c[0] == label)
+    with pytest.raises(error, match=words):
+        call(hopf_objects)
+
+
+# --- the textbook systems: relaxation oscillations, periods far off --------------------------------------------------
+
+def _vdp(mu: float):
+    import orbitlib as ol
+
+    return ol.ControlSystem(lambda z: [z[1], mu * (1 - z[0] ** 2) * z[1] - z[0]], lambda z: [[0.0], [1.0]], 2, 1,
+                            f"Van der Pol mu = {mu:g}")
+
+
+def _scipy_period_and_multiplier(mu: float):
+    """An independent reference: Radau (scipy) with event location over settled returns to ``z2 = 0`` (``z1 > 0``),
+    and the Floquet multiplier ``exp(int div f dt) = exp(int mu (1 - z1^2) dt)`` (Liouville) over the last period."""
+    from scipy.integrate import solve_ivp
+
+    def rhs(t, y):
+        return [y[1], mu * (1 - y[0] ** 2) * y[1] - y[0], mu * (1 - y[0] ** 2)]
+
+    def crossing(t, y):
+        return y[1]
+    crossing.direction = -1.0
+    sol = solve_ivp(rhs, [0, 12 * (3 + 1.6 * mu)], [2.0, 0.0, 0.0], method="Radau", rtol=1e-12, atol=1e-12,
+                    events=crossing)
+    t_ev, y_ev = sol.t_events[0], sol.y_events[0]
+    return float(t_ev[-1] - t_ev[-2]), float(np.exp(y_ev[-1][2] - y_ev[-2][2]))
+
+
+@pytest.mark.parametrize("mu", [3.0, 5.0, 10.0])
+def test_van_der_pol_relaxation_oscillations_are_found(mu):
+    """Van der Pol up to mu = 10: the period and the Floquet multiplier against scipy's Radau and Liouville's formula."""
+    import orbitlib as ol
+
+    orbit = ol.find_periodic_orbit(_vdp(mu), [2.0, 0.0], 8.0)
+    T_ref, mult_ref = _scipy_period_and_multiplier(mu)
+    assert abs(orbit.period - T_ref) < 1e-8 * T_ref
+    mult = orbit.floquet_multipliers[1].real
+    assert abs(np.log(mult) - np.log(mult_ref)) < 1e-6 * abs(np.log(mult_ref))  # multipliers down to 1e-97
+    assert abs(orbit.floquet_multipliers[0] - 1) < 1e-6
+    assert orbit.interpolation_error < 1e-8
+
+
+@pytest.mark.parametrize("factor", [0.5, 1e4 / 6.283185307179586])
+def test_a_period_guess_far_off_is_corrected_by_the_flow(factor):
+    """A period guess of 0.5 T or 1e4 on an attracting cycle: the flow's own return time finds the orbit, and says so."""
+    import orbitlib as ol
+
+    hopf = ol.ControlSystem(lambda z: [z[0] - z[1] - z[0] * (z[0] ** 2 + z[1] ** 2),
+                                       z[0] + z[1] - z[1] * (z[0] ** 2 + z[1] ** 2)], lambda z: [[0.0], [1.0]], 2, 1)
+    orbit = ol.find_periodic_orbit(hopf, [1.0, 0.0], factor * 2 * np.pi)
+    assert abs(orbit.period - 2 * np.pi) < 1e-10 and "return time" in orbit.cover_note

@@ -15,7 +15,8 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import IntegrationError
+from ..errors import IntegrationError, InvalidSettingsError
+from ..core.checks import finite_vector, positive_float, positive_int
 from ..core.integrate import _checked, _options, failure_reason
 from ..tools.interrupt import interruptible
 from .plant import Plant
@@ -130,11 +131,20 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     ------
     IntegrationError
         The closed loop could not be integrated (the feedback may not stabilise from ``s0``).
+    OutsideTubeError
+        The trajectory leaves the tube of the transverse coordinates (:meth:`~orbitlib.core.system.TransverseSystem.check_in_tube`).
+    InvalidSettingsError
+        ``s0`` is not ``n`` finite numbers, or ``horizon``, ``samples``, ``sample_time``, ``rtol`` are not positive.
     """
     n, m = plant.n, plant.m
+    where = "simulate_feedback"
+    s0 = finite_vector(s0, n, "s0", where)
+    horizon, rtol = positive_float(horizon, "horizon", where), positive_float(rtol, "rtol", where)
+    samples = positive_int(samples, "samples", where, minimum=2)
+    if sample_time is not None:
+        sample_time = positive_float(sample_time, "sample_time", where)
     s = ca.SX.sym("s", n)
     Jv = ca.SX.sym("J")
-    s0 = np.asarray(s0, dtype=float).reshape(-1)
     if sample_time is None:
         u = feedback(s)
         ode = ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))
@@ -170,7 +180,9 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
                                    f"{failure_reason(exc)}") from exc
         uu[-1] = uu[-2]
         t = np.arange(steps + 1) * sample_time
-    return ClosedLoopResult(t, traj[:, :n], plant.to_x(traj[:, :n]), uu, traj[:, -1], float(horizon), sample_time)
+    X = plant.to_x(traj[:, :n])
+    plant.problem.system.check_in_tube(X, t)
+    return ClosedLoopResult(t, traj[:, :n], X, uu, traj[:, -1], float(horizon), sample_time)
 
 
 def simulate_linear_feedback(plant: Plant, riccati, s0, horizon: float, **kwargs) -> ClosedLoopResult:
@@ -302,9 +314,25 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
     ------
     IntegrationError
         The integrator failed.
+    OutsideTubeError
+        The trajectory leaves the tube of the transverse coordinates (:meth:`~orbitlib.core.system.TransverseSystem.check_in_tube`).
+    InvalidSettingsError
+        ``x_init`` is not ``n`` finite numbers, ``horizon``, ``samples`` or ``rtol`` are not positive, or
+        ``feedback`` does not return ``m`` finite inputs at ``x_init``.
     """
     sys = problem.system
     n = problem.n
+    where = "simulate_state_feedback"
+    x_init = finite_vector(x_init, n, "x_init", where)
+    horizon, rtol = positive_float(horizon, "horizon", where), positive_float(rtol, "rtol", where)
+    samples = positive_int(samples, "samples", where, minimum=2)
+    sys.check_in_tube(x_init[None], np.zeros(1))
+    try:
+        u0 = np.asarray(feedback(x_init), dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSettingsError(f"{where}: feedback(x) must return {problem.m} numbers, got {exc}") from exc
+    if u0.size != problem.m or not np.all(np.isfinite(u0)):
+        raise InvalidSettingsError(f"{where}: feedback(x_init) must return {problem.m} finite inputs, got {u0}")
 
     def rhs(t, y):
         x = y[:n]
@@ -313,11 +341,12 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
 
     t_eval = np.linspace(0.0, horizon, samples)
     t0 = time.perf_counter()
-    sol = solve_ivp(rhs, [0.0, horizon], np.r_[np.asarray(x_init, float), 0.0], t_eval=t_eval, rtol=rtol,
+    sol = solve_ivp(rhs, [0.0, horizon], np.r_[x_init, 0.0], t_eval=t_eval, rtol=rtol,
                     atol=rtol * 1e-3, method="DOP853")
     if not sol.success:
         raise IntegrationError(f"closed-loop simulation failed: {sol.message}")
     x = sol.y[:n].T
+    sys.check_in_tube(x, sol.t)
     u = np.array([feedback(v) for v in x])
     res = ClosedLoopResult(sol.t, x, x, u, sol.y[n], float(horizon), None)
     object.__setattr__(res, "wall_time", time.perf_counter() - t0)

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import OutsideTubeError
+from .checks import finite_vector, positive_float, positive_int, require_instance
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _checked, _options
 from .orbit import PeriodicOrbit
@@ -96,7 +97,7 @@ class MovingFrame:
         numpy.ndarray
             The state ``z``, shape ``(n,)``.
         """
-        x = np.asarray(x, dtype=float)
+        x = finite_vector(x, self.orbit.system.n, "x", "MovingFrame.to_z")
         return self.gamma(x[0]) + self.Z(x[0]) @ x[1:]
 
     def psi_expr(self, x):
@@ -191,7 +192,7 @@ class MovingFrame:
             The nearest point is not unique (``z`` lies on the medial axis of the orbit) or the coordinates are
             singular at ``z``; the message says how far ``z`` is from that set.
         """
-        z = np.asarray(z, dtype=float).reshape(-1)
+        z = finite_vector(z, self.orbit.system.n, "z", "MovingFrame.to_x")
         T = self.period
         grid, pts = self._grid()
         d = np.linalg.norm(pts - z, axis=1)
@@ -347,6 +348,10 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
     IntegrationError
         The transport equation of the frame (``n >= 3``) could not be integrated.
     """
+    require_instance(orbit, PeriodicOrbit, "orbit", "hale_frame")
+    if samples is not None:
+        samples = positive_int(samples, "samples", "hale_frame", minimum=3)
+    rtol = positive_float(rtol, "rtol", "hale_frame")
     gamma = orbit.gamma.trimmed(trim)
     N = samples or (2 * gamma.modes + 1)
     N += 1 - N % 2

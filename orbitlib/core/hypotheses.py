@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
+from .checks import positive_float, positive_int, require_instance
 from .floquet import UNIT_CIRCLE_TOL, multipliers, split_multipliers
 from .integrate import DEFAULT_RTOL, _checked, _options, segment_transition_matrices
 from .riccati import PeriodicLQ
@@ -244,7 +245,12 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     ------
     IntegrationError
         A variational or Lyapunov equation could not be integrated.
+    InvalidSettingsError
+        ``lq`` is not a :class:`PeriodicLQ`, or ``segments``, ``rtol`` are not positive.
     """
+    require_instance(lq, PeriodicLQ, "lq", "check_hypotheses")
+    segments = positive_int(segments, "segments", "check_hypotheses")
+    rtol = positive_float(rtol, "rtol", "check_hypotheses")
     T = lq.period
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import MultiplierAccuracyError
+from .checks import positive_float, positive_int, require_instance
 from .floquet import MultiplierSplit, multipliers, segment_symplecticity_error, split_multipliers
 from .integrate import DEFAULT_RTOL, segment_transition_matrices
 from .linearization import LinearizationAlongOrbit, reorder_permutation
@@ -166,7 +167,11 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
     MultiplierAccuracyError
         A certificate fails (reciprocal pairs, trivial multipliers, symplecticity, block structure, determinant):
         more segments or a tighter ``rtol`` may help; the error carries the certificate.
+    InvalidSettingsError
+        ``lin`` is not a linearization, or ``segments``, ``rtol`` are not positive.
     """
+    require_instance(lin, LinearizationAlongOrbit, "lin", "monodromy")
+    segments, rtol = positive_int(segments, "segments", "monodromy"), positive_float(rtol, "rtol", "monodromy")
     n = lin.n
     T = lin.period
     tm_full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase)

@@ -9,7 +9,7 @@ physical time, ``gamma(0) = z_0``, with its Floquet multipliers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -19,6 +19,7 @@ from ..errors import (IntegrationError, InvalidSettingsError, InvalidSystemError
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _options, failure_reason, integrate
 from .newton import damped_newton
+from .checks import finite_vector, nonnegative_float, positive_float, positive_int, require_instance
 from .periodic_qr import product_eigenvalues
 from .system import ControlSystem
 
@@ -87,6 +88,33 @@ def _flow_function(system: ControlSystem, rtol: float) -> ca.Function:
     return ca.Function("phi", [zm, hm], [out, ca.jacobian(out, zm), ca.jacobian(out, hm)])
 
 
+def _segment_factors(phi: ca.Function, Z: np.ndarray, T: float, *, max_cond: float = 1e2,
+                     max_depth: int = 10) -> np.ndarray:
+    """The monodromy's factors over the shooting segments, each split in halves until it is well conditioned.
+
+    On a strongly attracting (stiff) cycle one segment can contract a direction by ``1e-18`` or more; its variational
+    matrix then loses that direction below the sensitivities' absolute accuracy (a computed singular value of exactly
+    0), and with it the Floquet multiplier. Halving a segment until its condition number is at most ``max_cond``
+    (at most ``max_depth`` times) keeps every factor's smallest singular value resolved (a cycle of rate 30: the
+    multiplier ``exp(-60 pi)`` to 8e-9 with ``max_cond = 1e2``, 2e-6 with ``1e6``, 0.4 % unsplit), and the periodic QR
+    (:func:`orbitlib.core.periodic_qr.product_eigenvalues`) multiplies them without forming the product.
+    """
+    out = []
+
+    def add(z: np.ndarray, h: float, depth: int) -> None:
+        J = np.array(phi(z, h)[1], dtype=float)
+        if depth < max_depth and not np.linalg.cond(J) <= max_cond:
+            add(z, h / 2, depth + 1)
+            add(np.array(phi(z, h / 2)[0], dtype=float).reshape(-1), h / 2, depth + 1)
+        else:
+            out.append(J)
+
+    K = Z.shape[0]
+    for j in range(K):
+        add(Z[j], T / K, 0)
+    return np.stack(out)
+
+
 def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float, K: int, rtol: float) -> np.ndarray:
     """Segment start points from the flow through ``z_guess``, forward or backward in time, whichever returns closer to
     ``z_guess`` after the guessed period (forward for an attracting orbit, backward for a repelling one)."""
@@ -111,6 +139,8 @@ def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float,
 
 
 def _validated_guess(system: ControlSystem, z_guess, period_guess) -> tuple[np.ndarray, float]:
+    if isinstance(period_guess, (bool, np.bool_)):
+        raise InvalidSettingsError(f"period_guess must be a positive finite number, got {period_guess!r}")
     try:
         z = np.asarray(z_guess, dtype=float).reshape(-1)
         T = float(period_guess)
@@ -137,6 +167,95 @@ def _condition_function(system: ControlSystem, condition) -> ca.Function | None:
     if c.shape[1] != 1 or c.shape[0] < 1:
         raise InvalidSystemError(f"condition(z) must return one or more expressions (a column), got shape {c.shape}")
     return ca.Function("condition", [z], [c, ca.jacobian(c, z)])
+
+
+def section_returns(system: ControlSystem, z_start, horizon: float, *, rtol: float = DEFAULT_RTOL,
+                    returns: int = 4, chunk: int = 2000, max_chunks: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Times and states where the flow from ``z_start`` returns to its Poincare section near ``z_start``.
+
+    The section is the hyperplane ``f(z_start)^T (z - z_start) = 0``, crossed in the flow's direction, within half the
+    trajectory's extent of ``z_start`` (so that a non-convex orbit's other crossings are not counted). The flow is
+    sampled at a step set by its own time scale (``0.05 / |Df(z_start)|``, at most ``horizon / 200``), in chunks of
+    ``chunk`` steps, until ``returns`` returns are found, the horizon is reached or ``max_chunks`` chunks are used;
+    the return times are located by linear interpolation and the states integrated to them.
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The system (its unforced flow).
+    z_start : array_like
+        The start, off any equilibrium.
+    horizon : float
+        The longest time integrated.
+    rtol : float, optional
+        CVODES relative tolerance.
+    returns : int, optional
+        Stop after this many returns.
+    chunk, max_chunks : int, optional
+        Steps per integration and the bound on their number.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(times, states)`` of the returns, shapes ``(k,)`` and ``(k, n)``.
+
+    Raises
+    ------
+    IntegrationError
+        The flow could not be integrated.
+    """
+    z_start = np.asarray(z_start, dtype=float).reshape(-1)
+    f_fn = system.functions[0]
+    f0 = system.drift(z_start)
+    dt = min(horizon / 200, 0.05 * _time_scale(system, z_start))
+    ts, Zs, t0, zc = [np.zeros(1)], [z_start[None]], 0.0, z_start
+    found = 0
+    for _ in range(max_chunks):
+        t = t0 + dt * np.arange(chunk + 1)
+        Z = integrate(lambda v: f_fn(v), zc, t - t0, rtol=rtol)
+        ts.append(t[1:])
+        Zs.append(Z[1:])
+        t0, zc = float(t[-1]), Z[-1]
+        s = (Z - z_start) @ f0
+        found += int(np.count_nonzero((s[:-1] < 0) & (s[1:] >= 0)))
+        if found >= returns or t0 >= horizon:
+            break
+    t, Z = np.concatenate(ts), np.concatenate(Zs)
+    s = (Z - z_start) @ f0
+    extent = float(np.ptp(Z, axis=0).max())
+    idx = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+    idx = idx[np.linalg.norm(Z[idx] - z_start, axis=1) < 0.5 * max(extent, 1e-300)]
+    times = t[idx] + (t[idx + 1] - t[idx]) * (-s[idx]) / (s[idx + 1] - s[idx])
+    if times.size == 0:
+        return times, np.empty((0, system.n))
+    states = np.stack([integrate(lambda v: f_fn(v), Z[i], [0.0, tr - t[i]], rtol=rtol)[-1] if tr > t[i] else Z[i]
+                       for i, tr in zip(idx, times)])
+    return times, states
+
+
+def _time_scale(system: ControlSystem, z: np.ndarray) -> float:
+    """``1 / |Df(z)|``: the flow's own time scale at ``z``."""
+    x = ca.SX.sym("z", system.n)
+    J = np.array(ca.Function("Df", [x], [ca.jacobian(system.functions[0](x), x)])(z), dtype=float)
+    return 1.0 / max(float(np.linalg.norm(J, 2)), 1e-300)
+
+
+def _retry_from_the_cycle(system: ControlSystem, z_guess: np.ndarray, period_guess: float, rtol: float):
+    """After a failed shooting: the flow's own return time and a start on the cycle it falls onto, or ``None``.
+
+    Integrates up to six returns to the section (at most ``60 period_guess``) from the guess (an attracting cycle
+    draws the state onto itself) and reads the period off the last two; ``None`` when the returns do not settle.
+    """
+    try:
+        times, states = section_returns(system, z_guess, 60.0 * period_guess, rtol=rtol, returns=6)
+    except IntegrationError:
+        return None
+    if times.size < 3:
+        return None
+    T = float(times[-1] - times[-2])
+    if not (np.isfinite(T) and T > 0) or abs(T - float(times[-2] - times[-3])) > 1e-3 * T:
+        return None  # the returns have not settled: no attracting cycle here
+    return states[-1], T
 
 
 def _dense(system: ControlSystem, Z: np.ndarray, T: float, per_segment: int, rtol: float) -> tuple:
@@ -233,12 +352,60 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
         The orbit belongs to a continuous family (the multiplier 1 is not simple): give a ``condition`` or use
         :func:`orbit_from_function`.
     """
+    where = "find_periodic_orbit"
+    require_instance(system, ControlSystem, "system", where, InvalidSystemError)
     n = system.n
     z_guess, period_guess = _validated_guess(system, z_guess, period_guess)
+    segments, max_iter = positive_int(segments, "segments", where), positive_int(max_iter, "max_iter", where)
+    tol, rtol = positive_float(tol, "tol", where), positive_float(rtol, "rtol", where)
+    transient_periods = nonnegative_float(transient_periods, "transient_periods", where)
+    if samples is not None:
+        samples = positive_int(samples, "samples", where, minimum=3)
+    if condition is None and period_guess > 1e3 * _time_scale(system, z_guess):
+        # a period of more than a thousand of the flow's own time scales: shooting over it is slow and ill-posed;
+        # the flow's return time to its section (if it settles) is the better guess
+        retry = _retry_from_the_cycle(system, z_guess, period_guess, rtol)
+        if retry is not None and not 0.5 < retry[1] / period_guess < 2.0:
+            orbit = _shoot(system, retry[0], retry[1], segments, tol, max_iter, rtol, 0.0, samples, condition)
+            note = (f"the period guess {period_guess:g} is far from the return time {retry[1]:.6g} of the flow from "
+                    "z_guess to its section; the orbit was found from there")
+            return replace(orbit, cover_note="; ".join(v for v in (note, orbit.cover_note) if v))
+    try:
+        return _shoot(system, z_guess, period_guess, segments, tol, max_iter, rtol, transient_periods, samples,
+                      condition)
+    except (OrbitNotClosedError, OrbitIsEquilibriumError) as first:
+        if condition is not None or getattr(first, "at_the_guess", False):
+            raise
+        retry = _retry_from_the_cycle(system, z_guess, period_guess, rtol)
+        if retry is None:
+            raise
+        z_cycle, T_flow = retry
+        try:
+            orbit = _shoot(system, z_cycle, T_flow, segments, tol, max_iter, rtol, 0.0, samples, condition)
+        except (OrbitNotClosedError, OrbitIsEquilibriumError):
+            err = type(first)(f"{first}. The flow from z_guess falls onto a cycle that returns to its section after "
+                              f"T = {T_flow:.6g}, but shooting did not close it either: use more segments")
+            err.__dict__.update(first.__dict__)
+            raise err from first
+        note = (f"shooting from the guess (period {period_guess:g}) did not close; the flow from z_guess falls onto "
+                f"a cycle with return time {T_flow:.6g}, and the orbit was found from there")
+        return replace(orbit, cover_note="; ".join(v for v in (note, orbit.cover_note) if v))
+
+
+def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segments: int, tol: float,
+           max_iter: int, rtol: float, transient_periods: float, samples: int | None, condition) -> PeriodicOrbit:
+    """The multiple shooting of :func:`find_periodic_orbit` from validated settings (see there)."""
+    where = "find_periodic_orbit"
+    n = system.n
     cond_fn = _condition_function(system, condition)
+    if cond_fn is not None and not all(np.all(np.isfinite(np.array(v, dtype=float))) for v in cond_fn(z_guess)):
+        raise InvalidSettingsError(f"{where}: condition(z) or its derivative is not finite at z_guess = "
+                                   f"{np.array2string(z_guess, precision=4)}; give a condition defined there")
     f_ref = system.drift(z_guess)
     if np.linalg.norm(f_ref) < 1e-12 * max(1.0, np.linalg.norm(z_guess)):
-        raise OrbitIsEquilibriumError(f"z_guess = {z_guess} is an equilibrium (f(z_guess) = 0); start on the orbit")
+        exc = OrbitIsEquilibriumError(f"z_guess = {z_guess} is an equilibrium (f(z_guess) = 0); start on the orbit")
+        exc.at_the_guess = True  # nothing to retry from
+        raise exc
     K = max(1, int(segments))
     try:
         if transient_periods > 0:
@@ -316,7 +483,7 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             f"shooting converged to an equilibrium near {np.array2string(Z[0], precision=4)} (|f| = "
             f"{min(speeds):.2g}, amplitude {amplitude:.2g} from {guess_amplitude:.2g}); start closer to the periodic "
             "orbit")
-    factors = np.stack([np.array(phi(Z[j], T / K)[1], dtype=float) for j in range(K)])
+    factors = _segment_factors(phi, Z, T)
     mu = _floquet(factors)
     unit = int(np.sum(np.abs(mu - 1.0) < 1e-6))
     if cond_fn is None and unit > 1:
@@ -352,7 +519,10 @@ def _conservative(phi: ca.Function, z: np.ndarray, T: float, tol: float = 1e-6) 
         J = np.array(phi(z, T)[1], dtype=float)
     except RuntimeError:
         return False
-    return bool(np.all(np.abs(np.log(np.abs(np.linalg.eigvals(J)))) < tol)) if np.all(np.isfinite(J)) else False
+    if not np.all(np.isfinite(J)):
+        return False
+    moduli = np.abs(np.linalg.eigvals(J))
+    return bool(np.all(moduli > 0) and np.all(np.abs(np.log(moduli)) < tol))
 
 
 def _floquet(factors: np.ndarray) -> np.ndarray:
@@ -406,10 +576,18 @@ def _refine_spectral(system: ControlSystem, samples: np.ndarray, T: float, z_ref
         if cond_fn is not None:
             Jac[N * n + 1:, :n] = dc.reshape(-1, n)
         # least squares: for an orbit in a continuous family (not isolated) the Jacobian is singular
-        step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
+        try:
+            step = np.linalg.solve(Jac, -r) if Jac.shape[0] == Jac.shape[1] else np.linalg.lstsq(Jac, -r, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            step = np.linalg.lstsq(Jac, -r, rcond=None)[0]
+        if not np.all(np.isfinite(step)):
+            return g, float("nan")
         g = g + step[:-1].reshape(N, n)
         T = T + step[-1]
     return g, float(T)
+
+
+MAX_SAMPLES = 4200  # the bound on the samples of an orbit's interpolant (the last doubling reaches 2000-4100)
 
 
 def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, samples: int | None,
@@ -418,7 +596,8 @@ def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, s
 
     Each sample is integrated from the shooting node just before it (never over more than one segment), so a
     repelling or saddle-type orbit is sampled as accurately as an attracting one. The number of samples doubles
-    until the top quarter of the harmonics is negligible (or ``samples`` is given).
+    until the top quarter of the harmonics is negligible (or ``samples`` is given); at each count the samples are
+    refined by Fourier collocation, kept only where that converges (an unresolved grid can throw it off).
     """
     f_fn = system.functions[0]
     z0 = Z[0]
@@ -438,16 +617,21 @@ def _sample_orbit(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, s
                 times = np.r_[0.0, local[local > 0]]  # the node itself is the first output of the integration
                 out = integrate(lambda z: f_fn(z), Z[j], times, rtol=rtol) if times.size > 1 else Z[j][None]
                 traj[idx] = out[1:] if local[0] > 0 else out
-        traj, T = _refine_spectral(system, traj, T, z0, f_ref, cond_fn=cond_fn)
-        gamma = PeriodicInterpolant.from_samples(traj, T)
-        if samples is not None or gamma.tail_ratio() < 1e-13 or count > 2000:
+        refined, T_ref = _refine_spectral(system, traj, T, z0, f_ref, cond_fn=cond_fn)
+        converged = bool(np.isfinite(T_ref) and abs(T_ref - T) <= 1e-6 * T)
+        # an under-resolved grid (a relaxation oscillation on 33 nodes) can throw the refinement off: then the
+        # integrated samples stand, the shooting's period is kept, and the grid is refined
+        gamma = PeriodicInterpolant.from_samples(refined, T_ref) if converged else \
+            PeriodicInterpolant.from_samples(traj, T)
+        if samples is not None or (converged and gamma.tail_ratio() < 1e-13) or 2 * count + 1 > MAX_SAMPLES:
             break
         count = 2 * count + 1
+    T_ref = T_ref if converged else float("nan")
     mid = uniform_nodes(T, count) + 0.5 * T / count
     g = gamma(mid)
     fg = np.stack([system.drift(v) for v in g])
     err = float(np.max(np.abs(gamma(mid, derivative=1) - fg)) / max(1e-300, np.max(np.abs(fg))))
-    return gamma, err, T
+    return gamma, err, T_ref
 
 
 def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples: int = 65, tol: float = 1e-9,
@@ -479,18 +663,22 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
 
     Raises
     ------
-    ValueError
-        ``gamma(t)`` does not have ``n`` entries.
+    InvalidSystemError
+        ``gamma(t)`` does not return ``n`` finite numbers.
+    InvalidSettingsError
+        ``period``, ``samples``, ``tol`` or ``rtol`` is not a positive number (``samples`` an integer >= 3).
     OrbitNotClosedError
         ``gamma`` is not periodic or ``gamma' != f(gamma)``.
     IntegrationError
         The variational equation could not be integrated.
     """
+    where = "orbit_from_function"
+    require_instance(system, ControlSystem, "system", where, InvalidSystemError)
+    period, tol, rtol = (positive_float(v, k, where) for v, k in ((period, "period"), (tol, "tol"), (rtol, "rtol")))
+    samples = positive_int(samples, "samples", where, minimum=3)
     samples += 1 - samples % 2
     t = uniform_nodes(period, samples)
-    pts = np.stack([np.asarray(gamma(tj), dtype=float).reshape(-1) for tj in t])
-    if pts.shape[1] != system.n:
-        raise ValueError(f"gamma(t) must have {system.n} entries, got {pts.shape[1]}")
+    pts = np.stack([finite_vector(gamma(tj), system.n, f"gamma({tj:.4g})", where, InvalidSystemError) for tj in t])
     closure = float(np.linalg.norm(np.asarray(gamma(period), dtype=float).reshape(-1) - pts[0]))
     interp = PeriodicInterpolant.from_samples(pts, period)
     mid = t + 0.5 * period / samples

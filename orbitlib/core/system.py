@@ -21,7 +21,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from ..errors import InvalidSystemError
+from ..errors import InvalidSystemError, OutsideTubeError
+
+MIN_DOMAIN = 0.05  # the smallest det Dpsi ratio at which the moving coordinates are trusted (MovingFrame.to_x)
 
 __all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix",
            "check_not_nan_everywhere"]
@@ -547,6 +549,37 @@ class TransverseSystem:
         on_orbit = ca.vertcat(x[0], ca.SX.zeros(self.n - 1))
         det = ca.det(ca.jacobian(self.embedding_fn(x), x))
         return ca.Function("coordinate_domain", [x], [ca.cse(det / ca.substitute(det, x, on_orbit))])
+
+    def check_in_tube(self, X, t=None, min_domain: float = MIN_DOMAIN) -> None:
+        """Raise :class:`~orbitlib.errors.OutsideTubeError` at the first state outside the tube of the coordinates.
+
+        For a system derived through ``z = psi(x)`` (eq. def_trafo_Hale) the transverse coordinates are one-to-one
+        where :attr:`coordinate_domain_fn` stays above ``min_domain``; beyond it (past the centre of curvature) a state
+        has run into another chart and neither the dynamics nor the cost in ``x`` mean anything. A model stated
+        directly in transverse coordinates is not checked.
+
+        Parameters
+        ----------
+        X : array_like
+            Transverse states, shape ``(N, n)``.
+        t : array_like, optional
+            Their times (for the message).
+        min_domain : float, optional
+            Smallest accepted ratio (as :meth:`orbitlib.core.frame.MovingFrame.to_x`).
+        """
+        fn = self.coordinate_domain_fn
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if fn is None or len(X) == 0:
+            return
+        c = np.array(fn.map(len(X))(X.T), dtype=float).ravel()
+        bad = np.flatnonzero(~(c > min_domain))
+        if bad.size:
+            i = int(bad[0])
+            when = f" at t = {np.asarray(t, dtype=float)[i]:.4g}" if t is not None else ""
+            raise OutsideTubeError(f"the state x = {np.array2string(X[i], precision=4)}{when} lies outside the tube of "
+                                   f"the moving coordinates (det Dpsi ratio {c[i]:.3g} <= {min_domain:g}): there eq. "
+                                   "(def_trafo_Hale) is not one-to-one and neither the dynamics nor the cost in x "
+                                   "mean anything; start closer to the orbit")
 
     @cached_property
     def parts_fn(self) -> ca.Function:

@@ -14,6 +14,8 @@ requested limit or until the step collapses, which marks the limit of the comput
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
 from dataclasses import dataclass, field
 
@@ -21,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ContinuationError, IntegrationError, InvalidSettingsError
+from ..core.checks import positive_float, positive_int, require_instance
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _options
 from ..core.newton import damped_newton
@@ -234,8 +237,16 @@ def invariant_circle(ham: HamiltonianSystem, e: float, *, guess: InvariantCircle
     ------
     ContinuationError
         Newton did not converge to the tolerance.
+    InvalidSettingsError
+        ``e`` is not finite, or ``segments``, ``tol``, ``max_iter``, ``rtol`` are not positive.
     """
-    return _circle(_Shooter(ham, rtol), ham.period, e, guess, segments, tol, max_iter)
+    where = "invariant_circle"
+    require_instance(ham, HamiltonianSystem, "ham", where)
+    if not (isinstance(e, numbers.Real) and not isinstance(e, bool) and math.isfinite(e)):
+        raise InvalidSettingsError(f"{where}: the energy e must be a finite number, got {e!r}")
+    segments, max_iter = positive_int(segments, "segments", where), positive_int(max_iter, "max_iter", where)
+    tol, rtol = positive_float(tol, "tol", where), positive_float(rtol, "rtol", where)
+    return _circle(_Shooter(ham, rtol), ham.period, float(e), guess, segments, tol, max_iter)
 
 
 def _circle(sh: _Shooter, T: float, e: float, guess, K: int, tol: float, max_iter: int,

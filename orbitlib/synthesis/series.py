@@ -722,11 +722,17 @@ class SeriesSolution:
                               self.period, self.riccati, cert, self.problem, interp)
 
     def _prepare(self, x):
-        x = np.asarray(x, dtype=float)
+        try:
+            x = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise SeriesInputError(f"states must be arrays of n = {self.n} numbers, got {x!r:.80}") from None
         single = x.ndim == 1
         X = np.atleast_2d(x)
-        if X.shape[-1] != self.n:
+        if X.ndim != 2 or X.shape[-1] != self.n:
             raise SeriesInputError(f"states must have n = {self.n} entries, got shape {x.shape}")
+        if not np.all(np.isfinite(X)):
+            raise SeriesInputError("states must be finite, got NaN or inf entries")
+        self.problem.system.check_in_tube(X)
         return X, single
 
     def V(self, x):
@@ -1027,6 +1033,24 @@ def _check_inputs(problem, riccati, degree, phases, quadrature_points):
         raise SeriesInputError(f"quadrature_points must lie in [1, 20], got {quadrature_points}")
 
 
+def _check_riccati_residual(problem, t, P, dP, A, Rbar, rtol: float = 1e-6) -> float:
+    """The PRE residual of ``P`` with this problem's ``A``, ``Rbar`` and ``Q`` (eq. p1Riccati) at the phases ``t``:
+    a solution of another problem (other weights, the same orbit) is refused with :class:`SeriesInputError`."""
+    k = P.shape[1]
+    Q = np.stack([problem.cost.Q_at(float(v), k) for v in t])
+    AtP = np.swapaxes(A, 1, 2) @ P
+    PRP = P @ Rbar @ P
+    res = dP + AtP + np.swapaxes(AtP, 1, 2) - PRP + Q
+    scale = max(float(np.abs(Q).max()), float(np.abs(PRP).max()), float(np.abs(AtP).max()), 1e-300)
+    err = float(np.abs(res).max()) / scale
+    if not err <= rtol:
+        raise SeriesInputError(f"the Riccati solution does not solve this problem's periodic Riccati equation "
+                               f"(relative residual {err:.2e} > {rtol:g}): it belongs to another problem (other "
+                               "weights Q, R?); pass solve_periodic_riccati(linearize(hamiltonian_system(problem))"
+                               ".periodic_lq())")
+    return err
+
+
 def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk_bytes):
     """One pass of the order-by-order solution on ``N`` equispaced phases; returns node coefficients and stats."""
     k = problem.n - 1
@@ -1047,6 +1071,7 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     if np.max(np.abs(lq_A - A[:: max(1, N // 8)])) > 1e-6 * max(1.0, np.max(np.abs(A))):
         raise SeriesInputError("the Riccati solution's A(t) differs from the problem's linearization: pass the PRE "
                                "solution of this problem (linearize(hamiltonian_system(problem)).periodic_lq())")
+    _check_riccati_residual(problem, t, P, dP, A, Rbar)
     sigma, omega = _gauss(quad)
     Phi_q, Phi_seg = _closed_loop_transitions(_closed_loop_fn(riccati), T, N, sigma, rtol)
     M_cl = np.eye(k)
