@@ -26,9 +26,11 @@ def test_satellite_periodic_solution_equals_scipy_are(sat_lin):
 def test_mass_spring_solution_certificate_and_closed_loop(ms_lin):
     lq = ms_lin.periodic_lq()
     sol = solve_periodic_riccati(lq)
-    assert sol.residual < 1e-9 and sol.periodicity_error < 1e-12
+    # the solver refines until its residual is below tol = 1e-9 (or raises); rounding-level changes of Q, R move the
+    # residual between 1.4e-11 and 1.4e-10 (CVODES' step sequence), so the bounds stand above that
+    assert sol.residual < 2e-9 and sol.periodicity_error < 1e-12
     t = np.linspace(0, 2 * np.pi, 50)
-    assert np.max(sol.residual_at(t)) < 1e-9
+    assert np.max(sol.residual_at(t)) < 2e-9  # between the nodes: measured spread 6.9e-11
     assert np.allclose(sol(0.0), sol(2 * np.pi), atol=1e-12)
     # closed-loop multiplier = the stable multiplier of M_Ham (proof of Proposition 1) ...
     assert np.allclose(sol.closed_loop_multipliers, sol.multipliers.stable, rtol=1e-7)

@@ -115,7 +115,8 @@ class MultiplierSplit:
     on_unit_circle : numpy.ndarray
         Multipliers with ``| |lambda| - 1 | < UNIT_CIRCLE_TOL`` (Proposition I.1 needs none).
     reciprocal_pair_error : float
-        ``max |lambda_u lambda_s - 1|`` over matched pairs (computed in log form: meaningful at any spread).
+        ``max |lambda_u lambda_s - 1| / max(1, |log |lambda_u||)`` over matched pairs (computed in log form, and
+        relative to the size of the log-moduli, whose integration error grows with them: meaningful at any spread).
     spectrum : ProductSpectrum
         Log-moduli, angles and the determinant certificate of the periodic QR iteration.
     """
@@ -169,7 +170,10 @@ def split_multipliers(factors) -> MultiplierSplit:
         remaining.remove(j)
         matched.append(lam[j])
         log_prod = sp.log_modulus[i] + sp.log_modulus[j]
-        pair_err = max(pair_err, abs(np.expm1(log_prod + 1j * (sp.angle[i] + sp.angle[j]))))
+        # relative to the log-modulus: each one accumulates integration error in proportion to its size (a pair
+        # e^{+-63} of a strong cycle is reciprocal to ~2e-9 absolute, 3e-11 relative)
+        pair_err = max(pair_err, abs(np.expm1(log_prod + 1j * (sp.angle[i] + sp.angle[j])))
+                       / max(1.0, abs(float(sp.log_modulus[i]))))
     return MultiplierSplit(lam, unstable, stable, np.array(matched), on, float(pair_err), sp)
 
 

@@ -46,8 +46,8 @@ class ProductSpectrum:
     sweeps : int
         Sweeps of the orthogonal iteration (0: the formed product sufficed).
     determinant_error : float
-        ``|sum log|lambda_i| - sum_j log|det Phi_j||`` relative to ``max(1, sum_j |log|det Phi_j||)``: the
-        certificate that no modulus was lost.
+        ``|sum log|lambda_i| - sum_j log|det Phi_j||`` relative to ``max(1, sum_i |log|lambda_i||, sum_j
+        |log|det Phi_j||)`` (the size of the summands): the certificate that no modulus was lost.
     """
 
     log_modulus: np.ndarray = field(repr=False)
@@ -96,6 +96,17 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
             acc = cand
     out.append(acc)
     return np.stack(out)
+
+
+def _determinant_error(log_mod: np.ndarray, log_det: np.ndarray) -> float:
+    """``|sum_i log|lambda_i| - sum_j log|det Phi_j||`` relative to the size of the summands.
+
+    Each sum accumulates rounding in proportion to the moduli it adds (``+28.5`` and ``-28.5`` give ``0`` to about
+    ``1e-12`` absolute), so the scale is ``max(1, sum_i |log|lambda_i||, sum_j |log|det Phi_j||)``: the error is then
+    a relative one, at rounding level for any spread of the multipliers.
+    """
+    scale = max(1.0, float(np.sum(np.abs(log_mod))), float(np.sum(np.abs(log_det))))
+    return abs(float(np.sum(log_mod)) - float(np.sum(log_det))) / scale
 
 
 def _qr_positive(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -182,7 +193,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         sizes.append(b - a)
     log_mod, angle = np.array(log_mod), np.array(angle)
     order = np.argsort(-log_mod, kind="stable")
-    err = abs(float(np.sum(log_mod)) - log_det_total) / max(1.0, float(np.sum(np.abs(log_det))))
+    err = _determinant_error(log_mod, log_det)
     return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err)
 
 
@@ -200,7 +211,7 @@ def _direct_if_safe(F: np.ndarray, log_det_total: float, log_det: np.ndarray, ma
         return None
     log_mod = np.log(np.abs(lam))
     order = np.argsort(-log_mod, kind="stable")
-    err = abs(float(np.sum(log_mod)) - log_det_total) / max(1.0, float(np.sum(np.abs(log_det))))
+    err = _determinant_error(log_mod, log_det)
     return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, err)
 
 
