@@ -387,3 +387,21 @@ def test_a_period_guess_far_off_is_corrected_by_the_flow(factor):
                                        z[0] + z[1] - z[1] * (z[0] ** 2 + z[1] ** 2)], lambda z: [[0.0], [1.0]], 2, 1)
     orbit = ol.find_periodic_orbit(hopf, [1.0, 0.0], factor * 2 * np.pi)
     assert abs(orbit.period - 2 * np.pi) < 1e-10 and "return time" in orbit.cover_note
+
+
+@pytest.mark.parametrize("Q, R", [("1e12", "1e-12"), ("1e12", "1.0")])
+def test_weights_over_many_decades_are_refused_naming_their_scale(tmp_path, Q, R):
+    (tmp_path / "w.py").write_text(HOPF.replace("Q = [[1.0]]", f"Q = [[{Q}]]").replace("R = [[1.0]]", f"R = [[{R}]]"))
+    proc = _run(tmp_path, "w.py", timeout=120)
+    assert proc.returncode == 2 and "InvalidCostError" in _error_line(proc) and "weights' scale" in proc.stderr
+
+
+def test_weights_scaled_together_give_the_same_feedback(hopf_objects):
+    """Scaling Q and R by the same factor (1e6) scales P and leaves the gain: the weights' ratio is what matters."""
+    import orbitlib as ol
+
+    lq = hopf_objects["lin"].periodic_lq()
+    scaled = ol.linearize(ol.hamiltonian_system(hopf_objects["problem"].with_cost(Q=[[1e6]], R=[[1e6]])))
+    P1, P2 = hopf_objects["ric"], ol.solve_periodic_riccati(scaled.periodic_lq())
+    assert abs(lq.hamiltonian_rate() - scaled.periodic_lq().hamiltonian_rate()) < 1e-9 * lq.hamiltonian_rate()
+    assert np.allclose(P2(0.7), 1e6 * P1(0.7), rtol=1e-8) and np.allclose(P2.gain(0.7), P1.gain(0.7), rtol=1e-8)

@@ -169,9 +169,12 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
         more segments or a tighter ``rtol`` may help; the error carries the certificate.
     InvalidSettingsError
         ``lin`` is not a linearization, or ``segments``, ``rtol`` are not positive.
+    InvalidCostError
+        The weights' scale makes the Hamiltonian too stiff to integrate over a period.
     """
     require_instance(lin, LinearizationAlongOrbit, "lin", "monodromy")
     segments, rtol = positive_int(segments, "segments", "monodromy"), positive_float(rtol, "rtol", "monodromy")
+    lin.periodic_lq().check_integrable(segments, "monodromy")
     n = lin.n
     T = lin.period
     tm_full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase)

@@ -200,6 +200,55 @@ class PeriodicLQ:
         A = self.A(t)
         return ca.Function("Ham", [t], [ca.vertcat(ca.horzcat(A, -self.Rbar(t)), ca.horzcat(-self.Q(t), -A.T))])
 
+    def hamiltonian_rate(self, samples: int = 64) -> float:
+        """``max_t rho(Ham(t))``: the fastest rate (1/time) of the linear Hamiltonian system (eq. lin_hamiltoniansys).
+
+        Scaling ``Q`` and ``R`` together leaves it unchanged; their ratio sets it (``sqrt(|Q| |Rbar|)`` for large
+        weights), and with it the stiffness of every variational and Riccati integration over a period.
+
+        Parameters
+        ----------
+        samples : int, optional
+            Equispaced phases sampled.
+
+        Returns
+        -------
+        float
+            The largest spectral radius of ``Ham(t)`` over the samples.
+        """
+        t = uniform_nodes(self.period, samples)
+        H = np.array(self.Ham_fn.map(samples)(t[None, :]), dtype=float).reshape(2 * self.k, samples, 2 * self.k)
+        return float(max(np.max(np.abs(np.linalg.eigvals(H[:, j, :]))) for j in range(samples)))
+
+    def check_integrable(self, segments: int, where: str, max_growth: float = 1e5) -> None:
+        """Refuse weights whose scale makes the Hamiltonian too stiff to integrate over a period, naming the scale.
+
+        Parameters
+        ----------
+        segments : int
+            Segments the period will be integrated in.
+        where : str
+            The calling function, for the message.
+        max_growth : float, optional
+            Largest ``rate * T`` accepted: CVODES resolves the unstable modes ``exp(+rate t)`` with about that many
+            steps, and each segment may grow by at most ``exp(rate T / segments)``.
+
+        Raises
+        ------
+        InvalidCostError
+            ``rate * T > max_growth`` or ``rate * T / segments > 600`` (the double range).
+        """
+        rate = self.hamiltonian_rate()
+        growth = rate * self.period
+        if not (np.isfinite(growth) and growth <= max_growth and growth / segments <= 600.0):
+            _, Rb, Q = self.matrices(uniform_nodes(self.period, 64))
+            raise InvalidCostError(
+                f"{where}: the weights' scale makes the Hamiltonian too stiff to integrate: its fastest rate is "
+                f"{rate:.3g} per unit time, {growth:.3g} over one period (|Q| = {np.abs(Q).max():.3g}, |Rbar| = "
+                f"{np.abs(Rb).max():.3g}; the rate is about sqrt(|Q| |Rbar|)). Scaling Q and R together changes "
+                "nothing; bring their ratio closer to 1 (a closed-loop bandwidth near the orbit's frequency), or use "
+                f"more segments (growth {growth / segments:.3g} per segment, at most 600)")
+
     def matrices(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``A, Rbar, Q`` at ``times``, each of shape ``(len(times), k, k)``.
 
@@ -450,12 +499,15 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         The residual stays above ``tol`` at ``max_segments``.
     IntegrationError
         The variational equation of ``Ham`` could not be integrated.
+    InvalidCostError
+        The weights' scale makes ``Ham`` too stiff to integrate over a period (:meth:`PeriodicLQ.check_integrable`).
     """
     k = lq.k
     T = lq.period
     N = int(segments or 65)
     if N % 2 == 0:
         N += 1
+    lq.check_integrable(max(N, max_segments), "solve_periodic_riccati")
     previous = np.inf
     while True:
         tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
