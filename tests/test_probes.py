@@ -216,16 +216,19 @@ def test_an_optimum_above_a_feasible_cost_is_reported_unverified(monkeypatch, ra
 
 # --- Ctrl-C from the first instant, and a system file that exits --------------------------------------------------
 
-@pytest.mark.parametrize("delay", [0.15, 0.5, 1.0])
-def test_ctrl_c_during_the_imports_prints_one_line_and_exits_130(tmp_path, delay):
+@pytest.mark.parametrize("cpu_seconds", [0.1, 0.3, 0.6])
+def test_ctrl_c_during_the_imports_prints_one_line_and_exits_130(tmp_path, cpu_seconds):
+    """Ctrl-C while numpy, scipy and CasADi are imported (about 0.7 s of CPU): one line, status 130. The instants
+    are measured in the process's own CPU time, so a loaded machine does not move them before Python's start."""
     import signal
-    import time
+
+    from processes import wait_for_cpu_seconds
 
     (tmp_path / "victim.py").write_text(HOPF)
     proc = subprocess.Popen([sys.executable, "-m", "orbitlib", "analyse", "victim.py", "--quiet"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(delay)
+    wait_for_cpu_seconds(proc.pid, cpu_seconds)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]

@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 import orbitlib as ol
 from orbitlib.core.riccati import PeriodicLQ
 from perturbation import assert_tolerance_above_noise, spread_under_perturbation
+from processes import wait_for_cpu_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 HOPF = (ROOT / "examples" / "hopf.py").read_text()
@@ -216,18 +217,6 @@ def test_a_far_energy_is_bounded_by_the_time_budget(tmp_path):
     assert c["tau"] is None and "beyond the family's reach" in c["error"] and res["status"] == "partial"
 
 
-def _wait_for_cpu_seconds(pid: int, seconds: float, limit: float = 120.0) -> None:
-    """Wait until process ``pid`` has used ``seconds`` of CPU time (a stage reached, not a wall-clock guess)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < limit:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        if (int(fields[11]) + int(fields[12])) / tick >= seconds:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"the process did not use {seconds} s of CPU within {limit} s")
-
-
 def test_ctrl_c_ends_any_stage_with_status_130_and_no_result(tmp_path):
     path = tmp_path / "system.py"
     path.write_text((ROOT / "examples" / "rayleigh.py").read_text())
@@ -236,7 +225,7 @@ def test_ctrl_c_ends_any_stage_with_status_130_and_no_result(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "orbitlib", "analyse", str(path), "--json", str(out), "--quiet",
                              "--continuation", "0.5,1,2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=ROOT, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    _wait_for_cpu_seconds(proc.pid, 6.0)  # well inside the continuation, however loaded the machine is
+    wait_for_cpu_seconds(proc.pid, 6.0)  # well inside the continuation, however loaded the machine is
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)

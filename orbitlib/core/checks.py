@@ -68,6 +68,14 @@ def positive_int(value, name: str, where: str, minimum: int = 1) -> int:
     return int(value)
 
 
+def _real_at_least(value, name: str, where: str, strict: bool) -> float:
+    ok = _is_real(value) and np.isfinite(value) and (value > 0 if strict else value >= 0)
+    if not ok:
+        want = "a positive finite number" if strict else "a finite number >= 0"
+        raise InvalidSettingsError(f"{where}: {name} must be {want}, got {value!r}")
+    return float(value)
+
+
 def positive_float(value, name: str, where: str) -> float:
     """``value`` as a finite ``float > 0``.
 
@@ -83,9 +91,7 @@ def positive_float(value, name: str, where: str) -> float:
     float
         The value.
     """
-    if not (_is_real(value) and np.isfinite(value) and value > 0):
-        raise InvalidSettingsError(f"{where}: {name} must be a positive finite number, got {value!r}")
-    return float(value)
+    return _real_at_least(value, name, where, strict=True)
 
 
 def nonnegative_float(value, name: str, where: str) -> float:
@@ -103,9 +109,7 @@ def nonnegative_float(value, name: str, where: str) -> float:
     float
         The value.
     """
-    if not (_is_real(value) and np.isfinite(value) and value >= 0):
-        raise InvalidSettingsError(f"{where}: {name} must be a finite number >= 0, got {value!r}")
-    return float(value)
+    return _real_at_least(value, name, where, strict=False)
 
 
 def finite_vector(value, size: int, name: str, where: str, error=InvalidSettingsError) -> np.ndarray:

@@ -46,6 +46,22 @@ def _subspace_angle(A: np.ndarray, B: np.ndarray) -> float:
     return float(np.max(sla.subspace_angles(A, B))) if A.shape[1] else 0.0
 
 
+def _transport(mats: np.ndarray, B: np.ndarray, *, backward: bool) -> np.ndarray:
+    """One sweep of orthogonal iteration: the bases ``(N + 1, d, k)`` of ``span B`` transported through the factors,
+    forward from phase 0 or backward from phase ``N`` (QR with a positive diagonal at every step)."""
+    N = len(mats)
+    T = np.empty((N + 1, *B.shape))
+    if backward:
+        T[N] = B
+        for j in range(N - 1, -1, -1):
+            T[j] = _orth(np.linalg.solve(mats[j], T[j + 1]))
+    else:
+        T[0] = B
+        for j in range(N):
+            T[j + 1] = _orth(mats[j] @ T[j])
+    return T
+
+
 def _periodic_subspace(mats: np.ndarray, B: np.ndarray, *, backward: bool, tol: float = 1e-14,
                        max_sweeps: int = 20) -> np.ndarray:
     """Orthonormal bases at the ``N + 1`` phases of the invariant subspace spanned by ``B`` at phase 0.
@@ -57,19 +73,10 @@ def _periodic_subspace(mats: np.ndarray, B: np.ndarray, *, backward: bool, tol: 
     the segment matrices.
     """
     N = len(mats)
-    T = np.empty((N + 1, *B.shape))
     previous = np.inf
     for _ in range(max_sweeps):
-        if backward:
-            T[N] = B
-            for j in range(N - 1, -1, -1):
-                T[j] = _orth(np.linalg.solve(mats[j], T[j + 1]))
-            B = T[0]
-        else:
-            T[0] = B
-            for j in range(N):
-                T[j + 1] = _orth(mats[j] @ T[j])
-            B = T[N]
+        T = _transport(mats, B, backward=backward)
+        B = T[0] if backward else T[N]
         change = _subspace_angle(T[0], T[N])
         if change <= tol or change > 0.5 * previous:
             break
@@ -410,18 +417,9 @@ def _dominant_subspaces(factors: np.ndarray, dim: int, *, backward: bool, ratio:
     if Q.shape[1] != dim:
         raise LaminationError(f"the stable multipliers {np.linalg.eigvals(_cyclic_product(factors))} could not be "
                               "separated into invariant subspaces")
-    out = np.empty((N + 1, k, dim))
     for _ in range(sweeps):
-        if backward:
-            out[N] = Q
-            for j in range(N - 1, -1, -1):
-                out[j] = _orth(np.linalg.solve(factors[j], out[j + 1]))
-            Q = out[0]
-        else:
-            out[0] = Q
-            for j in range(N):
-                out[j + 1] = _orth(factors[j] @ out[j])
-            Q = out[N]
+        out = _transport(factors, Q, backward=backward)
+        Q = out[0] if backward else out[N]
     return out[:N]
 
 

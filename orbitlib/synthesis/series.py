@@ -732,7 +732,6 @@ class SeriesSolution:
             raise SeriesInputError(f"states must have n = {self.n} entries, got shape {x.shape}")
         if not np.all(np.isfinite(X)):
             raise SeriesInputError("states must be finite, got NaN or inf entries")
-        self.problem.system.check_in_tube(X)
         return X, single
 
     def V(self, x):
@@ -815,9 +814,13 @@ class SeriesSolution:
         Raises
         ------
         SeriesInputError
-            States without ``n`` entries.
+            States without ``n`` finite entries.
+        OutsideTubeError
+            A state beyond the coordinates' singular set (past the centre of curvature), where no control means
+            anything; :meth:`trusted_at` says where the series itself stops describing ``L``.
         """
         X, single = self._prepare(x)
+        self.problem.system.check_in_tube(X, min_domain=0.0)  # no control where the coordinates fold over
         p = np.atleast_2d(self.gradient(X))
         G = self._input_matrices(X)
         u = -0.5 * np.einsum("uv,biv,bi->bu", self.problem.R_inv, G, p)
@@ -1071,7 +1074,6 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     if np.max(np.abs(lq_A - A[:: max(1, N // 8)])) > 1e-6 * max(1.0, np.max(np.abs(A))):
         raise SeriesInputError("the Riccati solution's A(t) differs from the problem's linearization: pass the PRE "
                                "solution of this problem (linearize(hamiltonian_system(problem)).periodic_lq())")
-    _check_riccati_residual(problem, t, P, dP, A, Rbar)
     sigma, omega = _gauss(quad)
     Phi_q, Phi_seg = _closed_loop_transitions(_closed_loop_fn(riccati), T, N, sigma, rtol)
     M_cl = np.eye(k)
@@ -1084,6 +1086,7 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
             f"the PRE closed loop A - Rbar P is not asymptotically stable (largest multiplier modulus {rho:.6g}): the "
             "induced operators of the homological equations have a multiplier product 1 or larger. Pass the "
             "*stabilizing* Riccati solution (Theorem 3 needs (A, Rbar) stabilizable and (Q, A) detectable)", mult)
+    _check_riccati_residual(problem, t, P, dP, A, Rbar)  # a stabilizing P of other weights
     # A_cl xa as k degree-1 polynomials: (N, k, size)
     Acl_poly = np.zeros((N, k, basis.size))
     Acl_poly[:, :, lin] = Acl
