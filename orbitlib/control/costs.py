@@ -9,11 +9,11 @@ loop. A failing part is reported with its error instead of ending the comparison
 Every number it reports means something, or is ``None`` with the reason:
 
 - a state on the orbit (``xa = 0``) costs 0 under every controller, and its ratios are undefined;
-- ratios need an optimum above the collocation's resolution (:data:`COST_FLOOR`; ``Q = 0`` gives an optimum of 0);
+- ratios need an optimum above the collocation's resolution (``COST_FLOOR``; ``Q = 0`` gives an optimum of 0);
 - a feedback that its own check (``feedback_check``) does not trust at the state is not simulated;
 - ``optimal_verified`` holds only if the starts agree, the mesh resolves the fastest closed-loop rate
-  (``h * rate <= RESOLUTION``; the mesh is refined up to :data:`MAX_KNOTS` knots to get there) and the optimum
-  costs no more than every feasible feedback that was simulated, within :data:`CERTIFICATE_RTOL`: an optimum above a
+  (``h * rate <= RESOLUTION``; the mesh is refined up to ``MAX_KNOTS`` knots to get there) and the optimum
+  costs no more than every feasible feedback that was simulated, within ``CERTIFICATE_RTOL``: an optimum above a
   feasible cost is a discretization or convergence error, not an optimum.
 """
 

@@ -246,7 +246,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     IntegrationError
         A variational or Lyapunov equation could not be integrated.
     InvalidSettingsError
-        ``lq`` is not a :class:`PeriodicLQ`, or ``segments``, ``rtol`` are not positive.
+        ``lq`` is not a :class:`~orbitlib.core.riccati.PeriodicLQ`, or ``segments``, ``rtol`` are not positive.
     """
     require_instance(lq, PeriodicLQ, "lq", "check_hypotheses")
     segments = positive_int(segments, "segments", "check_hypotheses")
