@@ -48,7 +48,9 @@ class PeriodicOrbit:
     newton_iterations : int
         Newton steps of the shooting.
     cover_note : str
-        Non-empty when the guess converged to a multiple cover and the prime period was found instead.
+        Non-empty when the guess converged to a multiple cover and the prime period was found instead, or when the
+        orbit was found from the cycle the flow from the guess falls onto (the guess did not close, or its period was
+        far from the flow's return time).
     """
 
     system: ControlSystem = field(repr=False)
