@@ -13,7 +13,8 @@ Every number it reports means something, or is ``None`` with the reason:
 - a feedback that its own check (``feedback_check``) does not trust at the state is not simulated;
 - ``optimal_verified`` holds only if the starts agree, the mesh resolves the fastest closed-loop rate
   (``h * rate <= RESOLUTION``; the mesh is refined up to ``MAX_KNOTS`` knots to get there) and the optimum
-  costs no more than every feasible feedback that was simulated, within ``CERTIFICATE_RTOL``: an optimum above a
+  costs no more than every feasible feedback that was simulated (the linear one to convergence, the given one when
+  its horizon leaves a tail below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum above a
   feasible cost is a discretization or convergence error, not an optimum.
 """
 
@@ -134,6 +135,16 @@ def fastest_closed_loop_rate(riccati) -> float:
     return float(np.max(-np.log(np.maximum(mu, 1e-300)))) / float(riccati.period) if mu.size else 0.0
 
 
+def _tail_negligible(riccati, horizon: float) -> bool:
+    """Whether a closed loop's cost over ``horizon`` misses less than ``CERTIFICATE_RTOL / 10`` of its infinite-horizon
+    cost: ``exp(-2 r horizon)`` with ``r`` the slowest decay rate of the linear closed loop."""
+    mu = np.abs(np.asarray(riccati.closed_loop_multipliers, dtype=complex))
+    if not mu.size:
+        return True
+    slowest = float(np.min(-np.log(np.maximum(mu, 1e-300)))) / float(riccati.period)
+    return slowest > 0 and np.exp(-2 * slowest * horizon) < 0.1 * CERTIFICATE_RTOL
+
+
 def _resolving_settings(settings: OCPSettings, rate: float) -> tuple[OCPSettings, str | None]:
     """The settings with a mesh fine enough for ``rate`` (``h * rate <= RESOLUTION``), or a reason why not."""
     from dataclasses import replace
@@ -201,7 +212,9 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
             except OrbitlibError as exc:
                 errors["J_feedback"] = _one_line(exc)
     settings, unresolved = _resolving_settings(settings, fastest_closed_loop_rate(riccati))
-    feasible = [J for J in (J_lin, J_fb) if J is not None]
+    # feasible costs the optimum must not exceed: the converged linear one, and the feedback's if its horizon leaves a
+    # negligible tail (a truncated cost would understate it and make a right optimum look too high)
+    feasible = [J for J in (J_lin, J_fb if _tail_negligible(riccati, feedback_horizon) else None) if J is not None]
     try:
         ms = optimal_cost(plant, riccati, s0, settings)
         J_opt, verified = ms.best.cost, bool(ms.verified)
