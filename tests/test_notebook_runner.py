@@ -66,3 +66,35 @@ def test_an_error_output_without_a_failing_cell_fails(tmp_path):
     with pytest.raises(NotebookError, match=r"(?s)error outputs.*a figure did not render"):
         execute_notebook(src, out)
     assert not (out / "figure.ipynb").exists()
+
+
+def test_a_kernel_that_dies_before_its_first_reply_is_started_again(tmp_path, monkeypatch):
+    """Two kernels starting at once can race for a port: the kernel dies before replying, nothing of the notebook has
+    run, and the runner starts it again (a bounded number of times); any other error is not retried."""
+    import nbclient
+
+    from orbitlib.tools import notebooks
+
+    src, out = tmp_path / "tiny.ipynb", tmp_path / "out"
+    _write(src, "print(1 + 1)")
+    real, calls = nbclient.NotebookClient.execute, []
+
+    def flaky(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("Kernel died before replying to kernel_info")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(nbclient.NotebookClient, "execute", flaky)
+    run = execute_notebook(src, out, force=True)
+    assert run.executed and len(calls) == 2 and "2" in nbformat.read(run.output, 4).cells[1].outputs[0]["text"]
+
+    def always(self, *args, **kwargs):
+        calls.append(1)
+        raise RuntimeError("Kernel died before replying to kernel_info")
+
+    calls.clear()
+    monkeypatch.setattr(nbclient.NotebookClient, "execute", always)
+    with pytest.raises(RuntimeError, match="Kernel died"):
+        execute_notebook(src, out, force=True)
+    assert len(calls) == notebooks.KERNEL_START_ATTEMPTS

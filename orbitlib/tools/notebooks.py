@@ -203,6 +203,9 @@ def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False
         return run if run is not None else _execute(source, out_dir, timeout)
 
 
+KERNEL_START_ATTEMPTS = 3  # a kernel that dies before its first reply is started again, at most this often
+
+
 def _execute(source: Path, out_dir: Path, timeout: int) -> NotebookRun:
     """Run ``source`` in a new kernel and write its executed copy to ``out_dir`` (no copy when it fails)."""
     import nbformat
@@ -211,13 +214,22 @@ def _execute(source: Path, out_dir: Path, timeout: int) -> NotebookRun:
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / source.name
     key = notebook_key(source)
-    src_nb = nbformat.read(str(source), as_version=4)
     out.unlink(missing_ok=True)  # a stale copy must not survive a failed run
     env_backend = os.environ.pop("MPLBACKEND", None)  # figures shown with plt.show() vanish under a forced backend
     t0 = time.perf_counter()
     try:
-        NotebookClient(src_nb, timeout=timeout, kernel_name="python3",
-                       resources={"metadata": {"path": str(source.parent)}}).execute()
+        for attempt in range(KERNEL_START_ATTEMPTS):
+            src_nb = nbformat.read(str(source), as_version=4)
+            try:
+                NotebookClient(src_nb, timeout=timeout, kernel_name="python3",
+                               resources={"metadata": {"path": str(source.parent)}}).execute()
+                break
+            except RuntimeError as exc:
+                # the kernel did not start (a port chosen as free was taken before the kernel bound it, when two
+                # kernels start at once): nothing of the notebook ran, so it is started again, a bounded number of
+                # times
+                if "Kernel died before replying to kernel_info" not in str(exc) or attempt + 1 == KERNEL_START_ATTEMPTS:
+                    raise
     finally:
         if env_backend is not None:
             os.environ["MPLBACKEND"] = env_backend
