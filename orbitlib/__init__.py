@@ -21,8 +21,8 @@ import os as _os
 import signal as _signal
 import sys as _sys
 
-_argv = list(getattr(_sys, "orig_argv", _sys.argv))
-if "orbitlib" in _argv[1:3] and _argv[_argv.index("orbitlib") - 1] == "-m" or \
+_argv = list(getattr(_sys, "orig_argv", _sys.argv))  # the interpreter's own options come before -m
+if ("-m" in _argv and _argv[_argv.index("-m") + 1:][:1] == ["orbitlib"]) or \
         _os.path.basename(_sys.argv[0] if _sys.argv else "") == "orbitlib":
     # the command line (`python -m orbitlib`, the `orbitlib` script): Ctrl-C during the imports below (numpy, scipy,
     # CasADi: about a second) ends the run with one line and status 130, as at every later stage (orbitlib.cli)
@@ -31,6 +31,7 @@ if "orbitlib" in _argv[1:3] and _argv[_argv.index("orbitlib") - 1] == "-m" or \
         _os._exit(130)
 
     _signal.signal(_signal.SIGINT, _interrupted_at_start_up)
+del _argv
 
 from .errors import *  # noqa: F401,F403,E402
 from .errors import __all__ as _errors_all

@@ -39,7 +39,7 @@ import numpy as np
 
 from .control.collocation import OCPSettings
 from .core.integrate import DEFAULT_RTOL
-from .errors import OrbitlibError, SystemFileError
+from .errors import IntegrationError, MultiplierAccuracyError, OrbitlibError, RiccatiAccuracyError, SystemFileError
 from .tools.outputs import OutputFile, check_export_directory
 
 __all__ = ["main", "analyse", "load_system_file"]
@@ -189,7 +189,7 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
     Returns the JSON part and the series solution (for ``--export-feedback``)."""
     from .control.costs import compare_costs
     from .control.plant import Plant
-    from .errors import IntegrationError, LaminationError, OutsideTubeError, SeriesError, UnitCircleMultiplierError
+    from .errors import LaminationError, OutsideTubeError, SeriesError, UnitCircleMultiplierError
     from .synthesis.series import solve_series
 
     try:
@@ -498,14 +498,18 @@ def _error_record(message: str, partial: dict | None = None) -> str:
                       allow_nan=False) + "\n"
 
 
+def _interrupted(target: OutputFile, state: dict) -> str:
+    """After Ctrl-C: the error record in place of an earlier result, and the one line to print."""
+    what = f"interrupted (Ctrl-C) during {state.get('stage', 'start-up')}"
+    target.fail(_error_record(what))
+    return f"error: {what}; no results written"
+
+
 def _on_ctrl_c(target: OutputFile, state: dict, terminal_fd: int):
     """A SIGINT handler that ends the run at once, at any stage (also inside CasADi): one line, status 130."""
 
     def handler(signum, frame):
-        stage = state.get("stage", "start-up")
-        target.fail(_error_record(f"interrupted (Ctrl-C) during {stage}"))
-        msg = f"error: interrupted (Ctrl-C) during {stage}; no results written\n"
-        os.write(terminal_fd, msg.encode())
+        os.write(terminal_fd, (_interrupted(target, state) + "\n").encode())
         os._exit(130)
 
     return handler
@@ -586,7 +590,7 @@ def main(argv=None) -> int:
         target.write(json.dumps(_strict(res), indent=2, allow_nan=False) + "\n")
     except OrbitlibError as exc:
         msg = " ".join(str(exc).split())
-        if type(exc).__name__ in ("MultiplierAccuracyError", "RiccatiAccuracyError", "IntegrationError"):
+        if isinstance(exc, (MultiplierAccuracyError, RiccatiAccuracyError, IntegrationError)):
             msg += " (command line: --segments N, --rtol R)"
         partial = getattr(exc, "partial", None)
         record = _error_record(f"{type(exc).__name__}: {msg}", partial)
@@ -600,9 +604,7 @@ def main(argv=None) -> int:
         print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        target.fail(_error_record(f"interrupted (Ctrl-C) during {state.get('stage', 'start-up')}"))
-        print(f"error: interrupted (Ctrl-C) during {state.get('stage', 'start-up')}; no results written",
-              file=sys.stderr)
+        print(_interrupted(target, state), file=sys.stderr)
         return 130
     except Exception as exc:  # an unexpected failure: still one line, never a traceback
         msg = " ".join(str(exc).split())

@@ -20,7 +20,7 @@ Every number it reports means something, or is ``None`` with the reason:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -131,24 +131,28 @@ def fastest_closed_loop_rate(riccati) -> float:
     float
         The fastest decay rate (1/time) of the linear closed loop, which an optimal trajectory near the orbit shares.
     """
+    rates = _closed_loop_rates(riccati)
+    return float(rates.max()) if rates.size else 0.0
+
+
+def _closed_loop_rates(riccati) -> np.ndarray:
+    """``-log |mu_i| / T`` for the closed-loop multipliers of the PRE feedback."""
     mu = np.abs(np.asarray(riccati.closed_loop_multipliers, dtype=complex))
-    return float(np.max(-np.log(np.maximum(mu, 1e-300)))) / float(riccati.period) if mu.size else 0.0
+    return -np.log(np.maximum(mu, 1e-300)) / float(riccati.period)
 
 
 def _tail_negligible(riccati, horizon: float) -> bool:
     """Whether a closed loop's cost over ``horizon`` misses less than ``CERTIFICATE_RTOL / 10`` of its infinite-horizon
     cost: ``exp(-2 r horizon)`` with ``r`` the slowest decay rate of the linear closed loop."""
-    mu = np.abs(np.asarray(riccati.closed_loop_multipliers, dtype=complex))
-    if not mu.size:
+    rates = _closed_loop_rates(riccati)
+    if not rates.size:
         return True
-    slowest = float(np.min(-np.log(np.maximum(mu, 1e-300)))) / float(riccati.period)
+    slowest = float(rates.min())
     return slowest > 0 and np.exp(-2 * slowest * horizon) < 0.1 * CERTIFICATE_RTOL
 
 
 def _resolving_settings(settings: OCPSettings, rate: float) -> tuple[OCPSettings, str | None]:
     """The settings with a mesh fine enough for ``rate`` (``h * rate <= RESOLUTION``), or a reason why not."""
-    from dataclasses import replace
-
     need = int(np.ceil(settings.horizon * rate / RESOLUTION))
     if need <= settings.knots:
         return settings, None
@@ -215,12 +219,11 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
     # feasible costs the optimum must not exceed: the converged linear one, and the feedback's if its horizon leaves a
     # negligible tail (a truncated cost would understate it and make a right optimum look too high)
     feasible = [J for J in (J_lin, J_fb if _tail_negligible(riccati, feedback_horizon) else None) if J is not None]
+    above = lambda J: bool(feasible) and J > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR  # noqa: E731
     try:
         ms = optimal_cost(plant, riccati, s0, settings)
         J_opt, verified = ms.best.cost, bool(ms.verified)
-        if feasible and J_opt > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR and 2 * settings.knots <= MAX_KNOTS:
-            from dataclasses import replace
-
+        if above(J_opt) and 2 * settings.knots <= MAX_KNOTS:
             settings = replace(settings, knots=2 * settings.knots)  # once: a finer mesh
             ms = optimal_cost(plant, riccati, s0, settings)
             J_opt, verified = ms.best.cost, bool(ms.verified)
@@ -231,7 +234,7 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
             notes["verified"] = "the multi-start did not reach one optimum from two or more starts"
         if unresolved:
             notes["verified"] = unresolved
-        if feasible and J_opt > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR:
+        if above(J_opt):
             notes["verified"] = (f"J_optimal = {J_opt:.10g} exceeds the cost {min(feasible):.10g} of a feasible "
                                  f"feedback by {J_opt / min(feasible) - 1:.2e} (more than {CERTIFICATE_RTOL:g}): a "
                                  f"discretization or convergence error of the collocation ({settings.knots} knots)")

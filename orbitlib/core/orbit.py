@@ -237,8 +237,7 @@ def section_returns(system: ControlSystem, z_start, horizon: float, *, rtol: flo
 
 def _time_scale(system: ControlSystem, z: np.ndarray) -> float:
     """``1 / |Df(z)|``: the flow's own time scale at ``z``."""
-    x = ca.SX.sym("z", system.n)
-    J = np.array(ca.Function("Df", [x], [ca.jacobian(system.functions[0](x), x)])(z), dtype=float)
+    J = np.array(system.drift_jacobian_fn(z), dtype=float)
     return 1.0 / max(float(np.linalg.norm(J, 2)), 1e-300)
 
 
@@ -363,18 +362,18 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     transient_periods = nonnegative_float(transient_periods, "transient_periods", where)
     if samples is not None:
         samples = positive_int(samples, "samples", where, minimum=3)
+    def shoot(z, T, transient):
+        return _shoot(system, z, T, segments, tol, max_iter, rtol, transient, samples, condition)
+
     if condition is None and period_guess > 1e3 * _time_scale(system, z_guess):
         # a period of more than a thousand of the flow's own time scales: shooting over it is slow and ill-posed;
         # the flow's return time to its section (if it settles) is the better guess
         retry = _retry_from_the_cycle(system, z_guess, period_guess, rtol)
         if retry is not None and not 0.5 < retry[1] / period_guess < 2.0:
-            orbit = _shoot(system, retry[0], retry[1], segments, tol, max_iter, rtol, 0.0, samples, condition)
-            note = (f"the period guess {period_guess:g} is far from the return time {retry[1]:.6g} of the flow from "
-                    "z_guess to its section; the orbit was found from there")
-            return replace(orbit, cover_note="; ".join(v for v in (note, orbit.cover_note) if v))
+            return _noted(shoot(*retry, 0.0), f"the period guess {period_guess:g} is far from the return time "
+                          f"{retry[1]:.6g} of the flow from z_guess to its section; the orbit was found from there")
     try:
-        return _shoot(system, z_guess, period_guess, segments, tol, max_iter, rtol, transient_periods, samples,
-                      condition)
+        return shoot(z_guess, period_guess, transient_periods)
     except (OrbitNotClosedError, OrbitIsEquilibriumError) as first:
         if condition is not None or getattr(first, "at_the_guess", False):
             raise
@@ -383,15 +382,19 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             raise
         z_cycle, T_flow = retry
         try:
-            orbit = _shoot(system, z_cycle, T_flow, segments, tol, max_iter, rtol, 0.0, samples, condition)
+            orbit = shoot(z_cycle, T_flow, 0.0)
         except (OrbitNotClosedError, OrbitIsEquilibriumError):
             err = type(first)(f"{first}. The flow from z_guess falls onto a cycle that returns to its section after "
                               f"T = {T_flow:.6g}, but shooting did not close it either: use more segments")
             err.__dict__.update(first.__dict__)
             raise err from first
-        note = (f"shooting from the guess (period {period_guess:g}) did not close; the flow from z_guess falls onto "
-                f"a cycle with return time {T_flow:.6g}, and the orbit was found from there")
-        return replace(orbit, cover_note="; ".join(v for v in (note, orbit.cover_note) if v))
+        return _noted(orbit, f"shooting from the guess (period {period_guess:g}) did not close; the flow from "
+                      f"z_guess falls onto a cycle with return time {T_flow:.6g}, and the orbit was found from there")
+
+
+def _noted(orbit: PeriodicOrbit, note: str) -> PeriodicOrbit:
+    """``orbit`` with ``note`` prepended to its ``cover_note``."""
+    return replace(orbit, cover_note="; ".join(v for v in (note, orbit.cover_note) if v))
 
 
 def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segments: int, tol: float,
@@ -689,12 +692,8 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
     if closure > tol * max(1.0, np.max(np.abs(pts))) or err > tol:
         raise OrbitNotClosedError(f"gamma is not a periodic orbit of f with period {period:g}: closure error "
                                   f"{closure:.3g}, max |gamma' - f(gamma)| / max|f| = {err:.3g}", closure)
-    z = ca.SX.sym("z", system.n)
-    f_fn = system.functions[0]
-    jac = ca.Function("Df", [z], [ca.jacobian(f_fn(z), z)])
-    lin = ca.Function("A", [z], [jac(z)])
     tsym = ca.SX.sym("t")
-    A_t = ca.Function("A_t", [tsym], [lin(interp.casadi(tsym))])
+    A_t = ca.Function("A_t", [tsym], [system.drift_jacobian_fn(interp.casadi(tsym))])
     from .integrate import segment_transition_matrices
 
     mono = segment_transition_matrices(A_t, period, 16, rtol=rtol).monodromy()

@@ -210,6 +210,12 @@ class ControlSystem:
         check_not_nan_everywhere(fns[1], "g(z)")
         return fns
 
+    @cached_property
+    def drift_jacobian_fn(self) -> ca.Function:
+        """``z -> Df(z)``, the Jacobian of the unforced vector field (``n x n``)."""
+        z = ca.SX.sym("z", self.n)
+        return ca.Function("Df", [z], [ca.jacobian(self.functions[0](z), z)])
+
     def drift(self, z) -> np.ndarray:
         """``f(z)`` as a numpy vector.
 

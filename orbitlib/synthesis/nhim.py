@@ -120,7 +120,8 @@ def restricted_factors(mats: np.ndarray, T: np.ndarray) -> np.ndarray:
     mats : numpy.ndarray
         ``(N, 2n, 2n)`` segment transition matrices.
     T : numpy.ndarray
-        ``(N + 1, 2n, k)`` orthonormal bases of an invariant subspace at the phases ``t_0, ..., t_N``.
+        ``(N + 1, 2n, k)`` (or ``(N, 2n, k)``: ``T_N`` is not used) orthonormal bases of an invariant subspace at the
+        phases ``t_0, ..., t_N``.
 
     Returns
     -------
@@ -407,16 +408,17 @@ def _dominant_subspaces(factors: np.ndarray, dim: int, *, backward: bool, ratio:
     sweeps = 2 + int(np.ceil(np.log(1e-17) / np.log(ratio))) if ratio > 0 else 2
     # start from the ordered Schur basis of the formed product (a start inside a complementary invariant subspace,
     # e.g. a coordinate axis of a diagonal product, would stay there until rounding errors push it out)
-    moduli = np.sort(np.abs(np.linalg.eigvals(_cyclic_product(factors))))
+    P = _cyclic_product(factors)
+    eigenvalues = np.linalg.eigvals(P)
+    moduli = np.sort(np.abs(eigenvalues))
     if backward:  # the dim smallest moduli dominate backward
         edge = np.sqrt(moduli[dim - 1] * moduli[dim]) if dim < k else np.inf
-        Q = _invariant_subspace(_cyclic_product(factors), lambda re, im: abs(complex(re, im)) < edge)
+        Q = _invariant_subspace(P, lambda re, im: abs(complex(re, im)) < edge)
     else:
         edge = np.sqrt(moduli[k - dim] * moduli[k - dim - 1]) if dim < k else -np.inf
-        Q = _invariant_subspace(_cyclic_product(factors), lambda re, im: abs(complex(re, im)) > edge)
+        Q = _invariant_subspace(P, lambda re, im: abs(complex(re, im)) > edge)
     if Q.shape[1] != dim:
-        raise LaminationError(f"the stable multipliers {np.linalg.eigvals(_cyclic_product(factors))} could not be "
-                              "separated into invariant subspaces")
+        raise LaminationError(f"the stable multipliers {eigenvalues} could not be separated into invariant subspaces")
     for _ in range(sweeps):
         out = _transport(factors, Q, backward=backward)
         Q = out[0] if backward else out[N]
@@ -487,8 +489,7 @@ def stable_floquet_frame(sp: NHIMSplitting) -> StableFloquetFrame:
         ratios = (np.exp(log_mod - logs[i - 1]) if i > 0 else 0.0,
                   np.exp(logs[i + 1] - log_mod) if i + 1 < len(blocks) else 0.0)
         S = _block_bases(A, start, size, ratios)
-        nxt = np.concatenate([S[1:], S[:1]])
-        C = np.stack([nxt[j].T @ A[j] @ S[j] for j in range(N)])  # the block's maps, the last into S_0
+        C = restricted_factors(A, S)  # the block's maps, the last into S_0
         if size == 1:
             c = C[:, 0, 0].copy()
             v0 = Ts[0] @ S[0, :, 0]
@@ -507,8 +508,7 @@ def stable_floquet_frame(sp: NHIMSplitting) -> StableFloquetFrame:
                                       "supported)")
             logc = np.log(c)
             log_lam = float(np.sum(logc))
-            scale = np.exp(np.concatenate([[0.0], np.cumsum(logc)[:-1]]) - log_lam * np.arange(N) / N)
-            W = scale[:, None, None] * np.ones((N, 1, 1))
+            W = np.exp(np.concatenate([[0.0], np.cumsum(logc)[:-1]]) - log_lam * np.arange(N) / N)[:, None, None]
             Lam_blocks.append(np.array([[log_lam / T]]))
             rates.append(-log_lam / T)
         else:

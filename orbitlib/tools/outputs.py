@@ -44,6 +44,13 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def _temporary_beside(target: Path) -> Path:
+    """A new empty temporary file in ``target``'s folder (``.name.XXXX.tmp``), for an atomic replacement."""
+    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    return Path(name)
+
+
 def _probe_writable(folder: Path, option: str, shown: str) -> None:
     """Create and remove a file in ``folder``: the only reliable test that it can be written."""
     try:
@@ -107,12 +114,11 @@ class OutputFile:
         if not folder.is_dir():
             raise OutputFileError(f"{self.option} {shown}: the folder {folder} does not exist")
         try:
-            fd, name = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
+            tmp = _temporary_beside(target)
         except OSError as exc:
             raise OutputFileError(f"{self.option} {shown}: the folder {folder} cannot be written "
                                   f"({exc.strerror})") from None
-        os.close(fd)
-        self.path, self.tmp, self.existed = target, Path(name), st is not None
+        self.path, self.tmp, self.existed = target, tmp, st is not None
         self._mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask()
 
     def write(self, text: str) -> None:
@@ -126,9 +132,7 @@ class OutputFile:
         if self.path is None:
             return
         if self.tmp is None:  # a second write (an error record after a result): a new temporary file
-            fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
-            os.close(fd)
-            self.tmp = Path(name)
+            self.tmp = _temporary_beside(self.path)
         try:
             with open(self.tmp, "w", encoding="utf-8") as fh:
                 fh.write(text)
