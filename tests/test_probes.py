@@ -216,10 +216,12 @@ def test_an_optimum_above_a_feasible_cost_is_reported_unverified(monkeypatch, ra
 
 # --- Ctrl-C from the first instant, and a system file that exits --------------------------------------------------
 
-@pytest.mark.parametrize("cpu_seconds", [0.1, 0.3, 0.6])
+@pytest.mark.parametrize("cpu_seconds", [0.15, 0.3, 0.6])
 def test_ctrl_c_during_the_imports_prints_one_line_and_exits_130(tmp_path, cpu_seconds):
     """Ctrl-C while numpy, scipy and CasADi are imported (about 0.7 s of CPU): one line, status 130. The instants
-    are measured in the process's own CPU time, so a loaded machine does not move them before Python's start."""
+    are measured in the process's own CPU time, so a loaded machine does not move them before Python's start. The
+    earliest lies past the interpreter's own start-up (its site module: 35 ms of CPU, 0.1 s seen on a loaded machine),
+    before which no code of the package runs."""
     import signal
 
     from processes import wait_for_cpu_seconds
@@ -384,6 +386,55 @@ def test_van_der_pol_relaxation_oscillations_are_found(mu, period_guess):
     assert abs(np.log(mult) - np.log(mult_ref)) < 1e-6 * abs(np.log(mult_ref))  # multipliers down to 1e-97
     assert abs(orbit.floquet_multipliers[0] - 1) < 1e-6
     assert orbit.interpolation_error < 1e-8
+
+
+def test_van_der_pol_mu_5_periodic_riccati_is_resolved():
+    """mu = 5: the whole linear analysis (the closed-form planar frame, the periodic Riccati equation with its sharp
+    corners resolved by doubling the segments to 8447, residual below 1e-9), against an independent reference: the
+    Riccati ODE integrated backward over whole periods from P(T) = 0 (no interpolation), at its own nodes."""
+    import orbitlib as ol
+    from orbitlib.core.riccati import solve_periodic_riccati_backward
+
+    system = _vdp(5.0)
+    orbit = ol.find_periodic_orbit(system, [2.0, 0.0], 11.5)
+    frame = ol.hale_frame(orbit)
+    assert frame.orthonormality_error < 1e-14
+    tsys = ol.transverse_system(system, frame)
+    lq = ol.linearize(ol.hamiltonian_system(ol.OrbitalProblem(tsys, ol.QuadraticCost([[1.0]], [[1.0]])))).periodic_lq()
+    sol = ol.solve_periodic_riccati(lq)
+    assert sol.residual < 1e-9
+    ref = solve_periodic_riccati_backward(lq, samples=129)
+    t = ref.nodes
+    assert np.max(np.abs(sol(t) - ref.P_nodes)) < 1e-7 * np.max(np.abs(ref.P_nodes))
+    assert abs(np.log(sol.closed_loop_multipliers[0].real) - np.log(sol.multipliers.stable[0].real)) < 1e-6 * 86
+
+
+def _hopf_f(z):
+    r2 = z[0] ** 2 + z[1] ** 2
+    return [z[0] - z[1] - z[0] * r2, z[0] + z[1] - z[1] * r2]
+
+
+@pytest.mark.parametrize("f, g, words", [
+    (lambda z: [_hopf_f(z)[0] * (z[0] + 0.5) ** 0.5, _hopf_f(z)[1]], lambda z: [[0.0], [1.0]],
+     r"f\(z\) is not finite at z = \[-0\.5"),
+    (_hopf_f, lambda z: [[0.0], [1 / z[1]]], r"g\(z\) is nearly singular at z = \[ ?1\.0+e\+00"),
+    (_hopf_f, lambda z: [[0.0], [1 / (z[0] + 1)]], r"g\(z\) is nearly singular at z = \[-1\.0+e\+00"),
+    (_hopf_f, lambda z: [[0.0], [ca_log(z[0] + 0.9)]], r"g\(z\) is not finite at z = \[-0\.9\d* +[-0-9.e+]+\] on the orbit"),
+])
+def test_a_model_singular_on_the_orbit_is_named_with_the_state(f, g, words):
+    """f undefined where the orbit passes (z1 < -0.5), g with a pole on the orbit (at z2 = 0, at z1 = -1) or undefined
+    on part of it (log(z1 + 0.9)): an
+    InvalidSystemError naming the state where the model breaks, not an equilibrium, a CVODES failure or a cost error."""
+    import orbitlib as ol
+
+    with pytest.raises(ol.InvalidSystemError, match=words):
+        ol.find_periodic_orbit(ol.ControlSystem(f, g, 2, 1), [1.0, 0.0], 6.3)
+
+
+def ca_log(x):
+    import casadi as ca
+
+    return ca.log(x)
 
 
 @pytest.mark.parametrize("factor", [0.5, 1e4 / 6.283185307179586])

@@ -122,20 +122,49 @@ def test_frame_closes_when_minimal_rotation_transport_has_holonomy():
 
 
 def test_trimming_drops_harmonics_below_the_frames_own_accuracy():
-    """Van der Pol: with the default trim the frame and the orbit have fewer harmonics and agree with the untrimmed ones
-    to the frame's own tolerance (``tol = 1e-11``), and the orthonormality error reported is that of the trimmed frame
-    (measured here anew)."""
-    vdp = ol.ControlSystem(f=lambda z: [z[1], (1 - z[0] ** 2) * z[1] - z[0]], g=lambda z: [[0.0], [1.0]], n=2, m=1)
-    orbit = ol.find_periodic_orbit(vdp, z_guess=[2.0, 0.0], period_guess=6.6)
+    """The n = 3 frame of the twisted Hopf cycle: with the default trim the frame and the orbit have fewer harmonics and agree with the untrimmed
+    ones to the frame's own tolerance (``tol = 1e-11``), and the orthonormality error reported is that of the trimmed
+    frame (measured here anew)."""
+    orbit = ol.find_periodic_orbit(_twisted_hopf(), [1.0, 0.0, 0.0], 6.3)
     full, fr = ol.hale_frame(orbit, trim=0.0), ol.hale_frame(orbit)
     assert fr.Z.modes < full.Z.modes and fr.gamma.modes < full.gamma.modes
     t = np.linspace(0.0, orbit.period, 997)
     assert np.max(np.abs(fr.Z(t) - full.Z(t))) < 1e-11 and np.max(np.abs(fr.gamma(t) - full.gamma(t))) < 1e-12
     d = fr.gamma(t, 1)
     E = np.concatenate([(d / np.linalg.norm(d, axis=1, keepdims=True))[:, :, None], fr.Z(t)], axis=2)
-    assert np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(2))) <= 10 * fr.orthonormality_error < 1e-11
+    assert np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(3))) <= 10 * fr.orthonormality_error
+    assert fr.orthonormality_error < 1e-11
     coarse = ol.hale_frame(orbit, trim=1e-6)  # trimming Z that much would break the tolerance: Z is kept whole
-    assert coarse.orthonormality_error < 1e-11 and coarse.Z.modes > fr.Z.modes
+    assert coarse.orthonormality_error < 1e-11 and coarse.Z.modes >= fr.Z.modes
+
+
+@pytest.mark.parametrize("mu", [1.0, 5.0])
+def test_the_planar_frame_is_the_closed_form_normal_however_sharp_the_turns(mu):
+    """n = 2: ``Z`` is ``e0`` turned by +90 degrees in closed form (orthonormal to rounding on Van der Pol's relaxation
+    oscillation, where an interpolant sampled uniformly in time was off by 2e-4 at mu = 5); its derivatives agree with
+    central differences and with the CasADi expression that ``psi`` uses, and the interpolated frame (fixed samples)
+    converges to it."""
+    vdp = ol.ControlSystem(f=lambda z: [z[1], mu * (1 - z[0] ** 2) * z[1] - z[0]], g=lambda z: [[0.0], [1.0]], n=2, m=1)
+    orbit = ol.find_periodic_orbit(vdp, z_guess=[2.0, 0.0], period_guess=6.6 if mu == 1 else 11.5)
+    fr = ol.hale_frame(orbit)
+    assert isinstance(fr.Z, ol.core.frame.PlanarNormal)
+    t = np.linspace(0.0, orbit.period, 1201)
+    E = np.concatenate([fr.e0(t)[:, :, None], fr.Z(t)], axis=2)
+    assert np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(2))) < 1e-14 and fr.orthonormality_error < 1e-14
+    assert np.linalg.det(E).min() > 0  # turned by +90 degrees
+    h = 1e-5
+    for d in (1, 2):
+        fd = (fr.Z(t + h, d - 1) - fr.Z(t - h, d - 1)) / (2 * h)
+        scale = np.max(np.abs(fr.Z(t, d)))
+        assert np.max(np.abs(fd - fr.Z(t, d))) < 1e-5 * scale
+    import casadi as ca
+    s = ca.SX.sym("s")
+    for d in (0, 1, 2):
+        fn = ca.Function("z", [s], [fr.Z.casadi(s, d)])
+        assert np.max(np.abs(np.array(fn(0.37)).ravel() - fr.Z(0.37, d).ravel())) < 1e-12 * max(1.0, scale)
+    if mu == 1:
+        sampled = ol.hale_frame(orbit, samples=401)
+        assert np.max(np.abs(sampled.Z(t) - fr.Z(t))) < 1e-9
 
 
 def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(hopf3):

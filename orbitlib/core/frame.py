@@ -27,7 +27,7 @@ from .integrate import DEFAULT_RTOL, _checked, _options
 from .orbit import PeriodicOrbit
 from .system import ControlSystem, TransverseSystem
 
-__all__ = ["MovingFrame", "hale_frame", "transverse_system"]
+__all__ = ["MovingFrame", "PlanarNormal", "hale_frame", "transverse_system"]
 
 
 @dataclass(frozen=True)
@@ -38,8 +38,11 @@ class MovingFrame:
     ----------
     orbit : PeriodicOrbit
         The orbit the frame moves along.
-    gamma, Z : PeriodicInterpolant
-        Trigonometric interpolants of ``gamma(x0)`` (``n``) and ``Z(x0)`` (``n x (n-1)``).
+    gamma : PeriodicInterpolant
+        Trigonometric interpolant of ``gamma(x0)`` (``n``).
+    Z : PeriodicInterpolant or PlanarNormal
+        ``Z(x0)`` (``n x (n-1)``): for ``n = 2`` the normal in closed form from ``gamma`` (:class:`PlanarNormal`), for
+        ``n >= 3`` a trigonometric interpolant of the transported frame.
     holonomy_angle : float
         Rotation angle (rad) of the minimal-rotation transport after one period that the correction removes
         (0 for ``n = 2``).
@@ -53,7 +56,7 @@ class MovingFrame:
 
     orbit: PeriodicOrbit = field(repr=False)
     gamma: PeriodicInterpolant = field(repr=False)
-    Z: PeriodicInterpolant = field(repr=False)
+    Z: "PeriodicInterpolant | PlanarNormal" = field(repr=False)
     holonomy_angle: float
     tube_radius: float
     orthonormality_error: float
@@ -104,7 +107,7 @@ class MovingFrame:
         """eq. (def_trafo_Hale) as a CasADi expression of the symbol ``x``.
 
         For ``n = 2`` the frame is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|`` from the orbit's own
-        series (the same function as the interpolant ``Z`` to its accuracy, and much cheaper: no series of its own).
+        series (:class:`PlanarNormal`, the same function as :attr:`Z`: no series of its own).
 
         Parameters
         ----------
@@ -254,6 +257,98 @@ class MovingFrame:
             out[a:a + 512] = dist >= np.linalg.norm(chunk[:, 1:], axis=1) * (1 - rtol) - 1e-12
         return out
 
+@dataclass(frozen=True)
+class PlanarNormal:
+    """``Z(t) = e0(t)`` turned by +90 degrees, ``e0 = gamma'/|gamma'|``, for ``n = 2`` (Section 2.2): Hale's frame in
+    closed form from the orbit's own series.
+
+    The same interface as :class:`~orbitlib.core.fourier.PeriodicInterpolant` where the frame uses it (values and the
+    first two derivatives, a CasADi expression). It is orthonormal to rounding at every phase, and exactly the function
+    of :meth:`MovingFrame.psi_expr`: no series of its own to resolve. On a relaxation oscillation ``e0`` turns by a
+    right angle within a fraction of the period, which an interpolant of ``Z`` sampled uniformly in time cannot follow
+    (Van der Pol with ``mu = 10``: 1847 harmonics, orthonormality error 0.19 between the nodes).
+
+    Attributes
+    ----------
+    gamma : PeriodicInterpolant
+        The orbit's series.
+    """
+
+    gamma: PeriodicInterpolant = field(repr=False)
+
+    @property
+    def period(self) -> float:
+        """Period ``T``."""
+        return self.gamma.period
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(2, 1)``."""
+        return (2, 1)
+
+    @property
+    def modes(self) -> int:
+        """Harmonics evaluated per call (those of ``gamma``)."""
+        return self.gamma.modes
+
+    def __call__(self, t, derivative: int = 0) -> np.ndarray:
+        """``Z``, ``Z'`` or ``Z''`` at ``t`` (scalar or array); shape ``(*t.shape, 2, 1)``."""
+        if derivative not in (0, 1, 2):
+            raise ValueError(f"derivative must be 0, 1 or 2, got {derivative!r}")
+        v, a = self.gamma(t, 1), self.gamma(t, 2)
+        s = np.linalg.norm(v, axis=-1, keepdims=True)
+        e = v / s
+        ea = np.sum(e * a, axis=-1, keepdims=True)
+        d1 = (a - e * ea) / s  # e0' = (I - e0 e0^T) gamma'' / |gamma'|
+        if derivative == 0:
+            out = e
+        elif derivative == 1:
+            out = d1
+        else:
+            b = self.gamma(t, 3)
+            out = (b - d1 * ea - e * (np.sum(d1 * a, axis=-1, keepdims=True) + np.sum(e * b, axis=-1, keepdims=True))
+                   ) / s - d1 * ea / s
+        return np.stack([-out[..., 1], out[..., 0]], axis=-1)[..., None]
+
+    def casadi(self, t, derivative: int = 0):
+        """The same function as a CasADi expression of the scalar ``t``.
+
+        Parameters
+        ----------
+        t : casadi.SX or casadi.MX
+            The scalar phase.
+        derivative : int, optional
+            Order of the phase derivative (0: ``Z`` itself).
+
+        Returns
+        -------
+        casadi.SX or casadi.MX
+            ``Z(t)`` or its derivative, ``2 x 1``.
+        """
+        tau = ca.SX.sym("tau")
+        d1 = self.gamma.casadi(tau, 1)
+        e0 = d1 / ca.norm_2(d1)
+        expr = ca.vertcat(-e0[1], e0[0])
+        for _ in range(int(derivative)):
+            expr = ca.jacobian(expr, tau)
+        return ca.Function("Z", [tau], [expr])(t)
+
+    def trimmed(self, tol: float = 1e-15) -> "PlanarNormal":
+        """``self``: the normal has no series of its own (trim ``gamma`` instead).
+
+        Parameters
+        ----------
+        tol : float, optional
+            Ignored (the interface of :meth:`~orbitlib.core.fourier.PeriodicInterpolant.trimmed`).
+
+        Returns
+        -------
+        PlanarNormal
+            ``self``.
+        """
+        return self
+
+
 def _minimal_rotation_transport(gamma: PeriodicInterpolant, Z0: np.ndarray, times: np.ndarray, rtol: float):
     n, k = Z0.shape
     t = ca.SX.sym("t")
@@ -315,7 +410,9 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
                tol: float = 1e-11, max_samples: int = 4097, trim: float = 1e-13) -> MovingFrame:
     """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale).
 
-    ``Z`` is sampled at ``samples`` nodes (default: adaptively doubled from twice the orbit's harmonics until its
+    For ``n = 2`` (and ``samples`` None) ``Z`` is the normal in closed form from the orbit's series
+    (:class:`PlanarNormal`): orthonormal to rounding however sharply the orbit turns. For ``n >= 3`` ``Z`` is sampled
+    at ``samples`` nodes (default: adaptively doubled from twice the orbit's harmonics until its
     orthonormality error between nodes is below ``tol``). Harmonics below ``trim`` of the largest coefficient are
     trimmed from both series (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.trimmed`): the default lies a hundred
     times below ``tol``, and every CasADi expression built on the frame (``X_H``, the collocation, the series) has that
@@ -353,6 +450,10 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
         samples = positive_int(samples, "samples", "hale_frame", minimum=3)
     rtol = positive_float(rtol, "rtol", "hale_frame")
     gamma = orbit.gamma.trimmed(trim)
+    if orbit.system.n == 2 and samples is None:
+        Z = PlanarNormal(gamma)
+        N = 2 * gamma.modes + 1
+        return MovingFrame(orbit, gamma, Z, 0.0, _tube_radius(gamma), _orthonormality_error(gamma, Z, N))
     N = samples or (2 * gamma.modes + 1)
     N += 1 - N % 2
     while True:

@@ -344,7 +344,8 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     Raises
     ------
     InvalidSystemError, InvalidSettingsError
-        ``z_guess`` or ``period_guess`` is malformed (wrong size, NaN, a period that is not positive).
+        ``z_guess`` or ``period_guess`` is malformed (wrong size, NaN, a period that is not positive); or ``f`` or ``g``
+        is not finite on the orbit, or ``f`` on the flow from the guess (the message names the state).
     OrbitNotClosedError
         Newton did not close the orbit (the error says by how much).
     OrbitIsEquilibriumError
@@ -355,16 +356,31 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
     """
     where = "find_periodic_orbit"
     require_instance(system, ControlSystem, "system", where, InvalidSystemError)
-    n = system.n
     z_guess, period_guess = _validated_guess(system, z_guess, period_guess)
     segments, max_iter = positive_int(segments, "segments", where), positive_int(max_iter, "max_iter", where)
     tol, rtol = positive_float(tol, "tol", where), positive_float(rtol, "rtol", where)
     transient_periods = nonnegative_float(transient_periods, "transient_periods", where)
     if samples is not None:
         samples = positive_int(samples, "samples", where, minimum=3)
-    def shoot(z, T, transient):
-        return _shoot(system, z, T, segments, tol, max_iter, rtol, transient, samples, condition)
+    try:
+        orbit = _search(system, z_guess, period_guess, condition, transient_periods, rtol,
+                        lambda z, T, transient: _shoot(system, z, T, segments, tol, max_iter, rtol, transient, samples,
+                                                       condition))
+    except (OrbitNotClosedError, OrbitIsEquilibriumError) as exc:
+        undefined = _first_undefined_on_path(system, z_guess, period_guess)
+        if undefined:
+            raise InvalidSystemError(undefined) from exc
+        raise
+    undefined = _first_undefined_on_orbit(system, orbit.gamma)
+    if undefined:
+        raise InvalidSystemError(undefined)
+    return orbit
 
+
+def _search(system: ControlSystem, z_guess: np.ndarray, period_guess: float, condition, transient_periods: float,
+            rtol: float, shoot) -> PeriodicOrbit:
+    """The orbit from the guess, or from the cycle the flow falls onto when the guess's period is far off or shooting
+    from the guess does not close (``shoot(z, T, transient)`` does one multiple shooting)."""
     if condition is None and period_guess > 1e3 * _time_scale(system, z_guess):
         # a period of more than a thousand of the flow's own time scales: shooting over it is slow and ill-posed;
         # the flow's return time to its section (if it settles) is the better guess
@@ -390,6 +406,64 @@ def find_periodic_orbit(system: ControlSystem, z_guess, period_guess: float, *, 
             raise err from first
         return _noted(orbit, f"shooting from the guess (period {period_guess:g}) did not close; the flow from "
                       f"z_guess falls onto a cycle with return time {T_flow:.6g}, and the orbit was found from there")
+
+
+def _first_undefined_on_orbit(system: ControlSystem, gamma: PeriodicInterpolant) -> str:
+    """Where ``f`` or ``g`` is not finite (or ``g`` has a pole between samples) on the orbit: a sentence, or ``""``.
+
+    Sampled at four points per harmonic of ``gamma`` (at least 512, at most 16384): a pole of ``g`` hit between
+    samples shows as a value more than ``1e8`` times the median of ``|g|`` on the orbit.
+    """
+    T = gamma.period
+    t = np.linspace(0.0, T, int(min(max(8 * gamma.modes + 1, 512), 16384)), endpoint=False)
+    Zs = gamma(t)
+    f_fn, g_fn = system.functions
+    F = np.array(f_fn.map(t.size)(Zs.T), dtype=float).T
+    G = np.array(g_fn.map(t.size)(Zs.T), dtype=float).reshape(system.n, t.size, system.m, order="F")
+    G = np.moveaxis(G, 1, 0)
+    for name, vals in (("f", F.reshape(t.size, -1)), ("g", G.reshape(t.size, -1))):
+        bad = np.flatnonzero(~np.all(np.isfinite(vals), axis=1))
+        if bad.size:
+            j = int(bad[0])
+            return (f"{name}(z) is not finite at z = {np.array2string(Zs[j], precision=6)} on the orbit (phase x0 = "
+                    f"{t[j]:.6g} of T = {T:.6g}): the model is singular there, and so are the moving coordinates "
+                    "and the optimal control problem along the orbit")
+    size = np.abs(G.reshape(t.size, -1)).max(axis=1)
+    median = float(np.median(size))
+    if median > 0 and size.max() > 1e8 * median:
+        j = int(np.argmax(size))
+        return (f"g(z) is nearly singular at z = {np.array2string(Zs[j], precision=6)} on the orbit (phase x0 = "
+                f"{t[j]:.6g}): |g| = {size[j]:.3g}, {size[j] / median:.2g} times its median on the orbit (a pole of g "
+                "on or next to the orbit)")
+    return ""
+
+
+def _first_undefined_on_path(system: ControlSystem, z_guess: np.ndarray, period: float, steps: int = 2000) -> str:
+    """Where ``f`` stops being finite along the flow from ``z_guess`` over ``period`` (fixed-step RK4 probe, only a
+    diagnosis for a failed shooting): a sentence, or ``""``."""
+    f_fn = system.functions[0]
+    h = period / steps
+    z = np.array(z_guess, dtype=float)
+
+    def f(x):
+        return np.array(f_fn(x), dtype=float).reshape(-1)
+
+    for k in range(steps):
+        stages, slopes = [z], [f(z)]
+        for c in (0.5, 0.5, 1.0):
+            stages.append(z + c * h * slopes[-1])
+            slopes.append(f(stages[-1]))
+        for zz, ff in zip(stages, slopes):
+            if np.all(np.isfinite(zz)) and not np.all(np.isfinite(ff)):
+                return (f"f(z) is not finite at z = {np.array2string(zz, precision=6)}, which the flow from z_guess "
+                        f"reaches near t = {k * h:.4g}: the model is not defined there (a square root or logarithm of "
+                        "a negative number, a division by zero?); define f on the whole region the orbit passes "
+                        "through")
+        z_next = z + h / 6 * (slopes[0] + 2 * slopes[1] + 2 * slopes[2] + slopes[3])
+        if not np.all(np.isfinite(z_next)):
+            return ""  # the probe itself diverged (a stiff flow): no conclusion
+        z = z_next
+    return ""
 
 
 def _noted(orbit: PeriodicOrbit, note: str) -> PeriodicOrbit:
@@ -699,4 +773,7 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
     mono = segment_transition_matrices(A_t, period, 16, rtol=rtol).monodromy()
     mu = np.linalg.eigvals(mono)
     mu = mu[np.argsort(np.abs(mu - 1.0))]
+    undefined = _first_undefined_on_orbit(system, interp)
+    if undefined:
+        raise InvalidSystemError(undefined)
     return PeriodicOrbit(system, float(period), interp, mu, closure, err, 0)

@@ -234,8 +234,9 @@ def figure_cost_map(example: str, setting: str = "stated"):
 def figure_family(case: str = "mass-spring"):
     """The computed surface M(eps) = union of the circles Gamma(e) (Proposition 2) with Gamma_0, and tau(e).
 
-    This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p1)``
-    (the first transverse coordinate and its costate), coloured by ``e``.
+    This replaces the paper's schematic Fig. 1 by the computed object: each circle drawn in ``(x0, x1, p_j)``, the first
+    transverse coordinate and the transverse costate that varies most over the family (the satellite's ``p1`` stays at
+    rounding level, 1e-10, so its ``p2`` is drawn), coloured by ``e``.
 
     Parameters
     ----------
@@ -260,11 +261,13 @@ def figure_family(case: str = "mass-spring"):
     cmap = mpl.colormaps["cividis"]
     fig = plt.figure(figsize=(9.0, 4.0), constrained_layout=True)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
+    points = np.concatenate([np.asarray(c["points"]) for c in circles])
+    j = 1 + int(np.argmax(np.ptp(points[:, n + 1:], axis=0)))  # the costate p_j that varies most
     for c in circles:
         q = np.asarray(c["points"])
         lw, col = (2.8, OKABE_ITO[1]) if c["e"] == 0 else (1.2, cmap(norm(c["e"])))
-        ax.plot(q[:, 0], q[:, 1], q[:, n + 1], color=col, lw=lw)
-    ax.set(xlabel=r"$x_0$", ylabel=r"$x_1$", zlabel=r"$p_1$")
+        ax.plot(q[:, 0], q[:, 1], q[:, n + j], color=col, lw=lw)
+    ax.set(xlabel=r"$x_0$", ylabel=r"$x_1$", zlabel=rf"$p_{j}$")
     ax.set_title(r"$\mathscr{M}(\varepsilon)$: circles $\Gamma(e)$ (orange: $\Gamma_0$)", fontsize=9)
     fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.6, label=r"$e$")
     ax2 = fig.add_subplot(1, 2, 2)
