@@ -67,8 +67,40 @@ def test_nhim_splitting_along_gamma0(ms):
     assert sp.projectability().min() > 0.1  # Lemma 7: N^s projects onto the xa-space
     # the growth estimates of ineq. (nhim_estimates)
     k = sp.growth["k"]
-    assert np.all(sp.growth["stable"] <= sp.C_s * sp.a**k * (1 + 1e-9))
+    assert k[-1] == 200  # a window long enough for a non-normal transient
+    assert np.all(sp.growth["log10_stable"] <= np.log10(sp.C_s) + k * np.log10(sp.a) + 1e-9)
     assert np.all(sp.growth["center"] <= sp.C_c * (1 + k) * (1 + 1e-9))
+    # Definition II.1's products for rho = 0..3 decay exponentially (the centre grows only linearly)
+    for rho in range(4):
+        stable, unstable = sp.rho_products(rho)
+        assert stable[-1] - stable[100] < 100 * 0.5 * np.log10(sp.a) and unstable[-1] - unstable[100] < 0
+    assert 0.3 < sp.stable_unstable_angle() <= np.pi / 2
+
+
+def test_a_normally_elliptic_circle_has_no_splitting():
+    """Past the satellite's Krein collision (e = 0.022) the normal multipliers lie on the unit circle: a typed error,
+    not a = 0 and C = 0."""
+    from orbitlib.paper import systems
+
+    ham = ol.hamiltonian_system(systems.satellite_problem())
+    circle = invariant_circle(ham, 0.022, guess=invariant_circle(ham, 0.015))
+    with pytest.raises(ol.UnitCircleMultiplierError, match="normally elliptic"):
+        nhim_splitting(ham, circle, segments=16)
+
+
+def test_power_norms_without_underflow_and_the_transient_of_a_non_normal_rate():
+    """log10 |L^k| by normalised products agrees with matrix_power where that does not underflow, and follows a fast
+    rate (0.003^200 = 1e-505) where it does; a non-normal restriction (0.97 with a large coupling) peaks after
+    dozens of periods, which the default window of 200 powers sees."""
+    from orbitlib.synthesis.nhim import _log10_power_norms
+
+    L = np.array([[0.97, 5.0], [0.0, 0.96]])
+    ref = np.array([np.log10(np.linalg.norm(np.linalg.matrix_power(L, k), 2)) for k in range(201)])
+    got = _log10_power_norms(L, 200)
+    assert np.max(np.abs(got - ref)) < 1e-12
+    assert 20 < int(np.argmax(got)) < 60 and got.max() > 1.5  # peaks at k = 28, |L^28| = 54
+    fast = _log10_power_norms(np.array([[0.003]]), 200)
+    assert np.isclose(fast[-1], 200 * np.log10(0.003), rtol=1e-12)
 
 
 def test_nhim_splitting_is_invariant_off_gamma0(ms):

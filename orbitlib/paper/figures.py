@@ -304,14 +304,16 @@ def figure_nhim_growth(case: str = "mass-spring"):
         g = res.data["growth"][name]
         s = res.summary["nhim"][name]
         k = np.asarray(g["k"])
-        ax.semilogy(k, np.maximum(g["stable"], 1e-300), "o-", color=OKABE_ITO[0], ms=4, label=r"$N^s$: $|D\Phi^k|$")
-        ax.semilogy(k, np.maximum(g["unstable"], 1e-300), "s--", color=OKABE_ITO[1], ms=4,
-                    label=r"$N^u$: $|D\Phi^{-k}|$")
-        ax.semilogy(k, g["center"], "^-", color=OKABE_ITO[2], ms=4, label=r"$T$: $|D\Phi^{\pm k}|$")
-        ax.semilogy(k, s["C_s"] * s["a"] ** k, ":", color="0.3", lw=1, label=r"$C a^k$")
-        ax.set(xlabel=r"$k$ (periods)", title=f"{label}, $e$ = {s['e']:.3g}, $a$ = {s['a']:.3g}")
+        ax.plot(k, g["log10_stable"], "-", color=OKABE_ITO[0], lw=1.8, label=r"$N^s$: $|D\Phi^k|$")
+        ax.plot(k, g["log10_unstable"], "--", color=OKABE_ITO[1], lw=1.8, label=r"$N^u$: $|D\Phi^{-k}|$")
+        ax.plot(k, np.maximum(g["log10_center_forward"], g["log10_center_backward"]), "-", color=OKABE_ITO[2], lw=1.8,
+                label=r"$T$: $|D\Phi^{\pm k}|$")
+        ax.plot(k, np.log10(s["C_s"]) + k * np.log10(s["a"]), ":", color="0.3", lw=1.2, label=r"$C a^k$")
+        ax.plot(k, np.log10(s["C_c"] * (1 + k)), "-.", color="0.5", lw=1, label=r"$C(1 + k)$")
+        ax.set_ylim(max(-20.0, float(np.min(g["log10_stable"])) - 1), None)
+        ax.set(xlabel=r"$k$ (periods)", title=f"{label}, $e$ = {s['e']:.3g}, $a$ = {s['a']:.3g}, $C_s$ = {s['C_s']:.3g}")
         ax.title.set_fontsize(9)
-    axes[0].set_ylabel("norm")
+    axes[0].set_ylabel(r"$\log_{10}$ norm")
     axes[0].legend(fontsize=7)
     return fig
 

@@ -251,7 +251,7 @@ class LaminationSettings:
 
 
 def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None, *,
-                       domain: ca.Function | None = None, domain_check=None, refine: int = 2,
+                       domain: ca.Function | None = None, domain_check=None, refine: int = 2, seed_frame=None,
                        **overrides) -> Lamination:
     """Sweep out ``L`` backward in time from the linear stable fibres ``N^s`` of Gamma_0 (Proposition 3).
 
@@ -278,6 +278,10 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
         nearest point on the orbit is not its own foot point, :meth:`orbitlib.core.frame.MovingFrame.in_domain`).
     refine : int, optional
         At most this many refinements or extensions of the sweep.
+    seed_frame : callable, optional
+        ``E -> E'``, applied to the Floquet frame of ``N^s`` (``phases x 2n x (n-1)``) before the start points are
+        placed: a *negative control* of the checks (a seed that is not isotropic, e.g. tilted towards ``N^u``, must
+        show ``omega != 0``). None (the default) seeds on ``N^s`` itself.
     **overrides
         Fields of :class:`LaminationSettings` that replace those of ``settings`` (e.g. ``phases=128``).
 
@@ -298,7 +302,8 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
     splittings: dict = {}  # phases -> the NHIM splitting of Gamma_0 at those phases (shared by the sweeps)
     raw = None  # the last sweep's trajectories, continued when the sweep is extended
     for level in range(max(0, int(refine)) + 1):
-        lam, traj = _sweep(ham, riccati, replace(settings, s_max=s_max), domain, domain_check, splittings, raw)
+        lam, traj = _sweep(ham, riccati, replace(settings, s_max=s_max), domain, domain_check, splittings, raw,
+                           seed_frame)
         lam = replace(lam, refinements=level)
         if level == refine:
             break
@@ -332,7 +337,8 @@ def _directions(k: int, count: int) -> np.ndarray:
 
 
 def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain, domain_check,
-           splittings: dict | None = None, previous: tuple | None = None) -> tuple[Lamination, np.ndarray]:
+           splittings: dict | None = None, previous: tuple | None = None,
+           seed_frame=None) -> tuple[Lamination, np.ndarray]:
     """One sweep of ``L`` with the sampling of ``settings`` (see :func:`compute_lamination`).
 
     Returns the lamination and the raw trajectories (``phases x directions x s_samples x state``, before the region
@@ -348,6 +354,8 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     sp = splittings[settings.phases]
     frame = stable_floquet_frame(sp)
     E, mu, Lam = frame.F, frame.mu, frame.Lam
+    if seed_frame is not None:
+        E = np.asarray(seed_frame(E), dtype=float)
     epsilon = settings.epsilon
     if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
         epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))

@@ -23,7 +23,7 @@ from .continuation import InvariantCircle
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import _checked, _options
 from ..core.periodic_qr import product_eigenvalues
-from ..errors import LaminationError
+from ..errors import LaminationError, UnitCircleMultiplierError
 
 __all__ = ["NHIMSplitting", "nhim_splitting", "splitting_from_segments", "circle_transition_matrices",
            "restricted_factors", "StableFloquetFrame", "stable_floquet_frame"]
@@ -206,7 +206,9 @@ class NHIMSplitting:
         ``a < 1`` and the constants of ineq. (nhim_estimates): ``|DPhi^k u| <= C a^k |u|`` on ``N^s`` (``C_s``),
         ``|DPhi^{-k} u| <= C a^k |u|`` on ``N^u`` (``C_u``), ``|DPhi^k u| <= C (1 + |k|) |u|`` on ``T`` (``C_c``).
     growth : dict
-        ``{"k": k, "stable": |DPhi^k|_{N^s}|, "unstable": |DPhi^{-k}|_{N^u}|, "center": |DPhi^k|_T|}`` arrays.
+        ``{"k": k, "stable": |DPhi^k|_{N^s}|, "unstable": |DPhi^{-k}|_{N^u}|, "center": max |DPhi^{+-k}|_T|}`` arrays,
+        and the same as ``log10`` (``"log10_stable"``, ``"log10_unstable"``, ``"log10_center_forward"``,
+        ``"log10_center_backward"``: no underflow at fast rates).
     continuity : float
         Largest principal angle between the bases at neighbouring phases, divided by the phase step.
     closure : float
@@ -250,6 +252,41 @@ class NHIMSplitting:
         """
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
+    def rho_products(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
+        """The products of Definition II.1 (ineq. nhim_contraction_appdx) for one ``rho``, as ``log10`` over ``k``.
+
+        ``|DF^k|_{N^s}| |(DF^k|_T)^{-1}|^rho`` and ``|(DF^k|_{N^u})^{-1}| |DF^k|_T|^rho``, with ``F`` the time-``tau``
+        map (Definition II.1 asks for one map ``F``; the flow's return map at phase 0 is it). An ``r``-NHIM needs both
+        below ``C a^k`` (some ``a < 1``) for every ``0 <= rho <= r``.
+
+        Parameters
+        ----------
+        rho : float
+            The exponent ``rho >= 0``.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(stable, unstable)`` ``log10`` products for ``k = 0..powers``.
+        """
+        g = self.growth
+        return (g["log10_stable"] + rho * g["log10_center_backward"],
+                g["log10_unstable"] + rho * g["log10_center_forward"])
+
+    def stable_unstable_angle(self) -> float:
+        """The smallest principal angle between ``N^s`` and ``N^u`` over the phases (rad): it falls to 0 where the
+        splitting degenerates (a Krein collision of the normal multipliers).
+
+        Returns
+        -------
+        float
+            ``min_j`` of the smallest principal angle between ``N^s`` and ``N^u`` at phase ``t_j``.
+        """
+        if not self.T_s.shape[2]:
+            return float(np.pi / 2)
+        cos = [np.linalg.svd(S.T @ U, compute_uv=False).max() for S, U in zip(self.T_s, self.T_u)]
+        return float(np.arccos(min(1.0, max(cos))))
+
     def projectability(self) -> np.ndarray:
         """Lemma 7: smallest singular value of the ``xa`` block of the ``N^s`` basis at every phase.
 
@@ -264,7 +301,7 @@ class NHIMSplitting:
         return np.array([np.linalg.svd(B[1:n, :], compute_uv=False).min() for B in self.T_s])
 
 
-def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments: int = 64, powers: int = 8,
+def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments: int = 64, powers: int = 200,
                    rtol: float = 1e-11, delta: float = 1e-3) -> NHIMSplitting:
     """The splitting ``T (+) N^s (+) N^u`` of Theorem 1 along ``circle`` and its growth estimates.
 
@@ -277,7 +314,9 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
     segments : int, optional
         Number ``N`` of phases (segments) along the circle.
     powers : int, optional
-        Highest power ``k`` of the monodromy in the growth estimates.
+        Highest power ``k`` of the monodromy in the growth estimates: long enough to see the transient of a
+        non-normal restriction (the satellite at its largest ``e``: ``|DPhi^k|_{N^s}|`` peaks at ``k = 131`` although
+        ``a = 0.962``; a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
     rtol : float, optional
         CVODES relative tolerance of the variational equation.
     delta : float, optional
@@ -292,13 +331,16 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
     ------
     IntegrationError
         The variational equation could not be integrated.
+    UnitCircleMultiplierError
+        The circle's normal multipliers are not ``n - 1`` inside and ``n - 1`` outside the unit circle (beyond
+        ``delta``): a normally elliptic circle has no such splitting.
     """
     times, pts, mats = circle_transition_matrices(ham, circle, segments, rtol)
     return splitting_from_segments(circle, times, pts, mats, powers=powers, delta=delta)
 
 
 def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.ndarray, mats: np.ndarray, *,
-                            powers: int = 8, delta: float = 1e-3) -> NHIMSplitting:
+                            powers: int = 200, delta: float = 1e-3) -> NHIMSplitting:
     """The splitting of :func:`nhim_splitting` from given segment matrices (``circle_transition_matrices``).
 
     Parameters
@@ -308,7 +350,9 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     times, pts, mats : numpy.ndarray
         ``t_j``, ``q(t_j)`` and the segment matrices, as returned by :func:`circle_transition_matrices`.
     powers : int, optional
-        Highest power ``k`` of the monodromy in the growth estimates.
+        Highest power ``k`` of the monodromy in the growth estimates: long enough to see the transient of a
+        non-normal restriction (the satellite at its largest ``e``: ``|DPhi^k|_{N^s}|`` peaks at ``k = 131`` although
+        ``a = 0.962``; a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
     delta : float, optional
         Margin around the unit circle that separates stable, centre and unstable multipliers.
 
@@ -316,6 +360,11 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     -------
     NHIMSplitting
         The bases and the measured constants of ineq. (nhim_estimates).
+
+    Raises
+    ------
+    UnitCircleMultiplierError
+        No hyperbolic splitting (see :func:`nhim_splitting`).
     """
     segments = len(mats)
     M = np.eye(mats.shape[1])
@@ -323,6 +372,14 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
         M = P @ M
     Bs = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) < 1 - delta)
     Bu = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) > 1 + delta)
+    k = M.shape[0] // 2 - 1
+    if Bs.shape[1] != k or Bu.shape[1] != k:
+        lam = np.linalg.eigvals(M)
+        raise UnitCircleMultiplierError(
+            f"the circle Gamma({circle.e:.6g}) has {Bs.shape[1]} stable and {Bu.shape[1]} unstable normal multipliers "
+            f"(|mu| beyond 1 -+ {delta:g}), not {k} each: no splitting T + N^s + N^u (Theorem 1 needs the normal "
+            f"multipliers off the unit circle; here |mu| = {np.array2string(np.sort(np.abs(lam)), precision=6)}). The "
+            "circle is normally elliptic or too close to it: take a circle of smaller |e|", lam)
     Ts = _periodic_subspace(mats, Bs, backward=True)  # N^s attracts backward in time, N^u forward
     Tu = _periodic_subspace(mats, Bu, backward=False)
     Tc = _center_bases(mats, Ts, Tu)
@@ -336,16 +393,37 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     lam_s, lam_u, lam_c = (_eigvals(L) for L in (Ls, Lu, Lc))
     a = float(max(np.max(np.abs(lam_s)) if lam_s.size else 0.0, np.max(1 / np.abs(lam_u)) if lam_u.size else 0.0))
     ks = np.arange(powers + 1)
-    norm = lambda L, k: float(np.linalg.norm(np.linalg.matrix_power(L, k), 2)) if L.size else 0.0  # noqa: E731
-    gs = np.array([norm(Ls, k) for k in ks])
-    gu = np.array([norm(np.linalg.inv(Lu), k) if Lu.size else 0.0 for k in ks])
-    gc = np.array([max(norm(Lc, k), norm(np.linalg.inv(Lc), k)) for k in ks])
-    a_safe = max(a, 1e-300)
-    C_s = float(np.max(gs / a_safe**ks)) if lam_s.size else 0.0
-    C_u = float(np.max(gu / a_safe**ks)) if lam_u.size else 0.0
-    C_c = float(np.max(gc / (1 + ks)))
+    ls, lu = _log10_power_norms(Ls, powers), _log10_power_norms(_inverse(Lu), powers)
+    lc_fwd, lc_inv = _log10_power_norms(Lc, powers), _log10_power_norms(_inverse(Lc), powers)
+    lc = np.maximum(lc_fwd, lc_inv)
+    log_a = np.log10(max(a, 1e-300))
+    C_s = float(10 ** np.max(ls - ks * log_a)) if lam_s.size else 0.0
+    C_u = float(10 ** np.max(lu - ks * log_a)) if lam_u.size else 0.0
+    C_c = float(10 ** np.max(lc - np.log10(1 + ks)))
+    gs, gu, gc = (10.0 ** v for v in (ls, lu, lc))
+    growth = {"k": ks, "stable": gs, "unstable": gu, "center": gc, "log10_stable": ls, "log10_unstable": lu,
+              "log10_center_forward": lc_fwd, "log10_center_backward": lc_inv}
     return NHIMSplitting(circle.e, circle.tau, times, pts, Tc, Ts, Tu, lam_c, lam_s, lam_u, a, C_s, C_u, C_c,
-                         {"k": ks, "stable": gs, "unstable": gu, "center": gc}, cont, closure, M, mats)
+                         growth, cont, closure, M, mats)
+
+
+def _inverse(L: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(L) if L.size else L
+
+
+def _log10_power_norms(L: np.ndarray, powers: int) -> np.ndarray:
+    """``log10 |L^k|`` (spectral norm) for ``k = 0..powers``, by normalised repeated products (no underflow or
+    overflow however fast the rate); ``-inf`` for an empty ``L``."""
+    out = np.zeros(powers + 1)
+    if not L.size:
+        return np.full(powers + 1, -np.inf)
+    P, scale = np.eye(L.shape[0]), 0.0
+    for k in range(1, powers + 1):
+        P = L @ P
+        c = float(np.linalg.norm(P, 2))
+        P, scale = P / c, scale + np.log10(c)
+        out[k] = scale
+    return out
 
 
 @dataclass(frozen=True)
