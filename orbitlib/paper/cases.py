@@ -116,7 +116,9 @@ CASES: dict[str, CaseSettings] = {
         key="satellite", title="Satellite (Sec. 6.2, printed model, stated Q and R)",
         problem=systems.satellite_problem, e_max=0.1, e_step=0.01,
         lamination=LaminationSettings(phases=64, directions=32, s_samples=121),
-        cost_states=((0.5, 0.03, 0.03), (1.0, -0.05, 0.02), (2.0, 0.1, -0.05), (3.0, -0.1, -0.1), (0.0, 0.2, 0.0)),
+        # the last three far enough out that the linear feedback is 5-10 % above the optimum
+        cost_states=((0.5, 0.03, 0.03), (1.0, -0.05, 0.02), (2.0, 0.1, -0.05), (3.0, -0.1, -0.1), (0.0, 0.2, 0.0),
+                     (1.0, -0.25, 0.15), (0.5, 0.3, 0.3), (2.0, -0.3, 0.1)),
         ocp=_ocp(30.0), sim_horizon=80.0, grid=CheckGrid(phases=12, xa=(tuple(np.linspace(-0.25, 0.25, 9)),) * 2)),
     "hopf3": CaseSettings(
         key="hopf3", title="Hopf oscillator + open-loop unstable third direction (n = 3, not in the paper)",

@@ -365,7 +365,8 @@ def figure_lamination(case: str = "mass-spring"):
 
 def figure_hje_residual(case: str = "mass-spring"):
     """The HJE residual ``|H(x, dV/dx)|`` of the interpolated V over the region (Theorem 3), relative to the size
-    of the HJE's terms, on the check grid (grey: outside the certified region).
+    of the HJE's terms, on the check grid; nodes outside the certified region are red crosses, and the orbit itself
+    (``xa = 0``, where every term vanishes and the relative residual means nothing) is left out.
 
     Parameters
     ----------
@@ -385,28 +386,32 @@ def figure_hje_residual(case: str = "mass-spring"):
     res = analyse_case(case)
     grid = np.asarray(res.data["grid"])
     rel = np.asarray(res.data["grid_relative_residual"])
-    inside = np.isfinite(rel)
     n = res.summary["n"]
+    on_orbit = np.linalg.norm(grid[:, 1:], axis=1) < 1e-12
+    grid, rel = grid[~on_orbit], rel[~on_orbit]
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
-    cmap = mpl.colormaps["cividis"].copy()
-    cmap.set_bad("0.85")
+    cmap = mpl.colormaps["cividis"]
     norm = mpl.colors.LogNorm(vmin=1e-8, vmax=1e-1)
     if n == 2:
-        sc = ax.scatter(grid[:, 0], grid[:, 1], c=np.where(inside, np.maximum(rel, 1e-8), np.nan), cmap=cmap,
-                        norm=norm, s=30, marker="s", plotnonfinite=True)
+        pts, vals = grid[:, :2], rel
         ax.set(xlabel=r"$x_0$", ylabel=r"$x_1$")
     else:
         worst = {}
-        for x, r, ok in zip(grid, rel, inside):  # the largest residual over the phases at each xa
+        for x, r in zip(grid, rel):  # the largest residual over the phases at each xa (outside anywhere: outside)
             key = (round(x[1], 9), round(x[2], 9))
-            worst[key] = max(worst.get(key, -1.0), r if ok else np.inf)
+            worst[key] = max(worst.get(key, -1.0), r if np.isfinite(r) else np.inf)
         pts = np.array(list(worst))
         vals = np.array([worst[k] for k in worst])
-        sc = ax.scatter(pts[:, 0], pts[:, 1], c=np.where(np.isfinite(vals), np.maximum(vals, 1e-8), np.nan), cmap=cmap,
-                        norm=norm, s=60, marker="s", plotnonfinite=True)
         ax.set(xlabel=r"$x_1$", ylabel=r"$x_2$")
+    inside = np.isfinite(vals)
+    sc = ax.scatter(pts[inside, 0], pts[inside, 1], c=np.maximum(vals[inside], 1e-8), cmap=cmap, norm=norm,
+                    s=30 if n == 2 else 60, marker="s")
+    if (~inside).any():
+        ax.scatter(pts[~inside, 0], pts[~inside, 1], marker="x", color=OKABE_ITO[1], s=24, lw=1.2,
+                   label="outside the certified region")
+        ax.legend(fontsize=8, loc="upper right")
     fig.colorbar(sc, ax=ax, label=r"$|H(x, \partial V/\partial x)|$ / size of its terms")
-    ax.set_title(f"{case}: HJE residual of the computed V (grey: outside the certified region)", fontsize=9)
+    ax.set_title(f"{case}: HJE residual of the computed V (orbit row left out)", fontsize=9)
     return fig
 
 
