@@ -70,7 +70,7 @@ def test_nhim_splitting_along_gamma0(ms):
     assert k[-1] == 200  # a window long enough for a non-normal transient
     assert np.all(sp.growth["log10_stable"] <= np.log10(sp.C_s) + k * np.log10(sp.a) + 1e-9)
     assert np.all(sp.growth["center"] <= sp.C_c * (1 + k) * (1 + 1e-9))
-    # Definition II.1's products for rho = 0..3 decay exponentially (the centre grows only linearly)
+    # the NHIM definition's products (ineq. nhim_contraction_appdx) for rho = 0..3 decay exponentially (the centre grows only linearly)
     for rho in range(4):
         stable, unstable = sp.rho_products(rho)
         assert stable[-1] - stable[100] < 100 * 0.5 * np.log10(sp.a) and unstable[-1] - unstable[100] < 0

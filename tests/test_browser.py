@@ -237,3 +237,38 @@ def _screenshot(driver, page: str) -> None:
     driver.execute_script("window.scrollTo(0, 0);")
     driver.save_screenshot(str(SHOTS / (page.replace("/", "__").removesuffix(".html") + ".png")))
     driver.set_window_size(1280, 1600)
+
+
+class _Text(HTMLParser):
+    """The visible text of a page (scripts, styles and the search index left out)."""
+
+    def __init__(self):
+        super().__init__()
+        self.parts: list[str] = []
+        self._skip = 0
+
+    def handle_starttag(self, tag, attrs):
+        self._skip += tag in ("script", "style")
+
+    def handle_endtag(self, tag):
+        self._skip -= tag in ("script", "style") and self._skip > 0
+
+    def handle_data(self, data):
+        if not self._skip:
+            self.parts.append(data)
+
+
+@pytest.mark.skipif(not PAGES, reason="the book is not built (make book)")
+def test_rendered_pages_name_only_the_papers_results():
+    """Every "Theorem 3", "Lemmas 5-7", "Prop. I.1" on a rendered page is a result the paper numbers so, also where
+    the HTML breaks a line or a tag between the word and the number (the sources' test sees only the sources)."""
+    from orbitlib.paper.numbering import load_paper_results, named_results
+
+    known = {(r.kind, r.number) for r in load_paper_results() if r.number}
+    bad = []
+    for page in CONTENT_PAGES:
+        parser = _Text()
+        parser.feed((HTML / page).read_text(encoding="utf-8", errors="replace"))
+        text = re.sub(r"\s+", " ", " ".join(parser.parts))
+        bad += [f"{page}: {kind} {num}" for kind, num in named_results(text) if (kind, num) not in known]
+    assert not bad, "rendered pages name results the paper does not number so:\n" + "\n".join(sorted(set(bad)))

@@ -32,7 +32,9 @@ def _sources() -> dict[str, str]:
     for p in sorted([*(ROOT / "orbitlib").rglob("*.py"), *(ROOT / "benchmarks").glob("*.py"),
                      *(ROOT / "tests").glob("*.py")]):
         if p.name != "test_paper_numbering.py":
-            out[p.relative_to(ROOT).as_posix()] = p.read_text()
+            text = p.read_text()
+            # adjacent string literals joined, so that a name split across two lines of a message is seen whole
+            out[p.relative_to(ROOT).as_posix()] = text + "\n" + re.sub(r"([\"'])\s*\n\s*[rbf]*\1", "", text)
     return out
 
 

@@ -525,7 +525,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         if not np.isfinite(cond) or cond > 1e10:
             raise NotStabilizableError(
                 f"the stable subspace of M_Ham(T, 0) is not a graph over xa (cond X_s = {cond:.3g}); by Proposition "
-                "A.2 the pair (A(t), Rbar(t)) is not stabilizable. Check the hypotheses with check_hypotheses()")
+                "I.1 the pair (A(t), Rbar(t)) is not stabilizable. Check the hypotheses with check_hypotheses()")
         P0 = np.linalg.solve(X.T, Y.T).T
         P0 = 0.5 * (P0 + P0.T)
         for _ in range(max(1, sweeps)):

@@ -127,7 +127,7 @@ def load_paper_results() -> list[PaperResult]:
 
 _KINDS = "Theorem|Lemma|Proposition|Definition|Remark|Problem|Corollary|Thm\\.|Prop\\.|Lem\\.|Def\\.|Rem\\."
 _NUM = r"(?:[IVX]+\.\d+|[A-Z]\.\d+|\d+(?:\.\d+)*)"
-_NAMED = re.compile(rf"\b(?P<kind>{_KINDS})(?P<plural>s?)~?[ \t]+(?P<nums>{_NUM}(?:\s*(?:[-–]|,|and)\s*{_NUM})*)")
+_NAMED = re.compile(rf"\b(?P<kind>{_KINDS})(?P<plural>s?)~?\s+(?P<nums>{_NUM}(?:\s*(?:[-–]|,|and)\s*{_NUM})*)")
 
 
 def _expand(nums: str) -> list[str]:

@@ -253,10 +253,10 @@ class NHIMSplitting:
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
     def rho_products(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
-        """The products of Definition II.1 (ineq. nhim_contraction_appdx) for one ``rho``, as ``log10`` over ``k``.
+        """The products of the NHIM definition (``dfn:NHIM_appdx``, ineq. nhim_contraction_appdx) for one ``rho``, as ``log10`` over ``k``.
 
         ``|DF^k|_{N^s}| |(DF^k|_T)^{-1}|^rho`` and ``|(DF^k|_{N^u})^{-1}| |DF^k|_T|^rho``, with ``F`` the time-``tau``
-        map (Definition II.1 asks for one map ``F``; the flow's return map at phase 0 is it). An ``r``-NHIM needs both
+        map (the definition asks for one map ``F``; the flow's return map at phase 0 is it). An ``r``-NHIM needs both
         below ``C a^k`` (some ``a < 1``) for every ``0 <= rho <= r``.
 
         Parameters
