@@ -257,6 +257,7 @@ class MovingFrame:
             out[a:a + 512] = dist >= np.linalg.norm(chunk[:, 1:], axis=1) * (1 - rtol) - 1e-12
         return out
 
+
 @dataclass(frozen=True)
 class PlanarNormal:
     """``Z(t) = e0(t)`` turned by +90 degrees, ``e0 = gamma'/|gamma'|``, for ``n = 2`` (Section 2.2): Hale's frame in
