@@ -138,6 +138,18 @@ def test_trimming_drops_harmonics_below_the_frames_own_accuracy():
     assert coarse.orthonormality_error < 1e-11 and coarse.Z.modes >= fr.Z.modes
 
 
+def test_an_unresolved_transported_frame_is_refused():
+    """n = 3 on Van der Pol's relaxation oscillation (mu = 5, with a decoupled stable third state): the transported
+    frame cannot follow the sharp turns within the allowed samples; a typed error, not a frame off by 1e-4."""
+    from orbitlib.errors import OrbitNotClosedError
+
+    vdp3 = ol.ControlSystem(lambda z: [z[1], 5.0 * (1 - z[0] ** 2) * z[1] - z[0], -z[2]],
+                            lambda z: [[0.0], [1.0], [0.0]], 3, 1)
+    orbit = ol.find_periodic_orbit(vdp3, [2.0, 0.0, 0.0], 11.5)
+    with pytest.raises(OrbitNotClosedError, match="frame is not resolved"):
+        ol.hale_frame(orbit, max_samples=2500)
+
+
 @pytest.mark.parametrize("mu", [1.0, 5.0])
 def test_the_planar_frame_is_the_closed_form_normal_however_sharp_the_turns(mu):
     """n = 2: ``Z`` is ``e0`` turned by +90 degrees in closed form (orthonormal to rounding on Van der Pol's relaxation

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import OutsideTubeError
+from ..errors import OrbitNotClosedError, OutsideTubeError
 from .checks import finite_vector, positive_float, positive_int, require_instance
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, _checked, _options
@@ -407,6 +407,11 @@ def _orthonormality_error(gamma: PeriodicInterpolant, Z: PeriodicInterpolant, N:
     return float(np.max(np.abs(np.swapaxes(E, 1, 2) @ E - np.eye(gamma.shape[0]))))
 
 
+#: The largest orthonormality error between the nodes that :func:`hale_frame` returns when it chooses the samples itself
+#: (its target ``tol`` is 1e-11; beyond this bound the coordinates would carry errors a user cannot see).
+MAX_ORTHONORMALITY_ERROR = 1e-8
+
+
 def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL,
                tol: float = 1e-11, max_samples: int = 4097, trim: float = 1e-13) -> MovingFrame:
     """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale).
@@ -445,6 +450,9 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
     ------
     IntegrationError
         The transport equation of the frame (``n >= 3``) could not be integrated.
+    OrbitNotClosedError
+        ``n >= 3`` and the frame is not resolved within ``max_samples`` (orthonormality error at or above
+        ``MAX_ORTHONORMALITY_ERROR``): the orbit could not be sampled accurately enough for its frame.
     """
     require_instance(orbit, PeriodicOrbit, "orbit", "hale_frame")
     if samples is not None:
@@ -464,6 +472,11 @@ def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float 
         if samples is not None or ortho < tol or 2 * N + 1 > max_samples:
             break
         N = 2 * N + 1
+    if samples is None and not ortho < MAX_ORTHONORMALITY_ERROR:
+        raise OrbitNotClosedError(
+            f"hale_frame: the transported frame is not resolved with {N} samples (orthonormality error {ortho:.2g} "
+            f"between the nodes, at most {MAX_ORTHONORMALITY_ERROR:g} is accepted): the orbit turns too sharply for a "
+            f"series sampled uniformly in time; raise max_samples (now {max_samples})")
     Zt = Z.trimmed(trim)
     ortho_t = max(ortho, _orthonormality_error(gamma, Zt, N))
     if ortho_t < tol or ortho_t <= ortho:  # the trimmed frame meets the tolerance, or trimming added no error

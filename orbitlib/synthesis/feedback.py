@@ -174,7 +174,7 @@ class LaminationFeedback:
         x0, j, frac, w = self._locate(x)
         if not self._inside_at(x0, j, frac, w):
             raise OutsideRegionError(f"state {np.array2string(x, precision=4)} lies outside the region where the "
-                                     "lamination L was computed and the HJE residual certified; extend it (s_max, "
+                                     "lamination L was computed and its HJE residual passed the check; extend it (s_max, "
                                      "bounds) or use the linear feedback")
         if self.dirs.shape[1] == 1:
             corr = np.array([sp.ev(x0, w) for sp in self.splines[j]])
