@@ -431,6 +431,16 @@ def test_a_model_singular_on_the_orbit_is_named_with_the_state(f, g, words):
         ol.find_periodic_orbit(ol.ControlSystem(f, g, 2, 1), [1.0, 0.0], 6.3)
 
 
+def test_a_pole_in_one_input_column_is_found_at_its_state():
+    """m = 2, the pole in the second column only (at z1 = -1): the state named is the pole's, whatever the layout of
+    the evaluated input matrices."""
+    import orbitlib as ol
+
+    g = lambda z: [[0.0, 0.0], [1.0, 1 / (z[0] + 1)]]  # noqa: E731
+    with pytest.raises(ol.InvalidSystemError, match=r"nearly singular at z = \[-1\.0+e\+00 .*phase x0 = 3\.14159"):
+        ol.find_periodic_orbit(ol.ControlSystem(_hopf_f, g, 2, 2), [1.0, 0.0], 6.3)
+
+
 def ca_log(x):
     import casadi as ca
 

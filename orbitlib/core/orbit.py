@@ -411,7 +411,7 @@ def _search(system: ControlSystem, z_guess: np.ndarray, period_guess: float, con
 def _first_undefined_on_orbit(system: ControlSystem, gamma: PeriodicInterpolant) -> str:
     """Where ``f`` or ``g`` is not finite (or ``g`` has a pole between samples) on the orbit: a sentence, or ``""``.
 
-    Sampled at four points per harmonic of ``gamma`` (at least 512, at most 16384): a pole of ``g`` hit between
+    Sampled at eight points per harmonic of ``gamma`` (at least 512, at most 16384): a pole of ``g`` hit between
     samples shows as a value more than ``1e8`` times the median of ``|g|`` on the orbit.
     """
     T = gamma.period
@@ -419,8 +419,8 @@ def _first_undefined_on_orbit(system: ControlSystem, gamma: PeriodicInterpolant)
     Zs = gamma(t)
     f_fn, g_fn = system.functions
     F = np.array(f_fn.map(t.size)(Zs.T), dtype=float).T
-    G = np.array(g_fn.map(t.size)(Zs.T), dtype=float).reshape(system.n, t.size, system.m, order="F")
-    G = np.moveaxis(G, 1, 0)
+    # the map puts the n x m blocks side by side: column j + m * sample
+    G = np.moveaxis(np.array(g_fn.map(t.size)(Zs.T), dtype=float).reshape(system.n, system.m, t.size, order="F"), 2, 0)
     for name, vals in (("f", F.reshape(t.size, -1)), ("g", G.reshape(t.size, -1))):
         bad = np.flatnonzero(~np.all(np.isfinite(vals), axis=1))
         if bad.size:
