@@ -120,9 +120,7 @@ class MovingFrame:
             ``psi(x) = gamma(x0) + Z(x0) xa``, ``n x 1``.
         """
         if self.n == 2:
-            d1 = self.gamma.casadi(x[0], 1)
-            e0 = d1 / ca.norm_2(d1)
-            return self.gamma.casadi(x[0]) + ca.vertcat(-e0[1], e0[0]) * x[1]
+            return self.gamma.casadi(x[0]) + PlanarNormal(self.gamma).casadi(x[0]) * x[1]
         return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:

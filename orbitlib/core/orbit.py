@@ -766,6 +766,9 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
     if closure > tol * max(1.0, np.max(np.abs(pts))) or err > tol:
         raise OrbitNotClosedError(f"gamma is not a periodic orbit of f with period {period:g}: closure error "
                                   f"{closure:.3g}, max |gamma' - f(gamma)| / max|f| = {err:.3g}", closure)
+    undefined = _first_undefined_on_orbit(system, interp)  # before the monodromy is integrated through it
+    if undefined:
+        raise InvalidSystemError(undefined)
     tsym = ca.SX.sym("t")
     A_t = ca.Function("A_t", [tsym], [system.drift_jacobian_fn(interp.casadi(tsym))])
     from .integrate import segment_transition_matrices
@@ -773,7 +776,4 @@ def orbit_from_function(system: ControlSystem, gamma, period: float, *, samples:
     mono = segment_transition_matrices(A_t, period, 16, rtol=rtol).monodromy()
     mu = np.linalg.eigvals(mono)
     mu = mu[np.argsort(np.abs(mu - 1.0))]
-    undefined = _first_undefined_on_orbit(system, interp)
-    if undefined:
-        raise InvalidSystemError(undefined)
     return PeriodicOrbit(system, float(period), interp, mu, closure, err, 0)

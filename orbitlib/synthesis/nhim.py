@@ -253,7 +253,8 @@ class NHIMSplitting:
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
     def rho_products(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
-        """The products of the NHIM definition (``dfn:NHIM_appdx``, ineq. nhim_contraction_appdx) for one ``rho``, as ``log10`` over ``k``.
+        """The products of the NHIM definition (``dfn:NHIM_appdx``, ineq. nhim_contraction_appdx) for one ``rho``, as
+        ``log10`` over ``k``.
 
         ``|DF^k|_{N^s}| |(DF^k|_T)^{-1}|^rho`` and ``|(DF^k|_{N^u})^{-1}| |DF^k|_T|^rho``, with ``F`` the time-``tau``
         map (the definition asks for one map ``F``; the flow's return map at phase 0 is it). An ``r``-NHIM needs both
@@ -282,8 +283,6 @@ class NHIMSplitting:
         float
             ``min_j`` of the smallest principal angle between ``N^s`` and ``N^u`` at phase ``t_j``.
         """
-        if not self.T_s.shape[2]:
-            return float(np.pi / 2)
         cos = [np.linalg.svd(S.T @ U, compute_uv=False).max() for S, U in zip(self.T_s, self.T_u)]
         return float(np.arccos(min(1.0, max(cos))))
 
@@ -315,8 +314,9 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
         Number ``N`` of phases (segments) along the circle.
     powers : int, optional
         Highest power ``k`` of the monodromy in the growth estimates: long enough to see the transient of a
-        non-normal restriction (the satellite at its largest ``e``: ``|DPhi^k|_{N^s}|`` peaks at ``k = 131`` although
-        ``a = 0.962``; a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
+        non-normal restriction (the satellite at its largest ``e``, ``a = 0.962``: ``|DPhi^k|_{N^s}|`` grows to about
+        1.5 at ``k = 9``, and the ratio ``|DPhi^k|_{N^s}| / a^k`` that defines ``C_s`` keeps growing to ``k ~ 130``;
+        a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
     rtol : float, optional
         CVODES relative tolerance of the variational equation.
     delta : float, optional
@@ -351,8 +351,9 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
         ``t_j``, ``q(t_j)`` and the segment matrices, as returned by :func:`circle_transition_matrices`.
     powers : int, optional
         Highest power ``k`` of the monodromy in the growth estimates: long enough to see the transient of a
-        non-normal restriction (the satellite at its largest ``e``: ``|DPhi^k|_{N^s}|`` peaks at ``k = 131`` although
-        ``a = 0.962``; a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
+        non-normal restriction (the satellite at its largest ``e``, ``a = 0.962``: ``|DPhi^k|_{N^s}|`` grows to about
+        1.5 at ``k = 9``, and the ratio ``|DPhi^k|_{N^s}| / a^k`` that defines ``C_s`` keeps growing to ``k ~ 130``;
+        a window ``k <= 8`` gave ``C_s = 2.02`` where 2.21 is right).
     delta : float, optional
         Margin around the unit circle that separates stable, centre and unstable multipliers.
 
@@ -391,14 +392,14 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     # maps (each of moderate norm): the formed M has absolute errors eps |M|, which would swamp a fast stable rate
     Ls, Lu, Lc = (_cyclic_product(restricted_factors(mats, T)) for T in (Ts, Tu, Tc))
     lam_s, lam_u, lam_c = (_eigvals(L) for L in (Ls, Lu, Lc))
-    a = float(max(np.max(np.abs(lam_s)) if lam_s.size else 0.0, np.max(1 / np.abs(lam_u)) if lam_u.size else 0.0))
+    a = float(max(np.max(np.abs(lam_s)), np.max(1 / np.abs(lam_u))))  # both blocks have n - 1 >= 1 dimensions
     ks = np.arange(powers + 1)
-    ls, lu = _log10_power_norms(Ls, powers), _log10_power_norms(_inverse(Lu), powers)
-    lc_fwd, lc_inv = _log10_power_norms(Lc, powers), _log10_power_norms(_inverse(Lc), powers)
+    ls, lu = _log10_power_norms(Ls, powers), _log10_power_norms(np.linalg.inv(Lu), powers)
+    lc_fwd, lc_inv = _log10_power_norms(Lc, powers), _log10_power_norms(np.linalg.inv(Lc), powers)
     lc = np.maximum(lc_fwd, lc_inv)
     log_a = np.log10(max(a, 1e-300))
-    C_s = float(10 ** np.max(ls - ks * log_a)) if lam_s.size else 0.0
-    C_u = float(10 ** np.max(lu - ks * log_a)) if lam_u.size else 0.0
+    C_s = float(10 ** np.max(ls - ks * log_a))
+    C_u = float(10 ** np.max(lu - ks * log_a))
     C_c = float(10 ** np.max(lc - np.log10(1 + ks)))
     gs, gu, gc = (10.0 ** v for v in (ls, lu, lc))
     growth = {"k": ks, "stable": gs, "unstable": gu, "center": gc, "log10_stable": ls, "log10_unstable": lu,
@@ -407,16 +408,10 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
                          growth, cont, closure, M, mats)
 
 
-def _inverse(L: np.ndarray) -> np.ndarray:
-    return np.linalg.inv(L) if L.size else L
-
-
 def _log10_power_norms(L: np.ndarray, powers: int) -> np.ndarray:
     """``log10 |L^k|`` (spectral norm) for ``k = 0..powers``, by normalised repeated products (no underflow or
-    overflow however fast the rate); ``-inf`` for an empty ``L``."""
+    overflow however fast the rate)."""
     out = np.zeros(powers + 1)
-    if not L.size:
-        return np.full(powers + 1, -np.inf)
     P, scale = np.eye(L.shape[0]), 0.0
     for k in range(1, powers + 1):
         P = L @ P
