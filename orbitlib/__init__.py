@@ -2,9 +2,10 @@
 
 The package is layered; each layer imports only the ones below it (checked by import-linter in the tests):
 
-1. :mod:`orbitlib.core` - the generic theory along one orbit: system (eq. controlSys), orbit, Hale frame
-   (eq. def_trafo_Hale), cost and Problem 1, ``H`` and ``X_H`` (eq. hamiltoniansys), ``calH(t)``
-   (eq. lin_hamiltoniansys), monodromy (Proposition 1), periodic Riccati equation (eq. p1Riccati), hypotheses
+1. :mod:`orbitlib.core` - the generic theory along one orbit: system (eq. (1) [controlSys]), orbit, Hale frame
+   (eq. (3) [def_trafo_Hale]), cost and Problem 1, ``H`` and ``X_H`` (eq. (7) [hamiltoniansys]), ``calH(t)``
+   (eq. (8) [lin_hamiltoniansys]), monodromy (Proposition 1), periodic Riccati equation (eq. (11) [p1Riccati]),
+   hypotheses
    (Theorem 3);
 2. :mod:`orbitlib.synthesis` - the nonlinear feedback: continuation of ``Gamma(e)`` (Proposition 2), NHIM
    (Theorem 1), lamination ``L`` (Proposition 3), feedback and HJE residual (Theorem 3), shooting;

@@ -13,8 +13,9 @@ the lamination L, closed loop; ``null`` with a reason outside its certified regi
 coordinates' domain keeps the analysis and reports the refused part. ``--no-timings`` leaves the wall-clock times out
 of the JSON, so that reruns are byte-identical. ``--time-budget S`` bounds the continuation (default 120 s).
 
-The pipeline: periodic orbit (shooting) -> Hale frame (eq. def_trafo_Hale) -> transverse system
-(eq. controlSys_transformed) -> ``H``, ``X_H`` (eq. hamiltoniansys) -> ``calH(t)`` (eq. lin_hamiltoniansys)
+The pipeline: periodic orbit (shooting) -> Hale frame (eq. (3) [def_trafo_Hale]) -> transverse system
+(eq. (4) [controlSys_transformed]) -> ``H``, ``X_H`` (eq. (7) [hamiltoniansys]) -> ``calH(t)``
+(eq. (8) [lin_hamiltoniansys])
 -> monodromy (Proposition 1) -> hypotheses of Theorem 3 -> periodic Riccati solution (Proposition I.1).
 Errors in the file or a failing hypothesis print one line ``error: ...`` and exit with status 2; Ctrl-C prints one
 line and exits with status 130 at any stage. ``--json`` is checked before anything is computed, written atomically
@@ -373,7 +374,7 @@ EXPORT_FILES = tuple(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_
 
 
 def _export(problem, sol, series, degree: int, directory) -> dict:
-    """The series feedback (eq. HJE_newCordinate, Theorem 3) as a CasADi Function and generated C code."""
+    """The series feedback (eq. (6) [HJE_newCordinate], Theorem 3) as a CasADi Function and generated C code."""
     from .synthesis.series import solve_series
     from .tools.codegen import export_feedback
 

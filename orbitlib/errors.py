@@ -41,7 +41,7 @@ class OrbitlibError(Exception):
 
 
 class InvalidSystemError(OrbitlibError, ValueError):
-    """The control system ``z' = f(z) + g(z) u`` (eq. controlSys) is malformed (shapes, symbols, NaN)."""
+    """The control system ``z' = f(z) + g(z) u`` (eq. (1) [controlSys]) is malformed (shapes, symbols, NaN)."""
 
 
 class InvalidCostError(OrbitlibError, ValueError):
@@ -61,7 +61,7 @@ class OrbitIsEquilibriumError(OrbitlibError):
 
 
 class OutsideTubeError(OrbitlibError, ValueError):
-    """A state lies outside the tube around the orbit on which eq. (def_trafo_Hale) is one-to-one."""
+    """A state lies outside the tube around the orbit on which eq. (3) [def_trafo_Hale] is one-to-one."""
 
 
 class UnitCircleMultiplierError(OrbitlibError):

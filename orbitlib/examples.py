@@ -97,7 +97,7 @@ def hopf3_problem(a: float = 0.3, c: float = 0.5, Q=None, R=None) -> OrbitalProb
     Returns
     -------
     OrbitalProblem
-        The transverse system eq. (controlSys_transformed) with its cost.
+        The transverse system eq. (4) [controlSys_transformed] with its cost.
     """
     system = TransverseSystem.from_embedding(
         hopf_unstable_direction_system(a, c), _hopf3_psi, TWO_PI, name=f"Hopf + unstable direction (a={a:g})",
@@ -158,7 +158,7 @@ def hopf4_problem(Q=None, R=None, **params) -> OrbitalProblem:
     Returns
     -------
     OrbitalProblem
-        The transverse system eq. (controlSys_transformed) with its cost.
+        The transverse system eq. (4) [controlSys_transformed] with its cost.
     """
     system = TransverseSystem.from_embedding(
         hopf4_system(**params), _hopf4_psi, TWO_PI, name="Hopf + unstable + stable direction (n = 4)",
@@ -172,8 +172,8 @@ def cubic_value_problem(p_amp: float = 0.3, beta_amp: float = 0.5, q: float = 2.
 
     With ``P(x0) = 1 + p_amp sin x0`` and ``beta(x0) = beta_amp cos x0``, the model ``x0' = 1``,
     ``x1' = x1 (1/4 (P + beta x1)^2 - q/2 - P'/2 - beta' x1 / 3) / (P + beta x1) + u``, cost ``Q = q``, ``R = 1``
-    has ``V = 1/2 P(x0) x1^2 + 1/3 beta(x0) x1^3`` exactly (``H(x, dV/dx) = 0``, eq. HJE_newCordinate); ``P`` is the
-    stabilizing periodic Riccati solution, so the power series of the HJE solution is ``V_3 = beta x1^3 / 3`` and
+    has ``V = 1/2 P(x0) x1^2 + 1/3 beta(x0) x1^3`` exactly (``H(x, dV/dx) = 0``, eq. (6) [HJE_newCordinate]);
+    ``P`` is the stabilizing periodic Riccati solution, so the power series of the HJE solution is ``V_3 = beta x1^3 / 3`` and
     ``V_j = 0`` for ``j >= 4``. Valid for ``|x1| < (1 - p_amp) / beta_amp``.
 
     Parameters
@@ -391,7 +391,7 @@ def cartpole_problem(amplitude: float = 1.0, mass_ratio: float | None = None, Q=
     Returns
     -------
     OrbitalProblem
-        The transverse system eq. (controlSys_transformed) with its cost.
+        The transverse system eq. (4) [controlSys_transformed] with its cost.
     """
     return _cartpole_frame_and_problem(amplitude, mass_ratio, Q, R)[1]
 

@@ -65,12 +65,13 @@ def test_nhim_splitting_along_gamma0(ms):
     assert sp.a < 0.01 and sp.closure < 1e-10
     assert sp.p0_component_of_stable() < 1e-10  # Lemma 5
     assert sp.projectability().min() > 0.1  # Lemma 7: N^s projects onto the xa-space
-    # the growth estimates of ineq. (nhim_estimates)
+    # the growth estimates of ineq. (18) [nhim_estimates]
     k = sp.growth["k"]
     assert k[-1] == 200  # a window long enough for a non-normal transient
     assert np.all(sp.growth["log10_stable"] <= np.log10(sp.C_s) + k * np.log10(sp.a) + 1e-9)
     assert np.all(sp.growth["center"] <= sp.C_c * (1 + k) * (1 + 1e-9))
-    # the NHIM definition's products (ineq. nhim_contraction_appdx) for rho = 0..3 decay exponentially (the centre grows only linearly)
+    # the NHIM definition's products (ineq. (II.2) [nhim_contraction_appdx]) for rho = 0..3 decay exponentially
+    # (the centre grows only linearly)
     for rho in range(4):
         stable, unstable = sp.rho_products(rho)
         assert stable[-1] - stable[100] < 100 * 0.5 * np.log10(sp.a) and unstable[-1] - unstable[100] < 0
@@ -145,6 +146,43 @@ def test_feedback_matches_the_optimum_inside_its_region(ms, ms_lamination):
         assert J_fb <= J_opt * 1.01, (x0, J_fb, J_opt)
     with pytest.raises(OutsideRegionError, match="outside the region"):
         fb(np.array([0.0, 200.0]))
+
+
+def test_a_closed_loop_that_leaves_the_region_says_where_and_when(ms, ms_lamination):
+    """The feedback's OutsideRegionError reaches the caller as itself (not as a malformed feedback), with the state
+    and the time where it was raised; the reach along a ray is the region's boundary on it."""
+    problem, _, _ = ms
+    _, fb = ms_lamination
+    x_out = np.array([0.3, 1.2 * fb.reach([0.3, 1.0])])
+    assert not fb.inside(x_out) and fb.inside([0.3, 0.9 * fb.reach([0.3, 1.0])])
+    with pytest.raises(OutsideRegionError) as start:
+        simulate_state_feedback(problem, fb, x_out, 5.0)
+    assert np.allclose(start.value.state, x_out) and start.value.time == 0.0
+
+    def pushed_out(x):  # the lamination feedback, but pushing x1 away from the orbit: it must leave the region
+        return -fb(x) + 3.0 * np.sign(x[1])
+
+    with pytest.raises(OutsideRegionError) as later:
+        simulate_state_feedback(problem, pushed_out, np.array([0.3, 0.5]), 50.0)
+    x_left, t_left = later.value.state, later.value.time
+    assert t_left > 0 and not fb.inside(x_left) and abs(x_left[1]) > 0.5
+
+
+def test_the_feedback_at_table_1s_states_reaches_the_optimum_where_it_is_defined():
+    """The nonlinear feedback from Table 1's printed states: on every row it can run, its closed-loop cost is the
+    optimum (measured <= 1.3e-5), never above the linear controller's; every other row says why it has no cost."""
+    from orbitlib.paper.table_feedback import table_feedback
+
+    res = table_feedback("t1")
+    ran = [r for r in res.rows if r.J_feedback is not None]
+    assert len(ran) >= 8
+    for r in ran:
+        assert abs(r.feedback_vs_optimal) < 1e-4, r
+        assert r.J_feedback <= r.J_linear * (1 + 1e-9), r
+    for r in res.rows:
+        if r.J_feedback is None:
+            assert r.reason and r.left_at is not None, r
+            assert r.left_time > 0 or r.reach < np.linalg.norm(r.x[1:]), r  # left later, or started outside
 
 
 def test_hje_residual_inside_the_certified_region(ms_lamination):

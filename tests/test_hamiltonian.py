@@ -1,4 +1,4 @@
-"""H, ubar and X_H (eq. hamiltoniansys) against the paper's printed flows; Lemma 2; conservation of H."""
+"""H, ubar and X_H (eq. (7) [hamiltoniansys]) against the paper's printed flows; Lemma 2; conservation of H."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""calH(t) (eq. lin_hamiltoniansys): AD versus the paper's block formula, printed matrices, Hamiltonian structure."""
+"""calH(t) (eq. (8) [lin_hamiltoniansys]): AD versus the paper's block formula, printed matrices, Hamiltonian form."""
 
 import numpy as np
 import pytest
@@ -32,7 +32,7 @@ def test_calH_is_a_hamiltonian_matrix(lin):
         H = lin.calH(t)
         assert np.allclose(J @ H + H.T @ J, 0.0, atol=1e-10)
         Ham = lin.Ham(t)
-        assert np.allclose(Jk @ Ham + Ham.T @ Jk, 0.0, atol=1e-10)  # eq. (simplectic_diff)
+        assert np.allclose(Jk @ Ham + Ham.T @ Jk, 0.0, atol=1e-10)  # eq. (13) [simplectic_diff]
 
 
 def test_reordered_matrix_has_the_structure_of_eq_lin_hamiltoniansys_new(lin):

@@ -50,7 +50,7 @@ def test_structure_of_lemma_3_2_and_proposition_3_2(ms_lin, rayleigh, hopf3):
 
 
 def test_monodromy_from_another_phase_is_similar(ms_lin):
-    """M(t + T, t) = M(t, 0) M(T, 0) M(t, 0)^{-1} has the same multipliers (eq. shift_monodromy_app)."""
+    """M(t + T, t) = M(t, 0) M(T, 0) M(t, 0)^{-1} has the same multipliers (eq. (I.1) [shift_monodromy_app])."""
     a = ol.monodromy(ms_lin)
     b = ol.monodromy(ms_lin, phase=1.234)
     assert np.allclose(np.sort(np.abs(a.multipliers.unstable)), np.sort(np.abs(b.multipliers.unstable)), rtol=1e-9)

@@ -3,7 +3,9 @@
 ``orbitlib/paper/data/paper_results.csv`` is what ``paper.tex`` numbers (checked against the source when it is
 available: ``$ORBITLIB_PAPER_TEX`` or ``/work/shared/paper/paper.tex``); every "Theorem 3", "Lemmas 5-7",
 "Prop. I.1" in the sources must be one of its results, and a line that names results together with LaTeX labels
-(a row of the reading guide) must pair them as the paper does.
+(a row of the reading guide) must pair them as the paper does. Equations likewise: ``data/paper_equations.csv``
+is what amsmath numbers in ``paper.tex``, and every equation the sources name by its label carries the printed number
+beside it, as ``eq. (11) [p1Riccati]`` (or, in a row of the reading guide, the number on the label's line).
 """
 
 import json
@@ -13,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from orbitlib.paper.numbering import load_paper_results, named_results, results_from_tex
+from orbitlib.paper.numbering import (equation_numbers, equations_from_tex, load_paper_equations, load_paper_results,
+                                      named_results, results_from_tex)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_TEX = Path(os.environ.get("ORBITLIB_PAPER_TEX", "/work/shared/paper/paper.tex"))
@@ -86,3 +89,69 @@ def test_names_and_labels_on_one_line_agree_with_the_paper():
             if line.lstrip().startswith("|") and found and named and named != found:  # a row of the reading guide
                 bad.append(f"{path}: {line[:90]!r} names {sorted(named)} but labels {sorted(found)}")
     assert not bad, "\n".join(bad)
+
+
+def test_the_equation_data_is_what_paper_tex_numbers():
+    if not PAPER_TEX.is_file():
+        pytest.skip(f"paper.tex not found at {PAPER_TEX} (set ORBITLIB_PAPER_TEX)")
+    assert equations_from_tex(PAPER_TEX.read_text()) == load_paper_equations()
+
+
+def test_equation_counters_are_replayed():
+    """equation, align rows (\\nonumber, \\\\ inside braces and nested environments), multline, subequations and the
+    appendix's Roman numbering."""
+    tex = r"""\section{A}
+\begin{equation}\label{eqn:a} x \end{equation}
+\begin{align} a &= \bmat{1 \\ 2} \label{eqn:b}\\ b &= c \nonumber\\ d &= \begin{cases} 1 \\ 2 \end{cases}\label{eqn:c}
+\end{align}
+\begin{align*} y \\ z \end{align*}
+\begin{subequations}\label{eqn:s}\begin{align} e \\ f \label{eqn:s2} \end{align}\end{subequations}
+\begin{multline} g \\ h \label{eqn:m} \end{multline}
+\appendices
+\section{B} \setcounter{equation}{0} \renewcommand{\theequation}{\Roman{section}.\arabic{equation}}
+\begin{equation} i \label{eqn:i} \end{equation}"""
+    got = [(e.number, e.label) for e in equations_from_tex(tex)]
+    assert got == [("1", "eqn:a"), ("2", "eqn:b"), ("3", "eqn:c"), ("4", "eqn:s"), ("4a", ""), ("4b", "eqn:s2"),
+                   ("5", "eqn:m"), ("I.1", "eqn:i")]
+
+
+def _covers(line: str, number: str) -> bool:
+    """Whether ``line`` writes ``(number)`` or a range ``(a)–(b)`` of plain numbers that contains it."""
+    if f"({number})" in line:
+        return True
+    return number.isdigit() and any(int(a) <= int(number) <= int(b)
+                                    for a, b in re.findall(r"\((\d+)\)\s*[-–]\s*\((\d+)\)", line))
+
+
+def _unnumbered_equations(sources: dict) -> list[str]:
+    """Every place in ``sources`` (path -> text) that names an equation by its label without the paper's number."""
+    numbers = equation_numbers()
+    label = "|".join(re.escape(k) for k in sorted(numbers, key=len, reverse=True))
+    ref = re.compile(rf"(?<![\w:\"-])(?P<full>(?:eqn|ineq):)?(?P<L>{label})(?![\w-])")
+    bad = []
+    for path, text in sources.items():
+        for m in ref.finditer(text):
+            n = numbers[m.group("L")]
+            before = text[max(0, m.start() - 40):m.start()]
+            end = text.find("\n", m.end())
+            line = text[text.rfind("\n", 0, m.start()) + 1:end if end >= 0 else len(text)]
+            ok = (before.endswith(f"({n}) [") or before.endswith(f"\\tag{{{n} [")
+                  or (m.group("full") and before.endswith("`") and _covers(line, n)))
+            if not ok:
+                bad.append(f"{path}: {text[max(0, m.start() - 30):m.end() + 5]!r} (the paper's number: {n})")
+    return bad
+
+
+def test_every_equation_named_by_its_label_carries_the_papers_number():
+    bad = _unnumbered_equations(_sources())
+    assert not bad, "equations named without the paper's number, or with another one:\n" + "\n".join(bad)
+
+
+def test_an_equation_without_its_number_or_with_another_is_caught():
+    numbers = equation_numbers()
+    assert numbers["p1Riccati"] == "11" and numbers["nhim_contraction_appdx"] == "II.2"
+    sources = {"right": "eq. (11) [p1Riccati], ineq. (II.2) [nhim_contraction_appdx], $$x \\tag{7 [hamiltoniansys]}$$",
+               "row": "| eq. (8)–(9) | `eqn:lin_hamiltoniansys_new` |",
+               "wrong": "eq. (12) [p1Riccati]", "bare": "eq. (p1Riccati)", "row-wrong": "| eq. (10) | `eqn:p1Riccati` |",
+               "code": 'ca.Function("closed_loop", ...)'}
+    assert [b.split(":")[0] for b in _unnumbered_equations(sources)] == ["wrong", "bare", "row-wrong"]

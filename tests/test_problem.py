@@ -1,4 +1,4 @@
-"""The cost of eq. (cost_new_coordinates): validation of Q(x0) >= 0 and R > 0, periodic Q, normalisation."""
+"""The cost of eq. (5) [cost_new_coordinates]: validation of Q(x0) >= 0 and R > 0, periodic Q, normalisation."""
 
 import casadi as ca
 import numpy as np

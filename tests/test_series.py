@@ -1,4 +1,4 @@
-"""The periodic power-series (orbital Al'brekht) solution of the HJE, eq. (HJE_newCordinate): orbitlib.series.
+"""The periodic power-series (orbital Al'brekht) solution of the HJE, eq. (6) [HJE_newCordinate]: orbitlib.series.
 
 (a) the HJE residual of the degree-d truncation falls like |xa|^(d+1); (b) the series agrees with the lamination L
 (stable-manifold solution, Proposition 3) to O(|xa|^(d+1)) in V and O(|xa|^d) in the costate; (c) closed forms
@@ -166,7 +166,7 @@ def test_slopes_along_the_lamination_closed_form(solved):
 def test_closed_form_quadratic_value_function():
     """A linear periodic transverse model with x0' = 1 has V = 1/2 xa^T P xa exactly: all V_j (j >= 3) vanish.
 
-    n = 4 (three transverse states, two inputs) with a periodic A(x0); the PRE equals eq. (p1Riccati) and
+    n = 4 (three transverse states, two inputs) with a periodic A(x0); the PRE equals eq. (11) [p1Riccati] and
     H(x, dV_2/dx) = 1/2 xa^T (P' + A^T P + P A - P Rbar P + Q) xa = 0.
     """
     def drift(x):

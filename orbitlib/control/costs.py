@@ -1,4 +1,4 @@
-"""The costs of eq. (cost_new_coordinates) from one initial state, compared: linear PRE feedback, optimum, a feedback.
+"""The costs of eq. (5) [cost_new_coordinates] from one state, compared: linear PRE feedback, optimum, a feedback.
 
 :func:`compare_costs` is the one comparison used by the command line, the cases of Sections 3-5 and the
 examples: ``J_linear`` (the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop until its cost has
@@ -119,7 +119,7 @@ class CostComparison:
 
 
 def fastest_closed_loop_rate(riccati) -> float:
-    """``max_i -log |mu_i| / T`` over the closed-loop multipliers of the PRE feedback (eq. p1Riccati).
+    """``max_i -log |mu_i| / T`` over the closed-loop multipliers of the PRE feedback (eq. (11) [p1Riccati]).
 
     Parameters
     ----------
@@ -170,9 +170,9 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
     Parameters
     ----------
     plant : Plant
-        Dynamics and cost (eq. cost_new_coordinates).
+        Dynamics and cost (eq. (5) [cost_new_coordinates]).
     riccati : PeriodicRiccatiSolution
-        The stabilizing PRE solution (eq. p1Riccati): the linear feedback, the guesses and the terminal cost.
+        The stabilizing PRE solution (eq. (11) [p1Riccati]): the linear feedback, the guesses and the terminal cost.
     s0 : array_like
         Initial plant state.
     settings : OCPSettings, optional

@@ -1,7 +1,7 @@
 """The plant that controllers act on and optimal control problems are posed for, in its own coordinates.
 
 A :class:`Plant` is ``s' = F(s) + G(s) u`` in some coordinates ``s`` together with the map ``x = phi(s)`` to
-the transverse coordinates ``(x0, xa)`` in which the cost eq. (cost_new_coordinates) and every feedback law
+the transverse coordinates ``(x0, xa)`` in which the cost eq. (5) [cost_new_coordinates] and every feedback law
 of the paper are written. Two kinds:
 
 * :meth:`Plant.from_transverse`: ``s = x`` (a model stated in transverse coordinates, or one derived from
@@ -183,7 +183,7 @@ class Plant:
         return np.asarray(self.from_x(x), dtype=float).reshape(-1)
 
     def stage_cost_expr(self, s, u):
-        """``1/2 xa^T Q(x0) xa + u^T R u`` at ``x = phi(s)`` (eq. cost_new_coordinates) as a CasADi expression.
+        """``1/2 xa^T Q(x0) xa + u^T R u`` at ``x = phi(s)`` (eq. (5) [cost_new_coordinates]) as a CasADi expression.
 
         Parameters
         ----------

@@ -1,4 +1,4 @@
-"""Closed-loop simulation of a feedback law on a plant, with the cost eq. (cost_new_coordinates) accumulated.
+"""Closed-loop simulation of a feedback law on a plant, with the cost eq. (5) [cost_new_coordinates] accumulated.
 
 The linear PRE controller ``u = -K(x0) xa``, ``K = 1/2 R^{-1} ga^T P`` (the linear counterpart of Theorem 3),
 runs continuously or as a sampled-data controller (zero-order hold). The cost is integrated as an extra state
@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..errors import IntegrationError, InvalidSettingsError
+from ..errors import IntegrationError, InvalidSettingsError, OrbitlibError, OutsideRegionError
 from ..core.checks import finite_vector, positive_float, positive_int
 from ..core.integrate import _checked, _options, failure_reason
 from ..tools.interrupt import interruptible
@@ -286,6 +286,17 @@ def converged_linear_cost(plant: Plant, riccati, s0, **kwargs) -> ClosedLoopResu
     return converged_feedback_cost(plant, lambda s: plant.feedback_expr(s, riccati), s0, **kwargs)
 
 
+def _feedback_at(feedback: Callable, x: np.ndarray, t: float):
+    """``feedback(x)``; an :class:`~orbitlib.errors.OutsideRegionError` carries the state (``state``) and the time
+    (``time``, of the integrator's stage near the trajectory) where the closed loop left the feedback's region."""
+    try:
+        return feedback(x)
+    except OutsideRegionError as exc:
+        if getattr(exc, "state", None) is None:
+            exc.state, exc.time = np.array(x, dtype=float), float(t)
+        raise
+
+
 def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float, *, samples: int = 1001,
                             rtol: float = 1e-8) -> ClosedLoopResult:
     """``x' = F(x) + G(x) u(x)`` on the transverse system of ``problem`` with a numpy feedback ``u(x)``, and its cost.
@@ -316,6 +327,9 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
         The integrator failed.
     OutsideTubeError
         The trajectory leaves the tube of the transverse coordinates (:meth:`~orbitlib.core.system.TransverseSystem.check_in_tube`).
+    OutsideRegionError
+        Raised by ``feedback`` (e.g. a :class:`~orbitlib.synthesis.feedback.LaminationFeedback` outside its region),
+        with the state and the time where it was raised as its ``state`` and ``time`` attributes.
     InvalidSettingsError
         ``x_init`` is not ``n`` finite numbers, ``horizon``, ``samples`` or ``rtol`` are not positive, or
         ``feedback`` does not return ``m`` finite inputs at ``x_init``.
@@ -328,7 +342,9 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
     samples = positive_int(samples, "samples", where, minimum=2)
     sys.check_in_tube(x_init[None], np.zeros(1))
     try:
-        u0 = np.asarray(feedback(x_init), dtype=float).reshape(-1)
+        u0 = np.asarray(_feedback_at(feedback, x_init, 0.0), dtype=float).reshape(-1)
+    except OrbitlibError:
+        raise  # the feedback's own typed error (e.g. OutsideRegionError), not a malformed feedback
     except (TypeError, ValueError) as exc:
         raise InvalidSettingsError(f"{where}: feedback(x) must return {problem.m} numbers, got {exc}") from exc
     if u0.size != problem.m or not np.all(np.isfinite(u0)):
@@ -336,7 +352,7 @@ def simulate_state_feedback(problem, feedback: Callable, x_init, horizon: float,
 
     def rhs(t, y):
         x = y[:n]
-        u = feedback(x)
+        u = _feedback_at(feedback, x, t)
         return np.r_[sys.rhs(x, u), problem.stage_cost(x, u)]
 
     t_eval = np.linspace(0.0, horizon, samples)

@@ -2,7 +2,7 @@
 
 **orbitlib's convention (physical time).** Time ``t`` is the physical time of ``z' = f(z) + g(z) u``. The
 orbit has physical period ``T``. The phase ``x0`` is measured in time units along the orbit: on the orbit
-``x0(t) = x0(0) + t``, so the transverse system (eq. controlSys_transformed) reads ``x0' = 1 + f0 + g0 u``
+``x0(t) = x0(0) + t``, so the transverse system (eq. (4) [controlSys_transformed]) reads ``x0' = 1 + f0 + g0 u``
 and is ``T``-periodic in ``x0``. The cost is ``J = int 1/2 xa^T Q(x0) xa + u^T R u dt`` in physical time.
 The linearization ``calH(t)``, ``P(t)`` and every monodromy matrix refer to this time, over one period ``T``.
 

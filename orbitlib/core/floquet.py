@@ -1,6 +1,6 @@
 """Floquet multipliers of monodromy matrices: reciprocal pairs of symplectic ones, and stable subspaces.
 
-For a Hamiltonian ``Ham(t)`` (eq. simplectic_diff) the monodromy ``M`` is symplectic, so its multipliers come in
+For a Hamiltonian ``Ham(t)`` (eq. (13) [simplectic_diff]) the monodromy ``M`` is symplectic, so its multipliers come in
 pairs ``lambda, 1/lambda`` (proof of Proposition 1). A monodromy is a product of segment transition matrices; when
 the multipliers span many decades the eigenvalues of the formed product lose the small ones (absolute error
 ``eps |M|``), so every multiplier here is computed from the segments by the periodic QR iteration

@@ -1,7 +1,7 @@
 """Trigonometric interpolation of smooth periodic functions.
 
-The orbit ``gamma(x0)``, the moving frame ``Z(x0)`` (eq. def_trafo_Hale) and the periodic Riccati
-solution ``P(t)`` (eq. p1Riccati) are smooth and periodic, so a truncated Fourier series through equally
+The orbit ``gamma(x0)``, the moving frame ``Z(x0)`` (eq. (3) [def_trafo_Hale]) and the periodic Riccati
+solution ``P(t)`` (eq. (11) [p1Riccati]) are smooth and periodic, so a truncated Fourier series through equally
 spaced samples converges spectrally and has exact, periodic derivatives. The same series is available
 as a CasADi expression, so that automatic differentiation can go through ``gamma`` and ``Z``.
 """

@@ -1,4 +1,4 @@
-"""Hale's moving orthonormal frame along the orbit and the coordinates ``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale).
+"""Hale's moving orthonormal frame along the orbit, coordinates ``z = gamma(x0) + Z(x0) xa`` (eq. (3) [def_trafo_Hale]).
 
 ``e0 = gamma'/|gamma'|`` and ``Z(x0) = [e1 .. e_{n-1}]`` orthonormal, orthogonal to ``e0``, smooth and
 ``T``-periodic. For ``n = 2`` ``e1`` is ``e0`` turned by +90 degrees. For ``n >= 3`` a frame transported
@@ -47,7 +47,7 @@ class MovingFrame:
         Rotation angle (rad) of the minimal-rotation transport after one period that the correction removes
         (0 for ``n = 2``).
     tube_radius : float
-        A conservative radius ``rho`` within which eq. (def_trafo_Hale) is certainly one-to-one (half the smallest
+        A conservative radius ``rho`` within which eq. (3) [def_trafo_Hale] is certainly one-to-one (half the smallest
         radius of curvature and of the self-distance of the orbit); :meth:`to_x` accepts every state whose nearest
         point is unique and where the coordinates are nonsingular, far beyond it on the convex side.
     orthonormality_error : float
@@ -88,7 +88,7 @@ class MovingFrame:
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def to_z(self, x) -> np.ndarray:
-        """``z = gamma(x0) + Z(x0) xa`` (eq. def_trafo_Hale).
+        """``z = gamma(x0) + Z(x0) xa`` (eq. (3) [def_trafo_Hale]).
 
         Parameters
         ----------
@@ -104,7 +104,7 @@ class MovingFrame:
         return self.gamma(x[0]) + self.Z(x[0]) @ x[1:]
 
     def psi_expr(self, x):
-        """eq. (def_trafo_Hale) as a CasADi expression of the symbol ``x``.
+        """eq. (3) [def_trafo_Hale] as a CasADi expression of the symbol ``x``.
 
         For ``n = 2`` the frame is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|`` from the orbit's own
         series (:class:`PlanarNormal`, the same function as :attr:`Z`: no series of its own).
@@ -165,7 +165,7 @@ class MovingFrame:
     def to_x(self, z, *, tol: float = 1e-13, max_iter: int = 30, min_domain: float = 0.05) -> np.ndarray:
         """Inverse of :meth:`to_z` by nearest-point projection; phase in ``[0, T)``.
 
-        The moving coordinates are used wherever they are what eq. (def_trafo_Hale) needs: the nearest point of the
+        The moving coordinates are used wherever they are what eq. (3) [def_trafo_Hale] needs: the nearest point of the
         orbit is unique (checked against every local minimum of the distance along the orbit, found by a global
         search and refined by Newton) and the map's Jacobian is nonsingular there (:meth:`domain_value` above
         ``min_domain``). This is the local reach (the radius of curvature on the concave side, the distance to other
@@ -412,7 +412,7 @@ MAX_ORTHONORMALITY_ERROR = 1e-8
 
 def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL,
                tol: float = 1e-11, max_samples: int = 4097, trim: float = 1e-13) -> MovingFrame:
-    """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (Section 2.2, eq. def_trafo_Hale).
+    """Hale's moving orthonormal frame along ``orbit``, smooth and ``T``-periodic (eq. (3) [def_trafo_Hale]).
 
     For ``n = 2`` (and ``samples`` None) ``Z`` is the normal in closed form from the orbit's series
     (:class:`PlanarNormal`): orthonormal to rounding however sharply the orbit turns. For ``n >= 3`` ``Z`` is sampled
@@ -505,12 +505,12 @@ def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:
 
 
 def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | None = None) -> TransverseSystem:
-    """The transformed system eq. (controlSys_transformed) of ``system`` in Hale's coordinates ``frame``.
+    """The transformed system eq. (4) [controlSys_transformed] of ``system`` in Hale's coordinates ``frame``.
 
     Parameters
     ----------
     system : ControlSystem
-        ``z' = f(z) + g(z) u`` (eq. controlSys).
+        ``z' = f(z) + g(z) u`` (eq. (1) [controlSys]).
     frame : MovingFrame
         Hale's frame along a periodic orbit of ``system``'s drift.
     name : str or None, optional
@@ -519,7 +519,7 @@ def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | 
     Returns
     -------
     TransverseSystem
-        ``x' = F(x) + G(x) u`` with ``z = psi(x)`` of eq. (def_trafo_Hale) as its embedding.
+        ``x' = F(x) + G(x) u`` with ``z = psi(x)`` of eq. (3) [def_trafo_Hale] as its embedding.
 
     Raises
     ------

@@ -1,4 +1,4 @@
-"""The Hamiltonian of the HJE (eq. HJE_newCordinate) and its Hamiltonian system (eq. hamiltoniansys).
+"""The Hamiltonian of the HJE (eq. (6) [HJE_newCordinate]) and its Hamiltonian system (eq. (7) [hamiltoniansys]).
 
 ``H(x, p) = p^T F(x) - 1/4 G(x,p)^T R^{-1} G(x,p) + 1/2 xa^T Q(x0) xa`` with ``G = g0^T p0 + ga^T pa``
 (Section 3), its minimiser ``ubar(x, p) = -1/2 R^{-1} G(x, p)`` and the vector field
@@ -33,7 +33,7 @@ class HamiltonianSystem:
     ubar_fn : casadi.Function
         ``q -> ubar(x, p)``, the minimizing input, ``m x 1``.
     vector_field_fn : casadi.Function
-        ``q -> X_H(q)`` (eq. hamiltoniansys), ``2n x 1``.
+        ``q -> X_H(q)`` (eq. (7) [hamiltoniansys]), ``2n x 1``.
     """
 
     problem: OrbitalProblem
@@ -82,7 +82,7 @@ class HamiltonianSystem:
         return np.array(self.ubar_fn(np.asarray(q, dtype=float)), dtype=float).reshape(-1)
 
     def vector_field(self, q) -> np.ndarray:
-        """``X_H(q)``, the right side of eq. (hamiltoniansys).
+        """``X_H(q)``, the right side of eq. (7) [hamiltoniansys].
 
         Parameters
         ----------
@@ -122,7 +122,7 @@ class HamiltonianSystem:
 
 
 def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
-    """Build ``H``, ``ubar`` and ``X_H`` (eq. hamiltoniansys) for ``problem`` by automatic differentiation.
+    """Build ``H``, ``ubar`` and ``X_H`` (eq. (7) [hamiltoniansys]) for ``problem`` by automatic differentiation.
 
     Parameters
     ----------

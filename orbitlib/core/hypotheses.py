@@ -36,7 +36,7 @@ def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float
     Parameters
     ----------
     lq : PeriodicLQ
-        The data of eq. (p1Riccati).
+        The data of eq. (11) [p1Riccati].
     t0, t1 : float
         The time interval.
     rtol : float, optional
@@ -70,7 +70,7 @@ def observability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float =
     Parameters
     ----------
     lq : PeriodicLQ
-        The data of eq. (p1Riccati).
+        The data of eq. (11) [p1Riccati].
     t0, t1 : float
         The time interval.
     rtol : float, optional
@@ -227,7 +227,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     Parameters
     ----------
     lq : PeriodicLQ
-        The data of eq. (p1Riccati).
+        The data of eq. (11) [p1Riccati].
     segments : int, optional
         Number of shooting segments of the transition matrices over one period.
     rtol : float, optional

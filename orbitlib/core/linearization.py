@@ -1,4 +1,4 @@
-"""Linearization of eq. (hamiltoniansys) along Gamma_0: ``calH(t)`` (eq. lin_hamiltoniansys) and its blocks.
+"""Linearization of eq. (7) [hamiltoniansys] along Gamma_0: ``calH(t)`` (eq. (8) [lin_hamiltoniansys]) and its blocks.
 
 Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 2) the variational equation is
 ``d/dt (x0, xa, p0, pa) = calH(t) (x0, xa, p0, pa)`` with
@@ -6,7 +6,7 @@ Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 2) the variational equ
 ``calH(t) = [[0, f0tilde^T, W00, W0a], [0, A, Wa0, -Rbar], [0, 0, 0, 0], [0, -Q, -f0tilde, -A^T]]``,
 
 ``W_ij = -1/2 g_i R^{-1} g_j^T`` and ``Rbar = -W_aa = 1/2 ga R^{-1} ga^T``. After the reordering
-``(x0, p0, xa, pa)`` it becomes eq. (lin_hamiltoniansys_new) with ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``
+``(x0, p0, xa, pa)`` it becomes eq. (9) [lin_hamiltoniansys_new] with ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``
 in the lower right block. :func:`linearize` computes ``calH`` by automatic differentiation of ``X_H``;
 :func:`assemble_calH` assembles it from the blocks by the paper's formula (an independent route).
 """
@@ -43,7 +43,7 @@ def reorder_permutation(n: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Blocks:
-    """The blocks of eq. (lin_hamiltoniansys) at one time ``t``.
+    """The blocks of eq. (8) [lin_hamiltoniansys] at one time ``t``.
 
     Attributes
     ----------
@@ -67,7 +67,7 @@ class Blocks:
 
 
 def assemble_calH(b: Blocks) -> np.ndarray:
-    """``calH(t)`` of eq. (lin_hamiltoniansys) assembled from its blocks by the paper's formula.
+    """``calH(t)`` of eq. (8) [lin_hamiltoniansys] assembled from its blocks by the paper's formula.
 
     Parameters
     ----------
@@ -96,7 +96,7 @@ def assemble_calH(b: Blocks) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LinearizationAlongOrbit:
-    """``calH(t)`` (eq. lin_hamiltoniansys), its reordering (eq. lin_hamiltoniansys_new) and blocks along Gamma_0.
+    """``calH(t)`` (eq. (8) [lin_hamiltoniansys]), its reordering (eq. (9) [lin_hamiltoniansys_new]), blocks on Gamma_0.
 
     Attributes
     ----------
@@ -123,7 +123,7 @@ class LinearizationAlongOrbit:
         return self.hamiltonian.period
 
     def calH(self, t: float) -> np.ndarray:
-        """``calH(t)`` of eq. (lin_hamiltoniansys) by automatic differentiation of ``X_H`` at ``(t, 0, 0, 0)``.
+        """``calH(t)`` of eq. (8) [lin_hamiltoniansys] by automatic differentiation of ``X_H`` at ``(t, 0, 0, 0)``.
 
         Parameters
         ----------
@@ -139,7 +139,7 @@ class LinearizationAlongOrbit:
         return np.array(self.calH_fn(float(t)), dtype=float).reshape(d, d)
 
     def calH_reordered(self, t: float) -> np.ndarray:
-        """``tilde calH(t)`` of eq. (lin_hamiltoniansys_new): ``S calH(t) S^T`` with the reordering ``S``.
+        """``tilde calH(t)`` of eq. (9) [lin_hamiltoniansys_new]: ``S calH(t) S^T`` with the reordering ``S``.
 
         Parameters
         ----------
@@ -165,7 +165,7 @@ class LinearizationAlongOrbit:
         Returns
         -------
         Blocks
-            The blocks of eq. (lin_hamiltoniansys).
+            The blocks of eq. (8) [lin_hamiltoniansys].
         """
         k = self.n - 1
         out = [np.array(v, dtype=float) for v in self.blocks_fn(float(t))]
@@ -189,7 +189,7 @@ class LinearizationAlongOrbit:
         return np.block([[b.A, -b.Rbar], [-b.Q, -b.A.T]])
 
     def periodic_lq(self) -> PeriodicLQ:
-        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. p1Riccati).
+        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. (11) [p1Riccati]).
 
         Returns
         -------
@@ -204,7 +204,7 @@ class LinearizationAlongOrbit:
 
 
 def linearize(ham: HamiltonianSystem) -> LinearizationAlongOrbit:
-    """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. lin_hamiltoniansys).
+    """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. (8) [lin_hamiltoniansys]).
 
     Parameters
     ----------

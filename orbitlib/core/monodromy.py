@@ -1,7 +1,7 @@
 """Monodromy of the linearized Hamiltonian system along Gamma_0 (Lemma 3, Proposition 1).
 
-``DPhi_H(T, (x0, 0))`` is the monodromy of ``calH(t)`` (eq. lin_hamiltoniansys); after the reordering it has
-the block-triangular form of eq. (FundamentalMatrix) with ``M_Ham(T, 0)`` in the lower right block, so its
+``DPhi_H(T, (x0, 0))`` is the monodromy of ``calH(t)`` (eq. (8) [lin_hamiltoniansys]); after the reordering it has
+the block-triangular form of eq. (10) [FundamentalMatrix] with ``M_Ham(T, 0)`` in the lower right block, so its
 multipliers are ``{1, 1}`` and those of ``M_Ham`` in reciprocal pairs. Both are computed by segment-wise
 integration (multiple shooting) with CVODES, and every claim is checked on the segments, without forming a product
 whose entries may span many decades: the multipliers by the periodic QR iteration
@@ -64,7 +64,7 @@ class MonodromyResult:
         ``DPhi_H(T, (x0, 0))`` in the order ``(x0, xa, p0, pa)`` (``2n x 2n``), the formed product (informative;
         its small entries are not accurate when the multipliers span many decades).
     reordered : numpy.ndarray
-        The same in the order ``(x0, p0, xa, pa)`` (eq. FundamentalMatrix).
+        The same in the order ``(x0, p0, xa, pa)`` (eq. (10) [FundamentalMatrix]).
     M_Ham : numpy.ndarray
         ``M_Ham(T, 0)``, integrated separately from ``Ham(t)`` (formed product, informative).
     multipliers : MultiplierSplit
@@ -72,7 +72,7 @@ class MonodromyResult:
     eigenvalues_full : numpy.ndarray
         The multipliers of ``DPhi_H(T)`` (periodic QR over its segments).
     block_triangular_error : float
-        Largest deviation of a reordered segment matrix from the form of eq. (FundamentalMatrix) (zeros below the
+        Largest deviation of a reordered segment matrix from the form of eq. (10) [FundamentalMatrix] (zeros below the
         leading ``2 x 2`` block's first column and in the ``p0`` row, ones on its diagonal), relative to its size.
     block_consistency_error : float
         Largest ``|reordered segment[2:, 2:] - M_Ham segment|`` relative to its size (Lemma 3).
@@ -142,12 +142,12 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
               phase: float = 0.0, check: bool = True) -> MonodromyResult:
     """``DPhi_H(T, (phase, 0))`` and ``M_Ham(T, 0)`` by segment-wise integration, with structure checks.
 
-    Computes eq. (FundamentalMatrix) of Lemma 3 and the multiplier structure of Proposition 1.
+    Computes eq. (10) [FundamentalMatrix] of Lemma 3 and the multiplier structure of Proposition 1.
 
     Parameters
     ----------
     lin : LinearizationAlongOrbit
-        ``calH(t)`` along Gamma_0 (eq. lin_hamiltoniansys).
+        ``calH(t)`` along Gamma_0 (eq. (8) [lin_hamiltoniansys]).
     segments : int, optional
         Number of segments of the period.
     rtol : float, optional

@@ -1,4 +1,4 @@
-"""Periodic orbit ``S = {gamma(x0)}`` of the unforced system (eq. p-orbitParameterization), by multiple shooting.
+"""Periodic orbit ``S = {gamma(x0)}`` of the unforced system (eq. (2) [p-orbitParameterization]), by multiple shooting.
 
 Unknowns are ``K`` points ``z_0..z_{K-1}`` on the orbit and the period ``T``; the conditions are that the
 flow over ``T/K`` maps each point to the next (cyclically) and the phase condition

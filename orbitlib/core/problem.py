@@ -1,4 +1,4 @@
-"""The optimal orbital stabilization problem (Problem 1): cost eq. (cost_new_coordinates) on a transverse system.
+"""The optimal orbital stabilization problem (Problem 1): cost eq. (5) [cost_new_coordinates] on a transverse system.
 
 ``J(x(0), u) = int_0^inf 1/2 xa^T Q(x0) xa + u^T R u dt`` with ``Q(x0)`` positive semidefinite and
 ``period``-periodic in the phase ``x0``, and ``R`` positive definite. Time is physical time
@@ -45,7 +45,7 @@ def _check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
 
 @dataclass(frozen=True)
 class QuadraticCost:
-    """Weights of eq. (cost_new_coordinates): ``1/2 xa^T Q(x0) xa + u^T R u``.
+    """Weights of eq. (5) [cost_new_coordinates]: ``1/2 xa^T Q(x0) xa + u^T R u``.
 
     Attributes
     ----------
@@ -172,9 +172,9 @@ class OrbitalProblem:
     Attributes
     ----------
     system : TransverseSystem
-        The system in transverse coordinates (eq. controlSys_transformed).
+        The system in transverse coordinates (eq. (4) [controlSys_transformed]).
     cost : QuadraticCost
-        The weights of eq. (cost_new_coordinates).
+        The weights of eq. (5) [cost_new_coordinates].
     name : str
         A label used in reports.
 
@@ -239,7 +239,7 @@ class OrbitalProblem:
         return self.cost.Q_expr(x0, self.n - 1)
 
     def stage_cost(self, x, u) -> float:
-        """The integrand ``1/2 xa^T Q(x0) xa + u^T R u`` of eq. (cost_new_coordinates).
+        """The integrand ``1/2 xa^T Q(x0) xa + u^T R u`` of eq. (5) [cost_new_coordinates].
 
         Parameters
         ----------

@@ -1,4 +1,4 @@
-"""The periodic Riccati differential equation (eq. p1Riccati, Appendix A) and its stabilizing solution.
+"""The periodic Riccati differential equation (eq. (11) [p1Riccati], Appendix A) and its stabilizing solution.
 
 ``P' + A(t)^T P + P A(t) - P Rbar(t) P + Q(t) = 0`` with ``A, Rbar, Q`` periodic, ``Rbar, Q >= 0``.
 :func:`solve_periodic_riccati` constructs the stabilizing periodic solution by Proposition I.1:
@@ -88,7 +88,7 @@ def _as_time_function(value, name: str, error=InvalidSystemError) -> ca.Function
 
 @dataclass(frozen=True)
 class PeriodicLQ:
-    """The data of eq. (p1Riccati): ``T``-periodic ``A(t)``, ``Rbar(t)``, ``Q(t)`` as CasADi functions of ``t``.
+    """The data of eq. (11) [p1Riccati]: ``T``-periodic ``A(t)``, ``Rbar(t)``, ``Q(t)`` as CasADi functions of ``t``.
 
     ``input_gain(t)`` (optional) maps ``P(t) xa`` to the input: the linear feedback is
     ``u = -input_gain(t) P(t) xa`` (for the paper's problems ``input_gain = 1/2 R^{-1} ga(t)^T``). The constructor
@@ -139,7 +139,8 @@ class PeriodicLQ:
             if np.max(np.abs(M - np.swapaxes(M, 1, 2))) > 1e-10 * scale:
                 raise InvalidCostError(f"{name}(t) must be symmetric")
             if min(np.linalg.eigvalsh(0.5 * (X + X.T)).min() for X in M) < -1e-10 * scale:
-                raise InvalidCostError(f"{name}(t) must be positive semidefinite (eq. p1Riccati needs Rbar, Q >= 0)")
+                raise InvalidCostError(f"{name}(t) must be positive semidefinite "
+                                       "(eq. (11) [p1Riccati] needs Rbar, Q >= 0)")
 
     @classmethod
     def from_callables(cls, A, B, Q, R, period: float) -> "PeriodicLQ":
@@ -160,7 +161,7 @@ class PeriodicLQ:
         Returns
         -------
         PeriodicLQ
-            The data of eq. (p1Riccati).
+            The data of eq. (11) [p1Riccati].
 
         Raises
         ------
@@ -201,7 +202,7 @@ class PeriodicLQ:
         return ca.Function("Ham", [t], [ca.vertcat(ca.horzcat(A, -self.Rbar(t)), ca.horzcat(-self.Q(t), -A.T))])
 
     def hamiltonian_rate(self, samples: int = 64) -> float:
-        """``max_t rho(Ham(t))``: the fastest rate (1/time) of the linear Hamiltonian system (eq. lin_hamiltoniansys).
+        """``max_t rho(Ham(t))``: the fastest rate (1/time) of the linear Hamiltonian ``Ham(t)``, eq. (9).
 
         Scaling ``Q`` and ``R`` together leaves it unchanged; their ratio sets it (``sqrt(|Q| |Rbar|)`` for large
         weights), and with it the stiffness of every variational and Riccati integration over a period.
@@ -266,7 +267,7 @@ class PeriodicLQ:
 
 
 def riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
-    """``P' + A^T P + P A - P Rbar P + Q`` (eq. p1Riccati), batched over a leading axis.
+    """``P' + A^T P + P A - P Rbar P + Q`` (eq. (11) [p1Riccati]), batched over a leading axis.
 
     Parameters
     ----------
@@ -283,7 +284,7 @@ def riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
 
 
 def relative_riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
-    """Residual of eq. (p1Riccati) relative to the size of its terms (Frobenius norms), per time.
+    """Residual of eq. (11) [p1Riccati] relative to the size of its terms (Frobenius norms), per time.
 
     Parameters
     ----------
@@ -304,12 +305,12 @@ def relative_riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PeriodicRiccatiSolution:
-    """Stabilizing ``T``-periodic solution of eq. (p1Riccati) with its accuracy certificate.
+    """Stabilizing ``T``-periodic solution of eq. (11) [p1Riccati] with its accuracy certificate.
 
     Attributes
     ----------
     lq : PeriodicLQ
-        The data of eq. (p1Riccati).
+        The data of eq. (11) [p1Riccati].
     nodes, P_nodes : numpy.ndarray
         The ``N`` nodes ``t_j = j T / N`` and ``P(t_j)`` (shape ``(N, k, k)``).
     interpolant : PeriodicInterpolant
@@ -319,7 +320,7 @@ class PeriodicRiccatiSolution:
     closed_loop_multipliers : numpy.ndarray
         Floquet multipliers of ``A(t) - Rbar(t) P(t)`` (inside the unit circle for the stabilizing solution).
     residual : float
-        Max relative residual of eq. (p1Riccati) of the interpolant at the segment midpoints.
+        Max relative residual of eq. (11) [p1Riccati] of the interpolant at the segment midpoints.
     periodicity_error : float
         ``|P(T) - P(0)| / max(1, |P(0)|)`` after propagating once around the period.
     symmetry_error : float
@@ -392,7 +393,7 @@ class PeriodicRiccatiSolution:
         return K[0] if np.ndim(t) == 0 else K
 
     def residual_at(self, t) -> np.ndarray:
-        """Relative residual of eq. (p1Riccati) at times ``t``.
+        """Relative residual of eq. (11) [p1Riccati] at times ``t``.
 
         Parameters
         ----------
@@ -464,7 +465,7 @@ def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> f
 def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-9,
                            rtol: float = DEFAULT_RTOL, max_segments: int = 8447, sweeps: int = 3
                            ) -> PeriodicRiccatiSolution:
-    """Stabilizing periodic solution of eq. (p1Riccati) by Proposition I.1 with multiple shooting.
+    """Stabilizing periodic solution of eq. (11) [p1Riccati] by Proposition I.1 with multiple shooting.
 
     Parameters
     ----------
@@ -551,7 +552,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
 
 def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: float = 1e-12,
                                     rtol: float = DEFAULT_RTOL, max_periods: int = 10000) -> PeriodicRiccatiSolution:
-    """Classical baseline: integrate eq. (p1Riccati) backward from ``P(T) = 0`` period after period until periodic.
+    """Classical baseline: integrate eq. (11) [p1Riccati] backward from ``P(T) = 0`` period after period until periodic.
 
     Stops when ``P(0)`` changes by less than ``tol`` (relative) over one period, or when the change has stopped
     decreasing for three periods below ``1e-8`` (the integration's noise floor). Converges, for a stabilizable and

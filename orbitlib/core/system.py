@@ -1,4 +1,4 @@
-"""Control systems: ``z' = f(z) + g(z) u`` (eq. controlSys) and its transverse form (eq. controlSys_transformed).
+"""Control systems ``z' = f(z) + g(z) u`` (eq. (1) [controlSys]), transverse form (eq. (4) [controlSys_transformed]).
 
 Time and phase convention (used everywhere in orbitlib, see also :mod:`orbitlib.core.conventions`):
 physical time ``t``; the phase ``x0`` is measured in time units along the orbit, so ``x0' = 1`` on the
@@ -149,7 +149,7 @@ def _shared(expr, threshold: int = 2000):
 
 @dataclass(frozen=True)
 class ControlSystem:
-    """The control-affine system ``z' = f(z) + g(z) u`` of eq. (controlSys), ``z`` in R^n, ``u`` in R^m.
+    """The control-affine system ``z' = f(z) + g(z) u`` of eq. (1) [controlSys], ``z`` in R^n, ``u`` in R^m.
 
     The constructor compiles ``f`` and ``g`` on CasADi symbols and checks their shapes.
 
@@ -247,7 +247,7 @@ class ControlSystem:
         return np.array(self.functions[1](np.asarray(z, dtype=float)), dtype=float).reshape(self.n, self.m)
 
     def rhs(self, z, u) -> np.ndarray:
-        """``f(z) + g(z) u``, the right-hand side of eq. (controlSys).
+        """``f(z) + g(z) u``, the right-hand side of eq. (1) [controlSys].
 
         Parameters
         ----------
@@ -266,7 +266,7 @@ class ControlSystem:
 
 @dataclass(frozen=True)
 class TransverseParts:
-    """The pieces of eq. (controlSys_transformed) at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 1 (iv)).
+    """The pieces of eq. (4) [controlSys_transformed] at a state: ``f0, fa, A, g0, ga`` and ``f0tilde`` (Lemma 1 (iv)).
 
     Attributes
     ----------
@@ -336,14 +336,14 @@ class Lemma21Report:
 
 @dataclass(frozen=True)
 class TransverseSystem:
-    """A system in coordinates ``x = (x0, xa)`` adapted to a periodic orbit (eq. controlSys_transformed).
+    """A system in coordinates ``x = (x0, xa)`` adapted to a periodic orbit (eq. (4) [controlSys_transformed]).
 
     ``x' = F(x) + G(x) u`` with ``F = (1 + f0, A(x0) xa + fa)`` and ``G = (g0; ga)``; the ``x0``-axis
     (``xa = 0``) is the orbit, traversed with ``x0' = 1``; everything is ``period``-periodic in ``x0``.
 
     Build one with :meth:`from_callables` (a model stated in transverse coordinates, as the paper prints its
     examples) or :meth:`from_embedding` (derived from ``z' = f(z) + g(z) u`` through a coordinate change
-    ``z = psi(x)``, e.g. Hale's frame of eq. def_trafo_Hale, see :func:`orbitlib.core.frame.transverse_system`).
+    ``z = psi(x)``, e.g. Hale's frame of eq. (3) [def_trafo_Hale], see :func:`orbitlib.core.frame.transverse_system`).
 
     Attributes
     ----------
@@ -402,7 +402,7 @@ class TransverseSystem:
         period : float
             Period ``T`` in the phase ``x0``.
         drift : callable
-            ``F(x)`` of eq. (controlSys_transformed), written with arithmetic and casadi functions.
+            ``F(x)`` of eq. (4) [controlSys_transformed], written with arithmetic and casadi functions.
         input_matrix : callable
             ``G(x)``, an ``n x m`` nested list or CasADi matrix.
         name : str, optional
@@ -439,7 +439,7 @@ class TransverseSystem:
                        source: str = "derived from z' = f(z) + g(z) u through z = psi(x)"):
         """Transform ``z' = f(z) + g(z) u`` by ``z = psi(x)``: ``x' = Dpsi(x)^{-1} (f(psi(x)) + g(psi(x)) u)``.
 
-        This is the derivation of eq. (controlSys_transformed) from eq. (controlSys) ([Hale], p. 217)
+        This is the derivation of eq. (4) [controlSys_transformed] from eq. (1) [controlSys] ([Hale], p. 217)
         for any local diffeomorphism ``psi`` whose ``x0``-axis parametrises the orbit by time.
 
         Parameters
@@ -506,7 +506,7 @@ class TransverseSystem:
         return np.array(self.input_fn(np.asarray(x, dtype=float)), dtype=float).reshape(self.n, self.m)
 
     def rhs(self, x, u) -> np.ndarray:
-        """``F(x) + G(x) u``, the right-hand side of eq. (controlSys_transformed).
+        """``F(x) + G(x) u``, the right-hand side of eq. (4) [controlSys_transformed].
 
         Parameters
         ----------
@@ -559,7 +559,7 @@ class TransverseSystem:
     def check_in_tube(self, X, t=None, min_domain: float = MIN_DOMAIN) -> None:
         """Raise :class:`~orbitlib.errors.OutsideTubeError` at the first state outside the tube of the coordinates.
 
-        For a system derived through ``z = psi(x)`` (eq. def_trafo_Hale) the transverse coordinates are one-to-one
+        For a system derived through ``z = psi(x)`` (eq. (3) [def_trafo_Hale]) the transverse coordinates are one-to-one
         where :attr:`coordinate_domain_fn` stays above ``min_domain``; beyond it (past the centre of curvature) a state
         has run into another chart and neither the dynamics nor the cost in ``x`` mean anything. A model stated
         directly in transverse coordinates is not checked.
@@ -584,12 +584,12 @@ class TransverseSystem:
             when = f" at t = {np.asarray(t, dtype=float)[i]:.4g}" if t is not None else ""
             raise OutsideTubeError(f"the state x = {np.array2string(X[i], precision=4)}{when} lies outside the tube of "
                                    f"the moving coordinates (det Dpsi ratio {c[i]:.3g} <= {min_domain:g}): there eq. "
-                                   "(def_trafo_Hale) is not one-to-one and neither the dynamics nor the cost in x "
+                                   "(3) [def_trafo_Hale] is not one-to-one and neither the dynamics nor the cost in x "
                                    "mean anything; start closer to the orbit")
 
     @cached_property
     def parts_fn(self) -> ca.Function:
-        """CasADi function ``x -> (f0, fa, A(x0), g0, ga, f0tilde(x0))`` of eq. (controlSys_transformed), Lemma 1."""
+        """CasADi function ``x -> (f0, fa, A(x0), g0, ga, f0tilde(x0))``: eq. (4) [controlSys_transformed], Lemma 1."""
         n = self.n
         x = ca.SX.sym("x", n)
         x0, xa = x[0], x[1:]
@@ -614,7 +614,7 @@ class TransverseSystem:
         Returns
         -------
         TransverseParts
-            The pieces of eq. (controlSys_transformed) at ``x``.
+            The pieces of eq. (4) [controlSys_transformed] at ``x``.
         """
         out = self.parts_fn(np.asarray(x, dtype=float))
         k = self.n - 1

@@ -7,7 +7,7 @@ For each case of :data:`CASES` (both paper examples and a 3-state system the pap
 1. Proposition 2: the family Gamma(e) of invariant circles on ``H = e`` and its return time ``tau(e)``,
    continued from ``e = 0`` until the requested range or the continuation's own limit;
 2. Theorems 1–2 and Lemmas 5, 7: the splitting ``T + N^s + N^u`` along Gamma_0 and along the extreme
-   members of the family, the rate ``a`` and the constants of ineq. (nhim_estimates);
+   members of the family, the rate ``a`` and the constants of ineq. (18) [nhim_estimates];
 3. Proposition 3: the lamination L by the stable-manifold method, with ``max |H|``, ``max |omega|_L|`` and
    ``dV = p dx``;
 4. Theorem 3: the HJE residual of the interpolated ``V`` on a grid of the region, the feedback's evaluation time,

@@ -282,7 +282,7 @@ def figure_family(case: str = "mass-spring"):
 
 def figure_nhim_growth(case: str = "mass-spring"):
     """Growth of ``|DPhi^k|`` on ``N^s``, ``N^u`` (backward) and ``T`` along Gamma_0 and the extreme circles, with the
-    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (nhim_estimates) (Theorem 1).
+    bounds ``C a^k`` and ``C (1 + k)`` of ineq. (18) [nhim_estimates] (Theorem 1).
 
     Parameters
     ----------
@@ -415,6 +415,54 @@ def figure_hje_residual(case: str = "mass-spring"):
     return fig
 
 
+def figure_table_feedback():
+    """The nonlinear feedback of Theorem 3 at the paper's table states: each state against the feedback's region.
+
+    Left, Table 1 (mass-spring): the region's extent in ``x1`` above and below the orbit against the phase ``x0``
+    and the printed states. Right, Table 2 (satellite, reproducing weights): the region at ``x0 = 0`` in the
+    ``xa``-plane, the printed states (all at ``x0 = 0``) and where a closed loop left the region (at the phase where
+    it left, not necessarily 0). Filled: the feedback reached the optimum; open: no cost, with the reason in
+    :func:`orbitlib.paper.table_feedback.table_feedback`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    from .table_feedback import table_feedback
+
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    t1 = table_feedback("t1")
+    x0, lim = np.asarray(t1.region["x0"]), np.asarray(t1.region["xa_limit"])
+    ax1.fill_between(x0, 1.0 + np.maximum(-lim[:, 1], -1.0), 1.0 + lim[:, 0], color=OKABE_ITO[2], alpha=0.25,
+                     label="region of the feedback")
+    ax1.axhline(1.0, color="0.3", lw=1, ls=":", label=r"the orbit $x_1 = 0$")
+    for row in t1.rows:
+        ok = row.J_feedback is not None
+        ax1.plot(np.mod(row.x[0], x0[-1]), 1.0 + row.x[1], "o", ms=6, color=OKABE_ITO[0] if ok else OKABE_ITO[1],
+                 mfc=None if ok else "none")
+    ax1.set(yscale="log", xlabel=r"$x_0$", ylabel=r"$1 + x_1 = |z|^2/2$", ylim=(5e-3, 2e2),
+            title="Table 1 (mass-spring): filled = cost reached the optimum")
+    ax1.legend(fontsize=8, loc="lower right")
+    t2 = table_feedback("t2")
+    dirs, lim = np.asarray(t2.region["directions"]), np.asarray(t2.region["xa_limit"])[0]
+    ring = dirs * lim[:, None]
+    ax2.fill(ring[:, 0], ring[:, 1], color=OKABE_ITO[2], alpha=0.25, label=r"region at $x_0 = 0$")
+    ax2.plot(0, 0, "k+", ms=8)
+    for row in t2.rows:
+        ok = row.J_feedback is not None
+        ax2.plot(row.x[1], row.x[2], "o", ms=6, color=OKABE_ITO[0] if ok else OKABE_ITO[1], mfc=None if ok else "none")
+        if row.left_at is not None and row.left_time:
+            ax2.annotate("", xy=row.left_at[1:], xytext=row.x[1:],
+                         arrowprops=dict(arrowstyle="->", color=OKABE_ITO[1], lw=0.8))
+            ax2.plot(*row.left_at[1:], "x", color=OKABE_ITO[1], ms=6)
+    ax2.set(xlabel=r"$x_1$", ylabel=r"$x_2$", aspect="equal",
+            title="Table 2 (satellite): x = where a closed loop left the region")
+    ax2.legend(fontsize=8, loc="lower left")
+    return fig
+
+
 _CASE_FIGURES = {"family": figure_family, "nhim": figure_nhim_growth, "lamination": figure_lamination,
            "hje": figure_hje_residual}
 
@@ -428,6 +476,7 @@ FIGURES = {
     "costmap_mass_spring": lambda: figure_cost_map("mass-spring", "stated"),
     "costmap_satellite": lambda: figure_cost_map("satellite", "reproducing"),
     "costmap_satellite_stated": lambda: figure_cost_map("satellite", "stated"),
+    "table_feedback": figure_table_feedback,
     **{f"case_{kind}_{case.replace('-', '_')}": (lambda kind=kind, case=case: _CASE_FIGURES[kind](case))
        for kind in ("family", "nhim", "lamination", "hje") for case in ("mass-spring", "satellite", "hopf3")},
 }

@@ -18,7 +18,8 @@ import re
 from dataclasses import dataclass
 from importlib import resources
 
-__all__ = ["PaperResult", "results_from_tex", "load_paper_results", "named_results", "ABBREVIATIONS"]
+__all__ = ["PaperResult", "PaperEquation", "results_from_tex", "equations_from_tex", "load_paper_results",
+           "load_paper_equations", "equation_numbers", "named_results", "ABBREVIATIONS"]
 
 #: Abbreviations of result kinds as the book writes them.
 ABBREVIATIONS = {"Thm.": "Theorem", "Prop.": "Proposition", "Lem.": "Lemma", "Def.": "Definition", "Rem.": "Remark"}
@@ -111,6 +112,135 @@ def results_from_tex(text: str) -> list[PaperResult]:
             lab = re.match(r"\s*\\label\{([^}]*)\}", head)
             out.append(PaperResult(name, number, lab.group(1) if lab else "", text.count("\n", 0, m.start()) + 1))
     return out
+
+
+@dataclass(frozen=True)
+class PaperEquation:
+    """One numbered display of the paper: its number as printed (``"11"``, ``"4a"``, ``"I.3"``), label, line."""
+
+    number: str
+    label: str
+    line: int
+
+
+_DISPLAY = re.compile(r"\\begin\{(?P<env>equation|align|gather|multline|flalign|subequations)\}"
+                      r"|\\end\{subequations\}"
+                      r"|\\section\*?\{|\\appendices\b"
+                      r"|\\setcounter\{equation\}\{0\}"
+                      r"|\\renewcommand\{\\theequation\}\{\\Roman\{section\}\.\\arabic\{equation\}\}")
+_LABEL = re.compile(r"\\label\{([^}]*)\}")
+
+
+def _rows(body: str) -> list[str]:
+    """The rows of an ``align``/``gather`` body: split at ``\\\\`` outside braces and nested environments."""
+    rows, depth, start, i = [], 0, 0, 0
+    while i < len(body):
+        if body.startswith("\\begin{", i):
+            depth += 1
+        elif body.startswith("\\end{", i):
+            depth -= 1
+        elif body[i] == "{" and (i == 0 or body[i - 1] != "\\"):
+            depth += 1
+        elif body[i] == "}" and (i == 0 or body[i - 1] != "\\"):
+            depth -= 1
+        elif body.startswith("\\\\", i) and depth == 0:
+            rows.append(body[start:i])
+            start = i + 2
+            i += 2
+            continue
+        i += 1
+    last = body[start:]
+    if last.strip() or not rows:  # a final \\ before \end adds no row
+        rows.append(last)
+    return rows
+
+
+def equations_from_tex(text: str) -> list[PaperEquation]:
+    """Every numbered display of a LaTeX source (amsmath), in order, with the number LaTeX gives it.
+
+    ``equation`` and ``multline`` take one number, ``align``/``gather``/``flalign`` one per row not marked
+    ``\\nonumber``/``\\notag``; ``subequations`` takes one number ``N`` (its label's) and numbers its rows ``Na``,
+    ``Nb``, ...; ``\\setcounter{equation}{0}`` and ``\\renewcommand{\\theequation}{\\Roman{section}.\\arabic{equation}}``
+    (the paper's appendices) give ``I.1``, ``I.2``, ... .
+
+    Parameters
+    ----------
+    text : str
+        The LaTeX source (comments are ignored).
+
+    Returns
+    -------
+    list of PaperEquation
+        One per numbered row (a subequations block also gives one entry for its own label), in source order.
+    """
+    text = _strip_comments(text)
+    out: list[PaperEquation] = []
+    counter, section, roman = 0, 0, False
+    sub: tuple[int, int] | None = None  # (number of the block, rows so far) inside subequations
+
+    def number(k: int) -> str:
+        return f"{_roman(section)}.{k}" if roman else str(k)
+
+    pos = 0
+    for m in _DISPLAY.finditer(text):
+        if m.start() < pos:
+            continue  # inside a display already read
+        g, line = m.group(0), text.count("\n", 0, m.start()) + 1
+        if g.startswith("\\section"):
+            section += 0 if g.startswith("\\section*") else 1
+        elif g == "\\appendices":
+            section = 0
+        elif g.startswith("\\setcounter"):
+            counter = 0
+        elif g.startswith("\\renewcommand"):
+            roman = True
+        elif g == "\\end{subequations}":
+            sub = None
+        elif m.group("env") == "subequations":
+            counter += 1
+            sub = (counter, 0)
+            lab = re.match(r"\s*\\label\{([^}]*)\}", text[m.end():m.end() + 200])
+            out.append(PaperEquation(number(counter), lab.group(1) if lab else "", line))
+        else:
+            env = m.group("env")
+            end = text.index(f"\\end{{{env}}}", m.end())
+            body, pos = text[m.end():end], end
+            rows = [body] if env in ("equation", "multline") else _rows(body)
+            for row in rows:
+                if re.search(r"\\(nonumber|notag)\b", row):
+                    continue
+                labels = _LABEL.findall(row)
+                if sub is not None:
+                    sub = (sub[0], sub[1] + 1)
+                    num = number(sub[0]) + "abcdefghijklmnopqrstuvwxyz"[sub[1] - 1]
+                else:
+                    counter += 1
+                    num = number(counter)
+                out.append(PaperEquation(num, labels[0] if labels else "", line))
+    return out
+
+
+def load_paper_equations() -> list[PaperEquation]:
+    """``orbitlib/paper/data/paper_equations.csv``: the numbered displays of ``paper.tex`` (:func:`equations_from_tex`).
+
+    Returns
+    -------
+    list of PaperEquation
+        The rows of the file, in its order.
+    """
+    text = resources.files("orbitlib.paper").joinpath("data/paper_equations.csv").read_text()
+    return [PaperEquation(r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
+
+
+def equation_numbers() -> dict[str, str]:
+    """Short label (without its ``eqn:``/``ineq:`` prefix) -> the printed number, for every labelled display.
+
+    Returns
+    -------
+    dict
+        E.g. ``{"p1Riccati": "11", ...}``.
+    """
+    return {e.label.split(":", 1)[-1]: e.number for e in load_paper_equations() if e.label}
 
 
 def load_paper_results() -> list[PaperResult]:

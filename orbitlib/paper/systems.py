@@ -118,7 +118,7 @@ def mass_spring_orbit():
 
 
 def mass_spring_hale() -> TransverseSystem:
-    """The mass-spring in Hale's moving orthonormal frame (eq. def_trafo_Hale) along the energy-1 orbit.
+    """The mass-spring in Hale's moving orthonormal frame (eq. (3) [def_trafo_Hale]) along the energy-1 orbit.
 
     Returns
     -------

@@ -5,11 +5,11 @@ Every row is computed under two settings:
 * ``stated``: what the paper states. Table 1: the mass-spring ``z``-dynamics with the stated coordinates
   (``x1 = |z|^2/2 - 1``), ``Q = 2``, ``R = 1``, the printed initial states; Table 2: the polar satellite model,
   ``Q = diag(1/10, 0)``, ``R = 1``. ``J_opt`` is the infinite-horizon optimum. Table 1: direct collocation
-  (Hermite-Simpson, 1000 knots, 10 s) with the terminal cost ``1/2 xa^T P xa`` of eq. (p1Riccati)'s stabilizing
+  (Hermite-Simpson, 1000 knots, 10 s) with the terminal cost ``1/2 xa^T P xa`` of eq. (11) [p1Riccati]'s stabilizing
   solution (multi-start; the cost has converged at 10 s, ``J_opt_10s`` is the plain 10-s problem of Section 6.1).
   Table 2: the 10-s problem is *not* converged (the quadratic terminal cost underestimates the remaining cost by
   0.2-1 %), so the optimum is continued to longer horizons by shooting on the Hamiltonian system (eq.
-  hamiltoniansys) with ``p(T)`` on the linear stable fibre, and certified as an infinite-horizon value
+  (7) [hamiltoniansys]) with ``p(T)`` on the linear stable fibre, and certified as an infinite-horizon value
   (:func:`certified_optimum`). ``J_linear`` is the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on
   the plant, integrated until its cost has converged.
 * ``reproducing``: the setting that the errata search found behind the printed numbers. Table 1 (errata entry E6,
@@ -359,7 +359,7 @@ def certified_optimum(S: TableSetting, solution) -> CertifiedOptimum:
     """Continue a 10-s optimum (collocation with the terminal cost) to the infinite-horizon value with a certificate.
 
     For a horizon ``T`` with the terminal cost ``V_lin = 1/2 xa^T P xa`` (``P`` the stabilizing solution of eq.
-    p1Riccati), ``J_T`` is the optimum and ``U_T = J_T - V_lin(x(T)) + V_cl(x(T))``, ``V_cl`` the converged cost of
+    (11) [p1Riccati]), ``J_T`` is the optimum and ``U_T = J_T - V_lin(x(T)) + V_cl(x(T))``, ``V_cl`` the converged cost of
     the linear closed loop from ``x(T)``: the cost of a feasible control on ``[0, inf)``, so ``J_inf <= U_T``. From
     below, the horizon doubling: the truncation error decays geometrically with ``T`` (``|xa(T)|`` does), so
     ``J_T - J_inf <= |J_T - J_{T/2}|``. The certified bound of ``|J_inf - J_T| / J_T`` is therefore
@@ -438,7 +438,7 @@ def ode45_closed_loop(S: TableSetting, xa0) -> tuple:
 
     Integrates only ``xa = (x1, x2)`` under ``u = -1/2 R^{-1} ga^T P xa``, with ``x0 = t``: the satellite's
     ``xa``-dynamics, ``ga`` and ``P`` do not depend on ``x0``. The running cost is that of eq.
-    (cost_new_coordinates).
+    (5) [cost_new_coordinates].
 
     Parameters
     ----------

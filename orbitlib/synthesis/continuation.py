@@ -1,6 +1,6 @@
 """Continuation of Gamma_0 into the family Gamma(e) of invariant circles of X_H (Proposition 2) and the surface M(eps).
 
-For each energy ``e`` the circle ``Gamma(e)`` is the trajectory of eq. (hamiltoniansys) from ``q(0) = (0, a(e))``
+For each energy ``e`` the circle ``Gamma(e)`` is the trajectory of eq. (7) [hamiltoniansys] from ``q(0) = (0, a(e))``
 that returns to ``x0 = T`` after the return time ``tau(e)`` with the same ``(xa, p)``:
 
 ``x0(tau) = T``, ``(xa, p)(tau) = a(e)``, ``H(q(0)) = e``.
@@ -281,7 +281,7 @@ def continue_family(ham: HamiltonianSystem, e_max: float, *, e_min: float | None
     Parameters
     ----------
     ham : HamiltonianSystem
-        ``X_H`` of eq. (hamiltoniansys).
+        ``X_H`` of eq. (7) [hamiltoniansys].
     e_max : float
         Upper end of the requested range of ``H = e`` (finite, ``>= 0``).
     e_min : float, optional

@@ -144,13 +144,33 @@ class LaminationFeedback:
         x = np.asarray(x, dtype=float)
         return self._inside_at(*self._locate(x))
 
-    def _inside_at(self, x0: float, j: int, frac: float, w: float) -> bool:
-        """:meth:`inside` at a state already located (:meth:`_locate`)."""
+    def reach(self, x) -> float:
+        """How far the region extends along the ray of ``x``: the largest ``|xa|`` at its phase and direction.
+
+        Parameters
+        ----------
+        x : array_like
+            Transverse state ``(x0, xa)``, shape ``(n,)``; only its phase and the direction of ``xa`` matter.
+
+        Returns
+        -------
+        float
+            ``|xa|`` of the region's boundary on that ray (``x`` is inside iff ``|xa|`` is at most this).
+        """
+        x0, j, frac, _ = self._locate(np.asarray(x, dtype=float))
+        return float(self.delta * np.expm1(self._w_limit_at(x0, j)))
+
+    def _w_limit_at(self, x0: float, j: int) -> float:
+        """The region's extent in ``w`` at phase ``x0`` between direction ``j`` and the next (the smallest of the four
+        surrounding grid rays)."""
         h = self.x0_grid[1] - self.x0_grid[0]
         i = int(np.floor(x0 / h)) % (len(self.x0_grid) - 1)
         js = [j] if self.dirs.shape[1] == 1 else [j, (j + 1) % len(self.dirs)]
-        lim = min(self.w_limit[ii % (len(self.x0_grid) - 1), jj] for ii in (i, i + 1) for jj in js)
-        return w <= lim
+        return min(self.w_limit[ii % (len(self.x0_grid) - 1), jj] for ii in (i, i + 1) for jj in js)
+
+    def _inside_at(self, x0: float, j: int, frac: float, w: float) -> bool:
+        """:meth:`inside` at a state already located (:meth:`_locate`)."""
+        return w <= self._w_limit_at(x0, j)
 
     def costate(self, x) -> np.ndarray:
         """``xi(x)`` (``p`` on L above ``x``).
@@ -189,7 +209,7 @@ class LaminationFeedback:
         return np.array(self.lamination.hamiltonian.ubar_fn(np.r_[x, p]), dtype=float).reshape(-1)
 
     def hje_residual(self, x) -> np.ndarray:
-        """``H(x, xi(x))`` at states ``x`` (rows): zero where ``V`` solves the HJE (eq. HJE_newCordinate).
+        """``H(x, xi(x))`` at states ``x`` (rows): zero where ``V`` solves the HJE (eq. (6) [HJE_newCordinate]).
 
         Parameters
         ----------
@@ -214,7 +234,7 @@ class LaminationFeedback:
 
 def _hje_scale(ham):
     """CasADi ``q -> (|H|, scale)`` with ``scale = |p0| + |p_a^T F_a| + |p0 (F_0 - 1)| + 1/2 xa^T Q xa + u^T R u``, the
-    size of the terms of the HJE (eq. HJE_newCordinate) that must cancel."""
+    size of the terms of the HJE (eq. (6) [HJE_newCordinate]) that must cancel."""
     import casadi as ca
 
     n = ham.n
@@ -474,7 +494,7 @@ def lamination_feedback(lam: Lamination, riccati, *, delta: float = 1e-3, phases
 
 
 def hje_residual(fb: LaminationFeedback, x_grid: np.ndarray, *, per_point: bool = False) -> dict:
-    """HJE residual ``H(x, xi(x))`` (eq. HJE_newCordinate) on the grid points inside the certified region.
+    """HJE residual ``H(x, xi(x))`` (eq. (6) [HJE_newCordinate]) on the grid points inside the certified region.
 
     Reports the max and RMS, absolute and relative to the size of the HJE's terms, ``max_excess = max |H| / (atol +
     tol * scale)`` (at most 1 on the certified grid, near 1 between its nodes), and the fraction of the grid inside the

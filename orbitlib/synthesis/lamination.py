@@ -264,7 +264,7 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
     Parameters
     ----------
     ham : HamiltonianSystem
-        ``H`` and ``X_H`` of eq. (hamiltoniansys).
+        ``H`` and ``X_H`` of eq. (7) [hamiltoniansys].
     riccati : PeriodicRiccatiSolution
         The stabilizing PRE solution (the starting value ``V = 1/2 xa^T P xa``).
     settings : LaminationSettings, optional

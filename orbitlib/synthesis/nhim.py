@@ -6,7 +6,7 @@ monodromy ``DPhi_H(tau(e))``: ``T`` for the double multiplier 1 (tangent to M(ep
 three subspaces at every phase: by ordered Schur forms at phase 0, refined by transporting them around the circle
 with the segment transition matrices (Step 2 of the proof) until they close, the unstable one forward and the
 stable one backward, the directions in which each is attracting; the centre ``T`` is the symplectic complement of
-``N^s (+) N^u``. The growth estimates (ineq. nhim_estimates) are measured on the restrictions of the monodromy to
+``N^s (+) N^u``. The growth estimates (ineq. (18) [nhim_estimates]) are measured on the restrictions of the monodromy to
 the invariant subspaces, formed as products of the restricted segment maps, where they are computed stably.
 :func:`stable_floquet_frame` gives ``N^s`` a periodic Floquet frame, the start of the lamination.
 """
@@ -203,7 +203,7 @@ class NHIMSplitting:
     multipliers_center, multipliers_stable, multipliers_unstable : numpy.ndarray
         Eigenvalues of the monodromy's restrictions.
     a, C_s, C_u, C_c : float
-        ``a < 1`` and the constants of ineq. (nhim_estimates): ``|DPhi^k u| <= C a^k |u|`` on ``N^s`` (``C_s``),
+        ``a < 1`` and the constants of ineq. (18) [nhim_estimates]: ``|DPhi^k u| <= C a^k |u|`` on ``N^s`` (``C_s``),
         ``|DPhi^{-k} u| <= C a^k |u|`` on ``N^u`` (``C_u``), ``|DPhi^k u| <= C (1 + |k|) |u|`` on ``T`` (``C_c``).
     growth : dict
         ``{"k": k, "stable": |DPhi^k|_{N^s}|, "unstable": |DPhi^{-k}|_{N^u}|, "center": max |DPhi^{+-k}|_T|}`` arrays,
@@ -253,7 +253,8 @@ class NHIMSplitting:
         return float(np.max(np.abs(self.T_s[:, self.n, :])))
 
     def rho_products(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
-        """The products of the NHIM definition (``dfn:NHIM_appdx``, ineq. nhim_contraction_appdx) for one ``rho``, as
+        """The products of the NHIM definition (``dfn:NHIM_appdx``, ineq. (II.2) [nhim_contraction_appdx]) for one
+        ``rho``, as
         ``log10`` over ``k``.
 
         ``|DF^k|_{N^s}| |(DF^k|_T)^{-1}|^rho`` and ``|(DF^k|_{N^u})^{-1}| |DF^k|_T|^rho``, with ``F`` the time-``tau``
@@ -325,7 +326,7 @@ def nhim_splitting(ham: HamiltonianSystem, circle: InvariantCircle, *, segments:
     Returns
     -------
     NHIMSplitting
-        The bases and the measured constants of ineq. (nhim_estimates).
+        The bases and the measured constants of ineq. (18) [nhim_estimates].
 
     Raises
     ------
@@ -360,7 +361,7 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     Returns
     -------
     NHIMSplitting
-        The bases and the measured constants of ineq. (nhim_estimates).
+        The bases and the measured constants of ineq. (18) [nhim_estimates].
 
     Raises
     ------

@@ -1,19 +1,19 @@
 """Periodic power-series solution of the HJE (orbital Al'brekht method), for any state dimension ``n``.
 
-Near the orbit the solution of the HJE ``H(x, dV/dx) = 0`` (eq. HJE_newCordinate) whose differential is the
+Near the orbit the solution of the HJE ``H(x, dV/dx) = 0`` (eq. (6) [HJE_newCordinate]) whose differential is the
 Lagrangian submanifold ``L`` of Proposition 3 has the Taylor expansion in the transverse coordinates
 
 ``V(x0, xa) = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa) + O(|xa|^(d+1))``,
 
 ``V_j`` homogeneous of degree ``j`` in ``xa`` (``n - 1`` variables) with ``T``-periodic coefficients in the phase
-``x0``; ``P`` is the stabilizing solution of the periodic Riccati equation (eq. p1Riccati). The optimal feedback of
+``x0``; ``P`` is the stabilizing solution of the periodic Riccati equation (eq. (11) [p1Riccati]). The optimal feedback of
 Theorem 3 is ``u = ubar(x, dV/dx) = -1/2 R^{-1} G(x)^T dV/dx``. orbitlib's conventions hold (physical time,
 ``x0' = 1`` on the orbit; :mod:`orbitlib.core.conventions`).
 
-**Equations per order.** Write ``F = (1 + f0, A xa + fa)`` and ``G = (g0; ga)`` (eq. controlSys_transformed),
+**Equations per order.** Write ``F = (1 + f0, A xa + fa)`` and ``G = (g0; ga)`` (eq. (4) [controlSys_transformed]),
 ``Rbar = 1/2 ga R^{-1} ga^T`` and ``A_cl = A - Rbar P`` on the orbit. ``p0 = dV/dx0`` is ``O(|xa|^2)`` and
 ``pa = dV/dxa`` is ``O(|xa|)``; so in ``H = p0 (1 + f0) + pa^T Fa - 1/4 (G^T p)^T R^{-1} (G^T p) + 1/2 xa^T Q xa``
-the degree-2 terms are ``1/2 xa^T (P' + A^T P + P A - P Rbar P + Q) xa`` (eq. p1Riccati) and, for ``j >= 3``,
+the degree-2 terms are ``1/2 xa^T (P' + A^T P + P A - P Rbar P + Q) xa`` (eq. (11) [p1Riccati]) and, for ``j >= 3``,
 ``V_j`` enters the degree-``j`` terms only through the linear operator
 
 ``L_j V_j = dV_j/dx0 + dV_j/dxa . A_cl(x0) xa``.
@@ -555,7 +555,7 @@ def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _closed_loop_fn(riccati: PeriodicRiccatiSolution) -> ca.Function:
-    """``t -> A_cl(t) = A(t) - Rbar(t) P(t)`` (eq. closed_loop) with ``P`` the PRE interpolant."""
+    """``t -> A_cl(t) = A(t) - Rbar(t) P(t)`` (eq. (14) [closed_loop]) with ``P`` the PRE interpolant."""
     t = ca.SX.sym("t")
     lq = riccati.lq
     return ca.Function("A_cl", [t], [lq.A(t) - ca.mtimes(lq.Rbar(t), riccati.interpolant.casadi(t))])
@@ -592,7 +592,7 @@ class SeriesCertificate:
     order_residuals : tuple
         For ``j = 2..d``: ``max |[H(x, dV/dx)]_j|`` over the degree-``j`` Taylor coefficients at ``phases``
         check phases between the nodes, relative to the size of the HJE's terms (``j = 2`` is the Riccati residual
-        of eq. p1Riccati). All small means ``H(x, dV/dx) = O(|xa|^(d+1))``.
+        of eq. (11) [p1Riccati]). All small means ``H(x, dV/dx) = O(|xa|^(d+1))``.
     periodicity_errors : tuple
         For ``j = 3..d``: ``|c_0 - c_N| / max(1, |c_0|)`` after the backward sweep of the homological equation.
     tail_ratio : float
@@ -640,7 +640,7 @@ class SeriesCertificate:
 
 @dataclass(frozen=True)
 class SeriesSolution:
-    """``V = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa)``, a truncated solution of eq. (HJE_newCordinate).
+    """``V = 1/2 xa^T P(x0) xa + sum_{j=3..d} V_j(x0, xa)``, a truncated solution of eq. (6) [HJE_newCordinate].
 
     The feedback of Theorem 3 is :meth:`feedback`.
 
@@ -658,7 +658,7 @@ class SeriesSolution:
     period : float
         The orbit's period ``T``.
     riccati : PeriodicRiccatiSolution
-        The stabilizing solution ``P`` of eq. (p1Riccati) (``V_2 = 1/2 xa^T P xa``).
+        The stabilizing solution ``P`` of eq. (11) [p1Riccati] (``V_2 = 1/2 xa^T P xa``).
     certificate : SeriesCertificate
         The a-posteriori accuracy.
     problem : OrbitalProblem
@@ -735,7 +735,7 @@ class SeriesSolution:
         return X, single
 
     def V(self, x):
-        """``V(x)`` (eq. HJE_newCordinate's solution, truncated at degree ``d``).
+        """``V(x)`` (eq. (6) [HJE_newCordinate]'s solution, truncated at degree ``d``).
 
         Parameters
         ----------
@@ -875,7 +875,7 @@ class SeriesSolution:
         return G.reshape(self.n, X.shape[0], self.problem.m).transpose(1, 0, 2)
 
     def hje_residual(self, x):
-        """``H(x, dV/dx)`` (eq. HJE_newCordinate) with the exact model: ``O(|xa|^(d+1))``.
+        """``H(x, dV/dx)`` (eq. (6) [HJE_newCordinate]) with the exact model: ``O(|xa|^(d+1))``.
 
         Parameters
         ----------
@@ -898,7 +898,7 @@ class SeriesSolution:
         return float(H[0]) if single else H
 
     def relative_hje_residual(self, x) -> float:
-        """``|H(x, dV/dx)|`` relative to the running cost ``l(x, u(x))`` at one state (eq. HJE_newCordinate).
+        """``|H(x, dV/dx)|`` relative to the running cost ``l(x, u(x))`` at one state (eq. (6) [HJE_newCordinate]).
 
         On the stable manifold ``H = 0`` while its terms are of the size of ``l``; a relative residual of order 1
         means the truncated series no longer describes ``L`` there.
@@ -1037,7 +1037,7 @@ def _check_inputs(problem, riccati, degree, phases, quadrature_points):
 
 
 def _check_riccati_residual(problem, t, P, dP, A, Rbar, rtol: float = 1e-6) -> float:
-    """The PRE residual of ``P`` with this problem's ``A``, ``Rbar`` and ``Q`` (eq. p1Riccati) at the phases ``t``:
+    """The PRE residual (eq. (11) [p1Riccati]) of ``P`` with this problem's ``A``, ``Rbar``, ``Q`` at the phases ``t``:
     a solution of another problem (other weights, the same orbit) is refused with :class:`SeriesInputError`."""
     k = P.shape[1]
     Q = np.stack([problem.cost.Q_at(float(v), k) for v in t])
@@ -1150,11 +1150,11 @@ def _order_residuals(problem, basis, taylor, interp: PeriodicInterpolant, degree
 def solve_series(problem: OrbitalProblem, riccati: PeriodicRiccatiSolution, degree: int = 4, *,
                  phases: int | None = None, quadrature_points: int = 6, tail_tol: float = 1e-10,
                  max_phases: int = 1025, rtol: float = DEFAULT_RTOL, chunk_bytes: float = 64e6) -> SeriesSolution:
-    """Periodic power-series solution of the HJE (eq. HJE_newCordinate) up to degree ``degree`` in ``xa``.
+    """Periodic power-series solution of the HJE (eq. (6) [HJE_newCordinate]) up to degree ``degree`` in ``xa``.
 
     Solves the homological equations ``L_j V_j = -[H(x, dV^{<j}/dx)]_j``, ``j = 3..degree``, for the unique
     ``T``-periodic ``V_j`` (module docstring), starting from ``V_2 = 1/2 xa^T P xa`` with ``P`` the stabilizing
-    solution of eq. (p1Riccati). The truncated ``V`` satisfies ``H(x, dV/dx) = O(|xa|^(degree+1))`` and its
+    solution of eq. (11) [p1Riccati]. The truncated ``V`` satisfies ``H(x, dV/dx) = O(|xa|^(degree+1))`` and its
     feedback ``ubar(x, dV/dx)`` approximates the optimal feedback of Theorem 3 to ``O(|xa|^degree)``.
 
     Parameters

@@ -1,6 +1,6 @@
 """The optimal cost-to-go by shooting on the Hamiltonian system (the stable-manifold idea, Sakamoto & van der Schaft).
 
-For an initial state ``x(0)``, find ``p(0)`` such that the trajectory of ``X_H`` (eq. hamiltoniansys) ends on the
+For an initial state ``x(0)``, find ``p(0)`` such that the trajectory of ``X_H`` (eq. (7) [hamiltoniansys]) ends on the
 linear stable fibre of Gamma_0 after a horizon ``T``: ``p(T) = dV_lin/dx (x(T))`` with
 ``V_lin = 1/2 xa^T P(x0) xa`` from the stabilizing PRE solution. These are exactly Pontryagin's conditions of
 the finite-horizon problem with terminal cost ``V_lin``; for long horizons the trajectory approximates the one on
