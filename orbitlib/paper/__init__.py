@@ -7,6 +7,7 @@ and Sections 3-5 run end to end per case.
   the trajectories of Figs. 3-6 and cost-ratio maps
 * :mod:`~orbitlib.paper.errata`: the searches behind the errata page
 * :mod:`~orbitlib.paper.cases`: Sections 3-5 end to end (continuation, NHIM, lamination, HJE, feedback) per case
+* :mod:`~orbitlib.paper.table_feedback`: the nonlinear feedback of Theorem 3 from the states of Tables 1-2
 * :mod:`~orbitlib.paper.figures`: every figure, saved by code
 
 This layer uses the generic ones (core, synthesis, control, examples); none of them imports it.

@@ -36,10 +36,11 @@ from .tables import setup, solve_row, table_inputs
 __all__ = ["TABLE_LAMINATION", "TABLE_SETTING", "TABLE_HORIZON", "FeedbackRow", "TableFeedback", "table_feedback"]
 
 #: table -> the sampling of L. Table 1: no box (the negative side ends at folds of L before the centre z = 0, the
-#: positive side at the requested extent); Table 2: the reach of the printed states, |xa| up to 5.2.
+#: positive side at the requested extent); Table 2: the reach of the printed states, |xa| up to 5.2. Both seeded
+#: adaptively in theta (the backward flow stretches the start ellipse very unevenly).
 TABLE_LAMINATION = {
-    "t1": LaminationSettings(phases=128, s_samples=401, radius=100.0),
-    "t2": LaminationSettings(phases=64, directions=32, s_samples=241, radius=6.0),
+    "t1": LaminationSettings(phases=128, s_samples=401, radius=100.0, adapt=6, max_seeds=2048),
+    "t2": LaminationSettings(phases=64, directions=32, s_samples=241, radius=6.0, adapt=4, max_seeds=512),
 }
 #: table -> the setting of :func:`orbitlib.paper.tables.setup` whose plant, cost and optimum the feedback is run on.
 TABLE_SETTING = {"t1": "stated", "t2": "reproducing"}
@@ -70,6 +71,9 @@ class FeedbackRow:
     reach : float
         How far the feedback's region extends along the ray of ``x`` (the largest ``|xa|`` at its phase and
         direction, :meth:`orbitlib.synthesis.feedback.LaminationFeedback.reach`).
+    samples_near : int
+        Valid samples of ``L`` near ``x`` (phase within 0.1, ``xa`` within 10 % of ``|xa|``): where there are none,
+        no interpolation of ``L`` can reach ``x``.
     """
 
     row: int
@@ -81,6 +85,7 @@ class FeedbackRow:
     left_at: tuple | None = None
     left_time: float | None = None
     reach: float = float("nan")
+    samples_near: int = 0
 
     @property
     def feedback_vs_optimal(self) -> float | None:
@@ -124,9 +129,17 @@ class TableFeedback:
     region: dict = field(repr=False)
 
 
-def _row(problem, fb, inp, x, horizon: float, opt: dict) -> FeedbackRow:
+def _samples_near(lam, x: np.ndarray) -> int:
+    xs = lam.samples()[0]
+    T = lam.period
+    dphase = np.abs(np.mod(xs[:, 0] - x[0] + 0.5 * T, T) - 0.5 * T)
+    dxa = np.linalg.norm(xs[:, 1:] - x[1:], axis=1)
+    return int(np.sum((dphase < 0.1) & (dxa < 0.1 * np.linalg.norm(x[1:]))))
+
+
+def _row(problem, lam, fb, inp, x, horizon: float, opt: dict) -> FeedbackRow:
     base = dict(row=inp.row, x=tuple(float(v) for v in x), J_opt=float(opt["J_opt"]), J_linear=float(opt["J_linear"]),
-                reach=fb.reach(x))
+                reach=fb.reach(x), samples_near=_samples_near(lam, x))
     try:
         cl = simulate_state_feedback(problem, fb, x, horizon)
     except (OutsideRegionError, OutsideTubeError) as exc:
@@ -149,7 +162,7 @@ def _table_feedback(table: str, version: str) -> dict:
     rows = []
     for inp in table_inputs(table):
         x = S.plant.to_x(np.array([inp.a, inp.b])) if table == "t1" else np.array([0.0, inp.a, inp.b])
-        rows.append(_row(problem, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting]))
+        rows.append(_row(problem, lam, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting]))
     reg = lam.region()
     counts = np.bincount(reg.reasons.ravel(), minlength=len(STOP_REASONS))
     lamination = {"settings": repr(TABLE_LAMINATION[table]), "region": reg.summary(),

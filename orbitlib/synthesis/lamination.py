@@ -39,7 +39,8 @@ class Lamination:
     hamiltonian : HamiltonianSystem
         The Hamiltonian system whose flow sweeps out ``L``.
     theta, directions, s : numpy.ndarray
-        The grid: base phases on Gamma_0, starting directions in ``N^s`` and backward times along each trajectory.
+        The grid: base phases on Gamma_0 (increasing; equispaced unless seeded adaptively,
+        :attr:`LaminationSettings.adapt`), starting directions in ``N^s`` and backward times along each trajectory.
     q : numpy.ndarray
         ``(N_theta, N_v, N_s, 2n)`` states ``(x, p)``; ``NaN`` after a trajectory stopped (blow-up or exit).
     V : numpy.ndarray
@@ -234,6 +235,15 @@ class LaminationSettings:
         Trajectories are integrated in one CasADi ``map`` over this many threads.
     method : str
         CVODES' method: ``"adams"`` (the Hamiltonian flow is not stiff) or ``"bdf"``.
+    adapt : int
+        Levels of adaptive seeding in ``theta`` (0: the ``phases`` seeds only). The backward flow stretches the start
+        ellipse very unevenly, so uniform seeds leave parts of ``L`` unsampled. At each level, between two
+        neighbouring seeds whose trajectories drift apart (somewhere along ``s``, in ``x0`` by more than twice the base
+        spacing ``T / phases`` or in ``|xa|`` or its direction by more than twice that relative amount), a seed is
+        added halfway, on a grid of ``phases * 2**adapt`` phases; at most ``max_seeds`` seeds in all, the largest
+        drifts first.
+    max_seeds : int or None
+        Bound on the number of seeds in ``theta`` with ``adapt`` (default ``8 * phases``).
     """
 
     phases: int = 256
@@ -248,6 +258,8 @@ class LaminationSettings:
     tol: float = 1e-4
     threads: int = 2
     method: str = "adams"
+    adapt: int = 0
+    max_seeds: int | None = None
 
 
 def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSettings | None = None, *,
@@ -313,7 +325,7 @@ def compute_lamination(ham: HamiltonianSystem, riccati, settings: LaminationSett
         elif np.mean(lam.stop_reason == 0) > 0.5 and np.nanquantile(lam.region().reach, 0.25) < settings.radius:
             s_max = 2 * lam.s[-1]  # the sweep ended before the requested radius: sweep twice as far, continuing
             settings = replace(settings, s_samples=2 * settings.s_samples - 1)  # the trajectories (same spacing)
-            raw = (lam.s, traj)
+            raw = (lam.s, *traj)
         else:
             break
     reach = lam.valid.sum(axis=2)  # valid samples per trajectory (the start counts as one)
@@ -341,17 +353,20 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
            seed_frame=None) -> tuple[Lamination, np.ndarray]:
     """One sweep of ``L`` with the sampling of ``settings`` (see :func:`compute_lamination`).
 
-    Returns the lamination and the raw trajectories (``phases x directions x s_samples x state``, before the region
-    is cut). ``previous = (s, trajectories)`` of a shorter sweep on a prefix of this sweep's grid: its trajectories
+    Returns the lamination and ``(trajectories, seeds)``: the raw trajectories (``seeds x directions x s_samples x
+    state``, before the region is cut) and their seeds' indices on the grid of ``phases * 2**adapt`` phases.
+    ``previous = (s, trajectories, seeds)`` of a shorter sweep on a prefix of this sweep's grid: its trajectories
     are continued from their last samples instead of integrated again (the reparametrised flow is autonomous).
     ``splittings`` caches the NHIM splitting of Gamma_0 per number of phases.
     """
     n, k, T = ham.n, ham.n - 1, ham.period
     radius, tol = settings.radius, settings.tol
     splittings = {} if splittings is None else splittings
-    if settings.phases not in splittings:
-        splittings[settings.phases] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=settings.phases)
-    sp = splittings[settings.phases]
+    adapt = max(int(settings.adapt), 0)
+    fine = settings.phases * 2 ** adapt  # the grid of phases that adaptive seeds are taken from
+    if fine not in splittings:
+        splittings[fine] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=fine)
+    sp = splittings[fine]
     frame = stable_floquet_frame(sp)
     E, mu, Lam = frame.F, frame.mu, frame.Lam
     if seed_frame is not None:
@@ -362,7 +377,7 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     s_max = settings.s_max
     if s_max is None:
         s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
-    theta = sp.times[:-1]
+    theta_fine = sp.times[:-1]
     dirs = _directions(k, settings.directions)
     semi = radius * (epsilon / radius) ** (mu / mu.min()) if mu.size == k else np.full(k, epsilon)
     s_samples = 1 + 4 * ((settings.s_samples - 1 + 3) // 4)
@@ -373,28 +388,40 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
         np.array([np.inf if v is None else v for v in settings.xa_upper], float)
     width = 1e-2 * max(radius, 1e-12)
     p = 2 if k == 2 else 1  # tangents integrated along: theta (and the direction angle for n = 3)
-    m0 = 0
+    dim = (2 * n + 1) * (1 + p)
+    m0, idx = 0, None
     if previous is not None:
-        s_old, traj_old = previous
+        s_old, traj_old, idx_old = previous
         m0 = len(s_old)
-        if not (1 < m0 < s_samples and traj_old.shape[:2] == (len(theta), len(dirs))
+        if not (1 < m0 < s_samples and traj_old.shape[1] == len(dirs)
                 and np.allclose(s_old, s_grid[:m0], rtol=1e-12, atol=0.0)):
             m0 = 0  # not a prefix of this grid: integrate from the start
-    if m0:
-        flat = traj_old[:, :, -1, :].reshape(-1, traj_old.shape[-1])
-        ext_grid = s_grid[m0 - 1:] - s_grid[m0 - 1]
+        else:
+            idx = idx_old
+    if m0:  # continue the previous trajectories from their last samples
+        integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, s_grid[m0 - 1:] - s_grid[m0 - 1], settings)
+        out = _integrate(integ, traj_old[:, :, -1, :].reshape(-1, dim), settings.threads)
+        traj = np.concatenate([traj_old, out.reshape(traj_old.shape[0], len(dirs), -1, dim)], axis=2)
     else:
-        flat = _start_points(ham, riccati, theta, dirs, semi, E, Lam, p).reshape(len(theta) * len(dirs), -1)
-        ext_grid = s_grid
-    integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, ext_grid, settings)
-    mapped = integ.map(flat.shape[0], "thread", max(int(settings.threads), 1))
-    with interruptible():
-        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (dim, N_traj * (len(ext_grid) - 1))
-    dim = flat.shape[1]
-    out = out.reshape(dim, flat.shape[0], len(ext_grid) - 1).transpose(1, 2, 0).reshape(
-        len(theta), len(dirs), len(ext_grid) - 1, dim)
-    first = traj_old if m0 else flat.reshape(len(theta), len(dirs), 1, dim)
-    traj = np.concatenate([first, out], axis=2)
+        integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, s_grid, settings)
+
+        def seeds(where: np.ndarray) -> np.ndarray:
+            flat = _start_points(ham, riccati, theta_fine[where], dirs, semi, E[where], Lam, p).reshape(-1, dim)
+            out = _integrate(integ, flat, settings.threads)
+            return np.concatenate([flat[:, None, :], out], axis=1).reshape(len(where), len(dirs), -1, dim)
+
+        idx = np.arange(0, fine, 2 ** adapt)
+        traj = seeds(idx)
+        budget = (8 * settings.phases if settings.max_seeds is None else int(settings.max_seeds)) - len(idx)
+        for level in range(adapt):
+            new = _seeds_to_add(traj[..., :2 * n], idx, 2 ** (adapt - level - 1), fine, T, T / settings.phases,
+                                RADIUS_CAP * radius, budget)
+            if new.size == 0:
+                break
+            budget -= new.size
+            order = np.argsort(np.r_[idx, new])
+            idx, traj = np.r_[idx, new][order], np.concatenate([traj, seeds(new)])[order]
+    theta = theta_fine[idx]
     raw = traj.copy()
     m = 2 * n + 1
     NQ, NV = traj[..., :2 * n].copy(), traj[..., 2 * n].copy()
@@ -423,7 +450,39 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     NQ[cut], NV[cut] = np.nan, np.nan
     for tg in tangents:
         tg[cut] = np.nan
-    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents), raw
+    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents), (raw, idx)
+
+
+def _integrate(integ: ca.Function, flat: np.ndarray, threads: int) -> np.ndarray:
+    """The sweep's integrator from each row of ``flat``: ``(rows, samples - 1, dim)`` (Ctrl-C stops it)."""
+    mapped = integ.map(flat.shape[0], "thread", max(int(threads), 1))
+    with interruptible():
+        out = np.array(mapped(x0=flat.T)["xf"], dtype=float)  # (dim, rows * (samples - 1))
+    return out.reshape(flat.shape[1], flat.shape[0], -1).transpose(1, 2, 0)
+
+
+def _seeds_to_add(q: np.ndarray, idx: np.ndarray, step: int, fine: int, period: float, h0: float, cap: float,
+                  budget: int) -> np.ndarray:
+    """Fine-grid indices halfway between neighbouring seeds (``idx``, sorted, spacing ``2 step``) whose trajectories
+    ``q`` (``seeds x directions x samples x 2n``) drift apart: in ``x0`` by more than ``2 h0``, or in ``|xa|`` or its
+    direction by more than ``2 h0`` relative, at some sample where both have ``|xa| < cap``. At most ``budget``, the
+    largest drifts first."""
+    n = q.shape[-1] // 2
+    nxt = np.roll(np.arange(len(idx)), -1)
+    gap = np.mod(idx[nxt] - idx, fine)
+    a, b = q, q[nxt]
+    d0 = np.abs(np.mod(b[..., 0] - a[..., 0] + 0.5 * period, period) - 0.5 * period)  # wrapped
+    ra, rb = np.linalg.norm(a[..., 1:n], axis=-1), np.linalg.norm(b[..., 1:n], axis=-1)
+    big = np.maximum(ra, rb)
+    with np.errstate(all="ignore"):
+        dr = np.abs(rb - ra) / big
+        da = np.linalg.norm(a[..., 1:n] / ra[..., None] - b[..., 1:n] / rb[..., None], axis=-1)
+        drift = np.fmax(d0, np.fmax(dr, da)) / h0
+    drift[~(np.isfinite(drift) & (big < cap))] = 0.0
+    worst = drift.reshape(len(idx), -1).max(axis=1)
+    want = np.flatnonzero((gap == 2 * step) & (worst > 2.0))
+    want = want[np.argsort(-worst[want])][:max(budget, 0)]
+    return np.sort(np.mod(idx[want] + step, fine))
 
 
 def _sweep_integrator(ham, lo, hi, radius, width, domain, p: int, s_grid, settings) -> ca.Function:

@@ -1,4 +1,4 @@
-"""Independent solves (table rows, cost-map points, cases) in parallel through joblib, with a tqdm progress bar.
+"""Independent solves (table rows, cost-map points, cases) in parallel through joblib, with their progress reported.
 
 Backends: joblib's process-based ones (``"loky"``, the default, ``"multiprocessing"``) on this machine, or a
 ``dask.distributed`` cluster (``backend="dask"``): the scheduler address comes from ``scheduler=`` or the environment
@@ -57,7 +57,8 @@ def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backen
     desc : str, optional
         Label of the progress bar.
     progress : bool, optional
-        Show a progress bar (live with loky; other backends report at the end).
+        Report progress (:func:`orbitlib.tools.progress.progress`: a bar on a terminal, one line per finished item
+        elsewhere; live with loky, other backends report at the end).
     in_process : callable, optional
         ``in_process(*a)`` true: ``fn(*a)`` runs in this process, not in a worker (e.g. a result already in the disk
         cache, :func:`orbitlib.tools.cache.is_cached`: starting workers to load results costs more than loading them).
@@ -74,7 +75,8 @@ def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backen
         ``backend="threading"`` (CasADi is not thread-safe) or an unknown backend.
     """
     from joblib import Parallel, delayed, parallel_config
-    from tqdm import tqdm
+
+    from .progress import progress as report
 
     scheduler = scheduler or os.environ.get(DASK_SCHEDULER_ENV) or None
     backend = backend or ("dask" if scheduler else "loky")
@@ -87,15 +89,15 @@ def parallel_map(fn: Callable, args: Iterable[tuple], *, n_jobs: int = 2, backen
     args = list(args)
     here = [in_process is not None and bool(in_process(*a)) for a in args]
     remote = [a for a, h in zip(args, here) if not h]
-    bar = dict(total=len(remote), desc=desc, disable=not progress, leave=False)
+    bar = dict(total=len(remote), desc=desc, enabled=progress)  # a bar on a terminal, one line per item elsewhere
     if not remote:
         results = []
     elif backend == "dask":
         with _dask_client(scheduler, n_jobs), parallel_config(backend="dask"):
-            results = list(tqdm(Parallel(return_as="list")(delayed(fn)(*a) for a in remote), **bar))
+            results = list(report(Parallel(return_as="list")(delayed(fn)(*a) for a in remote), **bar))
     else:
         ret = "generator" if backend == "loky" else "list"  # multiprocessing returns all results at the end
         with parallel_config(backend=backend, n_jobs=n_jobs):
-            results = list(tqdm(Parallel(return_as=ret)(delayed(fn)(*a) for a in remote), **bar))
+            results = list(report(Parallel(return_as=ret)(delayed(fn)(*a) for a in remote), **bar))
     done = iter(results)
     return [fn(*a) if h else next(done) for a, h in zip(args, here)]
