@@ -314,10 +314,10 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         stage(steps[1])
         frame = hale_frame(orbit)
         tsys = transverse_system(system, frame)
-        lemma = tsys.lemma_2_1_report()
+        lemma = tsys.periodic_lemma_report()
         result["frame"] = {"tube_radius": frame.tube_radius, "orthonormality_error": frame.orthonormality_error,
                            "holonomy_angle": frame.holonomy_angle,
-                           "lemma_2_1": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
+                           "lemma_periodic": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
                                          "dfa_on_orbit": lemma.dfa_on_orbit}}
         done(steps[1])
         stage(steps[2])

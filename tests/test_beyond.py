@@ -288,7 +288,7 @@ def test_beyond_the_paper_end_to_end(case):
         assert "normal hyperbolicity lost" in s["continuation"]["stop_reason"]
     g0 = s["nhim"]["gamma0"]
     assert 0 < g0["a"] < 1 and g0["closure_angle"] < 1e-8
-    assert g0["lemma_5_1_max_p0_component"] < 1e-8 and g0["lemma_5_3_min_projectability"] > 0.05
+    assert g0["stable_p0_component_max"] < 1e-8 and g0["stablesubspace_projection_min_sigma"] > 0.05
     for name in ("e_min", "e_max"):
         assert s["nhim"][name]["a"] < 1
     lam = s["lamination"]

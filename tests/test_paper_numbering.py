@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from orbitlib.paper.numbering import (equation_numbers, equations_from_tex, load_paper_equations, load_paper_results,
-                                      named_results, results_from_tex)
+from orbitlib.paper.numbering import (equation_numbers, equations_from_tex, floats_from_tex, load_paper_equations,
+                                      load_paper_floats, load_paper_results, named_floats, named_results,
+                                      results_from_tex)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_TEX = Path(os.environ.get("ORBITLIB_PAPER_TEX", "/work/shared/paper/paper.tex"))
@@ -85,8 +86,11 @@ def test_names_and_labels_on_one_line_agree_with_the_paper():
         for line in text.splitlines():
             found = set(RESULT_LABEL.findall(line))
             bad += [f"{path}: unknown label {lab}" for lab in found - labels]
-            named = {by_name.get(n) for n in named_results(line)} - {None, ""}
-            if line.lstrip().startswith("|") and found and named and named != found:  # a row of the reading guide
+            names = named_results(line)
+            named = {by_name.get(n) for n in names} - {None, ""}
+            if line.lstrip().startswith("|") and found and names and (found - named or (named and named != found)):
+                # a row of the reading guide: its labels are those of the results it names (an unlabelled result
+                # such as Lemma 5 has none, so a label beside it alone is someone else's)
                 bad.append(f"{path}: {line[:90]!r} names {sorted(named)} but labels {sorted(found)}")
     assert not bad, "\n".join(bad)
 
@@ -155,3 +159,37 @@ def test_an_equation_without_its_number_or_with_another_is_caught():
                "wrong": "eq. (12) [p1Riccati]", "bare": "eq. (p1Riccati)", "row-wrong": "| eq. (10) | `eqn:p1Riccati` |",
                "code": 'ca.Function("closed_loop", ...)'}
     assert [b.split(":")[0] for b in _unnumbered_equations(sources)] == ["wrong", "bare", "row-wrong"]
+
+
+def test_the_float_data_is_what_paper_tex_numbers():
+    if not PAPER_TEX.is_file():
+        pytest.skip(f"paper.tex not found at {PAPER_TEX} (set ORBITLIB_PAPER_TEX)")
+    assert floats_from_tex(PAPER_TEX.read_text()) == load_paper_floats()
+
+
+def test_floats_are_numbered_in_source_order():
+    tex = r"""\begin{figure}\caption{a}\label{fig:a}\end{figure} \begin{table}\label{tab:x}\end{table}
+% \begin{figure} in a comment
+\appendices \begin{figure*}\label{fig:b}\end{figure*}"""
+    got = [(f.kind, f.number, f.label) for f in floats_from_tex(tex)]
+    assert got == [("Figure", "1", "fig:a"), ("Table", "1", "tab:x"), ("Figure", "2", "fig:b")]
+    assert named_floats("Figs. 2–3, Table 1 and Fig. 6.") == [("Figure", "2"), ("Figure", "3"), ("Table", "1"),
+                                                              ("Figure", "6")]
+
+
+FLOAT_LABEL = re.compile(r"`((?:fig|tab):[\w-]+)`")
+
+
+def test_every_named_figure_and_table_is_the_papers():
+    floats = load_paper_floats()
+    known = {(f.kind, f.number) for f in floats}
+    by_name = {(f.kind, f.number): f.label for f in floats}
+    bad = []
+    for path, text in _sources().items():
+        bad += [f"{path}: {kind} {num}" for kind, num in named_floats(text) if (kind, num) not in known]
+        for line in text.splitlines():
+            found = set(FLOAT_LABEL.findall(line))
+            named = {by_name.get(n) for n in named_floats(line)} - {None}
+            if line.lstrip().startswith("|") and found - named:  # a row of the reading guide
+                bad.append(f"{path}: {line[:90]!r} names {sorted(named)} but labels {sorted(found)}")
+    assert not bad, "figures and tables named as the paper does not number them:\n" + "\n".join(sorted(set(bad)))

@@ -25,7 +25,7 @@ def test_registry_is_well_formed():
     assert len(ids) == len(set(ids))
     assert all(r.tolerance > 0 and math.isfinite(r.paper_value) for r in reg)
     groups = {r.id.split(".")[0] for r in reg}
-    assert {"ms", "sat", "t1", "t2", "fig6"} <= groups
+    assert {"ms", "sat", "t1", "t2", "fig5"} <= groups
     assert sum(r.id.startswith("t1.") for r in reg) == 36 and sum(r.id.startswith("t2.") for r in reg) == 24
 
 
@@ -61,9 +61,9 @@ def test_reproduced_verdicts_are_backed_by_the_values(report):
 
 
 def test_a_curve_is_reproduced_only_as_a_whole(report):
-    """The stated weights' Fig. 6 curve crosses the printed one at a few points: those do not count as reproduced."""
-    fig6 = [r for r in report if r.id.startswith("fig6.")]
-    crossings = [r for r in fig6 if r.status == "match"]
+    """The stated weights' Fig. 5 curve crosses the printed one at a few points: those do not count as reproduced."""
+    fig5 = [r for r in report if r.id.startswith("fig5.")]
+    crossings = [r for r in fig5 if r.status == "match"]
     assert crossings and all(r.reproduced == "under E7" for r in crossings)
     assert all("curve as a whole" in r.note for r in crossings)
 
@@ -128,7 +128,7 @@ def test_the_book_sources_are_every_generated_file_the_pages_include(tmp_path, r
 
     book = Path(__file__).resolve().parents[1] / "book"
     named = {m for page in book.glob("*.md") for m in re.findall(r"_generated/([\w./-]+\.\w+)", page.read_text())}
-    assert "figures/fig2_bump.png" in named and "reproduction.csv" in named
+    assert "figures/fig6_bump.png" in named and "reproduction.csv" in named
     write_report(tmp_path, report)
     write_figures(tmp_path / "figures", book_figures(book))
     assert sorted(f for f in named if not (tmp_path / f).is_file()) == []
@@ -139,9 +139,9 @@ def test_the_book_figures_target_writes_only_what_the_pages_name(tmp_path, capsy
     folder), nothing else; several targets run in one process, each once."""
     from orbitlib.reproduction import main
 
-    (tmp_path / "page.md").write_text("```{figure} _generated/figures/fig2_bump.png\n```\n"
+    (tmp_path / "page.md").write_text("```{figure} _generated/figures/fig6_bump.png\n```\n"
                                       "![](_generated/figures/not_a_figure.png)\n")
     assert main(["book-figures", "book-figures", "--out", str(tmp_path / "_generated")]) == 0
     written = sorted(p.name for p in (tmp_path / "_generated" / "figures").iterdir())
-    assert written == ["fig2_bump.png", "fig2_bump.svg"]
+    assert written == ["fig6_bump.png", "fig6_bump.svg"]
     assert capsys.readouterr().out.count("figure: ") == 2

@@ -67,14 +67,14 @@ def test_from_embedding_reproduces_the_z_trajectory():
 
 
 @pytest.mark.parametrize("model", ["printed", "derived", "hale"])
-def test_lemma_2_1_holds_for_the_mass_spring_models(model):
-    rep = systems.mass_spring_problem(model).system.lemma_2_1_report()
+def test_lemma_1_holds_for_the_mass_spring_models(model):
+    rep = systems.mass_spring_problem(model).system.periodic_lemma_report()
     assert rep.passed(1e-9), rep
 
 
-def test_lemma_2_1_holds_in_hale_frames(rayleigh, hopf3):
+def test_lemma_1_holds_in_hale_frames(rayleigh, hopf3):
     for case in (rayleigh, hopf3):
-        rep = case["tsys"].lemma_2_1_report()
+        rep = case["tsys"].periodic_lemma_report()
         assert rep.passed(1e-9), rep
 
 
@@ -118,7 +118,7 @@ def test_frame_closes_when_minimal_rotation_transport_has_holonomy():
     assert fr.holonomy_angle > 1e-3  # the transported frame alone would not close
     assert fr.orthonormality_error < 1e-9
     assert np.allclose(fr.Z(orbit.period), fr.Z(0.0), atol=1e-12)
-    assert ol.transverse_system(system, fr).lemma_2_1_report().passed(1e-8)
+    assert ol.transverse_system(system, fr).periodic_lemma_report().passed(1e-8)
 
 
 def test_trimming_drops_harmonics_below_the_frames_own_accuracy():

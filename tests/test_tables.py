@@ -1,4 +1,4 @@
-"""Tables 1-2, Figs. 5-6 and the cost maps: the optimum never above the linear controller, the printed states, Fig. 6."""
+"""Tables 1-2, Figs. 4-5 and the cost maps: the optimum never above the linear controller, the printed states, Fig. 5."""
 
 import csv
 import os
@@ -9,9 +9,9 @@ import pytest
 from orbitlib.errors import InvalidSettingsError
 
 from orbitlib.paper.costmap import cost_ratio_map
-from orbitlib.paper.registry import paper_fig6_data
+from orbitlib.paper.registry import paper_fig5_data
 from orbitlib.paper.tables import compute_table, write_tables
-from orbitlib.paper.trajectories import fig6_identification, satellite_fig6_curves
+from orbitlib.paper.trajectories import fig5_identification, satellite_fig5_curves
 from orbitlib.tools.parallel import parallel_map
 
 
@@ -99,12 +99,12 @@ def test_ode45_port():
     assert trapz_cost(tight.t, tight.y[:, 0]) == pytest.approx(1 - np.exp(-10.0), rel=1e-3)
 
 
-def test_fig6_is_table2_row7_with_the_identified_weights():
-    best, second = fig6_identification()[:2]
+def test_fig5_is_table2_row7_with_the_identified_weights():
+    best, second = fig5_identification()[:2]
     assert best["row"] == 7 and best["setting"] == "reproducing" and best["max_deviation"] < 1e-3
     assert second["max_deviation"] > 0.05
-    curves = satellite_fig6_curves("reproducing")
-    data = paper_fig6_data()
+    curves = satellite_fig5_curves("reproducing")
+    data = paper_fig5_data()
     for kind in ("linear", "nonlinear"):
         assert np.max(np.abs(np.interp(data[kind][:, 0], curves["t"], curves[kind]) - data[kind][:, 1])) < 1e-3
 

@@ -25,7 +25,7 @@ from ..errors import InvalidSystemError, OutsideTubeError
 
 MIN_DOMAIN = 0.05  # the smallest det Dpsi ratio at which the moving coordinates are trusted (MovingFrame.to_x)
 
-__all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "Lemma21Report", "as_column", "as_matrix",
+__all__ = ["ControlSystem", "TransverseSystem", "TransverseParts", "PeriodicLemmaReport", "as_column", "as_matrix",
            "check_not_nan_everywhere"]
 
 
@@ -293,7 +293,7 @@ class TransverseParts:
 
 
 @dataclass(frozen=True)
-class Lemma21Report:
+class PeriodicLemmaReport:
     """Numerical check of Lemma 1 (i)-(iv) for a transverse system (maxima over sampled phases).
 
     Attributes
@@ -623,7 +623,7 @@ class TransverseSystem:
             A=np.array(out[2], dtype=float).reshape(k, k), g0=np.array(out[3], dtype=float).reshape(self.m),
             ga=np.array(out[4], dtype=float).reshape(k, self.m), f0tilde=np.array(out[5], dtype=float).reshape(k))
 
-    def lemma_2_1_report(self, phases: int = 32, radius: float = 1e-3, seed: int = 0) -> Lemma21Report:
+    def periodic_lemma_report(self, phases: int = 32, radius: float = 1e-3, seed: int = 0) -> PeriodicLemmaReport:
         """Check Lemma 1 (i)-(iv) numerically at ``phases`` sample phases and states with ``|xa| <= radius``.
 
         Parameters
@@ -637,7 +637,7 @@ class TransverseSystem:
 
         Returns
         -------
-        Lemma21Report
+        PeriodicLemmaReport
             The maxima of the errors over the sampled phases.
         """
         rng = np.random.default_rng(seed)
@@ -664,4 +664,4 @@ class TransverseSystem:
             # (iv) f0 = f0tilde^T xa + O(|xa|^2): the remainder divided by |xa|^2 stays bounded
             f0 = self.parts(x).f0
             rem = max(rem, abs(f0 - on.f0tilde @ xa) / radius**2)
-        return Lemma21Report(float(per), float(f0o), float(fao), float(dfao), float(rem), float(rate))
+        return PeriodicLemmaReport(float(per), float(f0o), float(fao), float(dfao), float(rem), float(rate))

@@ -194,8 +194,8 @@ def _nhim_summary(sp) -> dict:
             "stable_multipliers_abs": np.abs(sp.multipliers_stable).tolist(),
             "unstable_multipliers_abs": np.abs(sp.multipliers_unstable).tolist(),
             "closure_angle": sp.closure, "continuity": sp.continuity,
-            "lemma_5_1_max_p0_component": sp.p0_component_of_stable(),
-            "lemma_5_3_min_projectability": float(sp.projectability().min())}
+            "stable_p0_component_max": sp.p0_component_of_stable(),
+            "stablesubspace_projection_min_sigma": float(sp.projectability().min())}
 
 
 def _costs(c: CaseSettings, objs: CaseObjects) -> list[dict]:

@@ -18,8 +18,9 @@ import re
 from dataclasses import dataclass
 from importlib import resources
 
-__all__ = ["PaperResult", "PaperEquation", "results_from_tex", "equations_from_tex", "load_paper_results",
-           "load_paper_equations", "equation_numbers", "named_results", "ABBREVIATIONS"]
+__all__ = ["PaperResult", "PaperEquation", "PaperFloat", "results_from_tex", "equations_from_tex", "floats_from_tex",
+           "load_paper_results", "load_paper_equations", "load_paper_floats", "equation_numbers", "named_results",
+           "named_floats", "ABBREVIATIONS"]
 
 #: Abbreviations of result kinds as the book writes them.
 ABBREVIATIONS = {"Thm.": "Theorem", "Prop.": "Proposition", "Lem.": "Lemma", "Def.": "Definition", "Rem.": "Remark"}
@@ -241,6 +242,84 @@ def equation_numbers() -> dict[str, str]:
         E.g. ``{"p1Riccati": "11", ...}``.
     """
     return {e.label.split(":", 1)[-1]: e.number for e in load_paper_equations() if e.label}
+
+
+@dataclass(frozen=True)
+class PaperFloat:
+    """One figure or table of the paper: kind (``"Figure"``, ``"Table"``), its number as printed, label, line."""
+
+    kind: str
+    number: str
+    label: str
+    line: int
+
+
+_FLOAT = re.compile(r"\\begin\{(?P<env>figure|table)\*?\}")
+
+
+def floats_from_tex(text: str) -> list[PaperFloat]:
+    """Every figure and table of a LaTeX source with the number LaTeX gives it: each kind counted in source order.
+
+    Where a float appears on the page does not change its number; ``paper.tex`` numbers its figures 1-6 in the order
+    of its ``figure`` environments (Fig. 1 the schematic M(eps), Figs. 2-3 the mass-spring, Figs. 4-5 the satellite,
+    Fig. 6 the bump function of Appendix C) and its tables 1-2.
+
+    Parameters
+    ----------
+    text : str
+        The LaTeX source (comments are ignored).
+
+    Returns
+    -------
+    list of PaperFloat
+        In source order.
+    """
+    text = _strip_comments(text)
+    counts = {"figure": 0, "table": 0}
+    out = []
+    for m in _FLOAT.finditer(text):
+        env = m.group("env")
+        counts[env] += 1
+        end = text.find(f"\\end{{{env}", m.end())
+        lab = _LABEL.search(text, m.end(), end if end >= 0 else len(text))
+        out.append(PaperFloat("Figure" if env == "figure" else "Table", str(counts[env]), lab.group(1) if lab else "",
+                              text.count("\n", 0, m.start()) + 1))
+    return out
+
+
+def load_paper_floats() -> list[PaperFloat]:
+    """``orbitlib/paper/data/paper_floats.csv``: the figures and tables of ``paper.tex`` (:func:`floats_from_tex`).
+
+    Returns
+    -------
+    list of PaperFloat
+        The rows of the file, in its order.
+    """
+    text = resources.files("orbitlib.paper").joinpath("data/paper_floats.csv").read_text()
+    return [PaperFloat(r["kind"], r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
+
+
+_FLOAT_NAMED = re.compile(r"\b(?P<kind>Figs?\.|Figures?|Tables?)~?\s*(?P<nums>\d+(?:\s*(?:[-–]|,|and)\s*\d+)*)(?![\d.]\d)")
+
+
+def named_floats(text: str) -> list[tuple[str, str]]:
+    """Every ``(kind, number)`` of a figure or table that ``text`` names (``"Figs. 2-3"`` gives two).
+
+    Parameters
+    ----------
+    text : str
+        Text that names the paper's figures and tables.
+
+    Returns
+    -------
+    list of tuple of str
+        ``("Figure", "2")``, ``("Table", "1")``, ... in order.
+    """
+    out = []
+    for m in _FLOAT_NAMED.finditer(text):
+        kind = "Figure" if m.group("kind").startswith("Fig") else "Table"
+        out += [(kind, n) for n in _expand(m.group("nums"))]
+    return out
 
 
 def load_paper_results() -> list[PaperResult]:

@@ -1,6 +1,6 @@
 """MATLAB's ``ode45`` with its default options, and ``trapz`` over its output: how the paper integrated Table 2's J_lin.
 
-The printed ``J_linear`` of Table 2 (Section 6.2) and the linear curve of Fig. 6 are reproduced by integrating the
+The printed ``J_linear`` of Table 2 (Section 6.2) and the linear curve of Fig. 5 are reproduced by integrating the
 linear closed loop of the two-state model ``(x1, x2)`` with MATLAB's ``ode45`` at its default tolerances
 (``RelTol = 1e-3``, ``AbsTol = 1e-6``, ``Refine = 4``, ``MaxStep = 0.1 |tspan|``) and summing the cost by the
 trapezoidal rule over the returned points (errata entry E7). :func:`ode45` is a line-by-line port of ``ode45.m``

@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import InvalidSettingsError
 
 __all__ = ["PaperValue", "ReproductionTolerance", "load_registry", "load_tolerances", "tolerance_for", "verdict",
-           "reproduced_verdict", "within", "unit_of", "paper_fig6_data", "STATUSES", "REPRODUCED"]
+           "reproduced_verdict", "within", "unit_of", "paper_fig5_data", "STATUSES", "REPRODUCED"]
 
 STATUSES = ("match", "differs", "not-yet")
 #: The kinds of ``reproduced`` verdict (``under E<k>`` names the errata entry).
@@ -161,7 +161,7 @@ def tolerance_for(entry: PaperValue, tolerances: list[ReproductionTolerance]) ->
 
 
 def unit_of(entry: PaperValue, tol: ReproductionTolerance) -> str:
-    """The unit judged as a whole: the id itself, or for a curve the id up to its last dot (``fig6.linear``).
+    """The unit judged as a whole: the id itself, or for a curve the id up to its last dot (``fig5.linear``).
 
     Parameters
     ----------
@@ -249,8 +249,8 @@ def verdict(paper: float, computed: float | None, tolerance: float) -> tuple[str
 
 
 
-def paper_fig6_data() -> dict:
-    """The data points of Fig. 6 that the paper's LaTeX embeds (from the registry): ``{"linear": (t, u), ...}``.
+def paper_fig5_data() -> dict:
+    """The data points of Fig. 5 that the paper's LaTeX embeds (from the registry): ``{"linear": (t, u), ...}``.
 
     Returns
     -------
@@ -259,6 +259,6 @@ def paper_fig6_data() -> dict:
     """
     out = {"linear": [], "nonlinear": []}
     for r in load_registry():
-        if r.id.startswith("fig6."):
+        if r.id.startswith("fig5."):
             out[r.id.split(".")[1]].append((r.t, r.paper_value))
     return {k: np.array(v) for k, v in out.items()}

@@ -280,36 +280,43 @@ def _table_note(table: str, q: str, st, rp, paper: float, band: float) -> str:
     return "; ".join(parts)
 
 
-def _provide_tables(reg: list[PaperValue]) -> Provided:
+def _provide_table(table: str, reg: list[PaperValue]) -> Provided:
     from .tables import compute_table, setup
 
     out: Provided = {}
     keys = {"J_nonlinear": "J_opt", "J_linear": "J_linear", "ratio": "ratio"}
     by_id = {r.id: r for r in reg}
-    for table in ("t1", "t2"):
-        frames = compute_table(table, progress=False)
-        st, rp = frames["stated"], frames["reproducing"]
-        erratum = setup(table).reproducing.erratum
-        for row in st.index:
-            for q, key in keys.items():
-                entry = by_id[f"{table}.r{row:02d}.{q}"]
-                note = _table_note(table, q, st.loc[row], rp.loc[row], entry.paper_value, entry.tolerance)
-                out[entry.id] = Computed(float(st.loc[row, key]), note, float(rp.loc[row, key]), erratum)
+    frames = compute_table(table, progress=False)
+    st, rp = frames["stated"], frames["reproducing"]
+    erratum = setup(table).reproducing.erratum
+    for row in st.index:
+        for q, key in keys.items():
+            entry = by_id[f"{table}.r{row:02d}.{q}"]
+            note = _table_note(table, q, st.loc[row], rp.loc[row], entry.paper_value, entry.tolerance)
+            out[entry.id] = Computed(float(st.loc[row, key]), note, float(rp.loc[row, key]), erratum)
     return out
 
 
-def _provide_fig6(reg: list[PaperValue]) -> Provided:
-    from .trajectories import satellite_fig6_curves
+def _provide_table1(reg: list[PaperValue]) -> Provided:
+    return _provide_table("t1", reg)
+
+
+def _provide_table2(reg: list[PaperValue]) -> Provided:
+    return _provide_table("t2", reg)
+
+
+def _provide_fig5(reg: list[PaperValue]) -> Provided:
+    from .trajectories import satellite_fig5_curves
 
     out: Provided = {}
-    st, rp = satellite_fig6_curves("stated"), satellite_fig6_curves("reproducing")
+    st, rp = satellite_fig5_curves("stated"), satellite_fig5_curves("reproducing")
     for r in reg:
-        if not r.id.startswith("fig6."):
+        if not r.id.startswith("fig5."):
             continue
         kind = r.id.split(".")[1]
         v = float(np.interp(r.t, st["t"], st[kind]))
         vr = float(np.interp(r.t, rp["t"], rp[kind]))
-        out[r.id] = Computed(v, f"stated weights from Table 2 row 7's state; E7 weights Q = diag(1/5, 0), R = 1/4 "
+        out[r.id] = Computed(v, f"stated weights from Table 2 row {st['row']}'s state; E7 weights Q = diag(1/5, 0), R = 1/4 "
                                 f"give {vr:.5g} (deviation {abs(vr - r.paper_value):.1e})", vr, "E7")
     return out
 
@@ -318,8 +325,9 @@ def _provide_fig6(reg: list[PaperValue]) -> Provided:
 PROVIDERS: dict = {
     "ms.": _provide_mass_spring,
     "sat.": _provide_satellite,
-    "t": _provide_tables,  # t1.* and t2.*
-    "fig6.": _provide_fig6,
+    "t1.": _provide_table1,
+    "t2.": _provide_table2,
+    "fig5.": _provide_fig5,
 }
 
 

@@ -17,7 +17,7 @@ Every row is computed under two settings:
   printed angles; ``J_nonlinear`` the optimum over inputs held constant on the 1000-knot grid (999 intervals of
   10/999 s); ``J_linear`` the *printed* model's PRE controller with the plant's sign of ``ga``, run as a sampled-
   data controller (zero-order hold at 10/999 s, exact cost integral); both costs times ``1000/999``. Table 2
-  (errata entry E7): ``Q = diag(1/5, 0)``, ``R = 1/4`` (they also reproduce the printed ``P`` and Fig. 6), the
+  (errata entry E7): ``Q = diag(1/5, 0)``, ``R = 1/4`` (they also reproduce the printed ``P`` and Fig. 5), the
   certified infinite-horizon optimum, and ``J_linear`` integrated as the paper did, by MATLAB's ``ode45`` at its
   default tolerances with ``trapz`` over its output (:mod:`orbitlib.paper.ode45`).
 

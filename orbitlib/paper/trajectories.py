@@ -1,8 +1,8 @@
-"""Trajectories behind the paper's Figs. 3-6: optimal (direct collocation) and linear PRE closed loop, cached on disk.
+"""Trajectories behind the paper's Figs. 2-5: optimal (direct collocation) and linear PRE closed loop, cached on disk.
 
-* Mass-spring (Figs. 3-4): every initial state of Table 1, stated setting, 10 s.
-* Satellite (Figs. 5-6): the paper's "representative initial condition", identified by
-  :func:`fig6_identification` as a Table 2 state, over the 17 s the paper plots, under the stated and the
+* Mass-spring (Figs. 2-3): every initial state of Table 1, stated setting, 10 s.
+* Satellite (Figs. 4-5): the paper's "representative initial condition", identified by
+  :func:`fig5_identification` as a Table 2 state, over the 17 s the paper plots, under the stated and the
   reproducing weights.
   The optimal trajectory is the infinite-horizon optimum (collocation with the PRE terminal cost); in exact
   arithmetic it is also the closed loop of the optimal feedback of Theorem 3 from that state.
@@ -14,18 +14,18 @@ import numpy as np
 
 from ..tools.cache import cached_call, code_version
 
-__all__ = ["mass_spring_trajectories", "satellite_fig6_curves", "fig6_identification", "fig6_row", "FIG6_HORIZON"]
+__all__ = ["mass_spring_trajectories", "satellite_fig5_curves", "fig5_identification", "fig5_row", "FIG6_HORIZON"]
 
-#: Length of the plotted time axis of Figs. 5-6.
+#: Length of the plotted time axis of Figs. 4-5.
 FIG6_HORIZON = 17.1
 
 
 def _identify(version: str) -> list[dict]:
-    from .registry import paper_fig6_data
+    from .registry import paper_fig5_data
     from ..control.simulate import simulate_linear_feedback
     from .tables import initial_state, setup, table_inputs
 
-    data = paper_fig6_data()["linear"]
+    data = paper_fig5_data()["linear"]
     out = []
     for setting in ("stated", "reproducing"):
         S = getattr(setup("t2"), setting)
@@ -39,8 +39,8 @@ def _identify(version: str) -> list[dict]:
     return sorted(out, key=lambda r: r["max_deviation"])
 
 
-def fig6_identification() -> list[dict]:
-    """Which Table 2 initial state and setting produce the linear curve of Fig. 6 (the embedded data)?
+def fig5_identification() -> list[dict]:
+    """Which Table 2 initial state and setting produce the linear curve of Fig. 5 (the embedded data)?
 
     Simulates the linear PRE controller from every Table 2 state (and with the sign of ``x2`` flipped) under both
     settings and returns the maximum deviation from the paper's plotted points, best first.
@@ -54,15 +54,15 @@ def fig6_identification() -> list[dict]:
     return cached_call(_identify, code_version(__name__))
 
 
-def fig6_row() -> int:
-    """The Table 2 row whose state Figs. 5-6 show: the best match of :func:`fig6_identification`.
+def fig5_row() -> int:
+    """The Table 2 row whose state Figs. 4-5 show: the best match of :func:`fig5_identification`.
 
     Returns
     -------
     int
         The row number.
     """
-    best = fig6_identification()[0]
+    best = fig5_identification()[0]
     return int(best["row"])
 
 
@@ -101,7 +101,7 @@ def _satellite(setting: str, version: str) -> dict:
 
     S = getattr(setup("t2"), setting)
     plant, ric = S.plant, S.riccati
-    row = fig6_row()
+    row = fig5_row()
     inp = next(i for i in table_inputs("t2") if i.row == row)
     s0 = initial_state("t2", inp, plant)
     knots = int(round(FIG6_HORIZON * 100)) + 1
@@ -113,8 +113,8 @@ def _satellite(setting: str, version: str) -> dict:
             "J_nonlinear": best.cost, "J_linear": lin.cost, "row": row, "state": (inp.a, inp.b)}
 
 
-def satellite_fig6_curves(setting: str = "reproducing") -> dict:
-    """Control inputs and states of Figs. 5-6 from Table 2 row 7's state, for ``setting`` ``'stated'``/``'reproducing'``.
+def satellite_fig5_curves(setting: str = "reproducing") -> dict:
+    """Control inputs and states of Figs. 4-5 from the state of :func:`fig5_row`, for ``'stated'``/``'reproducing'``.
 
     Parameters
     ----------
@@ -126,6 +126,6 @@ def satellite_fig6_curves(setting: str = "reproducing") -> dict:
     dict
         On the optimum's time grid ``t`` over :data:`FIG6_HORIZON`: the inputs ``nonlinear`` (optimal) and ``linear``,
         the states ``x_nonlinear`` and ``x_linear``, the costs ``J_nonlinear`` and ``J_linear``, the ``row``
-        (:func:`fig6_row`) and its printed ``state``.
+        (:func:`fig5_row`) and its printed ``state``.
     """
     return cached_call(_satellite, setting, code_version(__name__))
