@@ -5,14 +5,15 @@ The package is layered; each layer imports only the ones below it (checked by im
 1. :mod:`orbitlib.core` - the generic theory along one orbit: system (eq. (1) [controlSys]), orbit, Hale frame
    (eq. (3) [def_trafo_Hale]), cost and Problem 1, ``H`` and ``X_H`` (eq. (7) [hamiltoniansys]), ``calH(t)``
    (eq. (8) [lin_hamiltoniansys]), monodromy (Proposition 1), periodic Riccati equation (eq. (11) [p1Riccati]),
-   hypotheses
-   (Theorem 3);
+   hypotheses (Theorem 3);
 2. :mod:`orbitlib.synthesis` - the nonlinear feedback: continuation of ``Gamma(e)`` (Proposition 2), NHIM
    (Theorem 1), lamination ``L`` (Proposition 3), feedback and HJE residual (Theorem 3), shooting;
    :mod:`orbitlib.control` - plants, closed-loop simulation, direct collocation, cost comparisons;
 3. :mod:`orbitlib.examples` - systems the paper does not treat;
 4. :mod:`orbitlib.paper` - the paper's examples, registry, tables, figures, errata and cases;
-5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``) and :mod:`orbitlib.reproduction` (the make targets).
+   :mod:`orbitlib.analysis` - the whole pipeline for your own system in one call (:func:`analyse_system`);
+5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``, a thin shell around :func:`analyse_system`) and
+   :mod:`orbitlib.reproduction` (the make targets).
 
 Everything a user of their own system needs is importable from here (``import orbitlib as ol``); every exception
 is a subclass of :class:`~orbitlib.errors.OrbitlibError` defined in :mod:`orbitlib.errors`.
@@ -47,13 +48,16 @@ from .core.riccati import PeriodicLQ, PeriodicRiccatiSolution, solve_periodic_ri
 from .core.hypotheses import HypothesisReport, check_hypotheses
 from .synthesis.continuation import InvariantCircle, OrbitFamily, continue_family, invariant_circle
 from .synthesis.nhim import NHIMSplitting, nhim_splitting
-from .synthesis.lamination import Lamination, compute_lamination
+from .synthesis.lamination import Lamination, LaminationRegion, LaminationSettings, compute_lamination
 from .synthesis.feedback import LaminationFeedback, hje_residual, lamination_feedback
+from .synthesis.series import SeriesSolution, solve_series
 from .synthesis.stable_manifold import ShootingSolution, cost_to_go_by_shooting
 from .control.plant import Plant
 from .control.simulate import (ClosedLoopResult, converged_linear_cost, simulate_feedback, simulate_linear_feedback,
                                simulate_state_feedback)
-from .control.collocation import DirectCollocation, MultiStartResult, OCPSolution, multistart
+from .control.collocation import DirectCollocation, MultiStartResult, OCPSettings, OCPSolution, multistart
+from .control.costs import CostComparison, compare_costs
+from .analysis import SystemAnalysis, analyse_system
 
 __version__ = "0.2.0"
 
@@ -65,11 +69,14 @@ __all__ = [
     "PeriodicRiccatiSolution", "solve_periodic_riccati", "HypothesisReport", "check_hypotheses",
     # synthesis
     "InvariantCircle", "OrbitFamily", "continue_family", "invariant_circle", "NHIMSplitting", "nhim_splitting",
-    "Lamination", "compute_lamination", "LaminationFeedback", "lamination_feedback", "hje_residual",
-    "ShootingSolution", "cost_to_go_by_shooting",
+    "Lamination", "LaminationRegion", "LaminationSettings", "compute_lamination", "LaminationFeedback",
+    "lamination_feedback", "hje_residual", "SeriesSolution", "solve_series", "ShootingSolution", "cost_to_go_by_shooting",
     # control
     "Plant", "ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "simulate_state_feedback",
-    "converged_linear_cost", "DirectCollocation", "OCPSolution", "MultiStartResult", "multistart",
+    "converged_linear_cost", "DirectCollocation", "OCPSettings", "OCPSolution", "MultiStartResult", "multistart",
+    "CostComparison", "compare_costs",
+    # the whole pipeline in one call
+    "SystemAnalysis", "analyse_system",
     # errors
     *_errors_all,
 ]

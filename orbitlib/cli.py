@@ -33,14 +33,13 @@ import re
 import runpy
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from .control.collocation import OCPSettings
 from .core.integrate import DEFAULT_RTOL
 from .errors import IntegrationError, MultiplierAccuracyError, OrbitlibError, RiccatiAccuracyError, SystemFileError
+from .analysis import EXPORT_FILES
 from .tools.outputs import OutputFile, check_export_directory
 
 __all__ = ["main", "analyse", "load_system_file"]
@@ -55,14 +54,6 @@ REQUIRED = {
     "z_guess": "a state near the periodic orbit",
     "period_guess": "a guess of the orbit's period",
 }
-
-
-def _complex_list(values) -> list:
-    out = []
-    for v in np.asarray(values).reshape(-1):
-        v = complex(v)
-        out.append(v.real if abs(v.imag) <= 1e-12 * max(1.0, abs(v)) else [v.real, v.imag])
-    return out
 
 
 def load_system_file(path: str | Path) -> dict:
@@ -136,99 +127,6 @@ def load_system_file(path: str | Path) -> dict:
             "name": str(ns.get("name", path.stem))}
 
 
-def _continuation(ham, energies: list[float], time_budget: float) -> dict:
-    """``tau(e)`` at the requested energies (Proposition 2), continuing from ``e = 0`` within ``time_budget`` s."""
-    from .errors import ContinuationError
-    from .synthesis.continuation import continue_family, invariant_circle
-
-    pos = [e for e in energies if e > 0]
-    neg = [e for e in energies if e < 0]
-    fam = continue_family(ham, max(pos) if pos else 0.0, e_min=min(neg) if neg else 0.0,
-                          step=min(max(abs(e) for e in energies) / 4, 0.25) if any(energies) else None, rtol=1e-10,
-                          tol=1e-9,
-                          time_budget=time_budget)
-    out = []
-    for e in energies:
-        near = fam.circle(e)
-        try:
-            if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and (e > fam.e.max() or e < fam.e.min()):
-                raise ContinuationError(f"beyond the family's reach: the computed family ends at e = {near.e:.4g} "
-                                        f"({fam.stop_reason})")
-            c = near if abs(near.e - e) < 1e-12 else invariant_circle(ham, e, guess=near, rtol=1e-10, tol=1e-9)
-            out.append({"e": e, "tau": c.tau, "residual": c.residual})
-        except (OrbitlibError, RuntimeError) as exc:  # reported per energy, the run goes on
-            out.append({"e": e, "tau": None, "error": " ".join(str(exc).split())})
-    return {"circles": out, "family_e_range": [float(fam.e.min()), float(fam.e.max())], "stop_reason": fam.stop_reason}
-
-
-#: The optimal control problem of ``--compare-from``: Hermite-Simpson, 300 knots over 10 s with the PRE terminal cost,
-#: started from the linear closed loop, free motion and the closed loop with half the gain (no screen).
-CLI_OCP = OCPSettings(scheme="hermite-simpson", knots=300, horizon=10.0, screen_scheme=None,
-                      guesses=("linear closed loop", "free motion", "gain x0.5"))
-
-
-def _lamination_feedback(frame, problem, sol, x_init):
-    """The lamination L (n = 2, 3) as far as the coordinates allow (their domain, no box), out to a little beyond the
-    state, its region report and its interpolated feedback."""
-    from .core.hamiltonian import hamiltonian_system
-    from .synthesis.feedback import lamination_feedback
-    from .synthesis.lamination import LaminationSettings, compute_lamination
-
-    radius = max(1.5 * float(np.linalg.norm(x_init[1:])), frame.tube_radius)
-    settings = LaminationSettings(phases=64, directions=32, s_samples=121, radius=radius)
-    lam = compute_lamination(hamiltonian_system(problem), sol, settings, domain=problem.system.coordinate_domain_fn,
-                             domain_check=frame.in_domain)
-    region = lam.region().summary()
-    report = {"region": region["directions"], "boundary_reason": region["boundary_reason"]}
-    return lamination_feedback(lam, sol), report
-
-
-def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 4) -> tuple[dict, object]:
-    """Costs from a state ``z``: linear PRE feedback, collocation optimum and the nonlinear feedback of Theorem 3,
-    from the periodic power series of the HJE (any n; ``method="series"``) or from the lamination L (n = 2, 3;
-    ``"lamination"``, with L's region and why it ends; outside its certified region the series is used).
-    Returns the JSON part and the series solution (for ``--export-feedback``)."""
-    from .control.costs import compare_costs
-    from .control.plant import Plant
-    from .errors import LaminationError, OutsideTubeError, SeriesError, UnitCircleMultiplierError
-    from .synthesis.series import solve_series
-
-    try:
-        x_init = frame.to_x(np.asarray(z_init, dtype=float))
-    except OutsideTubeError as exc:  # the analysis stands; only this part is refused
-        return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}, None
-    extra: dict = {}
-    feedback, series, info, check = None, None, {}, None
-    try:
-        series = solve_series(problem, sol, degree=degree)
-        info = {"method": "series", "degree": degree,
-                "hje_residual_at_state": float(np.abs(series.hje_residual(x_init)).max()),
-                "relative_hje_residual_at_state": series.relative_hje_residual(x_init)}
-        feedback, check = series, series.trusted_at
-    except (SeriesError, UnitCircleMultiplierError) as exc:
-        extra["series_error"] = " ".join(str(exc).split())
-    if method == "lamination":
-        if problem.n not in (2, 3):
-            extra["lamination_error"] = "the lamination L is computed for n = 2 and n = 3; the series is used"
-        else:
-            try:
-                lam_fb, extra["lamination"] = _lamination_feedback(frame, problem, sol, x_init)
-                if lam_fb.inside(x_init):
-                    feedback, info, check = lam_fb, {"method": "lamination"}, None
-                else:
-                    extra["lamination_note"] = "the state lies outside L's certified region; the series is used"
-            except (OutsideTubeError, IntegrationError, LaminationError) as exc:
-                extra["lamination_error"] = " ".join(str(exc).split())
-    cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, settings=CLI_OCP, feedback=feedback,
-                        feedback_horizon=20.0, feedback_check=check)
-    out = {"z0": list(map(float, z_init)), **{k: v for k, v in cmp.as_dict().items() if k != "z0"}}
-    out["nonlinear_feedback"] = info
-    if feedback is None and "J_nonlinear_feedback_error" not in out:
-        out["J_nonlinear_feedback_error"] = extra.get("series_error", "no nonlinear feedback could be built")
-    out.update(extra)
-    return out, series
-
-
 def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
             time_budget: float = 120.0, on_stage=None, feedback: str = "series", degree: int = 4,
             export_dir=None, segments: int = 32, rtol: float = DEFAULT_RTOL, transient: float = 0.0) -> dict:
@@ -268,122 +166,23 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     Returns
     -------
     dict
-        The results (``timings`` holds the wall-clock times of the stages).
+        :meth:`orbitlib.analysis.SystemAnalysis.as_dict` of :func:`orbitlib.analysis.analyse_system` (``timings``
+        holds the wall-clock times of the stages).
 
     Raises
     ------
     OrbitlibError
         A step failed; the partial result is attached as ``exc.partial``.
     """
-    from tqdm import tqdm
+    from .analysis import analyse_system
+    from .core.system import ControlSystem
 
-    from . import (ControlSystem, OrbitalProblem, QuadraticCost, check_hypotheses, find_periodic_orbit, hale_frame,
-                   hamiltonian_system, linearize, monodromy, solve_periodic_riccati, transverse_system)
-
-    result: dict = {"system": spec["name"], "n": spec["n"], "m": spec["m"],
-                    "conventions": "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"}
-    steps = ["periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati"]
-    stream = progress_file or sys.stderr
-    bar = tqdm(total=len(steps), desc="analyse", unit="step", file=stream, leave=False,
-               disable=not (progress and hasattr(stream, "isatty") and stream.isatty()))
-    timings: dict = {}
-    t_start = time.perf_counter()
-
-    def stage(name):
-        bar.set_description(name)
-        if on_stage is not None:
-            on_stage(name)
-        timings[name] = time.perf_counter()
-
-    def done(name):
-        timings[name] = time.perf_counter() - timings[name]
-        bar.update(1)
-
-    try:
-        stage(steps[0])
-        system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
-        orbit = find_periodic_orbit(system, spec["z_guess"], spec["period_guess"], rtol=rtol,
-                                    transient_periods=transient)
-        result["settings"] = {"segments": segments, "rtol": rtol, "transient_periods": transient}
-        result["period"] = orbit.period
-        result["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
-        result["orbit_closure_error"] = orbit.closure_error
-        if orbit.cover_note:
-            result["orbit_note"] = orbit.cover_note
-        done(steps[0])
-        stage(steps[1])
-        frame = hale_frame(orbit)
-        tsys = transverse_system(system, frame)
-        lemma = tsys.periodic_lemma_report()
-        result["frame"] = {"tube_radius": frame.tube_radius, "orthonormality_error": frame.orthonormality_error,
-                           "holonomy_angle": frame.holonomy_angle,
-                           "lemma_periodic": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
-                                         "dfa_on_orbit": lemma.dfa_on_orbit}}
-        done(steps[1])
-        stage(steps[2])
-        problem = OrbitalProblem(tsys, QuadraticCost(spec["Q"], spec["R"]), spec["name"])
-        lin = linearize(hamiltonian_system(problem))
-        done(steps[2])
-        stage(steps[3])
-        mono = monodromy(lin, segments=segments, rtol=rtol)
-        split = mono.multipliers
-        result["hamiltonian_multipliers"] = _complex_list(np.r_[split.unstable, split.stable_direct])
-        result["hamiltonian_multipliers_log10_abs"] = [float(v) for v in split.spectrum.log10_modulus]
-        result["symplecticity_error"] = max(mono.symplecticity_error_Ham, mono.symplecticity_error)
-        result["monodromy"] = {k: {"value": v, "bound": b} for k, (v, b) in mono.certificate().items()}
-        done(steps[3])
-        stage(steps[4])
-        lq = lin.periodic_lq()
-        report = check_hypotheses(lq, segments=segments, rtol=rtol)
-        result["hypotheses"] = report.as_dict()
-        done(steps[4])
-        report.raise_for_failure()
-        stage(steps[5])
-        sol = solve_periodic_riccati(lq, rtol=rtol)
-        tmin, tmax, tmean = sol.trace_stats()
-        result["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
-                             "periodicity_error": sol.periodicity_error, "segments": sol.segments,
-                             "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
-                             "P0": sol(0.0).tolist()}
-        done(steps[5])
-        if continuation:
-            stage("continuation")
-            result["continuation"] = _continuation(lin.hamiltonian, list(continuation), time_budget)
-            done("continuation")
-        series = None
-        if compare_from is not None:
-            stage("costs")
-            result["costs"], series = _compare(frame, problem, sol, compare_from, feedback, degree)
-            done("costs")
-        if export_dir is not None:
-            stage("export")
-            result["exported_feedback"] = _export(problem, sol, series, degree, export_dir)
-            done("export")
-    except OrbitlibError as exc:
-        exc.partial = result
-        raise
-    finally:
-        bar.close()
-    result["timings"] = {"stages_s": {k: round(v, 4) for k, v in timings.items()},
-                         "total_s": round(time.perf_counter() - t_start, 4)}
-    return result
-
-
-EXPORT_NAME = "orbit_feedback"
-EXPORT_FILES = tuple(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h"))  # what _export writes
-
-
-def _export(problem, sol, series, degree: int, directory) -> dict:
-    """The series feedback (eq. (6) [HJE_newCordinate], Theorem 3) as a CasADi Function and generated C code."""
-    from .synthesis.series import solve_series
-    from .tools.codegen import export_feedback
-
-    series = series or solve_series(problem, sol, degree=degree)
-    ex = export_feedback(series.casadi_feedback(), directory, name=EXPORT_NAME,
-                         doc=f"u = k(x): the degree-{degree} series feedback in transverse coordinates "
-                             f"x = (x0, xa) of Hale's frame, n = {problem.n}, m = {problem.m}")
-    return {"method": "series", "degree": degree, "input": "x = (x0, xa), transverse coordinates",
-            "files": [str(ex.serialized), str(ex.source), str(ex.header), str(ex.loop_header)]}
+    system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
+    return analyse_system(system, spec["z_guess"], spec["period_guess"], spec["Q"], spec["R"], name=spec["name"],
+                          continuation=continuation, compare_from=compare_from, feedback=feedback, degree=degree,
+                          export_dir=export_dir, segments=segments, rtol=rtol, transient=transient,
+                          time_budget=time_budget, progress=progress, progress_file=progress_file,
+                          on_stage=on_stage).as_dict()
 
 
 def _summary(res: dict) -> str:

@@ -31,3 +31,34 @@ def test_a_core_module_importing_the_paper_layer_breaks_the_contract(tmp_path):
     res = _lint(tmp_path)
     assert res.returncode != 0
     assert "orbitlib.core.fourier -> orbitlib.paper.systems" in res.stdout
+
+
+def _private_imports(package: Path) -> list[str]:
+    """Every ``from <an orbitlib module> import _name`` in ``package`` (a name private to another module)."""
+    import ast
+
+    bad = []
+    for path in sorted(package.rglob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            inside = node.level > 0 or (node.module or "").split(".")[0] == "orbitlib"
+            for alias in node.names if inside else ():
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    bad.append(f"{path.relative_to(package.parent)}:{node.lineno}: {node.module or '.'}.{alias.name}")
+    return bad
+
+
+def test_no_module_imports_a_name_private_to_another():
+    """Helpers shared between modules have public names (``checked``, ``cvodes_integrator``, ...)."""
+    bad = _private_imports(ROOT / "orbitlib")
+    assert not bad, "private names imported across modules:\n" + "\n".join(bad)
+
+
+def test_a_private_import_is_caught(tmp_path):
+    pkg = tmp_path / "orbitlib"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("from .b import _helper, public\nfrom __future__ import annotations\n")
+    (pkg / "c.py").write_text("from orbitlib.b import _x as y\nfrom numpy import _pytesttester\n")
+    assert [b.split(": ")[1] for b in _private_imports(pkg)] == ["b._helper", "orbitlib.b._x"]

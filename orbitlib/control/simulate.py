@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import IntegrationError, InvalidSettingsError, OrbitlibError, OutsideRegionError
 from ..core.checks import finite_vector, positive_float, positive_int
-from ..core.integrate import _checked, _options, failure_reason
+from ..core.integrate import checked, cvodes_integrator, failure_reason
 from ..tools.interrupt import interruptible
 from .plant import Plant
 
@@ -149,11 +149,10 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         u = feedback(s)
         ode = ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))
         t = np.linspace(0.0, horizon, samples)
-        integ = ca.integrator("closed_loop", "cvodes", {"x": ca.vertcat(s, Jv), "ode": ode}, 0.0, t[1:],
-                              _options(rtol, rtol * 1e-2))
+        integ = cvodes_integrator("closed_loop", {"x": ca.vertcat(s, Jv), "ode": ode}, 0.0, t[1:], rtol=rtol)
         try:
             with interruptible():
-                out = _checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
+                out = checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
         except RuntimeError as exc:
             raise IntegrationError("closed-loop simulation failed (the feedback may not stabilise from here): "
                                    f"{failure_reason(exc)}") from exc
@@ -164,8 +163,7 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         steps = int(round(horizon / sample_time))
         up = ca.SX.sym("u", m)
         ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
-        integ = ca.integrator("zoh", "cvodes", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time,
-                              _options(rtol, rtol * 1e-2))
+        integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time, rtol=rtol)
         u_fn = ca.Function("u", [s], [feedback(s)])
         traj = np.empty((steps + 1, n + 1))
         traj[0] = np.r_[s0, 0.0]
@@ -174,7 +172,7 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
             with interruptible():
                 for k in range(steps):
                     uu[k] = np.array(u_fn(traj[k, :n]), dtype=float).reshape(-1)
-                    traj[k + 1] = _checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
+                    traj[k + 1] = checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
         except RuntimeError as exc:
             raise IntegrationError(f"sampled-data closed loop failed at t = {k * sample_time:.3g}: "
                                    f"{failure_reason(exc)}") from exc

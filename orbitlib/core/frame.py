@@ -23,7 +23,7 @@ import scipy.linalg as sla
 from ..errors import OrbitNotClosedError, OutsideTubeError
 from .checks import finite_vector, positive_float, positive_int, require_instance
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, _checked, _options
+from .integrate import DEFAULT_RTOL, checked, cvodes_integrator
 from .orbit import PeriodicOrbit
 from .system import ControlSystem, TransverseSystem
 
@@ -357,9 +357,8 @@ def _minimal_rotation_transport(gamma: PeriodicInterpolant, Z0: np.ndarray, time
     Zs = ca.SX.sym("Z", n * k)
     Zm = ca.reshape(Zs, n, k)
     rhs = -ca.mtimes(e0, ca.mtimes(de0.T, Zm))
-    integ = ca.integrator("transport", "cvodes", {"x": Zs, "t": t, "ode": ca.vec(rhs)}, 0.0, times[1:],
-                          _options(rtol, None))
-    out = _checked(integ(x0=Z0.reshape(-1, order="F"))["xf"], "frame transport")
+    integ = cvodes_integrator("transport", {"x": Zs, "t": t, "ode": ca.vec(rhs)}, 0.0, times[1:], rtol=rtol)
+    out = checked(integ(x0=Z0.reshape(-1, order="F"))["xf"], "frame transport")
     return np.stack([Z0] + [out[:, j].reshape(n, k, order="F") for j in range(out.shape[1])])
 
 

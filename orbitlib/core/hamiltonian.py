@@ -15,7 +15,7 @@ import numpy as np
 
 from .integrate import integrate
 from .problem import OrbitalProblem
-from .system import _shared
+from .system import shared_subexpressions
 
 __all__ = ["HamiltonianSystem", "hamiltonian_system", "gamma0_invariance_error", "conservation_error"]
 
@@ -145,8 +145,8 @@ def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
     ubar = -0.5 * ca.mtimes(Rinv, G)
     xa = x[1:]
     H = ca.dot(p, F) - 0.25 * ca.mtimes([G.T, Rinv, G]) + 0.5 * ca.mtimes([xa.T, problem.Q_expr(x[0]), xa])
-    XH = _shared(ca.vertcat(ca.gradient(H, p), -ca.gradient(H, x)))
-    return HamiltonianSystem(problem, ca.Function("H", [q], [_shared(H)]), ca.Function("ubar", [q], [ubar]),
+    XH = shared_subexpressions(ca.vertcat(ca.gradient(H, p), -ca.gradient(H, x)))
+    return HamiltonianSystem(problem, ca.Function("H", [q], [shared_subexpressions(H)]), ca.Function("ubar", [q], [ubar]),
                              ca.Function("X_H", [q], [XH]))
 
 

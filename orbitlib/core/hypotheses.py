@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
 from .checks import positive_float, positive_int, require_instance
 from .floquet import UNIT_CIRCLE_TOL, multipliers, split_multipliers
-from .integrate import DEFAULT_RTOL, _checked, _options, segment_transition_matrices
+from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, segment_transition_matrices
 from .riccati import PeriodicLQ
 
 __all__ = ["HypothesisReport", "check_hypotheses", "controllability_gramian", "observability_gramian"]
@@ -58,9 +58,9 @@ def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float
     W = ca.reshape(Wv, k, k)
     A, B = lq.A(t), lq.Rbar(t)
     rhs = ca.mtimes(A, W) + ca.mtimes(W, A.T) + ca.mtimes(B, B.T)
-    integ = ca.integrator("gramian", "cvodes", {"x": Wv, "t": t, "ode": ca.vec(rhs)}, float(t0), float(t1),
-                          _options(rtol, 1e-16))
-    out = _checked(integ(x0=np.zeros(k * k))["xf"], "controllability Gramian").reshape(k, k, order="F")
+    integ = cvodes_integrator("gramian", {"x": Wv, "t": t, "ode": ca.vec(rhs)}, float(t0), float(t1), rtol=rtol,
+                              atol=1e-16)
+    out = checked(integ(x0=np.zeros(k * k))["xf"], "controllability Gramian").reshape(k, k, order="F")
     return 0.5 * (out + out.T)
 
 
@@ -93,9 +93,9 @@ def observability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float =
     t = t1 - sig
     A = lq.A(t)
     rhs = ca.mtimes(A.T, Nm) + ca.mtimes(Nm, A) + lq.Q(t)
-    integ = ca.integrator("obs_gramian", "cvodes", {"x": Nv, "t": sig, "ode": ca.vec(rhs)}, 0.0, float(t1 - t0),
-                          _options(rtol, 1e-16))
-    out = _checked(integ(x0=np.zeros(k * k))["xf"], "observability Gramian").reshape(k, k, order="F")
+    integ = cvodes_integrator("obs_gramian", {"x": Nv, "t": sig, "ode": ca.vec(rhs)}, 0.0, float(t1 - t0), rtol=rtol,
+                              atol=1e-16)
+    out = checked(integ(x0=np.zeros(k * k))["xf"], "observability Gramian").reshape(k, k, order="F")
     return 0.5 * (out + out.T)
 
 

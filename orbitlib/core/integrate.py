@@ -17,6 +17,9 @@ from ..tools.interrupt import interruptible
 
 __all__ = [
     "DEFAULT_RTOL",
+    "cvodes_options",
+    "cvodes_integrator",
+    "checked",
     "TransitionMatrices",
     "segment_transition_matrices",
     "integrate",
@@ -27,8 +30,28 @@ __all__ = [
 DEFAULT_RTOL = 1e-12
 
 
-def _options(rtol: float, atol: float | None, method: str = "bdf") -> dict:
-    """CVODES options; ``method='adams'`` (non-stiff multistep, no Jacobian) or ``'bdf'`` (stiff)."""
+def cvodes_options(rtol: float, atol: float | None = None, method: str = "bdf") -> dict:
+    """The CVODES options used throughout: tolerances, a step bound, and failures as errors rather than C-level chatter.
+
+    Parameters
+    ----------
+    rtol : float
+        Relative tolerance.
+    atol : float or None, optional
+        Absolute tolerance (default ``rtol * 1e-2``).
+    method : str, optional
+        ``"bdf"`` (stiff, the default) or ``"adams"`` (non-stiff multistep, no Jacobian).
+
+    Returns
+    -------
+    dict
+        Options for ``casadi.integrator(..., "cvodes", ...)``.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``method``.
+    """
     opts = {
         "reltol": rtol,
         "abstol": atol if atol is not None else rtol * 1e-2,
@@ -73,7 +96,57 @@ def failure_reason(exc: Exception) -> str:
     return " ".join((lines[-1] if lines else text).split())[:300]
 
 
-def _checked(values, what: str) -> np.ndarray:
+def cvodes_integrator(name: str, dae: dict, t0: float, grid, *, rtol: float, atol: float | None = None,
+                      method: str = "bdf", **options) -> ca.Function:
+    """``casadi.integrator(name, "cvodes", dae, t0, grid, ...)`` with :func:`cvodes_options` and extra ``options``.
+
+    Parameters
+    ----------
+    name : str
+        Name of the CasADi function.
+    dae : dict
+        ``{"x": ..., "ode": ...}`` and optionally ``"p"``, ``"t"`` (CasADi's problem dict).
+    t0 : float
+        Initial time.
+    grid : float or array_like
+        Output time(s).
+    rtol : float
+        Relative tolerance.
+    atol : float or None, optional
+        Absolute tolerance (default ``rtol * 1e-2``).
+    method : str, optional
+        ``"bdf"`` or ``"adams"``.
+    **options
+        Further CVODES options, overriding the defaults (e.g. ``max_num_steps``, ``error_on_fail``).
+
+    Returns
+    -------
+    casadi.Function
+        The integrator.
+    """
+    return ca.integrator(name, "cvodes", dae, t0, grid, {**cvodes_options(rtol, atol, method), **options})
+
+
+def checked(values, what: str) -> np.ndarray:
+    """``values`` as a float array, or :class:`~orbitlib.errors.IntegrationError` if any is NaN or infinite.
+
+    Parameters
+    ----------
+    values : array_like
+        An integrator's output.
+    what : str
+        What was integrated (for the message).
+
+    Returns
+    -------
+    numpy.ndarray
+        The values.
+
+    Raises
+    ------
+    IntegrationError
+        The integration returned NaN or inf (the solution blew up).
+    """
     out = np.array(values, dtype=float)
     if not np.all(np.isfinite(out)):
         raise IntegrationError(f"{what}: the integration returned NaN/inf (the solution blew up); "
@@ -193,12 +266,12 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     x0 = ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments)
     last = None
     for m in (method, "bdf") if method != "bdf" else ("bdf",):  # a stiff variational equation: BDF where Adams fails
-        integ = ca.integrator("transition", "cvodes", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)},
-                              0.0, h, _options(rtol, atol, m))
+        integ = cvodes_integrator("transition", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)}, 0.0, h,
+                                  rtol=rtol, atol=atol, method=m)
         try:
             with interruptible():
                 out = integ.map(segments)(x0=x0, p=ca.DM(nodes[:-1]).T)
-            xf = _checked(out["xf"], "transition matrices")
+            xf = checked(out["xf"], "transition matrices")
             break
         except (RuntimeError, IntegrationError) as exc:  # CVODES failure
             last = exc
@@ -255,7 +328,7 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
     dae["ode"] = rhs(*args)
     if times.size < 2:
         raise ValueError("need at least a start and an end time")
-    integ = ca.integrator("flow", "cvodes", dae, float(times[0]), times[1:], _options(rtol, atol))
+    integ = cvodes_integrator("flow", dae, float(times[0]), times[1:], rtol=rtol, atol=atol)
     kwargs = {"x0": x0}
     if parameters is not None:
         kwargs["p"] = np.asarray(parameters, dtype=float).reshape(-1)
@@ -265,5 +338,5 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
     except RuntimeError as exc:
         raise IntegrationError(f"the flow could not be integrated from {np.array2string(x0, precision=4)} over "
                                f"[{times[0]:.4g}, {times[-1]:.4g}]: {failure_reason(exc)}") from exc
-    xf = _checked(out["xf"], "flow")
+    xf = checked(out["xf"], "flow")
     return np.vstack([x0[None, :], xf.T])

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import (IntegrationError, InvalidSettingsError, InvalidSystemError, NonIsolatedOrbitError,
                       OrbitIsEquilibriumError, OrbitNotClosedError)
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, _options, failure_reason, integrate
+from .integrate import DEFAULT_RTOL, cvodes_integrator, failure_reason, integrate
 from .newton import damped_newton
 from .checks import finite_vector, nonnegative_float, positive_float, positive_int, require_instance
 from .periodic_qr import product_eigenvalues
@@ -83,7 +83,7 @@ def _flow_function(system: ControlSystem, rtol: float) -> ca.Function:
     z = ca.SX.sym("z", n)
     h = ca.SX.sym("h")
     f_fn, _ = system.functions
-    integ = ca.integrator("orbit_flow", "cvodes", {"x": z, "p": h, "ode": h * f_fn(z)}, 0.0, 1.0, _options(rtol, None))
+    integ = cvodes_integrator("orbit_flow", {"x": z, "p": h, "ode": h * f_fn(z)}, 0.0, 1.0, rtol=rtol)
     zm = ca.MX.sym("z", n)
     hm = ca.MX.sym("h")
     out = integ(x0=zm, p=hm)["xf"]

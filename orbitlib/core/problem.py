@@ -19,7 +19,7 @@ from .system import TransverseSystem, as_matrix
 __all__ = ["QuadraticCost", "OrbitalProblem"]
 
 
-def _as_weight(value, what: str) -> np.ndarray:
+def as_weight(value, what: str) -> np.ndarray:
     """A weight as a finite square 2-D float array, or :class:`~orbitlib.errors.InvalidCostError`."""
     try:
         M = np.atleast_2d(np.asarray(value, dtype=float))
@@ -30,7 +30,8 @@ def _as_weight(value, what: str) -> np.ndarray:
     return M
 
 
-def _check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
+def check_symmetric_psd(M: np.ndarray, what: str, definite: bool) -> None:
+    """:class:`~orbitlib.errors.InvalidCostError` unless ``M`` is finite, symmetric and positive (semi)definite."""
     if not np.all(np.isfinite(M)):
         raise InvalidCostError(f"{what} contains NaN or inf")
     scale = max(1.0, np.max(np.abs(M)))
@@ -64,9 +65,9 @@ class QuadraticCost:
     R: object
 
     def __post_init__(self):
-        _check_symmetric_psd(_as_weight(self.R, "R"), "R", definite=True)
+        check_symmetric_psd(as_weight(self.R, "R"), "R", definite=True)
         if not callable(self.Q):
-            _check_symmetric_psd(_as_weight(self.Q, "Q"), "Q", definite=False)
+            check_symmetric_psd(as_weight(self.Q, "Q"), "Q", definite=False)
 
     def R_array(self) -> np.ndarray:
         """``R`` as an array.
@@ -76,7 +77,7 @@ class QuadraticCost:
         numpy.ndarray
             ``R``, shape ``(m, m)``.
         """
-        return _as_weight(self.R, "R")
+        return as_weight(self.R, "R")
 
     def Q_expr(self, x0, size: int):
         """``Q(x0)`` as a CasADi matrix (``x0`` a symbol or a number).
@@ -144,17 +145,17 @@ class QuadraticCost:
             raise InvalidCostError(f"the cost needs integer sizes, got k = {k!r}, m = {m!r}")
         if R.shape != (m, m):
             raise InvalidCostError(f"R must be {m}x{m} (one row/column per input), got shape {R.shape}")
-        _check_symmetric_psd(R, "R", definite=True)
+        check_symmetric_psd(R, "R", definite=True)
         if not callable(self.Q):
-            Q = _as_weight(self.Q, "Q")
+            Q = as_weight(self.Q, "Q")
             if Q.shape != (k, k):
                 raise InvalidCostError(f"Q must be {k}x{k} (it weights the n-1 transverse coordinates xa), "
                                        f"got shape {Q.shape}")
-            _check_symmetric_psd(Q, "Q", definite=False)
+            check_symmetric_psd(Q, "Q", definite=False)
             return
         try:
             for x0 in np.linspace(0.0, period, 64, endpoint=False):
-                _check_symmetric_psd(self.Q_at(x0, k), f"Q(x0={x0:.4g})", definite=False)
+                check_symmetric_psd(self.Q_at(x0, k), f"Q(x0={x0:.4g})", definite=False)
             dev = np.max(np.abs(self.Q_at(0.3 * period + period, k) - self.Q_at(0.3 * period, k)))
         except InvalidCostError:
             raise

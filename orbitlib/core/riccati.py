@@ -26,7 +26,7 @@ from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError
                       UnitCircleMultiplierError)
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, TransitionMatrices, segment_transition_matrices, _options, _checked
+from .integrate import DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices
 
 __all__ = [
     "PeriodicLQ",
@@ -170,13 +170,13 @@ class PeriodicLQ:
         InvalidCostError
             ``Q`` or ``R`` malformed, ``R`` not positive definite, ``Q`` not positive semidefinite.
         """
-        from .problem import _as_weight, _check_symmetric_psd
+        from .problem import as_weight, check_symmetric_psd
 
         A_fn = _as_time_function(A, "A")
         B_fn = _as_time_function(B, "B")
         Q_fn = _as_time_function(Q, "Q", InvalidCostError)
-        Rm = _as_weight(R, "R")
-        _check_symmetric_psd(Rm, "R", definite=True)
+        Rm = as_weight(R, "R")
+        check_symmetric_psd(Rm, "R", definite=True)
         k = A_fn.size1_out(0)
         if A_fn.size_out(0) != (k, k):
             raise InvalidSystemError(f"A(t) must be square, got {A_fn.size_out(0)}")
@@ -592,13 +592,12 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     rhs = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, lq.Rbar(t), P]) + lq.Q(t)
     grid = T - uniform_nodes(T, N)[::-1][:-1]  # sigma values of t_{N-1}, ..., t_1 ; then sigma = T (t = 0)
     grid = np.r_[grid, T]
-    integ = ca.integrator("riccati_backward", "cvodes", {"x": Pv, "t": sigma, "ode": ca.vec(rhs)}, 0.0, grid,
-                          _options(rtol, None))
+    integ = cvodes_integrator("riccati_backward", {"x": Pv, "t": sigma, "ode": ca.vec(rhs)}, 0.0, grid, rtol=rtol)
     P_T = np.zeros((k, k))
     periods = stalled = 0
     change = best = np.inf
     while periods < max_periods:
-        out = _checked(integ(x0=P_T.reshape(-1, order="F"))["xf"], "backward Riccati")
+        out = checked(integ(x0=P_T.reshape(-1, order="F"))["xf"], "backward Riccati")
         P_0 = out[:, -1].reshape(k, k, order="F")
         change = float(np.max(np.abs(P_0 - P_T)) / max(1.0, np.max(np.abs(P_0))))
         P_T = 0.5 * (P_0 + P_0.T)

@@ -141,7 +141,7 @@ def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
             "(casadi.sin, casadi.sqrt, ...)")
 
 
-def _shared(expr, threshold: int = 2000):
+def shared_subexpressions(expr, threshold: int = 2000):
     """``expr`` with its common subexpressions evaluated once (``casadi.cse``) when it is large, as through a
     numerically computed frame whose series appear many times; small (closed-form) expressions are left as they are."""
     return ca.cse(expr) if ca.Function("e", ca.symvar(expr), [expr]).n_instructions() > threshold else expr
@@ -470,7 +470,7 @@ class TransverseSystem:
         z = as_column(psi(x), n, "psi(x)")
         Dpsi = ca.jacobian(z, x)
         f_fn, g_fn = system.functions
-        F, G = _shared(ca.solve(Dpsi, f_fn(z))), _shared(ca.solve(Dpsi, g_fn(z)))
+        F, G = shared_subexpressions(ca.solve(Dpsi, f_fn(z))), shared_subexpressions(ca.solve(Dpsi, g_fn(z)))
         return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
                    name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]))
 

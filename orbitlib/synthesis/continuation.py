@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import ContinuationError, IntegrationError, InvalidSettingsError
 from ..core.checks import positive_float, positive_int, require_instance
 from ..core.hamiltonian import HamiltonianSystem
-from ..core.integrate import _options
+from ..core.integrate import cvodes_integrator
 from ..core.newton import damped_newton
 
 __all__ = ["InvariantCircle", "OrbitFamily", "invariant_circle", "continue_family",
@@ -152,8 +152,8 @@ class _Shooter:
         Y = ca.SX.sym("Y", n2, n2)
         XH = ham.vector_field_fn(q)
         rhs = ca.vertcat(h * XH, ca.vec(h * ca.mtimes(ca.jacobian(XH, q), Y)))
-        integ = ca.integrator("xh_flow", "cvodes", {"x": ca.vertcat(q, ca.vec(Y)), "p": h, "ode": ca.cse(rhs)},
-                              0.0, 1.0, dict(_options(rtol, rtol * 1e-2, "adams"), max_num_steps=50000))
+        integ = cvodes_integrator("xh_flow", {"x": ca.vertcat(q, ca.vec(Y)), "p": h, "ode": ca.cse(rhs)}, 0.0, 1.0,
+                                  rtol=rtol, method="adams", max_num_steps=50000)
         qm, hm = ca.MX.sym("q", n2), ca.MX.sym("h")
         out = integ(x0=ca.vertcat(qm, ca.vec(ca.DM.eye(n2))), p=hm)["xf"]
         end = out[:n2]

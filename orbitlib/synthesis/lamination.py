@@ -24,7 +24,7 @@ from .continuation import invariant_circle
 from ..errors import InvalidSettingsError, LaminationError
 from ..tools.interrupt import interruptible
 from ..core.hamiltonian import HamiltonianSystem
-from ..core.integrate import _options
+from ..core.integrate import cvodes_integrator
 from .nhim import nhim_splitting, stable_floquet_frame
 
 __all__ = ["Lamination", "LaminationSettings", "LaminationRegion", "STOP_REASONS", "compute_lamination"]
@@ -505,10 +505,8 @@ def _sweep_integrator(ham, lo, hi, radius, width, domain, p: int, s_grid, settin
         dphi = ca.dot(ca.gradient(phi, q), dq)
         state += [dq, dV]
         rhs += [-(phi * ca.jtimes(XH, q, dq) + XH * dphi), phi * ca.dot(ca.gradient(Lexpr, q), dq) + Lexpr * dphi]
-    opts = dict(_options(settings.rtol, settings.rtol * 1e-2, settings.method), max_num_steps=50000,
-                error_on_fail=False)
-    return ca.integrator("backward", "cvodes", {"x": ca.vertcat(*state), "ode": ca.cse(ca.vertcat(*rhs))}, 0.0,
-                         s_grid[1:], opts)
+    return cvodes_integrator("backward", {"x": ca.vertcat(*state), "ode": ca.cse(ca.vertcat(*rhs))}, 0.0, s_grid[1:],
+                             rtol=settings.rtol, method=settings.method, max_num_steps=50000, error_on_fail=False)
 
 
 def _start_points(ham, riccati, theta, dirs, semi, E, Lam, p: int) -> np.ndarray:

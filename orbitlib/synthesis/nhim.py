@@ -21,7 +21,7 @@ import scipy.linalg as sla
 
 from .continuation import InvariantCircle
 from ..core.hamiltonian import HamiltonianSystem
-from ..core.integrate import _checked, _options
+from ..core.integrate import checked, cvodes_integrator
 from ..core.periodic_qr import product_eigenvalues
 from ..errors import LaminationError, UnitCircleMultiplierError
 
@@ -175,13 +175,12 @@ def circle_transition_matrices(ham: HamiltonianSystem, circle: InvariantCircle, 
     f = ham.vector_field_fn(q)
     rhs = ca.vertcat(f, ca.vec(ca.mtimes(ca.jacobian(f, q), Y)))
     h = circle.tau / segments
-    integ = ca.integrator("circle_var", "cvodes", {"x": ca.vertcat(q, ca.vec(Y)), "ode": rhs}, 0.0, h,
-                          _options(rtol, rtol * 1e-2))
+    integ = cvodes_integrator("circle_var", {"x": ca.vertcat(q, ca.vec(Y)), "ode": rhs}, 0.0, h, rtol=rtol)
     pts = np.empty((segments + 1, n2))
     mats = np.empty((segments, n2, n2))
     pts[0] = circle.q0
     for j in range(segments):
-        out = _checked(integ(x0=np.r_[pts[j], np.eye(n2).reshape(-1, order="F")])["xf"], "variational equation")
+        out = checked(integ(x0=np.r_[pts[j], np.eye(n2).reshape(-1, order="F")])["xf"], "variational equation")
         out = out.reshape(-1)
         pts[j + 1] = out[:n2]
         mats[j] = out[n2:].reshape(n2, n2, order="F")

@@ -59,7 +59,7 @@ import scipy.sparse as sps
 
 from ..core.fourier import PeriodicInterpolant, uniform_nodes
 from ..core.hamiltonian import hamiltonian_system
-from ..core.integrate import DEFAULT_RTOL, _checked, _options
+from ..core.integrate import DEFAULT_RTOL, checked, cvodes_integrator
 from ..core.problem import OrbitalProblem
 from ..core.riccati import PeriodicRiccatiSolution
 from ..errors import SeriesAccuracyError, SeriesInputError, UnitCircleMultiplierError
@@ -569,12 +569,12 @@ def _closed_loop_transitions(Acl: ca.Function, T: float, N: int, sigma: np.ndarr
     s, t0 = ca.SX.sym("s"), ca.SX.sym("t0")
     Y = ca.SX.sym("Y", k, k)
     grid = [float(h * v) for v in sigma] + [h]
-    integ = ca.integrator("closed_loop_transition", "cvodes",
-                          {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(ca.mtimes(Acl(t0 + s), Y))},
-                          0.0, grid, _options(rtol, rtol * 1e-2, "adams"))
+    integ = cvodes_integrator("closed_loop_transition",
+                              {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(ca.mtimes(Acl(t0 + s), Y))},
+                              0.0, grid, rtol=rtol, method="adams")
     nodes = uniform_nodes(T, N)
     out = integ.map(N)(x0=ca.repmat(ca.vec(ca.DM.eye(k)), 1, N), p=ca.DM(nodes).T)
-    xf = _checked(out["xf"], "closed-loop transition matrices")  # (k k, N * (Q + 1))
+    xf = checked(out["xf"], "closed-loop transition matrices")  # (k k, N * (Q + 1))
     # column i * (Q + 1) + g is segment i at grid point g; row a + k b is entry (a, b) (vec is column-major)
     mats = xf.reshape(k, k, N, len(grid)).transpose(2, 3, 1, 0)
     return mats[:, :-1], mats[:, -1]

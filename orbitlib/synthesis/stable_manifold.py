@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import IntegrationError, InvalidSettingsError, ShootingError
 from ..core.hamiltonian import HamiltonianSystem
-from ..core.integrate import _options
+from ..core.integrate import cvodes_integrator
 from ..core.newton import damped_newton
 from ..tools.interrupt import interruptible
 
@@ -125,8 +125,8 @@ def adjoint_guess(ham: HamiltonianSystem, riccati, t, x, u) -> np.ndarray:
     x_of = ca.interpolant("x_of_tau", "linear", [tau], x[::-1].ravel())
     u_of = ca.interpolant("u_of_tau", "linear", [tau], u[::-1].ravel())
     tm, pm = ca.MX.sym("tau"), ca.MX.sym("p", n)
-    integ = ca.integrator("adjoint", "cvodes", {"t": tm, "x": pm, "ode": dH(x_of(tm), pm, u_of(tm))}, 0.0, tau[1:],
-                          _options(1e-8, 1e-10))
+    integ = cvodes_integrator("adjoint", {"t": tm, "x": pm, "ode": dH(x_of(tm), pm, u_of(tm))}, 0.0, tau[1:],
+                              rtol=1e-8, atol=1e-10)
     try:
         with interruptible():
             back = np.array(integ(x0=pT)["xf"], dtype=float)
@@ -189,8 +189,7 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
     ub = ham.ubar_fn(q)
     L = L + ca.mtimes([ub.T, ca.DM(problem.R), ub])
     ode = ca.vertcat(ham.vector_field_fn(q), L)
-    integ = ca.integrator("hamiltonian_segment", "cvodes", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h,
-                          _options(rtol, rtol * 1e-2))
+    integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol)
     qm = ca.MX.sym("q", 2 * n)
     out = integ(x0=ca.vertcat(qm, 0))["xf"]
     seg = ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm), out[2 * n]])
@@ -254,8 +253,8 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
     # dense trajectory and cost
     Qn = unpack(w)
     ts, qs, cost = [0.0], [Qn[0]], 0.0
-    dense = ca.integrator("dense", "cvodes", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
-                          np.linspace(0, h, samples_per_segment + 1)[1:], _options(rtol, rtol * 1e-2))
+    dense = cvodes_integrator("dense", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
+                              np.linspace(0, h, samples_per_segment + 1)[1:], rtol=rtol)
     for k in range(K):
         outk = np.array(dense(x0=np.r_[Qn[k], 0.0])["xf"], dtype=float)
         ts += list(k * h + np.linspace(0, h, samples_per_segment + 1)[1:])

@@ -98,7 +98,8 @@ def _code_fingerprint(source: str) -> str:
     return ast.dump(tree)
 
 
-def _module_file(name: str) -> Path | None:
+def module_file(name: str) -> Path | None:
+    """The source file of the orbitlib module ``name`` (None for a module outside the package or not found)."""
     parts = name.split(".")
     if parts[0] != _PACKAGE:
         return None
@@ -112,13 +113,13 @@ def _module_file(name: str) -> Path | None:
 
 
 def _is_package(name: str) -> bool:
-    f = _module_file(name)
+    f = module_file(name)
     return f is not None and f.name == "__init__.py"
 
 
 def _imports(name: str) -> set[str]:
     """The orbitlib modules that module ``name`` imports anywhere in its code (top level and inside functions)."""
-    path = _module_file(name)
+    path = module_file(name)
     if path is None:
         return set()
     package = name if _is_package(name) else name.rsplit(".", 1)[0]
@@ -137,8 +138,8 @@ def _imports(name: str) -> set[str]:
                 continue
             for alias in node.names:  # "from pkg import submodule" imports the submodule
                 sub = f"{mod}.{alias.name}"
-                out.add(sub if _module_file(sub) is not None else mod)
-    return {m for m in out if _module_file(m) is not None}
+                out.add(sub if module_file(sub) is not None else mod)
+    return {m for m in out if module_file(m) is not None}
 
 
 @lru_cache(maxsize=None)
@@ -196,7 +197,7 @@ def code_version(module: str = _PACKAGE) -> str:
     for name in dependency_closure(module):
         if name.startswith(_PACKAGE + ".tools."):  # the cache, the parallel map and Ctrl-C handling compute nothing
             continue
-        path = _module_file(name)
+        path = module_file(name)
         h.update(name.encode())
         h.update(_file_fingerprint(*_file_version(path)).encode())
         for data in _data_files(path):

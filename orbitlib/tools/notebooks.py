@@ -95,14 +95,14 @@ def notebook_key(path: Path) -> str:
     """
     import matplotlib
 
-    from .cache import _module_file
+    from .cache import module_file
 
     code = _code_cells(_load(path))
     h = hashlib.sha256()
     h.update(f"matplotlib {matplotlib.__version__}".encode())
     for src in code:
         h.update(src.encode() + b"\0")
-    for mod in sorted(m for m in _imported_modules(code) if _module_file(m) is not None):
+    for mod in sorted(m for m in _imported_modules(code) if module_file(m) is not None):
         h.update(f"{mod} {code_version(mod)}".encode())
     return h.hexdigest()[:16]
 

@@ -1,0 +1,391 @@
+"""One call for your own system: orbit, moving frame, Hamiltonian system, monodromy, hypotheses, periodic Riccati
+solution, and on request the family Gamma(e), the cost comparison and the exported feedback (:func:`analyse_system`).
+
+The stages, in the paper's order: periodic orbit (shooting) -> Hale frame (eq. (3) [def_trafo_Hale]) -> transverse
+system (eq. (4) [controlSys_transformed]) -> ``H``, ``X_H`` (eq. (7) [hamiltoniansys]) -> ``calH(t)``
+(eq. (8) [lin_hamiltoniansys]) -> monodromy (Proposition 1) -> hypotheses of Theorem 3 -> periodic Riccati solution
+(eq. (11) [p1Riccati], Proposition I.1); then ``tau(e)`` (Proposition 2), the costs from a state (linear PRE feedback,
+collocation optimum, the nonlinear feedback of Theorem 3) and the series feedback as C code. The command line
+(:mod:`orbitlib.cli`) parses a system file and its options, calls :func:`analyse_system` and writes
+:meth:`SystemAnalysis.as_dict`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .control.collocation import OCPSettings
+from .core.integrate import DEFAULT_RTOL
+from .errors import IntegrationError, OrbitlibError
+
+__all__ = ["SystemAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
+
+CONVENTIONS = "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"
+STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati")
+
+
+def _complex_list(values) -> list:
+    out = []
+    for v in np.asarray(values).reshape(-1):
+        v = complex(v)
+        out.append(v.real if abs(v.imag) <= 1e-12 * max(1.0, abs(v)) else [v.real, v.imag])
+    return out
+
+
+
+def _continuation(ham, energies: list[float], time_budget: float) -> dict:
+    """``tau(e)`` at the requested energies (Proposition 2), continuing from ``e = 0`` within ``time_budget`` s."""
+    from .errors import ContinuationError
+    from .synthesis.continuation import continue_family, invariant_circle
+
+    pos = [e for e in energies if e > 0]
+    neg = [e for e in energies if e < 0]
+    fam = continue_family(ham, max(pos) if pos else 0.0, e_min=min(neg) if neg else 0.0,
+                          step=min(max(abs(e) for e in energies) / 4, 0.25) if any(energies) else None, rtol=1e-10,
+                          tol=1e-9,
+                          time_budget=time_budget)
+    out = []
+    for e in energies:
+        near = fam.circle(e)
+        try:
+            if abs(near.e - e) > 0.25 * max(abs(e), 1e-12) and (e > fam.e.max() or e < fam.e.min()):
+                raise ContinuationError(f"beyond the family's reach: the computed family ends at e = {near.e:.4g} "
+                                        f"({fam.stop_reason})")
+            c = near if abs(near.e - e) < 1e-12 else invariant_circle(ham, e, guess=near, rtol=1e-10, tol=1e-9)
+            out.append({"e": e, "tau": c.tau, "residual": c.residual})
+        except (OrbitlibError, RuntimeError) as exc:  # reported per energy, the run goes on
+            out.append({"e": e, "tau": None, "error": " ".join(str(exc).split())})
+    return {"circles": out, "family_e_range": [float(fam.e.min()), float(fam.e.max())], "stop_reason": fam.stop_reason}
+
+
+#: The optimal control problem of ``--compare-from``: Hermite-Simpson, 300 knots over 10 s with the PRE terminal cost,
+#: started from the linear closed loop, free motion and the closed loop with half the gain (no screen).
+COMPARE_OCP = OCPSettings(scheme="hermite-simpson", knots=300, horizon=10.0, screen_scheme=None,
+                      guesses=("linear closed loop", "free motion", "gain x0.5"))
+
+
+def _lamination_feedback(frame, problem, sol, x_init):
+    """The lamination L (n = 2, 3) as far as the coordinates allow (their domain, no box), out to a little beyond the
+    state, its region report and its interpolated feedback."""
+    from .core.hamiltonian import hamiltonian_system
+    from .synthesis.feedback import lamination_feedback
+    from .synthesis.lamination import LaminationSettings, compute_lamination
+
+    radius = max(1.5 * float(np.linalg.norm(x_init[1:])), frame.tube_radius)
+    settings = LaminationSettings(phases=64, directions=32, s_samples=121, radius=radius)
+    lam = compute_lamination(hamiltonian_system(problem), sol, settings, domain=problem.system.coordinate_domain_fn,
+                             domain_check=frame.in_domain)
+    region = lam.region().summary()
+    report = {"region": region["directions"], "boundary_reason": region["boundary_reason"]}
+    return lamination_feedback(lam, sol), report
+
+
+def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 4) -> tuple[dict, object]:
+    """Costs from a state ``z``: linear PRE feedback, collocation optimum and the nonlinear feedback of Theorem 3,
+    from the periodic power series of the HJE (any n; ``method="series"``) or from the lamination L (n = 2, 3;
+    ``"lamination"``, with L's region and why it ends; outside its certified region the series is used).
+    Returns the JSON part and the series solution (for ``--export-feedback``)."""
+    from .control.costs import compare_costs
+    from .control.plant import Plant
+    from .errors import LaminationError, OutsideTubeError, SeriesError, UnitCircleMultiplierError
+    from .synthesis.series import solve_series
+
+    try:
+        x_init = frame.to_x(np.asarray(z_init, dtype=float))
+    except OutsideTubeError as exc:  # the analysis stands; only this part is refused
+        return {"z0": list(map(float, z_init)), "error": " ".join(str(exc).split())}, None
+    extra: dict = {}
+    feedback, series, info, check = None, None, {}, None
+    try:
+        series = solve_series(problem, sol, degree=degree)
+        info = {"method": "series", "degree": degree,
+                "hje_residual_at_state": float(np.abs(series.hje_residual(x_init)).max()),
+                "relative_hje_residual_at_state": series.relative_hje_residual(x_init)}
+        feedback, check = series, series.trusted_at
+    except (SeriesError, UnitCircleMultiplierError) as exc:
+        extra["series_error"] = " ".join(str(exc).split())
+    if method == "lamination":
+        if problem.n not in (2, 3):
+            extra["lamination_error"] = "the lamination L is computed for n = 2 and n = 3; the series is used"
+        else:
+            try:
+                lam_fb, extra["lamination"] = _lamination_feedback(frame, problem, sol, x_init)
+                if lam_fb.inside(x_init):
+                    feedback, info, check = lam_fb, {"method": "lamination"}, None
+                else:
+                    extra["lamination_note"] = "the state lies outside L's certified region; the series is used"
+            except (OutsideTubeError, IntegrationError, LaminationError) as exc:
+                extra["lamination_error"] = " ".join(str(exc).split())
+    cmp = compare_costs(Plant.from_transverse(problem), sol, x_init, settings=COMPARE_OCP, feedback=feedback,
+                        feedback_horizon=20.0, feedback_check=check)
+    out = {"z0": list(map(float, z_init)), **{k: v for k, v in cmp.as_dict().items() if k != "z0"}}
+    out["nonlinear_feedback"] = info
+    if feedback is None and "J_nonlinear_feedback_error" not in out:
+        out["J_nonlinear_feedback_error"] = extra.get("series_error", "no nonlinear feedback could be built")
+    out.update(extra)
+    return out, series
+
+
+EXPORT_NAME = "orbit_feedback"
+EXPORT_FILES = tuple(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h"))  # what _export writes
+
+
+def _export(problem, sol, series, degree: int, directory) -> dict:
+    """The series feedback (eq. (6) [HJE_newCordinate], Theorem 3) as a CasADi Function and generated C code."""
+    from .synthesis.series import solve_series
+    from .tools.codegen import export_feedback
+
+    series = series or solve_series(problem, sol, degree=degree)
+    ex = export_feedback(series.casadi_feedback(), directory, name=EXPORT_NAME,
+                         doc=f"u = k(x): the degree-{degree} series feedback in transverse coordinates "
+                             f"x = (x0, xa) of Hale's frame, n = {problem.n}, m = {problem.m}")
+    return {"method": "series", "degree": degree, "input": "x = (x0, xa), transverse coordinates",
+            "files": [str(ex.serialized), str(ex.source), str(ex.header), str(ex.loop_header)]}
+
+
+
+@dataclass(frozen=True, kw_only=True)
+class SystemAnalysis:
+    """The stages of :func:`analyse_system`, each with its result object (None where the stage was not asked for).
+
+    Attributes
+    ----------
+    name : str
+        The system's name.
+    system : ControlSystem
+        ``z' = f(z) + g(z) u`` (eq. (1) [controlSys]).
+    orbit : PeriodicOrbit
+        The periodic orbit of the unforced system and its Floquet multipliers.
+    frame : MovingFrame
+        Hale's moving orthonormal frame (eq. (3) [def_trafo_Hale]).
+    transverse : TransverseSystem
+        The transformed system (eq. (4) [controlSys_transformed]).
+    periodic_lemma : PeriodicLemmaReport
+        Lemma 1 checked on it.
+    problem : OrbitalProblem
+        Problem 1 with the cost ``Q``, ``R``.
+    linearization : LinearizationAlongOrbit
+        ``calH(t)`` along Gamma_0 (eq. (8) [lin_hamiltoniansys]).
+    monodromy : MonodromyResult
+        The monodromy and its multipliers (Proposition 1), with their certificate.
+    hypotheses : HypothesisReport
+        Stabilizability and detectability (Theorem 3).
+    riccati : PeriodicRiccatiSolution
+        The stabilizing periodic Riccati solution (eq. (11) [p1Riccati]).
+    continuation, costs, exported : dict or None
+        ``tau(e)`` of the circles Gamma(e), the cost comparison from a state and the exported feedback's files
+        (JSON-ready; None unless asked for).
+    series : SeriesSolution or None
+        The series feedback built for the costs or the export.
+    settings : dict
+        ``segments``, ``rtol``, ``transient_periods``.
+    timings : dict
+        Wall-clock seconds per stage and in all.
+    """
+
+    name: str
+    system: object = field(repr=False)
+    orbit: object = field(repr=False)
+    frame: object = field(repr=False)
+    transverse: object = field(repr=False)
+    periodic_lemma: object = field(repr=False)
+    problem: object = field(repr=False)
+    linearization: object = field(repr=False)
+    monodromy: object = field(repr=False)
+    hypotheses: object = field(repr=False)
+    riccati: object = field(repr=False)
+    continuation: dict | None = None
+    costs: dict | None = None
+    exported: dict | None = None
+    series: object = field(default=None, repr=False)
+    settings: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """The JSON of ``python -m orbitlib analyse`` (without its ``status``).
+
+        Returns
+        -------
+        dict
+            JSON-ready: numbers, lists and strings.
+        """
+        return _as_dict(vars(self))
+
+
+def _as_dict(parts: dict) -> dict:
+    """The JSON of the stages in ``parts`` (those computed so far: also the partial result of a failed run)."""
+    system = parts["system"]
+    out: dict = {"system": parts["name"], "n": system.n, "m": system.m, "conventions": CONVENTIONS}
+    orbit = parts.get("orbit")
+    if orbit is not None:
+        out["settings"] = parts["settings"]
+        out["period"] = orbit.period
+        out["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
+        out["orbit_closure_error"] = orbit.closure_error
+        if orbit.cover_note:
+            out["orbit_note"] = orbit.cover_note
+    frame, lemma = parts.get("frame"), parts.get("periodic_lemma")
+    if frame is not None and lemma is not None:
+        out["frame"] = {"tube_radius": frame.tube_radius, "orthonormality_error": frame.orthonormality_error,
+                        "holonomy_angle": frame.holonomy_angle,
+                        "lemma_periodic": {"f0_on_orbit": lemma.f0_on_orbit, "fa_on_orbit": lemma.fa_on_orbit,
+                                           "dfa_on_orbit": lemma.dfa_on_orbit}}
+    mono = parts.get("monodromy")
+    if mono is not None:
+        split = mono.multipliers
+        out["hamiltonian_multipliers"] = _complex_list(np.r_[split.unstable, split.stable_direct])
+        out["hamiltonian_multipliers_log10_abs"] = [float(v) for v in split.spectrum.log10_modulus]
+        out["symplecticity_error"] = max(mono.symplecticity_error_Ham, mono.symplecticity_error)
+        out["monodromy"] = {k: {"value": v, "bound": b} for k, (v, b) in mono.certificate().items()}
+    if parts.get("hypotheses") is not None:
+        out["hypotheses"] = parts["hypotheses"].as_dict()
+    sol = parts.get("riccati")
+    if sol is not None:
+        tmin, tmax, tmean = sol.trace_stats()
+        out["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
+                          "periodicity_error": sol.periodicity_error, "segments": sol.segments,
+                          "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
+                          "P0": sol(0.0).tolist()}
+    for key, name in (("continuation", "continuation"), ("costs", "costs"), ("exported", "exported_feedback")):
+        if parts.get(key) is not None:
+            out[name] = parts[key]
+    if parts.get("timings"):
+        out["timings"] = parts["timings"]
+    return out
+
+
+def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = None, continuation=None,
+                   compare_from=None, feedback: str = "series", degree: int = 4, export_dir=None,
+                   segments: int = 32, rtol: float = DEFAULT_RTOL, transient: float = 0.0,
+                   time_budget: float = 120.0, progress: bool = True, progress_file=None,
+                   on_stage: Callable | None = None) -> SystemAnalysis:
+    """Analyse ``z' = f(z) + g(z) u`` about its periodic orbit, stage by stage in the paper's order (Sections 2-5).
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The system (eq. (1) [controlSys]).
+    z_guess : array_like
+        A state near the periodic orbit.
+    period_guess : float
+        A guess of its period.
+    Q, R : array_like
+        The weights of the cost ``int 1/2 xa^T Q xa + u^T R u dt`` (``Q`` on ``xa`` in Hale's frame).
+    name : str, optional
+        Name of the analysis (default the system's).
+    continuation : sequence of float, optional
+        Energies ``e`` for ``tau(e)`` of the invariant circles Gamma(e) (Proposition 2).
+    compare_from : sequence of float, optional
+        A state ``z`` for the cost comparison: linear PRE feedback, collocation optimum, nonlinear feedback.
+    feedback : str, optional
+        The nonlinear feedback of the comparison: ``"series"`` (the periodic power series of the HJE, any n) or
+        ``"lamination"`` (L, n = 2 and 3, with its region).
+    degree : int, optional
+        Degree of the series.
+    export_dir : path-like, optional
+        Write the series feedback there as a CasADi Function and C code.
+    segments : int, optional
+        Segments of the monodromy and of the hypotheses' variational equations.
+    rtol : float, optional
+        CVODES relative tolerance of every integration.
+    transient : float, optional
+        Guessed periods integrated before the orbit search, to fall onto a stable cycle.
+    time_budget : float, optional
+        Seconds the continuation may take.
+    progress : bool, optional
+        Show a progress bar (only on a terminal).
+    progress_file : object, optional
+        Where the progress bar goes (default ``sys.stderr``).
+    on_stage : callable, optional
+        Called with the name of each stage as it starts.
+
+    Returns
+    -------
+    SystemAnalysis
+        Every stage's result; :meth:`SystemAnalysis.as_dict` gives the JSON of the command line.
+
+    Raises
+    ------
+    OrbitlibError
+        A stage failed; the JSON of the stages that finished is attached as ``exc.partial``.
+    """
+    from tqdm import tqdm
+
+    from .core.frame import hale_frame, transverse_system
+    from .core.hamiltonian import hamiltonian_system
+    from .core.hypotheses import check_hypotheses
+    from .core.linearization import linearize
+    from .core.monodromy import monodromy
+    from .core.orbit import find_periodic_orbit
+    from .core.problem import OrbitalProblem, QuadraticCost
+    from .core.riccati import solve_periodic_riccati
+    from .tools.progress import is_terminal
+
+    parts: dict = {"name": name or system.name, "system": system,
+                   "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
+    stream = progress_file or sys.stderr
+    bar = tqdm(total=len(STAGES), desc="analyse", unit="step", file=stream, leave=False,
+               disable=not (progress and is_terminal(stream)))
+    timings: dict = {}
+    t_start = time.perf_counter()
+
+    def stage(label):
+        bar.set_description(label)
+        if on_stage is not None:
+            on_stage(label)
+        timings[label] = time.perf_counter()
+
+    def done(label):
+        timings[label] = time.perf_counter() - timings[label]
+        bar.update(1)
+
+    try:
+        stage(STAGES[0])
+        parts["orbit"] = find_periodic_orbit(system, z_guess, period_guess, rtol=rtol, transient_periods=transient)
+        done(STAGES[0])
+        stage(STAGES[1])
+        parts["frame"] = hale_frame(parts["orbit"])
+        parts["transverse"] = transverse_system(system, parts["frame"])
+        parts["periodic_lemma"] = parts["transverse"].periodic_lemma_report()
+        done(STAGES[1])
+        stage(STAGES[2])
+        parts["problem"] = OrbitalProblem(parts["transverse"], QuadraticCost(Q, R), parts["name"])
+        parts["linearization"] = linearize(hamiltonian_system(parts["problem"]))
+        done(STAGES[2])
+        stage(STAGES[3])
+        parts["monodromy"] = monodromy(parts["linearization"], segments=segments, rtol=rtol)
+        done(STAGES[3])
+        stage(STAGES[4])
+        lq = parts["linearization"].periodic_lq()
+        parts["hypotheses"] = check_hypotheses(lq, segments=segments, rtol=rtol)
+        done(STAGES[4])
+        parts["hypotheses"].raise_for_failure()
+        stage(STAGES[5])
+        parts["riccati"] = solve_periodic_riccati(lq, rtol=rtol)
+        done(STAGES[5])
+        if continuation:
+            stage("continuation")
+            parts["continuation"] = _continuation(parts["linearization"].hamiltonian, list(continuation), time_budget)
+            done("continuation")
+        if compare_from is not None:
+            stage("costs")
+            parts["costs"], parts["series"] = _compare(parts["frame"], parts["problem"], parts["riccati"],
+                                                       compare_from, feedback, degree)
+            done("costs")
+        if export_dir is not None:
+            stage("export")
+            parts["exported"] = _export(parts["problem"], parts["riccati"], parts.get("series"), degree, export_dir)
+            done("export")
+    except OrbitlibError as exc:
+        exc.partial = _as_dict(parts)
+        raise
+    finally:
+        bar.close()
+    parts["timings"] = {"stages_s": {k: round(v, 4) for k, v in timings.items()},
+                        "total_s": round(time.perf_counter() - t_start, 4)}
+    return SystemAnalysis(**parts)
