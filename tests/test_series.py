@@ -21,7 +21,8 @@ from orbitlib.control.simulate import simulate_state_feedback
 from orbitlib.core.fourier import PeriodicInterpolant
 from orbitlib.synthesis.lamination import compute_lamination
 from orbitlib.control.plant import Plant
-from orbitlib.synthesis.series import MonomialBasis, _basis, _phase_data, _taylor_function, solve_series
+from orbitlib.synthesis.polynomials import monomial_basis
+from orbitlib.synthesis.series import _phase_data, _taylor_function, solve_series
 from orbitlib.control.simulate import converged_linear_cost
 
 PROBLEMS = {
@@ -53,39 +54,10 @@ def _slope(r, err):
 
 
 # --- the building blocks ---------------------------------------------------------------------------------------
-def test_monomial_arithmetic():
-    """Truncated products, derivatives, the induced operator C_j(Phi) and its tensor form agree with evaluation."""
-    rng = np.random.default_rng(0)
-    for k in (1, 2, 3):
-        b = MonomialBasis(k, 5)
-        xa = rng.normal(size=(6, k))
-        mon = b.monomials(xa)
-        A, B = rng.normal(size=(2, 6, b.size))
-        A[:, b.degrees > 2] = 0.0
-        B[:, b.degrees > 3] = 0.0
-        assert np.allclose((A * mon).sum(1) * (B * mon).sum(1), (b.mul(A, B) * mon).sum(1), atol=1e-12)
-        mon2, grads = b.monomials_and_gradients(xa)
-        assert np.allclose(mon2, mon)
-        for v in range(k):
-            assert np.allclose(grads[:, v] @ A[0], (mon * b.diff(A[0], v)).sum(1), atol=1e-12)
-        for j in range(1, 5):
-            Phi = rng.normal(size=(6, k, k))
-            sj = b.slice(j)
-            c = rng.normal(size=(6, sj.stop - sj.start))
-            C = b.induced(Phi, j)
-            assert np.allclose(np.einsum("bij,bj->bi", C, c), b.compose(Phi, c, j), atol=1e-12)
-            xi = rng.normal(size=(6, k))
-            lhs = (b.monomials(np.einsum("bij,bj->bi", Phi, xi))[:, sj] * c).sum(1)
-            assert np.allclose(lhs, (b.monomials(xi)[:, sj] * b.compose(Phi, c, j)).sum(1), atol=1e-10)
-            # C_j(Phi1 Phi2) = C_j(Phi2) C_j(Phi1); eigenvalues = products of j eigenvalues of Phi
-            assert np.allclose(b.induced(Phi[:1] @ Phi[1:2], j)[0], C[1] @ C[0], atol=1e-9)
-            assert np.isclose(np.abs(np.linalg.eigvals(C[0])).max(), np.abs(np.linalg.eigvals(Phi[0])).max() ** j)
-
-
 def test_taylor_coefficients_by_automatic_differentiation():
     """F, G of the (non-polynomial) mass-spring model minus their degree-D Taylor polynomial is O(|xa|^(D+1))."""
     problem = systems.mass_spring_problem("derived")
-    b = _basis(1, 5)
+    b = monomial_basis(1, 5)
     data = _phase_data(problem, _taylor_function(problem, b, 4), b, np.array([0.7]))
     r = np.geomspace(1e-2, 1e-1, 5)
     err = []
