@@ -53,6 +53,15 @@ _EVENT = re.compile(r"\\newtheorem\{(?P<nt>\w+)\}(?:\[(?P<shared>\w+)\])?\{(?P<n
                     r"|\\begin\{(?P<env>\w+)\}")
 
 
+def _load(name: str, cls) -> list:
+    """The rows of ``orbitlib/paper/data/<name>`` as ``cls`` (its fields are the file's columns; ``line`` an int)."""
+    from dataclasses import fields
+
+    text = resources.files("orbitlib.paper").joinpath(f"data/{name}").read_text()
+    return [cls(**{f.name: int(r[f.name]) if f.name == "line" else r[f.name] for f in fields(cls)})
+            for r in csv.DictReader(text.splitlines())]
+
+
 def _strip_comments(text: str) -> str:
     return re.sub(r"(?<!\\)%.*", "", text)
 
@@ -229,8 +238,7 @@ def load_paper_equations() -> list[PaperEquation]:
     list of PaperEquation
         The rows of the file, in its order.
     """
-    text = resources.files("orbitlib.paper").joinpath("data/paper_equations.csv").read_text()
-    return [PaperEquation(r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
+    return _load("paper_equations.csv", PaperEquation)
 
 
 def equation_numbers() -> dict[str, str]:
@@ -295,8 +303,7 @@ def load_paper_floats() -> list[PaperFloat]:
     list of PaperFloat
         The rows of the file, in its order.
     """
-    text = resources.files("orbitlib.paper").joinpath("data/paper_floats.csv").read_text()
-    return [PaperFloat(r["kind"], r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
+    return _load("paper_floats.csv", PaperFloat)
 
 
 _FLOAT_NAMED = re.compile(r"\b(?P<kind>Figs?\.|Figures?|Tables?)~?\s*(?P<nums>\d+(?:\s*(?:[-–]|,|and)\s*\d+)*)(?![\d.]\d)")
@@ -330,8 +337,7 @@ def load_paper_results() -> list[PaperResult]:
     list of PaperResult
         The rows of the file, in its order.
     """
-    text = resources.files("orbitlib.paper").joinpath("data/paper_results.csv").read_text()
-    return [PaperResult(r["kind"], r["number"], r["label"], int(r["line"])) for r in csv.DictReader(text.splitlines())]
+    return _load("paper_results.csv", PaperResult)
 
 
 _KINDS = "Theorem|Lemma|Proposition|Definition|Remark|Problem|Corollary|Thm\\.|Prop\\.|Lem\\.|Def\\.|Rem\\."
