@@ -35,16 +35,16 @@ from .tables import setup, solve_row, table_inputs
 
 __all__ = ["TABLE_LAMINATION", "TABLE_SETTING", "TABLE_HORIZON", "FeedbackRow", "TableFeedback", "table_feedback"]
 
-#: table -> the sampling of L. Table 1: no box (the negative side ends at folds of L before the centre z = 0, the
-#: positive side at the requested extent); Table 2: the reach of the printed states, |xa| up to 5.2. Both seeded
-#: adaptively in theta (the backward flow stretches the start ellipse very unevenly).
+#: The sampling of L for each table. Table 1 has no box (below the orbit the sweep ends at folds of L before the
+#: centre z = 0, above it at the requested extent); Table 2 reaches the printed states, up to 5.2 from the orbit.
+#: Both are seeded adaptively in theta, because the backward flow stretches the start ellipse very unevenly.
 TABLE_LAMINATION = {
     "t1": LaminationSettings(phases=128, s_samples=401, radius=100.0, adapt=6, max_seeds=2048),
     "t2": LaminationSettings(phases=64, directions=32, s_samples=241, radius=6.0, adapt=4, max_seeds=512),
 }
-#: table -> the setting of :func:`orbitlib.paper.tables.setup` whose plant, cost and optimum the feedback is run on.
+#: The setting of :func:`orbitlib.paper.tables.setup` whose plant, cost and optimum the feedback is run on, per table.
 TABLE_SETTING = {"t1": "stated", "t2": "reproducing"}
-#: table -> closed-loop horizon (the linear costs' closed loops have converged well within it).
+#: The closed loops' horizon per table (the linear costs' closed loops have converged well within it).
 TABLE_HORIZON = {"t1": 30.0, "t2": 80.0}
 
 
