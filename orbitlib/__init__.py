@@ -11,8 +11,8 @@ The package is layered; each layer imports only the ones below it (checked by im
    :mod:`orbitlib.control` - plants, closed-loop simulation, direct collocation, cost comparisons;
 3. :mod:`orbitlib.examples` - systems the paper does not treat;
 4. :mod:`orbitlib.paper` - the paper's examples, registry, tables, figures, errata and cases;
-   :mod:`orbitlib.analysis` - the whole pipeline for your own system in one call (:func:`analyse_system`);
-5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``, a thin shell around :func:`analyse_system`) and
+   :mod:`orbitlib.analysis` - the whole pipeline for your own system in one call (:func:`~orbitlib.analysis.analyse_system`);
+5. :mod:`orbitlib.cli` (``python -m orbitlib analyse``, a thin shell around :func:`~orbitlib.analysis.analyse_system`) and
    :mod:`orbitlib.reproduction` (the make targets).
 
 Everything a user of their own system needs is importable from here (``import orbitlib as ol``); every exception

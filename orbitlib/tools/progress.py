@@ -18,7 +18,7 @@ def is_terminal(stream) -> bool:
 
     Parameters
     ----------
-    stream : file-like
+    stream : object
         E.g. ``sys.stderr``.
 
     Returns
@@ -46,7 +46,7 @@ def progress(iterable: Iterable, *, total: int | None = None, desc: str = "", en
         What is being computed.
     enabled : bool, optional
         False: report nothing.
-    stream : file-like, optional
+    stream : object, optional
         Where to report (default ``sys.stderr``).
 
     Yields
