@@ -181,8 +181,9 @@ def test_the_feedback_at_table_1s_states_reaches_the_optimum_where_it_is_defined
         assert r.J_feedback <= r.J_linear * (1 + 1e-9), r
     for r in res.rows:
         if r.J_feedback is None:
-            assert r.reason and r.left_at is not None, r
-            assert r.left_time > 0 or r.reach < np.linalg.norm(r.x[1:]), r  # left later, or started outside
+            assert r.reason, r
+            if r.left_at is not None:  # left the region later, or started outside it
+                assert r.left_time > 0 or r.reach < np.linalg.norm(r.x[1:]), r
 
 
 def test_hje_residual_inside_the_certified_region(ms_lamination):

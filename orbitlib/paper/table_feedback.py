@@ -142,14 +142,15 @@ def _row(problem, lam, fb, inp, x, horizon: float, opt: dict) -> FeedbackRow:
                 reach=fb.reach(x), samples_near=_samples_near(lam, x))
     try:
         cl = simulate_state_feedback(problem, fb, x, horizon)
-    except (OutsideRegionError, OutsideTubeError) as exc:
-        state = getattr(exc, "state", None)
-        start = state is None or np.allclose(state, x)
+    except OutsideTubeError as exc:  # the loop ran out of the moving coordinates (no state is attached)
+        return FeedbackRow(**base, J_feedback=None, reason=" ".join(str(exc).split()))
+    except OutsideRegionError as exc:
+        state = np.asarray(getattr(exc, "state", x), dtype=float)  # simulate_state_feedback attaches it
+        start = np.allclose(state, x)
         reason = ("the initial state lies outside the feedback's region" if start else
                   "the closed loop leaves the feedback's region")
-        return FeedbackRow(**base, J_feedback=None, reason=reason,
-                           left_at=None if state is None else tuple(float(v) for v in state),
-                           left_time=getattr(exc, "time", None))
+        return FeedbackRow(**base, J_feedback=None, reason=reason, left_at=tuple(float(v) for v in state),
+                           left_time=float(getattr(exc, "time", 0.0)))
     return FeedbackRow(**base, J_feedback=float(cl.cost))
 
 
