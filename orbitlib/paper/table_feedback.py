@@ -31,6 +31,7 @@ from ..errors import InvalidSettingsError, OutsideRegionError, OutsideTubeError
 from ..synthesis.feedback import lamination_feedback
 from ..synthesis.lamination import STOP_REASONS, LaminationSettings, compute_lamination
 from ..tools.cache import cached_call, code_version
+from ..tools.progress import progress
 from .tables import setup, solve_row, table_inputs
 
 __all__ = ["TABLE_LAMINATION", "TABLE_SETTING", "TABLE_HORIZON", "FeedbackRow", "TableFeedback", "table_feedback"]
@@ -161,7 +162,7 @@ def _table_feedback(table: str, version: str) -> dict:
     lam = compute_lamination(hamiltonian_system(problem), ric, TABLE_LAMINATION[table])
     fb = lamination_feedback(lam, ric)
     rows = []
-    for inp in table_inputs(table):
+    for inp in progress(table_inputs(table), desc=f"{table}: the feedback from the printed states"):
         x = S.plant.to_x(np.array([inp.a, inp.b])) if table == "t1" else np.array([0.0, inp.a, inp.b])
         rows.append(_row(problem, lam, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting]))
     reg = lam.region()
