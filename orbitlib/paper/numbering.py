@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import csv
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 
 __all__ = ["PaperResult", "PaperEquation", "PaperFloat", "results_from_tex", "equations_from_tex", "floats_from_tex",
@@ -55,8 +55,6 @@ _EVENT = re.compile(r"\\newtheorem\{(?P<nt>\w+)\}(?:\[(?P<shared>\w+)\])?\{(?P<n
 
 def _load(name: str, cls) -> list:
     """The rows of ``orbitlib/paper/data/<name>`` as ``cls`` (its fields are the file's columns; ``line`` an int)."""
-    from dataclasses import fields
-
     text = resources.files("orbitlib.paper").joinpath(f"data/{name}").read_text()
     return [cls(**{f.name: int(r[f.name]) if f.name == "line" else r[f.name] for f in fields(cls)})
             for r in csv.DictReader(text.splitlines())]

@@ -130,17 +130,17 @@ class TableFeedback:
     region: dict = field(repr=False)
 
 
-def _samples_near(lam, x: np.ndarray) -> int:
-    xs = lam.samples()[0]
-    T = lam.period
+def _samples_near(xs: np.ndarray, period: float, x: np.ndarray) -> int:
+    """How many of the states ``xs`` (L's valid samples, rows) lie within 0.1 of ``x`` in phase and 10 % in ``xa``."""
+    T = period
     dphase = np.abs(np.mod(xs[:, 0] - x[0] + 0.5 * T, T) - 0.5 * T)
     dxa = np.linalg.norm(xs[:, 1:] - x[1:], axis=1)
     return int(np.sum((dphase < 0.1) & (dxa < 0.1 * np.linalg.norm(x[1:]))))
 
 
-def _row(problem, lam, fb, inp, x, horizon: float, opt: dict) -> FeedbackRow:
+def _row(problem, fb, inp, x, horizon: float, opt: dict, samples_near: int) -> FeedbackRow:
     base = dict(row=inp.row, x=tuple(float(v) for v in x), J_opt=float(opt["J_opt"]), J_linear=float(opt["J_linear"]),
-                reach=fb.reach(x), samples_near=_samples_near(lam, x))
+                reach=fb.reach(x), samples_near=samples_near)
     try:
         cl = simulate_state_feedback(problem, fb, x, horizon)
     except OutsideTubeError as exc:  # the loop ran out of the moving coordinates (no state is attached)
@@ -161,10 +161,12 @@ def _table_feedback(table: str, version: str) -> dict:
     problem, ric = S.plant.problem, S.riccati
     lam = compute_lamination(hamiltonian_system(problem), ric, TABLE_LAMINATION[table])
     fb = lamination_feedback(lam, ric)
+    xs = lam.samples()[0]  # once: every row counts L's points near its state among them
     rows = []
     for inp in progress(table_inputs(table), desc=f"{table}: the feedback from the printed states"):
         x = S.plant.to_x(np.array([inp.a, inp.b])) if table == "t1" else np.array([0.0, inp.a, inp.b])
-        rows.append(_row(problem, lam, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting]))
+        rows.append(_row(problem, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting],
+                         _samples_near(xs, lam.period, x)))
     reg = lam.region()
     counts = np.bincount(reg.reasons.ravel(), minlength=len(STOP_REASONS))
     lamination = {"settings": repr(TABLE_LAMINATION[table]), "region": reg.summary(),
