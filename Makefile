@@ -90,9 +90,8 @@ test-quick: $(STAMP)
 ## evidence): OpenBLAS's generic kernels (OPENBLAS_CORETYPE=Prescott on x86; a value the machine already sets is kept,
 ## since some processors need it) and numpy without its dispatched SIMD loops (AVX2/FMA3/AVX-512 on x86), the cache
 ## off so that everything is recomputed on those paths
-FP_TESTS := tests/test_monodromy.py tests/test_riccati.py tests/test_hamiltonian.py tests/test_linearization.py \
-            tests/test_fourier.py tests/test_orbit.py tests/test_problem.py tests/test_hypotheses.py tests/test_system.py \
-            tests/test_series.py tests/test_beyond.py
+FP_TESTS := tests/core tests/synthesis/test_series.py tests/synthesis/test_continuation.py tests/synthesis/test_nhim.py \
+            tests/synthesis/test_lamination.py tests/synthesis/test_feedback.py tests/paper/test_cases.py
 test-fp-paths: $(STAMP)
 	@export NPY_DISABLE_CPU_FEATURES="$$($(PY) tests/fp_paths.py disable)" ORBITLIB_CACHE=off; \
 	  if [ -z "$${OPENBLAS_CORETYPE:-}" ] && uname -m | grep -q -E 'x86_64|i.86'; then export OPENBLAS_CORETYPE=Prescott; fi; \
@@ -103,7 +102,7 @@ test-fp-paths: $(STAMP)
 ## SCREENSHOTS=1 also saves a full-page screenshot of every page in book/_build/screenshots/
 SCREENSHOTS ?= 0
 browser-check: $(STAMP)
-	BROWSER_SCREENSHOTS=$(SCREENSHOTS) $(PY) -m pytest -m browser -p no:xdist tests/test_browser.py
+	BROWSER_SCREENSHOTS=$(SCREENSHOTS) $(PY) -m pytest -m browser -p no:xdist tests/book/test_browser.py
 
 benchmarks: $(STAMP)
 	$(PY) benchmarks/run.py

@@ -1,5 +1,5 @@
 # conda/mamba environment for orbit-companion: the same packages and versions as requirements.txt
-# (tests/test_environment.py checks that the two files agree).
+# (tests/project/test_environment.py checks that the two files agree).
 #   mamba env create -f environment.yml && conda activate orbit-companion && pip install -e . --no-deps
 name: orbit-companion
 channels:

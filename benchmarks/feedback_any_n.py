@@ -9,7 +9,8 @@ Printed, each against a baseline run in the same process:
    under 20 us), the CasADi Function called from Python, the Python ``SeriesSolution.feedback`` (the baseline), and
    the collocation solve (the optimal control problem the feedback replaces);
 3. the lamination L (stable-manifold sweep, Proposition 3) with one common sampling for n = 2, 3, 4: wall time and
-   the peak memory of its arrays (tracemalloc), ratios against n = 2.
+   the peak memory of its arrays (tracemalloc), ratios against n = 2 (the measurement notebook 13 narrates; the
+   cart-pole's sweep halts where Hale's coordinates end, as in ``examples.cartpole_lamination``).
 
 Run with ``make benchmarks`` (or ``python benchmarks/feedback_any_n.py``).
 """
@@ -113,7 +114,9 @@ def bench_lamination() -> dict:
         ham, ric = ol.hamiltonian_system(problem), _riccati(problem)
         tracemalloc.start()
         t0 = time.perf_counter()
-        lam = compute_lamination(ham, ric, LAMINATION, refine=0)
+        # the cart-pole's numerically computed frame has a domain: halt there (notebook 13, examples.cartpole_lamination)
+        domain = problem.system.coordinate_domain_fn if key == "n = 4 cart-pole" else None
+        lam = compute_lamination(ham, ric, LAMINATION, refine=0, domain=domain)
         elapsed = time.perf_counter() - t0
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()

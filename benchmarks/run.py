@@ -79,7 +79,7 @@ def bench_tables() -> dict:
 
     from orbitlib.tools import cache
     from orbitlib.control.collocation import collocation_solvers, initial_guesses, optimal_cost
-    from orbitlib.synthesis.stable_manifold import cost_to_go_by_shooting
+    from orbitlib.control.shooting import cost_to_go_by_shooting
     from orbitlib.paper.tables import TABLE_OCP, compute_table, initial_state, setup, table_inputs
 
     out = {}

@@ -51,7 +51,7 @@ from .synthesis.nhim import NHIMSplitting, nhim_splitting
 from .synthesis.lamination import Lamination, LaminationRegion, LaminationSettings, compute_lamination
 from .synthesis.feedback import LaminationFeedback, hje_residual, lamination_feedback
 from .synthesis.series import SeriesSolution, solve_series
-from .synthesis.stable_manifold import ShootingSolution, cost_to_go_by_shooting
+from .control.shooting import ShootingSolution, cost_to_go_by_shooting
 from .control.plant import Plant
 from .control.simulate import (ClosedLoopResult, converged_linear_cost, simulate_feedback, simulate_linear_feedback,
                                simulate_state_feedback)

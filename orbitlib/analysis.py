@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -259,6 +260,39 @@ def _as_dict(parts: dict) -> dict:
     return out
 
 
+class _StageClock:
+    """The stages' progress bar (on a terminal only), the caller's ``on_stage`` hook and each stage's wall time."""
+
+    def __init__(self, total: int, progress: bool, stream, on_stage):
+        from tqdm import tqdm
+
+        from .tools.progress import is_terminal
+
+        self._bar = tqdm(total=total, desc="analyse", unit="step", file=stream, leave=False,
+                         disable=not (progress and is_terminal(stream)))
+        self._on_stage, self._seconds, self._start = on_stage, {}, time.perf_counter()
+
+    @contextmanager
+    def __call__(self, label: str):
+        """Time the stage ``label``; a stage that raises is not recorded."""
+        self._bar.set_description(label)
+        if self._on_stage is not None:
+            self._on_stage(label)
+        t0 = time.perf_counter()
+        yield
+        self._seconds[label] = time.perf_counter() - t0
+        self._bar.update(1)
+
+    def close(self) -> None:
+        """Remove the bar."""
+        self._bar.close()
+
+    def timings(self) -> dict:
+        """``{"stages_s": {stage: seconds}, "total_s": seconds}`` (rounded to 0.1 ms)."""
+        return {"stages_s": {k: round(v, 4) for k, v in self._seconds.items()},
+                "total_s": round(time.perf_counter() - self._start, 4)}
+
+
 def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = None, continuation=None,
                    compare_from=None, feedback: str = "series", degree: int = 4, export_dir=None,
                    segments: int = 32, rtol: float = DEFAULT_RTOL, transient: float = 0.0,
@@ -314,8 +348,6 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     OrbitlibError
         A stage failed; the JSON of the stages that finished is attached as ``exc.partial``.
     """
-    from tqdm import tqdm
-
     from .core.frame import hale_frame, transverse_system
     from .core.hamiltonian import hamiltonian_system
     from .core.hypotheses import check_hypotheses
@@ -324,68 +356,44 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     from .core.orbit import find_periodic_orbit
     from .core.problem import OrbitalProblem, QuadraticCost
     from .core.riccati import solve_periodic_riccati
-    from .tools.progress import is_terminal
 
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
-    stream = progress_file or sys.stderr
-    bar = tqdm(total=len(STAGES), desc="analyse", unit="step", file=stream, leave=False,
-               disable=not (progress and is_terminal(stream)))
-    timings: dict = {}
-    t_start = time.perf_counter()
-
-    def stage(label):
-        bar.set_description(label)
-        if on_stage is not None:
-            on_stage(label)
-        timings[label] = time.perf_counter()
-
-    def done(label):
-        timings[label] = time.perf_counter() - timings[label]
-        bar.update(1)
-
+    clock = _StageClock(len(STAGES), progress, progress_file or sys.stderr, on_stage)
     try:
-        stage(STAGES[0])
-        parts["orbit"] = find_periodic_orbit(system, z_guess, period_guess, rtol=rtol, transient_periods=transient)
-        done(STAGES[0])
-        stage(STAGES[1])
-        parts["frame"] = hale_frame(parts["orbit"])
-        parts["transverse"] = transverse_system(system, parts["frame"])
-        parts["periodic_lemma"] = parts["transverse"].periodic_lemma_report()
-        done(STAGES[1])
-        stage(STAGES[2])
-        parts["problem"] = OrbitalProblem(parts["transverse"], QuadraticCost(Q, R), parts["name"])
-        parts["linearization"] = linearize(hamiltonian_system(parts["problem"]))
-        done(STAGES[2])
-        stage(STAGES[3])
-        parts["monodromy"] = monodromy(parts["linearization"], segments=segments, rtol=rtol)
-        done(STAGES[3])
-        stage(STAGES[4])
-        lq = parts["linearization"].periodic_lq()
-        parts["hypotheses"] = check_hypotheses(lq, segments=segments, rtol=rtol)
-        done(STAGES[4])
+        with clock(STAGES[0]):
+            parts["orbit"] = find_periodic_orbit(system, z_guess, period_guess, rtol=rtol, transient_periods=transient)
+        with clock(STAGES[1]):
+            parts["frame"] = hale_frame(parts["orbit"])
+            parts["transverse"] = transverse_system(system, parts["frame"])
+            parts["periodic_lemma"] = parts["transverse"].periodic_lemma_report()
+        with clock(STAGES[2]):
+            parts["problem"] = OrbitalProblem(parts["transverse"], QuadraticCost(Q, R), parts["name"])
+            parts["linearization"] = linearize(hamiltonian_system(parts["problem"]))
+        with clock(STAGES[3]):
+            parts["monodromy"] = monodromy(parts["linearization"], segments=segments, rtol=rtol)
+        with clock(STAGES[4]):
+            lq = parts["linearization"].periodic_lq()
+            parts["hypotheses"] = check_hypotheses(lq, segments=segments, rtol=rtol)
         parts["hypotheses"].raise_for_failure()
-        stage(STAGES[5])
-        parts["riccati"] = solve_periodic_riccati(lq, rtol=rtol)
-        done(STAGES[5])
+        with clock(STAGES[5]):
+            parts["riccati"] = solve_periodic_riccati(lq, rtol=rtol)
         if continuation:
-            stage("continuation")
-            parts["continuation"] = _continuation(parts["linearization"].hamiltonian, list(continuation), time_budget)
-            done("continuation")
+            with clock("continuation"):
+                parts["continuation"] = _continuation(parts["linearization"].hamiltonian, list(continuation),
+                                                      time_budget)
         if compare_from is not None:
-            stage("costs")
-            parts["costs"], parts["series"] = _compare(parts["frame"], parts["problem"], parts["riccati"],
-                                                       compare_from, feedback, degree)
-            done("costs")
+            with clock("costs"):
+                parts["costs"], parts["series"] = _compare(parts["frame"], parts["problem"], parts["riccati"],
+                                                           compare_from, feedback, degree)
         if export_dir is not None:
-            stage("export")
-            parts["exported"] = _export(parts["problem"], parts["riccati"], parts.get("series"), degree, export_dir)
-            done("export")
+            with clock("export"):
+                parts["exported"] = _export(parts["problem"], parts["riccati"], parts.get("series"), degree,
+                                            export_dir)
     except OrbitlibError as exc:
         exc.partial = _as_dict(parts)
         raise
     finally:
-        bar.close()
-    parts["timings"] = {"stages_s": {k: round(v, 4) for k, v in timings.items()},
-                        "total_s": round(time.perf_counter() - t_start, 4)}
+        clock.close()
+    parts["timings"] = clock.timings()
     return SystemAnalysis(**parts)

@@ -315,19 +315,8 @@ def _on_ctrl_c(target: OutputFile, state: dict, terminal_fd: int):
     return handler
 
 
-def main(argv=None) -> int:
-    """Entry point of ``python -m orbitlib`` and the ``orbitlib`` console script.
-
-    Parameters
-    ----------
-    argv : list of str, optional
-        The arguments (default ``sys.argv[1:]``).
-
-    Returns
-    -------
-    int
-        0 on success, 2 on an error (one line ``error: ...``), 130 on Ctrl-C.
-    """
+def _parser() -> argparse.ArgumentParser:
+    """The command line: ``analyse SYSTEM.py`` and its options."""
     parser = argparse.ArgumentParser(prog="orbitlib", description="Optimal orbital stabilization, computed.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyse", aliases=["analyze"], help="analyse a user's system file (see orbitlib.cli)")
@@ -354,6 +343,60 @@ def main(argv=None) -> int:
                    help="guessed periods to integrate before the orbit search, to fall onto a stable cycle (default 0)")
     p.add_argument("--export-feedback", metavar="DIR",
                    help="write the series feedback as a CasADi Function and C code with a control-loop header")
+    return parser
+
+
+def _checked_options(args, n: int) -> tuple:
+    """The options' values checked (``SystemFileError`` with the option's name): ``(energies, z_compare)``."""
+    energies = _floats(args.continuation, "--continuation") if args.continuation is not None else None
+    z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from is not None else None
+    if z_cmp is not None and len(z_cmp) != n:
+        raise SystemFileError(f"--compare-from needs n = {n} numbers, got {len(z_cmp)}")
+    if not (math.isfinite(args.time_budget) and args.time_budget > 0):
+        raise SystemFileError(f"--time-budget must be a positive number of seconds, got {args.time_budget}")
+    if not 2 <= args.degree <= 12:
+        raise SystemFileError(f"--degree must lie in [2, 12], got {args.degree}")
+    if not 2 <= args.segments <= 4096:
+        raise SystemFileError(f"--segments must lie in [2, 4096], got {args.segments}")
+    if not (math.isfinite(args.rtol) and 1e-14 <= args.rtol <= 1e-4):
+        raise SystemFileError(f"--rtol must lie in [1e-14, 1e-4], got {args.rtol}")
+    if not (math.isfinite(args.transient) and 0 <= args.transient <= 1e4):
+        raise SystemFileError(f"--transient must be a number of periods in [0, 1e4], got {args.transient}")
+    return energies, z_cmp
+
+
+def _report_error(exc, target: OutputFile) -> int:
+    """An orbitlib error as one line on stderr and an error record in the JSON (with the finished stages, if any)."""
+    msg = " ".join(str(exc).split())
+    if isinstance(exc, (MultiplierAccuracyError, RiccatiAccuracyError, IntegrationError)):
+        msg += " (command line: --segments N, --rtol R)"
+    partial = getattr(exc, "partial", None)
+    record = _error_record(f"{type(exc).__name__}: {msg}", partial)
+    if partial:  # the stages that finished, with the error
+        try:
+            target.write(record)
+        except OSError:
+            target.discard()
+    else:
+        target.fail(record)
+    print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
+    return 2
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m orbitlib`` and the ``orbitlib`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 on success, 2 on an error (one line ``error: ...``), 130 on Ctrl-C.
+    """
+    parser = _parser()
     args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     target = OutputFile(args.json_out, inputs=(args.system,), option="--json")
     state: dict = {}
@@ -362,20 +405,7 @@ def main(argv=None) -> int:
         target.check()
         check_export_directory(args.export_feedback, inputs=(args.system,), names=EXPORT_FILES)
         spec = load_system_file(args.system)
-        energies = _floats(args.continuation, "--continuation") if args.continuation is not None else None
-        z_cmp = _floats(args.compare_from, "--compare-from") if args.compare_from is not None else None
-        if z_cmp is not None and len(z_cmp) != spec["n"]:
-            raise SystemFileError(f"--compare-from needs n = {spec['n']} numbers, got {len(z_cmp)}")
-        if not (math.isfinite(args.time_budget) and args.time_budget > 0):
-            raise SystemFileError(f"--time-budget must be a positive number of seconds, got {args.time_budget}")
-        if not 2 <= args.degree <= 12:
-            raise SystemFileError(f"--degree must lie in [2, 12], got {args.degree}")
-        if not 2 <= args.segments <= 4096:
-            raise SystemFileError(f"--segments must lie in [2, 4096], got {args.segments}")
-        if not (math.isfinite(args.rtol) and 1e-14 <= args.rtol <= 1e-4):
-            raise SystemFileError(f"--rtol must lie in [1e-14, 1e-4], got {args.rtol}")
-        if not (math.isfinite(args.transient) and 0 <= args.transient <= 1e4):
-            raise SystemFileError(f"--transient must be a number of periods in [0, 1e4], got {args.transient}")
+        energies, z_cmp = _checked_options(args, spec["n"])
         with _quiet_stderr() as quiet:
             res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,
                           progress_file=quiet.terminal, time_budget=args.time_budget,
@@ -389,20 +419,7 @@ def main(argv=None) -> int:
             res.pop("timings", None)
         target.write(json.dumps(_strict(res), indent=2, allow_nan=False) + "\n")
     except OrbitlibError as exc:
-        msg = " ".join(str(exc).split())
-        if isinstance(exc, (MultiplierAccuracyError, RiccatiAccuracyError, IntegrationError)):
-            msg += " (command line: --segments N, --rtol R)"
-        partial = getattr(exc, "partial", None)
-        record = _error_record(f"{type(exc).__name__}: {msg}", partial)
-        if partial:  # the stages that finished, with the error
-            try:
-                target.write(record)
-            except OSError:
-                target.discard()
-        else:
-            target.fail(record)
-        print(f"error: {type(exc).__name__}: {msg}", file=sys.stderr)
-        return 2
+        return _report_error(exc, target)
     except KeyboardInterrupt:
         print(_interrupted(target, state), file=sys.stderr)
         return 130

@@ -20,6 +20,7 @@ __all__ = [
     "RiccatiAccuracyError",
     "IntegrationError",
     "IpoptError",
+    "CompilationError",
     "ShootingError",
     "ContinuationError",
     "OutsideRegionError",
@@ -103,6 +104,11 @@ class IpoptError(OrbitlibError):
         super().__init__(message)
         self.status = status
         self.iterations = iterations
+
+
+class CompilationError(OrbitlibError):
+    """Exported C code could not be compiled or loaded (no compiler, a compiler error or timeout, a library that
+    does not load)."""
 
 
 class ShootingError(OrbitlibError):

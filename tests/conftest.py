@@ -60,16 +60,16 @@ def hopf3():
 # another's lock: worker 1 starts with the report's tables and then notebook 10 (table 2), worker 2 with the satellite
 # and hopf3 cases (notebooks 05-08 and 11 load them); the cart-pole's L (its test) comes before notebook 13.
 _LONG_FIRST = (
-    "tests/test_reproduction.py::test_match_rows_are_within_tolerance",
+    "tests/paper/test_reproduction.py::test_match_rows_are_within_tolerance",
     "test_notebook_executes[10_example_satellite]",
-    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[satellite]",
-    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[hopf3]",
-    "tests/test_cartpole.py::test_series_matches_the_lamination_for_n_4",
+    "tests/paper/test_cases.py::test_the_paper_end_to_end[satellite]",
+    "tests/paper/test_cases.py::test_the_paper_end_to_end[hopf3]",
+    "tests/examples/test_cartpole.py::test_series_matches_the_lamination_for_n_4",
     "test_notebook_executes[13_cartpole]",
     "test_notebook_executes[12_your_own_system]",
     "test_notebook_executes[09_example_mass_spring]",
-    "tests/test_beyond.py::test_beyond_the_paper_end_to_end[mass-spring]",
-    "tests/test_your_own_system.py::test_the_lamination_region_and_its_end_are_reported",
+    "tests/paper/test_cases.py::test_the_paper_end_to_end[mass-spring]",
+    "tests/cli/test_your_own_system.py::test_the_lamination_region_and_its_end_are_reported",
     "test_notebook_executes[05_continuation]",
     "test_notebook_executes[11_three_state_system]",
 )

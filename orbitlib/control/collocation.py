@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -135,6 +136,124 @@ def _legendre_coefficients(d: int):
     return tau, C, D, B
 
 
+class _Transcription(NamedTuple):
+    """One scheme's NLP pieces: the variable blocks, the defects ``g`` (= 0) and the running cost ``J``."""
+
+    blocks: dict
+    g: ca.MX
+    J: ca.MX
+    tau: np.ndarray | None = None   # the Legendre collocation points (0 first), for the initial guesses
+
+
+def _transcribe_trapezoidal(f, L, n, m, N, h, rk4_substeps) -> _Transcription:
+    """Trapezoidal rule on ``s' = F(s) + G(s) u`` and its running cost, controls at the knots."""
+    X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
+    blocks = {"X": X, "U": U}
+    FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
+    g = X[:, 1:] - X[:, :-1] - 0.5 * h * (FX[:, 1:] + FX[:, :-1])
+    J = 0.5 * h * (ca.sum2(LX[:, 1:]) + ca.sum2(LX[:, :-1]))
+    return _Transcription(blocks, g, J)
+
+
+def _transcribe_hermite_simpson(f, L, n, m, N, h, rk4_substeps) -> _Transcription:
+    """Separated Hermite-Simpson defects and Simpson's rule for the cost, controls at knots and midpoints."""
+    X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
+    Xm, Um = ca.MX.sym("Xm", n, N), ca.MX.sym("Um", m, N)
+    blocks = {"X": X, "U": U, "Xm": Xm, "Um": Um}
+    FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
+    Fm, Lm = f.map(N)(Xm, Um), L.map(N)(Xm, Um)
+    g1 = Xm - 0.5 * (X[:, :-1] + X[:, 1:]) - (h / 8) * (FX[:, :-1] - FX[:, 1:])
+    g2 = X[:, 1:] - X[:, :-1] - (h / 6) * (FX[:, :-1] + 4 * Fm + FX[:, 1:])
+    g = ca.vertcat(g1, g2)
+    J = (h / 6) * (ca.sum2(LX[:, :-1]) + 4 * ca.sum2(Lm) + ca.sum2(LX[:, 1:]))
+    return _Transcription(blocks, g, J)
+
+
+def _transcribe_legendre(f, L, n, m, N, h, rk4_substeps) -> _Transcription:
+    """Gauss-Legendre collocation of degree 3 per interval (defects and quadrature), piecewise-constant controls."""
+    d = 3
+    tau, C, D, B = _legendre_coefficients(d)
+    X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
+    Xc = ca.MX.sym("Xc", n * d, N)
+    blocks = {"X": X, "U": U, "Xc": Xc}
+    xk, xk1, uk = ca.SX.sym("xk", n), ca.SX.sym("xk1", n), ca.SX.sym("uk", m)
+    xc = ca.SX.sym("xc", n * d)
+    pts = [xk] + [xc[j * n:(j + 1) * n] for j in range(d)]
+    defects, Jk = [], 0
+    for j in range(1, d + 1):
+        xp = sum(C[r, j] * pts[r] for r in range(d + 1))
+        defects.append(h * f(pts[j], uk) - xp)
+        Jk += B[j] * h * L(pts[j], uk)
+    defects.append(xk1 - sum(D[r] * pts[r] for r in range(d + 1)))
+    interval = ca.Function("interval", [xk, xc, xk1, uk], [ca.vertcat(*defects), Jk]).map(N)
+    g, Jv = interval(X[:, :-1], Xc, X[:, 1:], U)
+    J = ca.sum2(Jv)
+    return _Transcription(blocks, g, J, tau)
+
+
+def _transcribe_piecewise_constant(f, L, n, m, N, h, rk4_substeps) -> _Transcription:
+    """RK4 multiple shooting with piecewise-constant controls, the cost integrated as an extra state."""
+    X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
+    blocks = {"X": X, "U": U}
+    xk, uk = ca.SX.sym("xk", n), ca.SX.sym("uk", m)
+    y = ca.vertcat(xk, 0)
+    fa = lambda yy: ca.vertcat(f(yy[:n], uk), L(yy[:n], uk))  # noqa: E731
+    dt = h / rk4_substeps
+    for _ in range(rk4_substeps):
+        k1 = fa(y)
+        k2 = fa(y + dt / 2 * k1)
+        k3 = fa(y + dt / 2 * k2)
+        k4 = fa(y + dt * k3)
+        y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("rk4", [xk, uk], [y[:n], y[n]]).map(N)
+    Xn, Jv = step(X[:, :-1], U)
+    g = X[:, 1:] - Xn
+    J = ca.sum2(Jv)
+    return _Transcription(blocks, g, J)
+
+
+#: The transcription of each scheme of ``SCHEMES``.
+_TRANSCRIPTIONS = {"trapezoidal": _transcribe_trapezoidal, "hermite-simpson": _transcribe_hermite_simpson,
+                   "legendre": _transcribe_legendre, "piecewise-constant": _transcribe_piecewise_constant}
+
+
+def _terminal_cost(plant: Plant, terminal, X: ca.MX):
+    """The terminal cost ``1/2 xa^T P(x0) xa`` at the last knot of ``X`` (0 without a PRE solution)."""
+    if terminal is None:
+        return 0
+    n = plant.n
+    sT = ca.SX.sym("sT", n)
+    xs = plant.to_x_fn(sT)
+    tc = ca.Function("terminal", [sT], [0.5 * ca.mtimes([xs[1:].T, terminal.interpolant.casadi(xs[0]), xs[1:]])])
+    return tc(X[:, -1])
+
+
+def _ipopt_options(expand: bool, tol: float, max_iter: int) -> dict:
+    """The options of ``nlpsol`` and IPOPT for the transcribed NLP."""
+    return {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
+                      "mu_strategy": "adaptive"}}
+
+
+def _variable_bounds(plant: Plant, order: list, sizes: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds on the NLP's variables: the plant's state bounds on every state variable."""
+    n = plant.n
+    # state bounds of the plant on every state variable (knots, midpoints, collocation points)
+    lo = np.array([-np.inf if v is None else v for v in (plant.lower or [None] * n)], dtype=float)
+    hi = np.array([np.inf if v is None else v for v in (plant.upper or [None] * n)], dtype=float)
+    lbx, ubx = [], []
+    for k in order:
+        r, c = sizes[k]
+        if k in ("X", "Xm", "Xc"):
+            reps = r // n
+            lbx.append(np.tile(lo, reps * c))
+            ubx.append(np.tile(hi, reps * c))
+        else:
+            lbx.append(-np.inf * np.ones(r * c))
+            ubx.append(np.inf * np.ones(r * c))
+    return np.concatenate(lbx), np.concatenate(ubx)
+
+
 class DirectCollocation:
     """The transcribed NLP for ``plant`` on ``[0, horizon]`` with ``knots`` points (``knots - 1`` intervals).
 
@@ -177,69 +296,11 @@ class DirectCollocation:
         s, u = ca.SX.sym("s", n), ca.SX.sym("u", m)
         f = ca.Function("f", [s, u], [plant.rhs_fn(s, u)])
         L = ca.Function("L", [s, u], [plant.stage_cost_expr(s, u)])
-        h = self.h
-        blocks: dict[str, ca.MX] = {}
-        if scheme == "trapezoidal":
-            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
-            blocks = {"X": X, "U": U}
-            FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
-            g = X[:, 1:] - X[:, :-1] - 0.5 * h * (FX[:, 1:] + FX[:, :-1])
-            J = 0.5 * h * (ca.sum2(LX[:, 1:]) + ca.sum2(LX[:, :-1]))
-        elif scheme == "hermite-simpson":
-            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N + 1)
-            Xm, Um = ca.MX.sym("Xm", n, N), ca.MX.sym("Um", m, N)
-            blocks = {"X": X, "U": U, "Xm": Xm, "Um": Um}
-            FX, LX = f.map(N + 1)(X, U), L.map(N + 1)(X, U)
-            Fm, Lm = f.map(N)(Xm, Um), L.map(N)(Xm, Um)
-            g1 = Xm - 0.5 * (X[:, :-1] + X[:, 1:]) - (h / 8) * (FX[:, :-1] - FX[:, 1:])
-            g2 = X[:, 1:] - X[:, :-1] - (h / 6) * (FX[:, :-1] + 4 * Fm + FX[:, 1:])
-            g = ca.vertcat(g1, g2)
-            J = (h / 6) * (ca.sum2(LX[:, :-1]) + 4 * ca.sum2(Lm) + ca.sum2(LX[:, 1:]))
-        elif scheme == "legendre":
-            d = 3
-            tau, C, D, B = _legendre_coefficients(d)
-            self._tau = tau
-            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
-            Xc = ca.MX.sym("Xc", n * d, N)
-            blocks = {"X": X, "U": U, "Xc": Xc}
-            xk, xk1, uk = ca.SX.sym("xk", n), ca.SX.sym("xk1", n), ca.SX.sym("uk", m)
-            xc = ca.SX.sym("xc", n * d)
-            pts = [xk] + [xc[j * n:(j + 1) * n] for j in range(d)]
-            defects, Jk = [], 0
-            for j in range(1, d + 1):
-                xp = sum(C[r, j] * pts[r] for r in range(d + 1))
-                defects.append(h * f(pts[j], uk) - xp)
-                Jk += B[j] * h * L(pts[j], uk)
-            defects.append(xk1 - sum(D[r] * pts[r] for r in range(d + 1)))
-            interval = ca.Function("interval", [xk, xc, xk1, uk], [ca.vertcat(*defects), Jk]).map(N)
-            g, Jv = interval(X[:, :-1], Xc, X[:, 1:], U)
-            J = ca.sum2(Jv)
-        else:  # piecewise-constant controls, RK4 multiple shooting with the cost as an extra state
-            X, U = ca.MX.sym("X", n, N + 1), ca.MX.sym("U", m, N)
-            blocks = {"X": X, "U": U}
-            xk, uk = ca.SX.sym("xk", n), ca.SX.sym("uk", m)
-            y = ca.vertcat(xk, 0)
-            fa = lambda yy: ca.vertcat(f(yy[:n], uk), L(yy[:n], uk))  # noqa: E731
-            dt = h / rk4_substeps
-            for _ in range(rk4_substeps):
-                k1 = fa(y)
-                k2 = fa(y + dt / 2 * k1)
-                k3 = fa(y + dt / 2 * k2)
-                k4 = fa(y + dt * k3)
-                y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            step = ca.Function("rk4", [xk, uk], [y[:n], y[n]]).map(N)
-            Xn, Jv = step(X[:, :-1], U)
-            g = X[:, 1:] - Xn
-            J = ca.sum2(Jv)
-        term = 0
-        if terminal is not None:
-            xT = plant.to_x_fn(X[:, -1])
-            xa = xT[1:]
-            sT = ca.SX.sym("sT", n)
-            xs = plant.to_x_fn(sT)
-            tc = ca.Function("terminal", [sT], [0.5 * ca.mtimes([xs[1:].T, terminal.interpolant.casadi(xs[0]), xs[1:]])])
-            term = tc(X[:, -1])
-            del xT, xa
+        transcription = _TRANSCRIPTIONS[scheme](f, L, n, m, N, self.h, rk4_substeps)
+        blocks, g, J = transcription.blocks, transcription.g, transcription.J
+        if transcription.tau is not None:
+            self._tau = transcription.tau
+        term = _terminal_cost(plant, terminal, blocks["X"])
         self._blocks = blocks
         self._order = list(blocks)
         w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
@@ -248,26 +309,10 @@ class DirectCollocation:
         # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the mapped
         # functions are kept as calls, which keeps the NLP small
         expand = f.n_instructions() + L.n_instructions() < 500
-        opts = {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
-                          "mu_strategy": "adaptive"}}
-        self.solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
+        self.solver = ca.nlpsol("ocp", "ipopt", nlp, _ipopt_options(expand, tol, max_iter))
         self._ng = int(np.prod(g.shape))
         self._sizes = {k: blocks[k].shape for k in self._order}
-        # state bounds of the plant on every state variable (knots, midpoints, collocation points)
-        lo = np.array([-np.inf if v is None else v for v in (plant.lower or [None] * n)], dtype=float)
-        hi = np.array([np.inf if v is None else v for v in (plant.upper or [None] * n)], dtype=float)
-        self._lbx, self._ubx = [], []
-        for k in self._order:
-            r, c = self._sizes[k]
-            if k in ("X", "Xm", "Xc"):
-                reps = r // n
-                self._lbx.append(np.tile(lo, reps * c))
-                self._ubx.append(np.tile(hi, reps * c))
-            else:
-                self._lbx.append(-np.inf * np.ones(r * c))
-                self._ubx.append(np.inf * np.ones(r * c))
-        self._lbx, self._ubx = np.concatenate(self._lbx), np.concatenate(self._ubx)
+        self._lbx, self._ubx = _variable_bounds(plant, self._order, self._sizes)
 
     # -- helpers --------------------------------------------------------------------------------------------
     @property

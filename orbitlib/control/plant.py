@@ -20,7 +20,8 @@ import casadi as ca
 import numpy as np
 
 from ..core.problem import OrbitalProblem
-from ..core.system import ControlSystem, as_column
+from ..core.expressions import as_column
+from ..core.system import ControlSystem
 
 __all__ = ["Plant"]
 

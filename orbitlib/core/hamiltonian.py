@@ -15,7 +15,7 @@ import numpy as np
 
 from .integrate import integrate
 from .problem import OrbitalProblem
-from .system import shared_subexpressions
+from .expressions import shared_subexpressions
 
 __all__ = ["HamiltonianSystem", "hamiltonian_system", "gamma0_invariance_error", "conservation_error"]
 

@@ -41,8 +41,9 @@ class NewtonResult:
     converged : bool
         ``norm(r) <= tol``.
     reason : str
-        ``"converged"``, ``"max_iter"``, ``"no decrease"`` (the line search found no better point) or
-        ``"deadline"`` (out of time).
+        ``"converged"``, ``"max_iter"``, ``"no decrease"`` (the line search found no better point),
+        ``"deadline"`` (out of time) or ``"non-finite residual or Jacobian at the start"`` (no step can be taken;
+        trial points with a non-finite residual or Jacobian are rejected by the line search).
     """
 
     x: np.ndarray = field(repr=False)
@@ -114,6 +115,9 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
     it = 0
     reason = "converged"
     while not done(x, r):
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):  # only the start can be: trials are checked
+            reason = "non-finite residual or Jacobian at the start"
+            break
         if it >= max_iter:
             reason = "max_iter"
             break
@@ -129,7 +133,7 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
                     cand = _evaluate(fun, trial)
                 except failures:
                     cand = None
-                if cand is not None and np.all(np.isfinite(cand[0])) and \
+                if cand is not None and np.all(np.isfinite(cand[0])) and np.all(np.isfinite(cand[1])) and \
                         norm(cand[0]) < (1.0 - sufficient_decrease * lam) * norm(r):
                     accepted = (trial, cand)
                     break

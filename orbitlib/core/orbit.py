@@ -10,6 +10,7 @@ physical time, ``gamma(0) = z_0``, with its Floquet multipliers.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -474,53 +475,17 @@ def _noted(orbit: PeriodicOrbit, note: str) -> PeriodicOrbit:
 def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segments: int, tol: float,
            max_iter: int, rtol: float, transient_periods: float, samples: int | None, condition) -> PeriodicOrbit:
     """The multiple shooting of :func:`find_periodic_orbit` from validated settings (see there)."""
-    where = "find_periodic_orbit"
     n = system.n
     cond_fn = _condition_function(system, condition)
-    if cond_fn is not None and not all(np.all(np.isfinite(np.array(v, dtype=float))) for v in cond_fn(z_guess)):
-        raise InvalidSettingsError(f"{where}: condition(z) or its derivative is not finite at z_guess = "
-                                   f"{np.array2string(z_guess, precision=4)}; give a condition defined there")
-    f_ref = system.drift(z_guess)
-    if np.linalg.norm(f_ref) < 1e-12 * max(1.0, np.linalg.norm(z_guess)):
-        exc = OrbitIsEquilibriumError(f"z_guess = {z_guess} is an equilibrium (f(z_guess) = 0); start on the orbit")
-        exc.at_the_guess = True  # nothing to retry from
-        raise exc
+    f_ref = _checked_start(system, z_guess, cond_fn)
     K = max(1, int(segments))
-    try:
-        if transient_periods > 0:
-            z_guess = integrate(lambda z: system.functions[0](z), z_guess,
-                                [0.0, transient_periods * period_guess], rtol=rtol)[-1]
-            f_ref = system.drift(z_guess)
-        phi = _flow_function(system, rtol)
-    except IntegrationError as exc:
-        raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the transient: {exc}") from exc
+    z_guess, f_ref, phi = _after_transient(system, z_guess, period_guess, transient_periods, rtol, f_ref)
     guess = _initial_segments(system, z_guess, period_guess, K, rtol)
     w = np.r_[guess[:K].reshape(-1), period_guess]
     z_ref = z_guess.copy()
     size = max(1.0, float(np.max(np.abs(guess))))
     extra = 1 + (cond_fn.size1_out(0) if cond_fn is not None else 0)
-
-    def residual(w):
-        Z = w[:-1].reshape(K, n)
-        T = w[-1]
-        r = np.empty(K * n + extra)
-        Jac = np.zeros((K * n + extra, K * n + 1))
-        for j in range(K):
-            out = phi(Z[j], T / K)
-            zj, dz, dh = (np.array(o, dtype=float) for o in out)
-            nxt = (j + 1) % K
-            r[j * n:(j + 1) * n] = zj.reshape(-1) - Z[nxt]
-            Jac[j * n:(j + 1) * n, j * n:(j + 1) * n] += dz
-            Jac[j * n:(j + 1) * n, nxt * n:(nxt + 1) * n] -= np.eye(n)
-            Jac[j * n:(j + 1) * n, -1] = dh.reshape(-1) / K
-        r[K * n] = f_ref @ (Z[0] - z_ref)
-        Jac[K * n, :n] = f_ref
-        if cond_fn is not None:
-            c, dc = (np.array(v, dtype=float) for v in cond_fn(Z[0]))
-            nc = cond_fn.size1_out(0)
-            r[K * n + 1:], Jac[K * n + 1:, :n] = c.reshape(-1), dc.reshape(nc, n)
-        return r, Jac
-
+    residual = partial(_closure_residual, phi=phi, f_ref=f_ref, z_ref=z_ref, cond_fn=cond_fn, K=K, n=n, extra=extra)
     try:
         sol = damped_newton(residual, w, tol=tol * size, max_iter=max_iter, admissible=lambda v: v[-1] > 0)
     except (RuntimeError, IntegrationError) as exc:
@@ -530,6 +495,82 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
     closure = float(np.linalg.norm(r))
     T = float(w[-1])
     Z = w[:-1].reshape(K, n)
+    _diagnose_failure(system, phi, Z, T, closure, it, sol.reason, guess, z_guess, period_guess, size, tol, rtol,
+                      cond_fn)
+    mu = _isolated_multipliers(phi, Z, T, cond_fn)
+    cover = _cover_multiplicity(system, Z, T, rtol)
+    if cover > 1:  # a k-fold cover: the prime period is T / k
+        prime = find_periodic_orbit(system, Z[0], T / cover, segments=segments, tol=tol, max_iter=max_iter,
+                                    rtol=rtol, samples=samples, condition=condition)
+        note = (f"the guess (period {period_guess:g}) converged to the {cover}-fold cover of the orbit (period "
+                f"{T:.6g}); the orbit with its prime period {prime.period:.6g} is returned")
+        return PeriodicOrbit(system, prime.period, prime.gamma, prime.floquet_multipliers, prime.closure_error,
+                             prime.interpolation_error, prime.newton_iterations, note)
+    gamma, interp_err, T_ref = _checked_sample(system, Z, T, rtol, samples, cond_fn, closure)
+    return PeriodicOrbit(system, T_ref, gamma, mu, closure, interp_err, it)
+
+
+def _checked_start(system: ControlSystem, z_guess: np.ndarray, cond_fn: ca.Function | None) -> np.ndarray:
+    """``f(z_guess)``, after checking that the condition is finite at ``z_guess`` and ``z_guess`` is no equilibrium."""
+    where = "find_periodic_orbit"
+    if cond_fn is not None and not all(np.all(np.isfinite(np.array(v, dtype=float))) for v in cond_fn(z_guess)):
+        raise InvalidSettingsError(f"{where}: condition(z) or its derivative is not finite at z_guess = "
+                                   f"{np.array2string(z_guess, precision=4)}; give a condition defined there")
+    f_ref = system.drift(z_guess)
+    if np.linalg.norm(f_ref) < 1e-12 * max(1.0, np.linalg.norm(z_guess)):
+        exc = OrbitIsEquilibriumError(f"z_guess = {z_guess} is an equilibrium (f(z_guess) = 0); start on the orbit")
+        exc.at_the_guess = True  # nothing to retry from
+        raise exc
+    return f_ref
+
+
+def _after_transient(system: ControlSystem, z_guess: np.ndarray, period_guess: float, transient_periods: float,
+                     rtol: float, f_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, ca.Function]:
+    """The start ``z_guess`` and ``f(z_guess)`` after the transient, and the flow function ``(z, h) -> phi_h(z)``."""
+    try:
+        if transient_periods > 0:
+            z_guess = integrate(lambda z: system.functions[0](z), z_guess,
+                                [0.0, transient_periods * period_guess], rtol=rtol)[-1]
+            f_ref = system.drift(z_guess)
+        phi = _flow_function(system, rtol)
+    except IntegrationError as exc:
+        raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the transient: {exc}") from exc
+    return z_guess, f_ref, phi
+
+
+def _closure_residual(w: np.ndarray, *, phi: ca.Function, f_ref: np.ndarray, z_ref: np.ndarray,
+                      cond_fn: ca.Function | None, K: int, n: int, extra: int) -> tuple[np.ndarray, np.ndarray]:
+    """Residual and Jacobian of the shooting: ``phi_{T/K}(z_j) - z_{j+1}`` (cyclic), the phase condition, ``c(z_0)``."""
+    Z = w[:-1].reshape(K, n)
+    T = w[-1]
+    r = np.empty(K * n + extra)
+    Jac = np.zeros((K * n + extra, K * n + 1))
+    for j in range(K):
+        out = phi(Z[j], T / K)
+        zj, dz, dh = (np.array(o, dtype=float) for o in out)
+        nxt = (j + 1) % K
+        r[j * n:(j + 1) * n] = zj.reshape(-1) - Z[nxt]
+        Jac[j * n:(j + 1) * n, j * n:(j + 1) * n] += dz
+        Jac[j * n:(j + 1) * n, nxt * n:(nxt + 1) * n] -= np.eye(n)
+        Jac[j * n:(j + 1) * n, -1] = dh.reshape(-1) / K
+    r[K * n] = f_ref @ (Z[0] - z_ref)
+    Jac[K * n, :n] = f_ref
+    if cond_fn is not None:
+        c, dc = (np.array(v, dtype=float) for v in cond_fn(Z[0]))
+        nc = cond_fn.size1_out(0)
+        r[K * n + 1:], Jac[K * n + 1:, :n] = c.reshape(-1), dc.reshape(nc, n)
+    return r, Jac
+
+
+def _diagnose_failure(system: ControlSystem, phi: ca.Function, Z: np.ndarray, T: float, closure: float, it: int,
+                      reason: str, guess: np.ndarray, z_guess: np.ndarray, period_guess: float, size: float,
+                      tol: float, rtol: float, cond_fn: ca.Function | None) -> None:
+    """Raise the typed error of a shooting that did not close, collapsed to an equilibrium or a period that shrank.
+
+    ``NonIsolatedOrbitError`` for a conservative flow, ``OrbitNotClosedError`` for a residual that stayed large or a
+    period that shrank to a fixed point of the flow, ``OrbitIsEquilibriumError`` for nodes on an equilibrium; returns
+    nothing when the shooting solution ``(Z, T)`` is a closed, moving orbit.
+    """
     amplitude, guess_amplitude = float(np.ptp(Z, axis=0).max()), float(np.ptp(guess, axis=0).max())
     collapsed = amplitude < 1e-6 * max(guess_amplitude, 1e-300) or amplitude < 1e-6 * size
     failed = not np.isfinite(closure) or closure > max(tol * size, 1e-8 * size)
@@ -544,7 +585,7 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
     if failed:
         raise OrbitNotClosedError(
             f"no periodic orbit found near z_guess = {np.array2string(z_guess, precision=4)} with period near "
-            f"{period_guess:g}: after {it} Newton steps ({sol.reason}) the orbit still misses closing by "
+            f"{period_guess:g}: after {it} Newton steps ({reason}) the orbit still misses closing by "
             f"{closure:.3g} (improve the guess, use more segments, or a transient to fall onto a stable cycle)",
             closure)
     speeds = [np.linalg.norm(system.drift(z)) for z in Z]
@@ -562,6 +603,10 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
             f"shooting converged to an equilibrium near {np.array2string(Z[0], precision=4)} (|f| = "
             f"{min(speeds):.2g}, amplitude {amplitude:.2g} from {guess_amplitude:.2g}); start closer to the periodic "
             "orbit")
+
+
+def _isolated_multipliers(phi: ca.Function, Z: np.ndarray, T: float, cond_fn: ca.Function | None) -> np.ndarray:
+    """The Floquet multipliers (eigenvalues of the monodromy), checked for a simple multiplier 1 without a condition."""
     factors = _segment_factors(phi, Z, T)
     mu = _floquet(factors)
     unit = int(np.sum(np.abs(mu - 1.0) < 1e-6))
@@ -572,14 +617,12 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
             "family of orbits (a conservative system?) and shooting cannot single one out. Select a member with "
             "find_periodic_orbit(..., condition=lambda z: <first integral>(z) - <value>) or give it in closed form "
             "with orbitlib.core.orbit.orbit_from_function", mu)
-    cover = _cover_multiplicity(system, Z, T, rtol)
-    if cover > 1:  # a k-fold cover: the prime period is T / k
-        prime = find_periodic_orbit(system, Z[0], T / cover, segments=segments, tol=tol, max_iter=max_iter,
-                                    rtol=rtol, samples=samples, condition=condition)
-        note = (f"the guess (period {period_guess:g}) converged to the {cover}-fold cover of the orbit (period "
-                f"{T:.6g}); the orbit with its prime period {prime.period:.6g} is returned")
-        return PeriodicOrbit(system, prime.period, prime.gamma, prime.floquet_multipliers, prime.closure_error,
-                             prime.interpolation_error, prime.newton_iterations, note)
+    return mu
+
+
+def _checked_sample(system: ControlSystem, Z: np.ndarray, T: float, rtol: float, samples: int | None,
+                    cond_fn: ca.Function | None, closure: float):
+    """``(gamma, interpolation error, period)`` of ``_sample_orbit``, raising if its period moved from ``T``."""
     try:
         gamma, interp_err, T_ref = _sample_orbit(system, Z, T, rtol, samples, cond_fn)
     except (IntegrationError, np.linalg.LinAlgError, ValueError) as exc:
@@ -588,7 +631,7 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
     if not (np.isfinite(T_ref) and abs(T_ref - T) <= 1e-6 * T):
         raise OrbitNotClosedError(f"the orbit's Fourier refinement moved the period from {T:.10g} to {T_ref:.10g}: "
                                   "it could not be sampled accurately (use more segments or samples)", closure)
-    return PeriodicOrbit(system, T_ref, gamma, mu, closure, interp_err, it)
+    return gamma, interp_err, T_ref
 
 
 def _conservative(phi: ca.Function, z: np.ndarray, T: float, tol: float = 1e-6) -> bool:

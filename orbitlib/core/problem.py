@@ -14,7 +14,8 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InvalidCostError, InvalidSystemError
-from .system import TransverseSystem, as_matrix
+from .expressions import as_matrix
+from .system import TransverseSystem
 
 __all__ = ["QuadraticCost", "OrbitalProblem"]
 

@@ -70,7 +70,7 @@ def _as_time_function(value, name: str, error=InvalidSystemError) -> ca.Function
         if callable(value):
             expr = value(t)
             if not isinstance(expr, (ca.SX, ca.MX, ca.DM)):
-                from .system import as_matrix
+                from .expressions import as_matrix
 
                 rows = len(expr)
                 cols = len(expr[0]) if isinstance(expr[0], (list, tuple, np.ndarray)) else 1

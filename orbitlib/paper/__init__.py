@@ -2,7 +2,8 @@
 and Sections 3-5 run end to end per case.
 
 * :mod:`~orbitlib.paper.systems`: the mass-spring (Section 6.1) and the satellite (Section 6.2), printed and derived
-* :mod:`~orbitlib.paper.registry`: every printed number, with a tolerance; :mod:`~orbitlib.paper.report`: the verdicts
+* :mod:`~orbitlib.paper.registry`: every printed number, with a tolerance; :mod:`~orbitlib.paper.providers`: orbitlib's
+  value for each; :mod:`~orbitlib.paper.report`: the verdicts
 * :mod:`~orbitlib.paper.tables`, :mod:`~orbitlib.paper.trajectories`, :mod:`~orbitlib.paper.costmap`: Tables 1-2,
   the trajectories of Figs. 2-5 and cost-ratio maps
 * :mod:`~orbitlib.paper.errata`: the searches behind the errata page

@@ -9,12 +9,41 @@ maps are cached on disk (:mod:`orbitlib.tools.cache`), so a book rebuild does no
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from ..control.collocation import OCPSettings
 from ..tools.cache import cached_call, code_version
 
-__all__ = ["cost_ratio_map", "default_grid"]
+__all__ = ["CostRatioMap", "cost_ratio_map", "default_grid"]
+
+
+@dataclass(frozen=True)
+class CostRatioMap:
+    """``J_opt / J_linear`` over a grid of initial states (:func:`cost_ratio_map`); every array has the grid's shape.
+
+    Attributes
+    ----------
+    example, setting : str
+        The example (``"mass-spring"``, ``"satellite"``) and the setting (``"stated"``, ``"reproducing"``).
+    a, b : numpy.ndarray
+        The printed-state coordinates of the points (:func:`default_grid`).
+    J_opt : numpy.ndarray
+        The optimal cost (``NaN`` where no optimum converged).
+    J_linear : numpy.ndarray
+        The linear PRE feedback's cost (``inf`` where it did not converge).
+    ratio : numpy.ndarray
+        ``J_opt / J_linear``.
+    """
+
+    example: str
+    setting: str
+    a: np.ndarray = field(repr=False)
+    b: np.ndarray = field(repr=False)
+    J_opt: np.ndarray = field(repr=False)
+    J_linear: np.ndarray = field(repr=False)
+    ratio: np.ndarray = field(repr=False)
 
 
 def default_grid(example: str) -> tuple[np.ndarray, np.ndarray]:
@@ -62,19 +91,18 @@ def _point(example: str, setting: str, a: float, b: float) -> tuple[float, float
 
 
 def _map(example: str, setting: str, A: np.ndarray, B: np.ndarray, n_jobs: int, backend: str | None,
-         scheduler: str | None, progress: bool, version: str) -> dict:
+         scheduler: str | None, progress: bool, version: str) -> CostRatioMap:
     from ..tools.parallel import parallel_map
 
     pts = [(example, setting, float(a), float(b)) for a, b in zip(A.ravel(), B.ravel())]
     res = parallel_map(_point, pts, n_jobs=n_jobs, backend=backend, scheduler=scheduler, desc=f"cost map {example}",
                        progress=progress)
     J = np.array(res).reshape(*A.shape, 2)
-    return {"a": A, "b": B, "J_opt": J[..., 0], "J_linear": J[..., 1], "ratio": J[..., 0] / J[..., 1],
-            "example": example, "setting": setting}
+    return CostRatioMap(example, setting, A, B, J[..., 0], J[..., 1], J[..., 0] / J[..., 1])
 
 
 def cost_ratio_map(example: str, setting: str = "stated", grid=None, *, n_jobs: int = 2, backend: str | None = None,
-                   scheduler: str | None = None, progress: bool = True) -> dict:
+                   scheduler: str | None = None, progress: bool = True) -> CostRatioMap:
     """``J_opt / J_linear`` over ``grid`` (default :func:`default_grid`); cached on disk.
 
     Parameters
@@ -95,7 +123,7 @@ def cost_ratio_map(example: str, setting: str = "stated", grid=None, *, n_jobs: 
 
     Returns
     -------
-    dict
+    CostRatioMap
         ``a``, ``b``, ``J_opt`` (``NaN`` where no optimum converged), ``J_linear``, ``ratio``.
     """
     A, B = grid if grid is not None else default_grid(example)

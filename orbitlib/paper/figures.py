@@ -72,8 +72,8 @@ def figure_bump():
 
 
 def _split_rows(trajs):
-    far = [t for t in trajs if np.linalg.norm(t["z0"]) > 2]
-    near = [t for t in trajs if np.linalg.norm(t["z0"]) <= 2]
+    far = [t for t in trajs if np.linalg.norm(t.z0) > 2]
+    near = [t for t in trajs if np.linalg.norm(t.z0) <= 2]
     return far, near
 
 
@@ -94,9 +94,9 @@ def figure_mass_spring_states():
         ax.plot(np.sqrt(2) * np.cos(th), np.sqrt(2) * np.sin(th), color="0.2", lw=1, ls=":", label="target orbit")
         for k, tr in enumerate(group):
             c = OKABE_ITO[k % 7]
-            ax.plot(tr["z_opt"][:, 0], tr["z_opt"][:, 1], color=c, lw=1.8)
-            ax.plot(tr["z_lin"][:, 0], tr["z_lin"][:, 1], color=c, lw=1.4, ls="--")
-            ax.plot(*tr["z0"], "o", color=c, ms=4)
+            ax.plot(tr.z_opt[:, 0], tr.z_opt[:, 1], color=c, lw=1.8)
+            ax.plot(tr.z_lin[:, 0], tr.z_lin[:, 1], color=c, lw=1.4, ls="--")
+            ax.plot(*tr.z0, "o", color=c, ms=4)
         ax.plot([], [], color="0.3", lw=1.8, label="optimal (collocation)")
         ax.plot([], [], color="0.3", lw=1.4, ls="--", label="linear PRE controller")
         ax.set(xlabel=r"$z_1$", ylabel=r"$z_2$", title=title, aspect="equal")
@@ -120,8 +120,8 @@ def figure_mass_spring_inputs():
     for ax, group, title in zip(axes, _split_rows(mass_spring_trajectories()), ["|z(0)| = 10", "|z(0)| = 0.5"]):
         for k, tr in enumerate(group):
             c = OKABE_ITO[k % 7]
-            ax.plot(tr["t_opt"], tr["u_opt"], color=c, lw=1.6)
-            ax.plot(tr["t_lin"], tr["u_lin"], color=c, lw=1.2, ls="--")
+            ax.plot(tr.t_opt, tr.u_opt, color=c, lw=1.6)
+            ax.plot(tr.t_lin, tr.u_lin, color=c, lw=1.2, ls="--")
         ax.set(xlabel="time $t$", ylabel="$u$", title=title, xlim=(0, 10 if title.endswith("0.5") else 4))
     fig.suptitle("Fig. 3: mass-spring control inputs (solid: optimal, dashed: linear PRE controller)", fontsize=10)
     return fig
@@ -141,14 +141,14 @@ def figure_satellite_states():
     rp, st = satellite_fig5_curves("reproducing"), satellite_fig5_curves("stated")
     fig, axes = plt.subplots(2, 1, figsize=(8, 4.6), sharex=True, constrained_layout=True)
     for i, (ax, lab) in enumerate(zip(axes, [r"$x_1$ (radius $-\,1$)", r"$x_2$ (radial velocity)"])):
-        ax.plot(rp["t"], rp["x_nonlinear"][:, i + 1], color=OKABE_ITO[1], lw=2, label="optimal")
-        ax.plot(rp["t"], rp["x_linear"][:, i + 1], color=OKABE_ITO[0], lw=2, ls="--", label="linear PRE")
-        ax.plot(st["t"], st["x_nonlinear"][:, i + 1], color="0.55", lw=1, label="optimal, stated weights")
-        ax.plot(st["t"], st["x_linear"][:, i + 1], color="0.55", lw=1, ls="--", label="linear, stated weights")
+        ax.plot(rp.t, rp.x_nonlinear[:, i + 1], color=OKABE_ITO[1], lw=2, label="optimal")
+        ax.plot(rp.t, rp.x_linear[:, i + 1], color=OKABE_ITO[0], lw=2, ls="--", label="linear PRE")
+        ax.plot(st.t, st.x_nonlinear[:, i + 1], color="0.55", lw=1, label="optimal, stated weights")
+        ax.plot(st.t, st.x_linear[:, i + 1], color="0.55", lw=1, ls="--", label="linear, stated weights")
         ax.set_ylabel(lab)
     axes[0].legend(fontsize=7, ncol=2)
     axes[1].set_xlabel("time in seconds")
-    fig.suptitle(f"Fig. 4: satellite states from (x1, x2) = {rp['state']} (Table 2 row {rp['row']}); "
+    fig.suptitle(f"Fig. 4: satellite states from (x1, x2) = {rp.state} (Table 2 row {rp.row}); "
                  "coloured: Q = diag(1/5, 0), R = 1/4", fontsize=9)
     return fig
 
@@ -170,12 +170,12 @@ def figure_satellite_inputs():
 
     data = paper_fig5_data()
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
-    ax.plot(rp["t"], rp["linear"], color=OKABE_ITO[0], lw=2, ls="--", label="linear control (computed)")
-    ax.plot(rp["t"], rp["nonlinear"], color=OKABE_ITO[1], lw=2, label="nonlinear (optimal) control (computed)")
+    ax.plot(rp.t, rp.linear, color=OKABE_ITO[0], lw=2, ls="--", label="linear control (computed)")
+    ax.plot(rp.t, rp.nonlinear, color=OKABE_ITO[1], lw=2, label="nonlinear (optimal) control (computed)")
     ax.plot(*data["linear"].T, "s", color=OKABE_ITO[0], ms=3.5, mfc="none", label="paper's data, linear")
     ax.plot(*data["nonlinear"].T, "o", color=OKABE_ITO[1], ms=3, mfc="none", label="paper's data, nonlinear")
-    ax.plot(st["t"], st["linear"], color="0.55", lw=1, ls="--", label="stated weights")
-    ax.plot(st["t"], st["nonlinear"], color="0.55", lw=1)
+    ax.plot(st.t, st.linear, color="0.55", lw=1, ls="--", label="stated weights")
+    ax.plot(st.t, st.nonlinear, color="0.55", lw=1)
     ax.set(xlabel="time in seconds", ylabel="control $u$", xlim=(0, 17), ylim=(-6, 1))
     ax.legend(fontsize=7, loc="lower right", ncol=2)
     ax.set_title("Fig. 5: satellite control input; computed with Q = diag(1/5, 0), R = 1/4 (grey: stated weights)",
@@ -207,19 +207,19 @@ def figure_cost_map(example: str, setting: str = "stated"):
     m = cost_ratio_map(example, setting, progress=False)
     cmap = mpl.colormaps["cividis"].copy()
     cmap.set_bad("0.85")  # no converged optimum at this state
-    vmin = max(0.0, np.floor(20 * np.nanmin(m["ratio"])) / 20)
+    vmin = max(0.0, np.floor(20 * np.nanmin(m.ratio)) / 20)
     fig, ax = plt.subplots(figsize=(6, 4.8), constrained_layout=True)
     table = "t1" if example == "mass-spring" else "t2"
     if example == "mass-spring":  # polar grid: angle and (log) radius of z(0)
-        R, TH = np.hypot(m["a"], m["b"]), np.arctan2(m["b"], m["a"])
+        R, TH = np.hypot(m.a, m.b), np.arctan2(m.b, m.a)
         order = np.argsort(TH[0])
-        sc = ax.pcolormesh(TH[:, order], R[:, order], m["ratio"][:, order], cmap=cmap, shading="gouraud",
+        sc = ax.pcolormesh(TH[:, order], R[:, order], m.ratio[:, order], cmap=cmap, shading="gouraud",
                            vmin=vmin, vmax=1.0)
         ax.axhline(np.sqrt(2), color="w", lw=1, ls=":", label="target orbit")
         ax.set_yscale("log")
         ax.set(xlabel=r"polar angle of $z(0)$", ylabel=r"$|z(0)|$")
     else:
-        sc = ax.pcolormesh(m["a"], m["b"], np.ma.masked_invalid(m["ratio"]), cmap=cmap, shading="nearest",
+        sc = ax.pcolormesh(m.a, m.b, np.ma.masked_invalid(m.ratio), cmap=cmap, shading="nearest",
                            vmin=vmin, vmax=1.0)
         ax.set(xlabel=r"$x_1(0)$", ylabel=r"$x_2(0)$")
     rows = table_inputs(table)

@@ -7,7 +7,7 @@ sections, ``\\appendices``, ``\\setcounter{x}{0}`` and ``\\renewcommand{\\thex}{
 ``paper.tex`` every environment has its own counter through the body (Lemma 1-7, Proposition 1-3, Theorem 1-3, ...),
 and Appendix A numbers them I.1, I.2, ... . Where the number depends on the document class (the ``\\AtAppendix``
 hooks of ``apptools`` with IEEEtran's ``\\appendices``, in Appendix B) the number is left empty and the result is to
-be named by its label. ``data/paper_results.csv`` holds the result for ``paper.tex``; ``tests/test_paper_numbering.py``
+be named by its label. ``data/paper_results.csv`` holds the result for ``paper.tex``; ``tests/paper/test_paper_numbering.py``
 checks it against the source and every result named in the book against it.
 """
 

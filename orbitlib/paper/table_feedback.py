@@ -32,7 +32,7 @@ from ..synthesis.feedback import lamination_feedback
 from ..synthesis.lamination import STOP_REASONS, LaminationSettings, compute_lamination
 from ..tools.cache import cached_call, code_version
 from ..tools.progress import progress
-from .tables import setup, solve_row, table_inputs
+from .tables import SettingResult, setup, solve_row, table_inputs
 
 __all__ = ["TABLE_LAMINATION", "TABLE_SETTING", "TABLE_HORIZON", "FeedbackRow", "TableFeedback", "table_feedback"]
 
@@ -138,8 +138,8 @@ def _samples_near(xs: np.ndarray, period: float, x: np.ndarray) -> int:
     return int(np.sum((dphase < 0.1) & (dxa < 0.1 * np.linalg.norm(x[1:]))))
 
 
-def _row(problem, fb, inp, x, horizon: float, opt: dict, samples_near: int) -> FeedbackRow:
-    base = dict(row=inp.row, x=tuple(float(v) for v in x), J_opt=float(opt["J_opt"]), J_linear=float(opt["J_linear"]),
+def _row(problem, fb, inp, x, horizon: float, opt: SettingResult, samples_near: int) -> FeedbackRow:
+    base = dict(row=inp.row, x=tuple(float(v) for v in x), J_opt=float(opt.J_opt), J_linear=float(opt.J_linear),
                 reach=fb.reach(x), samples_near=samples_near)
     try:
         cl = simulate_state_feedback(problem, fb, x, horizon)
@@ -165,7 +165,7 @@ def _table_feedback(table: str, version: str) -> dict:
     rows = []
     for inp in progress(table_inputs(table), desc=f"{table}: the feedback from the printed states"):
         x = S.plant.to_x(np.array([inp.a, inp.b])) if table == "t1" else np.array([0.0, inp.a, inp.b])
-        rows.append(_row(problem, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row)[setting],
+        rows.append(_row(problem, fb, inp, x, TABLE_HORIZON[table], solve_row(table, inp.row).setting(setting),
                          _samples_near(xs, lam.period, x)))
     reg = lam.region()
     counts = np.bincount(reg.reasons.ravel(), minlength=len(STOP_REASONS))

@@ -10,8 +10,8 @@ Every row is computed under two settings:
   Table 2: the 10-s problem is *not* converged (the quadratic terminal cost underestimates the remaining cost by
   0.2-1 %), so the optimum is continued to longer horizons by shooting on the Hamiltonian system (eq.
   (7) [hamiltoniansys]) with ``p(T)`` on the linear stable fibre, and certified as an infinite-horizon value
-  (:func:`certified_optimum`). ``J_linear`` is the PRE controller ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on
-  the plant, integrated until its cost has converged.
+  (:func:`~orbitlib.control.certificate.certified_optimum`). ``J_linear`` is the PRE controller
+  ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on the plant, integrated until its cost has converged.
 * ``reproducing``: the setting that the errata search found behind the printed numbers. Table 1 (errata entry E6,
   "sampled data, exact circle states"): the initial states exactly on the circles ``|z| = 10`` and ``0.5`` at the
   printed angles; ``J_nonlinear`` the optimum over inputs held constant on the 1000-knot grid (999 intervals of
@@ -28,7 +28,7 @@ cached on disk (:mod:`orbitlib.tools.cache`).
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -36,9 +36,9 @@ from typing import Callable
 
 import numpy as np
 
+from ..control.certificate import HorizonCertificate, certified_optimum
 from ..control.collocation import OCPSettings, collocation_solvers, optimal_cost
-from ..control.simulate import converged_feedback_cost, converged_linear_cost, simulate_feedback, \
-    simulate_linear_feedback
+from ..control.simulate import converged_feedback_cost, simulate_feedback
 from ..core.hamiltonian import hamiltonian_system
 from ..core.linearization import linearize
 from ..core.riccati import solve_periodic_riccati
@@ -48,9 +48,9 @@ from . import systems
 from .ode45 import Ode45Options, ode45, trapz_cost
 
 __all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TABLE1_SAMPLED_OCP", "TableInput", "TableSetting",
-           "TableSetup", "SampledData", "Ode45Cost", "HorizonCertificate", "CertifiedOptimum", "table_inputs",
-           "setup", "initial_state", "exact_circle_state", "certified_optimum", "ode45_closed_loop", "ode45_linear_cost",
-           "ode45_rounding_range", "solve_row",
+           "TableSetup", "SampledData", "Ode45Cost", "table_inputs",
+           "setup", "initial_state", "exact_circle_state", "ode45_closed_loop", "ode45_linear_cost",
+           "ode45_rounding_range", "SettingResult", "TableRow", "solve_row",
            "compute_table", "write_tables"]
 
 #: table id -> (file name, caption)
@@ -148,50 +148,88 @@ class Ode45Cost:
     horizon: float = 50.0
 
 
-@dataclass(frozen=True)
-class HorizonCertificate:
-    """How an optimum of the 10-s problem with the terminal cost is certified as the infinite-horizon value.
+@dataclass(frozen=True, kw_only=True)
+class SettingResult:
+    """One row of Table 1 or 2 under one setting (stated or reproducing): the optimum, the linear cost, their ratio.
 
-    The horizon runs through ``horizons``. At each ``T`` the problem with the terminal cost ``1/2 xa^T P xa`` is
-    solved by multiple shooting on the Hamiltonian system (``segments_per_second`` segments per second, CVODES at
-    ``rtol``: no discretisation error to speak of), started from the previous solution continued by the linear
-    closed loop; at the first horizon that guess is first polished by Hermite-Simpson collocation with
-    ``collocation_per_second`` knots per second. It stops at the first ``T`` whose certified bound (:func:`certified_optimum`) is below ``rel_tol``.
+    ``J_opt`` is the infinite-horizon optimal cost (Problem 1 with eq. (5) [cost_new_coordinates]; multi-start
+    collocation, certified by :func:`~orbitlib.control.certificate.certified_optimum` for Table 2), ``J_linear`` the cost of the linear PRE
+    feedback in closed loop, ``ratio = J_opt / J_linear`` and ``ratio_global`` the same with the best local optimum.
+    The diagnostics are ``None`` where they do not apply (e.g. the certificate for Table 1); an ``error...`` field
+    holds the message of a computation that failed (its cost is then ``NaN`` or ``inf``).
     """
 
-    horizons: tuple = (40.0, 80.0, 160.0)
-    collocation_per_second: int = 25
-    segments_per_second: float = 1.0
-    rel_tol: float = 1e-6
-    rtol: float = 1e-11
+    J_opt: float
+    J_linear: float
+    ratio: float
+    ratio_global: float
+    J_opt_best: float | None = None
+    distinct_optima: bool | None = None
+    verified: bool | None = None
+    local_optima: list | None = None
+    starts: int | None = None
+    failed_starts: int | None = None
+    solve_time: float | None = None
+    start: str | None = None
+    J_opt_10s: float | None = None
+    J_opt_terminal_10s: float | None = None
+    horizon_certified: float | None = None
+    truncation_bound: float | None = None
+    J_opt_upper: float | None = None
+    certificate: list | None = None
+    stabilised: bool | None = None
+    linear_horizon: float | None = None
+    linear_final_distance: float | None = None
+    J_linear_exact: float | None = None
+    ode45_steps: int | None = None
+    J_linear_rounding_range: tuple | None = None
+    error: str | None = None
+    error_10s: str | None = None
+    error_certificate: str | None = None
+    error_linear: str | None = None
+
+    def as_dict(self) -> dict:
+        """The fields that apply (``None`` ones left out), as the columns of :func:`compute_table`'s frames.
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
 
 @dataclass(frozen=True)
-class CertifiedOptimum:
-    """An infinite-horizon optimal cost with its certificate (:func:`certified_optimum`).
+class TableRow:
+    """One row of Table 1 or 2: the printed state ``(a, b)`` and the results under both settings (:func:`solve_row`)."""
 
-    Attributes
-    ----------
-    value : float
-        ``J_T`` at the certified horizon (shooting; no discretisation beyond CVODES' tolerance).
-    horizon : float
-        The horizon ``T`` it took.
-    bound : float
-        Certified bound of the relative truncation error ``|J_inf - J_T| / J_T``.
-    upper : float
-        ``U_T``, the cost of a feasible control on ``[0, inf)``.
-    history : tuple
-        ``(T, J_T, U_T, |xa(T)|)`` for every horizon, ``T = 10`` being the collocation solution.
-    collocation_10s : float
-        The 10-s collocation optimum with the terminal cost that the certificate starts from.
-    """
+    row: int
+    a: float
+    b: float
+    stated: SettingResult
+    reproducing: SettingResult
 
-    value: float
-    horizon: float
-    bound: float
-    upper: float
-    history: tuple
-    collocation_10s: float
+    def setting(self, name: str) -> SettingResult:
+        """The result under ``"stated"`` or ``"reproducing"``.
+
+        Parameters
+        ----------
+        name : str
+            ``"stated"`` or ``"reproducing"``.
+
+        Returns
+        -------
+        SettingResult
+            The row's result under that setting.
+
+        Raises
+        ------
+        InvalidSettingsError
+            If ``name`` is neither.
+        """
+        if name not in ("stated", "reproducing"):
+            raise InvalidSettingsError(f"setting must be 'stated' or 'reproducing', got {name!r}")
+        return getattr(self, name)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,7 +254,7 @@ class TableSetting:
         Table 1's E6 computation (exact circle states, inputs on the knot grid, zero-order hold).
     linear_ode45 : Ode45Cost or None
         Compute ``J_linear`` as MATLAB's ``ode45`` + ``trapz`` would (Table 2, E7).
-    certificate : HorizonCertificate or None
+    certificate : ~orbitlib.control.certificate.HorizonCertificate or None
         Certify the optimum as an infinite-horizon value by longer horizons (Table 2).
     erratum : str or None
         The errata entry that documents this setting (``"E6"``, ``"E7"``).
@@ -344,82 +382,6 @@ def exact_circle_state(inp: TableInput) -> np.ndarray:
 
 
 # --- the infinite-horizon certificate ------------------------------------------------------------------
-def _linear_tail(plant, ric, x_end) -> float:
-    return converged_linear_cost(plant, ric, plant.state_from_x(x_end), horizon=20.0, rel_tol=1e-12).cost
-
-
-def _continued(plant, ric, t, x, u, T_new):
-    """A trajectory on ``[0, t[-1]]`` continued by the linear closed loop up to ``T_new`` (a warm start)."""
-    tail = simulate_linear_feedback(plant, ric, plant.state_from_x(x[-1]), T_new - t[-1],
-                                    samples=int(20 * (T_new - t[-1])) + 1)
-    return np.r_[t, t[-1] + tail.t[1:]], np.vstack([x, tail.x[1:]]), np.vstack([u, tail.u[1:]])
-
-
-def certified_optimum(S: TableSetting, solution) -> CertifiedOptimum:
-    """Continue a 10-s optimum (collocation with the terminal cost) to the infinite-horizon value with a certificate.
-
-    For a horizon ``T`` with the terminal cost ``V_lin = 1/2 xa^T P xa`` (``P`` the stabilizing solution of eq.
-    (11) [p1Riccati]), ``J_T`` is the optimum and ``U_T = J_T - V_lin(x(T)) + V_cl(x(T))``, ``V_cl`` the converged cost of
-    the linear closed loop from ``x(T)``: the cost of a feasible control on ``[0, inf)``, so ``J_inf <= U_T``. From
-    below, the horizon doubling: the truncation error decays geometrically with ``T`` (``|xa(T)|`` does), so
-    ``J_T - J_inf <= |J_T - J_{T/2}|``. The certified bound of ``|J_inf - J_T| / J_T`` is therefore
-    ``max(|U_T - J_T|, |J_T - J_{T/2}|) / J_T``. Each ``J_T`` is computed by
-    :func:`~orbitlib.synthesis.stable_manifold.cost_to_go_by_shooting` (``p(T)`` on the linear stable fibre, the
-    stable-manifold route; CVODES at ``rtol``), started from a coarse Hermite-Simpson solution of the same problem.
-
-    Parameters
-    ----------
-    S : TableSetting
-        The setting; its ``certificate`` (:class:`HorizonCertificate`) gives the horizons and tolerances.
-    solution : OCPSolution
-        The 10-s collocation optimum with the terminal cost (:class:`~orbitlib.control.collocation.OCPSolution`).
-
-    Returns
-    -------
-    CertifiedOptimum
-        ``J_T`` at the first horizon whose bound is below ``rel_tol`` (or the last one), with its bound and history.
-
-    Raises
-    ------
-    ShootingError
-        If a shooting fails.
-    IntegrationError
-        If a linear tail does.
-    IpoptError
-        If a collocation guess does.
-    """
-    from ..synthesis.stable_manifold import cost_to_go_by_shooting
-
-    cert = S.certificate
-    plant, ric = S.plant, S.riccati
-    ham = hamiltonian_system(plant.problem)
-    t, x, u = solution.t, solution.x, solution.u
-    J_prev = None
-    history = [(float(solution.horizon), float(solution.cost),
-                float(solution.cost - solution.terminal_cost + _linear_tail(plant, ric, x[-1])),
-                float(np.linalg.norm(x[-1, 1:])))]
-    bound = np.inf
-    for T in cert.horizons:
-        guess = _continued(plant, ric, t, x, u, T)
-        if J_prev is None:  # from the 10-s solution: a collocation solve on the longer horizon first
-            ocp, _ = collocation_solvers(plant, ric, OCPSettings(
-                knots=int(round(cert.collocation_per_second * T)) + 1, horizon=T, screen_scheme=None, max_iter=500))
-            hs = ocp.solve(solution.s[0], (guess[0], np.array([plant.state_from_x(v) for v in guess[1]]), guess[2]),
-                           label=f"continued to {T:g} s")
-            guess = (hs.t, hs.x, hs.u)
-        sh = cost_to_go_by_shooting(ham, ric, x[0], horizon=T, segments=int(round(cert.segments_per_second * T)),
-                                    guess=guess, rtol=cert.rtol)
-        U = sh.cost - sh.terminal_cost + _linear_tail(plant, ric, sh.x[-1])
-        history.append((float(T), float(sh.cost), float(U), float(np.linalg.norm(sh.x[-1, 1:]))))
-        if J_prev is not None:
-            bound = max(abs(U - sh.cost), abs(sh.cost - J_prev)) / sh.cost
-        J_prev, t, x, u = sh.cost, sh.t, sh.x, sh.u
-        if bound <= cert.rel_tol:
-            break
-    return CertifiedOptimum(float(J_prev), float(history[-1][0]), float(bound), float(history[-1][2]),
-                            tuple(history), float(solution.cost))
-
-
 # --- the linear controller -----------------------------------------------------------------------------
 def _closed_loop_fn(S: TableSetting):
     import casadi as ca
@@ -584,7 +546,7 @@ def _optimum(S: TableSetting, s0: np.ndarray, s_opt: np.ndarray, shared=None) ->
     if S.certificate is not None:
         out["J_opt_terminal_10s"] = f * chosen.cost
         try:
-            c = certified_optimum(S, chosen)
+            c = certified_optimum(S.plant, S.riccati, chosen, S.certificate)
             out.update(J_opt=f * c.value, J_opt_best=f * c.value, horizon_certified=c.horizon,
                        truncation_bound=c.bound, J_opt_upper=f * c.upper,
                        certificate=[list(h) for h in c.history])
@@ -593,30 +555,30 @@ def _optimum(S: TableSetting, s0: np.ndarray, s_opt: np.ndarray, shared=None) ->
     return out
 
 
-def _solve_setting(S: TableSetting, s0: np.ndarray, s_exact: np.ndarray, shared=None, rounding=(0.0, 0.0)) -> dict:
+def _solve_setting(S: TableSetting, s0: np.ndarray, s_exact: np.ndarray, shared=None,
+                   rounding=(0.0, 0.0)) -> tuple[SettingResult, object]:
+    """One setting's row and the multi-start collocation result behind it (Table 1 shares it between settings)."""
     s_use = s_exact if S.sampled is not None else s0
     out = _optimum(S, s0, s_use, shared)
     out.update(_linear(S, s_use, rounding))
     out["ratio"] = out["J_opt"] / out["J_linear"]
     out["ratio_global"] = out.get("J_opt_best", out["J_opt"]) / out["J_linear"]
-    return out
+    multistart = out.pop("_multistart", None)
+    return SettingResult(**out), multistart
 
 
-def _solve_row(table: str, row: int, version: str) -> dict:
+def _solve_row(table: str, row: int, version: str) -> TableRow:
     inp = next(i for i in table_inputs(table) if i.row == row)
     settings = setup(table)
-    res = {"row": row, "a": inp.a, "b": inp.b}
     s0 = initial_state(table, inp, settings.stated.plant)
     s_exact = exact_circle_state(inp) if table == "t1" else s0
-    res["stated"] = _solve_setting(settings.stated, s0, s_exact)
-    shared = res["stated"].get("_multistart") if table == "t1" else None  # Table 1: the same optimal control problem
-    res["reproducing"] = _solve_setting(settings.reproducing, s0, s_exact, shared, inp.rounding)
-    for key in ("stated", "reproducing"):
-        res[key].pop("_multistart", None)
-    return res
+    stated, ms = _solve_setting(settings.stated, s0, s_exact)
+    shared = ms if table == "t1" else None  # Table 1: the same optimal control problem
+    reproducing, _ = _solve_setting(settings.reproducing, s0, s_exact, shared, inp.rounding)
+    return TableRow(row, inp.a, inp.b, stated, reproducing)
 
 
-def solve_row(table: str, row: int) -> dict:
+def solve_row(table: str, row: int) -> TableRow:
     """One row of a table under both settings (cached on disk, keyed by the code version).
 
     Parameters
@@ -628,9 +590,9 @@ def solve_row(table: str, row: int) -> dict:
 
     Returns
     -------
-    dict
-        ``row``, the printed state ``a``, ``b`` and, under ``"stated"`` and ``"reproducing"``, a dict of the row's
-        results (``J_opt``, ``J_linear``, ``ratio``, ``ratio_global``, diagnostics; an ``error...`` entry where a
+    TableRow
+        The printed state ``a``, ``b`` and the row's :class:`SettingResult` under ``stated`` and ``reproducing``
+        (``J_opt``, ``J_linear``, ``ratio``, ``ratio_global``, diagnostics; an ``error...`` field where a
         computation failed).
     """
     return cached_call(_solve_row, table, row, code_version(__name__))
@@ -667,7 +629,8 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
                            in_process=lambda t, r: is_cached(_solve_row, t, r, version))  # stored rows load here
     out = {}
     for key in ("stated", "reproducing"):
-        out[key] = pd.DataFrame([dict(r[key], row=r["row"], a=r["a"], b=r["b"]) for r in results]).set_index("row")
+        out[key] = pd.DataFrame([dict(r.setting(key).as_dict(), row=r.row, a=r.a, b=r.b)
+                                 for r in results]).set_index("row")
     return out
 
 

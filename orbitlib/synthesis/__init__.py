@@ -4,7 +4,11 @@
 * :mod:`~orbitlib.synthesis.nhim`: the splitting ``T + N^s + N^u`` and its rates (Theorems 1–2, Lemmas 5, 7)
 * :mod:`~orbitlib.synthesis.lamination`: the lamination ``L`` and ``V`` on it (Proposition 3)
 * :mod:`~orbitlib.synthesis.feedback`: the feedback ``u(x) = ubar(x, xi(x))`` of Theorem 3 and the HJE residual
-* :mod:`~orbitlib.synthesis.stable_manifold`: the cost-to-go by shooting on the Hamiltonian system
+* :mod:`~orbitlib.synthesis.polynomials`, :mod:`~orbitlib.synthesis.series`: the periodic power-series solution of the
+  HJE (eq. (6) [HJE_newCordinate]) over truncated polynomial algebra
+
+The cost-to-go by shooting on the Hamiltonian system, a second route to the optimum, is an optimal-control tool:
+:mod:`orbitlib.control.shooting`.
 
 Imports only :mod:`orbitlib.core` (and the errors and tools).
 """

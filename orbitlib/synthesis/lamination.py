@@ -364,41 +364,20 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     splittings = {} if splittings is None else splittings
     adapt = max(int(settings.adapt), 0)
     fine = settings.phases * 2 ** adapt  # the grid of phases that adaptive seeds are taken from
-    if fine not in splittings:
-        splittings[fine] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=fine)
-    sp = splittings[fine]
-    frame = stable_floquet_frame(sp)
-    E, mu, Lam = frame.F, frame.mu, frame.Lam
-    if seed_frame is not None:
-        E = np.asarray(seed_frame(E), dtype=float)
-    epsilon = settings.epsilon
-    if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
-        epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))
-    s_max = settings.s_max
-    if s_max is None:
-        s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
+    sp, E, mu, Lam = _stable_frame(ham, splittings, fine, seed_frame)
+    epsilon, s_max = _epsilon_and_s_max(settings, mu, T)
     theta_fine = sp.times[:-1]
     dirs = _directions(k, settings.directions)
     semi = radius * (epsilon / radius) ** (mu / mu.min()) if mu.size == k else np.full(k, epsilon)
     s_samples = 1 + 4 * ((settings.s_samples - 1 + 3) // 4)
     s_grid = np.linspace(0.0, s_max, s_samples)
-    lo = np.full(k, -np.inf) if settings.xa_lower is None else \
-        np.array([-np.inf if v is None else v for v in settings.xa_lower], float)
-    hi = np.full(k, np.inf) if settings.xa_upper is None else \
-        np.array([np.inf if v is None else v for v in settings.xa_upper], float)
+    lo, hi = _xa_box(settings, k)
     width = 1e-2 * max(radius, 1e-12)
     p = 2 if k == 2 else 1  # tangents integrated along: theta (and the direction angle for n = 3)
     dim = (2 * n + 1) * (1 + p)
-    m0, idx = 0, None
-    if previous is not None:
-        s_old, traj_old, idx_old = previous
-        m0 = len(s_old)
-        if not (1 < m0 < s_samples and traj_old.shape[1] == len(dirs)
-                and np.allclose(s_old, s_grid[:m0], rtol=1e-12, atol=0.0)):
-            m0 = 0  # not a prefix of this grid: integrate from the start
-        else:
-            idx = idx_old
+    m0, idx = _continued_prefix(previous, s_grid, len(dirs))
     if m0:  # continue the previous trajectories from their last samples
+        traj_old = previous[1]
         integ = _sweep_integrator(ham, lo, hi, radius, width, domain, p, s_grid[m0 - 1:] - s_grid[m0 - 1], settings)
         out = _integrate(integ, traj_old[:, :, -1, :].reshape(-1, dim), settings.threads)
         traj = np.concatenate([traj_old, out.reshape(traj_old.shape[0], len(dirs), -1, dim)], axis=2)
@@ -410,22 +389,94 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
             out = _integrate(integ, flat, settings.threads)
             return np.concatenate([flat[:, None, :], out], axis=1).reshape(len(where), len(dirs), -1, dim)
 
-        idx = np.arange(0, fine, 2 ** adapt)
-        traj = seeds(idx)
-        budget = (8 * settings.phases if settings.max_seeds is None else int(settings.max_seeds)) - len(idx)
-        for level in range(adapt):
-            new = _seeds_to_add(traj[..., :2 * n], idx, 2 ** (adapt - level - 1), fine, T, T / settings.phases,
-                                RADIUS_CAP * radius, budget)
-            if new.size == 0:
-                break
-            budget -= new.size
-            order = np.argsort(np.r_[idx, new])
-            idx, traj = np.r_[idx, new][order], np.concatenate([traj, seeds(new)])[order]
+        idx, traj = _adaptive_seeds(seeds, settings, adapt, fine, T, n, radius)
     theta = theta_fine[idx]
     raw = traj.copy()
     m = 2 * n + 1
     NQ, NV = traj[..., :2 * n].copy(), traj[..., 2 * n].copy()
     tangents = [traj[..., m * (j + 1):m * (j + 2)] for j in range(p)]  # (dq, dV) along each parameter
+    codes = _stop_codes(traj, NQ, n, lo, hi, width, radius, domain, domain_check)
+    cut = np.cumsum(codes > 0, axis=-1) > 0
+    NQ[cut], NV[cut] = np.nan, np.nan
+    for tg in tangents:
+        tg[cut] = np.nan
+    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents), (raw, idx)
+
+
+def _stable_frame(ham: HamiltonianSystem, splittings: dict, fine: int, seed_frame):
+    """The NHIM splitting of Gamma_0 on ``fine`` phases (cached in ``splittings``) and its Floquet frame of ``N^s``.
+
+    Returns ``(splitting, E, mu, Lam)``: the frame ``E`` (``seed_frame`` applied), its exponents and their matrix.
+    """
+    if fine not in splittings:
+        splittings[fine] = nhim_splitting(ham, invariant_circle(ham, 0.0), segments=fine)
+    sp = splittings[fine]
+    frame = stable_floquet_frame(sp)
+    E, mu, Lam = frame.F, frame.mu, frame.Lam
+    if seed_frame is not None:
+        E = np.asarray(seed_frame(E), dtype=float)
+    return sp, E, mu, Lam
+
+
+def _epsilon_and_s_max(settings: LaminationSettings, mu: np.ndarray, T: float) -> tuple[float, float]:
+    """The start's amplitude ``epsilon`` on the linear fibre and the backward time ``s_max`` to reach the radius."""
+    radius = settings.radius
+    epsilon = settings.epsilon
+    if epsilon is None:  # 1e-5, unless the fastest direction's semi-axis would then fall below 1e-9
+        epsilon = min(radius, max(1e-5, radius * (1e-9 / radius) ** (mu.min() / mu.max())))
+    s_max = settings.s_max
+    if s_max is None:
+        s_max = np.log(radius / epsilon) / max(float(np.min(mu)), 1e-3 / T)
+    return epsilon, s_max
+
+
+def _xa_box(settings: LaminationSettings, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``xa_lower <= xa <= xa_upper`` of the settings (``-inf``/``inf`` for no bound)."""
+    lo = np.full(k, -np.inf) if settings.xa_lower is None else \
+        np.array([-np.inf if v is None else v for v in settings.xa_lower], float)
+    hi = np.full(k, np.inf) if settings.xa_upper is None else \
+        np.array([np.inf if v is None else v for v in settings.xa_upper], float)
+    return lo, hi
+
+
+def _continued_prefix(previous: tuple | None, s_grid: np.ndarray, directions: int) -> tuple[int, np.ndarray | None]:
+    """``(m0, seeds)``: the samples of ``previous`` on a prefix of ``s_grid`` and their seeds, or ``(0, None)``."""
+    m0, idx = 0, None
+    if previous is not None:
+        s_old, traj_old, idx_old = previous
+        m0 = len(s_old)
+        if not (1 < m0 < len(s_grid) and traj_old.shape[1] == directions
+                and np.allclose(s_old, s_grid[:m0], rtol=1e-12, atol=0.0)):
+            m0 = 0  # not a prefix of this grid: integrate from the start
+        else:
+            idx = idx_old
+    return m0, idx
+
+
+def _adaptive_seeds(seeds, settings: LaminationSettings, adapt: int, fine: int, T: float, n: int,
+                    radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Seeds on every ``2**adapt``-th fine phase, then ``adapt`` rounds of midpoints where neighbours drift apart.
+
+    ``seeds(where)`` integrates the trajectories of the fine phases ``where``; returns the sorted seed indices and
+    their trajectories.
+    """
+    idx = np.arange(0, fine, 2 ** adapt)
+    traj = seeds(idx)
+    budget = (8 * settings.phases if settings.max_seeds is None else int(settings.max_seeds)) - len(idx)
+    for level in range(adapt):
+        new = _seeds_to_add(traj[..., :2 * n], idx, 2 ** (adapt - level - 1), fine, T, T / settings.phases,
+                            RADIUS_CAP * radius, budget)
+        if new.size == 0:
+            break
+        budget -= new.size
+        order = np.argsort(np.r_[idx, new])
+        idx, traj = np.r_[idx, new][order], np.concatenate([traj, seeds(new)])[order]
+    return idx, traj
+
+
+def _stop_codes(traj: np.ndarray, NQ: np.ndarray, n: int, lo: np.ndarray, hi: np.ndarray, width: float,
+                radius: float, domain, domain_check) -> np.ndarray:
+    """Per sample, why it is outside (0: inside; 7 radius cap, 6 box layer, 2 domain, 3 blow-up; the last wins)."""
     # outside: the boundary layer of the box or of the domain, after a failed integration, or (domain_check) a state
     # whose moving coordinates are not its own
     xa_all = NQ[..., 1:n]
@@ -446,11 +497,7 @@ def _sweep(ham: HamiltonianSystem, riccati, settings: LaminationSettings, domain
     codes[margin < 0.6 * width] = 6
     codes[off_domain] = 2
     codes[blown] = 3
-    cut = np.cumsum(codes > 0, axis=-1) > 0
-    NQ[cut], NV[cut] = np.nan, np.nan
-    for tg in tangents:
-        tg[cut] = np.nan
-    return _checks(ham, theta, dirs, s_grid, NQ, NV, epsilon, tol, codes, tangents), (raw, idx)
+    return codes
 
 
 def _integrate(integ: ca.Function, flat: np.ndarray, threads: int) -> np.ndarray:

@@ -756,18 +756,26 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     return t, coeffs, periodicity, mult, radii
 
 
+#: An order's residual is relative to the size of its terms, but that size is floored at this fraction of the quadratic
+#: order's: an order that vanishes exactly (a system without terms of that degree) would otherwise be judged by the
+#: ratio of two rounding errors (measured 1.7e-14 over 3.7e-14 for a linear system with its input on the phase).
+ORDER_SCALE_FLOOR = 1e-6
+
+
 def _order_residuals(problem, basis, taylor, interp: PeriodicInterpolant, degree: int, t_check: np.ndarray):
-    """``max |[H(x, dV/dx)]_j| / scale_j`` for ``j = 2..d`` at the check phases, from the interpolant alone."""
+    """``max |[H(x, dV/dx)]_j| / max(scale_j, ORDER_SCALE_FLOOR scale_2)`` for ``j = 2..d`` at the check phases, from
+    the interpolant alone."""
     k = problem.n - 1
     data = _phase_data(problem, taylor, basis, t_check)
     V = interp(t_check)
     p0 = interp(t_check, derivative=1)
     pa = np.stack([basis.diff(V, v) for v in range(k)], axis=1)
     H, scale = _hamiltonian_terms(basis, data, problem.R_inv, p0, pa, degree, scale=True)
+    floor = ORDER_SCALE_FLOOR * np.max(scale[:, basis.slice(2)])
     out = []
     for j in range(2, degree + 1):
         sj = basis.slice(j)
-        out.append(float(np.max(np.abs(H[:, sj])) / max(np.max(scale[:, sj]), 1e-300)))
+        out.append(float(np.max(np.abs(H[:, sj])) / max(np.max(scale[:, sj]), floor, 1e-300)))
     return tuple(out)
 
 

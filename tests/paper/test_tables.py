@@ -101,12 +101,12 @@ def test_ode45_port():
 
 def test_fig5_is_table2_row7_with_the_identified_weights():
     best, second = fig5_identification()[:2]
-    assert best["row"] == 7 and best["setting"] == "reproducing" and best["max_deviation"] < 1e-3
-    assert second["max_deviation"] > 0.05
+    assert best.row == 7 and best.setting == "reproducing" and best.max_deviation < 1e-3
+    assert second.max_deviation > 0.05
     curves = satellite_fig5_curves("reproducing")
     data = paper_fig5_data()
     for kind in ("linear", "nonlinear"):
-        assert np.max(np.abs(np.interp(data[kind][:, 0], curves["t"], curves[kind]) - data[kind][:, 1])) < 1e-3
+        assert np.max(np.abs(np.interp(data[kind][:, 0], curves.t, curves.input(kind)) - data[kind][:, 1])) < 1e-3
 
 
 def test_table_csv_files(tmp_path):
@@ -125,12 +125,12 @@ def test_cost_map_on_a_small_grid_with_another_joblib_backend(monkeypatch, tmp_p
     grid = (np.array([[0.0, 1.0], [0.3, 0.0]]), np.array([[0.5, 0.0], [-0.4, 3.0]]))
     m = cost_ratio_map("mass-spring", "stated", grid, backend="multiprocessing", progress=False)
     cache.memory.cache_clear()
-    assert m["ratio"].shape == (2, 2)
-    assert np.all(m["ratio"] <= 1 + 1e-6) and np.all(m["ratio"] > 0.3)
+    assert m.ratio.shape == (2, 2)
+    assert np.all(m.ratio <= 1 + 1e-6) and np.all(m.ratio > 0.3)
     with pytest.raises(InvalidSettingsError, match="not thread-safe|threads"):
         cost_ratio_map("mass-spring", "stated", grid, backend="threading", progress=False)
     default = cost_ratio_map("mass-spring", "stated", grid, progress=False)
-    assert np.array_equal(m["J_linear"], default["J_linear"]) and np.allclose(m["ratio"], default["ratio"], rtol=1e-12)
+    assert np.array_equal(m.J_linear, default.J_linear) and np.allclose(m.ratio, default.ratio, rtol=1e-12)
 
 
 def test_cost_map_on_a_dask_local_cluster_equals_the_default_backend(monkeypatch):
@@ -146,9 +146,9 @@ def test_cost_map_on_a_dask_local_cluster_equals_the_default_backend(monkeypatch
         monkeypatch.setenv("ORBITLIB_DASK_SCHEDULER", cluster.scheduler_address)  # as on a real cluster
         on_dask = cost_ratio_map("mass-spring", "stated", grid, progress=False)
     cache.memory.cache_clear()
-    assert np.isfinite(on_dask["ratio"]).all()
-    assert np.array_equal(on_dask["J_linear"], default["J_linear"])
-    assert np.array_equal(on_dask["J_opt"], default["J_opt"])
+    assert np.isfinite(on_dask.ratio).all()
+    assert np.array_equal(on_dask.J_linear, default.J_linear)
+    assert np.array_equal(on_dask.J_opt, default.J_opt)
 
 
 def test_a_converged_cost_continues_its_loop_and_equals_one_long_simulation():

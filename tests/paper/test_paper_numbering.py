@@ -19,7 +19,7 @@ from orbitlib.paper.numbering import (equation_numbers, equations_from_tex, floa
                                       load_paper_floats, load_paper_results, named_floats, named_results,
                                       results_from_tex)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAPER_TEX = Path(os.environ.get("ORBITLIB_PAPER_TEX", "/work/shared/paper/paper.tex"))
 RESULT_LABEL = re.compile(r"`((?:lemma|thm|prop|fact|dfn|prblm|rem):[\w-]+)`")
 
@@ -34,7 +34,7 @@ def _sources() -> dict[str, str]:
         captions = [c.get("metadata", {}).get("mystnb", {}).get("figure", {}).get("caption", "") for c in cells]
         out[p.relative_to(ROOT).as_posix()] = text + "\n" + "\n".join(captions)
     for p in sorted([*(ROOT / "orbitlib").rglob("*.py"), *(ROOT / "benchmarks").glob("*.py"),
-                     *(ROOT / "tests").glob("*.py")]):
+                     *(ROOT / "tests").rglob("*.py")]):
         if p.name != "test_paper_numbering.py":
             text = p.read_text()
             # adjacent string literals joined, so that a name split across two lines of a message is seen whole

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 VDP = ROOT / "examples" / "vanderpol.py"
 PHASE0 = 2.00861986087485  # gamma(0), from the analysis itself (checked below)
 

@@ -19,7 +19,7 @@ import pytest
 from orbitlib.errors import OutputFileError
 from orbitlib.tools.outputs import OutputFile, check_export_directory
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HOPF = (ROOT / "examples" / "hopf.py").read_text()
 
 

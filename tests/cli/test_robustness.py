@@ -26,7 +26,7 @@ from orbitlib.core.riccati import PeriodicLQ
 from perturbation import assert_tolerance_above_noise, spread_under_perturbation
 from processes import wait_for_cpu_seconds
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HOPF = (ROOT / "examples" / "hopf.py").read_text()
 
 

@@ -9,7 +9,7 @@ from orbitlib.paper import systems
 from orbitlib.control.collocation import GUESS_LABELS, SCHEMES, DirectCollocation, initial_guesses, multistart
 from orbitlib.errors import InvalidSettingsError, IpoptError
 from orbitlib.control.simulate import simulate_linear_feedback
-from orbitlib.synthesis.stable_manifold import adjoint_guess, cost_to_go_by_shooting
+from orbitlib.control.shooting import adjoint_guess, cost_to_go_by_shooting
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_license_matches_pyproject():
@@ -26,7 +26,7 @@ def test_citation_file_cites_the_paper_and_this_software():
 
 def test_no_notes_that_refer_to_the_issue_tracker():
     pattern = re.compile(r"\bissue\s*#?\d+|see the issue tracker|later stage \(see", re.I)
-    for path in list((ROOT / "orbitlib").rglob("*.py")) + list((ROOT / "tests").glob("*.py")) + \
+    for path in list((ROOT / "orbitlib").rglob("*.py")) + list((ROOT / "tests").rglob("*.py")) + \
             list((ROOT / "book").glob("*.md")) + list((ROOT / "notebooks").glob("*.ipynb")):
         if path.name == "test_repository.py":
             continue

@@ -16,24 +16,10 @@ import pytest
 import orbitlib as ol
 from orbitlib import examples
 from orbitlib.synthesis.series import solve_series
-from orbitlib.tools.codegen import export_feedback
+from orbitlib.tools.codegen import compile_exported, export_feedback
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GCC = shutil.which("gcc")
-
-MAIN_C = r"""
-#include <stdio.h>
-#include "orbit_feedback_loop.h"
-int main(void) {
-  double x[%(n)d], u[%(m)d];
-  while (1) {
-    for (int i = 0; i < %(n)d; ++i) if (scanf("%%lf", &x[i]) != 1) return 0;
-    if (orbit_feedback_eval(x, u)) return 2;
-    for (int i = 0; i < %(m)d; ++i) printf("%%.17g ", u[i]);
-    printf("\n");
-  }
-}
-"""
 
 
 @pytest.fixture(scope="module")
@@ -47,15 +33,10 @@ def series4():
 def test_generated_c_compiles_and_agrees_with_the_python_feedback(tmp_path, series4):
     problem, ser = series4
     ex = export_feedback(ser.casadi_feedback(), tmp_path, name="orbit_feedback")
-    (tmp_path / "main.c").write_text(MAIN_C % {"n": problem.n, "m": problem.m})
-    exe = tmp_path / "feedback"
-    subprocess.run([GCC, "-O2", "-o", str(exe), "main.c", ex.source.name, "-lm"], cwd=tmp_path, check=True,
-                   capture_output=True, text=True, timeout=120)
+    compiled = compile_exported(ex, flags=("-O2",), timeout=120)  # through <name>_eval of the loop header
     rng = np.random.default_rng(0)
     X = np.column_stack([rng.uniform(0, problem.period, 20), 0.3 * rng.normal(size=(20, problem.n - 1))])
-    out = subprocess.run([str(exe)], input="\n".join(" ".join(f"{v:.17g}" for v in x) for x in X) + "\n",
-                         capture_output=True, text=True, timeout=60, check=True).stdout
-    U_c = np.array([[float(v) for v in line.split()] for line in out.strip().splitlines()])
+    U_c = compiled(X)
     U_py = np.vstack([ser.feedback(x) for x in X])
     assert U_c.shape == (20, problem.m)
     assert np.max(np.abs(U_c - U_py)) <= 1e-12 * max(1.0, np.max(np.abs(U_py)))

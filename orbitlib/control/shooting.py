@@ -15,6 +15,7 @@ backward along a given state/input trajectory (e.g. a collocation solution or th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import casadi as ca
 import numpy as np
@@ -178,25 +179,65 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
     ShootingError
         Newton did not converge (the message gives the residual).
     """
-    problem = ham.problem
-    n = problem.n
+    n = ham.problem.n
     K = int(segments)
     h = horizon / K
     x_init = np.asarray(x_init, dtype=float).reshape(-1)
+    q, Jv, ode = _cost_augmented_ode(ham)
+    seg = _segment_flow(q, Jv, ode, n, h, rtol)
+    term_fn = _terminal_functions(riccati, n)
+    w = _initial_unknowns(ham, riccati, x_init, guess, term_fn, n, K, h)
+    residual = partial(_shooting_residual, seg=seg, term_fn=term_fn, x_init=x_init, n=n, K=K)
+    try:
+        sol = damped_newton(residual, w, tol=tol, max_iter=max_iter,
+                            converged=lambda v, r: np.max(np.abs(r)) <= tol * max(1.0, np.max(np.abs(v))))
+    except (RuntimeError, IntegrationError) as exc:
+        raise ShootingError(f"Hamiltonian shooting failed while integrating (the guess is too far): {exc}") from exc
+    w, r, it = sol.x, sol.residual, sol.iterations
+    res = float(np.max(np.abs(r)))
+    if not np.isfinite(res) or res > 1e3 * tol * max(1.0, np.max(np.abs(w))):
+        raise ShootingError(f"Hamiltonian shooting did not converge: residual {res:.3g} after {it} Newton steps; "
+                            "give a better guess (e.g. a collocation solution) or a shorter horizon")
+    Qn = _unpack_nodes(w, x_init, n, K)
+    ts, qs, cost = _dense_trajectory(q, Jv, ode, Qn, h, rtol, samples_per_segment)
+    term = float(term_fn(Qn[K, :n])[0])
+    uu = np.array(ham.ubar_fn.map(len(qs))(qs.T), dtype=float).T
+    H = np.array([ham.H(v) for v in qs])
+    return ShootingSolution(np.array(ts), qs[:, :n], qs[:, n:], uu, cost + term, term, res, it, float(horizon),
+                            float(np.max(np.abs(H - H[0]))))
+
+
+def _cost_augmented_ode(ham: HamiltonianSystem):
+    """``q = (x, p)``, the cost state ``J`` and ``(X_H(q), L(x, ubar(x, p)))``: eq. (7) with the running cost."""
+    problem = ham.problem
+    n = problem.n
     q = ca.SX.sym("q", 2 * n)
     Jv = ca.SX.sym("J")
     L = 0.5 * ca.mtimes([q[1:n].T, problem.Q_expr(q[0]), q[1:n]])
     ub = ham.ubar_fn(q)
     L = L + ca.mtimes([ub.T, ca.DM(problem.R), ub])
     ode = ca.vertcat(ham.vector_field_fn(q), L)
+    return q, Jv, ode
+
+
+def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float) -> ca.Function:
+    """``q -> (q(h), dq(h)/dq, cost over h)``: one shooting segment of the Hamiltonian flow (CVODES)."""
     integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol)
     qm = ca.MX.sym("q", 2 * n)
     out = integ(x0=ca.vertcat(qm, 0))["xf"]
-    seg = ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm), out[2 * n]])
+    return ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm), out[2 * n]])
+
+
+def _terminal_functions(riccati, n: int) -> ca.Function:
+    """``x -> (V_lin, dV_lin/dx, d2V_lin/dx2)`` of the terminal cost ``V_lin = 1/2 xa^T P(x0) xa``."""
     xs = ca.SX.sym("x", n)
-    term_fn = ca.Function("term", [xs], [_terminal_expr(riccati, xs), ca.gradient(_terminal_expr(riccati, xs), xs),
-                                         ca.hessian(_terminal_expr(riccati, xs), xs)[0]])
-    # initial guess at the nodes
+    return ca.Function("term", [xs], [_terminal_expr(riccati, xs), ca.gradient(_terminal_expr(riccati, xs), xs),
+                                      ca.hessian(_terminal_expr(riccati, xs), xs)[0]])
+
+
+def _initial_unknowns(ham: HamiltonianSystem, riccati, x_init: np.ndarray, guess, term_fn: ca.Function, n: int,
+                      K: int, h: float) -> np.ndarray:
+    """The initial unknowns ``(p_0, q_1..q_K)`` at the nodes: from the adjoint guess along ``guess``, or linear."""
     nodes = np.arange(K + 1) * h
     if guess is not None:
         gt, gx, gu = guess
@@ -208,50 +249,47 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
         Q0 = np.hstack([xg, np.stack([np.array(term_fn(v)[1], dtype=float).reshape(-1) for v in xg])])
     Q0[0, :n] = x_init
     # unknowns: p_0, q_1..q_K
-    w = np.r_[Q0[0, n:], Q0[1:].reshape(-1)]
+    return np.r_[Q0[0, n:], Q0[1:].reshape(-1)]
 
-    def unpack(w):
-        Qn = np.empty((K + 1, 2 * n))
-        Qn[0, :n] = x_init
-        Qn[0, n:] = w[:n]
-        Qn[1:] = w[n:].reshape(K, 2 * n)
-        return Qn
 
-    def residual(w):
-        Qn = unpack(w)
-        m = 2 * n * K + n
-        r = np.empty(m)
-        Jac = np.zeros((m, w.size))
-        for k in range(K):
-            qn, dq, _ = (np.array(v, dtype=float) for v in seg(Qn[k]))
-            r[2 * n * k:2 * n * (k + 1)] = qn.reshape(-1) - Qn[k + 1]
-            rows = slice(2 * n * k, 2 * n * (k + 1))
-            if k == 0:
-                Jac[rows, :n] = dq[:, n:]
-            else:
-                c0 = n + 2 * n * (k - 1)
-                Jac[rows, c0:c0 + 2 * n] = dq
-            c1 = n + 2 * n * k
-            Jac[rows, c1:c1 + 2 * n] -= np.eye(2 * n)
-        _, gV, HV = term_fn(Qn[K, :n])
-        r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
-        cK = n + 2 * n * (K - 1)
-        Jac[-n:, cK:cK + n] = -np.array(HV, dtype=float)
-        Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
-        return r, Jac
+def _unpack_nodes(w: np.ndarray, x_init: np.ndarray, n: int, K: int) -> np.ndarray:
+    """The node states ``q_0..q_K`` (``(K + 1, 2n)``) from the unknowns ``(p_0, q_1..q_K)`` and ``x(0)``."""
+    Qn = np.empty((K + 1, 2 * n))
+    Qn[0, :n] = x_init
+    Qn[0, n:] = w[:n]
+    Qn[1:] = w[n:].reshape(K, 2 * n)
+    return Qn
 
-    try:
-        sol = damped_newton(residual, w, tol=tol, max_iter=max_iter,
-                            converged=lambda v, r: np.max(np.abs(r)) <= tol * max(1.0, np.max(np.abs(v))))
-    except (RuntimeError, IntegrationError) as exc:
-        raise ShootingError(f"Hamiltonian shooting failed while integrating (the guess is too far): {exc}") from exc
-    w, r, it = sol.x, sol.residual, sol.iterations
-    res = float(np.max(np.abs(r)))
-    if not np.isfinite(res) or res > 1e3 * tol * max(1.0, np.max(np.abs(w))):
-        raise ShootingError(f"Hamiltonian shooting did not converge: residual {res:.3g} after {it} Newton steps; "
-                            "give a better guess (e.g. a collocation solution) or a shorter horizon")
-    # dense trajectory and cost
-    Qn = unpack(w)
+
+def _shooting_residual(w: np.ndarray, *, seg: ca.Function, term_fn: ca.Function, x_init: np.ndarray,
+                       n: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Residual and Jacobian of the shooting equations: continuity at the nodes, ``p(T) = dV_lin/dx (x(T))``."""
+    Qn = _unpack_nodes(w, x_init, n, K)
+    m = 2 * n * K + n
+    r = np.empty(m)
+    Jac = np.zeros((m, w.size))
+    for k in range(K):
+        qn, dq, _ = (np.array(v, dtype=float) for v in seg(Qn[k]))
+        r[2 * n * k:2 * n * (k + 1)] = qn.reshape(-1) - Qn[k + 1]
+        rows = slice(2 * n * k, 2 * n * (k + 1))
+        if k == 0:
+            Jac[rows, :n] = dq[:, n:]
+        else:
+            c0 = n + 2 * n * (k - 1)
+            Jac[rows, c0:c0 + 2 * n] = dq
+        c1 = n + 2 * n * k
+        Jac[rows, c1:c1 + 2 * n] -= np.eye(2 * n)
+    _, gV, HV = term_fn(Qn[K, :n])
+    r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
+    cK = n + 2 * n * (K - 1)
+    Jac[-n:, cK:cK + n] = -np.array(HV, dtype=float)
+    Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
+    return r, Jac
+
+
+def _dense_trajectory(q, Jv, ode, Qn: np.ndarray, h: float, rtol: float, samples_per_segment: int):
+    """Times, states ``q`` and running cost of the solution, integrated from each node over its segment."""
+    K, n = Qn.shape[0] - 1, Qn.shape[1] // 2
     ts, qs, cost = [0.0], [Qn[0]], 0.0
     dense = cvodes_integrator("dense", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
                               np.linspace(0, h, samples_per_segment + 1)[1:], rtol=rtol)
@@ -260,9 +298,4 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
         ts += list(k * h + np.linspace(0, h, samples_per_segment + 1)[1:])
         qs += list(outk[:2 * n].T)
         cost += float(outk[2 * n, -1])
-    qs = np.array(qs)
-    term = float(term_fn(Qn[K, :n])[0])
-    uu = np.array(ham.ubar_fn.map(len(qs))(qs.T), dtype=float).T
-    H = np.array([ham.H(v) for v in qs])
-    return ShootingSolution(np.array(ts), qs[:, :n], qs[:, n:], uu, cost + term, term, res, it, float(horizon),
-                            float(np.max(np.abs(H - H[0]))))
+    return ts, np.array(qs), cost

@@ -12,7 +12,7 @@ import pytest
 
 from orbitlib.tools.cache import _code_fingerprint, cache_dir, cached_call, dependency_closure, is_cached, memory
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_fingerprint_ignores_docstrings_and_comments_but_not_code():

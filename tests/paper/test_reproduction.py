@@ -10,8 +10,8 @@ import pytest
 from orbitlib.errors import InvalidSettingsError
 from orbitlib.paper.registry import (STATUSES, PaperValue, ReproductionTolerance, load_registry, load_tolerances,
                                      reproduced_verdict, tolerance_for, verdict)
-from orbitlib.paper.report import (REPORT_COLUMNS, Computed, build_report, group_summary, reproduced_summary,
-                                   write_report)
+from orbitlib.paper.providers import PROVIDERS, Computed, group_key
+from orbitlib.paper.report import REPORT_COLUMNS, build_report, group_summary, reproduced_summary, write_report
 
 
 @pytest.fixture(scope="module")
@@ -90,10 +90,27 @@ def test_reproduced_verdict():
 
 def test_a_number_no_setting_reproduces_is_unexplained_with_what_was_tried():
     reg = [PaperValue("t1.r01.J_linear", "Table 1 (mass-spring)", "", "", 100.0, 5e-5, None, "")]
-    rows = build_report(reg, {"t": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 95.0, "E6", "gain x 2")}})
+    rows = build_report(reg, {"t1": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 95.0, "E6", "gain x 2")}})
     assert rows[0].reproduced == "unexplained" and "tried: gain x 2" in rows[0].note
-    rows = build_report(reg, {"t": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 100.05, "E6")}})
+    rows = build_report(reg, {"t1": lambda r: {"t1.r01.J_linear": Computed(90.0, "n", 100.05, "E6")}})
     assert rows[0].reproduced == "under E6" and rows[0].status == "differs"
+
+
+def test_providers_answer_for_their_exact_group_only():
+    """A provider runs for the ids whose first component is its key exactly (a key "t" catches neither "t1." nor
+    "t2."), a group without a provider is "not-yet", and a provider returning another group's id is refused."""
+    from orbitlib.errors import InvalidSettingsError
+
+    assert group_key("t1.r01.J_linear") == "t1" and group_key("t10.r01") == "t10"
+    assert set(PROVIDERS) == {"ms", "sat", "t1", "t2", "fig5"}
+    reg = [PaperValue("t1.r01.J_linear", "g", "", "", 100.0, 5e-5, None, ""),
+           PaperValue("t2.r01.J_linear", "g", "", "", 100.0, 5e-5, None, "")]
+    calls = []
+    rows = build_report(reg, {"t": lambda r: calls.append(r) or {}, "t2": lambda r: {}})
+    assert not calls and [r.status for r in rows] == ["not-yet", "not-yet"]
+    reg = [PaperValue("t1.r01.J_linear", "g", "", "", 100.0, 5e-5, None, "")]
+    with pytest.raises(InvalidSettingsError, match="other groups"):
+        build_report(reg, {"t1": lambda r: {"t2.r01.J_linear": Computed(1.0, "n")}})
 
 
 def test_tolerance_kinds():
@@ -126,7 +143,7 @@ def test_the_book_sources_are_every_generated_file_the_pages_include(tmp_path, r
     from orbitlib.paper.figures import write_figures
     from orbitlib.reproduction import book_figures
 
-    book = Path(__file__).resolve().parents[1] / "book"
+    book = Path(__file__).resolve().parents[2] / "book"
     named = {m for page in book.glob("*.md") for m in re.findall(r"_generated/([\w./-]+\.\w+)", page.read_text())}
     assert "figures/fig6_bump.png" in named and "reproduction.csv" in named
     write_report(tmp_path, report)

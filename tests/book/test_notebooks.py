@@ -12,7 +12,7 @@ import pytest
 
 from orbitlib.tools.notebooks import execute_notebook, notebook_key
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 EXECUTED = ROOT / "book" / "notebooks"
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from orbitlib import errors
 
-PAGE = (Path(__file__).resolve().parents[1] / "book" / "errors.md").read_text()
+PAGE = (Path(__file__).resolve().parents[2] / "book" / "errors.md").read_text()
 
 
 def test_every_error_class_is_on_the_page_with_a_cause_and_a_remedy():

@@ -1,0 +1,150 @@
+"""CasADi conversion helpers shared by the core layer: a user's ``f(z)``, ``g(z)``, weights or coordinate change turned
+into SX columns and matrices with the shape checked, NaN-everywhere expressions caught, and large expressions with their
+common subexpressions shared.
+
+They sit below :mod:`orbitlib.core.system` (eq. (1) [controlSys]) and are used by it, by the cost weights
+(:mod:`orbitlib.core.problem`), the Hamiltonian (:mod:`orbitlib.core.hamiltonian`) and the plant
+(:mod:`orbitlib.control.plant`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InvalidSystemError
+
+__all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions"]
+
+
+def as_column(value, rows: int, what: str) -> ca.SX:
+    """Turn a list / array / CasADi value into an ``rows x 1`` SX column.
+
+    Parameters
+    ----------
+    value : array_like or casadi.SX or casadi.MX or casadi.DM
+        The ``rows`` entries (a row vector is transposed).
+    rows : int
+        The expected number of entries.
+    what : str
+        What the value is (e.g. ``"f(z)"``), for the error message.
+
+    Returns
+    -------
+    casadi.SX
+        The ``rows x 1`` column.
+
+    Raises
+    ------
+    InvalidSystemError
+        The value cannot be turned into a vector, or it does not have ``rows`` entries.
+    """
+    try:
+        if isinstance(value, (ca.SX, ca.MX, ca.DM)):
+            expr = ca.SX(value) if isinstance(value, ca.DM) else value
+        else:
+            seq = list(np.asarray(value, dtype=object).reshape(-1)) if not isinstance(value, (list, tuple)) else list(value)
+            expr = ca.vertcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in seq])
+    except Exception as exc:  # pragma: no cover - message path
+        raise InvalidSystemError(f"{what}: could not turn the returned value into a vector ({exc})") from exc
+    if expr.shape == (1, rows) and rows > 1:
+        expr = expr.T
+    if expr.shape != (rows, 1):
+        raise InvalidSystemError(f"{what} must return {rows} entries, got shape {expr.shape}")
+    return expr
+
+
+def as_matrix(value, rows: int, cols: int, what: str) -> ca.SX:
+    """Turn a nested list / array / CasADi value into a ``rows x cols`` SX matrix.
+
+    Parameters
+    ----------
+    value : array_like or casadi.SX or casadi.MX or casadi.DM
+        A nested list of ``rows`` rows with ``cols`` entries each, or a CasADi matrix.
+    rows, cols : int
+        The expected shape.
+    what : str
+        What the value is (e.g. ``"g(z)"``), for the error message.
+
+    Returns
+    -------
+    casadi.SX
+        The ``rows x cols`` matrix.
+
+    Raises
+    ------
+    InvalidSystemError
+        The value cannot be turned into a matrix, or its shape is not ``rows x cols``.
+    """
+    if isinstance(value, (ca.SX, ca.MX, ca.DM)):
+        expr = ca.SX(value) if isinstance(value, ca.DM) else value
+        if expr.shape == (rows * cols, 1) and cols == 1:
+            expr = expr
+    else:
+        try:
+            rows_list = list(value)
+            mat_rows = []
+            for r in rows_list:
+                if isinstance(r, (list, tuple, np.ndarray)):
+                    mat_rows.append(ca.horzcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in list(r)]))
+                else:
+                    mat_rows.append(ca.SX(r) if not isinstance(r, ca.SX) else r)
+            expr = ca.vertcat(*mat_rows)
+        except Exception as exc:  # pragma: no cover - message path
+            raise InvalidSystemError(f"{what}: could not turn the returned value into a matrix ({exc})") from exc
+    if expr.shape != (rows, cols):
+        raise InvalidSystemError(f"{what} must return a {rows}x{cols} matrix (nested list of {rows} rows "
+                                 f"with {cols} entries each), got shape {expr.shape}")
+    return expr
+
+
+def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
+    """Raise InvalidSystemError if an output entry of ``fn`` is NaN at every one of several random states.
+
+    ``math.sin(z)`` of a CasADi symbol silently returns ``nan`` (the symbol is converted to a float);
+    this catches such expressions, which are NaN everywhere, without rejecting ones with a restricted domain.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        A function of one vector argument (the state).
+    what : str
+        What ``fn`` is (e.g. ``"f(z)"``), for the error message.
+    seed : int, optional
+        Seed of the random states (six normal samples shifted by 0.5).
+
+    Raises
+    ------
+    InvalidSystemError
+        Some output entry is NaN at all sampled states.
+    """
+    rng = np.random.default_rng(seed)
+    n = fn.size1_in(0)
+    vals = np.stack([np.array(fn(rng.normal(size=n) + 0.5), dtype=float).reshape(-1) for _ in range(6)])
+    bad = np.all(np.isnan(vals), axis=0)
+    if np.any(bad):
+        raise InvalidSystemError(
+            f"{what} is NaN for every state (entries {np.flatnonzero(bad).tolist()}): a math or numpy function "
+            "probably turned a CasADi symbol into a number; write the model with casadi functions "
+            "(casadi.sin, casadi.sqrt, ...)")
+
+
+def shared_subexpressions(expr, threshold: int = 2000):
+    """``expr`` with its common subexpressions evaluated once (``casadi.cse``) when it is large.
+
+    Expressions through a numerically computed frame, whose Fourier series appear many times, are large; small
+    (closed-form) expressions are left as they are.
+
+    Parameters
+    ----------
+    expr : casadi.SX
+        The expression.
+    threshold : int, optional
+        The number of instructions above which ``casadi.cse`` is applied.
+
+    Returns
+    -------
+    casadi.SX
+        ``expr`` itself, or the same expression with shared subexpressions.
+    """
+    return ca.cse(expr) if ca.Function("e", ca.symvar(expr), [expr]).n_instructions() > threshold else expr

@@ -1,0 +1,22 @@
+"""Systems the paper does not treat: a gallery for tests, notebooks and the command line.
+
+* :mod:`~orbitlib.examples.gallery`: the Rayleigh oscillator (a stable limit cycle, numerically computed Hale
+  frame), a 3-state system with a stable planar limit cycle and an open-loop unstable, controllable third direction
+  (closed-form Hale frame), the same with a fourth, stable direction (n = 4), and an n = 2 problem whose value
+  function is known in closed form;
+* :mod:`~orbitlib.examples.cartpole`: the cart-pole (n = 4, m = 1, underactuated) with its pendulum swinging at a
+  chosen amplitude, an orbit of a conservative system selected by its energy, momentum and centre of mass, and its
+  lamination ``L`` (disk-cached).
+
+Every function is importable from here (``from orbitlib import examples; examples.cartpole_problem()``). The paper's
+own examples (mass-spring, satellite) are in :mod:`orbitlib.paper.systems`.
+"""
+
+from .cartpole import (CARTPOLE_PARAMETERS, cartpole_center_of_mass, cartpole_energy, cartpole_lamination,
+                       cartpole_momentum, cartpole_orbit, cartpole_problem, cartpole_system)
+from .gallery import (cubic_value_problem, hopf3_problem, hopf4_problem, hopf4_system, hopf_unstable_direction_system,
+                      rayleigh_system)
+
+__all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
+           "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
+           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination"]
