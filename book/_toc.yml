@@ -28,6 +28,7 @@ parts:
       - file: notebooks/11_three_state_system
       - file: notebooks/12_your_own_system
       - file: notebooks/13_cartpole
+      - file: notebooks/14_hybrid_orbits
   - caption: Reproducibility
     chapters:
       - file: reproducibility

@@ -46,6 +46,8 @@ from .core.linearization import LinearizationAlongOrbit, linearize
 from .core.monodromy import MonodromyResult, monodromy
 from .core.riccati import PeriodicLQ, PeriodicRiccatiSolution, solve_periodic_riccati
 from .core.hypotheses import HypothesisReport, check_hypotheses
+from .core.hybrid import HybridOrbit, HybridSystem, find_hybrid_orbit, poincare_multipliers, saltation_matrix
+from .core.hybrid_riccati import HybridRiccati, HybridTransverse, hybrid_riccati, hybrid_transverse
 from .synthesis.continuation import InvariantCircle, OrbitFamily, continue_family, invariant_circle
 from .synthesis.nhim import NHIMSplitting, nhim_splitting
 from .synthesis.lamination import Lamination, LaminationRegion, LaminationSettings, compute_lamination
@@ -57,7 +59,7 @@ from .control.simulate import (ClosedLoopResult, converged_linear_cost, simulate
                                simulate_state_feedback)
 from .control.collocation import DirectCollocation, MultiStartResult, OCPSettings, OCPSolution, multistart
 from .control.costs import CostComparison, compare_costs
-from .analysis import SystemAnalysis, analyse_system
+from .analysis import HybridAnalysis, SystemAnalysis, analyse_system
 
 __version__ = "0.2.0"
 
@@ -67,6 +69,9 @@ __all__ = [
     "orbit_from_function", "MovingFrame", "hale_frame", "transverse_system", "HamiltonianSystem",
     "hamiltonian_system", "LinearizationAlongOrbit", "linearize", "MonodromyResult", "monodromy", "PeriodicLQ",
     "PeriodicRiccatiSolution", "solve_periodic_riccati", "HypothesisReport", "check_hypotheses",
+    # hybrid orbits (impacts)
+    "HybridSystem", "HybridOrbit", "find_hybrid_orbit", "saltation_matrix", "poincare_multipliers",
+    "HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati",
     # synthesis
     "InvariantCircle", "OrbitFamily", "continue_family", "invariant_circle", "NHIMSplitting", "nhim_splitting",
     "Lamination", "LaminationRegion", "LaminationSettings", "compute_lamination", "LaminationFeedback",
@@ -76,7 +81,7 @@ __all__ = [
     "converged_linear_cost", "DirectCollocation", "OCPSettings", "OCPSolution", "MultiStartResult", "multistart",
     "CostComparison", "compare_costs",
     # the whole pipeline in one call
-    "SystemAnalysis", "analyse_system",
+    "SystemAnalysis", "HybridAnalysis", "analyse_system",
     # errors
     *_errors_all,
 ]

@@ -28,6 +28,10 @@ __all__ = ["SystemAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EX
 
 CONVENTIONS = "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"
 STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati")
+#: The stages of a hybrid system (one impact per period).
+HYBRID_STAGES = ("hybrid orbit", "multipliers three ways", "transverse jump", "hybrid Riccati")
+HYBRID_CONVENTIONS = (CONVENTIONS + "; time from 0+ just after the impact to T- just before the next; "
+                      "xa(0+) = Pi xa(T-), Pi = Z(0+)^T Xi Z(T-)")
 
 
 def _complex_list(values) -> list:
@@ -302,10 +306,12 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
 
     Parameters
     ----------
-    system : ControlSystem
-        The system (eq. (1) [controlSys]).
+    system : ControlSystem or HybridSystem
+        The system (eq. (1) [controlSys]), or a hybrid system with impacts
+        (:class:`~orbitlib.core.hybrid.HybridSystem`: its orbit, multipliers, transverse jump and hybrid Riccati
+        solution are computed, :class:`HybridAnalysis`).
     z_guess : array_like
-        A state near the periodic orbit.
+        A state near the periodic orbit (for a hybrid system: just after an impact).
     period_guess : float
         A guess of its period.
     Q, R : array_like
@@ -340,8 +346,8 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
 
     Returns
     -------
-    SystemAnalysis
-        Every stage's result; :meth:`SystemAnalysis.as_dict` gives the JSON of the command line.
+    SystemAnalysis or HybridAnalysis
+        Every stage's result; ``as_dict()`` gives the JSON of the command line.
 
     Raises
     ------
@@ -357,6 +363,12 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     from .core.problem import OrbitalProblem, QuadraticCost
     from .core.riccati import solve_periodic_riccati
 
+    from .core.hybrid import HybridSystem
+
+    if isinstance(system, HybridSystem):
+        _no_hybrid_options(continuation=continuation, compare_from=compare_from, export_dir=export_dir)
+        return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
+                               progress=progress, progress_file=progress_file, on_stage=on_stage)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
     clock = _StageClock(len(STAGES), progress, progress_file or sys.stderr, on_stage)
@@ -397,3 +409,133 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
         clock.close()
     parts["timings"] = clock.timings()
     return SystemAnalysis(**parts)
+
+
+def _no_hybrid_options(**options) -> None:
+    """:class:`~orbitlib.errors.InvalidSettingsError` for the options a hybrid system does not take yet."""
+    from .errors import InvalidSettingsError
+
+    given = sorted(k for k, v in options.items() if v is not None and v is not False)
+    if given:
+        raise InvalidSettingsError(f"{', '.join(given)}: not available for hybrid systems yet (the orbit, its "
+                                   "multipliers, the transverse jump and the hybrid Riccati solution are)")
+
+
+@dataclass(frozen=True)
+class HybridAnalysis:
+    """The stages of :func:`analyse_system` for a hybrid system with one impact per period.
+
+    Attributes
+    ----------
+    name : str
+        The system's name.
+    system : HybridSystem
+        The flow, the guard and the reset.
+    orbit : HybridOrbit
+        The hybrid periodic orbit, its impact (saltation matrix) and its monodromy ``Xi Phi``.
+    poincare_multipliers : numpy.ndarray
+        The multipliers of a finite-difference Poincare map (the independent check).
+    transverse : HybridTransverse
+        Hale's frame on both sides of the impact, the transverse jump ``Pi`` and the hybrid Hamiltonian monodromy.
+    riccati : HybridRiccati
+        The stabilizing solution of the hybrid periodic Riccati equation with its jump.
+    settings : dict
+        ``segments``, ``rtol``.
+    timings : dict
+        Wall-clock seconds per stage and in all.
+    """
+
+    name: str
+    system: object = field(repr=False)
+    orbit: object = field(repr=False)
+    poincare_multipliers: object = field(repr=False)
+    transverse: object = field(repr=False)
+    riccati: object = field(repr=False)
+    settings: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """The JSON of ``python -m orbitlib analyse`` for a hybrid system file (without its ``status``).
+
+        Returns
+        -------
+        dict
+            The keys of a smooth system's JSON (``period``, ``floquet_multipliers``, ``hamiltonian_multipliers``,
+            ``riccati``) and ``impacts``, ``multiplier_checks``, ``transverse_jump``.
+        """
+        return _hybrid_as_dict(vars(self))
+
+
+def _impact_dict(impact) -> dict:
+    return {"time": impact.time, "z_minus": impact.z_minus.tolist(), "z_plus": impact.z_plus.tolist(),
+            "guard_speed": impact.guard_speed, "transversality": impact.transversality,
+            "saltation": impact.saltation.tolist()}
+
+
+def _hybrid_as_dict(parts: dict) -> dict:
+    """The JSON of the hybrid stages in ``parts`` (those computed so far)."""
+    system = parts["system"]
+    out: dict = {"system": parts["name"], "n": system.n, "m": system.m, "hybrid": True,
+                 "conventions": HYBRID_CONVENTIONS, "settings": parts["settings"]}
+    orbit = parts.get("orbit")
+    if orbit is not None:
+        out["period"] = orbit.period
+        out["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
+        out["orbit_closure_error"] = orbit.closure_error
+        out["impacts"] = [_impact_dict(orbit.impact)]
+    tr, fd = parts.get("transverse"), parts.get("poincare_multipliers")
+    if tr is not None:
+        mono = orbit.floquet_multipliers[1:]
+        lam = tr.hamiltonian_multipliers
+        k = system.n - 1
+        out["multiplier_checks"] = {"poincare_map_difference": float(np.abs(fd - mono).max()),
+                                    "transverse_product_difference": float(np.abs(tr.transverse_multipliers
+                                                                                 - mono).max()),
+                                    "trivial_eigenvector_error": orbit.trivial_multiplier_error}
+        out["transverse_jump"] = {"Pi": tr.jump.tolist(), "frame_error": tr.frame_error}
+        out["hamiltonian_multipliers"] = _complex_list(lam)
+        out["symplecticity_error"] = tr.symplecticity_error
+        out["monodromy"] = {"reciprocal_pair": {"value": float(np.abs(np.abs(lam[:k]) * np.abs(lam[::-1][:k])
+                                                                      - 1).max()), "bound": 1e-8}}
+    ric = parts.get("riccati")
+    if ric is not None:
+        tr_P = ric.trace
+        out["riccati"] = {"trace_min": float(tr_P.min()), "trace_max": float(tr_P.max()),
+                          "trace_mean": float(np.trapezoid(tr_P, ric.times) / ric.times[-1]),
+                          "jump_residual": ric.jump_residual, "residual": ric.sweep_difference,
+                          "backward_sweeps": ric.sweeps,
+                          "closed_loop_multipliers": _complex_list(ric.closed_loop_multipliers),
+                          "P0": ric.P[0].tolist(), "P_minus": ric.P[-1].tolist()}
+        out["hypotheses"] = {"messages": ["stabilizable and detectable across the impact: the stable subspace of the "
+                                          "hybrid Hamiltonian monodromy is a graph over xa"]}
+    if parts.get("timings"):
+        out["timings"] = parts["timings"]
+    return out
+
+
+def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol, progress, progress_file,
+                    on_stage) -> HybridAnalysis:
+    """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``)."""
+    from .core.hybrid import find_hybrid_orbit, poincare_multipliers
+    from .core.hybrid_riccati import hybrid_riccati, hybrid_transverse
+    from .core.problem import QuadraticCost
+
+    parts: dict = {"name": name or system.name, "system": system, "settings": {"segments": segments, "rtol": rtol}}
+    clock = _StageClock(len(HYBRID_STAGES), progress, progress_file or sys.stderr, on_stage)
+    try:
+        with clock(HYBRID_STAGES[0]):
+            parts["orbit"] = find_hybrid_orbit(system, z_guess, period_guess, segments=max(4, segments // 4),
+                                               rtol=rtol)
+        with clock(HYBRID_STAGES[1]):
+            parts["poincare_multipliers"] = poincare_multipliers(parts["orbit"])
+        with clock(HYBRID_STAGES[2]):
+            parts["transverse"] = hybrid_transverse(parts["orbit"], QuadraticCost(Q, R), rtol=rtol)
+        with clock(HYBRID_STAGES[3]):
+            parts["riccati"] = hybrid_riccati(parts["transverse"], rtol=rtol)
+    except OrbitlibError as exc:
+        exc.partial = _hybrid_as_dict(parts)
+        raise
+    finally:
+        clock.close()
+    parts["timings"] = clock.timings()
+    return HybridAnalysis(**parts)

@@ -5,6 +5,12 @@
 constant, acting on ``xa`` in Hale's orthonormal moving frame), ``R`` (``m x m``), ``z_guess`` (a state near
 the orbit) and ``period_guess``. Conventions: physical time, cost ``int 1/2 xa^T Q xa + u^T R u dt``.
 
+A file that also defines ``guard(z)`` (positive during the flow, 0 at the impact) and ``reset(z)`` (the state just
+after the impact from the one just before) is a hybrid system with impacts (:class:`orbitlib.core.hybrid.HybridSystem`;
+``z_guess`` then a state just after an impact, ``period_guess`` the flight time): the JSON has the same keys
+(``period``, ``floquet_multipliers`` with the trivial 1, ``hamiltonian_multipliers``, ``riccati``) plus ``impacts``
+(time, states before and after, guard speed, saltation matrix), ``multiplier_checks`` and ``transverse_jump``.
+
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
 ``Gamma(e)`` on ``H = e`` (Proposition 2; negative values may be given as ``--continuation=-0.1,0.1`` or
 ``--continuation -0.1,0.1``); ``--compare-from z1,...,zn`` adds ``costs`` from that state: ``J_linear`` (PRE
@@ -53,6 +59,12 @@ REQUIRED = {
     "R": "the m x m input weight",
     "z_guess": "a state near the periodic orbit",
     "period_guess": "a guess of the orbit's period",
+}
+
+#: Optional, together: a hybrid system with impacts (z_guess is then a state just after an impact).
+HYBRID = {
+    "guard": "guard(z), positive during the flow and 0 at the impact",
+    "reset": "reset(z), the state just after the impact from the one just before",
 }
 
 
@@ -123,8 +135,18 @@ def load_system_file(path: str | Path) -> dict:
         raise SystemFileError(f"{path}: z_guess must have n = {n} entries, got {z_guess.size}")
     if period <= 0:
         raise SystemFileError(f"{path}: period_guess must be positive, got {period:g}")
-    return {"n": n, "m": m, "f": ns["f"], "g": ns["g"], "Q": Q, "R": R, "z_guess": z_guess, "period_guess": period,
+    spec = {"n": n, "m": m, "f": ns["f"], "g": ns["g"], "Q": Q, "R": R, "z_guess": z_guess, "period_guess": period,
             "name": str(ns.get("name", path.stem))}
+    hybrid = [k for k in HYBRID if k in ns]
+    if hybrid:
+        if len(hybrid) != len(HYBRID):
+            raise SystemFileError(f"{path} defines {hybrid[0]!r} but not {next(k for k in HYBRID if k not in ns)!r}: a "
+                                  f"hybrid system needs both ({'; '.join(HYBRID.values())})")
+        for k in HYBRID:
+            if not callable(ns[k]):
+                raise SystemFileError(f"{path}: {k} must be a function of z")
+        spec.update({k: ns[k] for k in HYBRID})
+    return spec
 
 
 def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
@@ -178,6 +200,10 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     from .core.system import ControlSystem
 
     system = ControlSystem(spec["f"], spec["g"], spec["n"], spec["m"], spec["name"])
+    if "guard" in spec:
+        from .core.hybrid import HybridSystem
+
+        system = HybridSystem(system, spec["guard"], spec["reset"], spec["name"])
     return analyse_system(system, spec["z_guess"], spec["period_guess"], spec["Q"], spec["R"], name=spec["name"],
                           continuation=continuation, compare_from=compare_from, feedback=feedback, degree=degree,
                           export_dir=export_dir, segments=segments, rtol=rtol, transient=transient,
@@ -199,6 +225,10 @@ def _summary(res: dict) -> str:
     if r:
         lines.append(f"  P(t): trace in [{r['trace_min']:.6g}, {r['trace_max']:.6g}], mean {r['trace_mean']:.6g}; "
                      f"residual {r['residual']:.2e}; closed-loop multipliers {fmt(r['closed_loop_multipliers'])}")
+    for imp in res.get("impacts", []):
+        lines.append(f"  impact at t = {imp['time']:.10g}: guard speed {imp['guard_speed']:.4g}, transversality "
+                     f"{imp['transversality']:.3g}; multipliers checked by a Poincare map to "
+                     f"{res['multiplier_checks']['poincare_map_difference']:.1e}")
     for c in res.get("continuation", {}).get("circles", []):
         lines.append(f"  Gamma(e = {c['e']:g}): tau = {c['tau']:.10g}" if c["tau"] is not None
                      else f"  Gamma(e = {c['e']:g}): not computed ({c['error']})")

@@ -20,6 +20,10 @@ __all__ = [
     "RiccatiAccuracyError",
     "IntegrationError",
     "IpoptError",
+    "ImpactError",
+    "GrazingImpactError",
+    "ZenoError",
+    "SingularResetError",
     "CompilationError",
     "ShootingError",
     "ContinuationError",
@@ -55,6 +59,24 @@ class OrbitNotClosedError(OrbitlibError):
     def __init__(self, message: str, closure_error: float | None = None):
         super().__init__(message)
         self.closure_error = closure_error
+
+
+class ImpactError(OrbitlibError):
+    """A hybrid system's impact is not where a hybrid orbit needs it: the guard is never reached within the bounded
+    time, the flow crosses the guard before the orbit's impact, or the reset lands where ``guard <= 0``."""
+
+
+class GrazingImpactError(ImpactError):
+    """The flow meets the guard tangentially (``Dguard f -> 0``): the saltation matrix is unbounded."""
+
+
+class ZenoError(ImpactError):
+    """Impacts accumulate: the flight times between them shrink geometrically towards 0 (Zeno behaviour)."""
+
+
+class SingularResetError(ImpactError):
+    """The transverse jump ``Pi`` of a hybrid orbit is (near) singular, so the jump of the Hamiltonian system
+    ``(xa, pa) -> (Pi xa, Pi^-T pa)`` does not exist (a rank-deficient reset, e.g. massless legs)."""
 
 
 class OrbitIsEquilibriumError(OrbitlibError):

@@ -15,6 +15,18 @@ The linearization ``calH(t)``, ``P(t)`` and every monodromy matrix refer to this
   Floquet multipliers are the same, while ``H_1 = T H`` and ``p_s = T p0``.
 
 :func:`normalise` builds the normalised problem; the tests check these relations.
+
+**Hybrid orbits (impacts).** A hybrid periodic orbit (:mod:`orbitlib.core.hybrid`) is timed from ``0+``, just after
+an impact, to ``T-``, just before the next; ``T`` is the flight time. Hale's frame ``Z(t)`` is transported along the
+flight from ``Z(0+)`` (an orthonormal basis of ``f(z(0+))``'s complement) to ``Z(T-)``; the two ends are
+different frames, joined by the **transverse jump**
+
+* ``xa(0+) = Pi xa(T-)``, ``Pi = Z(0+)^T Xi Z(T-)`` with ``Xi`` the saltation matrix of the impact (the part of
+  ``Xi`` along ``f+`` is the impact-time shift, a change of phase, and drops out);
+* for the costate ``pa(0+) = Pi^-T pa(T-)`` (the jump is symplectic), so ``P(T-) = Pi^T P(0+) Pi``.
+
+Manchester et al. (IJRR 2011) align the section at the impact with the guard instead: the open-loop multipliers
+agree, ``P`` and the gains do not, since ``Q`` then weighs other coordinates (:mod:`orbitlib.core.hybrid_riccati`).
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ from .checks import finite_vector, nonnegative_float, positive_float, positive_i
 from .periodic_qr import product_eigenvalues
 from .system import ControlSystem
 
-__all__ = ["PeriodicOrbit", "find_periodic_orbit", "orbit_from_function"]
+__all__ = ["PeriodicOrbit", "find_periodic_orbit", "orbit_from_function", "flow_map"]
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,22 @@ class PeriodicOrbit:
         return float(abs(self.floquet_multipliers[0] - 1.0))
 
 
-def _flow_function(system: ControlSystem, rtol: float) -> ca.Function:
-    """``(z, h) -> phi_h(z)``: the unforced flow over duration ``h`` (normalised time in [0, 1])."""
+def flow_map(system: ControlSystem, rtol: float) -> ca.Function:
+    """``(z, h) -> (phi_h(z), D_z phi_h(z), d phi_h(z) / dh)``: the unforced flow over a duration ``h`` and its
+    derivatives (CVODES in normalised time ``s`` in ``[0, 1]``, ``z' = h f(z)``).
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The system (its drift ``f``).
+    rtol : float
+        CVODES' relative tolerance.
+
+    Returns
+    -------
+    casadi.Function
+        ``(z, h) -> (phi, D_z phi, d phi / dh)``.
+    """
     n = system.n
     z = ca.SX.sym("z", n)
     h = ca.SX.sym("h")
@@ -532,7 +546,7 @@ def _after_transient(system: ControlSystem, z_guess: np.ndarray, period_guess: f
             z_guess = integrate(lambda z: system.functions[0](z), z_guess,
                                 [0.0, transient_periods * period_guess], rtol=rtol)[-1]
             f_ref = system.drift(z_guess)
-        phi = _flow_function(system, rtol)
+        phi = flow_map(system, rtol)
     except IntegrationError as exc:
         raise OrbitNotClosedError(f"the flow from z_guess could not be integrated over the transient: {exc}") from exc
     return z_guess, f_ref, phi

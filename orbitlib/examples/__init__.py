@@ -6,7 +6,9 @@
   function is known in closed form;
 * :mod:`~orbitlib.examples.cartpole`: the cart-pole (n = 4, m = 1, underactuated) with its pendulum swinging at a
   chosen amplitude, an orbit of a conservative system selected by its energy, momentum and centre of mass, and its
-  lamination ``L`` (disk-cached).
+  lamination ``L`` (disk-cached);
+* :mod:`~orbitlib.examples.walkers`: hybrid systems with impacts, the rimless wheel with an ankle torque (its
+  passive gait in closed form) and the compass gait with a hip torque.
 
 Every function is importable from here (``from orbitlib import examples; examples.cartpole_problem()``). The paper's
 own examples (mass-spring, satellite) are in :mod:`orbitlib.paper.systems`.
@@ -16,7 +18,9 @@ from .cartpole import (CARTPOLE_PARAMETERS, cartpole_center_of_mass, cartpole_en
                        cartpole_momentum, cartpole_orbit, cartpole_problem, cartpole_system)
 from .gallery import (cubic_value_problem, hopf3_problem, hopf4_problem, hopf4_system, hopf_unstable_direction_system,
                       rayleigh_system)
+from .walkers import compass_gait, rimless_wheel, rimless_wheel_reference
 
 __all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
            "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
-           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination"]
+           "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination", "rimless_wheel",
+           "rimless_wheel_reference", "compass_gait"]

@@ -113,7 +113,7 @@ class Fig5Curves:
         Returns
         -------
         numpy.ndarray
-            The input on :attr:`t`.
+            The input on ``t``.
 
         Raises
         ------

@@ -1,0 +1,374 @@
+"""The linear theory of a hybrid periodic orbit in transverse coordinates: Hale's frame on each side of the impact,
+the transverse jump ``Pi``, the hybrid linearized Hamiltonian system and the hybrid periodic Riccati equation.
+
+Along the flight ``[0+, T-]`` the frame ``Z(t)`` (``n x (n-1)``, orthonormal, ``Z^T f = 0``) is Hale's: transported
+by ``Z' = (e' e^T - e e'^T) Z`` with ``e = f / |f|`` (eq. (3) [def_trafo_Hale]), so ``Z'^T Z = 0`` and the
+transverse linearization is ``A(t) = Z^T Df Z``, ``B(t) = Z^T g`` (eq. (4) [controlSys_transformed] linearized).
+The frame starts at ``Z(0+)``, an orthonormal basis of ``f(z0)``'s complement, and ends at ``Z(T-)``. The impact
+maps a perturbation ``dz-`` to ``Xi dz-`` (:func:`~orbitlib.core.hybrid.saltation_matrix`); in transverse
+coordinates this is the **transverse jump** (stated in :mod:`orbitlib.core.conventions`)::
+
+    xa(0+) = Pi xa(T-),    Pi = Z(0+)^T Xi Z(T-)
+
+(the part of ``Xi`` along ``f+`` is a phase shift and drops out). ``Pi Phi_a(T-, 0+)``, with the flight's
+transverse transition ``Phi_a = Z(T-)^T Phi Z(0+)``, equals ``Z(0+)^T M Z(0+)``: its eigenvalues are the Poincare
+map's multipliers. With the cost ``int 1/2 xa^T Q xa + u^T R u dt`` the Hamiltonian system of the flight is
+eq. (8) [lin_hamiltoniansys], ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``, ``Rbar = 1/2 B R^-1 B^T``, and the impact the
+symplectic jump ``(xa, pa) -> (Pi xa, Pi^-T pa)``; the hybrid periodic Riccati equation (Manchester, Mettin, Iida &
+Tedrake, IJRR 30(3), 2011) is eq. (11) [p1Riccati] on the flight with the jump condition::
+
+    -P' = A^T P + P A - P Rbar P + Q  on (0+, T-),    P(T-) = Pi^T P(0+) Pi.
+
+:func:`hybrid_riccati` solves it from the stable subspace of the hybrid Hamiltonian monodromy and cross-checks it by
+a backward sweep of the Riccati equation over periods.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from ..errors import (IntegrationError, InvalidCostError, MultiplierAccuracyError, NotStabilizableError, RiccatiAccuracyError,
+                      SingularResetError, UnitCircleMultiplierError)
+from ..tools.interrupt import interruptible
+from .checks import positive_int, require_instance
+from .hybrid import HybridOrbit
+from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
+from .problem import QuadraticCost, as_weight
+
+__all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati"]
+
+#: ``sigma_min(Pi) / |Xi|`` below this: the transverse jump is singular (no Hamiltonian jump).
+SINGULAR_RESET_TOL = 1e-8
+
+
+def _weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The constant ``Q`` (``k x k``) and ``R`` (``m x m``) of ``cost``, or :class:`~orbitlib.errors.InvalidCostError`."""
+    if callable(cost.Q):
+        raise InvalidCostError("a hybrid orbit takes a constant Q (a phase-dependent Q(x0) is not supported yet)")
+    Q, R = as_weight(cost.Q, "Q"), cost.R_array()
+    if Q.shape != (k, k) or R.shape != (m, m):
+        raise InvalidCostError(f"Q must be {k} x {k} (on xa) and R {m} x {m}, got {Q.shape} and {R.shape}")
+    return Q, R
+
+
+def _frame_and_hamiltonian_ode(orbit: HybridOrbit, Q: np.ndarray, R: np.ndarray):
+    """The flight's ODE in normalised time ``s`` in ``[0, 1]``: ``z`` (flow), ``Z`` (Hale's transport) and the
+    Hamiltonian transition ``Y`` of ``Ham(t)``; returns ``(state symbol, ode, k)``."""
+    system = orbit.system.flow
+    n, k = system.n, system.n - 1
+    f_fn, g_fn = system.functions
+    Df_fn = system.drift_jacobian_fn
+    w = ca.SX.sym("w", n + n * k + 4 * k * k)
+    z, Z, Y = w[:n], ca.reshape(w[n:n + n * k], n, k), ca.reshape(w[n + n * k:], 2 * k, 2 * k)
+    f, Df = f_fn(z), Df_fn(z)
+    nf = ca.norm_2(f)
+    e = f / nf
+    de = (ca.mtimes(Df, f) - e * ca.mtimes(e.T, ca.mtimes(Df, f))) / nf
+    dZ = ca.mtimes(ca.mtimes(de, e.T) - ca.mtimes(e, de.T), Z)
+    A = ca.mtimes([Z.T, Df, Z])
+    B = ca.mtimes(Z.T, g_fn(z))
+    Rbar = 0.5 * ca.mtimes([B, ca.DM(np.linalg.inv(R)), B.T])
+    Ham = ca.vertcat(ca.horzcat(A, -Rbar), ca.horzcat(-ca.DM(Q), -A.T))
+    T = orbit.period
+    ode = T * ca.vertcat(f, ca.vec(dZ), ca.vec(ca.mtimes(Ham, Y)))
+    return w, ode, k, (z, Z, A, Rbar)
+
+
+def _complement_basis(v: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of the orthogonal complement of ``v`` (``n x (n-1)``), right-handed with ``v``."""
+    e = v / np.linalg.norm(v)
+    basis = np.linalg.svd(e[None, :])[2][1:].T
+    if np.linalg.det(np.column_stack([e, basis])) < 0:
+        basis[:, -1] *= -1
+    return basis
+
+
+@dataclass(frozen=True)
+class HybridTransverse:
+    """The orbit in transverse coordinates: Hale's frame along the flight, the transverse jump and the hybrid
+    Hamiltonian monodromy.
+
+    Attributes
+    ----------
+    orbit : HybridOrbit
+        The orbit.
+    cost : QuadraticCost
+        ``Q`` (``(n-1) x (n-1)``, on ``xa``) and ``R`` (``m x m``).
+    times : numpy.ndarray
+        Sample times of the flight, ``0`` to ``T``.
+    frames : numpy.ndarray
+        ``Z(t)`` at ``times``, shape ``(len(times), n, n - 1)``: ``frames[0] = Z(0+)``, ``frames[-1] = Z(T-)``.
+    hamiltonian_transitions : numpy.ndarray
+        ``Y(t) = Phi_Ham(t, 0+)`` at ``times``, shape ``(len(times), 2k, 2k)``.
+    jump : numpy.ndarray
+        ``Pi = Z(0+)^T Xi Z(T-)``.
+    transverse_monodromy : numpy.ndarray
+        ``Pi Phi_a(T-, 0+)``, ``Phi_a = Z(T-)^T Phi Z(0+)``.
+    hamiltonian_monodromy : numpy.ndarray
+        ``diag(Pi, Pi^-T) Y(T-)``.
+    symplecticity_error : float
+        ``|M^T J M - J| / |M|^2`` of the Hamiltonian monodromy.
+    frame_error : float
+        The largest ``|Z^T Z - I|`` and ``|Z^T f| / |f|`` over the samples.
+    """
+
+    orbit: HybridOrbit = field(repr=False)
+    cost: QuadraticCost = field(repr=False)
+    times: np.ndarray = field(repr=False)
+    frames: np.ndarray = field(repr=False)
+    hamiltonian_transitions: np.ndarray = field(repr=False)
+    jump: np.ndarray
+    transverse_monodromy: np.ndarray = field(repr=False)
+    hamiltonian_monodromy: np.ndarray = field(repr=False)
+    symplecticity_error: float
+    frame_error: float
+
+    @property
+    def transverse_multipliers(self) -> np.ndarray:
+        """Eigenvalues of ``transverse_monodromy`` by decreasing modulus (the Poincare map's multipliers)."""
+        lam = np.linalg.eigvals(self.transverse_monodromy)
+        return lam[np.lexsort((lam.imag, -np.abs(lam)))]
+
+    @property
+    def hamiltonian_multipliers(self) -> np.ndarray:
+        """Eigenvalues of ``hamiltonian_monodromy`` by decreasing modulus (reciprocal pairs)."""
+        lam = np.linalg.eigvals(self.hamiltonian_monodromy)
+        return lam[np.lexsort((lam.imag, -np.abs(lam)))]
+
+
+def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int = 201,
+                      rtol: float = DEFAULT_RTOL) -> HybridTransverse:
+    """Hale's frame along the flight, the transverse jump ``Pi`` and the hybrid Hamiltonian monodromy (module text).
+
+    Parameters
+    ----------
+    orbit : HybridOrbit
+        The orbit (:func:`~orbitlib.core.hybrid.find_hybrid_orbit`).
+    cost : QuadraticCost
+        Constant weights: ``Q`` on ``xa`` (``(n-1) x (n-1)``), ``R`` on ``u`` (``m x m``).
+    samples : int, optional
+        Sample times of the flight (at least 2).
+    rtol : float, optional
+        CVODES' relative tolerance.
+
+    Returns
+    -------
+    HybridTransverse
+        Frames, ``Pi``, the transverse and the Hamiltonian monodromies, with the certificate.
+
+    Raises
+    ------
+    SingularResetError
+        ``Pi`` is (near) singular: the Hamiltonian jump needs ``Pi^-T``.
+    MultiplierAccuracyError
+        The Hamiltonian monodromy is not symplectic to ``1e-8``, or the frame not orthonormal to the flow to
+        ``1e-8``.
+    IntegrationError
+        CVODES failed along the flight.
+    """
+    require_instance(orbit, HybridOrbit, "orbit", "hybrid_transverse")
+    require_instance(cost, QuadraticCost, "cost", "hybrid_transverse")
+    samples = positive_int(samples, "samples", "hybrid_transverse", minimum=2)
+    system, n = orbit.system.flow, orbit.system.n
+    Q, R = _weights(cost, n - 1, system.m)
+    w, ode, k, _ = _frame_and_hamiltonian_ode(orbit, Q, R)
+    s = np.linspace(0.0, 1.0, samples)
+    integ = cvodes_integrator("hybrid_flight", {"x": w, "ode": ode}, 0.0, s[1:], rtol=rtol)
+    Z0 = _complement_basis(system.drift(orbit.z0))
+    w0 = np.r_[orbit.z0, Z0.ravel(order="F"), np.eye(2 * k).ravel(order="F")]
+    try:
+        with interruptible():
+            out = checked(integ(x0=w0)["xf"], "the hybrid flight's frame and Hamiltonian transition")
+    except RuntimeError as exc:
+        raise IntegrationError(f"the frame along the hybrid orbit's flight could not be integrated: "
+                               f"{failure_reason(exc)}") from exc
+    W = np.vstack([w0[None, :], out.T])
+    frames = W[:, n:n + n * k].reshape(-1, k, n).transpose(0, 2, 1)
+    Y = W[:, n + n * k:].reshape(-1, 2 * k, 2 * k).transpose(0, 2, 1)
+    f_end = system.drift(orbit.impact.z_minus)
+    frame_error = max(float(np.abs(F.T @ F - np.eye(k)).max()) for F in frames)
+    frame_error = max(frame_error, float(np.abs(frames[-1].T @ f_end).max() / np.linalg.norm(f_end)))
+    Pi = Z0.T @ orbit.impact.saltation @ frames[-1]
+    sv = np.linalg.svd(Pi, compute_uv=False)
+    if sv[-1] < SINGULAR_RESET_TOL * np.linalg.norm(orbit.impact.saltation, 2):
+        raise SingularResetError(
+            f"the transverse jump Pi = Z(0+)^T Xi Z(T-) is singular (singular values "
+            f"{np.array2string(sv, precision=3)}): the reset loses a transverse direction, so the Hamiltonian jump "
+            "(xa, pa) -> (Pi xa, Pi^-T pa) does not exist (the Riccati jump P(T-) = Pi^T P(0+) Pi does, but this "
+            "route to it needs Pi invertible)")
+    Phi_a = frames[-1].T @ orbit.flow_monodromy @ Z0
+    jump = sla.block_diag(Pi, np.linalg.inv(Pi).T)
+    M_H = jump @ Y[-1]
+    J = np.block([[np.zeros((k, k)), np.eye(k)], [-np.eye(k), np.zeros((k, k))]])
+    sym = float(np.abs(M_H.T @ J @ M_H - J).max() / max(1.0, np.abs(M_H).max() ** 2))
+    if sym > 1e-8 or frame_error > 1e-8:
+        raise MultiplierAccuracyError(f"the hybrid transverse system is not accurate: symplecticity error {sym:.1e}, "
+                                      f"frame error {frame_error:.1e} (both should be below 1e-8); use a tighter rtol")
+    return HybridTransverse(orbit, cost, s * orbit.period, frames, Y, Pi, Pi @ Phi_a, M_H, sym, frame_error)
+
+
+@dataclass(frozen=True)
+class HybridRiccati:
+    """The stabilizing solution of the hybrid periodic Riccati equation (module text) with its certificate.
+
+    Attributes
+    ----------
+    transverse : HybridTransverse
+        The frames, the jump and the Hamiltonian monodromy it came from.
+    times : numpy.ndarray
+        Sample times of the flight.
+    P : numpy.ndarray
+        ``P(t)`` at ``times``, shape ``(len(times), k, k)``; ``P[0] = P(0+)``, ``P[-1] = P(T-)``.
+    closed_loop_multipliers : numpy.ndarray
+        Eigenvalues of ``Pi Phi_cl(T-, 0+)``, the linear feedback's step map (inside the unit circle).
+    jump_residual : float
+        ``|P(T-) - Pi^T P(0+) Pi| / |P|``.
+    symmetry_error : float
+        ``|P - P^T| / |P|`` over the samples.
+    sweep_difference : float
+        ``|P(0+) - P_sweep(0+)| / |P|`` against the backward sweep of the Riccati equation over periods.
+    sweeps : int
+        Periods the backward sweep took to converge.
+    """
+
+    transverse: HybridTransverse = field(repr=False)
+    times: np.ndarray = field(repr=False)
+    P: np.ndarray = field(repr=False)
+    closed_loop_multipliers: np.ndarray
+    jump_residual: float
+    symmetry_error: float
+    sweep_difference: float
+    sweeps: int
+
+    @property
+    def trace(self) -> np.ndarray:
+        """``trace P(t)`` at ``times``."""
+        return np.trace(self.P, axis1=1, axis2=2)
+
+
+def _stable_subspace(M_H: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X0, Y0, multipliers)``: a real basis of the stable subspace of the hybrid Hamiltonian monodromy (ordered
+    real Schur form) and its multipliers; typed errors for multipliers on the unit circle or a non-graph subspace."""
+    lam = np.linalg.eigvals(M_H)
+    closest = float(np.min(np.abs(np.abs(lam) - 1.0)))
+    if closest < 1e-8:
+        raise UnitCircleMultiplierError(f"the hybrid Hamiltonian monodromy has multipliers on the unit circle "
+                                        f"(closest | |mu| - 1 | = {closest:.1e}): no stabilizing hybrid Riccati "
+                                        "solution; weight the undamped transverse directions in Q")
+    S, U, sdim = sla.schur(M_H, output="real", sort="iuc")
+    if sdim != k:
+        raise MultiplierAccuracyError(f"the hybrid Hamiltonian monodromy has {sdim} multipliers inside the unit "
+                                      f"circle, not k = {k}: its reciprocal pairs are broken (inaccurate monodromy)")
+    X0, Y0 = U[:k, :k], U[k:, :k]
+    if np.linalg.cond(X0) > 1e10:
+        raise NotStabilizableError("the stable subspace of the hybrid Hamiltonian monodromy is not a graph over xa "
+                                   f"(cond X = {np.linalg.cond(X0):.1e}): the hybrid pair (A, Rbar, Pi) is not "
+                                   "stabilizable or (Q, A, Pi) not detectable")
+    return X0, Y0, lam[np.abs(lam) < 1]
+
+
+def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_sweeps: int,
+           tol: float) -> tuple[np.ndarray, int]:
+    """``P(0+)`` by the backward sweep: ``P(T-) = Pi^T P(0+) Pi``, then eq. (11) [p1Riccati] backward over the flight
+    (with the orbit and Hale's frame), from ``P = 0``, until ``P(0+)`` changes by at most ``tol`` relative."""
+    orbit = tr.orbit
+    system, n, k = orbit.system.flow, orbit.system.n, orbit.system.n - 1
+    f_fn, g_fn = system.functions
+    Df_fn = system.drift_jacobian_fn
+    v = ca.SX.sym("v", n + n * k + k * k)
+    z, Z, P = v[:n], ca.reshape(v[n:n + n * k], n, k), ca.reshape(v[n + n * k:], k, k)
+    f, Df = f_fn(z), Df_fn(z)
+    e = f / ca.norm_2(f)
+    de = (ca.mtimes(Df, f) - e * ca.mtimes(e.T, ca.mtimes(Df, f))) / ca.norm_2(f)
+    dZ = ca.mtimes(ca.mtimes(de, e.T) - ca.mtimes(e, de.T), Z)
+    A, B = ca.mtimes([Z.T, Df, Z]), ca.mtimes(Z.T, g_fn(z))
+    Rbar = 0.5 * ca.mtimes([B, ca.DM(np.linalg.inv(R)), B.T])
+    minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
+    T = orbit.period  # reversed time tau = 1 - s: d/dtau = -T d/dt
+    ode = T * ca.vertcat(-f, -ca.vec(dZ), ca.vec(minus_dP))
+    integ = cvodes_integrator("hybrid_riccati_sweep", {"x": v, "ode": ode}, 0.0, 1.0, rtol=rtol)
+    Pi, Z_end = tr.jump, tr.frames[-1]
+    P0 = np.zeros((k, k))
+    for sweep in range(1, max_sweeps + 1):
+        P_end = Pi.T @ P0 @ Pi
+        v0 = np.r_[orbit.impact.z_minus, Z_end.ravel(order="F"), P_end.ravel(order="F")]
+        try:
+            with interruptible():
+                out = checked(integ(x0=v0)["xf"], "the backward Riccati sweep").reshape(-1)
+        except RuntimeError as exc:
+            raise IntegrationError(f"the backward sweep of the hybrid Riccati equation failed: "
+                                   f"{failure_reason(exc)}") from exc
+        P_new = out[n + n * k:].reshape(k, k, order="F")
+        change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), 1e-300))
+        P0 = 0.5 * (P_new + P_new.T)
+        if change <= tol:
+            return P0, sweep
+    raise RiccatiAccuracyError(f"the backward sweep of the hybrid Riccati equation did not converge in {max_sweeps} "
+                               f"periods (last relative change {change:.1e}); the closed loop contracts slowly")
+
+
+def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, max_sweeps: int = 2000,
+                   tol: float = 1e-10) -> HybridRiccati:
+    """The stabilizing solution of the hybrid periodic Riccati equation (module text), certified.
+
+    ``P(0+) = Y0 X0^-1`` from the stable subspace ``[X0; Y0]`` of the hybrid Hamiltonian monodromy
+    ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``; along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
+    Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow, well conditioned forward). The result is
+    returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-10`` relative,
+    the closed-loop multipliers (eigenvalues of ``Pi X(T-) X0^-1``) lie inside the unit circle, and an independent
+    backward sweep (eq. (11) [p1Riccati] integrated backward over periods with the jump, from ``P = 0``) gives the
+    same ``P(0+)`` to ``1e-8``.
+
+    Parameters
+    ----------
+    transverse : HybridTransverse
+        The orbit's transverse system (:func:`hybrid_transverse`).
+    rtol : float, optional
+        CVODES' relative tolerance of the backward sweep.
+    max_sweeps : int, optional
+        At most this many periods of the backward sweep.
+    tol : float, optional
+        The sweep's convergence tolerance on ``P(0+)`` (relative change per period).
+
+    Returns
+    -------
+    HybridRiccati
+        ``P(t)`` on the flight's samples with the certificate.
+
+    Raises
+    ------
+    UnitCircleMultiplierError
+        The hybrid Hamiltonian monodromy has multipliers on the unit circle.
+    NotStabilizableError
+        Its stable subspace is not a graph over ``xa``.
+    RiccatiAccuracyError
+        A check above fails, or the sweep does not converge.
+    """
+    require_instance(transverse, HybridTransverse, "transverse", "hybrid_riccati")
+    max_sweeps = positive_int(max_sweeps, "max_sweeps", "hybrid_riccati")
+    orbit = transverse.orbit
+    k = orbit.system.n - 1
+    Q, R = _weights(transverse.cost, k, orbit.system.m)
+    X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
+    XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
+    X, Y = XY[:, :k, :], XY[:, k:, :]
+    P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
+    scale = float(np.abs(P).max())
+    Pi = transverse.jump
+    jump_residual = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
+    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
+    closed = np.linalg.eigvals(Pi @ X[-1] @ np.linalg.inv(X[0]))
+    closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
+    P_sweep, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol)
+    sweep_difference = float(np.abs(P_sweep - P[0]).max() / scale)
+    if jump_residual > 1e-10 or symmetry > 1e-10 or np.abs(closed).max() >= 1 or sweep_difference > 1e-8:
+        raise RiccatiAccuracyError(
+            f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
+            f"{symmetry:.1e} (both should be below 1e-10), largest closed-loop multiplier "
+            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart (below 1e-8)")
+    return HybridRiccati(transverse, transverse.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump_residual,
+                         symmetry, sweep_difference, sweeps)

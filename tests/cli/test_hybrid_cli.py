@@ -1,0 +1,71 @@
+"""A hybrid system file (guard and reset) through `python -m orbitlib analyse` and `orbitlib.analyse_system`: the
+smooth system's JSON keys with the impacts, and the typed errors of half a hybrid system or an option it does not
+take yet."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import orbitlib as ol
+from orbitlib.examples import walkers
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(path, *extra, tmp_path):
+    out = tmp_path / "out.json"
+    proc = subprocess.run([sys.executable, "-m", "orbitlib", "analyse", str(path), "--json", str(out), "--quiet",
+                           *extra], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    return proc, out
+
+
+def test_the_compass_gait_file_gives_the_smooth_keys_and_its_impact(tmp_path):
+    """The shipped compass-gait file: period, multipliers with the trivial 1 (matching the independent reference to
+    1e-5), the Hamiltonian multipliers in reciprocal pairs, P(t) over the flight with its jump, and the impact with
+    its saltation matrix; the three routes to the multipliers agree to 1e-7."""
+    proc, out = _run(ROOT / "examples" / "compass_gait.py", tmp_path=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(out.read_text())
+    assert res["status"] == "ok" and res["hybrid"] is True
+    assert abs(res["period"] - 0.734346) < 1e-5
+    mult = np.array([complex(*v) if isinstance(v, list) else v for v in res["floquet_multipliers"]])
+    assert abs(mult[0] - 1) < 1e-9 and abs(np.abs(mult[1]) - abs(-0.199726 + 0.544476j)) < 1e-5
+    checks = res["multiplier_checks"]
+    assert checks["poincare_map_difference"] < 1e-7 and checks["transverse_product_difference"] < 1e-7
+    (impact,) = res["impacts"]
+    Xi = np.array(impact["saltation"])
+    assert Xi.shape == (4, 4) and impact["guard_speed"] < 0 and abs(impact["time"] - res["period"]) < 1e-12
+    ric = res["riccati"]
+    assert ric["trace_min"] <= ric["trace_mean"] <= ric["trace_max"] and ric["jump_residual"] < 1e-10
+    assert all(np.hypot(*v) < 1 if isinstance(v, list) else abs(v) < 1 for v in ric["closed_loop_multipliers"])
+    assert res["monodromy"]["reciprocal_pair"]["value"] < 1e-8
+
+
+def test_half_a_hybrid_system_and_unsupported_options_are_refused(tmp_path):
+    """A file with a guard and no reset is a SystemFileError (it was analysed as a smooth system before, silently);
+    --compare-from on a hybrid file is refused with a typed error, not ignored."""
+    src = (ROOT / "examples" / "rimless_wheel.py").read_text()
+    path = tmp_path / "half.py"
+    path.write_text(src.replace("def reset(z):", "def _reset(z):"))
+    proc, _ = _run(path, tmp_path=tmp_path)
+    assert proc.returncode == 2 and "SystemFileError" in proc.stderr and "'reset'" in proc.stderr
+    proc, _ = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", "0.1,1.0", tmp_path=tmp_path)
+    assert proc.returncode == 2 and "not available for hybrid systems yet" in proc.stderr
+
+
+def test_analyse_system_takes_a_hybrid_system():
+    """The one pipeline: analyse_system on a HybridSystem returns a HybridAnalysis whose JSON matches the closed
+    forms of the rimless wheel."""
+    ref = walkers.rimless_wheel_reference()
+    res = ol.analyse_system(walkers.rimless_wheel(), [ref.post_impact_state[0], 1.2], 0.5, [[1.0]], [[1.0]],
+                            progress=False)
+    assert type(res).__name__ == "HybridAnalysis"
+    d = res.as_dict()
+    assert abs(d["period"] - ref.period) < 1e-9 and abs(d["floquet_multipliers"][1] - ref.multiplier) < 1e-9
+    with pytest.raises(ol.InvalidSettingsError, match="continuation"):
+        ol.analyse_system(walkers.rimless_wheel(), [ref.post_impact_state[0], 1.2], 0.5, [[1.0]], [[1.0]],
+                          continuation=[0.1], progress=False)

@@ -1,0 +1,123 @@
+"""Hybrid periodic orbits (orbitlib.core.hybrid, orbitlib.core.hybrid_riccati): the orbit with its impact, the
+saltation matrix, the multipliers three ways, the transverse jump and the hybrid periodic Riccati equation, on the
+rimless wheel (closed forms) and the compass gait (an independent scipy computation, /work/shared/notes/hybrid.md),
+and the typed errors of bad guards and resets."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from orbitlib.core.hybrid import (HybridSystem, find_hybrid_orbit, poincare_multipliers, saltation_matrix,
+                                  simulate_impacts)
+from orbitlib.core.hybrid_riccati import hybrid_riccati, hybrid_transverse
+from orbitlib.core.problem import QuadraticCost
+from orbitlib.core.system import ControlSystem
+from orbitlib.errors import GrazingImpactError, ImpactError, SingularResetError, ZenoError
+from orbitlib.examples import walkers
+
+#: The compass gait's passive gait (Goswami et al. 1998 parameters, Drake's sign convention), from an independent
+#: scipy computation (DOP853 at 1e-12, finite-difference Poincare map), printed to six digits.
+CG_STATE = np.array([-0.218669, 0.323389, 1.092384, 0.377374])
+CG_PERIOD = 0.734346
+CG_MULTIPLIERS = np.array([-0.199726 - 0.544476j, -0.199726 + 0.544476j, 0.131573])
+
+
+@pytest.fixture(scope="module")
+def wheel():
+    ref = walkers.rimless_wheel_reference()
+    return find_hybrid_orbit(walkers.rimless_wheel(), [ref.post_impact_state[0], 1.2], 0.5), ref
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return find_hybrid_orbit(walkers.compass_gait(), [-0.22, 0.32, 1.1, 0.38], 0.73)
+
+
+def test_rimless_wheel_against_its_closed_forms(wheel):
+    """The post-impact rate cot(2a) sqrt(4 (g/l) sin a sin slope), the multiplier cos^2(2a) = 1/2 and the period
+    (an elliptic integral), all to 1e-9; Xi f- = f+ exactly."""
+    orbit, ref = wheel
+    assert abs(orbit.z0[1] - ref.rate) < 1e-9  # measured 5e-11
+    assert abs(orbit.z0[0] - ref.post_impact_state[0]) < 1e-12
+    assert abs(orbit.period - ref.period) < 1e-9  # measured 4e-13
+    assert abs(orbit.floquet_multipliers[0] - 1) < 1e-9 and abs(orbit.floquet_multipliers[1] - ref.multiplier) < 1e-9
+    imp = orbit.impact
+    f_minus, f_plus = (orbit.system.flow.drift(z) for z in (imp.z_minus, imp.z_plus))
+    assert np.abs(imp.saltation @ f_minus - f_plus).max() < 1e-14 and imp.guard_speed < 0
+
+
+def test_compass_gait_against_an_independent_computation(gait):
+    """The passive gait's post-impact state, period and multipliers to 1e-5 (the references carry six digits)."""
+    assert np.abs(gait.z0 - CG_STATE).max() < 1e-5  # measured 4.4e-7
+    assert abs(gait.period - CG_PERIOD) < 1e-5  # measured 3.9e-7
+    assert np.abs(gait.floquet_multipliers[1:] - CG_MULTIPLIERS).max() < 1e-5  # measured 3.8e-7
+    assert gait.trivial_multiplier_error < 1e-9 and gait.closure_error < 1e-10
+
+
+@pytest.mark.parametrize("case", ["wheel", "gait"])
+def test_multipliers_three_ways(case, wheel, gait):
+    """Eigenvalues of Xi Phi, a finite-difference Poincare map and the transverse product Pi Phi_a agree to 1e-7;
+    with DR in place of the saltation matrix (the classic bug) the multipliers are wrong."""
+    orbit = wheel[0] if case == "wheel" else gait
+    k = orbit.system.n - 1
+    tr = hybrid_transverse(orbit, QuadraticCost(np.eye(k), [[1.0]]))
+    mono = orbit.floquet_multipliers[1:]
+    assert np.abs(poincare_multipliers(orbit) - mono).max() < 1e-7  # measured 1.7e-8 (wheel), 3e-9 (gait)
+    assert np.abs(tr.transverse_multipliers - mono).max() < 1e-8  # measured 1.5e-9 (the frame's drift, wheel)
+    DR = np.array(orbit.system.reset_jacobian_fn(orbit.impact.z_minus), dtype=float)
+    wrong = np.linalg.eigvals(DR @ orbit.flow_monodromy)
+    assert min(np.abs(wrong - m).min() for m in mono) > 1e-3 or np.abs(np.sort(np.abs(wrong))[-1] - 1) > 1e-3
+
+
+@pytest.mark.parametrize("case", ["wheel", "gait"])
+def test_hybrid_riccati_with_its_jump(case, wheel, gait):
+    """The stabilizing P(t) of the hybrid PRE: the jump P(T-) = Pi^T P(0+) Pi and symmetry at rounding level, the
+    backward sweep's P(0+) within 1e-8, closed-loop multipliers inside the unit circle and equal to the Hamiltonian
+    monodromy's stable ones; the Hamiltonian jump is symplectic and its multipliers come in reciprocal pairs."""
+    orbit = wheel[0] if case == "wheel" else gait
+    k = orbit.system.n - 1
+    tr = hybrid_transverse(orbit, QuadraticCost(np.eye(k), [[1.0]]))
+    ric = hybrid_riccati(tr)
+    assert ric.jump_residual < 1e-10 and ric.symmetry_error < 1e-10 and ric.sweep_difference < 1e-8
+    assert np.all(np.linalg.eigvalsh(ric.P) > 0)
+    assert np.abs(ric.closed_loop_multipliers).max() < 1
+    lam = tr.hamiltonian_multipliers
+    assert np.allclose(np.sort(np.abs(lam[-k:])), np.sort(np.abs(ric.closed_loop_multipliers)), rtol=1e-8)
+    assert np.allclose(np.abs(lam[:k]) * np.abs(lam[::-1][:k]), 1.0, rtol=1e-8)  # reciprocal pairs
+    assert tr.symplecticity_error < 1e-10
+
+
+def _pendulum(guard, reset):
+    flow = ControlSystem(lambda z: [z[1], 9.81 * ca.sin(z[0])], lambda z: [[0.0], [1.0]], 2, 1)
+    return HybridSystem(flow, guard, reset)
+
+
+def test_bad_guards_and_resets_get_typed_errors():
+    """A guard never reached (the message names the time), a reset that lands where guard <= 0, a grazing impact, a
+    start where guard <= 0 and a rank-deficient reset each get their typed error."""
+    a, s = np.pi / 8, 0.08
+    never = _pendulum(lambda z: 10.0 + z[0] ** 2, lambda z: [z[0] - 2 * a, z[1]])
+    with pytest.raises(ImpactError, match=r"within t = 5"):
+        find_hybrid_orbit(never, [s - a, 1.0], 0.5)
+    stuck = _pendulum(lambda z: s + a - z[0], lambda z: [z[0], 0.5 * z[1]])  # no shift: lands on the guard
+    with pytest.raises(ImpactError, match="impact again at once"):
+        simulate_impacts(stuck, [s - a, 1.0], 1, 5.0)
+    with pytest.raises(ImpactError, match="lies where guard"):
+        simulate_impacts(stuck, [s + a + 0.1, 1.0], 1, 5.0)
+    circle = HybridSystem(ControlSystem(lambda z: [z[1], -z[0]], lambda z: [[0.0], [1.0]], 2, 1),
+                          lambda z: 1 - z[0] ** 2 - z[1] ** 2, lambda z: [0.5 * z[0], 0.5 * z[1]])
+    with pytest.raises(GrazingImpactError, match="grazing"):
+        saltation_matrix(circle, [1.0, 0.0])
+    dead = _pendulum(lambda z: s + a - z[0], lambda z: [z[0] - 2 * a, 1.2 + 0 * z[1]])  # the rate is forgotten
+    orbit = find_hybrid_orbit(dead, [s - a, 1.2], 0.5)
+    assert abs(orbit.floquet_multipliers[1]) < 1e-12
+    with pytest.raises(SingularResetError, match="singular"):
+        hybrid_transverse(orbit, QuadraticCost([[1.0]], [[1.0]]))
+
+
+def test_impacts_that_accumulate_are_zeno():
+    """A ball bouncing with restitution 0.3: the flight times shrink geometrically, a ZenoError (not a hang)."""
+    ball = HybridSystem(ControlSystem(lambda z: [z[1], -9.81], lambda z: [[0.0], [1.0]], 2, 1),
+                        lambda z: z[0], lambda z: [z[0], -0.3 * z[1]])
+    with pytest.raises(ZenoError, match="accumulate"):
+        simulate_impacts(ball, [1.0, 0.0], 40, 5.0)
