@@ -108,6 +108,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/run.py
 	$(PY) benchmarks/your_own_system.py
 	$(PY) benchmarks/feedback_any_n.py
+	$(PY) benchmarks/hybrid.py
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

@@ -5,11 +5,11 @@ import casadi as ca
 
 name = "rimless wheel (ankle torque)"
 n, m = 2, 1
-a, slope, g_over_l = 3.141592653589793 / 8, 0.08, 9.81
+_a, _slope, _g_over_l = 3.141592653589793 / 8, 0.08, 9.81  # half-angle, slope, g / l
 
 
 def f(z):
-    return [z[1], g_over_l * ca.sin(z[0])]
+    return [z[1], _g_over_l * ca.sin(z[0])]
 
 
 def g(z):
@@ -17,14 +17,14 @@ def g(z):
 
 
 def guard(z):
-    return slope + a - z[0]  # the next spoke touches the ground at theta = slope + a
+    return _slope + _a - z[0]  # the next spoke touches the ground at theta = slope + a
 
 
 def reset(z):
-    return [z[0] - 2 * a, ca.cos(2 * a) * z[1]]
+    return [z[0] - 2 * _a, ca.cos(2 * _a) * z[1]]
 
 
 Q = [[1.0]]
 R = [[1.0]]
-z_guess = [slope - a, 1.2]
+z_guess = [_slope - _a, 1.2]
 period_guess = 0.5

@@ -24,7 +24,7 @@ from .control.collocation import OCPSettings
 from .core.integrate import DEFAULT_RTOL
 from .errors import IntegrationError, OrbitlibError
 
-__all__ = ["SystemAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
+__all__ = ["SystemAnalysis", "HybridAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
 
 CONVENTIONS = "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"
 STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati")

@@ -39,6 +39,7 @@ import re
 import runpy
 import signal
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -146,7 +147,17 @@ def load_system_file(path: str | Path) -> dict:
             if not callable(ns[k]):
                 raise SystemFileError(f"{path}: {k} must be a function of z")
         spec.update({k: ns[k] for k in HYBRID})
+    spec["unused"] = _unused_names(ns)
     return spec
+
+
+def _unused_names(ns: dict) -> list[str]:
+    """The public names the file defines that the command line does not read (modules and imported objects aside):
+    a misspelt ``guard`` or ``period_guess`` would otherwise be ignored in silence."""
+    known = set(REQUIRED) | set(HYBRID) | {"name"}
+    return sorted(k for k, v in ns.items() if not k.startswith("_") and k not in known
+                  and not isinstance(v, types.ModuleType)
+                  and not (callable(v) and getattr(v, "__module__", "<run_path>") != "<run_path>"))
 
 
 def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_from=None, progress_file=None,
@@ -435,6 +446,9 @@ def main(argv=None) -> int:
         target.check()
         check_export_directory(args.export_feedback, inputs=(args.system,), names=EXPORT_FILES)
         spec = load_system_file(args.system)
+        if spec["unused"]:
+            print(f"warning: {args.system} defines names the command line does not use: {', '.join(spec['unused'])} "
+                  "(a misspelt name is ignored; start helpers' names with '_' to silence this)", file=sys.stderr)
         energies, z_cmp = _checked_options(args, spec["n"])
         with _quiet_stderr() as quiet:
             res = analyse(spec, progress=not args.quiet, continuation=energies, compare_from=z_cmp,

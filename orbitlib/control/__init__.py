@@ -7,6 +7,7 @@
   (eq. (7) [hamiltoniansys]), the stable-manifold route to the optimum
 * :mod:`~orbitlib.control.certificate`: the infinite-horizon optimum from a finite-horizon one, with a certified bound
 * :mod:`~orbitlib.control.costs`: one comparison of the costs from a state (linear, optimal, a given feedback)
+* :mod:`~orbitlib.control.hybrid_loop`: a hybrid system (a walker) in closed loop with the hybrid Riccati feedback
 
 Imports only :mod:`orbitlib.core` (and the errors and tools).
 """

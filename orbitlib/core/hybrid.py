@@ -636,40 +636,63 @@ def _step_to_section(system: HybridSystem, z: np.ndarray, z0: np.ndarray, normal
     return flow(zp, sigma) if sigma != 0 else zp
 
 
+def _fd_multipliers(system: HybridSystem, z0: np.ndarray, T: float, h: float, phi) -> np.ndarray:
+    """The Poincare map's multipliers by the fourth-order central stencil of step ``h`` (truncation ~ ``h^4``,
+    rounding and CVODES noise ~ ``1e-11 / h``)."""
+    f0 = system.flow.drift(z0)
+    normal = f0 / np.linalg.norm(f0)
+    basis = np.linalg.svd(normal[None, :])[2][1:].T  # orthonormal, orthogonal to f(z0)
+
+    def step_map(d):
+        try:
+            return basis.T @ (_step_to_section(system, z0 + d, z0, normal, phi, T) - z0)
+        except RuntimeError as exc:
+            raise IntegrationError(f"the finite-difference Poincare map could not be integrated from a state "
+                                   f"{np.linalg.norm(d):.1e} off the orbit: {failure_reason(exc)}") from exc
+
+    k = system.n - 1
+    J = np.empty((k, k))
+    for i in range(k):
+        e = h * basis[:, i]
+        J[:, i] = (8 * (step_map(e) - step_map(-e)) - (step_map(2 * e) - step_map(-2 * e))) / (12 * h)
+    lam = np.linalg.eigvals(J)
+    return lam[np.lexsort((lam.imag, -np.abs(lam)))]
+
+
 def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4) -> np.ndarray:
     """The Poincare map's multipliers by central finite differences: an independent check of the monodromy's.
 
     The section passes through ``z0`` orthogonally to ``f(z0)``; a perturbed state on it is flowed to the guard,
     reset and flowed back onto the section (Newton on both flight times), and the ``(n - 1) x (n - 1)`` Jacobian of
-    this map in an orthonormal basis of the section is differenced with the fourth-order central stencil of step
-    ``step``. Its eigenvalues are the non-trivial Floquet multipliers of ``HybridOrbit.monodromy`` (measured
-    1.7e-8 apart on the rimless wheel, 3e-9 on the compass gait).
+    this map in an orthonormal basis of the section is differenced by the fourth-order central stencil. The step
+    trades the stencil's ``h^4`` truncation against the map's noise (about ``1e-11 / h``), and a strongly nonlinear
+    map (the simplest walker's massless swing leg) needs a smaller step than a mild one: the multipliers are computed
+    at ``step``, ``step / 5`` and ``step / 25``, and those at the larger step of the two consecutive steps that agree
+    best are returned. Their eigenvalues are the non-trivial Floquet multipliers of ``HybridOrbit.monodromy``
+    (measured 1.7e-8 apart on the rimless wheel, 3e-9 on the compass gait, 6e-8 on the simplest walker).
 
     Parameters
     ----------
     orbit : HybridOrbit
         The orbit.
     step : float, optional
-        The finite-difference step (relative to ``max(1, |z0|)``); the default balances the stencil's ``h^4``
-        truncation against the map's noise of about ``1e-11 / h``.
+        The largest finite-difference step (relative to ``max(1, |z0|)``).
 
     Returns
     -------
     numpy.ndarray
         The ``n - 1`` multipliers, by decreasing modulus.
+
+    Raises
+    ------
+    IntegrationError
+        A perturbed state's flow could not be integrated (a step too large for the map).
     """
     require_instance(orbit, HybridOrbit, "orbit", "poincare_multipliers")
-    system, z0, T = orbit.system, orbit.z0, orbit.period
-    f0 = system.flow.drift(z0)
-    normal = f0 / np.linalg.norm(f0)
-    basis = np.linalg.svd(normal[None, :])[2][1:].T  # orthonormal, orthogonal to f(z0)
+    step = positive_float(step, "step", "poincare_multipliers")
+    system, z0 = orbit.system, orbit.z0
     phi = _flow_value(system, DEFAULT_RTOL)
     h = step * max(1.0, float(np.abs(z0).max()))
-    k = system.n - 1
-    J = np.empty((k, k))
-    step_map = lambda d: basis.T @ (_step_to_section(system, z0 + d, z0, normal, phi, T) - z0)  # noqa: E731
-    for i in range(k):  # the fourth-order central stencil: truncation ~ h^4, rounding and CVODES noise ~ 1e-11 / h
-        e = h * basis[:, i]
-        J[:, i] = (8 * (step_map(e) - step_map(-e)) - (step_map(2 * e) - step_map(-2 * e))) / (12 * h)
-    lam = np.linalg.eigvals(J)
-    return lam[np.lexsort((lam.imag, -np.abs(lam)))]
+    results = [_fd_multipliers(system, z0, orbit.period, h / 5 ** j, phi) for j in range(3)]
+    gaps = [float(np.abs(results[j] - results[j + 1]).max()) for j in range(2)]
+    return results[int(np.argmin(gaps))]

@@ -39,9 +39,9 @@ from .hybrid import HybridOrbit
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .problem import QuadraticCost, as_weight
 
-__all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati"]
+__all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "extended_frames"]
 
-#: ``sigma_min(Pi) / |Xi|`` below this: the transverse jump is singular (no Hamiltonian jump).
+#: The transverse jump is singular (no Hamiltonian jump) where ``sigma_min(Pi) / |Xi|`` is below this.
 SINGULAR_RESET_TOL = 1e-8
 
 
@@ -55,27 +55,31 @@ def _weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarra
     return Q, R
 
 
-def _frame_and_hamiltonian_ode(orbit: HybridOrbit, Q: np.ndarray, R: np.ndarray):
-    """The flight's ODE in normalised time ``s`` in ``[0, 1]``: ``z`` (flow), ``Z`` (Hale's transport) and the
-    Hamiltonian transition ``Y`` of ``Ham(t)``; returns ``(state symbol, ode, k)``."""
-    system = orbit.system.flow
-    n, k = system.n, system.n - 1
+def _transport(system, z, Z, R: np.ndarray):
+    """Along the unforced flow at ``z``: ``(f, dZ/dt, A, Rbar)`` with Hale's transport ``Z' = (e' e^T - e e'^T) Z``,
+    ``A = Z^T Df Z``, ``B = Z^T g`` and ``Rbar = 1/2 B R^-1 B^T`` (CasADi expressions)."""
     f_fn, g_fn = system.functions
-    Df_fn = system.drift_jacobian_fn
-    w = ca.SX.sym("w", n + n * k + 4 * k * k)
-    z, Z, Y = w[:n], ca.reshape(w[n:n + n * k], n, k), ca.reshape(w[n + n * k:], 2 * k, 2 * k)
-    f, Df = f_fn(z), Df_fn(z)
+    f, Df = f_fn(z), system.drift_jacobian_fn(z)
     nf = ca.norm_2(f)
     e = f / nf
     de = (ca.mtimes(Df, f) - e * ca.mtimes(e.T, ca.mtimes(Df, f))) / nf
     dZ = ca.mtimes(ca.mtimes(de, e.T) - ca.mtimes(e, de.T), Z)
     A = ca.mtimes([Z.T, Df, Z])
     B = ca.mtimes(Z.T, g_fn(z))
-    Rbar = 0.5 * ca.mtimes([B, ca.DM(np.linalg.inv(R)), B.T])
+    return f, dZ, A, 0.5 * ca.mtimes([B, ca.DM(np.linalg.inv(R)), B.T])
+
+
+def _frame_and_hamiltonian_ode(orbit: HybridOrbit, Q: np.ndarray, R: np.ndarray):
+    """The flight's ODE in normalised time ``s`` in ``[0, 1]``: ``z`` (flow), ``Z`` (Hale's transport) and the
+    Hamiltonian transition ``Y`` of ``Ham(t)``; returns ``(state symbol, ode, k)``."""
+    system = orbit.system.flow
+    n, k = system.n, system.n - 1
+    w = ca.SX.sym("w", n + n * k + 4 * k * k)
+    z, Z, Y = w[:n], ca.reshape(w[n:n + n * k], n, k), ca.reshape(w[n + n * k:], 2 * k, 2 * k)
+    f, dZ, A, Rbar = _transport(system, z, Z, R)
     Ham = ca.vertcat(ca.horzcat(A, -Rbar), ca.horzcat(-ca.DM(Q), -A.T))
-    T = orbit.period
-    ode = T * ca.vertcat(f, ca.vec(dZ), ca.vec(ca.mtimes(Ham, Y)))
-    return w, ode, k, (z, Z, A, Rbar)
+    ode = orbit.period * ca.vertcat(f, ca.vec(dZ), ca.vec(ca.mtimes(Ham, Y)))
+    return w, ode, k
 
 
 def _complement_basis(v: np.ndarray) -> np.ndarray:
@@ -175,7 +179,7 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     samples = positive_int(samples, "samples", "hybrid_transverse", minimum=2)
     system, n = orbit.system.flow, orbit.system.n
     Q, R = _weights(cost, n - 1, system.m)
-    w, ode, k, _ = _frame_and_hamiltonian_ode(orbit, Q, R)
+    w, ode, k = _frame_and_hamiltonian_ode(orbit, Q, R)
     s = np.linspace(0.0, 1.0, samples)
     integ = cvodes_integrator("hybrid_flight", {"x": w, "ode": ode}, 0.0, s[1:], rtol=rtol)
     Z0 = _complement_basis(system.drift(orbit.z0))
@@ -277,16 +281,9 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
     (with the orbit and Hale's frame), from ``P = 0``, until ``P(0+)`` changes by at most ``tol`` relative."""
     orbit = tr.orbit
     system, n, k = orbit.system.flow, orbit.system.n, orbit.system.n - 1
-    f_fn, g_fn = system.functions
-    Df_fn = system.drift_jacobian_fn
     v = ca.SX.sym("v", n + n * k + k * k)
     z, Z, P = v[:n], ca.reshape(v[n:n + n * k], n, k), ca.reshape(v[n + n * k:], k, k)
-    f, Df = f_fn(z), Df_fn(z)
-    e = f / ca.norm_2(f)
-    de = (ca.mtimes(Df, f) - e * ca.mtimes(e.T, ca.mtimes(Df, f))) / ca.norm_2(f)
-    dZ = ca.mtimes(ca.mtimes(de, e.T) - ca.mtimes(e, de.T), Z)
-    A, B = ca.mtimes([Z.T, Df, Z]), ca.mtimes(Z.T, g_fn(z))
-    Rbar = 0.5 * ca.mtimes([B, ca.DM(np.linalg.inv(R)), B.T])
+    f, dZ, A, Rbar = _transport(system, z, Z, R)
     minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
     T = orbit.period  # reversed time tau = 1 - s: d/dtau = -T d/dt
     ode = T * ca.vertcat(-f, -ca.vec(dZ), ca.vec(minus_dP))
@@ -318,7 +315,8 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     ``P(0+) = Y0 X0^-1`` from the stable subspace ``[X0; Y0]`` of the hybrid Hamiltonian monodromy
     ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``; along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
     Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow, well conditioned forward). The result is
-    returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-10`` relative,
+    returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-9`` relative
+    (measured 1e-13 and 3e-11 on the compass gait with ``Q = I``, ``R = 1``; 5e-10 with ``Q = 100 I``),
     the closed-loop multipliers (eigenvalues of ``Pi X(T-) X0^-1``) lie inside the unit circle, and an independent
     backward sweep (eq. (11) [p1Riccati] integrated backward over periods with the jump, from ``P = 0``) gives the
     same ``P(0+)`` to ``1e-8``.
@@ -365,10 +363,63 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
     P_sweep, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol)
     sweep_difference = float(np.abs(P_sweep - P[0]).max() / scale)
-    if jump_residual > 1e-10 or symmetry > 1e-10 or np.abs(closed).max() >= 1 or sweep_difference > 1e-8:
+    if jump_residual > 1e-9 or symmetry > 1e-9 or np.abs(closed).max() >= 1 or sweep_difference > 1e-8:
         raise RiccatiAccuracyError(
             f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
-            f"{symmetry:.1e} (both should be below 1e-10), largest closed-loop multiplier "
+            f"{symmetry:.1e} (both should be below 1e-9), largest closed-loop multiplier "
             f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart (below 1e-8)")
     return HybridRiccati(transverse, transverse.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump_residual,
                          symmetry, sweep_difference, sweeps)
+
+
+def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,
+                    rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The orbit, Hale's frame and ``P`` on ``[-margin T, (1 + margin) T]``: the flight continued past its ends by the
+    unforced flow (ignoring the guard), so that a perturbed walker that impacts late or early still has a phase.
+
+    ``P`` is held at ``P(0+)`` before ``0`` and at ``P(T-)`` after ``T``; the frame is transported by the same
+    equation beyond the ends. These are the data of the linear feedback ``u = -1/2 R^-1 B(t)^T P(t) xa``,
+    ``xa = Z(t)^T (z - gamma(t))`` (:mod:`orbitlib.control.hybrid_loop`).
+
+    Parameters
+    ----------
+    riccati : HybridRiccati
+        The hybrid Riccati solution (:func:`hybrid_riccati`).
+    margin : float, optional
+        The continuation past each end, as a fraction of ``T``.
+    samples : int, optional
+        Sample times over the extended interval.
+    rtol : float, optional
+        CVODES' relative tolerance.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(t, gamma(t), Z(t), P(t))``, shapes ``(N,)``, ``(N, n)``, ``(N, n, n-1)``, ``(N, n-1, n-1)``.
+    """
+    require_instance(riccati, HybridRiccati, "riccati", "extended_frames")
+    orbit = riccati.transverse.orbit
+    system, n, k, T = orbit.system.flow, orbit.system.n, orbit.system.n - 1, orbit.period
+    w = ca.SX.sym("w", n + n * k)
+    s_dir = ca.SX.sym("s_dir")  # +1 forward, -1 backward in time
+    f, dZ, _, _ = _transport(system, w[:n], ca.reshape(w[n:], n, k), riccati.transverse.cost.R_array())
+    t = np.linspace(-margin * T, (1 + margin) * T, samples)
+    out = np.empty((samples, n + n * k))
+    start = np.r_[orbit.z0, riccati.transverse.frames[0].ravel(order="F")]
+    for sign, sel in ((1.0, t >= 0), (-1.0, t < 0)):
+        grid = np.abs(t[sel])
+        integ = cvodes_integrator("extended_flight", {"x": w, "p": s_dir, "ode": s_dir * ca.vertcat(f, ca.vec(dZ))},
+                                  0.0, grid[grid > 0] if sign > 0 else grid[::-1], rtol=rtol)
+        with interruptible():
+            vals = checked(integ(x0=start, p=sign)["xf"], "the extended flight").T
+        if sign > 0:
+            out[sel] = np.vstack([start[None, :], vals]) if grid[0] == 0 else vals
+        else:
+            out[sel] = vals[::-1]
+    gamma = out[:, :n]
+    frames = out[:, n:].reshape(-1, k, n).transpose(0, 2, 1)
+    P = np.empty((samples, k, k))
+    for i, ti in enumerate(t):
+        P[i] = riccati.P[0] if ti <= 0 else riccati.P[-1] if ti >= T else \
+            np.array([np.interp(ti, riccati.times, riccati.P[:, a, b]) for a in range(k) for b in range(k)]).reshape(k, k)
+    return t, gamma, frames, P

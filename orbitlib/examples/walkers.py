@@ -32,7 +32,7 @@ import numpy as np
 from ..core.hybrid import HybridSystem
 from ..core.system import ControlSystem
 
-__all__ = ["rimless_wheel", "RimlessWheelReference", "rimless_wheel_reference", "compass_gait"]
+__all__ = ["rimless_wheel", "RimlessWheelReference", "rimless_wheel_reference", "compass_gait", "simplest_walker"]
 
 
 def _rimless_wheel_checked(length, gravity, spokes, slope):
@@ -290,3 +290,51 @@ def compass_gait(m: float = 5.0, m_hip: float = 10.0, a: float = 0.5, b: float =
 
     flow = ControlSystem(f, g, 4, 1, f"compass gait stance (slope={slope:g})")
     return HybridSystem(flow, guard, reset, f"compass gait (slope={slope:g})")
+
+
+def simplest_walker(slope: float = 0.009) -> HybridSystem:
+    """The simplest walking model (Garcia, Chatterjee, Ruina & Coleman, J. Biomech. Eng. 120, 1998) with a hip torque.
+
+    A point mass at the hip, infinitesimal point-mass feet, legs of unit length, time in units of ``sqrt(l / g)``:
+    ``z = (theta, phi, theta', phi')`` with ``theta`` the stance leg's angle from the slope's normal and ``phi``
+    the angle between the legs,
+
+    * ``theta'' = sin(theta - slope)``,
+    * ``phi'' = sin(theta - slope) + theta'^2 sin(phi) - cos(theta - slope) sin(phi) + u`` (the hip torque ``u``
+      acts on the massless swing leg).
+
+    Heel strike where ``phi = 2 theta`` after mid-stance (``theta < 0``): the guard ``max(2 theta - phi, theta)``
+    ignores the swing foot's scuffing at mid-stance. The reset swaps the legs and loses the swing leg's state
+    (massless legs): ``theta+ = -theta-``, ``phi+ = -2 theta-``, ``theta'+ = cos(2 theta-) theta'-``,
+    ``phi'+ = cos(2 theta-) (1 - cos(2 theta-)) theta'-``. The reset's Jacobian therefore has rank 2, the transverse
+    jump ``Pi`` is singular (:class:`~orbitlib.errors.SingularResetError` in
+    :func:`~orbitlib.core.hybrid_riccati.hybrid_transverse`), and two multipliers of the monodromy are 0.
+
+    Parameters
+    ----------
+    slope : float, optional
+        The ramp's inclination (rad); Garcia et al. find the stable period-one gait at 0.009.
+
+    Returns
+    -------
+    HybridSystem
+        ``n = 4``, ``m = 1``.
+    """
+    slope = float(slope)
+
+    def f(z):
+        a = ca.sin(z[0] - slope)
+        return [z[2], z[3], a, a + z[2] ** 2 * ca.sin(z[1]) - ca.cos(z[0] - slope) * ca.sin(z[1])]
+
+    def g(z):
+        return [[0.0], [0.0], [0.0], [1.0]]
+
+    def guard(z):
+        return ca.fmax(2.0 * z[0] - z[1], z[0])
+
+    def reset(z):
+        c = ca.cos(2.0 * z[0])
+        return [-z[0], -2.0 * z[0], c * z[2], c * (1.0 - c) * z[2]]
+
+    flow = ControlSystem(f, g, 4, 1, f"simplest walker stance (slope={slope:g})")
+    return HybridSystem(flow, guard, reset, f"simplest walker (slope={slope:g})")

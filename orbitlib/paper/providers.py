@@ -264,8 +264,8 @@ def _provide_fig5(reg: list[PaperValue]) -> Provided:
     return out
 
 
-#: The providers by registry group: ``PROVIDERS[key]`` computes the rows whose id's first component is exactly ``key``
-#: (``"t1"`` for ``t1.r01.J_linear``; see :func:`group_key`).
+#: The providers by registry group. ``PROVIDERS[key]`` computes the rows whose id's first component is exactly ``key``
+#: (``"t1"`` for ``t1.r01.J_linear``, see :func:`group_key`).
 PROVIDERS: dict = {
     "ms": _provide_mass_spring,
     "sat": _provide_satellite,

@@ -69,3 +69,18 @@ def test_analyse_system_takes_a_hybrid_system():
     with pytest.raises(ol.InvalidSettingsError, match="continuation"):
         ol.analyse_system(walkers.rimless_wheel(), [ref.post_impact_state[0], 1.2], 0.5, [[1.0]], [[1.0]],
                           continuation=[0.1], progress=False)
+
+
+def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
+    """A misspelt hybrid name (``gaurd``) would make the file a smooth system in silence: the run warns and names it;
+    private helpers (``_name``) and imported modules are not named."""
+    src = (ROOT / "examples" / "rayleigh.py").read_text() + "\n_helper = 3.0\n\ndef gaurd(z):\n    return z[0]\n"
+    path = tmp_path / "typo.py"
+    path.write_text(src)
+    proc, _ = _run(path, tmp_path=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "warning:" in proc.stderr and "gaurd" in proc.stderr and "_helper" not in proc.stderr
+    for shipped in ("rimless_wheel.py", "compass_gait.py", "rayleigh.py"):
+        spec = __import__("orbitlib.cli", fromlist=["load_system_file"]).load_system_file(ROOT / "examples" / shipped)
+        assert spec["unused"] == [], (shipped, spec["unused"])
+

@@ -121,3 +121,20 @@ def test_impacts_that_accumulate_are_zeno():
                         lambda z: z[0], lambda z: [z[0], -0.3 * z[1]])
     with pytest.raises(ZenoError, match="accumulate"):
         simulate_impacts(ball, [1.0, 0.0], 40, 5.0)
+
+
+def test_simplest_walker_and_its_rank_deficient_reset():
+    """Garcia et al.'s simplest walker at slope 0.009: the fixed point (0.20031090049483, -0.19983247291764) to
+    1e-9; its multipliers by the monodromy and by the finite-difference Poincare map agree to 1e-7 and give
+    -0.1900998 +- 0.5575988i (an independent scipy computation; a comment in Garcia's code says -0.19121 +- 0.55633i,
+    1e-3 away), with two zero multipliers from the massless legs; the singular transverse jump is a typed error."""
+    th, dth = 0.2, -0.2
+    c = np.cos(2 * th)
+    orbit = find_hybrid_orbit(walkers.simplest_walker(), [th, 2 * th, dth, c * (1 - c) * dth], 3.8)
+    assert abs(orbit.z0[0] - 0.20031090049483) < 1e-9 and abs(orbit.z0[2] + 0.19983247291764) < 1e-9  # 5e-11, 9e-11
+    mono = orbit.floquet_multipliers[1:]
+    assert np.abs(mono[:2] - np.array([-0.1900998 - 0.5575988j, -0.1900998 + 0.5575988j])).max() < 1e-6
+    assert abs(mono[2]) < 1e-10
+    assert np.abs(poincare_multipliers(orbit) - mono).max() < 1e-7  # measured 6.3e-8
+    with pytest.raises(SingularResetError, match="singular"):
+        hybrid_transverse(orbit, QuadraticCost(np.eye(3), [[1.0]]))

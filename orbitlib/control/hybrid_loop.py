@@ -1,0 +1,236 @@
+"""Closed loops of hybrid systems: the linear feedback of the hybrid periodic Riccati equation on the nonlinear walker,
+with every impact located and reset.
+
+The feedback uses phase-indexed transverse coordinates (not the time since the last impact, which drifts when a
+perturbed walker strikes early or late): the phase ``t`` of a state ``z`` is the root of ``gamma'(t)^T (z -
+gamma(t)) = 0`` near the closest sample of the orbit, continued past both ends of the flight
+(:func:`~orbitlib.core.hybrid_riccati.extended_frames`), ``xa = Z(t)^T (z - gamma(t))``, and
+
+    u = -1/2 R^-1 B(t)^T P(t) xa,   B(t) = Z(t)^T g(gamma(t))
+
+(the linear PRE feedback of eq. (11) [p1Riccati] with the hybrid jump of :mod:`orbitlib.core.hybrid_riccati`).
+:func:`simulate_hybrid_feedback` integrates ``z' = f(z) + g(z) u(z)`` (DOP853), stops at each downward zero of the
+guard (scipy's event location refined to the integrator's tolerance), applies the reset and counts the steps, and
+records the post-impact states' distance to the gait.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
+
+from ..core.checks import finite_vector, positive_float, positive_int, require_instance
+from ..core.hybrid import HybridSystem
+from ..core.hybrid_riccati import HybridRiccati, extended_frames
+from ..errors import InvalidSettingsError
+
+__all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "HybridClosedLoop", "simulate_hybrid_feedback"]
+
+
+@dataclass(frozen=True)
+class HybridLinearFeedback:
+    """``u(z) = -1/2 R^-1 B(t)^T P(t) xa`` in phase-indexed transverse coordinates (module text).
+
+    Attributes
+    ----------
+    riccati : HybridRiccati
+        The hybrid Riccati solution it comes from.
+    times : numpy.ndarray
+        The extended phase samples ``[-margin T, (1 + margin) T]``.
+    gamma, frames, P, gains : numpy.ndarray
+        The orbit, Hale's frame, ``P`` and the gain ``K(t) = 1/2 R^-1 B(t)^T P(t)`` at ``times``.
+    """
+
+    riccati: HybridRiccati = field(repr=False)
+    times: np.ndarray = field(repr=False)
+    gamma: np.ndarray = field(repr=False)
+    frames: np.ndarray = field(repr=False)
+    P: np.ndarray = field(repr=False)
+    gains: np.ndarray = field(repr=False)
+    _spline: CubicSpline = field(repr=False)
+
+    def coordinates(self, z) -> tuple[float, np.ndarray]:
+        """The phase ``t`` and ``xa`` of the state ``z`` (Newton on the orthogonality condition, at most 8 steps).
+
+        Parameters
+        ----------
+        z : array_like
+            A state near the orbit.
+
+        Returns
+        -------
+        tuple
+            ``(t, xa)``; ``t`` is clipped to the extended interval.
+        """
+        z = np.asarray(z, dtype=float)
+        i = int(np.argmin(np.sum((self.gamma - z) ** 2, axis=1)))
+        t = float(self.times[i])
+        lo, hi = float(self.times[0]), float(self.times[-1])
+        for _ in range(8):
+            g, dg, ddg = self._spline(t), self._spline(t, 1), self._spline(t, 2)
+            c, dc = dg @ (z - g), ddg @ (z - g) - dg @ dg
+            step = c / dc
+            t = min(max(t - step, lo), hi)
+            if abs(step) < 1e-13 * (hi - lo):
+                break
+        j = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
+        w = (t - self.times[j - 1]) / (self.times[j] - self.times[j - 1])
+        Z = (1 - w) * self.frames[j - 1] + w * self.frames[j]
+        return t, Z.T @ (z - self._spline(t))
+
+    def __call__(self, z) -> np.ndarray:
+        """The input ``u(z)``.
+
+        Parameters
+        ----------
+        z : array_like
+            The state.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``u``, shape ``(m,)``.
+        """
+        t, xa = self.coordinates(z)
+        j = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
+        w = (t - self.times[j - 1]) / (self.times[j] - self.times[j - 1])
+        return -((1 - w) * self.gains[j - 1] + w * self.gains[j]) @ xa
+
+
+def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
+    """The linear feedback of the hybrid periodic Riccati solution, in phase-indexed transverse coordinates.
+
+    Parameters
+    ----------
+    riccati : HybridRiccati
+        :func:`~orbitlib.core.hybrid_riccati.hybrid_riccati`'s solution.
+
+    Returns
+    -------
+    HybridLinearFeedback
+        ``u(z)``.
+    """
+    require_instance(riccati, HybridRiccati, "riccati", "hybrid_linear_feedback")
+    system = riccati.transverse.orbit.system.flow
+    t, gamma, frames, P = extended_frames(riccati)
+    R_inv = np.linalg.inv(riccati.transverse.cost.R_array())
+    B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
+    gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)
+    return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, CubicSpline(t, gamma, axis=0))
+
+
+@dataclass(frozen=True)
+class HybridClosedLoop:
+    """A simulated hybrid closed loop, step by step.
+
+    Attributes
+    ----------
+    steps : int
+        Impacts reached.
+    impact_times : numpy.ndarray
+        The time of each impact from the start.
+    post_impact_states : numpy.ndarray
+        ``z(0+)`` after each impact, shape ``(steps, n)``.
+    distances : numpy.ndarray
+        ``|z(0+) - z0|`` of the gait after each impact (the start's distance first).
+    cost : float
+        ``int 1/2 xa^T Q xa + u^T R u dt`` up to the last impact (``xa`` in the phase-indexed coordinates).
+    fell : str
+        Empty if every step was completed, otherwise why the walker did not (no impact in time, a fall).
+    """
+
+    steps: int
+    impact_times: np.ndarray = field(repr=False)
+    post_impact_states: np.ndarray = field(repr=False)
+    distances: np.ndarray
+    cost: float
+    fell: str = ""
+
+
+def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int, *, gait=None,
+                             max_flight: float | None = None, rtol: float = 1e-10,
+                             fallen=None) -> HybridClosedLoop:
+    """``z' = f(z) + g(z) u(z)`` through ``steps`` impacts, each located (a downward zero of the guard) and reset.
+
+    Parameters
+    ----------
+    system : HybridSystem
+        The plant (it may differ from the one the feedback was designed for, e.g. another slope).
+    feedback : HybridLinearFeedback or None
+        The feedback (``None``: the passive walker, ``u = 0``; the cost then counts ``xa`` only).
+    z_start : array_like
+        The start (``guard > 0``).
+    steps : int
+        Impacts to simulate.
+    gait : HybridLinearFeedback, optional
+        Whose orbit measures the distances and the cost (default ``feedback``; required when ``feedback`` is None).
+    max_flight : float, optional
+        The longest flight searched for each impact (default three times the gait's period).
+    rtol : float, optional
+        DOP853's relative tolerance.
+    fallen : callable, optional
+        ``z -> bool``: the walker has fallen (the simulation stops with ``fell`` set).
+
+    Returns
+    -------
+    HybridClosedLoop
+        The steps, their post-impact states and distances, the cost and whether (and why) the walker stopped.
+
+    Raises
+    ------
+    InvalidSettingsError
+        Bad arguments.
+    """
+    require_instance(system, HybridSystem, "system", "simulate_hybrid_feedback")
+    steps = positive_int(steps, "steps", "simulate_hybrid_feedback")
+    gait = gait if gait is not None else feedback
+    if not isinstance(gait, HybridLinearFeedback):
+        raise InvalidSettingsError("simulate_hybrid_feedback needs a HybridLinearFeedback as feedback or gait")
+    z = finite_vector(z_start, system.n, "z_start", "simulate_hybrid_feedback")
+    orbit = gait.riccati.transverse.orbit
+    max_flight = positive_float(max_flight if max_flight is not None else 3 * orbit.period, "max_flight",
+                                "simulate_hybrid_feedback")
+    Q, R = gait.riccati.transverse.cost.Q, gait.riccati.transverse.cost.R_array()
+    Q = np.asarray(Q, dtype=float)
+    n, m = system.n, system.m
+
+    def rhs(_t, y):
+        u = feedback(y[:n]) if feedback is not None else np.zeros(m)
+        _, xa = gait.coordinates(y[:n])
+        dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
+        return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
+
+    def hit(_t, y):
+        return system.guard_value(y[:n])
+
+    hit.terminal, hit.direction = True, -1
+    events = [hit]
+    if fallen is not None:
+        def fall(_t, y):
+            return -1.0 if fallen(y[:n]) else 1.0
+
+        fall.terminal = True
+        events.append(fall)
+    t0, J, times, posts, reason = 0.0, 0.0, [], [], ""
+    for _ in range(steps):
+        sol = solve_ivp(rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=rtol * 1e-2,
+                        events=events)
+        J += float(sol.y[n, -1])
+        if fallen is not None and sol.t_events[1].size:
+            reason = f"fell at t = {t0 + sol.t_events[1][0]:.4g}"
+            break
+        if not sol.t_events[0].size:
+            reason = f"no impact within {max_flight:.3g} after step {len(posts)}"
+            break
+        z_minus = sol.y_events[0][0][:n]
+        z = system.reset_state(z_minus)
+        t0 += float(sol.t_events[0][0])
+        times.append(t0)
+        posts.append(z)
+    posts_arr = np.array(posts).reshape(-1, n)
+    dist = np.r_[np.linalg.norm(finite_vector(z_start, n, "z_start", "simulate_hybrid_feedback") - orbit.z0),
+                 np.linalg.norm(posts_arr - orbit.z0, axis=1)]
+    return HybridClosedLoop(len(posts), np.array(times), posts_arr, dist, J, reason)
