@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InvalidSystemError
 
-__all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions"]
+__all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions", "compile_state_functions"]
 
 
 def as_column(value, rows: int, what: str) -> ca.SX:
@@ -148,3 +148,43 @@ def shared_subexpressions(expr, threshold: int = 2000):
         ``expr`` itself, or the same expression with shared subexpressions.
     """
     return ca.cse(expr) if ca.Function("e", ca.symvar(expr), [expr]).n_instructions() > threshold else expr
+
+
+def compile_state_functions(n: int, builders: dict, advice: str) -> tuple:
+    """A user's model functions of the state, evaluated once on CasADi symbols and compiled, with their typed errors.
+
+    Parameters
+    ----------
+    n : int
+        The state dimension.
+    builders : dict
+        ``{"f(z)": z -> SX, ...}``: each label (the function's name before ``(``) and how to build its expression
+        (e.g. ``as_column(user_f(z), n, "f(z)")``).
+    advice : str
+        The casadi functions to suggest in the error message (``"casadi.sin, casadi.sqrt, ..."``).
+
+    Returns
+    -------
+    tuple of casadi.Function
+        One function ``z -> expression`` per builder, in order, named by its label.
+
+    Raises
+    ------
+    InvalidSystemError
+        A builder raised (the model is not evaluable on symbols, or of the wrong shape), or an output is NaN
+        everywhere (:func:`check_not_nan_everywhere`).
+    """
+    z = ca.SX.sym("z", n)
+    names = [label.split("(")[0] for label in builders]
+    try:
+        exprs = [build(z) for build in builders.values()]
+    except InvalidSystemError:
+        raise
+    except Exception as exc:
+        raise InvalidSystemError(
+            f"evaluating {' or '.join(names)} on CasADi symbols failed ({type(exc).__name__}: {exc}); write them with "
+            f"arithmetic and casadi functions ({advice}), not numpy/math functions") from exc
+    fns = tuple(ca.Function(name, [z], [expr]) for name, expr in zip(names, exprs))
+    for fn, label in zip(fns, builders):
+        check_not_nan_everywhere(fn, label)
+    return fns

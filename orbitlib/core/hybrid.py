@@ -31,7 +31,7 @@ from ..errors import (GrazingImpactError, ImpactError, IntegrationError, Invalid
                       OrbitNotClosedError, ZenoError)
 from ..tools.interrupt import interruptible
 from .checks import finite_vector, positive_float, positive_int, require_instance
-from .expressions import as_column, check_not_nan_everywhere
+from .expressions import as_column, compile_state_functions
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .newton import damped_newton
 from .orbit import flow_map
@@ -95,20 +95,9 @@ class HybridSystem:
     @cached_property
     def functions(self) -> tuple[ca.Function, ca.Function]:
         """Compiled CasADi functions ``(guard, reset)`` of the state."""
-        z = ca.SX.sym("z", self.n)
-        try:
-            h = as_column(self.guard(z), 1, "guard(z)")
-            r = as_column(self.reset(z), self.n, "reset(z)")
-        except InvalidSystemError:
-            raise
-        except Exception as exc:
-            raise InvalidSystemError(
-                f"evaluating guard or reset on CasADi symbols failed ({type(exc).__name__}: {exc}); write them with "
-                "arithmetic and casadi functions (casadi.sin, casadi.fmax, ...), not numpy/math functions") from exc
-        fns = ca.Function("guard", [z], [h]), ca.Function("reset", [z], [r])
-        check_not_nan_everywhere(fns[0], "guard(z)")
-        check_not_nan_everywhere(fns[1], "reset(z)")
-        return fns
+        return compile_state_functions(self.n, {"guard(z)": lambda z: as_column(self.guard(z), 1, "guard(z)"),
+                                                "reset(z)": lambda z: as_column(self.reset(z), self.n, "reset(z)")},
+                                       "casadi.sin, casadi.fmax, ...")
 
     @cached_property
     def guard_gradient_fn(self) -> ca.Function:
@@ -645,7 +634,8 @@ def _fd_multipliers(system: HybridSystem, z0: np.ndarray, T: float, h: float, ph
 
     def step_map(d):
         try:
-            return basis.T @ (_step_to_section(system, z0 + d, z0, normal, phi, T) - z0)
+            with interruptible():  # Ctrl-C inside CVODES stays a KeyboardInterrupt
+                return basis.T @ (_step_to_section(system, z0 + d, z0, normal, phi, T) - z0)
         except RuntimeError as exc:
             raise IntegrationError(f"the finite-difference Poincare map could not be integrated from a state "
                                    f"{np.linalg.norm(d):.1e} off the orbit: {failure_reason(exc)}") from exc

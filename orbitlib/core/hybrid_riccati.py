@@ -367,7 +367,9 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
         raise RiccatiAccuracyError(
             f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
             f"{symmetry:.1e} (both should be below 1e-9), largest closed-loop multiplier "
-            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart (below 1e-8)")
+            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart (below 1e-8); large "
+            "weight ratios (Q / R) make the Hamiltonian flight stiff, so that carrying the stable subspace forward "
+            "loses accuracy: bring Q and R closer, or shorten the flight")
     return HybridRiccati(transverse, transverse.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump_residual,
                          symmetry, sweep_difference, sweeps)
 

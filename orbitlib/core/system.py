@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InvalidSystemError, OutsideTubeError
-from .expressions import as_column, as_matrix, check_not_nan_everywhere, shared_subexpressions
+from .expressions import as_column, as_matrix, check_not_nan_everywhere, compile_state_functions, shared_subexpressions
 
 MIN_DOMAIN = 0.05  # the smallest det Dpsi ratio at which the moving coordinates are trusted (MovingFrame.to_x)
 
@@ -77,20 +77,9 @@ class ControlSystem:
     @cached_property
     def functions(self) -> tuple[ca.Function, ca.Function]:
         """Compiled CasADi functions ``(f, g)`` of the state."""
-        z = ca.SX.sym("z", self.n)
-        try:
-            f_expr = as_column(self.f(z), self.n, "f(z)")
-            g_expr = as_matrix(self.g(z), self.n, self.m, "g(z)")
-        except InvalidSystemError:
-            raise
-        except Exception as exc:
-            raise InvalidSystemError(
-                f"evaluating f or g on CasADi symbols failed ({type(exc).__name__}: {exc}); write them with "
-                "arithmetic and casadi functions (casadi.sin, casadi.sqrt, ...), not numpy/math functions") from exc
-        fns = ca.Function("f", [z], [f_expr]), ca.Function("g", [z], [g_expr])
-        check_not_nan_everywhere(fns[0], "f(z)")
-        check_not_nan_everywhere(fns[1], "g(z)")
-        return fns
+        return compile_state_functions(self.n, {"f(z)": lambda z: as_column(self.f(z), self.n, "f(z)"),
+                                                "g(z)": lambda z: as_matrix(self.g(z), self.n, self.m, "g(z)")},
+                                       "casadi.sin, casadi.sqrt, ...")
 
     @cached_property
     def drift_jacobian_fn(self) -> ca.Function:
