@@ -22,12 +22,16 @@ import numpy as np
 
 from .control.collocation import OCPSettings
 from .core.integrate import DEFAULT_RTOL
+from .core.hybrid import multiplier_distance
 from .errors import IntegrationError, OrbitlibError
 
 __all__ = ["SystemAnalysis", "HybridAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
 
 CONVENTIONS = "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"
 STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati")
+#: How closely the three routes to a hybrid orbit's multipliers must agree (the monodromy, a finite-difference Poincare
+#: map, the transverse product; measured 6e-8 at worst on the walkers).
+MULTIPLIER_AGREEMENT = 1e-6
 #: The stages of a hybrid system (one impact per period).
 HYBRID_STAGES = ("hybrid orbit", "multipliers three ways", "transverse jump", "hybrid Riccati")
 HYBRID_CONVENTIONS = (CONVENTIONS + "; time from 0+ just after the impact to T- just before the next; "
@@ -366,7 +370,8 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     from .core.hybrid import HybridSystem
 
     if isinstance(system, HybridSystem):
-        _no_hybrid_options(continuation=continuation, compare_from=compare_from, export_dir=export_dir)
+        _no_hybrid_options(continuation=continuation, compare_from=compare_from, export_dir=export_dir,
+                           transient=transient or None)
         return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
                                progress=progress, progress_file=progress_file, on_stage=on_stage)
     parts: dict = {"name": name or system.name, "system": system,
@@ -488,10 +493,11 @@ def _hybrid_as_dict(parts: dict) -> dict:
         mono = orbit.floquet_multipliers[1:]
         lam = tr.hamiltonian_multipliers
         k = system.n - 1
-        out["multiplier_checks"] = {"poincare_map_difference": float(np.abs(fd - mono).max()),
-                                    "transverse_product_difference": float(np.abs(tr.transverse_multipliers
-                                                                                 - mono).max()),
-                                    "trivial_eigenvector_error": orbit.trivial_multiplier_error}
+        out["multiplier_checks"] = {"poincare_map_difference": multiplier_distance(fd, mono),
+                                    "transverse_product_difference": multiplier_distance(tr.transverse_multipliers,
+                                                                                         mono),
+                                    "trivial_eigenvector_error": orbit.trivial_multiplier_error,
+                                    "bound": MULTIPLIER_AGREEMENT}
         out["transverse_jump"] = {"Pi": tr.jump.tolist(), "frame_error": tr.frame_error}
         out["hamiltonian_multipliers"] = _complex_list(lam)
         out["symplecticity_error"] = tr.symplecticity_error
@@ -513,6 +519,21 @@ def _hybrid_as_dict(parts: dict) -> dict:
     return out
 
 
+def _check_three_ways(orbit, fd, transverse) -> None:
+    """:class:`~orbitlib.errors.MultiplierAccuracyError` unless the three routes to the multipliers agree to
+    ``MULTIPLIER_AGREEMENT``."""
+    from .errors import MultiplierAccuracyError
+
+    mono = orbit.floquet_multipliers[1:]
+    gaps = {"finite-difference Poincare map": multiplier_distance(fd, mono),
+            "transverse product Pi Phi_a": multiplier_distance(transverse.transverse_multipliers, mono)}
+    bad = {k: v for k, v in gaps.items() if not v <= MULTIPLIER_AGREEMENT}
+    if bad:
+        raise MultiplierAccuracyError("the hybrid orbit's multipliers disagree between routes: " + ", ".join(
+            f"{k} {v:.1e} from eig(Xi Phi)" for k, v in bad.items()) + f" (bound {MULTIPLIER_AGREEMENT:g}); use more "
+            "segments or a tighter rtol")
+
+
 def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol, progress, progress_file,
                     on_stage) -> HybridAnalysis:
     """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``)."""
@@ -520,16 +541,18 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
     from .core.hybrid_riccati import hybrid_riccati, hybrid_transverse
     from .core.problem import QuadraticCost
 
-    parts: dict = {"name": name or system.name, "system": system, "settings": {"segments": segments, "rtol": rtol}}
+    shooting = max(4, segments // 4)
+    parts: dict = {"name": name or system.name, "system": system,
+                   "settings": {"segments": segments, "shooting_segments": shooting, "rtol": rtol}}
     clock = _StageClock(len(HYBRID_STAGES), progress, progress_file or sys.stderr, on_stage)
     try:
         with clock(HYBRID_STAGES[0]):
-            parts["orbit"] = find_hybrid_orbit(system, z_guess, period_guess, segments=max(4, segments // 4),
-                                               rtol=rtol)
+            parts["orbit"] = find_hybrid_orbit(system, z_guess, period_guess, segments=shooting, rtol=rtol)
         with clock(HYBRID_STAGES[1]):
-            parts["poincare_multipliers"] = poincare_multipliers(parts["orbit"])
+            parts["poincare_multipliers"] = poincare_multipliers(parts["orbit"], rtol=rtol)
         with clock(HYBRID_STAGES[2]):
             parts["transverse"] = hybrid_transverse(parts["orbit"], QuadraticCost(Q, R), rtol=rtol)
+        _check_three_ways(parts["orbit"], parts["poincare_multipliers"], parts["transverse"])
         with clock(HYBRID_STAGES[3]):
             parts["riccati"] = hybrid_riccati(parts["transverse"], rtol=rtol)
     except OrbitlibError as exc:

@@ -25,6 +25,7 @@ from scipy.interpolate import CubicSpline
 from ..core.checks import finite_vector, positive_float, positive_int, require_instance
 from ..core.hybrid import HybridSystem
 from ..core.hybrid_riccati import HybridRiccati, extended_frames
+from ..core.problem import as_weight
 from ..errors import InvalidSettingsError
 
 __all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "HybridClosedLoop", "simulate_hybrid_feedback"]
@@ -72,6 +73,8 @@ class HybridLinearFeedback:
         for _ in range(8):
             g, dg, ddg = self._spline(t), self._spline(t, 1), self._spline(t, 2)
             c, dc = dg @ (z - g), ddg @ (z - g) - dg @ dg
+            if not (np.isfinite(c) and np.isfinite(dc) and dc < 0):  # far from the orbit: keep the last phase
+                break
             step = c / dc
             t = min(max(t - step, lo), hi)
             if abs(step) < 1e-13 * (hi - lo):
@@ -137,9 +140,11 @@ class HybridClosedLoop:
     distances : numpy.ndarray
         ``|z(0+) - z0|`` of the gait after each impact (the start's distance first).
     cost : float
-        ``int 1/2 xa^T Q xa + u^T R u dt`` up to the last impact (``xa`` in the phase-indexed coordinates).
+        ``int 1/2 xa^T Q xa + u^T R u dt`` over the simulated time, the last (partial) flight included when the walker
+        fell or missed an impact (``xa`` in the phase-indexed coordinates).
     fell : str
-        Empty if every step was completed, otherwise why the walker did not (no impact in time, a fall).
+        Empty if every step was completed, otherwise why the walker did not (no impact in time, a fall, an
+        integration that failed).
     """
 
     steps: int
@@ -193,8 +198,8 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     orbit = gait.riccati.transverse.orbit
     max_flight = positive_float(max_flight if max_flight is not None else 3 * orbit.period, "max_flight",
                                 "simulate_hybrid_feedback")
-    Q, R = gait.riccati.transverse.cost.Q, gait.riccati.transverse.cost.R_array()
-    Q = np.asarray(Q, dtype=float)
+    cost = gait.riccati.transverse.cost
+    Q, R = as_weight(cost.Q, "Q"), cost.R_array()
     n, m = system.n, system.m
 
     def rhs(_t, y):
@@ -218,6 +223,9 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     for _ in range(steps):
         sol = solve_ivp(rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=rtol * 1e-2,
                         events=events)
+        if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
+            reason = f"the closed loop could not be integrated after step {len(posts)}: {sol.message}"
+            break
         J += float(sol.y[n, -1])
         if fallen is not None and sol.t_events[1].size:
             reason = f"fell at t = {t0 + sol.t_events[1][0]:.4g}"

@@ -38,7 +38,7 @@ from .orbit import flow_map
 from .system import ControlSystem
 
 __all__ = ["HybridSystem", "Impact", "HybridOrbit", "saltation_matrix", "simulate_impacts", "find_hybrid_orbit",
-           "poincare_multipliers"]
+           "poincare_multipliers", "multiplier_distance"]
 
 #: The guard must be reached within this many guessed periods (a bounded search for the impact).
 MAX_FLIGHT_PERIODS = 10.0
@@ -211,6 +211,17 @@ def saltation_matrix(system: HybridSystem, z_minus) -> Impact:
     return Impact(0.0, zm, zp, speed, float(cosine), Xi)
 
 
+def _evaluate(fn, what: str, *args) -> list[np.ndarray]:
+    """``fn(*args)`` as float arrays: a CVODES failure an :class:`~orbitlib.errors.IntegrationError` that says what
+    was integrated, non-finite values too, and Ctrl-C inside CVODES a ``KeyboardInterrupt``."""
+    try:
+        with interruptible():
+            out = fn(*args)
+    except RuntimeError as exc:
+        raise IntegrationError(f"{what}: {failure_reason(exc)}") from exc
+    return [checked(o, what) for o in (out if isinstance(out, (list, tuple)) else [out])]
+
+
 def _guard_samples(system: HybridSystem, z: np.ndarray, span: float, grid_points: int, rtol: float):
     """``(times, states, guard values)`` of the unforced flow from ``z`` on a uniform grid over ``[0, span]``."""
     x = ca.SX.sym("x", system.n)
@@ -226,27 +237,25 @@ def _guard_samples(system: HybridSystem, z: np.ndarray, span: float, grid_points
     return times, states, np.array([system.guard_value(v) for v in states])
 
 
-def _refine_crossing(system: HybridSystem, z_lo: np.ndarray, width: float, h_lo: float, h_hi: float,
-                     rtol: float) -> tuple[float, np.ndarray]:
+def _refine_crossing(system: HybridSystem, phi, z_lo: np.ndarray, width: float, h_lo: float,
+                     h_hi: float) -> tuple[float, np.ndarray]:
     """The flight time ``tau`` in ``(0, width]`` from ``z_lo`` (guard ``h_lo > 0``) to the guard (``h_hi <= 0`` at
     ``width``): a safeguarded Newton iteration on ``guard(phi_tau(z_lo)) = 0``, at most 60 steps."""
-    phi = flow_map(system.flow, rtol)
     lo, hi = 0.0, width
     tau = width * h_lo / (h_lo - h_hi)  # secant start
-    zt = z_lo
     for _ in range(60):
-        zt = np.array(phi(z_lo, tau)[0], dtype=float).reshape(-1)
+        zt = _evaluate(phi, "the flow to the impact", z_lo, tau)[0].reshape(-1)
         ht = system.guard_value(zt)
         if ht > 0:
             lo = tau
         else:
             hi = tau
         if abs(ht) <= 1e-15 * max(1.0, abs(h_lo)) or hi - lo <= 1e-15 * max(1.0, width):
-            break
+            return tau, zt
         speed = float(np.array(system.guard_gradient_fn(zt)).reshape(-1) @ system.flow.drift(zt))
         step = tau - ht / speed if speed < 0 else 0.5 * (lo + hi)
         tau = step if lo < step < hi else 0.5 * (lo + hi)
-    return tau, zt
+    return tau, _evaluate(phi, "the flow to the impact", z_lo, tau)[0].reshape(-1)
 
 
 def _first_crossing(system: HybridSystem, z, max_time: float, grid_points: int, rtol: float):
@@ -265,7 +274,8 @@ def _first_crossing(system: HybridSystem, z, max_time: float, grid_points: int, 
         k = int(below[0])
         on_guard = k == 1 and h[0] <= 1e-12 * max(1.0, float(np.abs(h).max()))
         if not on_guard:
-            tau, z_minus = _refine_crossing(system, states[k - 1], times[k] - times[k - 1], h[k - 1], h[k], rtol)
+            tau, z_minus = _refine_crossing(system, flow_map(system.flow, rtol), states[k - 1],
+                                            times[k] - times[k - 1], h[k - 1], h[k])
             return float(t0 + times[k - 1] + tau), z_minus
         span = times[1]  # the start is on the guard and the next impact within the first interval: zoom
     raise ZenoError(f"the flow from z = {np.array2string(z, precision=5)} meets the guard again within "
@@ -325,9 +335,12 @@ def simulate_impacts(system: HybridSystem, z_start, impacts: int, max_flight: fl
     z = finite_vector(z_start, system.n, "z_start", "simulate_impacts")
     impacts = positive_int(impacts, "impacts", "simulate_impacts")
     max_flight = positive_float(max_flight, "max_flight", "simulate_impacts")
-    if system.guard_value(z) <= 0:
+    leaving = float(np.array(system.guard_gradient_fn(z)).reshape(-1) @ system.flow.drift(z))
+    scale = max(1.0, float(np.abs(z).max()))
+    if not (system.guard_value(z) > 1e-12 * scale or (system.guard_value(z) > -1e-12 * scale and leaving > 0)):
         raise ImpactError(f"the start z = {np.array2string(z, precision=5)} lies where guard(z) = "
-                          f"{system.guard_value(z):.3e} <= 0; start just after an impact, where the guard is positive")
+                          f"{system.guard_value(z):.3e} <= 0 (and the flow does not leave the guard there); start just "
+                          "after an impact, where the guard is positive or the flow leaves it")
     out: list[Impact] = []
     for k in range(impacts):
         hit = _first_crossing(system, z, max_flight, grid_points, rtol)
@@ -428,8 +441,8 @@ class HybridOrbit:
         out = np.empty((t.size, self.system.n))
         for i, ti in enumerate(t):
             j = min(int(ti // h), K - 1)
-            out[i] = np.array(phi(self.nodes[j], ti - j * h)[0], dtype=float).reshape(-1) if ti > j * h \
-                else self.nodes[j]
+            out[i] = _evaluate(phi, "the orbit's samples", self.nodes[j], ti - j * h)[0].reshape(-1) \
+                if ti > j * h else self.nodes[j]
         return out
 
 
@@ -472,7 +485,7 @@ def _check_no_earlier_crossing(orbit_nodes: np.ndarray, T: float, system: Hybrid
     grid = np.linspace(0.0, h, per_segment + 1)[1:]
     integ = cvodes_integrator("orbit_samples", {"x": x, "ode": f_fn(x)}, 0.0, grid, rtol=rtol)
     for j in range(K):
-        states = np.array(integ(x0=orbit_nodes[j])["xf"], dtype=float).T
+        states = _evaluate(lambda z: integ(x0=z)["xf"], "the orbit's samples", orbit_nodes[j])[0].T
         last = per_segment - 1 if j == K - 1 else per_segment  # the flight's end is the impact itself
         for i in range(last):
             g = system.guard_value(states[i])
@@ -553,7 +566,7 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
     phi = flow_map(system.flow, rtol)
     nodes = [z]
     for _ in range(K - 1):
-        nodes.append(np.array(phi(nodes[-1], T0 / K)[0], dtype=float).reshape(-1))
+        nodes.append(_evaluate(phi, "the shooting's initial nodes", nodes[-1], T0 / K)[0].reshape(-1))
     w0 = np.r_[np.concatenate(nodes), T0]
     size = max(1.0, float(np.abs(w0[:-1]).max()))
     res = damped_newton(partial(_shooting_residual, phi=phi, system=system, K=K), w0, tol=tol * size,
@@ -565,8 +578,8 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
                                   f"steps, residual {closure:.2e}); start closer to the gait or give a better period "
                                   "guess", closure)
     Z, T = res.x[:-1].reshape(K, system.n), float(res.x[-1])
-    factors = [np.array(phi(Z[j], T / K)[1], dtype=float) for j in range(K)]
-    z_minus = np.array(phi(Z[-1], T / K)[0], dtype=float).reshape(-1)
+    factors = [_evaluate(phi, "the orbit's variational matrices", Z[j], T / K)[1] for j in range(K)]
+    z_minus = _evaluate(phi, "the orbit's last segment", Z[-1], T / K)[0].reshape(-1)
     impact = replace(saltation_matrix(system, z_minus), time=T)
     _check_reset_lands_in_flow(system, impact)
     _check_no_earlier_crossing(Z, T, system, rtol)
@@ -592,15 +605,19 @@ def _flow_value(system: HybridSystem, rtol: float) -> ca.Function:
     return ca.Function("phi_value", [zm, hm], [integ(x0=zm, p=hm)["xf"]])
 
 
-def _newton_time(value, tau: float, scale: float) -> float:
-    """The root of ``value(tau) -> (c, dc/dtau)`` near ``tau`` (at most 30 Newton steps, to ``1e-14 scale``)."""
+def _newton_time(value, tau: float, scale: float, what: str) -> float:
+    """The root of ``value(tau) -> (c, dc/dtau)`` near ``tau`` (at most 30 Newton steps, to ``1e-12 scale``), or
+    :class:`~orbitlib.errors.IntegrationError` if the derivative vanishes or the iteration does not converge."""
     for _ in range(30):
         c, dc = value(tau)
+        if not (np.isfinite(c) and np.isfinite(dc) and dc != 0):
+            raise IntegrationError(f"{what}: Newton on the flight time met c = {c:.3e}, dc/dt = {dc:.3e} at t = "
+                                   f"{tau:.6g} (a perturbed state that grazes the guard or the section)")
         step = c / dc
         tau -= step
-        if abs(step) <= 1e-14 * scale:
-            break
-    return tau
+        if abs(step) <= 1e-12 * scale:
+            return tau
+    raise IntegrationError(f"{what}: Newton on the flight time did not converge in 30 steps (last step {step:.1e})")
 
 
 def _step_to_section(system: HybridSystem, z: np.ndarray, z0: np.ndarray, normal: np.ndarray, phi, T: float) -> \
@@ -614,14 +631,14 @@ def _step_to_section(system: HybridSystem, z: np.ndarray, z0: np.ndarray, normal
         zt = flow(z, tau)
         return system.guard_value(zt), float(np.array(system.guard_gradient_fn(zt)).reshape(-1) @ f(zt))
 
-    tau = _newton_time(at_guard, T, T)
+    tau = _newton_time(at_guard, T, T, "the perturbed state's impact")
     zp = system.reset_state(flow(z, tau))
 
     def on_section(sigma):
         zs = flow(zp, sigma) if sigma != 0 else zp
         return float(normal @ (zs - z0)), float(normal @ f(zs))
 
-    sigma = _newton_time(on_section, 0.0, T)
+    sigma = _newton_time(on_section, 0.0, T, "the return to the Poincare section")
     return flow(zp, sigma) if sigma != 0 else zp
 
 
@@ -649,7 +666,7 @@ def _fd_multipliers(system: HybridSystem, z0: np.ndarray, T: float, h: float, ph
     return lam[np.lexsort((lam.imag, -np.abs(lam)))]
 
 
-def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4) -> np.ndarray:
+def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4, rtol: float = DEFAULT_RTOL) -> np.ndarray:
     """The Poincare map's multipliers by central finite differences: an independent check of the monodromy's.
 
     The section passes through ``z0`` orthogonally to ``f(z0)``; a perturbed state on it is flowed to the guard,
@@ -667,6 +684,8 @@ def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4) -> np.ndarray:
         The orbit.
     step : float, optional
         The largest finite-difference step (relative to ``max(1, |z0|)``).
+    rtol : float, optional
+        CVODES' relative tolerance of the perturbed flights.
 
     Returns
     -------
@@ -681,8 +700,30 @@ def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4) -> np.ndarray:
     require_instance(orbit, HybridOrbit, "orbit", "poincare_multipliers")
     step = positive_float(step, "step", "poincare_multipliers")
     system, z0 = orbit.system, orbit.z0
-    phi = _flow_value(system, DEFAULT_RTOL)
+    phi = _flow_value(system, positive_float(rtol, "rtol", "poincare_multipliers"))
     h = step * max(1.0, float(np.abs(z0).max()))
     results = [_fd_multipliers(system, z0, orbit.period, h / 5 ** j, phi) for j in range(3)]
     gaps = [float(np.abs(results[j] - results[j + 1]).max()) for j in range(2)]
     return results[int(np.argmin(gaps))]
+
+
+def multiplier_distance(a, b) -> float:
+    """The largest distance between two sets of multipliers paired by a minimum-cost matching (not by their sorted
+    order, which swaps near-equal moduli).
+
+    Parameters
+    ----------
+    a, b : array_like
+        Two sets of the same size (complex).
+
+    Returns
+    -------
+    float
+        ``max_i |a_i - b_pi(i)|`` for the optimal pairing ``pi``.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    a, b = np.asarray(a, dtype=complex).reshape(-1), np.asarray(b, dtype=complex).reshape(-1)
+    cost = np.abs(a[:, None] - b[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].max()) if a.size else 0.0

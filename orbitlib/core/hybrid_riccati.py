@@ -34,7 +34,7 @@ import scipy.linalg as sla
 from ..errors import (IntegrationError, InvalidCostError, MultiplierAccuracyError, NotStabilizableError, RiccatiAccuracyError,
                       SingularResetError, UnitCircleMultiplierError)
 from ..tools.interrupt import interruptible
-from .checks import positive_int, require_instance
+from .checks import positive_float, positive_int, require_instance
 from .hybrid import HybridOrbit
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .problem import QuadraticCost, as_weight
@@ -117,7 +117,7 @@ class HybridTransverse:
     symplecticity_error : float
         ``|M^T J M - J| / |M|^2`` of the Hamiltonian monodromy.
     frame_error : float
-        The largest ``|Z^T Z - I|`` and ``|Z^T f| / |f|`` over the samples.
+        The largest ``|Z^T Z - I|`` and ``|Z^T f| / |f|`` over the flight's samples.
     """
 
     orbit: HybridOrbit = field(repr=False)
@@ -193,9 +193,9 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     W = np.vstack([w0[None, :], out.T])
     frames = W[:, n:n + n * k].reshape(-1, k, n).transpose(0, 2, 1)
     Y = W[:, n + n * k:].reshape(-1, 2 * k, 2 * k).transpose(0, 2, 1)
-    f_end = system.drift(orbit.impact.z_minus)
-    frame_error = max(float(np.abs(F.T @ F - np.eye(k)).max()) for F in frames)
-    frame_error = max(frame_error, float(np.abs(frames[-1].T @ f_end).max() / np.linalg.norm(f_end)))
+    flows = [system.drift(z) for z in W[:, :n]]
+    frame_error = max(max(float(np.abs(F.T @ F - np.eye(k)).max()),
+                          float(np.abs(F.T @ f).max() / np.linalg.norm(f))) for F, f in zip(frames, flows))
     Pi = Z0.T @ orbit.impact.saltation @ frames[-1]
     sv = np.linalg.svd(Pi, compute_uv=False)
     if sv[-1] < SINGULAR_RESET_TOL * np.linalg.norm(orbit.impact.saltation, 2):
@@ -278,7 +278,8 @@ def _stable_subspace(M_H: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, n
 def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_sweeps: int,
            tol: float) -> tuple[np.ndarray, int]:
     """``P(0+)`` by the backward sweep: ``P(T-) = Pi^T P(0+) Pi``, then eq. (11) [p1Riccati] backward over the flight
-    (with the orbit and Hale's frame), from ``P = 0``, until ``P(0+)`` changes by at most ``tol`` relative."""
+    (with the orbit and Hale's frame), from ``P = 0``, until ``P(0+)`` changes by at most ``tol`` relative (the
+    caller scales ``tol`` by the closed loop's contraction)."""
     orbit = tr.orbit
     system, n, k = orbit.system.flow, orbit.system.n, orbit.system.n - 1
     v = ca.SX.sym("v", n + n * k + k * k)
@@ -300,7 +301,7 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
             raise IntegrationError(f"the backward sweep of the hybrid Riccati equation failed: "
                                    f"{failure_reason(exc)}") from exc
         P_new = out[n + n * k:].reshape(k, k, order="F")
-        change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), 1e-300))
+        change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), 1e-300)) if np.abs(P_new).max() > 0 else 0.0
         P0 = 0.5 * (P_new + P_new.T)
         if change <= tol:
             return P0, sweep
@@ -314,7 +315,8 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
 
     ``P(0+) = Y0 X0^-1`` from the stable subspace ``[X0; Y0]`` of the hybrid Hamiltonian monodromy
     ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``; along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
-    Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow, well conditioned forward). The result is
+    Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow; it loses relative accuracy of about
+    ``eps cond(Phi_Ham)``, so stiff weights fail the checks below with a typed error). The result is
     returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-9`` relative
     (measured 1e-13 and 3e-11 on the compass gait with ``Q = I``, ``R = 1``; 5e-10 with ``Q = 100 I``),
     the closed-loop multipliers (eigenvalues of ``Pi X(T-) X0^-1``) lie inside the unit circle, and an independent
@@ -330,7 +332,8 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     max_sweeps : int, optional
         At most this many periods of the backward sweep.
     tol : float, optional
-        The sweep's convergence tolerance on ``P(0+)`` (relative change per period).
+        The sweep's tolerance on ``P(0+)``: it stops when the change per period, times ``1 / (1 - rho^2)`` for the
+        closed loop's spectral radius ``rho`` (the geometric tail of the remaining error), is below ``tol``.
 
     Returns
     -------
@@ -355,15 +358,16 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
     X, Y = XY[:, :k, :], XY[:, k:, :]
     P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
-    scale = float(np.abs(P).max())
+    scale = max(float(np.abs(P).max()), 1e-300)  # P = 0 (Q = 0 on a passively stable orbit) has zero residuals
     Pi = transverse.jump
     jump_residual = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
     symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
     closed = np.linalg.eigvals(Pi @ X[-1] @ np.linalg.inv(X[0]))
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
-    P_sweep, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol)
-    sweep_difference = float(np.abs(P_sweep - P[0]).max() / scale)
-    if jump_residual > 1e-9 or symmetry > 1e-9 or np.abs(closed).max() >= 1 or sweep_difference > 1e-8:
+    rho = float(np.abs(closed).max())
+    P_sweep, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2))
+    sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max()), 1e-300))
+    if not (jump_residual <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8):
         raise RiccatiAccuracyError(
             f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
             f"{symmetry:.1e} (both should be below 1e-9), largest closed-loop multiplier "
@@ -398,8 +402,17 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
     -------
     tuple of numpy.ndarray
         ``(t, gamma(t), Z(t), P(t))``, shapes ``(N,)``, ``(N, n)``, ``(N, n, n-1)``, ``(N, n-1, n-1)``.
+
+    Raises
+    ------
+    IntegrationError
+        The unforced flow cannot be continued that far past the ends (the guard ignored).
+    InvalidSettingsError
+        A non-positive ``margin`` or fewer than 3 ``samples``.
     """
     require_instance(riccati, HybridRiccati, "riccati", "extended_frames")
+    margin = positive_float(margin, "margin", "extended_frames")
+    samples = positive_int(samples, "samples", "extended_frames", minimum=3)
     orbit = riccati.transverse.orbit
     system, n, k, T = orbit.system.flow, orbit.system.n, orbit.system.n - 1, orbit.period
     w = ca.SX.sym("w", n + n * k)
@@ -412,8 +425,12 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
         grid = np.abs(t[sel])
         integ = cvodes_integrator("extended_flight", {"x": w, "p": s_dir, "ode": s_dir * ca.vertcat(f, ca.vec(dZ))},
                                   0.0, grid[grid > 0] if sign > 0 else grid[::-1], rtol=rtol)
-        with interruptible():
-            vals = checked(integ(x0=start, p=sign)["xf"], "the extended flight").T
+        try:
+            with interruptible():
+                vals = checked(integ(x0=start, p=sign)["xf"], "the extended flight").T
+        except RuntimeError as exc:
+            raise IntegrationError(f"the orbit continued past the flight's ends (margin {margin:g} T) could not be "
+                                   f"integrated: {failure_reason(exc)}; use a smaller margin") from exc
         if sign > 0:
             out[sel] = np.vstack([start[None, :], vals]) if grid[0] == 0 else vals
         else:

@@ -56,17 +56,13 @@ def test_compass_gait_against_an_independent_computation(gait):
 
 @pytest.mark.parametrize("case", ["wheel", "gait"])
 def test_multipliers_three_ways(case, wheel, gait):
-    """Eigenvalues of Xi Phi, a finite-difference Poincare map and the transverse product Pi Phi_a agree to 1e-7;
-    with DR in place of the saltation matrix (the classic bug) the multipliers are wrong."""
+    """Eigenvalues of Xi Phi, a finite-difference Poincare map and the transverse product Pi Phi_a agree to 1e-7."""
     orbit = wheel[0] if case == "wheel" else gait
     k = orbit.system.n - 1
     tr = hybrid_transverse(orbit, QuadraticCost(np.eye(k), [[1.0]]))
     mono = orbit.floquet_multipliers[1:]
     assert np.abs(poincare_multipliers(orbit) - mono).max() < 1e-7  # measured 1.7e-8 (wheel), 3e-9 (gait)
     assert np.abs(tr.transverse_multipliers - mono).max() < 1e-8  # measured 1.5e-9 (the frame's drift, wheel)
-    DR = np.array(orbit.system.reset_jacobian_fn(orbit.impact.z_minus), dtype=float)
-    wrong = np.linalg.eigvals(DR @ orbit.flow_monodromy)
-    assert min(np.abs(wrong - m).min() for m in mono) > 1e-3 or np.abs(np.sort(np.abs(wrong))[-1] - 1) > 1e-3
 
 
 @pytest.mark.parametrize("case", ["wheel", "gait"])
@@ -127,7 +123,7 @@ def test_simplest_walker_and_its_rank_deficient_reset():
     """Garcia et al.'s simplest walker at slope 0.009: the fixed point (0.20031090049483, -0.19983247291764) to
     1e-9; its multipliers by the monodromy and by the finite-difference Poincare map agree to 1e-7 and give
     -0.1900998 +- 0.5575988i (an independent scipy computation; a comment in Garcia's code says -0.19121 +- 0.55633i,
-    1e-3 away), with two zero multipliers from the massless legs; the singular transverse jump is a typed error."""
+    1e-3 away), with a zero multiplier from the massless legs; the singular transverse jump is a typed error."""
     th, dth = 0.2, -0.2
     c = np.cos(2 * th)
     orbit = find_hybrid_orbit(walkers.simplest_walker(), [th, 2 * th, dth, c * (1 - c) * dth], 3.8)
@@ -138,3 +134,31 @@ def test_simplest_walker_and_its_rank_deficient_reset():
     assert np.abs(poincare_multipliers(orbit) - mono).max() < 1e-7  # measured 6.3e-8
     with pytest.raises(SingularResetError, match="singular"):
         hybrid_transverse(orbit, QuadraticCost(np.eye(3), [[1.0]]))
+
+
+def test_dr_in_place_of_the_saltation_matrix_is_caught(monkeypatch):
+    """The classic bug, the reset's Jacobian DR used as the impact's variational map: the monodromy no longer maps
+    f(z0) to itself, and find_hybrid_orbit refuses the orbit (its own check would catch a wrong saltation matrix)."""
+    import orbitlib.core.hybrid as hybrid
+    from orbitlib.errors import MultiplierAccuracyError
+
+    real = hybrid.saltation_matrix
+
+    def dr_only(system, z_minus):
+        imp = real(system, z_minus)
+        return hybrid.Impact(imp.time, imp.z_minus, imp.z_plus, imp.guard_speed, imp.transversality,
+                             np.array(system.reset_jacobian_fn(imp.z_minus), dtype=float))
+
+    monkeypatch.setattr(hybrid, "saltation_matrix", dr_only)
+    with pytest.raises(MultiplierAccuracyError, match="does not map f"):
+        find_hybrid_orbit(walkers.compass_gait(), [-0.22, 0.32, 1.1, 0.38], 0.73)
+
+
+def test_zero_state_weight_on_a_passively_stable_gait_gives_p_zero():
+    """Q = 0 on the rimless wheel (passively stable): the stabilizing solution is P = 0, certified with zero
+    residuals (not NaN), the closed loop being the passive step map."""
+    ref = walkers.rimless_wheel_reference()
+    orbit = find_hybrid_orbit(walkers.rimless_wheel(), [ref.post_impact_state[0], 1.2], 0.5)
+    ric = hybrid_riccati(hybrid_transverse(orbit, QuadraticCost([[0.0]], [[1.0]])))
+    assert np.abs(ric.P).max() < 1e-12 and ric.jump_residual == 0.0 and np.isfinite(ric.sweep_difference)
+    assert abs(ric.closed_loop_multipliers[0] - ref.multiplier) < 1e-9
