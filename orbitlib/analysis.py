@@ -34,6 +34,10 @@ STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "
 MULTIPLIER_AGREEMENT = 1e-6
 #: The stages of a hybrid system (one impact per period).
 HYBRID_STAGES = ("hybrid orbit", "multipliers three ways", "transverse jump", "hybrid Riccati")
+#: The hybrid linear closed loop of ``--compare-from``: at most this many steps, stopped once a post-impact state is
+#: within ``HYBRID_CONVERGED`` of the gait.
+HYBRID_MAX_STEPS = 60
+HYBRID_CONVERGED = 1e-9
 HYBRID_CONVENTIONS = (CONVENTIONS + "; time from 0+ just after the impact to T- just before the next; "
                       "xa(0+) = Pi xa(T-), Pi = Z(0+)^T Xi Z(T-)")
 
@@ -370,10 +374,10 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     from .core.hybrid import HybridSystem
 
     if isinstance(system, HybridSystem):
-        _no_hybrid_options(continuation=continuation, compare_from=compare_from, export_dir=export_dir,
-                           transient=transient or None)
+        _no_hybrid_options(continuation=continuation, export_dir=export_dir, transient=transient or None)
         return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
-                               progress=progress, progress_file=progress_file, on_stage=on_stage)
+                               progress=progress, progress_file=progress_file, on_stage=on_stage,
+                               compare_from=compare_from)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
     clock = _StageClock(len(STAGES), progress, progress_file or sys.stderr, on_stage)
@@ -444,8 +448,12 @@ class HybridAnalysis:
         Hale's frame on both sides of the impact, the transverse jump ``Pi`` and the hybrid Hamiltonian monodromy.
     riccati : HybridRiccati
         The stabilizing solution of the hybrid periodic Riccati equation with its jump.
+    costs : dict or None
+        From ``compare_from``: ``J_linear``, the linear feedback's cost in closed loop on the hybrid system (every
+        impact located, until the walker is back on its gait), its steps, the state's phase and ``xa`` and the
+        quadratic value ``V_lin = 1/2 xa^T P xa``; ``J_optimal`` is ``None`` with its reason.
     settings : dict
-        ``segments``, ``rtol``.
+        ``segments``, ``shooting_segments``, ``rtol``.
     timings : dict
         Wall-clock seconds per stage and in all.
     """
@@ -456,6 +464,7 @@ class HybridAnalysis:
     poincare_multipliers: object = field(repr=False)
     transverse: object = field(repr=False)
     riccati: object = field(repr=False)
+    costs: dict | None = None
     settings: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
 
@@ -514,6 +523,8 @@ def _hybrid_as_dict(parts: dict) -> dict:
                           "P0": ric.P[0].tolist(), "P_minus": ric.P[-1].tolist()}
         out["hypotheses"] = {"messages": ["stabilizable and detectable across the impact: the stable subspace of the "
                                           "hybrid Hamiltonian monodromy is a graph over xa"]}
+    if parts.get("costs") is not None:
+        out["costs"] = parts["costs"]
     if parts.get("timings"):
         out["timings"] = parts["timings"]
     return out
@@ -534,8 +545,29 @@ def _check_three_ways(orbit, fd, transverse) -> None:
             "segments or a tighter rtol")
 
 
+def _hybrid_costs(system, riccati, z_start) -> dict:
+    """``J_linear``: the linear feedback of the hybrid Riccati solution in closed loop on the nonlinear hybrid system
+    from ``z_start``, every impact located; ``J_optimal`` is not computed yet (a multi-phase collocation with free
+    impact times), and the JSON says so."""
+    from .control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
+
+    fb = hybrid_linear_feedback(riccati)
+    loop = simulate_hybrid_feedback(system, fb, z_start, HYBRID_MAX_STEPS, converged=HYBRID_CONVERGED, rtol=1e-10)
+    t, xa = fb.coordinates(np.asarray(z_start, dtype=float))
+    j = int(np.clip(np.searchsorted(fb.times, t), 0, len(fb.times) - 1))
+    out = {"z0": [float(v) for v in z_start], "x0": float(t), "xa": xa.tolist(), "V_lin": float(0.5 * xa @ fb.P[j] @ xa),
+           "J_linear": float(loop.cost) if not loop.fell and loop.distances[-1] <= 1e-6 else None,
+           "steps": loop.steps, "impacts": loop.steps, "final_distance": float(loop.distances[-1]),
+           "J_optimal": None, "J_optimal_reason": "not computed for hybrid systems yet (a multi-phase collocation "
+                                                  "with free impact times)"}
+    if out["J_linear"] is None:
+        out["error"] = (f"the linear hybrid closed loop did not return to the gait within {HYBRID_MAX_STEPS} steps "
+                        f"({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
+    return out
+
+
 def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol, progress, progress_file,
-                    on_stage) -> HybridAnalysis:
+                    on_stage, compare_from=None) -> HybridAnalysis:
     """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``)."""
     from .core.hybrid import find_hybrid_orbit, poincare_multipliers
     from .core.hybrid_riccati import hybrid_riccati, hybrid_transverse
@@ -544,7 +576,7 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
     shooting = max(4, segments // 4)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "shooting_segments": shooting, "rtol": rtol}}
-    clock = _StageClock(len(HYBRID_STAGES), progress, progress_file or sys.stderr, on_stage)
+    clock = _StageClock(len(HYBRID_STAGES) + (compare_from is not None), progress, progress_file or sys.stderr, on_stage)
     try:
         with clock(HYBRID_STAGES[0]):
             parts["orbit"] = find_hybrid_orbit(system, z_guess, period_guess, segments=shooting, rtol=rtol)
@@ -555,6 +587,9 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
         _check_three_ways(parts["orbit"], parts["poincare_multipliers"], parts["transverse"])
         with clock(HYBRID_STAGES[3]):
             parts["riccati"] = hybrid_riccati(parts["transverse"], rtol=rtol)
+        if compare_from is not None:
+            with clock("costs"):
+                parts["costs"] = _hybrid_costs(system, parts["riccati"], compare_from)
     except OrbitlibError as exc:
         exc.partial = _hybrid_as_dict(parts)
         raise

@@ -9,7 +9,9 @@ A file that also defines ``guard(z)`` (positive during the flow, 0 at the impact
 after the impact from the one just before) is a hybrid system with impacts (:class:`orbitlib.core.hybrid.HybridSystem`;
 ``z_guess`` then a state just after an impact, ``period_guess`` the flight time): the JSON has the same keys
 (``period``, ``floquet_multipliers`` with the trivial 1, ``hamiltonian_multipliers``, ``riccati``) plus ``impacts``
-(time, states before and after, guard speed, saltation matrix), ``multiplier_checks`` and ``transverse_jump``.
+(time, states before and after, guard speed, saltation matrix), ``multiplier_checks`` and ``transverse_jump``;
+``--compare-from`` gives ``J_linear`` of the linear hybrid closed loop (``J_optimal`` is not computed for hybrid
+systems yet).
 
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
 ``Gamma(e)`` on ``H = e`` (Proposition 2; negative values may be given as ``--continuation=-0.1,0.1`` or
@@ -251,9 +253,10 @@ def _summary(res: dict) -> str:
         else:
             how = c.get("nonlinear_feedback", {})
             label = f"{how.get('method', '')}{' d = ' + str(how['degree']) if 'degree' in how else ''}"
+            tail = f", nonlinear feedback ({label}) {show(c.get('J_nonlinear_feedback'))}" \
+                if "J_nonlinear_feedback" in c else f" ({c['J_optimal_reason']})" if "J_optimal_reason" in c else ""
             lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal "
-                         f"{show(c.get('J_optimal'))}, nonlinear feedback ({label}) "
-                         f"{show(c.get('J_nonlinear_feedback'))}")
+                         f"{show(c.get('J_optimal'))}{tail}")
     return "\n".join(lines)
 
 

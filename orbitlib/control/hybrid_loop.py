@@ -157,7 +157,7 @@ class HybridClosedLoop:
 
 def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int, *, gait=None,
                              max_flight: float | None = None, rtol: float = 1e-10,
-                             fallen=None) -> HybridClosedLoop:
+                             fallen=None, converged: float | None = None) -> HybridClosedLoop:
     """``z' = f(z) + g(z) u(z)`` through ``steps`` impacts, each located (a downward zero of the guard) and reset.
 
     Parameters
@@ -178,6 +178,9 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
         DOP853's relative tolerance.
     fallen : callable, optional
         ``z -> bool``: the walker has fallen (the simulation stops with ``fell`` set).
+    converged : float, optional
+        Stop early once a post-impact state is this close to the gait's ``z0`` (the cost's tail beyond is of the
+        order of its square).
 
     Returns
     -------
@@ -238,6 +241,8 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
         t0 += float(sol.t_events[0][0])
         times.append(t0)
         posts.append(z)
+        if converged is not None and np.linalg.norm(z - orbit.z0) <= converged:
+            break
     posts_arr = np.array(posts).reshape(-1, n)
     dist = np.r_[np.linalg.norm(finite_vector(z_start, n, "z_start", "simulate_hybrid_feedback") - orbit.z0),
                  np.linalg.norm(posts_arr - orbit.z0, axis=1)]

@@ -47,13 +47,13 @@ def test_the_compass_gait_file_gives_the_smooth_keys_and_its_impact(tmp_path):
 
 def test_half_a_hybrid_system_and_unsupported_options_are_refused(tmp_path):
     """A file with a guard and no reset is a SystemFileError (it was analysed as a smooth system before, silently);
-    --compare-from on a hybrid file is refused with a typed error, not ignored."""
+    --continuation on a hybrid file is refused with a typed error, not ignored."""
     src = (ROOT / "examples" / "rimless_wheel.py").read_text()
     path = tmp_path / "half.py"
     path.write_text(src.replace("def reset(z):", "def _reset(z):"))
     proc, _ = _run(path, tmp_path=tmp_path)
     assert proc.returncode == 2 and "SystemFileError" in proc.stderr and "'reset'" in proc.stderr
-    proc, _ = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", "0.1,1.0", tmp_path=tmp_path)
+    proc, _ = _run(ROOT / "examples" / "rimless_wheel.py", "--continuation", "0.1", tmp_path=tmp_path)
     assert proc.returncode == 2 and "not available for hybrid systems yet" in proc.stderr
 
 
@@ -83,4 +83,23 @@ def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
     for shipped in ("rimless_wheel.py", "compass_gait.py", "rayleigh.py"):
         spec = __import__("orbitlib.cli", fromlist=["load_system_file"]).load_system_file(ROOT / "examples" / shipped)
         assert spec["unused"] == [], (shipped, spec["unused"])
+
+
+def test_compare_from_gives_the_linear_closed_loops_cost_against_the_quadratic_value(tmp_path):
+    """--compare-from on the rimless wheel: J_linear of the nonlinear hybrid closed loop, every impact located until
+    the wheel is back on its gait. Near the gait it must equal the value of the linear-quadratic problem,
+    V_lin = 1/2 xa^T P xa (an independent check of P through the nonlinear closed loop): relative gaps O(|xa|),
+    measured 7e-2 at 1e-2 and 7e-4 at 1e-4."""
+    ref = walkers.rimless_wheel_reference()
+    gaps = []
+    for d in (1e-2, 1e-4):
+        z = ref.post_impact_state + np.array([0.0, d])
+        proc, out = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", f"{float(z[0])!r},{float(z[1])!r}",
+                         tmp_path=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        c = json.loads(out.read_text())["costs"]
+        assert c["J_linear"] is not None and c["impacts"] >= 1 and c["final_distance"] <= 1e-9
+        assert c["J_optimal"] is None and "not computed" in c["J_optimal_reason"]
+        gaps.append(abs(c["J_linear"] / c["V_lin"] - 1))
+    assert gaps[1] < 3e-3 and gaps[1] < gaps[0] / 30, gaps
 
