@@ -24,8 +24,7 @@ from scipy.interpolate import CubicSpline
 
 from ..core.checks import finite_vector, positive_float, positive_int, require_instance
 from ..core.hybrid import HybridSystem
-from ..core.hybrid_riccati import HybridRiccati, extended_frames
-from ..core.problem import as_weight
+from ..core.hybrid_riccati import HybridRiccati, constant_weights, extended_frames
 from ..errors import InvalidSettingsError
 
 __all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "HybridClosedLoop", "simulate_hybrid_feedback"]
@@ -79,10 +78,30 @@ class HybridLinearFeedback:
             t = min(max(t - step, lo), hi)
             if abs(step) < 1e-13 * (hi - lo):
                 break
+        return t, self._at(self.frames, t).T @ (z - self._spline(t))
+
+    def _at(self, samples: np.ndarray, t: float) -> np.ndarray:
+        """``samples`` (one per phase of :attr:`times`) linearly interpolated at the phase ``t``."""
         j = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
         w = (t - self.times[j - 1]) / (self.times[j] - self.times[j - 1])
-        Z = (1 - w) * self.frames[j - 1] + w * self.frames[j]
-        return t, Z.T @ (z - self._spline(t))
+        return (1 - w) * samples[j - 1] + w * samples[j]
+
+    def input(self, t: float, xa) -> np.ndarray:
+        """``u = -K(t) xa`` at the phase ``t`` (:meth:`coordinates` gives ``t`` and ``xa`` of a state).
+
+        Parameters
+        ----------
+        t : float
+            The phase.
+        xa : array_like
+            The transverse coordinates.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``u``, shape ``(m,)``.
+        """
+        return -self._at(self.gains, t) @ np.asarray(xa, dtype=float)
 
     def __call__(self, z) -> np.ndarray:
         """The input ``u(z)``.
@@ -97,10 +116,7 @@ class HybridLinearFeedback:
         numpy.ndarray
             ``u``, shape ``(m,)``.
         """
-        t, xa = self.coordinates(z)
-        j = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
-        w = (t - self.times[j - 1]) / (self.times[j] - self.times[j - 1])
-        return -((1 - w) * self.gains[j - 1] + w * self.gains[j]) @ xa
+        return self.input(*self.coordinates(z))
 
 
 def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
@@ -197,17 +213,16 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     gait = gait if gait is not None else feedback
     if not isinstance(gait, HybridLinearFeedback):
         raise InvalidSettingsError("simulate_hybrid_feedback needs a HybridLinearFeedback as feedback or gait")
-    z = finite_vector(z_start, system.n, "z_start", "simulate_hybrid_feedback")
+    z = z_first = finite_vector(z_start, system.n, "z_start", "simulate_hybrid_feedback")
     orbit = gait.riccati.transverse.orbit
     max_flight = positive_float(max_flight if max_flight is not None else 3 * orbit.period, "max_flight",
                                 "simulate_hybrid_feedback")
-    cost = gait.riccati.transverse.cost
-    Q, R = as_weight(cost.Q, "Q"), cost.R_array()
     n, m = system.n, system.m
+    Q, R = constant_weights(gait.riccati.transverse.cost, n - 1, m)
 
     def rhs(_t, y):
-        u = feedback(y[:n]) if feedback is not None else np.zeros(m)
-        _, xa = gait.coordinates(y[:n])
+        t, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
+        u = gait.input(t, xa) if feedback is gait else feedback(y[:n]) if feedback is not None else np.zeros(m)
         dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
         return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
 
@@ -244,6 +259,5 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
         if converged is not None and np.linalg.norm(z - orbit.z0) <= converged:
             break
     posts_arr = np.array(posts).reshape(-1, n)
-    dist = np.r_[np.linalg.norm(finite_vector(z_start, n, "z_start", "simulate_hybrid_feedback") - orbit.z0),
-                 np.linalg.norm(posts_arr - orbit.z0, axis=1)]
+    dist = np.r_[np.linalg.norm(z_first - orbit.z0), np.linalg.norm(posts_arr - orbit.z0, axis=1)]
     return HybridClosedLoop(len(posts), np.array(times), posts_arr, dist, J, reason)

@@ -32,13 +32,13 @@ from ..errors import (GrazingImpactError, ImpactError, IntegrationError, Invalid
 from ..tools.interrupt import interruptible
 from .checks import finite_vector, positive_float, positive_int, require_instance
 from .expressions import as_column, compile_state_functions
-from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
+from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason, integrate
 from .newton import damped_newton
 from .orbit import flow_map
 from .system import ControlSystem
 
 __all__ = ["HybridSystem", "Impact", "HybridOrbit", "saltation_matrix", "simulate_impacts", "find_hybrid_orbit",
-           "poincare_multipliers", "multiplier_distance"]
+           "poincare_multipliers", "multiplier_distance", "complement_basis"]
 
 #: The guard must be reached within this many guessed periods (a bounded search for the impact).
 MAX_FLIGHT_PERIODS = 10.0
@@ -224,16 +224,8 @@ def _evaluate(fn, what: str, *args) -> list[np.ndarray]:
 
 def _guard_samples(system: HybridSystem, z: np.ndarray, span: float, grid_points: int, rtol: float):
     """``(times, states, guard values)`` of the unforced flow from ``z`` on a uniform grid over ``[0, span]``."""
-    x = ca.SX.sym("x", system.n)
-    f_fn, _ = system.flow.functions
     times = np.linspace(0.0, span, grid_points + 1)
-    integ = cvodes_integrator("impact_search", {"x": x, "ode": f_fn(x)}, 0.0, times[1:], rtol=rtol)
-    try:
-        with interruptible():
-            states = np.vstack([z[None, :], checked(integ(x0=z)["xf"], "the flow to the guard").T])
-    except RuntimeError as exc:
-        raise IntegrationError(f"the flow from {np.array2string(z, precision=4)} could not be integrated towards "
-                               f"the guard: {failure_reason(exc)}") from exc
+    states = integrate(system.flow.functions[0], z, times, rtol=rtol)
     return times, states, np.array([system.guard_value(v) for v in states])
 
 
@@ -283,16 +275,21 @@ def _first_crossing(system: HybridSystem, z, max_time: float, grid_points: int, 
                     "the guard")
 
 
+def _in_flow_domain(system: HybridSystem, z: np.ndarray) -> bool:
+    """``guard(z) > 0``, or ``z`` on the guard (to ``1e-12`` relative) with the flow leaving it."""
+    h = system.guard_value(z)
+    leaving = float(np.array(system.guard_gradient_fn(z)).reshape(-1) @ system.flow.drift(z))
+    scale = max(1.0, float(np.abs(z).max()))
+    return h > 1e-12 * scale or (h > -1e-12 * scale and leaving > 0)
+
+
 def _check_reset_lands_in_flow(system: HybridSystem, impact: Impact) -> None:
     """Raise :class:`~orbitlib.errors.ImpactError` if the reset lands where ``guard <= 0`` and the flow stays there."""
     z_plus = impact.z_plus
-    h_plus = system.guard_value(z_plus)
-    leaving = float(np.array(system.guard_gradient_fn(z_plus)).reshape(-1) @ system.flow.drift(z_plus))
-    scale = max(1.0, float(np.abs(z_plus).max()))
-    if h_plus > 1e-12 * scale or (h_plus > -1e-12 * scale and leaving > 0):
+    if _in_flow_domain(system, z_plus):
         return
     raise ImpactError(f"the reset lands at z+ = {np.array2string(z_plus, precision=5)} where guard(z+) = "
-                      f"{h_plus:.3e} <= 0 (and the flow does not leave the guard there): it would impact again at "
+                      f"{system.guard_value(z_plus):.3e} <= 0 (and the flow does not leave the guard there): it would impact again at "
                       "once; check the reset map and the guard's sign (positive during the flow)")
 
 
@@ -335,9 +332,7 @@ def simulate_impacts(system: HybridSystem, z_start, impacts: int, max_flight: fl
     z = finite_vector(z_start, system.n, "z_start", "simulate_impacts")
     impacts = positive_int(impacts, "impacts", "simulate_impacts")
     max_flight = positive_float(max_flight, "max_flight", "simulate_impacts")
-    leaving = float(np.array(system.guard_gradient_fn(z)).reshape(-1) @ system.flow.drift(z))
-    scale = max(1.0, float(np.abs(z).max()))
-    if not (system.guard_value(z) > 1e-12 * scale or (system.guard_value(z) > -1e-12 * scale and leaving > 0)):
+    if not _in_flow_domain(system, z):
         raise ImpactError(f"the start z = {np.array2string(z, precision=5)} lies where guard(z) = "
                           f"{system.guard_value(z):.3e} <= 0 (and the flow does not leave the guard there); start just "
                           "after an impact, where the guard is positive or the flow leaves it")
@@ -478,19 +473,16 @@ def _shooting_residual(w: np.ndarray, *, phi: ca.Function, system: HybridSystem,
 def _check_no_earlier_crossing(orbit_nodes: np.ndarray, T: float, system: HybridSystem, rtol: float,
                                per_segment: int = 40) -> None:
     """Raise :class:`~orbitlib.errors.ImpactError` if the guard falls to 0 during the flight, before the impact."""
-    K, n = orbit_nodes.shape
-    x = ca.SX.sym("x", n)
-    f_fn, _ = system.flow.functions
+    K = len(orbit_nodes)
     h = T / K
-    grid = np.linspace(0.0, h, per_segment + 1)[1:]
-    integ = cvodes_integrator("orbit_samples", {"x": x, "ode": f_fn(x)}, 0.0, grid, rtol=rtol)
+    grid = np.linspace(0.0, h, per_segment + 1)
     for j in range(K):
-        states = _evaluate(lambda z: integ(x0=z)["xf"], "the orbit's samples", orbit_nodes[j])[0].T
+        states = integrate(system.flow.functions[0], orbit_nodes[j], grid, rtol=rtol)[1:]
         last = per_segment - 1 if j == K - 1 else per_segment  # the flight's end is the impact itself
         for i in range(last):
             g = system.guard_value(states[i])
             if g <= 0:
-                t = j * h + grid[i]
+                t = j * h + grid[i + 1]
                 raise ImpactError(f"the orbit's flow crosses the guard at t = {t:.6g} (guard = {g:.3e}) before its "
                                   f"impact at T = {T:.6g}: the hybrid flow would impact there first; the shooting "
                                   "found a path through the guard (give a better guess, or a guard that is positive "
@@ -642,12 +634,34 @@ def _step_to_section(system: HybridSystem, z: np.ndarray, z0: np.ndarray, normal
     return flow(zp, sigma) if sigma != 0 else zp
 
 
+def complement_basis(v) -> np.ndarray:
+    """An orthonormal basis of the orthogonal complement of ``v``, right-handed with ``v``: the transverse plane of
+    Hale's frame at a point of the orbit (eq. (3) [def_trafo_Hale]) and of the Poincare section.
+
+    Parameters
+    ----------
+    v : array_like
+        A nonzero vector (the flow ``f(z)``), shape ``(n,)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``n x (n-1)``, orthonormal columns orthogonal to ``v``, ``det [v/|v|, basis] = +1``.
+    """
+    v = np.asarray(v, dtype=float)
+    e = v / np.linalg.norm(v)
+    basis = np.linalg.svd(e[None, :])[2][1:].T
+    if np.linalg.det(np.column_stack([e, basis])) < 0:
+        basis[:, -1] *= -1
+    return basis
+
+
 def _fd_multipliers(system: HybridSystem, z0: np.ndarray, T: float, h: float, phi) -> np.ndarray:
     """The Poincare map's multipliers by the fourth-order central stencil of step ``h`` (truncation ~ ``h^4``,
     rounding and CVODES noise ~ ``1e-11 / h``)."""
     f0 = system.flow.drift(z0)
     normal = f0 / np.linalg.norm(f0)
-    basis = np.linalg.svd(normal[None, :])[2][1:].T  # orthonormal, orthogonal to f(z0)
+    basis = complement_basis(f0)
 
     def step_map(d):
         try:

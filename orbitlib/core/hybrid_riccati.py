@@ -35,18 +35,38 @@ from ..errors import (IntegrationError, InvalidCostError, MultiplierAccuracyErro
                       SingularResetError, UnitCircleMultiplierError)
 from ..tools.interrupt import interruptible
 from .checks import positive_float, positive_int, require_instance
-from .hybrid import HybridOrbit
+from .hybrid import HybridOrbit, complement_basis
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .problem import QuadraticCost, as_weight
 
-__all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "extended_frames"]
+__all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "extended_frames",
+           "constant_weights"]
 
 #: The transverse jump is singular (no Hamiltonian jump) where ``sigma_min(Pi) / |Xi|`` is below this.
 SINGULAR_RESET_TOL = 1e-8
 
 
-def _weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The constant ``Q`` (``k x k``) and ``R`` (``m x m``) of ``cost``, or :class:`~orbitlib.errors.InvalidCostError`."""
+def constant_weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The constant weights of the cost ``int 1/2 xa^T Q xa + u^T R u dt`` (eq. (5) [cost_new_coordinates]) on a hybrid
+    orbit, checked.
+
+    Parameters
+    ----------
+    cost : QuadraticCost
+        The weights.
+    k, m : int
+        ``n - 1`` and the input dimension.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(Q, R)``, ``k x k`` and ``m x m``.
+
+    Raises
+    ------
+    InvalidCostError
+        A phase-dependent ``Q(x0)`` or weights of the wrong shapes.
+    """
     if callable(cost.Q):
         raise InvalidCostError("a hybrid orbit takes a constant Q (a phase-dependent Q(x0) is not supported yet)")
     Q, R = as_weight(cost.Q, "Q"), cost.R_array()
@@ -80,15 +100,6 @@ def _frame_and_hamiltonian_ode(orbit: HybridOrbit, Q: np.ndarray, R: np.ndarray)
     Ham = ca.vertcat(ca.horzcat(A, -Rbar), ca.horzcat(-ca.DM(Q), -A.T))
     ode = orbit.period * ca.vertcat(f, ca.vec(dZ), ca.vec(ca.mtimes(Ham, Y)))
     return w, ode, k
-
-
-def _complement_basis(v: np.ndarray) -> np.ndarray:
-    """An orthonormal basis of the orthogonal complement of ``v`` (``n x (n-1)``), right-handed with ``v``."""
-    e = v / np.linalg.norm(v)
-    basis = np.linalg.svd(e[None, :])[2][1:].T
-    if np.linalg.det(np.column_stack([e, basis])) < 0:
-        basis[:, -1] *= -1
-    return basis
 
 
 @dataclass(frozen=True)
@@ -178,11 +189,11 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     require_instance(cost, QuadraticCost, "cost", "hybrid_transverse")
     samples = positive_int(samples, "samples", "hybrid_transverse", minimum=2)
     system, n = orbit.system.flow, orbit.system.n
-    Q, R = _weights(cost, n - 1, system.m)
+    Q, R = constant_weights(cost, n - 1, system.m)
     w, ode, k = _frame_and_hamiltonian_ode(orbit, Q, R)
     s = np.linspace(0.0, 1.0, samples)
     integ = cvodes_integrator("hybrid_flight", {"x": w, "ode": ode}, 0.0, s[1:], rtol=rtol)
-    Z0 = _complement_basis(system.drift(orbit.z0))
+    Z0 = complement_basis(system.drift(orbit.z0))
     w0 = np.r_[orbit.z0, Z0.ravel(order="F"), np.eye(2 * k).ravel(order="F")]
     try:
         with interruptible():
@@ -353,7 +364,7 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     max_sweeps = positive_int(max_sweeps, "max_sweeps", "hybrid_riccati")
     orbit = transverse.orbit
     k = orbit.system.n - 1
-    Q, R = _weights(transverse.cost, k, orbit.system.m)
+    Q, R = constant_weights(transverse.cost, k, orbit.system.m)
     X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
     XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
     X, Y = XY[:, :k, :], XY[:, k:, :]
