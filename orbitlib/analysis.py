@@ -496,11 +496,12 @@ def _hybrid_as_dict(parts: dict) -> dict:
         out["period"] = orbit.period
         out["floquet_multipliers"] = _complex_list(orbit.floquet_multipliers)
         out["orbit_closure_error"] = orbit.closure_error
+        if orbit.cover_note:
+            out["orbit_note"] = orbit.cover_note
         out["impacts"] = [_impact_dict(orbit.impact)]
     tr, fd = parts.get("transverse"), parts.get("poincare_multipliers")
     if tr is not None:
         mono = orbit.floquet_multipliers[1:]
-        lam = tr.hamiltonian_multipliers
         k = system.n - 1
         out["multiplier_checks"] = {"poincare_map_difference": multiplier_distance(fd, mono),
                                     "transverse_product_difference": multiplier_distance(tr.transverse_multipliers,
@@ -508,10 +509,15 @@ def _hybrid_as_dict(parts: dict) -> dict:
                                     "trivial_eigenvector_error": orbit.trivial_multiplier_error,
                                     "bound": MULTIPLIER_AGREEMENT}
         out["transverse_jump"] = {"Pi": tr.jump.tolist(), "frame_error": tr.frame_error}
-        out["hamiltonian_multipliers"] = _complex_list(lam)
         out["symplecticity_error"] = tr.symplecticity_error
-        out["monodromy"] = {"reciprocal_pair": {"value": float(np.abs(np.abs(lam[:k]) * np.abs(lam[::-1][:k])
-                                                                      - 1).max()), "bound": 1e-8}}
+        if tr.hamiltonian_monodromy is None:  # a rank-deficient reset: the Riccati equation is solved by the sweep
+            out["hamiltonian_multipliers"] = None
+            out["hamiltonian_multipliers_note"] = tr.singular_jump
+        else:
+            lam = tr.hamiltonian_multipliers
+            out["hamiltonian_multipliers"] = _complex_list(lam)
+            out["monodromy"] = {"reciprocal_pair": {"value": float(np.abs(np.abs(lam[:k]) * np.abs(lam[::-1][:k])
+                                                                          - 1).max()), "bound": 1e-8}}
     ric = parts.get("riccati")
     if ric is not None:
         tr_P = ric.trace
@@ -521,8 +527,10 @@ def _hybrid_as_dict(parts: dict) -> dict:
                           "backward_sweeps": ric.sweeps,
                           "closed_loop_multipliers": _complex_list(ric.closed_loop_multipliers),
                           "P0": ric.P[0].tolist(), "P_minus": ric.P[-1].tolist()}
-        out["hypotheses"] = {"messages": ["stabilizable and detectable across the impact: the stable subspace of the "
-                                          "hybrid Hamiltonian monodromy is a graph over xa"]}
+        how = ("the backward sweep converged to the same P(0+) from P = 0 and from a large P, with the closed loop's "
+               "multipliers inside the unit circle (the jump is singular)" if tr.hamiltonian_monodromy is None else
+               "the stable subspace of the hybrid Hamiltonian monodromy is a graph over xa")
+        out["hypotheses"] = {"messages": [f"stabilizable and detectable across the impact: {how}"]}
     if parts.get("costs") is not None:
         out["costs"] = parts["costs"]
     if parts.get("timings"):
@@ -547,22 +555,57 @@ def _check_three_ways(orbit, fd, transverse) -> None:
 
 def _hybrid_costs(system, riccati, z_start) -> dict:
     """``J_linear``: the linear feedback of the hybrid Riccati solution in closed loop on the nonlinear hybrid system
-    from ``z_start``, every impact located; ``J_optimal`` is not computed yet (a multi-phase collocation with free
-    impact times), and the JSON says so."""
+    from ``z_start``, every impact located; ``J_optimal``: the certified multi-phase collocation with free impact
+    times (:func:`~orbitlib.control.hybrid_collocation.certified_hybrid_optimum`), in the same cost."""
     from .control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
 
     fb = hybrid_linear_feedback(riccati)
     loop = simulate_hybrid_feedback(system, fb, z_start, HYBRID_MAX_STEPS, converged=HYBRID_CONVERGED, rtol=1e-10)
     t, xa = fb.coordinates(np.asarray(z_start, dtype=float))
-    j = int(np.clip(np.searchsorted(fb.times, t), 0, len(fb.times) - 1))
-    out = {"z0": [float(v) for v in z_start], "x0": float(t), "xa": xa.tolist(), "V_lin": float(0.5 * xa @ fb.P[j] @ xa),
+    out = {"z0": [float(v) for v in z_start], "x0": float(t), "xa": xa.tolist(), "V_lin": fb.value(t, xa),
            "J_linear": float(loop.cost) if not loop.fell and loop.distances[-1] <= 1e-6 else None,
-           "steps": loop.steps, "impacts": loop.steps, "final_distance": float(loop.distances[-1]),
-           "J_optimal": None, "J_optimal_reason": "not computed for hybrid systems yet (a multi-phase collocation "
-                                                  "with free impact times)"}
+           "steps": loop.steps, "impacts": loop.steps, "final_distance": float(loop.distances[-1])}
     if out["J_linear"] is None:
         out["error"] = (f"the linear hybrid closed loop did not return to the gait within {HYBRID_MAX_STEPS} steps "
                         f"({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
+    out.update(_hybrid_optimum_dict(system, fb, z_start, xa, out["J_linear"]))
+    return out
+
+
+def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
+    """The JSON of ``J_optimal`` on a hybrid orbit: the value, its certified bound and whether it is verified, and
+    ``linear_vs_optimal``; a state on the orbit costs 0 (ratios null with the reason); an IPOPT failure is reported
+    as ``J_optimal_error``."""
+    from .control.hybrid_collocation import HYBRID_REL_TOL, certified_hybrid_optimum
+
+    if float(np.linalg.norm(xa)) <= 1e-12 * max(1.0, float(np.linalg.norm(z_start))):
+        return {"J_optimal": 0.0, "J_optimal_verified": True, "linear_vs_optimal": None,
+                "ratios_note": "the state lies on the orbit: every cost is 0 and their ratios are undefined"}
+    try:
+        opt = certified_hybrid_optimum(system, fb, z_start)
+    except OrbitlibError as exc:
+        return {"J_optimal": None, "J_optimal_verified": False, "linear_vs_optimal": None,
+                "J_optimal_error": str(exc).splitlines()[0]}
+    out = {"J_optimal": opt.value, "J_optimal_bound": opt.bound,
+           "optimal_control": {"scheme": "hermite-simpson, one phase per step, free impact times",
+                               "steps": opt.steps, "knots_per_step": opt.solution.knots,
+                               "terminal_cost": "V_lin at the last impact", "upper_bound": opt.upper}}
+    notes = []
+    if not opt.bound <= HYBRID_REL_TOL:
+        notes.append(f"the certified bound {opt.bound:.1e} exceeds {HYBRID_REL_TOL:g} (the meshes or the horizons "
+                     "disagree)")
+    if J_lin is not None and not opt.value <= J_lin * (1 + max(opt.bound, 1e-12)):
+        notes.append(f"J_optimal = {opt.value:.10g} exceeds the feasible J_linear = {J_lin:.10g}")
+    out["J_optimal_verified"] = not notes
+    if notes:
+        out["J_optimal_verified_note"] = "; ".join(notes)
+    floor = 1e-14
+    if opt.value <= floor or J_lin is None:
+        out["linear_vs_optimal"] = None
+        out["ratios_note"] = ("J_linear is not available" if J_lin is None else
+                              f"J_optimal = {opt.value:.3g} is below the resolution {floor:g}")
+    else:
+        out["linear_vs_optimal"] = J_lin / opt.value - 1.0
     return out
 
 

@@ -8,6 +8,8 @@
 * :mod:`~orbitlib.control.certificate`: the infinite-horizon optimum from a finite-horizon one, with a certified bound
 * :mod:`~orbitlib.control.costs`: one comparison of the costs from a state (linear, optimal, a given feedback)
 * :mod:`~orbitlib.control.hybrid_loop`: a hybrid system (a walker) in closed loop with the hybrid Riccati feedback
+* :mod:`~orbitlib.control.hybrid_collocation`: a hybrid system's optimal cost, by multi-phase collocation with free
+  impact times, certified
 
 Imports only :mod:`orbitlib.core` (and the errors and tools).
 """

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicSpline
 
 from ..core.checks import finite_vector, positive_float, positive_int, require_instance
 from ..core.hybrid import HybridSystem
@@ -28,6 +28,39 @@ from ..core.hybrid_riccati import HybridRiccati, constant_weights, extended_fram
 from ..errors import InvalidSettingsError
 
 __all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "HybridClosedLoop", "simulate_hybrid_feedback"]
+
+
+def _spline(name: str, times: np.ndarray, samples: np.ndarray) -> ca.Function:
+    """A cubic B-spline interpolant ``s -> samples(s)`` (flattened per sample, row-major), differentiable in ``s``."""
+    return ca.interpolant(name, "bspline", [times], np.asarray(samples, dtype=float).reshape(len(times), -1).ravel())
+
+
+def _phase_functions(times, gamma, frames, P, gains) -> dict[str, ca.Function]:
+    """The phase-indexed coordinates as CasADi functions of ``(z, s)`` (module text), shared by the closed loops and
+    the optimal control problem (:mod:`orbitlib.control.hybrid_collocation`), so both measure the same cost.
+
+    ``orth(z, s) = (c, dc/ds)`` with ``c = gamma'(s)^T (z - gamma(s))``; ``tube(z, s) = (dc/ds) / |gamma'(s)|^2``
+    (-1 on the orbit; it reaches 0 where the phase stops being a local minimum of the distance, at the tube's
+    edge); ``xa(z, s) = Z(s)^T (z - gamma(s))``;
+    ``P(s)`` and ``K(s)`` (the gain). Every sampled quantity is a cubic B-spline over ``times`` (601 samples by
+    default: the interpolation error is of the order of ``h^4``, below 1e-10 on the walkers).
+    """
+    n, k = gamma.shape[1], frames.shape[2]
+    m = gains.shape[1]
+    z, s = ca.SX.sym("z", n), ca.SX.sym("s")
+    g = _spline("gamma", times, gamma)(s)
+    dg = ca.jacobian(g, s)
+    c = ca.dot(dg, z - g)
+    Z = ca.reshape(_spline("Z", times, frames)(s), k, n).T  # row-major samples: Z^T row by row
+    Ps = ca.reshape(_spline("P", times, P)(s), k, k).T
+    Ks = ca.reshape(_spline("K", times, gains)(s), k, m).T
+    xa = ca.mtimes(Z.T, z - g)
+    dc = ca.jacobian(c, s)
+    return {"orth": ca.Function("orth", [z, s], [c, dc]),
+            "tube": ca.Function("tube", [z, s], [dc / ca.dot(dg, dg)]),
+            "xa": ca.Function("xa", [z, s], [xa]),
+            "P": ca.Function("P", [s], [Ps]),
+            "K": ca.Function("K", [s], [Ks])}
 
 
 @dataclass(frozen=True)
@@ -42,6 +75,9 @@ class HybridLinearFeedback:
         The extended phase samples ``[-margin T, (1 + margin) T]``.
     gamma, frames, P, gains : numpy.ndarray
         The orbit, Hale's frame, ``P`` and the gain ``K(t) = 1/2 R^-1 B(t)^T P(t)`` at ``times``.
+    functions : dict
+        The CasADi functions of the coordinates (``orth``, ``tube``, ``xa``, ``P``, ``K``): cubic B-splines of the
+        samples.
     """
 
     riccati: HybridRiccati = field(repr=False)
@@ -50,10 +86,38 @@ class HybridLinearFeedback:
     frames: np.ndarray = field(repr=False)
     P: np.ndarray = field(repr=False)
     gains: np.ndarray = field(repr=False)
-    _spline: CubicSpline = field(repr=False)
+    functions: dict = field(repr=False)
+
+    def phase(self, z) -> float:
+        """The phase ``t`` of the state ``z``: Newton on ``gamma'(t)^T (z - gamma(t)) = 0`` from the closest sample,
+        at most 8 steps, clipped to the extended interval.
+
+        Parameters
+        ----------
+        z : array_like
+            A state near the orbit.
+
+        Returns
+        -------
+        float
+            The phase.
+        """
+        z = np.asarray(z, dtype=float)
+        i = int(np.argmin(np.sum((self.gamma - z) ** 2, axis=1)))
+        t = float(self.times[i])
+        lo, hi = float(self.times[0]), float(self.times[-1])
+        for _ in range(8):
+            c, dc = (float(v) for v in self.functions["orth"](z, t))
+            if not (np.isfinite(c) and np.isfinite(dc) and dc < 0):  # far from the orbit: keep the last phase
+                break
+            step = c / dc
+            t = min(max(t - step, lo), hi)
+            if abs(step) < 1e-13 * (hi - lo):
+                break
+        return t
 
     def coordinates(self, z) -> tuple[float, np.ndarray]:
-        """The phase ``t`` and ``xa`` of the state ``z`` (Newton on the orthogonality condition, at most 8 steps).
+        """The phase ``t`` (:meth:`phase`) and ``xa = Z(t)^T (z - gamma(t))`` of the state ``z``.
 
         Parameters
         ----------
@@ -63,28 +127,28 @@ class HybridLinearFeedback:
         Returns
         -------
         tuple
-            ``(t, xa)``; ``t`` is clipped to the extended interval.
+            ``(t, xa)``.
         """
-        z = np.asarray(z, dtype=float)
-        i = int(np.argmin(np.sum((self.gamma - z) ** 2, axis=1)))
-        t = float(self.times[i])
-        lo, hi = float(self.times[0]), float(self.times[-1])
-        for _ in range(8):
-            g, dg, ddg = self._spline(t), self._spline(t, 1), self._spline(t, 2)
-            c, dc = dg @ (z - g), ddg @ (z - g) - dg @ dg
-            if not (np.isfinite(c) and np.isfinite(dc) and dc < 0):  # far from the orbit: keep the last phase
-                break
-            step = c / dc
-            t = min(max(t - step, lo), hi)
-            if abs(step) < 1e-13 * (hi - lo):
-                break
-        return t, self._at(self.frames, t).T @ (z - self._spline(t))
+        t = self.phase(z)
+        return t, np.array(self.functions["xa"](np.asarray(z, dtype=float), t)).reshape(-1)
 
-    def _at(self, samples: np.ndarray, t: float) -> np.ndarray:
-        """``samples`` (one per phase of :attr:`times`) linearly interpolated at the phase ``t``."""
-        j = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
-        w = (t - self.times[j - 1]) / (self.times[j] - self.times[j - 1])
-        return (1 - w) * samples[j - 1] + w * samples[j]
+    def value(self, t: float, xa) -> float:
+        """``V_lin = 1/2 xa^T P(t) xa``, the linear value function at the phase ``t``.
+
+        Parameters
+        ----------
+        t : float
+            The phase.
+        xa : array_like
+            The transverse coordinates.
+
+        Returns
+        -------
+        float
+            ``V_lin``.
+        """
+        xa = np.asarray(xa, dtype=float)
+        return float(0.5 * xa @ np.array(self.functions["P"](t)) @ xa)
 
     def input(self, t: float, xa) -> np.ndarray:
         """``u = -K(t) xa`` at the phase ``t`` (:meth:`coordinates` gives ``t`` and ``xa`` of a state).
@@ -101,7 +165,7 @@ class HybridLinearFeedback:
         numpy.ndarray
             ``u``, shape ``(m,)``.
         """
-        return -self._at(self.gains, t) @ np.asarray(xa, dtype=float)
+        return -np.array(self.functions["K"](t)) @ np.asarray(xa, dtype=float)
 
     def __call__(self, z) -> np.ndarray:
         """The input ``u(z)``.
@@ -138,7 +202,7 @@ def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
     R_inv = np.linalg.inv(riccati.transverse.cost.R_array())
     B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
     gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)
-    return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, CubicSpline(t, gamma, axis=0))
+    return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, _phase_functions(t, gamma, frames, P, gains))
 
 
 @dataclass(frozen=True)
@@ -161,6 +225,10 @@ class HybridClosedLoop:
     fell : str
         Empty if every step was completed, otherwise why the walker did not (no impact in time, a fall, an
         integration that failed).
+    flights : tuple
+        ``(t, z)`` of each flight at the integrator's steps, ``t`` from the flight's start (the last one ends at its
+        impact): a dense enough record for plots and for the initial guess of
+        :mod:`orbitlib.control.hybrid_collocation`.
     """
 
     steps: int
@@ -169,6 +237,63 @@ class HybridClosedLoop:
     distances: np.ndarray
     cost: float
     fell: str = ""
+    flights: tuple = field(default=(), repr=False)
+
+
+def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, controlled: bool) -> ca.Function:
+    """``(z, s0) -> (s, c, dc, (z', running cost))``: four Newton steps for the phase from ``s0`` (clipped to the
+    extended interval), then the gait's feedback (or ``u = 0``) and the flow, in one compiled call. The caller checks
+    ``c`` and ``dc`` and falls back to :meth:`HybridLinearFeedback.coordinates` where Newton did not converge."""
+    n, fns = system.n, gait.functions
+    z, s = ca.SX.sym("z", n), ca.SX.sym("s0")
+    lo, hi = float(gait.times[0]), float(gait.times[-1])
+    phase = s
+    for _ in range(4):
+        c, dc = fns["orth"](z, phase)
+        phase = ca.fmin(ca.fmax(phase - c / dc, lo), hi)
+    c, dc = fns["orth"](z, phase)
+    xa = fns["xa"](z, phase)
+    u = -ca.mtimes(fns["K"](phase), xa) if controlled else ca.DM.zeros(system.m)
+    drift, input_matrix = system.flow.functions
+    dy = ca.vertcat(drift(z) + ca.mtimes(input_matrix(z), u), 0.5 * ca.mtimes([xa.T, Q, xa]) + ca.mtimes([u.T, R, u]))
+    return ca.Function("hybrid_loop_rhs", [z, s], [phase, c, dc, dy])
+
+
+def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback):
+    """``(t, (z, J)) -> (z', running cost)`` of the closed loop: one compiled call where the feedback is the gait's
+    (or the walker is passive) and Newton for the phase converged, the Python coordinates otherwise."""
+    n, m = system.n, system.m
+    Q, R = constant_weights(gait.riccati.transverse.cost, n - 1, m)
+    compiled = _compiled_rhs(system, gait, Q, R, feedback is gait) if feedback is gait or feedback is None else None
+
+    def rhs(_t, y):
+        if compiled is not None:  # Newton from the closest sample, as HybridLinearFeedback.phase does
+            start = gait.times[int(np.argmin(np.sum((gait.gamma - y[:n]) ** 2, axis=1)))]
+            _, c, dc, dy = compiled(y[:n], start)
+            if float(dc) < 0 and abs(float(c)) <= 1e-12 * max(1.0, float(np.linalg.norm(y[:n]))):
+                return np.array(dy).reshape(-1)
+        t, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
+        u = gait.input(t, xa) if feedback is gait else feedback(y[:n]) if feedback is not None else np.zeros(m)
+        dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
+        return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
+
+    return rhs
+
+
+def _events(system: HybridSystem, fallen) -> list:
+    """scipy's terminal events: the guard's downward zero, and the fall (if ``fallen`` is given)."""
+    def hit(_t, y):
+        return system.guard_value(y[:system.n])
+
+    hit.terminal, hit.direction = True, -1
+    events = [hit]
+    if fallen is not None:
+        def fall(_t, y):
+            return -1.0 if fallen(y[:system.n]) else 1.0
+
+        fall.terminal = True
+        events.append(fall)
+    return events
 
 
 def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int, *, gait=None,
@@ -217,34 +342,22 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     orbit = gait.riccati.transverse.orbit
     max_flight = positive_float(max_flight if max_flight is not None else 3 * orbit.period, "max_flight",
                                 "simulate_hybrid_feedback")
-    n, m = system.n, system.m
-    Q, R = constant_weights(gait.riccati.transverse.cost, n - 1, m)
-
-    def rhs(_t, y):
-        t, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
-        u = gait.input(t, xa) if feedback is gait else feedback(y[:n]) if feedback is not None else np.zeros(m)
-        dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
-        return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
-
-    def hit(_t, y):
-        return system.guard_value(y[:n])
-
-    hit.terminal, hit.direction = True, -1
-    events = [hit]
-    if fallen is not None:
-        def fall(_t, y):
-            return -1.0 if fallen(y[:n]) else 1.0
-
-        fall.terminal = True
-        events.append(fall)
-    t0, J, times, posts, reason = 0.0, 0.0, [], [], ""
+    n = system.n
+    rhs = _closed_loop_rhs(system, feedback, gait)
+    events = _events(system, fallen)
+    # the cost's absolute tolerance on the scale of the start's cost (a start near the gait costs |xa|^2, far below
+    # 1); floored, or a start on the orbit (cost 0 so far) would ask for steps the integrator cannot take
+    xa_first = gait.coordinates(z_first)[1]
+    atol = np.r_[np.full(n, rtol * 1e-2), rtol * 1e-2 * max(float(xa_first @ xa_first), 1e-12)]
+    t0, J, times, posts, flights, reason = 0.0, 0.0, [], [], [], ""
     for _ in range(steps):
-        sol = solve_ivp(rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=rtol * 1e-2,
+        sol = solve_ivp(rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=atol,
                         events=events)
         if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
             reason = f"the closed loop could not be integrated after step {len(posts)}: {sol.message}"
             break
         J += float(sol.y[n, -1])
+        flights.append((sol.t, sol.y[:n].T))
         if fallen is not None and sol.t_events[1].size:
             reason = f"fell at t = {t0 + sol.t_events[1][0]:.4g}"
             break
@@ -260,4 +373,4 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
             break
     posts_arr = np.array(posts).reshape(-1, n)
     dist = np.r_[np.linalg.norm(z_first - orbit.z0), np.linalg.norm(posts_arr - orbit.z0, axis=1)]
-    return HybridClosedLoop(len(posts), np.array(times), posts_arr, dist, J, reason)
+    return HybridClosedLoop(len(posts), np.array(times), posts_arr, dist, J, reason, tuple(flights))

@@ -384,6 +384,10 @@ class HybridOrbit:
         The shooting residual (2-norm).
     newton_iterations : int
         Newton steps of the shooting.
+    cover_note : str
+        Non-empty when ``period_guess`` was far from the flight time: about ``k T`` (``k >= 2``: the guess counted
+        the k-impact cover of this one-impact orbit), or no multiple of it (the flight time came from the flow's
+        first impact).
     """
 
     system: HybridSystem = field(repr=False)
@@ -395,6 +399,7 @@ class HybridOrbit:
     floquet_multipliers: np.ndarray
     closure_error: float
     newton_iterations: int
+    cover_note: str = field(default="", repr=False)
 
     @property
     def z0(self) -> np.ndarray:
@@ -580,12 +585,26 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
         Phi = F @ Phi
     M = impact.saltation @ Phi
     orbit = HybridOrbit(system, T, Z, impact, Phi, M, _multipliers(M, system.flow.drift(Z[0])), closure,
-                        res.iterations)
+                        res.iterations, _cover_note(T_guess, T))
     if orbit.trivial_multiplier_error > 1e-6:
         raise MultiplierAccuracyError(f"the hybrid monodromy does not map f(z0) to itself (error "
                                       f"{orbit.trivial_multiplier_error:.1e}): the shooting or the saltation matrix is "
                                       "inaccurate; use more segments or a tighter rtol")
     return orbit
+
+
+def _cover_note(T_guess: float, T: float) -> str:
+    """Why the orbit's flight time ``T`` differs from ``T_guess`` by more than 25 % (empty otherwise)."""
+    ratio = T_guess / T
+    if abs(ratio - 1) <= 0.25:
+        return ""
+    k = round(ratio)
+    if k >= 2 and abs(ratio - k) <= 0.1 * k:
+        return (f"period_guess = {T_guess:.6g} is about {k} T: the orbit found has one impact per period (T = {T:.10g}); "
+                f"the guess counted its {k}-impact cover. A gait whose steps differ (a fixed point of the {k}-th "
+                "iterate of the step map only) is not searched by this one-impact shooting")
+    return (f"period_guess = {T_guess:.6g} is not the flight time: the flow's first impact gave T = {T:.10g} "
+            f"({ratio:.3g} times the guess)")
 
 
 def _flow_value(system: HybridSystem, rtol: float) -> ca.Function:

@@ -45,6 +45,10 @@ __all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_ric
 #: The transverse jump is singular (no Hamiltonian jump) where ``sigma_min(Pi) / |Xi|`` is below this.
 SINGULAR_RESET_TOL = 1e-8
 
+#: Where the jump is singular the sweep gives ``P(0+)`` itself: its stopping tolerance is this fraction of ``tol``
+#: (the contraction is not known before), and a second sweep from a large ``P`` must meet it.
+SINGULAR_SWEEP_TOL_FACTOR = 1e-2
+
 
 def constant_weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """The constant weights of the cost ``int 1/2 xa^T Q xa + u^T R u dt`` (eq. (5) [cost_new_coordinates]) on a hybrid
@@ -123,12 +127,14 @@ class HybridTransverse:
         ``Pi = Z(0+)^T Xi Z(T-)``.
     transverse_monodromy : numpy.ndarray
         ``Pi Phi_a(T-, 0+)``, ``Phi_a = Z(T-)^T Phi Z(0+)``.
-    hamiltonian_monodromy : numpy.ndarray
-        ``diag(Pi, Pi^-T) Y(T-)``.
+    hamiltonian_monodromy : numpy.ndarray or None
+        ``diag(Pi, Pi^-T) Y(T-)``; ``None`` where ``Pi`` is singular (``singular_jump`` says why).
     symplecticity_error : float
-        ``|M^T J M - J| / |M|^2`` of the Hamiltonian monodromy.
+        ``|M^T J M - J| / |M|^2`` of the Hamiltonian monodromy (of the flight's ``Y(T-)`` where ``Pi`` is singular).
     frame_error : float
         The largest ``|Z^T Z - I|`` and ``|Z^T f| / |f|`` over the flight's samples.
+    singular_jump : str
+        Empty, or why the Hamiltonian jump does not exist (a rank-deficient reset, e.g. massless legs).
     """
 
     orbit: HybridOrbit = field(repr=False)
@@ -141,6 +147,7 @@ class HybridTransverse:
     hamiltonian_monodromy: np.ndarray = field(repr=False)
     symplecticity_error: float
     frame_error: float
+    singular_jump: str = ""
 
     @property
     def transverse_multipliers(self) -> np.ndarray:
@@ -150,7 +157,15 @@ class HybridTransverse:
 
     @property
     def hamiltonian_multipliers(self) -> np.ndarray:
-        """Eigenvalues of ``hamiltonian_monodromy`` by decreasing modulus (reciprocal pairs)."""
+        """Eigenvalues of ``hamiltonian_monodromy`` by decreasing modulus (reciprocal pairs).
+
+        Raises
+        ------
+        SingularResetError
+            ``Pi`` is singular: there is no Hamiltonian monodromy.
+        """
+        if self.hamiltonian_monodromy is None:
+            raise SingularResetError(self.singular_jump)
         lam = np.linalg.eigvals(self.hamiltonian_monodromy)
         return lam[np.lexsort((lam.imag, -np.abs(lam)))]
 
@@ -173,12 +188,12 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     Returns
     -------
     HybridTransverse
-        Frames, ``Pi``, the transverse and the Hamiltonian monodromies, with the certificate.
+        Frames, ``Pi``, the transverse and the Hamiltonian monodromies, with the certificate. Where ``Pi`` is (near)
+        singular there is no Hamiltonian monodromy (``singular_jump`` says so; its multipliers raise
+        :class:`~orbitlib.errors.SingularResetError`), and :func:`hybrid_riccati` takes the backward sweep.
 
     Raises
     ------
-    SingularResetError
-        ``Pi`` is (near) singular: the Hamiltonian jump needs ``Pi^-T``.
     MultiplierAccuracyError
         The Hamiltonian monodromy is not symplectic to ``1e-8``, or the frame not orthonormal to the flow to
         ``1e-8``.
@@ -209,21 +224,21 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
                           float(np.abs(F.T @ f).max() / np.linalg.norm(f))) for F, f in zip(frames, flows))
     Pi = Z0.T @ orbit.impact.saltation @ frames[-1]
     sv = np.linalg.svd(Pi, compute_uv=False)
+    note = ""
     if sv[-1] < SINGULAR_RESET_TOL * np.linalg.norm(orbit.impact.saltation, 2):
-        raise SingularResetError(
-            f"the transverse jump Pi = Z(0+)^T Xi Z(T-) is singular (singular values "
-            f"{np.array2string(sv, precision=3)}): the reset loses a transverse direction, so the Hamiltonian jump "
-            "(xa, pa) -> (Pi xa, Pi^-T pa) does not exist (the Riccati jump P(T-) = Pi^T P(0+) Pi does, but this "
-            "route to it needs Pi invertible)")
+        note = (f"the transverse jump Pi = Z(0+)^T Xi Z(T-) is singular (singular values "
+                f"{np.array2string(sv, precision=3)}): the reset loses a transverse direction, so the Hamiltonian "
+                "jump (xa, pa) -> (Pi xa, Pi^-T pa) does not exist (the Riccati jump P(T-) = Pi^T P(0+) Pi does: "
+                "hybrid_riccati takes the backward sweep)")
     Phi_a = frames[-1].T @ orbit.flow_monodromy @ Z0
-    jump = sla.block_diag(Pi, np.linalg.inv(Pi).T)
-    M_H = jump @ Y[-1]
+    M_H = None if note else sla.block_diag(Pi, np.linalg.inv(Pi).T) @ Y[-1]
     J = np.block([[np.zeros((k, k)), np.eye(k)], [-np.eye(k), np.zeros((k, k))]])
-    sym = float(np.abs(M_H.T @ J @ M_H - J).max() / max(1.0, np.abs(M_H).max() ** 2))
+    M = Y[-1] if M_H is None else M_H  # the flight's transition alone where the jump is singular
+    sym = float(np.abs(M.T @ J @ M - J).max() / max(1.0, np.abs(M).max() ** 2))
     if sym > 1e-8 or frame_error > 1e-8:
         raise MultiplierAccuracyError(f"the hybrid transverse system is not accurate: symplecticity error {sym:.1e}, "
                                       f"frame error {frame_error:.1e} (both should be below 1e-8); use a tighter rtol")
-    return HybridTransverse(orbit, cost, s * orbit.period, frames, Y, Pi, Pi @ Phi_a, M_H, sym, frame_error)
+    return HybridTransverse(orbit, cost, s * orbit.period, frames, Y, Pi, Pi @ Phi_a, M_H, sym, frame_error, note)
 
 
 @dataclass(frozen=True)
@@ -286,11 +301,9 @@ def _stable_subspace(M_H: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, n
     return X0, Y0, lam[np.abs(lam) < 1]
 
 
-def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_sweeps: int,
-           tol: float) -> tuple[np.ndarray, int]:
-    """``P(0+)`` by the backward sweep: ``P(T-) = Pi^T P(0+) Pi``, then eq. (11) [p1Riccati] backward over the flight
-    (with the orbit and Hale's frame), from ``P = 0``, until ``P(0+)`` changes by at most ``tol`` relative (the
-    caller scales ``tol`` by the closed loop's contraction)."""
+def _backward_flight(tr: HybridTransverse, R: np.ndarray, Q: np.ndarray, rtol: float, grid) -> ca.Function:
+    """CVODES for eq. (11) [p1Riccati] backward over the flight, with the orbit and Hale's frame, in reversed time
+    ``tau = 1 - t / T`` from ``(z(T-), Z(T-), P(T-))``, output at ``grid`` (values of ``tau``)."""
     orbit = tr.orbit
     system, n, k = orbit.system.flow, orbit.system.n, orbit.system.n - 1
     v = ca.SX.sym("v", n + n * k + k * k)
@@ -299,19 +312,32 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
     minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
     T = orbit.period  # reversed time tau = 1 - s: d/dtau = -T d/dt
     ode = T * ca.vertcat(-f, -ca.vec(dZ), ca.vec(minus_dP))
-    integ = cvodes_integrator("hybrid_riccati_sweep", {"x": v, "ode": ode}, 0.0, 1.0, rtol=rtol)
-    Pi, Z_end = tr.jump, tr.frames[-1]
-    P0 = np.zeros((k, k))
+    return cvodes_integrator("hybrid_riccati_sweep", {"x": v, "ode": ode}, 0.0, grid, rtol=rtol)
+
+
+def _sweep_once(tr: HybridTransverse, integ: ca.Function, P0: np.ndarray) -> np.ndarray:
+    """``P`` on the integrator's grid (columns) from ``P(T-) = Pi^T P0 Pi`` backward over the flight."""
+    orbit, n, k = tr.orbit, tr.orbit.system.n, tr.orbit.system.n - 1
+    v0 = np.r_[orbit.impact.z_minus, tr.frames[-1].ravel(order="F"), (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
+    try:
+        with interruptible():
+            out = checked(integ(x0=v0)["xf"], "the backward Riccati sweep")
+    except RuntimeError as exc:
+        raise IntegrationError(f"the backward sweep of the hybrid Riccati equation failed: "
+                               f"{failure_reason(exc)}") from exc
+    return np.asarray(out)[n + n * k:].reshape(k, k, -1, order="F")
+
+
+def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_sweeps: int,
+           tol: float, start: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """``P(0+)`` by the backward sweep: ``P(T-) = Pi^T P(0+) Pi``, then eq. (11) [p1Riccati] backward over the flight,
+    from ``P = start`` (default 0), until ``P(0+)`` changes by at most ``tol`` relative (the caller scales ``tol`` by
+    the closed loop's contraction)."""
+    k = tr.orbit.system.n - 1
+    integ = _backward_flight(tr, R, Q, rtol, 1.0)
+    P0 = np.zeros((k, k)) if start is None else np.asarray(start, dtype=float)
     for sweep in range(1, max_sweeps + 1):
-        P_end = Pi.T @ P0 @ Pi
-        v0 = np.r_[orbit.impact.z_minus, Z_end.ravel(order="F"), P_end.ravel(order="F")]
-        try:
-            with interruptible():
-                out = checked(integ(x0=v0)["xf"], "the backward Riccati sweep").reshape(-1)
-        except RuntimeError as exc:
-            raise IntegrationError(f"the backward sweep of the hybrid Riccati equation failed: "
-                                   f"{failure_reason(exc)}") from exc
-        P_new = out[n + n * k:].reshape(k, k, order="F")
+        P_new = _sweep_once(tr, integ, P0)[:, :, -1]
         change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), 1e-300)) if np.abs(P_new).max() > 0 else 0.0
         P0 = 0.5 * (P_new + P_new.T)
         if change <= tol:
@@ -320,12 +346,23 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
                                f"periods (last relative change {change:.1e}); the closed loop contracts slowly")
 
 
+def _swept_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, P0: np.ndarray) -> np.ndarray:
+    """``P(t)`` at the flight's samples by one more backward sweep from the converged ``P(0+)`` (the stable direction
+    of the Riccati flow: no loss of accuracy, unlike carrying the subspace forward)."""
+    tau = 1.0 - tr.times[::-1] / tr.orbit.period  # increasing, 0 first
+    P = _sweep_once(tr, _backward_flight(tr, R, Q, rtol, tau[1:]), P0)
+    P_end = tr.jump.T @ P0 @ tr.jump
+    return np.concatenate([P_end[None], P.transpose(2, 0, 1)])[::-1]  # back in forward time, P(T-) last
+
+
 def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, max_sweeps: int = 2000,
                    tol: float = 1e-10) -> HybridRiccati:
     """The stabilizing solution of the hybrid periodic Riccati equation (module text), certified.
 
     ``P(0+) = Y0 X0^-1`` from the stable subspace ``[X0; Y0]`` of the hybrid Hamiltonian monodromy
-    ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``; along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
+    ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``. Where ``Pi`` is singular (a rank-deficient reset: no Hamiltonian jump)
+    ``P(0+)`` comes from the backward sweep from ``P = 0`` (``[X0; Y0] = [I; P(0+)]``), and the independent check
+    is a second sweep from a large ``P``, which must reach the same fixed point. Along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
     Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow; it loses relative accuracy of about
     ``eps cond(Phi_Ham)``, so stiff weights fail the checks below with a typed error). The result is
     returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-9`` relative
@@ -365,18 +402,28 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     orbit = transverse.orbit
     k = orbit.system.n - 1
     Q, R = constant_weights(transverse.cost, k, orbit.system.m)
-    X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
+    Pi = transverse.jump
+    if transverse.hamiltonian_monodromy is None:  # a singular jump: P(0+) by the sweep, checked from a second start
+        P0, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol * SINGULAR_SWEEP_TOL_FACTOR)
+        X0, Y0 = np.eye(k), P0
+    else:
+        X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
     XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
     X, Y = XY[:, :k, :], XY[:, k:, :]
-    P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
+    if transverse.hamiltonian_monodromy is None:
+        P = _swept_samples(transverse, Q, R, rtol, P0)
+    else:
+        P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
     scale = max(float(np.abs(P).max()), 1e-300)  # P = 0 (Q = 0 on a passively stable orbit) has zero residuals
-    Pi = transverse.jump
     jump_residual = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
     symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
     closed = np.linalg.eigvals(Pi @ X[-1] @ np.linalg.inv(X[0]))
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
     rho = float(np.abs(closed).max())
-    P_sweep, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2))
+    start = (1.0 + 10.0 * scale) * np.eye(k) if transverse.hamiltonian_monodromy is None else None
+    P_sweep, sweeps_check = _sweep(transverse, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2), start)
+    if start is None:
+        sweeps = sweeps_check
     sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max()), 1e-300))
     if not (jump_residual <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8):
         raise RiccatiAccuracyError(

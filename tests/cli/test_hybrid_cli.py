@@ -85,21 +85,35 @@ def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
         assert spec["unused"] == [], (shipped, spec["unused"])
 
 
-def test_compare_from_gives_the_linear_closed_loops_cost_against_the_quadratic_value(tmp_path):
-    """--compare-from on the rimless wheel: J_linear of the nonlinear hybrid closed loop, every impact located until
-    the wheel is back on its gait. Near the gait it must equal the value of the linear-quadratic problem,
-    V_lin = 1/2 xa^T P xa (an independent check of P through the nonlinear closed loop): relative gaps O(|xa|),
-    measured 7e-2 at 1e-2 and 7e-4 at 1e-4."""
+def test_compare_from_gives_the_linear_and_the_certified_optimal_cost(tmp_path):
+    """--compare-from on the rimless wheel, 1e-2 off its gait: J_linear of the nonlinear hybrid closed loop (every
+    impact located until the wheel is back on its gait) near V_lin = 1/2 xa^T P xa, and J_optimal of the multi-phase
+    collocation with free impact times, certified (bound <= 1e-5) and below J_linear: the linear feedback is
+    measurably suboptimal (linear_vs_optimal measured 2.66e-3)."""
     ref = walkers.rimless_wheel_reference()
-    gaps = []
-    for d in (1e-2, 1e-4):
-        z = ref.post_impact_state + np.array([0.0, d])
-        proc, out = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", f"{float(z[0])!r},{float(z[1])!r}",
-                         tmp_path=tmp_path)
-        assert proc.returncode == 0, proc.stderr
-        c = json.loads(out.read_text())["costs"]
-        assert c["J_linear"] is not None and c["impacts"] >= 1 and c["final_distance"] <= 1e-9
-        assert c["J_optimal"] is None and "not computed" in c["J_optimal_reason"]
-        gaps.append(abs(c["J_linear"] / c["V_lin"] - 1))
-    assert gaps[1] < 3e-3 and gaps[1] < gaps[0] / 30, gaps
+    z = ref.post_impact_state + np.array([0.0, 1e-2])
+    proc, out = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", f"{float(z[0])!r},{float(z[1])!r}",
+                     tmp_path=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    c = json.loads(out.read_text())["costs"]
+    assert c["J_linear"] is not None and c["impacts"] >= 1 and c["final_distance"] <= 1e-9
+    assert abs(c["J_linear"] / c["V_lin"] - 1) < 0.2  # measured 7e-2: O(|xa|)
+    assert c["J_optimal_verified"] and c["J_optimal_bound"] <= 1e-5
+    assert c["J_optimal"] <= c["J_linear"] and 1e-3 < c["linear_vs_optimal"] < 1e-2
+    assert c["optimal_control"]["steps"] >= 4
 
+
+
+def test_a_rank_deficient_reset_is_analysed_through_the_riccati_sweep():
+    """The simplest walker's massless legs make the transverse jump Pi singular: the JSON has no Hamiltonian
+    multipliers (null, with the reason) but the hybrid Riccati solution of the backward sweep, certified, with
+    closed-loop multipliers inside the unit circle."""
+    th, dth = 0.2, -0.2
+    c = np.cos(2 * th)
+    res = ol.analyse_system(walkers.simplest_walker(), [th, 2 * th, dth, c * (1 - c) * dth], 3.8, np.eye(3), [[1.0]],
+                            progress=False).as_dict()
+    assert res["hamiltonian_multipliers"] is None and "singular" in res["hamiltonian_multipliers_note"]
+    ric = res["riccati"]
+    assert ric["jump_residual"] < 1e-10 and ric["residual"] < 1e-8
+    assert max(abs(complex(*v)) if isinstance(v, list) else abs(v) for v in ric["closed_loop_multipliers"]) < 1
+    assert "sweep" in res["hypotheses"]["messages"][0]

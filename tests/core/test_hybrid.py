@@ -107,8 +107,10 @@ def test_bad_guards_and_resets_get_typed_errors():
     dead = _pendulum(lambda z: s + a - z[0], lambda z: [z[0] - 2 * a, 1.2 + 0 * z[1]])  # the rate is forgotten
     orbit = find_hybrid_orbit(dead, [s - a, 1.2], 0.5)
     assert abs(orbit.floquet_multipliers[1]) < 1e-12
+    tr = hybrid_transverse(orbit, QuadraticCost([[1.0]], [[1.0]]))
+    assert "singular" in tr.singular_jump and tr.hamiltonian_monodromy is None
     with pytest.raises(SingularResetError, match="singular"):
-        hybrid_transverse(orbit, QuadraticCost([[1.0]], [[1.0]]))
+        tr.hamiltonian_multipliers
 
 
 def test_impacts_that_accumulate_are_zeno():
@@ -123,7 +125,10 @@ def test_simplest_walker_and_its_rank_deficient_reset():
     """Garcia et al.'s simplest walker at slope 0.009: the fixed point (0.20031090049483, -0.19983247291764) to
     1e-9; its multipliers by the monodromy and by the finite-difference Poincare map agree to 1e-7 and give
     -0.1900998 +- 0.5575988i (an independent scipy computation; a comment in Garcia's code says -0.19121 +- 0.55633i,
-    1e-3 away), with a zero multiplier from the massless legs; the singular transverse jump is a typed error."""
+    1e-3 away), with a zero multiplier from the massless legs; the singular transverse jump has no Hamiltonian
+    monodromy (a typed error), but the hybrid Riccati equation is solved by the backward sweep: certified, and the
+    limit of the invertible route as the jump's smallest singular value eps -> 0 (measured |P - P_eps| / |P| =
+    4.2e-3 at eps = 1e-3 and 4.2e-4 at 1e-4: first order in eps)."""
     th, dth = 0.2, -0.2
     c = np.cos(2 * th)
     orbit = find_hybrid_orbit(walkers.simplest_walker(), [th, 2 * th, dth, c * (1 - c) * dth], 3.8)
@@ -132,8 +137,22 @@ def test_simplest_walker_and_its_rank_deficient_reset():
     assert np.abs(mono[:2] - np.array([-0.1900998 - 0.5575988j, -0.1900998 + 0.5575988j])).max() < 1e-6
     assert abs(mono[2]) < 1e-10
     assert np.abs(poincare_multipliers(orbit) - mono).max() < 1e-7  # measured 6.3e-8
+    tr = hybrid_transverse(orbit, QuadraticCost(np.eye(3), [[1.0]]))
     with pytest.raises(SingularResetError, match="singular"):
-        hybrid_transverse(orbit, QuadraticCost(np.eye(3), [[1.0]]))
+        tr.hamiltonian_multipliers
+    ric = hybrid_riccati(tr)
+    assert ric.jump_residual < 1e-10 and ric.sweep_difference < 1e-8  # measured 1.6e-11, 3.9e-11
+    assert np.abs(ric.closed_loop_multipliers).max() < 0.2  # measured 0.138 (passive: 0.59)
+    U, S, Vt = np.linalg.svd(tr.jump)
+    gaps = []
+    for eps in (1e-3, 1e-4):  # an invertible jump eps away: the stable-subspace route of the Hamiltonian monodromy
+        Pi = U @ np.diag(np.r_[S[:-1], eps]) @ Vt
+        M_H = np.block([[Pi, np.zeros((3, 3))], [np.zeros((3, 3)), np.linalg.inv(Pi).T]]) @ tr.hamiltonian_transitions[-1]
+        lam, V = np.linalg.eig(M_H)
+        stable = V[:, np.abs(lam) < 1]
+        P_eps = np.real(stable[3:] @ np.linalg.inv(stable[:3]))
+        gaps.append(np.abs(P_eps - ric.P[0]).max() / np.abs(ric.P[0]).max())
+    assert gaps[1] < 1e-3 and 5 < gaps[0] / gaps[1] < 20, gaps
 
 
 def test_dr_in_place_of_the_saltation_matrix_is_caught(monkeypatch):
@@ -162,3 +181,14 @@ def test_zero_state_weight_on_a_passively_stable_gait_gives_p_zero():
     ric = hybrid_riccati(hybrid_transverse(orbit, QuadraticCost([[0.0]], [[1.0]])))
     assert np.abs(ric.P).max() < 1e-12 and ric.jump_residual == 0.0 and np.isfinite(ric.sweep_difference)
     assert abs(ric.closed_loop_multipliers[0] - ref.multiplier) < 1e-9
+
+
+def test_a_period_guess_of_several_flights_is_noted_as_a_cover(gait):
+    """A period guess of about 2 T (two steps) finds the same one-impact gait and says it read the guess as the
+    2-impact cover; a guess that is no multiple gets a note too, and a close guess none."""
+    system = walkers.compass_gait()
+    assert gait.cover_note == ""
+    double = find_hybrid_orbit(system, [-0.22, 0.32, 1.1, 0.38], 1.47)
+    assert abs(double.period - gait.period) < 1e-10 and "2-impact cover" in double.cover_note
+    odd = find_hybrid_orbit(system, [-0.22, 0.32, 1.1, 0.38], 0.36)
+    assert abs(odd.period - gait.period) < 1e-10 and "first impact" in odd.cover_note
