@@ -524,6 +524,7 @@ def _hybrid_as_dict(parts: dict) -> dict:
         out["riccati"] = {"trace_min": float(tr_P.min()), "trace_max": float(tr_P.max()),
                           "trace_mean": float(np.trapezoid(tr_P, ric.times) / ric.times[-1]),
                           "jump_residual": ric.jump_residual, "residual": ric.sweep_difference,
+                          "flight_difference": ric.flight_difference,
                           "backward_sweeps": ric.sweeps,
                           "closed_loop_multipliers": _complex_list(ric.closed_loop_multipliers),
                           "P0": ric.P[0].tolist(), "P_minus": ric.P[-1].tolist()}

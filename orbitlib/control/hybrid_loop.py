@@ -25,9 +25,10 @@ from scipy.integrate import solve_ivp
 from ..core.checks import finite_vector, positive_float, positive_int, require_instance
 from ..core.hybrid import HybridSystem
 from ..core.hybrid_riccati import HybridRiccati, constant_weights, extended_frames
-from ..errors import InvalidSettingsError
+from ..errors import InvalidSettingsError, OutsideTubeError
 
-__all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "HybridClosedLoop", "simulate_hybrid_feedback"]
+__all__ = ["HybridLinearFeedback", "hybrid_linear_feedback", "TransverseReset", "transverse_reset_map",
+           "transverse_reset", "HybridClosedLoop", "simulate_hybrid_feedback"]
 
 
 def _spline(name: str, times: np.ndarray, samples: np.ndarray) -> ca.Function:
@@ -41,7 +42,7 @@ def _phase_functions(times, gamma, frames, P, gains) -> dict[str, ca.Function]:
 
     ``orth(z, s) = (c, dc/ds)`` with ``c = gamma'(s)^T (z - gamma(s))``; ``tube(z, s) = (dc/ds) / |gamma'(s)|^2``
     (-1 on the orbit; it reaches 0 where the phase stops being a local minimum of the distance, at the tube's
-    edge); ``xa(z, s) = Z(s)^T (z - gamma(s))``;
+    edge); ``xa(z, s) = Z(s)^T (z - gamma(s))`` and its inverse ``state(s, xa) = gamma(s) + Z(s) xa``;
     ``P(s)`` and ``K(s)`` (the gain). Every sampled quantity is a cubic B-spline over ``times`` (601 samples by
     default: the interpolation error is of the order of ``h^4``, below 1e-10 on the walkers).
     """
@@ -56,7 +57,9 @@ def _phase_functions(times, gamma, frames, P, gains) -> dict[str, ca.Function]:
     Ks = ca.reshape(_spline("K", times, gains)(s), k, m).T
     xa = ca.mtimes(Z.T, z - g)
     dc = ca.jacobian(c, s)
+    xa_sym = ca.SX.sym("xa", k)
     return {"orth": ca.Function("orth", [z, s], [c, dc]),
+            "state": ca.Function("state", [s, xa_sym], [g + ca.mtimes(Z, xa_sym)]),
             "tube": ca.Function("tube", [z, s], [dc / ca.dot(dg, dg)]),
             "xa": ca.Function("xa", [z, s], [xa]),
             "P": ca.Function("P", [s], [Ps]),
@@ -76,8 +79,8 @@ class HybridLinearFeedback:
     gamma, frames, P, gains : numpy.ndarray
         The orbit, Hale's frame, ``P`` and the gain ``K(t) = 1/2 R^-1 B(t)^T P(t)`` at ``times``.
     functions : dict
-        The CasADi functions of the coordinates (``orth``, ``tube``, ``xa``, ``P``, ``K``): cubic B-splines of the
-        samples.
+        The CasADi functions of the coordinates (``orth``, ``tube``, ``xa``, ``state``, ``P``, ``K``): cubic B-splines
+        of the samples.
     """
 
     riccati: HybridRiccati = field(repr=False)
@@ -203,6 +206,92 @@ def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
     B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
     gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)
     return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, _phase_functions(t, gamma, frames, P, gains))
+
+
+def transverse_reset_map(feedback: HybridLinearFeedback) -> ca.Function:
+    """The nonlinear transverse reset map ``xa- -> (s-, s+, xa+)`` in the phase-indexed coordinates, as a CasADi
+    function with derivatives of every order (the implicit function theorem through two Newton rootfinders).
+
+    A state ``z- = gamma(s) + Z(s) xa-`` meets the guard at the phase ``s-``, the root of ``guard(gamma(s) + Z(s)
+    xa-) = 0`` near ``T`` (a perturbed walker strikes early or late: the impact-time shift is ``s- - T``); it is
+    reset to ``z+ = reset(z-)``, whose phase ``s+`` is the root of the orthogonality condition near ``0``, and
+    ``xa+ = Z(s+)^T (z+ - gamma(s+))``. Its Jacobian at ``xa- = 0`` is the transverse jump ``Pi = Z(0+)^T Xi Z(T-)``
+    (the saltation matrix's ``f+`` term is annihilated by ``Z(0+)^T``); its higher derivatives are the Taylor
+    coefficients the value function's jump condition needs.
+
+    Parameters
+    ----------
+    feedback : HybridLinearFeedback
+        Whose coordinates (:func:`hybrid_linear_feedback`) and hybrid system are used.
+
+    Returns
+    -------
+    casadi.Function
+        ``transverse_reset(xa-) -> (s-, s+, xa+)``.
+    """
+    require_instance(feedback, HybridLinearFeedback, "feedback", "transverse_reset_map")
+    orbit = feedback.riccati.transverse.orbit
+    system, k, fns = orbit.system, orbit.system.n - 1, feedback.functions
+    guard, reset = system.functions
+    s, xa, zp = ca.SX.sym("s"), ca.SX.sym("xa", k), ca.SX.sym("zp", system.n)
+    opts = {"abstol": 1e-14, "max_iter": 30, "error_on_fail": True}
+    on_guard = ca.rootfinder("impact_phase", "newton", {"x": s, "p": xa, "g": guard(fns["state"](s, xa))}, opts)
+    after = ca.rootfinder("post_impact_phase", "newton", {"x": s, "p": zp, "g": fns["orth"](zp, s)[0]}, opts)
+    xa_m = ca.MX.sym("xa_minus", k)
+    s_m = on_guard(orbit.period, xa_m)
+    z_p = reset(fns["state"](s_m, xa_m))
+    s_p = after(0.0, z_p)
+    return ca.Function("transverse_reset", [xa_m], [s_m, s_p, fns["xa"](z_p, s_p)])
+
+
+@dataclass(frozen=True)
+class TransverseReset:
+    """One impact in the phase-indexed coordinates (:func:`transverse_reset`).
+
+    Attributes
+    ----------
+    s_minus, s_plus : float
+        The phases just before (near ``T``) and just after (near ``0``) the impact.
+    xa_plus : numpy.ndarray
+        ``xa`` just after it.
+    """
+
+    s_minus: float
+    s_plus: float
+    xa_plus: np.ndarray
+
+
+def transverse_reset(feedback: HybridLinearFeedback, xa_minus) -> TransverseReset:
+    """The nonlinear transverse reset map at ``xa_minus`` (:func:`transverse_reset_map`).
+
+    Parameters
+    ----------
+    feedback : HybridLinearFeedback
+        Whose coordinates and hybrid system are used.
+    xa_minus : array_like
+        ``xa`` of the state at the impact, shape ``(n - 1,)``.
+
+    Returns
+    -------
+    TransverseReset
+        The phases before and after the impact and ``xa+``.
+
+    Raises
+    ------
+    OutsideTubeError
+        A Newton rootfinder failed: the state does not meet the guard near ``T``, or its reset has no phase near
+        ``0`` (too far from the orbit).
+    """
+    require_instance(feedback, HybridLinearFeedback, "feedback", "transverse_reset")
+    k = feedback.riccati.transverse.orbit.system.n - 1
+    xa = finite_vector(xa_minus, k, "xa_minus", "transverse_reset")
+    try:
+        s_m, s_p, xa_p = transverse_reset_map(feedback)(xa)
+    except RuntimeError as exc:
+        raise OutsideTubeError(f"the transverse reset map has no root at |xa-| = {np.linalg.norm(xa):.3g}: the "
+                               "state does not meet the guard near the orbit's impact, or its reset has no phase "
+                               "near 0; it is too far from the orbit") from exc
+    return TransverseReset(float(s_m), float(s_p), np.array(xa_p, dtype=float).reshape(-1))
 
 
 @dataclass(frozen=True)

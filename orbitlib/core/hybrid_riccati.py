@@ -20,7 +20,9 @@ Tedrake, IJRR 30(3), 2011) is eq. (11) [p1Riccati] on the flight with the jump c
     -P' = A^T P + P A - P Rbar P + Q  on (0+, T-),    P(T-) = Pi^T P(0+) Pi.
 
 :func:`hybrid_riccati` solves it from the stable subspace of the hybrid Hamiltonian monodromy and cross-checks it by
-a backward sweep of the Riccati equation over periods.
+a backward sweep of the Riccati equation over periods, at ``0+`` and over the whole flight. Where ``Pi`` is singular
+(a reset that forgets a transverse direction) the Hamiltonian jump does not exist, but the Riccati jump does: the
+sweep then gives ``P`` itself, checked by a second sweep from another start and by the subspace carried forward.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ SINGULAR_RESET_TOL = 1e-8
 #: Where the jump is singular the sweep gives ``P(0+)`` itself: its stopping tolerance is this fraction of ``tol``
 #: (the contraction is not known before), and a second sweep from a large ``P`` must meet it.
 SINGULAR_SWEEP_TOL_FACTOR = 1e-2
+
+#: The scale below which a swept ``P`` counts as 0 (its changes are then measured absolutely).
+SWEEP_FLOOR = 1e-14
 
 
 def constant_weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -263,6 +268,10 @@ class HybridRiccati:
         ``|P(0+) - P_sweep(0+)| / |P|`` against the backward sweep of the Riccati equation over periods.
     sweeps : int
         Periods the backward sweep took to converge.
+    flight_difference : float
+        ``max_t |P(t) - P_back(t)| / |P|`` over the flight's samples, ``P_back`` the Riccati equation integrated
+        backward from the sweep's ``P(T-)`` (the other direction, where the subspace is carried forward; the
+        subspace carried forward where the sweep gives ``P``).
     """
 
     transverse: HybridTransverse = field(repr=False)
@@ -273,6 +282,7 @@ class HybridRiccati:
     symmetry_error: float
     sweep_difference: float
     sweeps: int
+    flight_difference: float = 0.0
 
     @property
     def trace(self) -> np.ndarray:
@@ -338,7 +348,8 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
     P0 = np.zeros((k, k)) if start is None else np.asarray(start, dtype=float)
     for sweep in range(1, max_sweeps + 1):
         P_new = _sweep_once(tr, integ, P0)[:, :, -1]
-        change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), 1e-300)) if np.abs(P_new).max() > 0 else 0.0
+        # relative, with an absolute floor: with Q = 0 on a passively stable orbit P is 0 up to rounding noise
+        change = float(np.abs(P_new - P0).max() / max(np.abs(P_new).max(), SWEEP_FLOOR))
         P0 = 0.5 * (P_new + P_new.T)
         if change <= tol:
             return P0, sweep
@@ -410,11 +421,9 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
         X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
     XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
     X, Y = XY[:, :k, :], XY[:, k:, :]
-    if transverse.hamiltonian_monodromy is None:
-        P = _swept_samples(transverse, Q, R, rtol, P0)
-    else:
-        P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
-    scale = max(float(np.abs(P).max()), 1e-300)  # P = 0 (Q = 0 on a passively stable orbit) has zero residuals
+    P_forward = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
+    P = _swept_samples(transverse, Q, R, rtol, P0) if transverse.hamiltonian_monodromy is None else P_forward
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)  # P = 0 (Q = 0 on a passively stable orbit): absolute errors
     jump_residual = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
     symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
     closed = np.linalg.eigvals(Pi @ X[-1] @ np.linalg.inv(X[0]))
@@ -424,16 +433,21 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     P_sweep, sweeps_check = _sweep(transverse, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2), start)
     if start is None:
         sweeps = sweeps_check
-    sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max()), 1e-300))
-    if not (jump_residual <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8):
+    sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max())))
+    # the whole flight both ways: the subspace carried forward against the Riccati equation integrated backward
+    P_backward = P if transverse.hamiltonian_monodromy is None else _swept_samples(transverse, Q, R, rtol, P_sweep)
+    flight_difference = float(np.abs(P_forward - P_backward).max() / scale)
+    if not (jump_residual <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8
+            and flight_difference <= 1e-8):
         raise RiccatiAccuracyError(
             f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
             f"{symmetry:.1e} (both should be below 1e-9), largest closed-loop multiplier "
-            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart (below 1e-8); large "
+            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart at 0+ and "
+            f"{flight_difference:.1e} over the flight (below 1e-8); large "
             "weight ratios (Q / R) make the Hamiltonian flight stiff, so that carrying the stable subspace forward "
             "loses accuracy: bring Q and R closer, or shorten the flight")
     return HybridRiccati(transverse, transverse.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump_residual,
-                         symmetry, sweep_difference, sweeps)
+                         symmetry, sweep_difference, sweeps, flight_difference)
 
 
 def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,

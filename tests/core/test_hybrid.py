@@ -183,6 +183,17 @@ def test_zero_state_weight_on_a_passively_stable_gait_gives_p_zero():
     assert abs(ric.closed_loop_multipliers[0] - ref.multiplier) < 1e-9
 
 
+def test_zero_state_weight_on_the_compass_gait_and_the_whole_flight_both_ways(gait):
+    """Q = 0 on the compass gait (n = 4, passively stable): P = 0 up to rounding (the sweep's rounding noise is not
+    mistaken for a relative change), the closed loop is the passive step map. With Q = I the subspace carried
+    forward and the Riccati equation integrated backward agree over the whole flight to 1e-8 (measured 1.7e-9)."""
+    zero = hybrid_riccati(hybrid_transverse(gait, QuadraticCost(np.zeros((3, 3)), [[1.0]])))
+    assert np.abs(zero.P).max() < 1e-12
+    assert np.abs(zero.closed_loop_multipliers - gait.floquet_multipliers[1:]).max() < 1e-8
+    ric = hybrid_riccati(hybrid_transverse(gait, QuadraticCost(np.eye(3), [[1.0]])))
+    assert 0 < ric.flight_difference < 1e-8
+
+
 def test_a_period_guess_of_several_flights_is_noted_as_a_cover(gait):
     """A period guess of about 2 T (two steps) finds the same one-impact gait and says it read the guess as the
     2-impact cover; a guess that is no multiple gets a note too, and a close guess none."""
