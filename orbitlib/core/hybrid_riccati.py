@@ -55,6 +55,17 @@ SINGULAR_SWEEP_TOL_FACTOR = 1e-2
 SWEEP_FLOOR = 1e-14
 
 
+def _integrated(integ: ca.Function, what: str, hint: str = "", **inputs) -> np.ndarray:
+    """``integ(**inputs)["xf"]``, checked finite: a CVODES failure an :class:`~orbitlib.errors.IntegrationError` that
+    says what was integrated (and ``hint``), Ctrl-C inside CVODES a ``KeyboardInterrupt``."""
+    try:
+        with interruptible():
+            out = integ(**inputs)["xf"]
+    except RuntimeError as exc:
+        raise IntegrationError(f"{what} could not be integrated: {failure_reason(exc)}{hint}") from exc
+    return checked(out, what)
+
+
 def constant_weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """The constant weights of the cost ``int 1/2 xa^T Q xa + u^T R u dt`` (eq. (5) [cost_new_coordinates]) on a hybrid
     orbit, checked.
@@ -215,12 +226,7 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     integ = cvodes_integrator("hybrid_flight", {"x": w, "ode": ode}, 0.0, s[1:], rtol=rtol)
     Z0 = complement_basis(system.drift(orbit.z0))
     w0 = np.r_[orbit.z0, Z0.ravel(order="F"), np.eye(2 * k).ravel(order="F")]
-    try:
-        with interruptible():
-            out = checked(integ(x0=w0)["xf"], "the hybrid flight's frame and Hamiltonian transition")
-    except RuntimeError as exc:
-        raise IntegrationError(f"the frame along the hybrid orbit's flight could not be integrated: "
-                               f"{failure_reason(exc)}") from exc
+    out = _integrated(integ, "the frame along the hybrid orbit's flight", x0=w0)
     W = np.vstack([w0[None, :], out.T])
     frames = W[:, n:n + n * k].reshape(-1, k, n).transpose(0, 2, 1)
     Y = W[:, n + n * k:].reshape(-1, 2 * k, 2 * k).transpose(0, 2, 1)
@@ -329,12 +335,7 @@ def _sweep_once(tr: HybridTransverse, integ: ca.Function, P0: np.ndarray) -> np.
     """``P`` on the integrator's grid (columns) from ``P(T-) = Pi^T P0 Pi`` backward over the flight."""
     orbit, n, k = tr.orbit, tr.orbit.system.n, tr.orbit.system.n - 1
     v0 = np.r_[orbit.impact.z_minus, tr.frames[-1].ravel(order="F"), (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
-    try:
-        with interruptible():
-            out = checked(integ(x0=v0)["xf"], "the backward Riccati sweep")
-    except RuntimeError as exc:
-        raise IntegrationError(f"the backward sweep of the hybrid Riccati equation failed: "
-                               f"{failure_reason(exc)}") from exc
+    out = _integrated(integ, "the backward sweep of the hybrid Riccati equation", x0=v0)
     return np.asarray(out)[n + n * k:].reshape(k, k, -1, order="F")
 
 
@@ -497,12 +498,8 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
         grid = np.abs(t[sel])
         integ = cvodes_integrator("extended_flight", {"x": w, "p": s_dir, "ode": s_dir * ca.vertcat(f, ca.vec(dZ))},
                                   0.0, grid[grid > 0] if sign > 0 else grid[::-1], rtol=rtol)
-        try:
-            with interruptible():
-                vals = checked(integ(x0=start, p=sign)["xf"], "the extended flight").T
-        except RuntimeError as exc:
-            raise IntegrationError(f"the orbit continued past the flight's ends (margin {margin:g} T) could not be "
-                                   f"integrated: {failure_reason(exc)}; use a smaller margin") from exc
+        vals = _integrated(integ, f"the orbit continued past the flight's ends (margin {margin:g} T)",
+                           "; use a smaller margin", x0=start, p=sign).T
         if sign > 0:
             out[sel] = np.vstack([start[None, :], vals]) if grid[0] == 0 else vals
         else:
