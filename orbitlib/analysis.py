@@ -574,7 +574,7 @@ def _hybrid_costs(system, riccati, z_start) -> dict:
 
 
 def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
-    """The JSON of ``J_optimal`` on a hybrid orbit: the value, its certified bound and whether it is verified, and
+    """The JSON of ``J_optimal`` on a hybrid orbit: the value, its error bound and whether it is verified, and
     ``linear_vs_optimal``; a state on the orbit costs 0 (ratios null with the reason); an IPOPT failure is reported
     as ``J_optimal_error``."""
     from .control.hybrid_collocation import HYBRID_REL_TOL, certified_hybrid_optimum
@@ -593,7 +593,7 @@ def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
                                "terminal_cost": "V_lin at the last impact", "upper_bound": opt.upper}}
     notes = []
     if not opt.bound <= HYBRID_REL_TOL:
-        notes.append(f"the certified bound {opt.bound:.1e} exceeds {HYBRID_REL_TOL:g} (the meshes or the horizons "
+        notes.append(f"the error bound {opt.bound:.1e} exceeds {HYBRID_REL_TOL:g} (the meshes or the horizons "
                      "disagree)")
     if J_lin is not None and not opt.value <= J_lin * (1 + max(opt.bound, 1e-12)):
         notes.append(f"J_optimal = {opt.value:.10g} exceeds the feasible J_linear = {J_lin:.10g}")
@@ -601,12 +601,17 @@ def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
     if notes:
         out["J_optimal_verified_note"] = "; ".join(notes)
     floor = 1e-14
-    if opt.value <= floor or J_lin is None:
-        out["linear_vs_optimal"] = None
+    ratio = J_lin / opt.value - 1.0 if J_lin is not None and opt.value > floor else None
+    if ratio is None:
         out["ratios_note"] = ("J_linear is not available" if J_lin is None else
                               f"J_optimal = {opt.value:.3g} is below the resolution {floor:g}")
-    else:
-        out["linear_vs_optimal"] = J_lin / opt.value - 1.0
+    elif notes:
+        ratio, out["ratios_note"] = None, "J_optimal is not verified: its ratio to J_linear is not reported"
+    elif abs(ratio) <= opt.bound * (1 + abs(ratio)):
+        out["ratios_note"] = (f"J_linear / J_optimal - 1 = {ratio:.1e} is within J_optimal's bound {opt.bound:.1e}: "
+                              "the linear feedback is optimal to that accuracy")
+        ratio = None
+    out["linear_vs_optimal"] = ratio
     return out
 
 

@@ -230,9 +230,12 @@ def _summary(res: dict) -> str:
              f"  period T = {res['period']:.10g}   Floquet multipliers: {fmt(res['floquet_multipliers'])}"]
     if res.get("orbit_note"):
         lines.append(f"  note: {res['orbit_note']}")
-    lines.append(f"  M_Ham multipliers: {fmt(res['hamiltonian_multipliers'])}   (reciprocal pairs to "
-                 f"{res['monodromy']['reciprocal_pair']['value']:.1e}; symplecticity error "
-                 f"{res['symplecticity_error']:.2e})")
+    if res.get("hamiltonian_multipliers") is None:  # a singular transverse jump: no Hamiltonian monodromy
+        lines.append(f"  M_Ham: none ({res.get('hamiltonian_multipliers_note', 'not computed')})")
+    else:
+        lines.append(f"  M_Ham multipliers: {fmt(res['hamiltonian_multipliers'])}   (reciprocal pairs to "
+                     f"{res['monodromy']['reciprocal_pair']['value']:.1e}; symplecticity error "
+                     f"{res['symplecticity_error']:.2e})")
     lines += ["  " + m for m in res["hypotheses"]["messages"]]
     r = res.get("riccati")
     if r:

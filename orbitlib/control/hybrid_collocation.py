@@ -1,16 +1,17 @@
 """The optimal cost of a hybrid system (a walker) from a state: multi-phase direct collocation with free impact times,
-certified by a feasible control and by doubling the number of steps.
+with an error bound from a feasible control, from doubling the number of steps and from refining the mesh.
 
-Problem 1 of the paper (eq. (4) [optimal_control_problem], the cost in the coordinates of eq. (5)
-[cost_new_coordinates]) on a hybrid orbit: minimize
+Problem 1 of the paper (eq. (4) [optimal_control_problem]) on a hybrid orbit, with the cost in the coordinates of
+eq. (5) [cost_new_coordinates]: minimize
 
     J = sum over steps of  int 1/2 xa^T Q xa + u^T R u dt   [+ V_lin(z_K-)]
 
 over the inputs and the impact times, subject to ``z' = f(z) + g(z) u`` during each step, ``guard(z_k-) = 0`` at
 its end, ``z_{k+1}(0) = reset(z_k-)`` and ``z_1(0) = z_start``. ``xa`` is measured in the same phase-indexed
 transverse coordinates as the linear closed loop's cost (:mod:`orbitlib.control.hybrid_loop`): at every collocation
-point the phase ``s`` is a variable with the orthogonality condition ``gamma'(s)^T (z - gamma(s)) = 0``, and ``xa =
-Z(s)^T (z - gamma(s))``. ``V_lin = 1/2 xa^T P(s) xa`` at the last impact (``P`` of the hybrid PRE) approximates the
+point the phase ``s`` is a variable with the orthogonality condition ``gamma'(s)^T (z - gamma(s)) = 0`` and the
+tube condition (the phase stays the closest point of the orbit), and ``xa = Z(s)^T (z - gamma(s))``; the guard stays
+positive at the points inside each step. ``V_lin = 1/2 xa^T P(s) xa`` at the last impact (``P`` of the hybrid PRE) approximates the
 cost-to-go of the rest.
 
 :class:`HybridCollocation` transcribes it with Hermite-Simpson collocation (separated form), ``knots`` points per
@@ -18,13 +19,18 @@ step and the step's duration a variable; the NLP is solved by IPOPT from the lin
 :func:`certified_hybrid_optimum` gives the infinite-horizon optimum with a bound of its error, as
 :func:`orbitlib.control.certificate.certified_optimum` does for smooth orbits:
 
-* from above, ``U_K = J_K - V_lin(z_K-) + V_cl(reset(z_K-))`` with ``V_cl`` the linear closed loop's converged cost
-  (a feasible control on ``[0, inf)``);
-* the truncation, ``|J_K - J_{K/2}|`` (the tail decays geometrically with the steps);
-* the discretization, ``|J_K(2 knots) - J_K(knots)|`` (Hermite-Simpson is of order 4, so this bounds the coarse
-  solution's error by about 16 times the fine one's).
+* from above, ``U_K``: the optimum's input replayed open loop on the plant (every impact located, each step's input
+  in the time since its actual impact), then the linear closed loop until the walker is back on its gait. A control
+  the plant can apply, so ``J_inf <= U_K`` (to the integrator's accuracy);
+* the truncation, ``|J_K - J_K'|`` between the last two numbers of steps (the tail decays geometrically);
+* the discretization, ``|J_K(fine) - J_K(coarser)|`` between the last two meshes (Hermite-Simpson is of order 4, so
+  this overstates the fine mesh's error about 15 times).
 
-The certified bound is the largest of the three relative to ``J_K``.
+The bound is their sum relative to ``J_K``. It is not a rigorous lower bound: a local optimum of the NLP would go
+unseen (the solves start from the linear closed loop). Optima held by the tube condition or by a bound on a step's
+duration are refused (they are a constrained problem's, not Problem 1's). Near the gait the collocation's absolute
+error in ``z`` (of the size of the orbit's own discretization error) makes the relative error grow like
+``1 / |xa|``, so the finest meshes are needed there.
 """
 
 from __future__ import annotations
@@ -76,6 +82,9 @@ class HybridOCPSolution:
         Each step's duration (the time from one impact to the next), shape ``(steps,)``.
     z, u, phases : tuple of numpy.ndarray
         Per step, the state ``(knots, n)``, the input ``(knots, m)`` and the phase ``(knots,)`` at the knots.
+    u_mid : tuple of numpy.ndarray
+        Per step, the input at the midpoints ``(knots - 1, m)`` (Hermite-Simpson's input is quadratic on each
+        interval through the knots and the midpoint: :meth:`input`).
     cost : float
         ``J``, the terminal cost included.
     terminal_cost : float
@@ -108,6 +117,32 @@ class HybridOCPSolution:
     solve_time: float = 0.0
     guard_min: float = 0.0
     w: np.ndarray = field(default=None, repr=False)
+    u_mid: tuple = field(default=(), repr=False)
+
+    def input(self, step: int):
+        """Step ``step``'s input as a function of the time since its impact: quadratic on each interval through the
+        knots and the midpoint (as Hermite-Simpson collocates it), held beyond the step's end.
+
+        Parameters
+        ----------
+        step : int
+            The step, from 0.
+
+        Returns
+        -------
+        callable
+            ``t -> u`` (shape ``(m,)``).
+        """
+        N, tau = self.knots - 1, float(self.durations[step])
+        U, Um = self.u[step], self.u_mid[step]
+
+        def u(t: float) -> np.ndarray:
+            x = min(max(t / tau * N, 0.0), float(N))
+            i = min(int(x), N - 1)
+            r = x - i  # Lagrange through r = 0, 1/2, 1
+            return (2 * (r - 0.5) * (r - 1)) * U[i] + (-4 * r * (r - 1)) * Um[i] + (2 * r * (r - 0.5)) * U[i + 1]
+
+        return u
 
 
 def _hermite_simpson_step(f: ca.Function, n: int, m: int, N: int) -> tuple[dict, list, ca.MX]:
@@ -170,7 +205,7 @@ class HybridCollocation:
         orth = ca.Function("c", [z, s], [fns["orth"](z, s)[0]])
         tube = fns["tube"]
         guard, reset = system.functions
-        g, J, w_blocks, inside = [], 0, [], []
+        g, J, w_blocks, inside, ahead = [], 0, [], [], []
         z_start = ca.MX.sym("z_start", n)
         previous_end = z_start
         for k in range(self.steps):
@@ -180,6 +215,7 @@ class HybridCollocation:
                               ca.vec(orth.map(N + 1)(X, S)), ca.vec(orth.map(N)(Xm, Sm))]
             g += cons
             inside += [ca.vec(tube.map(N + 1)(X, S)), ca.vec(tube.map(N)(Xm, Sm))]
+            ahead += [ca.vec(guard.map(N - 1)(X[:, 1:-1])), ca.vec(guard.map(N)(Xm))]
             J += Jk
             w_blocks.append(blocks)
             previous_end = reset(X[:, -1])
@@ -190,18 +226,23 @@ class HybridCollocation:
         w = ca.vertcat(*[ca.vec(b[name]) for b in w_blocks for name in self._names])
         self._sizes = [(name, w_blocks[0][name].shape) for name in self._names]
         self._parts = ca.Function("parts", [w, z_start], [J, terminal])
-        gv, inside = ca.vertcat(*g), ca.vertcat(*inside)
-        # the defects and conditions are equalities; every point stays inside the tube (tube <= TUBE_MARGIN)
-        self._lbg = np.r_[np.zeros(gv.shape[0]), np.full(inside.shape[0], -np.inf)]
-        self._ubg = np.r_[np.zeros(gv.shape[0]), np.full(inside.shape[0], TUBE_MARGIN)]
-        gv = ca.vertcat(gv, inside)
+        gv, inside, ahead = ca.vertcat(*g), ca.vertcat(*inside), ca.vertcat(*ahead)
+        # the defects and conditions are equalities; every point stays inside the tube (tube <= TUBE_MARGIN), and
+        # the guard stays positive inside each step (no impact the transcription does not see)
+        ne, nt, na = gv.shape[0], inside.shape[0], ahead.shape[0]
+        self._lbg = np.r_[np.zeros(ne), np.full(nt, -np.inf), np.zeros(na)]
+        self._ubg = np.r_[np.zeros(ne), np.full(nt, TUBE_MARGIN), np.full(na, np.inf)]
+        self._tube_rows = slice(ne, ne + nt)
+        gv = ca.vertcat(gv, inside, ahead)
         opts = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
                 "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter, "mu_strategy": "adaptive"}}
         self.solver = ca.nlpsol("hybrid_ocp", "ipopt", {"x": w, "p": z_start, "f": J + terminal, "g": gv}, opts)
+        # a step lasts between 0.2 T and the end of the orbit's extension (where the coordinates end)
+        self._lbx_tau, self._ubx_tau = 0.2 * self.period, float(feedback.times[-1])
         self._lbx, self._ubx = self._bounds()
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The phases stay in the extended interval and each step lasts between 0.2 and 3 periods."""
+        """The phases stay in the extended interval and each step's duration within its bounds."""
         lo, hi = [], []
         t = self.feedback.times
         for _ in range(self.steps):
@@ -211,8 +252,8 @@ class HybridCollocation:
                     lo.append(np.full(size, t[0]))
                     hi.append(np.full(size, t[-1]))
                 elif name == "tau":
-                    lo.append([0.2 * self.period])
-                    hi.append([3.0 * self.period])
+                    lo.append([self._lbx_tau])
+                    hi.append([self._ubx_tau])
                 else:
                     lo.append(np.full(size, -np.inf))
                     hi.append(np.full(size, np.inf))
@@ -271,15 +312,19 @@ class HybridCollocation:
                 parts.append(block.T.ravel(order="F"))
         return np.concatenate([np.asarray(p, dtype=float) for p in parts])
 
-    def _check_tube(self, steps: list, where: str, status: str, iterations: int) -> None:
-        """:class:`IpoptError` unless every knot's phase is a strict local minimum of the distance to the orbit
-        (``d/ds gamma'(s)^T (z - gamma(s)) < 0``): past that fold ``xa`` is not a function of ``z``."""
-        orth = self.feedback.functions["orth"]
-        worst = max(float(orth(zi, si)[1]) for b in steps for zi, si in zip(b["X"].T, b["S"].reshape(-1)))
-        if not worst < 0:
-            raise IpoptError(f"the optimum leaves the tube of the phase-indexed coordinates (the phase's Newton "
-                             f"derivative is {worst:.2e} >= 0 at a knot) {where}: start closer to the gait", status,
-                             iterations)
+    def _check_unconstrained(self, g: np.ndarray, steps: list, where: str, status: str, iterations: int) -> None:
+        """:class:`IpoptError` where the optimum is held by the tube inequality or by a bound on a step's duration:
+        it is then the optimum of a constrained problem, not of Problem 1."""
+        worst = float(np.max(g[self._tube_rows]))
+        if worst >= TUBE_MARGIN - 1e-6:
+            raise IpoptError(f"the optimum is held at the edge of the phase-indexed coordinates' tube (tube "
+                             f"{worst:.3f}, limit {TUBE_MARGIN}) {where}: a constrained optimum, not Problem 1's; "
+                             "start closer to the gait", status, iterations)
+        tau = np.array([float(b["tau"][0, 0]) for b in steps])
+        lo, hi = self._lbx_tau, self._ubx_tau
+        if np.any(tau <= lo * (1 + 1e-9)) or np.any(tau >= hi * (1 - 1e-9)):
+            raise IpoptError(f"a step's duration sits on its bound [{lo:.3g}, {hi:.3g}] {where}: a constrained "
+                             "optimum; start closer to the gait", status, iterations)
 
     def solve(self, z_start, guess: np.ndarray) -> HybridOCPSolution:
         """Solve from ``z_start`` and the variable vector ``guess``.
@@ -315,7 +360,8 @@ class HybridCollocation:
             raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
                              f"{where}", status, int(stats.get("iter_count", -1)))
         steps = self._unpack(w)
-        self._check_tube(steps, where, status, int(stats.get("iter_count", -1)))
+        self._check_unconstrained(np.array(res["g"], dtype=float).reshape(-1), steps, where, status,
+                                  int(stats.get("iter_count", -1)))
         guard_min = min(self.system.guard_value(zi) for b in steps for zi in b["X"].T[1:-1])
         if not guard_min > 0:
             raise IpoptError(f"the optimum crosses the guard inside a step (guard {guard_min:.2e} at a knot) {where}: "
@@ -325,7 +371,8 @@ class HybridCollocation:
         return HybridOCPSolution(self.steps, self.knots, np.array([float(b["tau"][0, 0]) for b in steps]),
                                  tuple(b["X"].T for b in steps), tuple(b["U"].T for b in steps),
                                  tuple(b["S"].reshape(-1) for b in steps), J + term, term, steps[-1]["X"][:, -1].copy(),
-                                 status, int(stats.get("iter_count", -1)), elapsed, float(guard_min), w)
+                                 status, int(stats.get("iter_count", -1)), elapsed, float(guard_min), w,
+                                 tuple(b["Um"].T for b in steps))
 
 
 @dataclass(frozen=True)
@@ -339,11 +386,12 @@ class HybridOptimum:
     steps : int
         ``K``, the impacts in the horizon.
     bound : float
-        The certified bound of ``|J_inf - value| / value`` (module text).
+        The bound of ``|J_inf - value| / value`` (module text).
     upper : float
-        ``U_K``: the cost of a feasible control (the optimum, then the linear closed loop).
+        ``U_K``: the cost of a feasible control (the optimum's input replayed on the plant, then the linear closed
+        loop).
     truncation, discretization : float
-        ``|J_K - J_{K/2}|`` and ``|J_K(2 knots) - J_K(knots)|``, absolute.
+        ``|J_K - J_K'|`` and ``|J_K(fine) - J_K(coarser)|``, absolute.
     history : tuple
         ``(K, knots, J)`` of every solve.
     solution : HybridOCPSolution
@@ -360,22 +408,25 @@ class HybridOptimum:
     solution: HybridOCPSolution = field(repr=False)
 
 
-def _linear_loop(system, feedback, z, steps, rtol) -> HybridClosedLoop:
-    """The linear closed loop from ``z`` until it is back on the gait (``CONVERGED``), or ``steps`` steps."""
-    return simulate_hybrid_feedback(system, feedback, z, steps, converged=CONVERGED, rtol=rtol)
-
-
-def _tail_cost(system, feedback, solution: HybridOCPSolution, rtol: float) -> float:
-    """``V_cl(reset(z_K-))``: the linear closed loop's cost from just after the optimum's last impact."""
-    z_plus = system.reset_state(solution.z_end)
+def _feasible_cost(system, feedback, solution: HybridOCPSolution, rtol: float) -> float:
+    """``U_K``: the optimum's input replayed open loop on the plant (each step's input in the time since the actual
+    impact, every impact located), then the linear closed loop from the last actual post-impact state until it is
+    back on the gait. A control that the plant can apply, so its cost bounds the infinite-horizon optimum from
+    above."""
+    replay = simulate_hybrid_feedback(system, None, solution.z[0][0], solution.steps, gait=feedback, rtol=rtol,
+                                      inputs=[solution.input(k) for k in range(solution.steps)])
+    if replay.steps < solution.steps:
+        raise IpoptError(f"the optimum's input replayed on the plant does not complete its {solution.steps} steps "
+                         f"({replay.fell}): no feasible cost for the certificate", "replay failed", -1)
+    z_plus = replay.post_impact_states[-1]
     if np.linalg.norm(z_plus - feedback.riccati.transverse.orbit.z0) <= CONVERGED:
-        return 0.0
-    loop = _linear_loop(system, feedback, z_plus, MAX_LOOP_STEPS, rtol)
-    if loop.fell or loop.distances[-1] > CONVERGED:
-        raise IpoptError("the linear closed loop does not return to the gait from the optimum's last impact "
-                         f"({loop.fell or f'distance {loop.distances[-1]:.1e}'}): the certificate has no feasible "
+        return float(replay.cost)
+    tail = simulate_hybrid_feedback(system, feedback, z_plus, MAX_LOOP_STEPS, converged=CONVERGED, rtol=rtol)
+    if tail.fell or tail.distances[-1] > CONVERGED:
+        raise IpoptError("the linear closed loop does not return to the gait from the replayed optimum's last impact "
+                         f"({tail.fell or f'distance {tail.distances[-1]:.1e}'}): the certificate has no feasible "
                          "tail; use more steps", "no feasible tail", -1)
-    return float(loop.cost)
+    return float(replay.cost + tail.cost)
 
 
 def _solve(system, feedback, z_start, K: int, knots: int, loop: HybridClosedLoop) -> HybridOCPSolution:
@@ -385,14 +436,14 @@ def _solve(system, feedback, z_start, K: int, knots: int, loop: HybridClosedLoop
 
 def certified_hybrid_optimum(system: HybridSystem, feedback: HybridLinearFeedback, z_start, *,
                              steps: tuple = (4, 8, 16), knots: tuple = (41, 81, 161, 321),
-                             rel_tol: float = HYBRID_REL_TOL, rtol: float = 1e-9) -> HybridOptimum:
-    """The infinite-horizon optimal cost from ``z_start`` by multi-phase collocation, with a certified bound.
+                             rel_tol: float = HYBRID_REL_TOL, rtol: float = 1e-10) -> HybridOptimum:
+    """The infinite-horizon optimal cost from ``z_start`` by multi-phase collocation, with an error bound.
 
     Problem 1 (eq. (4) [optimal_control_problem]) on the hybrid orbit, in the phase-indexed coordinates of the
     linear closed loop (module text). The number of steps ``K`` runs through ``steps`` on the coarsest mesh until
-    ``|J_K - J_{K/2}| <= rel_tol J_K``; the mesh at that ``K`` then runs through ``knots`` until two successive
-    meshes agree to ``rel_tol``. Every solve starts from the linear closed loop's trajectory. The certified bound is
-    ``max(|U_K - J_K|, |J_K - J_{K/2}|, |J_K(fine) - J_K(coarser)|) / J_K`` (module text).
+    ``|J_K - J_K'| <= rel_tol J_K`` (``K'`` the previous number); the mesh at that ``K`` then runs through ``knots``
+    until two successive meshes agree to ``rel_tol``. Every solve starts from the linear closed loop's trajectory.
+    The bound is ``(|U_K - J_K| + |J_K - J_K'| + |J_K(fine) - J_K(coarser)|) / J_K`` (module text).
 
     Parameters
     ----------
@@ -409,7 +460,7 @@ def certified_hybrid_optimum(system: HybridSystem, feedback: HybridLinearFeedbac
     rel_tol : float, optional
         The certified relative bound aimed at.
     rtol : float, optional
-        The relative tolerance of the feasible tail's closed loop (its cost is a small part of ``U_K``).
+        The relative tolerance of the replay and of the feasible tail's closed loop (``U_K``).
 
     Returns
     -------
@@ -448,8 +499,8 @@ def certified_hybrid_optimum(system: HybridSystem, feedback: HybridLinearFeedbac
         discretization, sol = abs(fine.cost - sol.cost), fine
         if discretization <= rel_tol * abs(sol.cost):
             break
-    upper = sol.cost - sol.terminal_cost + _tail_cost(system, feedback, sol, rtol)
-    bound = max(abs(upper - sol.cost), truncation, discretization) / max(abs(sol.cost), np.finfo(float).tiny)
+    upper = _feasible_cost(system, feedback, sol, rtol)
+    bound = (abs(upper - sol.cost) + truncation + discretization) / max(abs(sol.cost), np.finfo(float).tiny)
     return HybridOptimum(sol.cost, K, float(bound), float(upper), float(truncation), float(discretization),
                          tuple(history), sol)
 

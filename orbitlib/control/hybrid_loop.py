@@ -36,25 +36,33 @@ def _spline(name: str, times: np.ndarray, samples: np.ndarray) -> ca.Function:
     return ca.interpolant(name, "bspline", [times], np.asarray(samples, dtype=float).reshape(len(times), -1).ravel())
 
 
-def _phase_functions(times, gamma, frames, P, gains) -> dict[str, ca.Function]:
+def _phase_functions(times, gamma, frames, P, R_inv, input_matrix: ca.Function, period: float) -> dict:
     """The phase-indexed coordinates as CasADi functions of ``(z, s)`` (module text), shared by the closed loops and
     the optimal control problem (:mod:`orbitlib.control.hybrid_collocation`), so both measure the same cost.
 
     ``orth(z, s) = (c, dc/ds)`` with ``c = gamma'(s)^T (z - gamma(s))``; ``tube(z, s) = (dc/ds) / |gamma'(s)|^2``
     (-1 on the orbit; it reaches 0 where the phase stops being a local minimum of the distance, at the tube's
-    edge); ``xa(z, s) = Z(s)^T (z - gamma(s))`` and its inverse ``state(s, xa) = gamma(s) + Z(s) xa``;
-    ``P(s)`` and ``K(s)`` (the gain). Every sampled quantity is a cubic B-spline over ``times`` (601 samples by
-    default: the interpolation error is of the order of ``h^4``, below 1e-10 on the walkers).
+    edge); ``xa(z, s) = Z(s)^T (z - gamma(s))`` and its inverse ``state(s, xa) = gamma(s) + Z(s) xa``; ``P(s)``
+    and the gain ``K(s) = 1/2 R^-1 (Z(s)^T g(gamma(s)))^T P(s)``. ``gamma`` and ``Z`` are cubic B-splines of the
+    extended samples (601 by default over ``1.5 T``), with ``s`` clamped to their range (a B-spline is 0 beyond
+    it; clamped, ``dc/ds = 0`` there and the tube test fails instead); ``P`` is a cubic B-spline of its samples on
+    the flight only, at ``s`` clamped to ``[0, T]`` (it is held beyond the ends, and a spline through that kink
+    would ring).
     """
     n, k = gamma.shape[1], frames.shape[2]
-    m = gains.shape[1]
     z, s = ca.SX.sym("z", n), ca.SX.sym("s")
-    g = _spline("gamma", times, gamma)(s)
+    s_in = ca.fmin(ca.fmax(s, float(times[0])), float(times[-1]))
+    g = _spline("gamma", times, gamma)(s_in)
     dg = ca.jacobian(g, s)
     c = ca.dot(dg, z - g)
-    Z = ca.reshape(_spline("Z", times, frames)(s), k, n).T  # row-major samples: Z^T row by row
-    Ps = ca.reshape(_spline("P", times, P)(s), k, k).T
-    Ks = ca.reshape(_spline("K", times, gains)(s), k, m).T
+    Z = ca.reshape(_spline("Z", times, frames)(s_in), k, n).T  # row-major samples: Z^T row by row
+    # the samples of the flight (with a rounding margin: the grid's 0 and T may be off by an ulp; P was sampled at
+    # the times clipped to [0, T]) and s clamped to their range, where the spline is defined
+    flight = (times >= -1e-9 * period) & (times <= (1 + 1e-9) * period)
+    t_flight = times[flight]
+    Ps = ca.reshape(_spline("P", t_flight, P[flight])(ca.fmin(ca.fmax(s, float(t_flight[0])), float(t_flight[-1]))),
+                    k, k).T
+    Ks = 0.5 * ca.mtimes([ca.DM(R_inv), ca.mtimes(Z.T, input_matrix(g)).T, Ps])
     xa = ca.mtimes(Z.T, z - g)
     dc = ca.jacobian(c, s)
     xa_sym = ca.SX.sym("xa", k)
@@ -205,7 +213,8 @@ def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
     R_inv = np.linalg.inv(riccati.transverse.cost.R_array())
     B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
     gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)
-    return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, _phase_functions(t, gamma, frames, P, gains))
+    functions = _phase_functions(t, gamma, frames, P, R_inv, system.functions[1], riccati.transverse.orbit.period)
+    return HybridLinearFeedback(riccati, t, gamma, frames, P, gains, functions)
 
 
 def transverse_reset_map(feedback: HybridLinearFeedback) -> ca.Function:
@@ -329,12 +338,13 @@ class HybridClosedLoop:
     flights: tuple = field(default=(), repr=False)
 
 
-def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, controlled: bool) -> ca.Function:
-    """``(z, s0) -> (s, c, dc, (z', running cost))``: four Newton steps for the phase from ``s0`` (clipped to the
-    extended interval), then the gait's feedback (or ``u = 0``) and the flow, in one compiled call. The caller checks
-    ``c`` and ``dc`` and falls back to :meth:`HybridLinearFeedback.coordinates` where Newton did not converge."""
+def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, mode: str) -> ca.Function:
+    """``(z, s0, u_given) -> (s, c, dc, (z', running cost))``: four Newton steps for the phase from ``s0`` (clipped to
+    the extended interval), then the input (``mode``: ``"gait"`` its feedback, ``"passive"`` 0, ``"given"``
+    ``u_given``) and the flow, in one compiled call. The caller checks ``c`` and ``dc`` and falls back to
+    :meth:`HybridLinearFeedback.coordinates` where Newton did not converge."""
     n, fns = system.n, gait.functions
-    z, s = ca.SX.sym("z", n), ca.SX.sym("s0")
+    z, s, u_given = ca.SX.sym("z", n), ca.SX.sym("s0"), ca.SX.sym("u", system.m)
     lo, hi = float(gait.times[0]), float(gait.times[-1])
     phase = s
     for _ in range(4):
@@ -342,27 +352,31 @@ def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, contro
         phase = ca.fmin(ca.fmax(phase - c / dc, lo), hi)
     c, dc = fns["orth"](z, phase)
     xa = fns["xa"](z, phase)
-    u = -ca.mtimes(fns["K"](phase), xa) if controlled else ca.DM.zeros(system.m)
+    u = {"gait": -ca.mtimes(fns["K"](phase), xa), "passive": ca.DM.zeros(system.m), "given": u_given}[mode]
     drift, input_matrix = system.flow.functions
     dy = ca.vertcat(drift(z) + ca.mtimes(input_matrix(z), u), 0.5 * ca.mtimes([xa.T, Q, xa]) + ca.mtimes([u.T, R, u]))
-    return ca.Function("hybrid_loop_rhs", [z, s], [phase, c, dc, dy])
+    return ca.Function("hybrid_loop_rhs", [z, s, u_given], [phase, c, dc, dy])
 
 
-def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback):
-    """``(t, (z, J)) -> (z', running cost)`` of the closed loop: one compiled call where the feedback is the gait's
-    (or the walker is passive) and Newton for the phase converged, the Python coordinates otherwise."""
+def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback, given=None):
+    """``(t, (z, J)) -> (z', running cost)``: one compiled call where the input is the gait's feedback, zero (the
+    passive walker, ``feedback`` None) or ``given(t)`` (an open-loop input), and Newton for the phase converged; the
+    Python coordinates otherwise."""
     n, m = system.n, system.m
     Q, R = constant_weights(gait.riccati.transverse.cost, n - 1, m)
-    compiled = _compiled_rhs(system, gait, Q, R, feedback is gait) if feedback is gait or feedback is None else None
+    mode = "given" if given is not None else "gait" if feedback is gait else "passive" if feedback is None else ""
+    compiled = _compiled_rhs(system, gait, Q, R, mode) if mode else None
 
-    def rhs(_t, y):
+    def rhs(t, y):
+        u_given = np.asarray(given(t), dtype=float).reshape(m) if given is not None else np.zeros(m)
         if compiled is not None:  # Newton from the closest sample, as HybridLinearFeedback.phase does
             start = gait.times[int(np.argmin(np.sum((gait.gamma - y[:n]) ** 2, axis=1)))]
-            _, c, dc, dy = compiled(y[:n], start)
+            _, c, dc, dy = compiled(y[:n], start, u_given)
             if float(dc) < 0 and abs(float(c)) <= 1e-12 * max(1.0, float(np.linalg.norm(y[:n]))):
                 return np.array(dy).reshape(-1)
-        t, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
-        u = gait.input(t, xa) if feedback is gait else feedback(y[:n]) if feedback is not None else np.zeros(m)
+        t_phase, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
+        u = (u_given if given is not None else gait.input(t_phase, xa) if feedback is gait else
+             feedback(y[:n]) if feedback is not None else np.zeros(m))
         dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
         return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
 
@@ -387,7 +401,7 @@ def _events(system: HybridSystem, fallen) -> list:
 
 def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int, *, gait=None,
                              max_flight: float | None = None, rtol: float = 1e-10,
-                             fallen=None, converged: float | None = None) -> HybridClosedLoop:
+                             fallen=None, converged: float | None = None, inputs=None) -> HybridClosedLoop:
     """``z' = f(z) + g(z) u(z)`` through ``steps`` impacts, each located (a downward zero of the guard) and reset.
 
     Parameters
@@ -411,6 +425,9 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     converged : float, optional
         Stop early once a post-impact state is this close to the gait's ``z0`` (the cost's tail beyond is of the
         order of its square).
+    inputs : sequence of callable, optional
+        Open-loop inputs in place of ``feedback``: step ``j`` applies ``inputs[j](t)``, ``t`` the time since the
+        step's (actual) impact; ``steps`` is at most ``len(inputs)``.
 
     Returns
     -------
@@ -432,15 +449,21 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     max_flight = positive_float(max_flight if max_flight is not None else 3 * orbit.period, "max_flight",
                                 "simulate_hybrid_feedback")
     n = system.n
-    rhs = _closed_loop_rhs(system, feedback, gait)
+    if inputs is not None:
+        inputs = tuple(inputs)
+        steps = min(steps, len(inputs))
+        if not all(callable(u) for u in inputs):
+            raise InvalidSettingsError("simulate_hybrid_feedback: inputs must be functions of the time since the impact")
+    rhs = _closed_loop_rhs(system, feedback, gait) if inputs is None else None
     events = _events(system, fallen)
     # the cost's absolute tolerance on the scale of the start's cost (a start near the gait costs |xa|^2, far below
     # 1); floored, or a start on the orbit (cost 0 so far) would ask for steps the integrator cannot take
     xa_first = gait.coordinates(z_first)[1]
     atol = np.r_[np.full(n, rtol * 1e-2), rtol * 1e-2 * max(float(xa_first @ xa_first), 1e-12)]
     t0, J, times, posts, flights, reason = 0.0, 0.0, [], [], [], ""
-    for _ in range(steps):
-        sol = solve_ivp(rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=atol,
+    for step in range(steps):
+        step_rhs = rhs if inputs is None else _closed_loop_rhs(system, None, gait, inputs[step])
+        sol = solve_ivp(step_rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=atol,
                         events=events)
         if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
             reason = f"the closed loop could not be integrated after step {len(posts)}: {sol.message}"

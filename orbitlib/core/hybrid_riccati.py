@@ -358,13 +358,24 @@ def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_
                                f"periods (last relative change {change:.1e}); the closed loop contracts slowly")
 
 
+def _riccati_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, P0: np.ndarray,
+                     times) -> np.ndarray:
+    """``P(t)`` at ``times`` in ``[0, T]`` by one backward pass of eq. (11) [p1Riccati] from ``P(T-) = Pi^T P0 Pi``
+    (the stable direction of the Riccati flow: no loss of accuracy, unlike carrying the subspace forward)."""
+    k = tr.orbit.system.n - 1
+    tau, back = np.unique(np.clip(1.0 - np.asarray(times, dtype=float) / tr.orbit.period, 0.0, 1.0),
+                          return_inverse=True)  # increasing, each time once (held ends repeat)
+    inner = tau > 1e-15
+    vals = np.empty((len(tau), k, k))
+    vals[~inner] = tr.jump.T @ P0 @ tr.jump
+    if inner.any():
+        vals[inner] = _sweep_once(tr, _backward_flight(tr, R, Q, rtol, tau[inner]), P0).transpose(2, 0, 1)
+    return vals[back.reshape(-1)]
+
+
 def _swept_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, P0: np.ndarray) -> np.ndarray:
-    """``P(t)`` at the flight's samples by one more backward sweep from the converged ``P(0+)`` (the stable direction
-    of the Riccati flow: no loss of accuracy, unlike carrying the subspace forward)."""
-    tau = 1.0 - tr.times[::-1] / tr.orbit.period  # increasing, 0 first
-    P = _sweep_once(tr, _backward_flight(tr, R, Q, rtol, tau[1:]), P0)
-    P_end = tr.jump.T @ P0 @ tr.jump
-    return np.concatenate([P_end[None], P.transpose(2, 0, 1)])[::-1]  # back in forward time, P(T-) last
+    """``P(t)`` at the flight's samples from the converged ``P(0+)`` (:func:`_riccati_samples`)."""
+    return _riccati_samples(tr, Q, R, rtol, P0, tr.times)
 
 
 def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, max_sweeps: int = 2000,
@@ -456,7 +467,9 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
     """The orbit, Hale's frame and ``P`` on ``[-margin T, (1 + margin) T]``: the flight continued past its ends by the
     unforced flow (ignoring the guard), so that a perturbed walker that impacts late or early still has a phase.
 
-    ``P`` is held at ``P(0+)`` before ``0`` and at ``P(T-)`` after ``T``; the frame is transported by the same
+    ``P`` is the Riccati equation integrated backward from ``P(T-) = Pi^T P(0+) Pi`` to each sample of the flight
+    (no interpolation of the solution's samples), held at ``P(0+)`` before ``0`` and at ``P(T-)`` after ``T``; the
+    frame is transported by the same
     equation beyond the ends. These are the data of the linear feedback ``u = -1/2 R^-1 B(t)^T P(t) xa``,
     ``xa = Z(t)^T (z - gamma(t))`` (:mod:`orbitlib.control.hybrid_loop`).
 
@@ -506,8 +519,7 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
             out[sel] = vals[::-1]
     gamma = out[:, :n]
     frames = out[:, n:].reshape(-1, k, n).transpose(0, 2, 1)
-    P = np.empty((samples, k, k))
-    for i, ti in enumerate(t):
-        P[i] = riccati.P[0] if ti <= 0 else riccati.P[-1] if ti >= T else \
-            np.array([np.interp(ti, riccati.times, riccati.P[:, a, b]) for a in range(k) for b in range(k)]).reshape(k, k)
-    return t, gamma, frames, P
+    # P by the Riccati equation integrated backward at the samples of the flight, held beyond its ends
+    Q, R = constant_weights(riccati.transverse.cost, k, system.m)
+    P = _riccati_samples(riccati.transverse, Q, R, rtol, riccati.P[0], np.clip(t, 0.0, T))
+    return t, gamma, frames, 0.5 * (P + P.transpose(0, 2, 1))

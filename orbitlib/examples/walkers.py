@@ -307,8 +307,8 @@ def simplest_walker(slope: float = 0.009) -> HybridSystem:
     ignores the swing foot's scuffing at mid-stance. The reset swaps the legs and loses the swing leg's state
     (massless legs): ``theta+ = -theta-``, ``phi+ = -2 theta-``, ``theta'+ = cos(2 theta-) theta'-``,
     ``phi'+ = cos(2 theta-) (1 - cos(2 theta-)) theta'-``. The reset's Jacobian therefore has rank 2, the transverse
-    jump ``Pi`` is singular (:class:`~orbitlib.errors.SingularResetError` in
-    :func:`~orbitlib.core.hybrid_riccati.hybrid_transverse`), and one multiplier of the monodromy is 0 (the
+    jump ``Pi`` is singular (no Hamiltonian monodromy: :func:`~orbitlib.core.hybrid_riccati.hybrid_riccati` takes
+    the backward sweep), and one multiplier of the monodromy is 0 (the
     saltation matrix has rank 3: the phase shift keeps the flow direction).
 
     Parameters

@@ -80,7 +80,7 @@ def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
     proc, _ = _run(path, tmp_path=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "warning:" in proc.stderr and "gaurd" in proc.stderr and "_helper" not in proc.stderr
-    for shipped in ("rimless_wheel.py", "compass_gait.py", "rayleigh.py"):
+    for shipped in ("rimless_wheel.py", "compass_gait.py", "simplest_walker.py", "rayleigh.py"):
         spec = __import__("orbitlib.cli", fromlist=["load_system_file"]).load_system_file(ROOT / "examples" / shipped)
         assert spec["unused"] == [], (shipped, spec["unused"])
 
@@ -88,7 +88,7 @@ def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
 def test_compare_from_gives_the_linear_and_the_certified_optimal_cost(tmp_path):
     """--compare-from on the rimless wheel, 1e-2 off its gait: J_linear of the nonlinear hybrid closed loop (every
     impact located until the wheel is back on its gait) near V_lin = 1/2 xa^T P xa, and J_optimal of the multi-phase
-    collocation with free impact times, certified (bound <= 1e-5) and below J_linear: the linear feedback is
+    collocation with free impact times, verified (error bound <= 1e-5) and below J_linear: the linear feedback is
     measurably suboptimal (linear_vs_optimal measured 2.66e-3)."""
     ref = walkers.rimless_wheel_reference()
     z = ref.post_impact_state + np.array([0.0, 1e-2])
@@ -117,3 +117,15 @@ def test_a_rank_deficient_reset_is_analysed_through_the_riccati_sweep():
     assert ric["jump_residual"] < 1e-10 and ric["residual"] < 1e-8
     assert max(abs(complex(*v)) if isinstance(v, list) else abs(v) for v in ric["closed_loop_multipliers"]) < 1
     assert "sweep" in res["hypotheses"]["messages"][0]
+
+
+def test_the_simplest_walker_file_prints_its_summary_without_a_hamiltonian_monodromy(tmp_path):
+    """The shipped simplest-walker file through the CLI, summary printed: exit 0, the summary says there is no
+    M_Ham (the singular jump) and gives P(t); the JSON has the swept Riccati solution."""
+    out = tmp_path / "sw.json"
+    proc = subprocess.run([sys.executable, "-m", "orbitlib", "analyse", str(ROOT / "examples" / "simplest_walker.py"),
+                           "--json", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "M_Ham: none" in proc.stdout and "singular" in proc.stdout and "P(t): trace" in proc.stdout
+    res = json.loads(out.read_text())
+    assert res["status"] == "ok" and res["hamiltonian_multipliers"] is None and res["riccati"]["jump_residual"] < 1e-10

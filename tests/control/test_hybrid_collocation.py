@@ -60,7 +60,7 @@ def test_the_optimum_replayed_on_the_plant_impacts_where_the_transcription_says(
 
 
 def test_certified_optimum_is_below_the_linear_closed_loop_and_the_gap_is_quadratic(wheel):
-    """J_optimal is certified (bound <= 1e-5), never above the feasible J_linear, and the linear feedback's relative
+    """J_optimal's error bound is below 1e-5, it is never above the feasible J_linear, and the linear feedback's relative
     suboptimality J_linear / J_optimal - 1 grows like |xa|^2 (the feedback is right to first order, so the gap is of
     fourth order in the cost): the ratio of the gaps at d = 2e-2 and 1e-2 is 4 (measured 4.15; 3 to 5 allowed)."""
     system, orbit, fb = wheel
@@ -68,8 +68,10 @@ def test_certified_optimum_is_below_the_linear_closed_loop_and_the_gap_is_quadra
     for d in (1e-2, 2e-2):
         z = _start(orbit, d)
         lin = simulate_hybrid_feedback(system, fb, z, 60, converged=1e-9, rtol=1e-10)
-        opt = certified_hybrid_optimum(system, fb, z, knots=(41, 81, 161))
-        assert opt.bound <= 1e-5 and opt.upper >= opt.value * (1 - 1e-9)
+        opt = certified_hybrid_optimum(system, fb, z, steps=(4, 8), knots=(41, 81, 161))
+        # U_K is the cost of the optimum's input replayed on the wheel (then the linear loop): a control the plant
+        # can apply, above the optimum to its bound and below the linear feedback's cost
+        assert opt.bound <= 1e-5 and opt.value * (1 - opt.bound) <= opt.upper <= lin.cost
         gaps.append(lin.cost / opt.value - 1)
     assert gaps[0] > 1e-4, gaps  # measured 2.7e-3 at 1e-2
     assert 3 < gaps[1] / gaps[0] < 5, gaps

@@ -27,8 +27,8 @@ def test_on_the_orbit_the_coordinates_are_its_phase_and_zero(controlled):
         assert abs(phase - t) < 1e-8 and np.abs(xa).max() < 1e-8 and np.abs(fb(z)).max() < 1e-6
     z = orbit.sample([0.4 * orbit.period])[0] + np.array([0.01, -0.02, 0.03, 0.01])
     phase, xa = fb.coordinates(z)
-    c, _ = fb.functions["orth"](z, phase)
-    assert abs(float(c)) < 1e-10 and phase == fb.phase(z)
+    c, dc = fb.functions["orth"](z, phase)
+    assert abs(float(c)) < 1e-10 and float(dc) < 0  # a minimum of the distance, not a maximum
 
 
 def test_the_controlled_walker_recovers_where_the_passive_one_wanders_off(controlled):
