@@ -524,12 +524,12 @@ def _hybrid_as_dict(parts: dict) -> dict:
         out["riccati"] = {"trace_min": float(tr_P.min()), "trace_max": float(tr_P.max()),
                           "trace_mean": float(np.trapezoid(tr_P, ric.times) / ric.times[-1]),
                           "jump_residual": ric.jump_residual, "residual": ric.sweep_difference,
-                          "flight_difference": ric.flight_difference,
+                          "flight_difference": ric.flight_difference, "route": ric.route,
                           "backward_sweeps": ric.sweeps,
                           "closed_loop_multipliers": _complex_list(ric.closed_loop_multipliers),
                           "P0": ric.P[0].tolist(), "P_minus": ric.P[-1].tolist()}
-        how = ("the backward sweep converged to the same P(0+) from P = 0 and from a large P, with the closed loop's "
-               "multipliers inside the unit circle (the jump is singular)" if tr.hamiltonian_monodromy is None else
+        how = (f"the backward sweep converged to the same P(0+) from P = 0 and from a large P, with the closed loop's "
+               f"multipliers inside the unit circle ({ric.route})" if ric.route != "stable subspace" else
                "the stable subspace of the hybrid Hamiltonian monodromy is a graph over xa")
         out["hypotheses"] = {"messages": [f"stabilizable and detectable across the impact: {how}"]}
     if parts.get("costs") is not None:

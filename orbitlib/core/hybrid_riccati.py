@@ -271,13 +271,17 @@ class HybridRiccati:
     symmetry_error : float
         ``|P - P^T| / |P|`` over the samples.
     sweep_difference : float
-        ``|P(0+) - P_sweep(0+)| / |P|`` against the backward sweep of the Riccati equation over periods.
+        ``|P(0+) - P_other(0+)| / |P|``: against the backward sweep from ``P = 0`` (subspace route), or the second
+        sweep from a large ``P`` (sweep route).
     sweeps : int
         Periods the backward sweep took to converge.
     flight_difference : float
-        ``max_t |P(t) - P_back(t)| / |P|`` over the flight's samples, ``P_back`` the Riccati equation integrated
-        backward from the sweep's ``P(T-)`` (the other direction, where the subspace is carried forward; the
-        subspace carried forward where the sweep gives ``P``).
+        ``max_t |P(t) - P_other(t)| / |P|`` over the flight's samples: the Riccati equation integrated backward from
+        the sweep's ``P(T-)`` against the subspace carried forward (required below 1e-8 on the subspace route only).
+    route : str
+        ``"stable subspace"``, ``"backward sweep (singular jump)"`` or ``"backward sweep (stiff weights)"``.
+    certified : bool
+        Whether the route's checks passed (:func:`hybrid_riccati` returns only certified solutions).
     """
 
     transverse: HybridTransverse = field(repr=False)
@@ -289,6 +293,21 @@ class HybridRiccati:
     sweep_difference: float
     sweeps: int
     flight_difference: float = 0.0
+    route: str = "stable subspace"
+    certified: bool = True
+
+    def describe(self) -> str:
+        """The certificate's numbers in one line (for error messages).
+
+        Returns
+        -------
+        str
+            The route, the residuals and the largest closed-loop multiplier.
+        """
+        return (f"{self.route}: jump residual {self.jump_residual:.1e}, asymmetry {self.symmetry_error:.1e} (below "
+                f"1e-9), largest closed-loop multiplier {np.abs(self.closed_loop_multipliers).max():.6g} (below 1), "
+                f"the second solution {self.sweep_difference:.1e} apart at 0+ (below 1e-8) and "
+                f"{self.flight_difference:.1e} over the flight")
 
     @property
     def trace(self) -> np.ndarray:
@@ -317,26 +336,37 @@ def _stable_subspace(M_H: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, n
     return X0, Y0, lam[np.abs(lam) < 1]
 
 
-def _backward_flight(tr: HybridTransverse, R: np.ndarray, Q: np.ndarray, rtol: float, grid) -> ca.Function:
+def _backward_flight(tr: HybridTransverse, R: np.ndarray, Q: np.ndarray, rtol: float, grid,
+                     with_transition: bool = False) -> ca.Function:
     """CVODES for eq. (11) [p1Riccati] backward over the flight, with the orbit and Hale's frame, in reversed time
-    ``tau = 1 - t / T`` from ``(z(T-), Z(T-), P(T-))``, output at ``grid`` (values of ``tau``)."""
+    ``tau = 1 - t / T`` from ``(z(T-), Z(T-), P(T-))``, output at ``grid`` (values of ``tau``); with
+    ``with_transition`` also ``W(t) = Phi_cl(T-, t)``, the closed loop's transition to the flight's end
+    (``dW/dt = -W (A - Rbar P)``, ``W(T-) = I``: backward, where the closed loop contracts, it is accurate)."""
     orbit = tr.orbit
     system, n, k = orbit.system.flow, orbit.system.n, orbit.system.n - 1
-    v = ca.SX.sym("v", n + n * k + k * k)
-    z, Z, P = v[:n], ca.reshape(v[n:n + n * k], n, k), ca.reshape(v[n + n * k:], k, k)
+    v = ca.SX.sym("v", n + n * k + k * k * (1 + with_transition))
+    z, Z = v[:n], ca.reshape(v[n:n + n * k], n, k)
+    P = ca.reshape(v[n + n * k:n + n * k + k * k], k, k)
     f, dZ, A, Rbar = _transport(system, z, Z, R)
     minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
     T = orbit.period  # reversed time tau = 1 - s: d/dtau = -T d/dt
-    ode = T * ca.vertcat(-f, -ca.vec(dZ), ca.vec(minus_dP))
-    return cvodes_integrator("hybrid_riccati_sweep", {"x": v, "ode": ode}, 0.0, grid, rtol=rtol)
+    parts = [-f, -ca.vec(dZ), ca.vec(minus_dP)]
+    if with_transition:
+        W = ca.reshape(v[n + n * k + k * k:], k, k)
+        parts.append(ca.vec(ca.mtimes(W, A - ca.mtimes(Rbar, P))))
+    return cvodes_integrator("hybrid_riccati_sweep", {"x": v, "ode": T * ca.vertcat(*parts)}, 0.0, grid, rtol=rtol)
 
 
-def _sweep_once(tr: HybridTransverse, integ: ca.Function, P0: np.ndarray) -> np.ndarray:
-    """``P`` on the integrator's grid (columns) from ``P(T-) = Pi^T P0 Pi`` backward over the flight."""
+def _sweep_once(tr: HybridTransverse, integ: ca.Function, P0: np.ndarray, with_transition: bool = False):
+    """``P`` on the integrator's grid (columns) from ``P(T-) = Pi^T P0 Pi`` backward over the flight (and, with
+    ``with_transition``, ``W = Phi_cl(T-, t)`` at the grid's last time)."""
     orbit, n, k = tr.orbit, tr.orbit.system.n, tr.orbit.system.n - 1
     v0 = np.r_[orbit.impact.z_minus, tr.frames[-1].ravel(order="F"), (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
-    out = _integrated(integ, "the backward sweep of the hybrid Riccati equation", x0=v0)
-    return np.asarray(out)[n + n * k:].reshape(k, k, -1, order="F")
+    if with_transition:
+        v0 = np.r_[v0, np.eye(k).ravel()]
+    out = np.asarray(_integrated(integ, "the backward sweep of the hybrid Riccati equation", x0=v0))
+    P = out[n + n * k:n + n * k + k * k].reshape(k, k, -1, order="F")
+    return (P, out[n + n * k + k * k:, -1].reshape(k, k, order="F")) if with_transition else P
 
 
 def _sweep(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: float, max_sweeps: int,
@@ -378,21 +408,85 @@ def _swept_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: flo
     return _riccati_samples(tr, Q, R, rtol, P0, tr.times)
 
 
+def _certificate(route: str, P: np.ndarray, Pi: np.ndarray, closed: np.ndarray, sweep_difference: float,
+                 flight_difference: float, sweeps: int, require_flight: bool):
+    """The checks of one route (:func:`hybrid_riccati`) and whether they pass."""
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)  # P = 0 (Q = 0 on a passively stable orbit): absolute errors
+    jump = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
+    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
+    closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
+    rho = float(np.abs(closed).max())
+    ok = (jump <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8
+          and (flight_difference <= 1e-8 or not require_flight))
+    return jump, symmetry, closed, rho, ok
+
+
+def _subspace_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: float) -> tuple:
+    """The stable subspace of the hybrid Hamiltonian monodromy carried forward, checked by the backward sweep;
+    returns the solution and the sweep's ``(P0, sweeps)``."""
+    k = tr.orbit.system.n - 1
+    X0, Y0, _ = _stable_subspace(tr.hamiltonian_monodromy, k)
+    XY = tr.hamiltonian_transitions @ np.vstack([X0, Y0])
+    X, Y = XY[:, :k, :], XY[:, k:, :]
+    P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
+    closed = np.linalg.eigvals(tr.jump @ X[-1] @ np.linalg.inv(X[0]))
+    rho = float(np.abs(closed).max())
+    P_sweep, sweeps = _sweep(tr, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2))
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)
+    sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max())))
+    # the whole flight both ways: the subspace carried forward against the Riccati equation integrated backward
+    flight_difference = float(np.abs(P - _swept_samples(tr, Q, R, rtol, P_sweep)).max() / scale)
+    jump, symmetry, closed, _, ok = _certificate("stable subspace", P, tr.jump, closed, sweep_difference,
+                                                 flight_difference, sweeps, True)
+    result = HybridRiccati(tr, tr.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry, sweep_difference,
+                           sweeps, flight_difference, "stable subspace", ok)
+    return result, (P_sweep, sweeps)
+
+
+def _sweep_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: float, route: str,
+                 swept: tuple | None = None) -> HybridRiccati:
+    """The backward sweep's fixed point (``swept = (P0, sweeps)`` if already computed), ``P(t)`` and the closed
+    loop's transition integrated backward, checked by a second sweep from above and compared with the subspace
+    carried forward (reported, not required)."""
+    k = tr.orbit.system.n - 1
+    P0, sweeps = swept if swept is not None else _sweep(tr, Q, R, rtol, max_sweeps, tol * SINGULAR_SWEEP_TOL_FACTOR)
+    P = _swept_samples(tr, Q, R, rtol, P0)
+    _, W0 = _sweep_once(tr, _backward_flight(tr, R, Q, rtol, 1.0, with_transition=True), P0, with_transition=True)
+    closed = np.linalg.eigvals(tr.jump @ W0)
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)
+    rho = float(np.abs(closed).max())
+    P_above, _ = _sweep(tr, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2),
+                        (1.0 + 10.0 * scale) * np.eye(k))
+    sweep_difference = float(np.abs(P_above - P0).max() / max(scale, float(np.abs(P_above).max())))
+    XY = tr.hamiltonian_transitions @ np.vstack([np.eye(k), P0])
+    P_forward = np.linalg.solve(XY[:, :k, :].transpose(0, 2, 1), XY[:, k:, :].transpose(0, 2, 1)).transpose(0, 2, 1)
+    flight_difference = float(np.abs(P_forward - P).max() / scale)
+    jump, symmetry, closed, _, ok = _certificate(route, P, tr.jump, closed, sweep_difference, flight_difference,
+                                                 sweeps, False)
+    return HybridRiccati(tr, tr.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry, sweep_difference,
+                         sweeps, flight_difference, route, ok)
+
+
 def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, max_sweeps: int = 2000,
                    tol: float = 1e-10) -> HybridRiccati:
     """The stabilizing solution of the hybrid periodic Riccati equation (module text), certified.
 
-    ``P(0+) = Y0 X0^-1`` from the stable subspace ``[X0; Y0]`` of the hybrid Hamiltonian monodromy
-    ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``. Where ``Pi`` is singular (a rank-deficient reset: no Hamiltonian jump)
-    ``P(0+)`` comes from the backward sweep from ``P = 0`` (``[X0; Y0] = [I; P(0+)]``), and the independent check
-    is a second sweep from a large ``P``, which must reach the same fixed point. Along the flight ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) =
-    Phi_Ham(t, 0+) [X0; Y0]`` (the stable subspace carried by the flow; it loses relative accuracy of about
-    ``eps cond(Phi_Ham)``, so stiff weights fail the checks below with a typed error). The result is
-    returned only if the jump residual ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-9`` relative
-    (measured 1e-13 and 3e-11 on the compass gait with ``Q = I``, ``R = 1``; 5e-10 with ``Q = 100 I``),
-    the closed-loop multipliers (eigenvalues of ``Pi X(T-) X0^-1``) lie inside the unit circle, and an independent
-    backward sweep (eq. (11) [p1Riccati] integrated backward over periods with the jump, from ``P = 0``) gives the
-    same ``P(0+)`` to ``1e-8``.
+    Two routes, each with its own certificate (``route`` says which was taken):
+
+    * **the stable subspace** ``[X0; Y0]`` of the hybrid Hamiltonian monodromy ``diag(Pi, Pi^-T) Phi_Ham(T-, 0+)``,
+      ``P(0+) = Y0 X0^-1``, carried along the flight, ``P(t) = Y(t) X(t)^-1`` with ``[X; Y](t) = Phi_Ham(t, 0+)
+      [X0; Y0]``; closed-loop multipliers ``eig(Pi X(T-) X0^-1)``. Certified if the jump residual
+      ``|P(T-) - Pi^T P(0+) Pi|`` and the asymmetry are below ``1e-9`` relative (measured 1e-13 and 3e-11 on the
+      compass gait with ``Q = I``, ``R = 1``; 5e-10 with ``Q = 100 I``), the multipliers lie inside the unit
+      circle, and an independent backward sweep (eq. (11) [p1Riccati] integrated backward over periods with the
+      jump, from ``P = 0``) gives the same ``P(0+)`` and the same ``P(t)`` over the flight to ``1e-8``.
+    * **the backward sweep** where ``Pi`` is singular (no Hamiltonian jump), or where the subspace carried forward
+      fails its certificate (stiff weights: it loses about ``eps cond(Phi_Ham)``): ``P(0+)`` is the sweep's fixed
+      point from ``P = 0``, ``P(t)`` the Riccati equation integrated backward from ``P(T-) = Pi^T P(0+) Pi`` (its
+      stable direction), the multipliers ``eig(Pi W(0+))`` with ``W(t) = Phi_cl(T-, t)`` integrated backward too.
+      Certified if the fixed point's jump residual and the asymmetry are below ``1e-9``, the multipliers inside the
+      unit circle, and a second sweep from a large ``P`` (from above, where the first came from below) reaches the
+      same ``P(0+)`` to ``1e-8``.
 
     Parameters
     ----------
@@ -418,48 +512,28 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     NotStabilizableError
         Its stable subspace is not a graph over ``xa``.
     RiccatiAccuracyError
-        A check above fails, or the sweep does not converge.
+        Neither route is certified, or the sweep does not converge.
     """
     require_instance(transverse, HybridTransverse, "transverse", "hybrid_riccati")
     max_sweeps = positive_int(max_sweeps, "max_sweeps", "hybrid_riccati")
-    orbit = transverse.orbit
-    k = orbit.system.n - 1
-    Q, R = constant_weights(transverse.cost, k, orbit.system.m)
-    Pi = transverse.jump
-    if transverse.hamiltonian_monodromy is None:  # a singular jump: P(0+) by the sweep, checked from a second start
-        P0, sweeps = _sweep(transverse, Q, R, rtol, max_sweeps, tol * SINGULAR_SWEEP_TOL_FACTOR)
-        X0, Y0 = np.eye(k), P0
+    k = transverse.orbit.system.n - 1
+    Q, R = constant_weights(transverse.cost, k, transverse.orbit.system.m)
+    if transverse.hamiltonian_monodromy is None:
+        result, failed = _sweep_route(transverse, Q, R, rtol, max_sweeps, tol, "backward sweep (singular jump)"), None
     else:
-        X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
-    XY = transverse.hamiltonian_transitions @ np.vstack([X0, Y0])
-    X, Y = XY[:, :k, :], XY[:, k:, :]
-    P_forward = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
-    P = _swept_samples(transverse, Q, R, rtol, P0) if transverse.hamiltonian_monodromy is None else P_forward
-    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)  # P = 0 (Q = 0 on a passively stable orbit): absolute errors
-    jump_residual = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
-    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
-    closed = np.linalg.eigvals(Pi @ X[-1] @ np.linalg.inv(X[0]))
-    closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
-    rho = float(np.abs(closed).max())
-    start = (1.0 + 10.0 * scale) * np.eye(k) if transverse.hamiltonian_monodromy is None else None
-    P_sweep, sweeps_check = _sweep(transverse, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2), start)
-    if start is None:
-        sweeps = sweeps_check
-    sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max())))
-    # the whole flight both ways: the subspace carried forward against the Riccati equation integrated backward
-    P_backward = P if transverse.hamiltonian_monodromy is None else _swept_samples(transverse, Q, R, rtol, P_sweep)
-    flight_difference = float(np.abs(P_forward - P_backward).max() / scale)
-    if not (jump_residual <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8
-            and flight_difference <= 1e-8):
+        try:
+            result, swept = _subspace_route(transverse, Q, R, rtol, max_sweeps, tol)
+        except MultiplierAccuracyError:  # the stiff monodromy's reciprocal pairs are lost: the sweep does not need them
+            result, swept = None, None
+        failed = result
+        if result is None or not result.certified:
+            result = _sweep_route(transverse, Q, R, rtol, max_sweeps, tol, "backward sweep (stiff weights)", swept)
+    if not result.certified:
         raise RiccatiAccuracyError(
-            f"the hybrid Riccati solution is not certified: jump residual {jump_residual:.1e}, asymmetry "
-            f"{symmetry:.1e} (both should be below 1e-9), largest closed-loop multiplier "
-            f"{np.abs(closed).max():.6g} (below 1), backward sweep {sweep_difference:.1e} apart at 0+ and "
-            f"{flight_difference:.1e} over the flight (below 1e-8); large "
-            "weight ratios (Q / R) make the Hamiltonian flight stiff, so that carrying the stable subspace forward "
-            "loses accuracy: bring Q and R closer, or shorten the flight")
-    return HybridRiccati(transverse, transverse.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump_residual,
-                         symmetry, sweep_difference, sweeps, flight_difference)
+            "the hybrid Riccati solution is not certified: " + (f"{failed.describe()}; then " if failed else "")
+            + f"{result.describe()}; large weight ratios (Q / R) make the Hamiltonian flight stiff: bring Q and R "
+            "closer, or shorten the flight")
+    return result
 
 
 def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,

@@ -203,3 +203,27 @@ def test_a_period_guess_of_several_flights_is_noted_as_a_cover(gait):
     assert abs(double.period - gait.period) < 1e-10 and "2-impact cover" in double.cover_note
     odd = find_hybrid_orbit(system, [-0.22, 0.32, 1.1, 0.38], 0.36)
     assert abs(odd.period - gait.period) < 1e-10 and "first impact" in odd.cover_note
+
+
+def test_stiff_weights_take_the_backward_sweep(gait):
+    """Q = 1e4 I on the compass gait: the stable subspace carried forward loses accuracy (its P(t) is far from the
+    backward sweep's), so hybrid_riccati takes the sweep route, certified. Its closed-loop multipliers come from the
+    closed loop's transition integrated backward: on Q = I they agree with the subspace route's to 1e-8, and with
+    Q = 1e4 the nonlinear walker under the feedback contracts per step by the largest of them (0.146)."""
+    from orbitlib.control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
+    from orbitlib.core import hybrid_riccati as hr
+
+    easy = hybrid_transverse(gait, QuadraticCost(np.eye(3), [[1.0]]))
+    subspace, swept = hr._subspace_route(easy, np.eye(3), np.eye(1), hr.DEFAULT_RTOL, 2000, 1e-10)
+    sweep = hr._sweep_route(easy, np.eye(3), np.eye(1), hr.DEFAULT_RTOL, 2000, 1e-10, "backward sweep", swept)
+    assert subspace.certified and sweep.certified
+    assert np.abs(sweep.closed_loop_multipliers - subspace.closed_loop_multipliers).max() < 1e-8
+    assert np.abs(sweep.P - subspace.P).max() < 1e-8 * np.abs(subspace.P).max()
+    ric = hybrid_riccati(hybrid_transverse(gait, QuadraticCost(1e4 * np.eye(3), [[1.0]])))
+    assert ric.route == "backward sweep (stiff weights)" and ric.flight_difference > 1e-3
+    assert ric.jump_residual < 1e-9 and ric.sweep_difference < 1e-8
+    rho = float(np.abs(ric.closed_loop_multipliers).max())
+    loop = simulate_hybrid_feedback(walkers.compass_gait(), hybrid_linear_feedback(ric),
+                                    gait.z0 + np.array([0.005, -0.005, 0.02, 0.01]), 6, rtol=1e-8)
+    ratios = loop.distances[3:] / loop.distances[2:-1]
+    assert np.all(np.abs(ratios / rho - 1) < 0.1), (ratios, rho)  # measured 0.146 per step
