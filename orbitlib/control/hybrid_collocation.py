@@ -54,7 +54,7 @@ __all__ = ["HYBRID_REL_TOL", "HybridOCPSolution", "HybridCollocation", "HybridOp
 #: the square of it, relative to the cost).
 CONVERGED = 1e-8
 
-#: The certified relative bound aimed at by default: ``J_optimal`` is verified when its bound is below it.
+#: The relative error bound aimed at by default (``J_optimal`` is verified when its bound is below it).
 HYBRID_REL_TOL = 1e-5
 
 #: The relative tolerance of the linear closed loop that gives the initial guess (only a guess: IPOPT corrects it).
