@@ -408,17 +408,25 @@ def _swept_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: flo
     return _riccati_samples(tr, Q, R, rtol, P0, tr.times)
 
 
-def _certificate(route: str, P: np.ndarray, Pi: np.ndarray, closed: np.ndarray, sweep_difference: float,
-                 flight_difference: float, sweeps: int, require_flight: bool):
-    """The checks of one route (:func:`hybrid_riccati`) and whether they pass."""
+def _certified(tr: HybridTransverse, route: str, P: np.ndarray, closed: np.ndarray, sweep_difference: float,
+               flight_difference: float, sweeps: int, require_flight: bool) -> HybridRiccati:
+    """One route's solution with its checks (:func:`hybrid_riccati`) and whether they pass."""
     scale = max(float(np.abs(P).max()), SWEEP_FLOOR)  # P = 0 (Q = 0 on a passively stable orbit): absolute errors
-    jump = float(np.abs(P[-1] - Pi.T @ P[0] @ Pi).max() / scale)
+    jump = float(np.abs(P[-1] - tr.jump.T @ P[0] @ tr.jump).max() / scale)
     symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
-    rho = float(np.abs(closed).max())
-    ok = (jump <= 1e-9 and symmetry <= 1e-9 and rho < 1 and sweep_difference <= 1e-8
+    ok = (jump <= 1e-9 and symmetry <= 1e-9 and float(np.abs(closed).max()) < 1 and sweep_difference <= 1e-8
           and (flight_difference <= 1e-8 or not require_flight))
-    return jump, symmetry, closed, rho, ok
+    return HybridRiccati(tr, tr.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry, sweep_difference,
+                         sweeps, flight_difference, route, ok)
+
+
+def _carried_forward(tr: HybridTransverse, X0: np.ndarray, Y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``X(t)`` and ``P(t) = Y(t) X(t)^-1`` at the flight's samples, ``[X; Y](t) = Phi_Ham(t, 0+) [X0; Y0]``."""
+    k = tr.orbit.system.n - 1
+    XY = tr.hamiltonian_transitions @ np.vstack([X0, Y0])
+    X, Y = XY[:, :k, :], XY[:, k:, :]
+    return X, np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)
 
 
 def _subspace_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: float) -> tuple:
@@ -426,9 +434,7 @@ def _subspace_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, to
     returns the solution and the sweep's ``(P0, sweeps)``."""
     k = tr.orbit.system.n - 1
     X0, Y0, _ = _stable_subspace(tr.hamiltonian_monodromy, k)
-    XY = tr.hamiltonian_transitions @ np.vstack([X0, Y0])
-    X, Y = XY[:, :k, :], XY[:, k:, :]
-    P = np.linalg.solve(X.transpose(0, 2, 1), Y.transpose(0, 2, 1)).transpose(0, 2, 1)  # Y X^-1
+    X, P = _carried_forward(tr, X0, Y0)
     closed = np.linalg.eigvals(tr.jump @ X[-1] @ np.linalg.inv(X[0]))
     rho = float(np.abs(closed).max())
     P_sweep, sweeps = _sweep(tr, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2))
@@ -436,11 +442,8 @@ def _subspace_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, to
     sweep_difference = float(np.abs(P_sweep - P[0]).max() / max(scale, float(np.abs(P_sweep).max())))
     # the whole flight both ways: the subspace carried forward against the Riccati equation integrated backward
     flight_difference = float(np.abs(P - _swept_samples(tr, Q, R, rtol, P_sweep)).max() / scale)
-    jump, symmetry, closed, _, ok = _certificate("stable subspace", P, tr.jump, closed, sweep_difference,
-                                                 flight_difference, sweeps, True)
-    result = HybridRiccati(tr, tr.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry, sweep_difference,
-                           sweeps, flight_difference, "stable subspace", ok)
-    return result, (P_sweep, sweeps)
+    return (_certified(tr, "stable subspace", P, closed, sweep_difference, flight_difference, sweeps, True),
+            (P_sweep, sweeps))
 
 
 def _sweep_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: float, route: str,
@@ -458,13 +461,8 @@ def _sweep_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: 
     P_above, _ = _sweep(tr, Q, R, rtol, max_sweeps, tol * (1 - min(rho, 0.999999) ** 2),
                         (1.0 + 10.0 * scale) * np.eye(k))
     sweep_difference = float(np.abs(P_above - P0).max() / max(scale, float(np.abs(P_above).max())))
-    XY = tr.hamiltonian_transitions @ np.vstack([np.eye(k), P0])
-    P_forward = np.linalg.solve(XY[:, :k, :].transpose(0, 2, 1), XY[:, k:, :].transpose(0, 2, 1)).transpose(0, 2, 1)
-    flight_difference = float(np.abs(P_forward - P).max() / scale)
-    jump, symmetry, closed, _, ok = _certificate(route, P, tr.jump, closed, sweep_difference, flight_difference,
-                                                 sweeps, False)
-    return HybridRiccati(tr, tr.times, 0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry, sweep_difference,
-                         sweeps, flight_difference, route, ok)
+    flight_difference = float(np.abs(_carried_forward(tr, np.eye(k), P0)[1] - P).max() / scale)
+    return _certified(tr, route, P, closed, sweep_difference, flight_difference, sweeps, False)
 
 
 def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, max_sweeps: int = 2000,
