@@ -262,6 +262,7 @@ def _as_dict(parts: dict) -> dict:
         tmin, tmax, tmean = sol.trace_stats()
         out["riccati"] = {"trace_min": tmin, "trace_max": tmax, "trace_mean": tmean, "residual": sol.residual,
                           "periodicity_error": sol.periodicity_error, "segments": sol.segments,
+                          "warp_centres": sol.warp.centres.tolist(),
                           "closed_loop_multipliers": _complex_list(sol.closed_loop_multipliers),
                           "P0": sol(0.0).tolist()}
     for key, name in (("continuation", "continuation"), ("costs", "costs"), ("exported", "exported_feedback")):

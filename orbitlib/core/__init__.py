@@ -12,7 +12,8 @@ with a periodic orbit of the unforced dynamics:
 * :mod:`~orbitlib.core.hamiltonian`: ``H``, ``ubar`` and ``X_H`` (eq. (7) [hamiltoniansys]), Lemma 2
 * :mod:`~orbitlib.core.linearization`: ``calH(t)`` (eq. (8) [lin_hamiltoniansys]) and its blocks
 * :mod:`~orbitlib.core.monodromy`, :mod:`~orbitlib.core.floquet`: ``DPhi_H(T)``, ``M_Ham`` and their multipliers (Lemma 3, Proposition 1)
-* :mod:`~orbitlib.core.riccati`: the periodic Riccati equation (eq. (11) [p1Riccati], Proposition I.1)
+* :mod:`~orbitlib.core.riccati`: the periodic Riccati equation (eq. (11) [p1Riccati], Proposition I.1), with
+  :mod:`~orbitlib.core.warp` (the nodes of an orbit with fast and slow parts)
 * :mod:`~orbitlib.core.hypotheses`: stabilizability and detectability (Theorem 3, Definition I.2)
 * :mod:`~orbitlib.core.hybrid`, :mod:`~orbitlib.core.hybrid_riccati`: hybrid orbits with impacts (the outlook of
   Section 7): the orbit, the saltation matrix, the transverse jump and the hybrid periodic Riccati equation

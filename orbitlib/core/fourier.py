@@ -169,6 +169,16 @@ class PeriodicInterpolant:
         # numpy is row-major, casadi.reshape column-major: reshape to (c, r) and transpose.
         return ca.reshape(expr, shape[1], shape[0]).T
 
+    def mean(self) -> np.ndarray:
+        """The time average ``a_0`` over one period.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``a_0``, of :attr:`shape`.
+        """
+        return self.cos_coeffs[0]
+
     def amplitudes(self) -> np.ndarray:
         """``sqrt(|a_k|^2 + |b_k|^2)`` of every harmonic ``k = 1..K`` (summed over the value's entries).
 

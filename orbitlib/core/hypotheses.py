@@ -21,6 +21,7 @@ from .checks import positive_float, positive_int, require_instance
 from .floquet import UNIT_CIRCLE_TOL, multipliers, split_multipliers
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, segment_transition_matrices
 from .riccati import PeriodicLQ
+from .warp import segments_for_growth
 
 __all__ = ["HypothesisReport", "check_hypotheses", "controllability_gramian", "observability_gramian"]
 
@@ -229,7 +230,8 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     lq : PeriodicLQ
         The data of eq. (11) [p1Riccati].
     segments : int, optional
-        Number of shooting segments of the transition matrices over one period.
+        Number of shooting segments of the transition matrices over one period (raised where ``Ham(t)`` is fast:
+        :func:`~orbitlib.core.warp.segments_for_growth`).
     rtol : float, optional
         Relative tolerance of the integrations.
     threshold : float, optional
@@ -252,6 +254,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     segments = positive_int(segments, "segments", "check_hypotheses")
     rtol = positive_float(rtol, "rtol", "check_hypotheses")
     T = lq.period
+    segments = segments_for_growth(lq.Ham_fn, T, segments)  # fast parts (a relaxation oscillation): short segments
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()
     Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)

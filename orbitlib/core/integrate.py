@@ -156,7 +156,7 @@ def checked(values, what: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TransitionMatrices:
-    """Transition matrices ``Phi_j = M(t_{j+1}, t_j)`` over a uniform grid of one period.
+    """Transition matrices ``Phi_j = M(t_{j+1}, t_j)`` over a grid of one period (uniform, or a warp's nodes).
 
     Attributes
     ----------
@@ -218,8 +218,9 @@ class TransitionMatrices:
 
 def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL,
                                 atol: float | None = None, t_start: float = 0.0,
-                                method: str = "adams") -> TransitionMatrices:
-    """Transition matrices of ``y' = matrix(t) y`` on ``segments`` equal segments of ``[t_start, t_start + period]``.
+                                method: str = "adams", nodes=None) -> TransitionMatrices:
+    """Transition matrices of ``y' = matrix(t) y`` on ``segments`` equal segments of ``[t_start, t_start + period]``
+    (or between given ``nodes``).
 
     ``matrix`` is a CasADi function of the scalar time returning a square matrix. Every segment is
     integrated from the identity by CVODES (Adams by default: the variational equations here are not stiff;
@@ -241,6 +242,9 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
         Start of the interval.
     method : str, optional
         ``"adams"`` (falls back to BDF where it fails) or ``"bdf"``.
+    nodes : array_like or None, optional
+        ``segments + 1`` increasing times from ``t_start`` to ``t_start + period`` (a
+        :class:`~orbitlib.core.warp.PeriodWarp`'s); None: equally spaced.
 
     Returns
     -------
@@ -260,17 +264,26 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     s = ca.SX.sym("s")
     t0 = ca.SX.sym("t0")
     Y = ca.SX.sym("Y", d, d)
-    rhs = ca.mtimes(matrix(t0 + s), Y)
-    h = period / segments
-    nodes = t_start + np.arange(segments + 1) * h
+    if nodes is None:
+        h = period / segments
+        nodes = t_start + np.arange(segments + 1) * h
+        p, rhs, end, values = t0, ca.mtimes(matrix(t0 + s), Y), h, ca.DM(nodes[:-1]).T
+    else:  # segment j as s in [0, 1]: y' = h_j M(t_j + h_j s) y
+        nodes = np.asarray(nodes, dtype=float)
+        if nodes.shape != (segments + 1,) or not np.all(np.diff(nodes) > 0) or \
+                abs(nodes[0] - t_start) > 1e-12 * period or abs(nodes[-1] - t_start - period) > 1e-12 * period:
+            raise ValueError(f"nodes must be {segments + 1} increasing times from t_start to t_start + period")
+        hj = ca.SX.sym("h")
+        p, rhs, end = ca.vertcat(t0, hj), hj * ca.mtimes(matrix(t0 + hj * s), Y), 1.0
+        values = ca.DM(np.vstack([nodes[:-1], np.diff(nodes)]))
     x0 = ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments)
     last = None
     for m in (method, "bdf") if method != "bdf" else ("bdf",):  # a stiff variational equation: BDF where Adams fails
-        integ = cvodes_integrator("transition", {"x": ca.vec(Y), "t": s, "p": t0, "ode": ca.vec(rhs)}, 0.0, h,
+        integ = cvodes_integrator("transition", {"x": ca.vec(Y), "t": s, "p": p, "ode": ca.vec(rhs)}, 0.0, end,
                                   rtol=rtol, atol=atol, method=m)
         try:
             with interruptible():
-                out = integ.map(segments)(x0=x0, p=ca.DM(nodes[:-1]).T)
+                out = integ.map(segments)(x0=x0, p=values)
             xf = checked(out["xf"], "transition matrices")
             break
         except (RuntimeError, IntegrationError) as exc:  # CVODES failure

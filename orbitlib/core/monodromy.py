@@ -22,6 +22,7 @@ from .checks import positive_float, positive_int, require_instance
 from .floquet import MultiplierSplit, multipliers, segment_symplecticity_error, split_multipliers
 from .integrate import DEFAULT_RTOL, segment_transition_matrices
 from .linearization import LinearizationAlongOrbit, reorder_permutation
+from .warp import segments_for_growth
 
 __all__ = ["MonodromyResult", "monodromy", "ACCURACY", "accuracy_bounds"]
 
@@ -149,7 +150,7 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
     lin : LinearizationAlongOrbit
         ``calH(t)`` along Gamma_0 (eq. (8) [lin_hamiltoniansys]).
     segments : int, optional
-        Number of segments of the period.
+        Number of segments of the period (raised where ``Ham(t)`` is fast: :func:`~orbitlib.core.warp.segments_for_growth`).
     rtol : float, optional
         CVODES relative tolerance.
     phase : float, optional
@@ -174,9 +175,10 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
     """
     require_instance(lin, LinearizationAlongOrbit, "lin", "monodromy")
     segments, rtol = positive_int(segments, "segments", "monodromy"), positive_float(rtol, "rtol", "monodromy")
-    lin.periodic_lq().check_integrable(segments, "monodromy")
     n = lin.n
     T = lin.period
+    segments = segments_for_growth(lin.periodic_lq().Ham_fn, T, segments)  # fast parts: short enough segments
+    lin.periodic_lq().check_integrable(segments, "monodromy")
     tm_full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase)
     tm_ham = segment_transition_matrices(lin.periodic_lq().Ham_fn, T, segments, rtol=rtol, t_start=phase)
     S = reorder_permutation(n)

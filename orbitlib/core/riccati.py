@@ -27,6 +27,7 @@ from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices
+from .warp import PeriodWarp, WarpedInterpolant, rate_warp, segments_for_growth
 
 __all__ = [
     "PeriodicLQ",
@@ -312,9 +313,10 @@ class PeriodicRiccatiSolution:
     lq : PeriodicLQ
         The data of eq. (11) [p1Riccati].
     nodes, P_nodes : numpy.ndarray
-        The ``N`` nodes ``t_j = j T / N`` and ``P(t_j)`` (shape ``(N, k, k)``).
-    interpolant : PeriodicInterpolant
-        Trigonometric interpolant of ``P`` (value and derivative at any ``t``).
+        The ``N`` nodes ``t_j = j T / N`` (or ``t(j T / N)`` of a :class:`~orbitlib.core.warp.PeriodWarp` when
+        ``Ham(t)`` has fast parts) and ``P(t_j)`` (shape ``(N, k, k)``).
+    interpolant : PeriodicInterpolant or WarpedInterpolant
+        Trigonometric interpolant of ``P`` in ``t`` (or in the warped time; value and derivative at any ``t``).
     multipliers : MultiplierSplit
         Multipliers of the monodromy of ``Ham`` (reciprocal pairs, Proposition 1).
     closed_loop_multipliers : numpy.ndarray
@@ -334,7 +336,7 @@ class PeriodicRiccatiSolution:
     lq: PeriodicLQ = field(repr=False)
     nodes: np.ndarray = field(repr=False)
     P_nodes: np.ndarray = field(repr=False)
-    interpolant: PeriodicInterpolant = field(repr=False)
+    interpolant: PeriodicInterpolant | WarpedInterpolant = field(repr=False)
     multipliers: MultiplierSplit
     closed_loop_multipliers: np.ndarray
     residual: float
@@ -351,6 +353,13 @@ class PeriodicRiccatiSolution:
     def __call__(self, t) -> np.ndarray:
         """``P(t)`` (shape ``(k, k)``, or ``(len(t), k, k)`` for an array)."""
         return self.interpolant(t)
+
+    @property
+    def warp(self) -> PeriodWarp:
+        """The warp of the period whose nodes ``P`` was sampled at (the identity: equally spaced nodes)."""
+        if isinstance(self.interpolant, WarpedInterpolant):
+            return self.interpolant.warp
+        return PeriodWarp.identity(self.period)
 
     def derivative(self, t) -> np.ndarray:
         """``P'(t)`` of the interpolant.
@@ -424,7 +433,7 @@ class PeriodicRiccatiSolution:
         """
         t = np.linspace(0.0, self.period, samples, endpoint=False)
         tr = np.trace(self(t), axis1=1, axis2=2)
-        return float(tr.min()), float(tr.max()), float(self.interpolant.cos_coeffs[0].trace())
+        return float(tr.min()), float(tr.max()), float(np.trace(self.interpolant.mean()))
 
 
 def _graph_backward(Phi: np.ndarray, P_next: np.ndarray) -> np.ndarray:
@@ -455,11 +464,18 @@ def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.
     return multipliers(factors).values
 
 
-def _midpoint_residual(lq: PeriodicLQ, interp: PeriodicInterpolant, N: int) -> float:
+def _midpoint_residual(lq: PeriodicLQ, interp, N: int, warp: PeriodWarp) -> float:
+    """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the nodes."""
     T = lq.period
-    mid = uniform_nodes(T, N) + 0.5 * T / N
+    mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)
     A, Rbar, Q = lq.matrices(mid)
     return float(np.max(relative_riccati_residual(A, Rbar, Q, interp(mid), interp(mid, derivative=1))))
+
+
+def _interpolant(P_nodes: np.ndarray, T: float, warp: PeriodWarp):
+    """``P`` through its samples at the warp's nodes: a Fourier series in ``t``, or in the warped time ``s``."""
+    series = PeriodicInterpolant.from_samples(P_nodes, T)
+    return series if warp.is_identity else WarpedInterpolant(series, warp)
 
 
 def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: float = 1e-9,
@@ -472,16 +488,20 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     lq : PeriodicLQ
         ``A(t), Rbar(t), Q(t)``.
     segments : int or None, optional
-        Initial number of segments (odd; None: 65); doubled (``2N + 1``) until the residual certificate meets ``tol``
+        Initial number of segments (odd; None: 65; raised where ``Ham(t)`` is fast, by
+        :func:`~orbitlib.core.warp.segments_for_growth`, and placed by :func:`~orbitlib.core.warp.rate_warp`);
+        doubled (``2N + 1``) until the residual certificate meets ``tol``
         (or, once the interpolant resolves ``P``, stops improving by 10 % per doubling: the residual's floor is set by
-        the integration tolerance ``rtol``).
+        the integration tolerance ``rtol``); never more than ``max_segments``.
     tol : float, optional
         Required max relative Riccati residual at the segment midpoints.
     rtol : float, optional
         CVODES relative tolerance of the segment transition matrices.
     max_segments : int, optional
-        Bound on the number of segments (the default resolves Van der Pol's relaxation oscillation at ``mu = 5``, whose
-        ``P(t)`` has sharp corners: 8447 segments, residual 1.2e-10).
+        Bound on the number of segments. Where ``Ham(t)`` has fast parts the nodes follow a
+        :class:`~orbitlib.core.warp.PeriodWarp`: Van der Pol's relaxation oscillation, whose ``P(t)`` has sharp
+        corners, needs 8447 equally spaced nodes at ``mu = 5`` and is left at a residual of 5e-4 by them at
+        ``mu = 10``; on the warp's nodes a few thousand suffice at both.
     sweeps : int, optional
         Most backward sweeps through the segments that refine ``P(0)`` until it is periodic.
 
@@ -506,13 +526,14 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     """
     k = lq.k
     T = lq.period
-    N = int(segments or 65)
+    N = min(segments_for_growth(lq.Ham_fn, T, int(segments or 65)), max_segments)  # no segment growing too much
     if N % 2 == 0:
-        N += 1
+        N += 1 if N < max_segments else -1
     lq.check_integrable(max(N, max_segments), "solve_periodic_riccati")
+    warp = rate_warp(lq.Ham_fn, T)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
     previous = np.inf
     while True:
-        tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
+        tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N))
         split = split_multipliers(tm)
         if not split.hyperbolic:
             raise UnitCircleMultiplierError(
@@ -535,8 +556,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
             P0 = P_all[0]
             if periodicity < 1e-3 * tol:
                 break
-        interp = PeriodicInterpolant.from_samples(P_all[:N], T)
-        residual = _midpoint_residual(lq, interp, N)
+        interp = _interpolant(P_all[:N], T, warp)
+        residual = _midpoint_residual(lq, interp, N, warp)
         resolved = interp.tail_ratio() < 1e-8  # before that the residual may plateau (a sharp P(t) under-resolved)
         if residual <= tol or 2 * N + 1 > max_segments or (resolved and residual > 0.9 * previous):
             break
@@ -611,7 +632,7 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     P_nodes = np.stack([vals[-1]] + vals[:-1][::-1])
     P_nodes = 0.5 * (P_nodes + np.swapaxes(P_nodes, 1, 2))
     interp = PeriodicInterpolant.from_samples(P_nodes, T)
-    residual = _midpoint_residual(lq, interp, N)
+    residual = _midpoint_residual(lq, interp, N, PeriodWarp.identity(T))
     tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
     split = split_multipliers(tm)
     cl = _closed_loop_multipliers(tm, np.concatenate([P_nodes, P_nodes[:1]]))

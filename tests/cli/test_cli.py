@@ -38,6 +38,7 @@ def test_rayleigh_analysis_writes_the_documented_json(tmp_path, rayleigh):
     ric = res["riccati"]
     assert ric["trace_min"] <= ric["trace_mean"] <= ric["trace_max"]
     assert ric["residual"] < 1e-8 and all(abs(v) < 1 for v in ric["closed_loop_multipliers"])
+    assert ric["warp_centres"] == []  # a smooth orbit: equally spaced nodes
     assert res["hypotheses"]["stabilizable"] and res["hypotheses"]["detectable"]
     assert "period T" in proc.stdout
 

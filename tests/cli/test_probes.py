@@ -6,6 +6,7 @@ runs the real command and checks the exit status, the single ``error:`` line and
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -373,40 +374,58 @@ def _scipy_period_and_multiplier(mu: float):
     return float(t_ev[-1] - t_ev[-2]), float(np.exp(y_ev[-1][2] - y_ev[-2][2]))
 
 
+@functools.lru_cache(maxsize=None)
+def _vdp_orbit(mu: float, period_guess: float):
+    import orbitlib as ol
+
+    return ol.find_periodic_orbit(_vdp(mu), [2.0, 0.0], period_guess)
+
+
 @pytest.mark.parametrize("mu, period_guess", [(3.0, 9.0), (5.0, 11.5), (10.0, 19.0)])
 def test_van_der_pol_relaxation_oscillations_are_found(mu, period_guess):
     """Van der Pol up to mu = 10: the period and the Floquet multiplier against scipy's Radau and Liouville's formula
     (a guess that shooting closes: the orbit's sampling with its fast and slow parts is what is tested)."""
-    import orbitlib as ol
-
-    orbit = ol.find_periodic_orbit(_vdp(mu), [2.0, 0.0], period_guess)
+    orbit = _vdp_orbit(mu, period_guess)
     T_ref, mult_ref = _scipy_period_and_multiplier(mu)
     assert abs(orbit.period - T_ref) < 1e-8 * T_ref
     mult = orbit.floquet_multipliers[1].real
-    assert abs(np.log(mult) - np.log(mult_ref)) < 1e-6 * abs(np.log(mult_ref))  # multipliers down to 1e-97
+    assert abs(np.log(mult) - np.log(mult_ref)) < 1e-6 * abs(np.log(mult_ref))  # multipliers down to 1e-136
     assert abs(orbit.floquet_multipliers[0] - 1) < 1e-6
     assert orbit.interpolation_error < 1e-8
 
 
-def test_van_der_pol_mu_5_periodic_riccati_is_resolved():
-    """mu = 5: the whole linear analysis (the closed-form planar frame, the periodic Riccati equation with its sharp
-    corners resolved by doubling the segments to 8447, residual below 1e-9), against an independent reference: the
-    Riccati ODE integrated backward over whole periods from P(T) = 0 (no interpolation), at its own nodes."""
+@pytest.mark.parametrize("mu, period_guess", [(5.0, 11.5), (10.0, 19.0)])
+def test_van_der_pol_relaxation_periodic_riccati_is_resolved(mu, period_guess):
+    """mu = 5 and 10: the whole linear analysis. The closed-form planar frame; the monodromy with its certificates
+    (segments short enough for the fast part: 32 do not finish at mu = 10); the periodic Riccati equation on the
+    nodes of the warp (its sharp corners resolved: 8447 equally spaced nodes leave a residual of 5e-4 at mu = 10),
+    residual below 1e-9. Against an independent reference: the Riccati ODE integrated backward over whole periods
+    from P(T) = 0 (no interpolation, no warp), at its own nodes; and the closed loop's multiplier is the stable one
+    of M_Ham."""
     import orbitlib as ol
     from orbitlib.core.riccati import solve_periodic_riccati_backward
+    from orbitlib.core.warp import WarpedInterpolant
 
-    system = _vdp(5.0)
-    orbit = ol.find_periodic_orbit(system, [2.0, 0.0], 11.5)
-    frame = ol.hale_frame(orbit)
+    system = _vdp(mu)
+    frame = ol.hale_frame(_vdp_orbit(mu, period_guess))
     assert frame.orthonormality_error < 1e-14
     tsys = ol.transverse_system(system, frame)
-    lq = ol.linearize(ol.hamiltonian_system(ol.OrbitalProblem(tsys, ol.QuadraticCost([[1.0]], [[1.0]])))).periodic_lq()
+    lin = ol.linearize(ol.hamiltonian_system(ol.OrbitalProblem(tsys, ol.QuadraticCost([[1.0]], [[1.0]]))))
+    mono = ol.monodromy(lin)
+    if mu == 10.0:
+        assert mono.segments > 32
+    lq = lin.periodic_lq()
     sol = ol.solve_periodic_riccati(lq)
-    assert sol.residual < 1e-9
+    assert isinstance(sol.interpolant, WarpedInterpolant) and sol.residual < 1e-9
+    assert sol.warp.centres.size == 2  # one kernel on each of the two fast parts (the orbit is symmetric)
+    t_dense = np.linspace(0.0, sol.period, 100001)[:-1]
+    assert abs(sol.trace_stats()[2] - np.mean(np.trace(sol(t_dense), axis1=1, axis2=2))) < 1e-10
     ref = solve_periodic_riccati_backward(lq, samples=129)
     t = ref.nodes
     assert np.max(np.abs(sol(t) - ref.P_nodes)) < 1e-7 * np.max(np.abs(ref.P_nodes))
-    assert abs(np.log(sol.closed_loop_multipliers[0].real) - np.log(sol.multipliers.stable[0].real)) < 1e-6 * 86
+    log_stable = np.log(sol.multipliers.stable[0].real)
+    assert abs(np.log(sol.closed_loop_multipliers[0].real) - log_stable) < 1e-6 * abs(log_stable)
+    assert abs(np.log(mono.multipliers.stable[0].real) - log_stable) < 1e-6 * abs(log_stable)
 
 
 def _hopf_f(z):
