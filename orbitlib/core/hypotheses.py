@@ -247,6 +247,10 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     ------
     IntegrationError
         A variational or Lyapunov equation could not be integrated.
+    InvalidCostError
+        The weights' scale makes the Hamiltonian too stiff to integrate over a period.
+    InvalidSystemError
+        ``Ham(t)`` is not finite at some phase (named).
     InvalidSettingsError
         ``lq`` is not a :class:`~orbitlib.core.riccati.PeriodicLQ`, or ``segments``, ``rtol`` are not positive.
     """
@@ -255,6 +259,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     rtol = positive_float(rtol, "rtol", "check_hypotheses")
     T = lq.period
     segments = segments_for_growth(lq.Ham_fn, T, segments)  # fast parts (a relaxation oscillation): short segments
+    lq.check_integrable(segments, "check_hypotheses")  # weights too far apart are named before any integration
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()
     Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)

@@ -172,6 +172,8 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
         ``lin`` is not a linearization, or ``segments``, ``rtol`` are not positive.
     InvalidCostError
         The weights' scale makes the Hamiltonian too stiff to integrate over a period.
+    InvalidSystemError
+        ``Ham(t)`` is not finite at some phase (named).
     """
     require_instance(lin, LinearizationAlongOrbit, "lin", "monodromy")
     segments, rtol = positive_int(segments, "segments", "monodromy"), positive_float(rtol, "rtol", "monodromy")

@@ -523,6 +523,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
         The variational equation of ``Ham`` could not be integrated.
     InvalidCostError
         The weights' scale makes ``Ham`` too stiff to integrate over a period (:meth:`PeriodicLQ.check_integrable`).
+    InvalidSystemError
+        ``Ham(t)`` is not finite at some phase (named).
     """
     k = lq.k
     T = lq.period

@@ -55,3 +55,13 @@ def test_three_state_example_is_open_loop_unstable_but_stabilizable(hopf3):
     rep = ol.check_hypotheses(hopf3["lin"].periodic_lq())
     assert np.max(np.abs(rep.open_loop_multipliers)) > 1.5
     assert rep.ok
+
+
+def test_weights_decades_apart_are_named_before_any_integration():
+    """Q = 1e12, R = 1e-12: the segments a growth of sqrt(|Q| |Rbar|) ~ 1e12 per unit time would need are not
+    attempted; the weights' scale is named (InvalidCostError), at once."""
+    from orbitlib.errors import InvalidCostError
+
+    lq = PeriodicLQ.from_callables(np.diag([0.3, -1.0]), np.array([[0.0], [1.0]]), 1e12 * np.eye(2), [[1e-12]], 2.0)
+    with pytest.raises(InvalidCostError, match="weights' scale"):
+        ol.check_hypotheses(lq)
