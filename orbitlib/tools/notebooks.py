@@ -48,6 +48,11 @@ class NotebookRun:
     seconds: float
 
 
+#: Seconds one cell may run before it counts as hung. Notebook 08's table cell computes both tables' laminations
+#: (several minutes on a quiet machine) and took more than 600 s in a CI run with the other test worker busy.
+CELL_TIMEOUT = 1200
+
+
 def _source(cell) -> str:
     src = cell["source"]
     return src if isinstance(src, str) else "".join(src)
@@ -165,7 +170,7 @@ def _reuse(source: Path, out_dir: Path) -> NotebookRun | None:
     return NotebookRun(source, out, meta["key"], False, float(meta.get("seconds", 0.0)))
 
 
-def execute_notebook(source, out_dir, *, timeout: int = 600, force: bool = False) -> NotebookRun:
+def execute_notebook(source, out_dir, *, timeout: int = CELL_TIMEOUT, force: bool = False) -> NotebookRun:
     """Execute ``source`` into ``out_dir`` unless an executed copy with the same key is there.
 
     Parameters
@@ -243,7 +248,7 @@ def _execute(source: Path, out_dir: Path, timeout: int) -> NotebookRun:
     return NotebookRun(source, out, key, True, seconds)
 
 
-def execute_notebooks(sources, out_dir, *, jobs: int = 2, timeout: int = 600) -> list[NotebookRun]:
+def execute_notebooks(sources, out_dir, *, jobs: int = 2, timeout: int = CELL_TIMEOUT) -> list[NotebookRun]:
     """:func:`execute_notebook` for every source, ``jobs`` at a time; raises the first failure after all ran.
 
     Parameters
@@ -307,7 +312,7 @@ def main(argv=None) -> int:
     parser.add_argument("notebooks", nargs="+")
     parser.add_argument("--out", required=True, help="folder of the executed copies (book/notebooks)")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--timeout", type=int, default=600)
+    parser.add_argument("--timeout", type=int, default=CELL_TIMEOUT)
     args = parser.parse_args(argv)
     try:
         runs = execute_notebooks(args.notebooks, args.out, jobs=args.jobs, timeout=args.timeout)
