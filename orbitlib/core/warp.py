@@ -421,7 +421,7 @@ class WarpedInterpolant:
         return self.series.casadi(s, derivative=1) * self.warp.casadi_ds(t)
 
     def tail_ratio(self) -> float:
-        """The resolution check of the series in ``s`` (:meth:`PeriodicInterpolant.tail_ratio`).
+        """The resolution check of the series in ``s`` (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.tail_ratio`).
 
         Returns
         -------
