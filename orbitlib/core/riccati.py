@@ -27,7 +27,7 @@ from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices
-from .warp import PeriodWarp, WarpedInterpolant, rate_warp, segments_for_growth
+from .warp import PeriodWarp, WarpedInterpolant, rate_profile, rate_warp, segments_for_growth
 
 __all__ = [
     "PeriodicLQ",
@@ -528,11 +528,12 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     """
     k = lq.k
     T = lq.period
-    N = min(segments_for_growth(lq.Ham_fn, T, int(segments or 65)), max_segments)  # no segment growing too much
+    profile = rate_profile(lq.Ham_fn, T)  # once, for the segment count (no segment growing too much) and the warp
+    N = min(segments_for_growth(lq.Ham_fn, T, int(segments or 65), profile=profile), max_segments)
     if N % 2 == 0:
         N += 1 if N < max_segments else -1
     lq.check_integrable(max(N, max_segments), "solve_periodic_riccati")
-    warp = rate_warp(lq.Ham_fn, T)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
+    warp = rate_warp(lq.Ham_fn, T, profile=profile)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
     previous = np.inf
     while True:
         tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N))

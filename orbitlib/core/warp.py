@@ -84,7 +84,8 @@ def _rates(matrix: ca.Function, t: np.ndarray) -> np.ndarray:
     return np.max(np.abs(np.linalg.eigvals(M)), axis=1)
 
 
-def segments_for_growth(matrix: ca.Function, period: float, segments: int, samples: int = 4096) -> int:
+def segments_for_growth(matrix: ca.Function, period: float, segments: int, samples: int = 4096,
+                        profile: tuple[np.ndarray, np.ndarray] | None = None) -> int:
     """``segments``, or more so that no segment of equal length grows by more than ``exp(SEGMENT_GROWTH)`` on average.
 
     CVODES integrates a variational equation segment by segment from the identity; over a segment in which
@@ -101,6 +102,8 @@ def segments_for_growth(matrix: ca.Function, period: float, segments: int, sampl
         The requested number of segments.
     samples : int, optional
         Sample times of the rate profile.
+    profile : tuple of numpy.ndarray or None, optional
+        The :func:`rate_profile` of ``matrix`` when already computed (None: computed here).
 
     Returns
     -------
@@ -112,7 +115,7 @@ def segments_for_growth(matrix: ca.Function, period: float, segments: int, sampl
     InvalidSystemError
         ``M(t)`` is not finite at a sample time.
     """
-    _, rho = rate_profile(matrix, period, samples)
+    _, rho = profile if profile is not None else rate_profile(matrix, period, samples)
     return max(int(segments), int(np.ceil(float(np.mean(rho)) * period / SEGMENT_GROWTH)))
 
 
@@ -286,7 +289,8 @@ class PeriodWarp:
         return out
 
 
-def rate_warp(matrix: ca.Function, period: float, samples: int = 4096) -> PeriodWarp:
+def rate_warp(matrix: ca.Function, period: float, samples: int = 4096,
+              profile: tuple[np.ndarray, np.ndarray] | None = None) -> PeriodWarp:
     """The warp whose kernels sit on the peaks of the rate of ``M(t)`` above :data:`RATE_PEAK` times its median.
 
     Each run of samples above that level (runs closer than a kernel's width merged) gives one kernel at its largest
@@ -301,6 +305,8 @@ def rate_warp(matrix: ca.Function, period: float, samples: int = 4096) -> Period
         The period ``T``.
     samples : int, optional
         Sample times of the rate profile.
+    profile : tuple of numpy.ndarray or None, optional
+        The :func:`rate_profile` of ``matrix`` when already computed (None: computed here).
 
     Returns
     -------
@@ -312,7 +318,8 @@ def rate_warp(matrix: ca.Function, period: float, samples: int = 4096) -> Period
     InvalidSystemError
         ``M(t)`` is not finite at a sample time.
     """
-    t, rho = rate_profile(matrix, period, samples)
+    t, rho = profile if profile is not None else rate_profile(matrix, period, samples)
+    samples = t.size
     level = RATE_PEAK * float(np.median(rho))
     above = np.flatnonzero(rho > level)
     if level <= 0 or above.size == 0:
