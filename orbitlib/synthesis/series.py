@@ -65,6 +65,12 @@ from .polynomials import MonomialBasis, monomial_basis
 
 __all__ = ["SeriesCertificate", "SeriesSolution", "solve_series"]
 
+#: Within ``max |xa_i|`` below this a state counts as on the orbit, where :meth:`SeriesSolution.relative_hje_residual`
+#: is 0: ``H`` and ``l`` vanish there together and their ratio is the orbit's and the rounding's noise.
+ON_ORBIT = 1e-12
+#: The relative rounding of ``F(x)`` in :meth:`SeriesSolution.hje_noise_floor`.
+HJE_ROUNDING = 1e-14
+
 #: Largest degree accepted by :func:`solve_series` (bounds the work; ``binom(n-2+d, d)`` coefficients per degree).
 MAX_DEGREE = 12
 
@@ -522,10 +528,18 @@ class SeriesSolution:
         return float(H[0]) if single else H
 
     def relative_hje_residual(self, x) -> float:
-        """``|H(x, dV/dx)|`` relative to the running cost ``l(x, u(x))`` at one state (eq. (6) [HJE_newCordinate]).
+        """``|H(x, dV/dx)|`` above its noise floor, relative to ``l(x, u(x))`` (eq. (6) [HJE_newCordinate]).
 
         On the stable manifold ``H = 0`` while its terms are of the size of ``l``; a relative residual of order 1
         means the truncated series no longer describes ``L`` there.
+
+        The floor is the computed orbit's defect. Lemma 1 has ``F(x0, 0) = (1, 0)``; the tabled orbit and frame
+        meet it to ``d(x0) = F(x0, 0) - (1, 0)``, about 1e-12. That defect enters ``H`` as the degree-1 term
+        ``p . d``, which no term of the series (degree >= 2) can cancel. Near the orbit it dominates: for Van der Pol,
+        ``|H| = 5e-22`` against ``l = 5e-21`` at ``|xa| = 1e-10``, so a closed loop converging to the orbit would find
+        the series "untrusted" there. So ``|p| (|d(x0)| + 1e-14 |F(x)|)`` is subtracted from ``|H|`` before dividing
+        (the second term is the rounding of ``F`` itself). The floor is a bound, never an estimate with a sign, and
+        far from the orbit it is negligible against ``l``.
 
         Parameters
         ----------
@@ -535,18 +549,41 @@ class SeriesSolution:
         Returns
         -------
         float
-            ``|H| / l`` (``inf`` where ``l = 0`` and ``H != 0``, ``0`` where both vanish).
+            ``max(|H| - floor, 0) / l`` (``inf`` where ``l = 0`` and ``H`` exceeds the floor, ``0`` where both vanish).
         """
         X, _ = self._prepare(x)
         if X.shape[0] != 1 or not np.all(np.isfinite(X)):
             raise SeriesInputError(f"one finite state of n = {self.n} entries is needed, got {np.asarray(x)!r}")
-        if np.max(np.abs(X[0, 1:])) <= 1e-12:  # on the orbit H and l vanish together (their ratio is rounding)
+        if np.max(np.abs(X[0, 1:])) <= ON_ORBIT:  # on the orbit H and l vanish together (their ratio is rounding)
             return 0.0
         H = abs(float(self.hje_residual(X[0])))
         ell = self.problem.stage_cost(X[0], self.feedback(X[0]))
         if not np.isfinite(H):
             return float("inf")
-        return H / ell if ell > 0 else (0.0 if H == 0 else float("inf"))
+        excess = max(H - self.hje_noise_floor(X[0]), 0.0)
+        return excess / ell if ell > 0 else (0.0 if excess == 0 else float("inf"))
+
+    def hje_noise_floor(self, x) -> float:
+        """The part of ``|H(x, dV/dx)|`` the series cannot resolve: ``|p| (|F(x0, 0) - (1, 0)| + 1e-14 |F(x)|)``.
+
+        The orbit's defect from Lemma 1 (``F(x0, 0) = (1, 0)``) times the costate, plus the rounding of ``F``
+        (:meth:`relative_hje_residual`).
+
+        Parameters
+        ----------
+        x : array_like
+            One transverse state, shape ``(n,)``.
+
+        Returns
+        -------
+        float
+            The floor.
+        """
+        x = np.asarray(x, dtype=float).reshape(-1)
+        drift = self.problem.system.drift
+        defect = drift(np.r_[x[0], np.zeros(self.n - 1)]) - np.eye(self.n)[0]
+        p = np.asarray(self.gradient(x), dtype=float)
+        return float(np.linalg.norm(p) * (np.linalg.norm(defect) + HJE_ROUNDING * np.linalg.norm(drift(x))))
 
     def trusted_at(self, x, rtol: float = 0.1) -> str | None:
         """Why the series feedback is not trusted at ``x`` (``None`` where it is): a relative HJE residual above ``rtol``.

@@ -237,3 +237,26 @@ def test_errors():
         sol.V(np.zeros(4))
     with pytest.raises(OrbitlibError):
         sol.truncated(4)
+
+
+def test_the_relative_residual_excludes_the_orbits_defect():
+    """Near the orbit |H| is the computed orbit's defect F(x0, 0) - (1, 0) times the costate (linear in xa), which no
+    series term can cancel: without the floor a converging closed loop would meet an "untrusted" band at |xa| ~ 1e-10
+    (Van der Pol: |H| / l = 0.1 there). With it the series is trusted all the way in, and far out unchanged."""
+    system = examples.van_der_pol_system()
+    frame = ol.hale_frame(ol.find_periodic_orbit(system, [2.0, 0.0], 6.6))
+    problem = ol.OrbitalProblem(ol.transverse_system(system, frame), ol.QuadraticCost([[1.0]], [[1.0]]))
+    series = solve_series(problem, _pre(problem), degree=4)
+    drift = problem.system.drift
+    for x0 in np.linspace(0.0, problem.period, 5, endpoint=False):
+        defect = drift(np.r_[x0, 0.0]) - [1.0, 0.0]
+        x = np.r_[x0, 1e-10]
+        p = series.gradient(x)
+        assert abs(series.hje_residual(x) - p @ defect) < 1e-3 * abs(p @ defect) + 1e-30  # H is the defect's term
+        assert series.hje_noise_floor(x) >= abs(series.hje_residual(x))
+        for xa in (1e-11, 1e-10, 1e-9, 1e-7):
+            assert series.trusted_at(np.r_[x0, xa]) is None
+        far = np.r_[x0, 0.3]
+        H, ell = abs(series.hje_residual(far)), problem.stage_cost(far, series.feedback(far))
+        assert series.hje_noise_floor(far) < 1e-6 * H
+        assert series.relative_hje_residual(far) == pytest.approx(H / ell, rel=1e-6)
