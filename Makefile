@@ -109,6 +109,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/your_own_system.py
 	$(PY) benchmarks/feedback_any_n.py
 	$(PY) benchmarks/hybrid.py
+	$(PY) benchmarks/controller.py
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

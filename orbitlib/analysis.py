@@ -145,11 +145,19 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
 
 
 EXPORT_NAME = "orbit_feedback"
-EXPORT_FILES = tuple(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h"))  # what _export writes
+CONTROLLER_NAME = "orbit_controller"
+EXPORT_FILES = (*(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h")),
+                *(f"{CONTROLLER_NAME}{ext}" for ext in (".h", ".c", "_data.h", "_model.c", "_model.h", "_sim.c")))
+"""What :func:`_export` writes: the feedback of x and the controller of z."""
 
 
-def _export(problem, sol, series, degree: int, directory) -> dict:
-    """The series feedback (eq. (6) [HJE_newCordinate], Theorem 3) as a CasADi Function and generated C code."""
+def _export(frame, problem, sol, series, degree: int, directory) -> dict:
+    """The series feedback (eq. (6) [HJE_newCordinate], Theorem 3) as a CasADi Function and generated C code of the
+    transverse state ``x``, and as the deployable controller ``u = feedback(z)`` of the measured state
+    (:func:`~orbitlib.synthesis.controller.export_controller`, checked against Python where gcc is found)."""
+    import shutil
+
+    from .synthesis.controller import export_controller
     from .synthesis.series import solve_series
     from .tools.codegen import export_feedback
 
@@ -157,9 +165,15 @@ def _export(problem, sol, series, degree: int, directory) -> dict:
     ex = export_feedback(series.casadi_feedback(), directory, name=EXPORT_NAME,
                          doc=f"u = k(x): the degree-{degree} series feedback in transverse coordinates "
                              f"x = (x0, xa) of Hale's frame, n = {problem.n}, m = {problem.m}")
+    gcc = shutil.which("gcc") is not None
+    controller = export_controller(directory, frame, problem, sol, series=series, name=CONTROLLER_NAME, check=gcc,
+                                   description=f"{problem.system.name}: the degree-{degree} series feedback, "
+                                               f"n = {problem.n}, m = {problem.m}").as_dict()
+    if not gcc:
+        controller["check"] = "not run: no C compiler (gcc) on the PATH"
     return {"method": "series", "degree": degree, "input": "x = (x0, xa), transverse coordinates",
-            "files": [str(ex.serialized), str(ex.source), str(ex.header), str(ex.loop_header)]}
-
+            "files": [str(ex.serialized), str(ex.source), str(ex.header), str(ex.loop_header)],
+            "controller": controller}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -410,8 +424,8 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
                                                            compare_from, feedback, degree)
         if export_dir is not None:
             with clock("export"):
-                parts["exported"] = _export(parts["problem"], parts["riccati"], parts.get("series"), degree,
-                                            export_dir)
+                parts["exported"] = _export(parts["frame"], parts["problem"], parts["riccati"], parts.get("series"),
+                                            degree, export_dir)
     except OrbitlibError as exc:
         exc.partial = _as_dict(parts)
         raise

@@ -189,7 +189,8 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
     degree : int, optional
         Degree of the series.
     export_dir : path-like, optional
-        Write the series feedback there as a CasADi Function and C code (:func:`orbitlib.tools.codegen.export_feedback`).
+        Write the series feedback there as a CasADi Function and C code (:func:`orbitlib.tools.codegen.export_feedback`)
+        and as the C controller of the measured state (:func:`orbitlib.synthesis.controller.export_controller`).
 
     segments : int, optional
         Segments of the monodromy and of the hypotheses' variational equations (``--segments``).
@@ -260,6 +261,15 @@ def _summary(res: dict) -> str:
                 if "J_nonlinear_feedback" in c else f" ({c['J_optimal_reason']})" if "J_optimal_reason" in c else ""
             lines.append(f"  costs from z = {c['z0']}: linear {show(c.get('J_linear'))}, optimal "
                          f"{show(c.get('J_optimal'))}{tail}")
+    ex = res.get("exported_feedback")
+    if ex:
+        ctl = ex.get("controller", {})
+        check = ctl.get("check")
+        how = (f"checked against Python at {check['states']} states, cold and warm, coordinates to "
+               f"{check['max_coordinates_error']:.0e}, u to {check['max_input_error']:.0e}" if isinstance(check, dict)
+               else check or "unchecked")
+        lines.append(f"  exported: u(x) in {Path(ex['files'][1]).name}; the controller u = feedback(z) in "
+                     f"{ctl.get('name', '?')}.c ({how}); build: {ctl.get('build', '')}")
     return "\n".join(lines)
 
 
@@ -389,7 +399,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--transient", type=float, default=0.0, metavar="PERIODS",
                    help="guessed periods to integrate before the orbit search, to fall onto a stable cycle (default 0)")
     p.add_argument("--export-feedback", metavar="DIR",
-                   help="write the series feedback as a CasADi Function and C code with a control-loop header")
+                   help="write the series feedback: u(x) as a CasADi Function and C code, and the deployable C "
+                        "controller u = feedback(z) of the measured state (phase search, Hale's coordinates, status "
+                        "codes; orbit_controller.h documents it)")
     return parser
 
 

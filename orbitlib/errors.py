@@ -25,6 +25,7 @@ __all__ = [
     "ZenoError",
     "SingularResetError",
     "CompilationError",
+    "ControllerExportError",
     "ShootingError",
     "ContinuationError",
     "OutsideRegionError",
@@ -131,6 +132,12 @@ class IpoptError(OrbitlibError):
 class CompilationError(OrbitlibError):
     """Exported C code could not be compiled or loaded (no compiler, a compiler error or timeout, a library that
     does not load)."""
+
+
+class ControllerExportError(OrbitlibError):
+    """The deployable controller ``u = feedback(z)`` cannot be exported for these inputs (no Hale frame, a problem
+    built on another frame, a gain that its table does not resolve), or its compiled C does not reproduce the Python
+    coordinates and feedback at the check states."""
 
 
 class ShootingError(OrbitlibError):

@@ -1,7 +1,7 @@
 """Systems the paper does not treat: a gallery for tests, notebooks and the command line.
 
-* :mod:`~orbitlib.examples.gallery`: the Rayleigh oscillator (a stable limit cycle, numerically computed Hale
-  frame), a 3-state system with a stable planar limit cycle and an open-loop unstable, controllable third direction
+* :mod:`~orbitlib.examples.gallery`: the Rayleigh and Van der Pol oscillators (stable limit cycles, numerically
+  computed Hale frames), a 3-state system with a stable planar limit cycle and an open-loop unstable, controllable third direction
   (closed-form Hale frame), the same with a fourth, stable direction (n = 4), and an n = 2 problem whose value
   function is known in closed form;
 * :mod:`~orbitlib.examples.cartpole`: the cart-pole (n = 4, m = 1, underactuated) with its pendulum swinging at a
@@ -17,10 +17,10 @@ own examples (mass-spring, satellite) are in :mod:`orbitlib.paper.systems`.
 from .cartpole import (CARTPOLE_PARAMETERS, cartpole_center_of_mass, cartpole_energy, cartpole_lamination,
                        cartpole_momentum, cartpole_orbit, cartpole_problem, cartpole_system)
 from .gallery import (cubic_value_problem, hopf3_problem, hopf4_problem, hopf4_system, hopf_unstable_direction_system,
-                      rayleigh_system)
+                      rayleigh_system, van_der_pol_system)
 from .walkers import compass_gait, rimless_wheel, rimless_wheel_reference
 
-__all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
+__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
            "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
            "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination", "rimless_wheel",
            "rimless_wheel_reference", "compass_gait"]

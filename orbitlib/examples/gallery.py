@@ -1,6 +1,7 @@
 """A gallery of systems the paper does not treat, with closed-form or numerically computed Hale frames.
 
 * :func:`rayleigh_system`: the Rayleigh oscillator (a stable limit cycle, numerically computed Hale frame);
+* :func:`van_der_pol_system`: the Van der Pol oscillator, the same in position form (``examples/vanderpol.py``);
 * :func:`hopf_unstable_direction_system` and :func:`hopf3_problem`: a 3-state system with a stable planar limit
   cycle and an open-loop unstable, controllable third direction (closed-form Hale frame);
 * :func:`hopf4_system` and :func:`hopf4_problem`: the same with a fourth, stable direction (n = 4);
@@ -15,7 +16,7 @@ import numpy as np
 from ..core.problem import OrbitalProblem, QuadraticCost
 from ..core.system import ControlSystem, TransverseSystem
 
-__all__ = ["rayleigh_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
+__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
            "cubic_value_problem"]
 
 TWO_PI = 2.0 * np.pi
@@ -36,6 +37,23 @@ def rayleigh_system(mu: float = 1.0) -> ControlSystem:
     """
     return ControlSystem(lambda z: [z[1], -z[0] + mu * (1 - z[1] ** 2) * z[1]], lambda z: [[0.0], [1.0]], 2, 1,
                          f"Rayleigh (mu={mu:g})")
+
+
+def van_der_pol_system(mu: float = 1.0) -> ControlSystem:
+    """Van der Pol oscillator ``z1' = z2``, ``z2' = (1 - z1^2) mu z2 - z1 + u`` (its limit cycle passes near (2, 0)).
+
+    Parameters
+    ----------
+    mu : float, optional
+        The damping parameter (``mu > 0``: a stable limit cycle; the period is about 6.66 at ``mu = 1``).
+
+    Returns
+    -------
+    ControlSystem
+        ``z' = f(z) + g(z) u`` with ``n = 2``, ``m = 1``.
+    """
+    return ControlSystem(lambda z: [z[1], mu * (1 - z[0] ** 2) * z[1] - z[0]], lambda z: [[0.0], [1.0]], 2, 1,
+                         f"Van der Pol (mu={mu:g})")
 
 
 def hopf_unstable_direction_system(a: float = 0.3, c: float = 0.5) -> ControlSystem:

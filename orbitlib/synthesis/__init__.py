@@ -6,6 +6,8 @@
 * :mod:`~orbitlib.synthesis.feedback`: the feedback ``u(x) = ubar(x, xi(x))`` of Theorem 3 and the HJE residual
 * :mod:`~orbitlib.synthesis.polynomials`, :mod:`~orbitlib.synthesis.series`: the periodic power-series solution of the
   HJE (eq. (6) [HJE_newCordinate]) over truncated polynomial algebra
+* :mod:`~orbitlib.synthesis.controller`: the feedback as deployable C of the measured state ``z`` (phase search,
+  Hale's coordinates, status codes), compiled and checked against Python
 
 The cost-to-go by shooting on the Hamiltonian system, a second route to the optimum, is an optimal-control tool:
 :mod:`orbitlib.control.shooting`.

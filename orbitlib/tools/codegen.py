@@ -25,7 +25,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["ExportedFeedback", "export_feedback", "CompiledFeedback", "compile_exported"]
+__all__ = ["ExportedFeedback", "export_feedback", "CompiledFeedback", "compile_exported", "build_shared_library"]
 
 
 @dataclass(frozen=True)
@@ -215,38 +215,88 @@ def compile_exported(exported: ExportedFeedback, *, compiler: str | None = None,
         No compiler is found, the compiler fails (its error output is in the message) or exceeds ``timeout``, or the
         library cannot be loaded.
     """
-    from ..errors import CompilationError, InvalidSettingsError
+    from ..errors import InvalidSettingsError
 
     if not isinstance(exported, ExportedFeedback):
         raise InvalidSettingsError(f"compile_exported needs the ExportedFeedback of export_feedback, got "
                                    f"{type(exported).__name__}")
-    if not (np.isfinite(timeout) and timeout > 0):
-        raise InvalidSettingsError(f"compile_exported: timeout must be a positive number of seconds, got {timeout!r}")
-    cc = shutil.which(compiler or "gcc")
-    if cc is None:
-        raise CompilationError(f"compile_exported: no C compiler {compiler or 'gcc'!r} on the PATH; install gcc "
-                                   "or name a compiler with compiler=...")
     name, directory = exported.name, exported.source.parent
     wrapper = directory / f"{name}_ctypes.c"
     wrapper.write_text(_CTYPES_WRAPPER.format(name=name))
-    flags = [str(f) for f in flags]
-    digest = hashlib.sha256("\0".join([cc, *flags, *(p.read_text() for p in (wrapper, exported.source, exported.header,
-                                                                             exported.loop_header))]).encode())
-    library = directory / f"{name}_{digest.hexdigest()[:12]}.so"
-    cmd = [cc, *flags, "-shared", "-fPIC", "-o", library.name, wrapper.name, exported.source.name, "-lm"]
-    try:
-        proc = subprocess.run(cmd, cwd=directory, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        raise CompilationError(f"compile_exported: {' '.join(cmd)} did not finish within {timeout:g} s; raise "
-                                   "timeout or compile with lower optimization (-O0)") from exc
-    if proc.returncode != 0:
-        raise CompilationError(f"compile_exported: {' '.join(cmd)} failed with status {proc.returncode}:\n"
-                                   f"{proc.stderr.strip()}")
-    try:
-        lib = ctypes.CDLL(str(library.resolve()))
-    except OSError as exc:
-        raise CompilationError(f"compile_exported: cannot load {library}: {exc}") from exc
+    library, lib = build_shared_library(directory, (wrapper, exported.source), name, compiler=compiler, flags=flags,
+                                        timeout=timeout, depends=(exported.header, exported.loop_header),
+                                        caller="compile_exported")
     fn = getattr(lib, f"{name}_ctypes_eval")
     fn.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_double)]
     fn.restype = ctypes.c_int
     return CompiledFeedback(name, library, exported.n_in, exported.n_out, fn)
+
+
+def build_shared_library(directory, sources: Sequence, stem: str, *, compiler: str | None = None,
+                         flags: Sequence[str] = ("-O0",), timeout: float = 300.0, depends: Sequence = (),
+                         caller: str = "build_shared_library") -> tuple[Path, ctypes.CDLL]:
+    """Compile C ``sources`` (in ``directory``) into ``<stem>_<hash>.so`` there and load it with ``ctypes``.
+
+    The hash is that of the sources, the headers in ``depends`` and the command: a library of the same path loaded
+    before would otherwise be reused by the loader. The library stays loaded in the process.
+
+    Parameters
+    ----------
+    directory : path-like
+        The folder of the sources; the library is written there.
+    sources : sequence of path-like
+        The C files (paths inside ``directory``).
+    stem : str
+        The library's base name.
+    compiler : str, optional
+        The C compiler (default: ``gcc`` on the ``PATH``).
+    flags : sequence of str, optional
+        Extra compiler flags.
+    timeout : float, optional
+        Seconds the compiler may take before it is stopped.
+    depends : sequence of path-like, optional
+        Headers whose text enters the hash.
+    caller : str, optional
+        The public function named in error messages.
+
+    Returns
+    -------
+    tuple
+        ``(library path, ctypes.CDLL)``.
+
+    Raises
+    ------
+    InvalidSettingsError
+        ``timeout`` is not a positive number.
+    CompilationError
+        No compiler is found, the compiler fails (its error output is in the message) or exceeds ``timeout``, or the
+        library cannot be loaded.
+    """
+    from ..errors import CompilationError, InvalidSettingsError
+
+    if not (np.isfinite(timeout) and timeout > 0):
+        raise InvalidSettingsError(f"{caller}: timeout must be a positive number of seconds, got {timeout!r}")
+    cc = shutil.which(compiler or "gcc")
+    if cc is None:
+        raise CompilationError(f"{caller}: no C compiler {compiler or 'gcc'!r} on the PATH; install gcc "
+                               "or name a compiler with compiler=...")
+    directory = Path(directory)
+    sources = [Path(p) for p in sources]
+    flags = [str(f) for f in flags]
+    texts = [Path(p).read_text() for p in (*sources, *depends)]
+    digest = hashlib.sha256("\0".join([cc, *flags, *texts]).encode())
+    library = directory / f"{stem}_{digest.hexdigest()[:12]}.so"
+    cmd = [cc, *flags, "-shared", "-fPIC", "-o", library.name, *(p.name for p in sources), "-lm"]
+    try:
+        proc = subprocess.run(cmd, cwd=directory, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        raise CompilationError(f"{caller}: {' '.join(cmd)} did not finish within {timeout:g} s; raise "
+                               "timeout or compile with lower optimization (-O0)") from exc
+    if proc.returncode != 0:
+        raise CompilationError(f"{caller}: {' '.join(cmd)} failed with status {proc.returncode}:\n"
+                               f"{proc.stderr.strip()}")
+    try:
+        lib = ctypes.CDLL(str(library.resolve()))
+    except OSError as exc:
+        raise CompilationError(f"{caller}: cannot load {library}: {exc}") from exc
+    return library, lib

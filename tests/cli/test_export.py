@@ -75,3 +75,9 @@ def test_cli_exports_the_feedback_for_a_four_state_system(tmp_path):
                                                                            for k in ("hje_residual_at_state", "relative_hje_residual_at_state")}}
     assert c["J_nonlinear_feedback"] <= c["J_linear"] and abs(c["feedback_vs_optimal"]) < 1e-3
     assert all(Path(f).exists() for f in res["exported_feedback"]["files"])
+    ctl = res["exported_feedback"]["controller"]  # the controller of the measured state z, checked when exported
+    assert ctl["input"] == "z, the plant's state" and ctl["method"] == "series" and ctl["degree"] == 4
+    assert all(Path(f).exists() for f in ctl["files"]) and "gcc -O2 -c orbit_controller.c" in ctl["build"]
+    if shutil.which("gcc"):
+        assert ctl["check"]["max_coordinates_error"] < 1e-12 and ctl["check"]["max_input_error"] < 1e-12
+
