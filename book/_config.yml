@@ -82,6 +82,7 @@ sphinx:
       - [py:class, "nbclient\\..*"]
       - [py:exc, "nbclient\\..*"]
       - [py:class, "pathlib\\..*"]
+      - [py:class, "ctypes\\..*"]
       # numpydoc type words
       - [py:class, "optional|array_like|array-like|callable|iterable|sequence|default.*|path-like|object|type"]
       - [py:class, "(tuple|list|dict|set) of .*"]

@@ -148,7 +148,7 @@ EXPORT_NAME = "orbit_feedback"
 CONTROLLER_NAME = "orbit_controller"
 EXPORT_FILES = (*(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h")),
                 *(f"{CONTROLLER_NAME}{ext}" for ext in (".h", ".c", "_data.h", "_model.c", "_model.h", "_sim.c")))
-"""What :func:`_export` writes: the feedback of x and the controller of z."""
+"""What ``_export`` writes: the feedback of x and the controller of z."""
 
 
 def _export(frame, problem, sol, series, degree: int, directory) -> dict:

@@ -127,7 +127,7 @@ class ExportedController:
 
     @property
     def sources(self) -> tuple[Path, Path]:
-        """The C files a control loop compiles: ``<name>.c`` and ``<name>_model.c``."""
+        """The C files a control loop compiles, ``<name>.c`` and ``<name>_model.c``."""
         return self.directory / f"{self.name}.c", self.directory / f"{self.name}_model.c"
 
     @property
