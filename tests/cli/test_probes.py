@@ -217,32 +217,38 @@ def test_an_optimum_above_a_feasible_cost_is_reported_unverified(monkeypatch, ra
 
 # --- Ctrl-C from the first instant, and a system file that exits --------------------------------------------------
 
-@functools.cache
-def _import_cpu_seconds() -> float:
-    """CPU seconds of ``import orbitlib.cli`` in a fresh interpreter on this machine (the second of two runs, so that
-    compiling the bytecode does not count): 0.5 s with compiled bytecode on the reference machine, 1 s without."""
-    code = "import os, orbitlib.cli; t = os.times(); print(t.user + t.system)"
+def _cpu_seconds_of(code: str) -> float:
+    """CPU seconds of ``python -c code`` up to its end, in a fresh interpreter (the second of two runs, so that
+    compiling the bytecode does not count)."""
+    code += "; import os; t = os.times(); print(t.user + t.system)"
     runs = [float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                                  timeout=120).stdout) for _ in range(2)]
     return runs[-1]
 
 
+@functools.cache
+def _start_up_and_imports() -> tuple[float, float]:
+    """CPU seconds of the interpreter's start-up and of ``import orbitlib.cli`` on this machine (0.04 s and 0.3-0.5 s
+    with compiled bytecode, 1 s without)."""
+    return _cpu_seconds_of("pass"), _cpu_seconds_of("import orbitlib.cli")
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.55, 0.8])
 def test_ctrl_c_during_the_imports_prints_one_line_and_exits_130(tmp_path, fraction):
-    """Ctrl-C while numpy, scipy and CasADi are imported: one line, status 130. The instants are fractions of the
-    imports' CPU time measured on this machine (fixed instants fell past the whole run where the bytecode is compiled
-    and the disk cache warm: the HOPF run then takes 0.8 s of CPU, and a signal in the interpreter's teardown meets
-    the default handler). They are measured in the process's own CPU time, so a loaded machine does not move them
-    before Python's start; the earliest lies past the interpreter's own start-up (its site module: 35 ms of CPU,
-    0.1 s seen on a loaded machine), before which no code of the package runs."""
+    """Ctrl-C while numpy, scipy and CasADi are imported: one line, status 130. The instants lie at fractions of the
+    imports measured on this machine, between the interpreter's own start-up (before which no code of the package
+    runs) and the end of the imports: fixed instants fell past the whole run where the bytecode is compiled and the
+    disk cache warm (the HOPF run then takes 0.8 s of CPU, and a signal in the interpreter's teardown meets the
+    default handler). They are measured in the process's own CPU time, so a loaded machine does not move them."""
     import signal
 
     from processes import wait_for_cpu_seconds
 
-    imports = _import_cpu_seconds()
-    cpu_seconds = fraction * imports
-    if cpu_seconds < 0.1:
-        pytest.skip(f"the imports take {imports:.2f} s of CPU here: no instant past the interpreter's start-up")
+    start_up, imports = _start_up_and_imports()
+    if imports - start_up < 0.05:
+        pytest.skip(f"the imports take {imports - start_up:.3f} s of CPU here: too short to place an instant in")
+    cpu_seconds = start_up + fraction * (imports - start_up)
+
     (tmp_path / "victim.py").write_text(HOPF)
     proc = subprocess.Popen([sys.executable, "-m", "orbitlib", "analyse", "victim.py", "--quiet"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
