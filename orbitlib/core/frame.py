@@ -142,6 +142,22 @@ class MovingFrame:
                 break
         return float(x0)
 
+    def Dpsi(self, x) -> np.ndarray:
+        """``Dpsi(x) = [gamma'(x0) + Z'(x0) xa, Z(x0)]``, the Jacobian of Hale's embedding (eq. (3) [def_trafo_Hale]).
+
+        Parameters
+        ----------
+        x : array_like
+            Moving coordinates ``(x0, xa)``, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(n, n)``.
+        """
+        x = np.asarray(x, dtype=float)
+        return np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
+
     def domain_value(self, x) -> float:
         """``det Dpsi(x) / det Dpsi(x0, 0)``: 1 on the orbit; the coordinates are singular where it reaches 0.
 
@@ -158,9 +174,7 @@ class MovingFrame:
             The ratio of the Jacobian determinants.
         """
         x = np.asarray(x, dtype=float)
-        D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
-        D0 = np.column_stack([self.gamma(x[0], 1), self.Z(x[0])])
-        return float(np.linalg.det(D) / np.linalg.det(D0))
+        return float(np.linalg.det(self.Dpsi(x)) / np.linalg.det(self.Dpsi(np.r_[x[0], np.zeros(self.n - 1)])))
 
     def to_x(self, z, *, tol: float = 1e-13, max_iter: int = 30, min_domain: float = 0.05) -> np.ndarray:
         """Inverse of :meth:`to_z` by nearest-point projection; phase in ``[0, T)``.
@@ -217,8 +231,7 @@ class MovingFrame:
             r = self.to_z(x) - z
             if np.max(np.abs(r)) < tol * max(1.0, np.max(np.abs(z))):
                 break
-            D = np.column_stack([self.gamma(x[0], 1) + self.Z(x[0], 1) @ x[1:], self.Z(x[0])])
-            x = x - np.linalg.solve(D, r)
+            x = x - np.linalg.solve(self.Dpsi(x), r)
         c = self.domain_value(x)
         if not c > min_domain:
             raise OutsideTubeError(

@@ -190,6 +190,21 @@ def test_nearest_point_projection_inverts_the_embedding_over_the_whole_period(ho
         assert abs(dphase) < 1e-10 and np.allclose(back[1:], xa, atol=1e-10)
 
 
+@pytest.mark.parametrize("case", ["rayleigh", "hopf3"])
+def test_Dpsi_is_the_jacobian_of_the_embedding(case, request):
+    """MovingFrame.Dpsi against central differences of to_z (step 1e-5: error ~1e-10), and det Dpsi(x0, 0) = |gamma'|
+    for an orthonormal frame normal to the orbit."""
+    fr = request.getfixturevalue(case)["frame"]
+    rng = np.random.default_rng(5)
+    h = 1e-5
+    for x0 in np.linspace(0, fr.period, 5, endpoint=False):
+        x = np.r_[x0, rng.uniform(-0.3, 0.3, size=fr.n - 1) * fr.tube_radius]
+        fd = np.column_stack([(fr.to_z(x + h * e) - fr.to_z(x - h * e)) / (2 * h) for e in np.eye(fr.n)])
+        assert np.max(np.abs(fr.Dpsi(x) - fd)) < 1e-8
+        on = np.r_[x0, np.zeros(fr.n - 1)]
+        assert abs(abs(np.linalg.det(fr.Dpsi(on))) - np.linalg.norm(fr.gamma(x0, 1))) < 1e-8
+
+
 def test_projection_raises_outside_the_tube(hopf3):
     fr = hopf3["frame"]
     with pytest.raises(OutsideTubeError, match="not unique"):
