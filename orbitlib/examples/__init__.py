@@ -20,7 +20,7 @@ from .gallery import (cubic_value_problem, hopf3_problem, hopf4_problem, hopf4_s
                       rayleigh_system, van_der_pol_system)
 from .walkers import compass_gait, rimless_wheel, rimless_wheel_reference
 
-__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
-           "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
+__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system",
+           "hopf4_problem", "cubic_value_problem", "CARTPOLE_PARAMETERS", "cartpole_system", "cartpole_energy", "cartpole_momentum",
            "cartpole_center_of_mass", "cartpole_orbit", "cartpole_problem", "cartpole_lamination", "rimless_wheel",
            "rimless_wheel_reference", "compass_gait"]

@@ -16,8 +16,8 @@ import numpy as np
 from ..core.problem import OrbitalProblem, QuadraticCost
 from ..core.system import ControlSystem, TransverseSystem
 
-__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system", "hopf4_problem",
-           "cubic_value_problem"]
+__all__ = ["rayleigh_system", "van_der_pol_system", "hopf_unstable_direction_system", "hopf3_problem", "hopf4_system",
+           "hopf4_problem", "cubic_value_problem"]
 
 TWO_PI = 2.0 * np.pi
 

@@ -77,6 +77,9 @@ MAX_GAIN_SAMPLES = 16385
 _NEWTON_TOL, _ACCEPT, _MAX_ITER, _BASINS, _POLISH = 1e-13, 1e-8, 30, 8, 3
 #: The coordinates are returned only if ``|psi(x) - z| < _POLISH_TOL max(1, |z|)`` after the polish (else status 2).
 _POLISH_TOL = 1e-10
+#: The tables of ``<name>_data.h`` (file-scope names of the generated C).
+_TABLES = frozenset({"gamma_a", "gamma_b", "gain_a", "gain_b", "scan_z", "R", "RINV", "Z_a", "Z_b", "V_a", "V_b",
+                     "V_exp"})
 _LANES, _BLOCK = 4, 8  # components per inner step of the C's Fourier sums; harmonics per block
 _TEMPLATES = ("controller.h", "controller.c", "controller_sim.c")
 
@@ -199,8 +202,7 @@ def _reserved_names() -> frozenset:
     folder = resources.files("orbitlib.synthesis").joinpath("c")
     code = "\n".join(folder.joinpath(t).read_text() for t in ("controller.c", "controller_sim.c"))
     own = re.findall(r"^static\s+[\w\s\*]*?\b(\w+)\s*\(", code, re.M) + re.findall(r"}\s*(\w+)\s*;", code)
-    tables = {"gamma_a", "gamma_b", "gain_a", "gain_b", "scan_z", "R", "RINV", "Z_a", "Z_b", "V_a", "V_b", "V_exp"}
-    return _C_WORDS | frozenset(own) | tables
+    return _C_WORDS | frozenset(own) | _TABLES
 
 
 def _check_same_coordinates(frame: MovingFrame, problem: OrbitalProblem) -> None:
@@ -210,9 +212,8 @@ def _check_same_coordinates(frame: MovingFrame, problem: OrbitalProblem) -> None
     for x0 in frame.period * np.array([0.1, 0.45, 0.8]):
         xa = 0.2 * frame.tube_radius * rng.normal(size=frame.n - 1) / np.sqrt(frame.n - 1)
         x = np.r_[x0, xa]
-        D = np.column_stack([frame.gamma(x0, 1) + frame.Z(x0, 1) @ xa, frame.Z(x0)])
         z = frame.to_z(x)
-        G = np.linalg.solve(D, system.input_matrix(z).reshape(frame.n, -1))
+        G = np.linalg.solve(frame.Dpsi(x), system.input_matrix(z).reshape(frame.n, -1))
         G_problem = problem.system.input_matrix(x).reshape(frame.n, -1)
         if np.max(np.abs(G - G_problem)) > 1e-8 * max(1.0, np.max(np.abs(G))):
             raise ControllerExportError("the problem's transverse system is not the system of this frame in Hale's "
@@ -258,6 +259,7 @@ def _gain_table(riccati: PeriodicRiccatiSolution) -> tuple[PeriodicInterpolant, 
 
 
 def _array(name: str, values, ctype: str = "double") -> str:
+    assert name in _TABLES, name  # the names a controller may not take (_reserved_names)
     flat = np.asarray(values).ravel()
     fmt = (lambda v: repr(float(v))) if ctype == "double" else (lambda v: str(int(v)))
     rows = [", ".join(fmt(v) for v in flat[i:i + 6]) for i in range(0, flat.size, 6)]
