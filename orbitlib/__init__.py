@@ -52,6 +52,7 @@ from .synthesis.continuation import InvariantCircle, OrbitFamily, continue_famil
 from .synthesis.nhim import NHIMSplitting, nhim_splitting
 from .synthesis.lamination import Lamination, LaminationRegion, LaminationSettings, compute_lamination
 from .synthesis.feedback import LaminationFeedback, hje_residual, lamination_feedback
+from .synthesis.hybrid_series import HybridSeriesSolution, solve_hybrid_series
 from .synthesis.series import SeriesSolution, solve_series
 from .control.shooting import ShootingSolution, cost_to_go_by_shooting
 from .control.plant import Plant
@@ -71,7 +72,8 @@ __all__ = [
     "PeriodicRiccatiSolution", "solve_periodic_riccati", "HypothesisReport", "check_hypotheses",
     # hybrid orbits (impacts)
     "HybridSystem", "HybridOrbit", "find_hybrid_orbit", "saltation_matrix", "poincare_multipliers",
-    "HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati",
+    "HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "HybridSeriesSolution",
+    "solve_hybrid_series",
     # synthesis
     "InvariantCircle", "OrbitFamily", "continue_family", "invariant_circle", "NHIMSplitting", "nhim_splitting",
     "Lamination", "LaminationRegion", "LaminationSettings", "compute_lamination", "LaminationFeedback",

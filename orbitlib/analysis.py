@@ -23,7 +23,7 @@ import numpy as np
 from .control.collocation import OCPSettings
 from .core.integrate import DEFAULT_RTOL
 from .core.hybrid import multiplier_distance
-from .errors import IntegrationError, OrbitlibError
+from .errors import IntegrationError, InvalidSettingsError, OrbitlibError
 
 __all__ = ["SystemAnalysis", "HybridAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
 
@@ -390,9 +390,12 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
 
     if isinstance(system, HybridSystem):
         _no_hybrid_options(continuation=continuation, export_dir=export_dir, transient=transient or None)
+        if feedback != "series":
+            raise InvalidSettingsError(f"feedback={feedback!r}: a hybrid system's nonlinear feedback is the series "
+                                       "across impacts (feedback='series')")
         return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
                                progress=progress, progress_file=progress_file, on_stage=on_stage,
-                               compare_from=compare_from)
+                               compare_from=compare_from, degree=degree)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
     clock = _StageClock(len(STAGES), progress, progress_file or sys.stderr, on_stage)
@@ -437,7 +440,6 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
 
 def _no_hybrid_options(**options) -> None:
     """:class:`~orbitlib.errors.InvalidSettingsError` for the options a hybrid system does not take yet."""
-    from .errors import InvalidSettingsError
 
     given = sorted(k for k, v in options.items() if v is not None and v is not False)
     if given:
@@ -569,10 +571,12 @@ def _check_three_ways(orbit, fd, transverse) -> None:
             "segments or a tighter rtol")
 
 
-def _hybrid_costs(system, riccati, z_start) -> dict:
+def _hybrid_costs(system, riccati, z_start, degree: int = 4) -> dict:
     """``J_linear``: the linear feedback of the hybrid Riccati solution in closed loop on the nonlinear hybrid system
     from ``z_start``, every impact located; ``J_optimal``: the certified multi-phase collocation with free impact
-    times (:func:`~orbitlib.control.hybrid_collocation.certified_hybrid_optimum`), in the same cost."""
+    times (:func:`~orbitlib.control.hybrid_collocation.certified_hybrid_optimum`); ``J_nonlinear_feedback``: the
+    series feedback across impacts (:func:`~orbitlib.synthesis.hybrid_series.solve_hybrid_series`) in the same
+    closed loop; all in the same cost."""
     from .control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
 
     fb = hybrid_linear_feedback(riccati)
@@ -585,6 +589,42 @@ def _hybrid_costs(system, riccati, z_start) -> dict:
         out["error"] = (f"the linear hybrid closed loop did not return to the gait within {HYBRID_MAX_STEPS} steps "
                         f"({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
     out.update(_hybrid_optimum_dict(system, fb, z_start, xa, out["J_linear"]))
+    out.update(_hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree, out))
+    return out
+
+
+def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs: dict) -> dict:
+    """The JSON of ``J_nonlinear_feedback`` on a hybrid orbit: the series feedback across impacts in closed loop
+    (every impact located, counted), its certificate, ``feedback_vs_optimal`` and the share of the linear feedback's
+    excess cost it recovers (``gain_captured``); a failure is reported as ``J_nonlinear_feedback_error``."""
+    from .control.hybrid_loop import simulate_hybrid_feedback
+    from .synthesis.hybrid_series import solve_hybrid_series
+
+    try:
+        series = solve_hybrid_series(riccati, degree)
+    except OrbitlibError as exc:
+        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}
+    cert = series.certificate
+    H, l = series.hje_residual(t, xa)
+    info = {"method": "series across impacts", "degree": int(degree),
+            "order_residuals": list(cert.order_residuals), "jump_residuals": list(cert.jump_residuals),
+            "chebyshev_nodes": cert.nodes, "seconds": cert.seconds,
+            "relative_hje_residual_at_state": abs(H) / l if l > 0 else 0.0}
+    loop = simulate_hybrid_feedback(system, series, z_start, HYBRID_MAX_STEPS, gait=fb, converged=HYBRID_CONVERGED,
+                                    rtol=1e-10)
+    ok = not loop.fell and loop.distances[-1] <= 1e-6
+    out = {"J_nonlinear_feedback": float(loop.cost) if ok else None, "nonlinear_feedback": info,
+           "nonlinear_impacts": loop.steps}
+    if not ok:
+        out["J_nonlinear_feedback_error"] = (f"the series feedback's closed loop did not return to the gait within "
+                                             f"{HYBRID_MAX_STEPS} steps ({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
+        return out
+    J_opt, J_lin = costs.get("J_optimal"), costs.get("J_linear")
+    if costs.get("J_optimal_verified") and J_opt and costs.get("linear_vs_optimal") is not None:
+        out["feedback_vs_optimal"] = float(loop.cost / J_opt - 1.0)
+        out["gain_captured"] = float((J_lin - loop.cost) / (J_lin - J_opt))
+    else:
+        out["feedback_vs_optimal"] = None
     return out
 
 
@@ -631,7 +671,7 @@ def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
 
 
 def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol, progress, progress_file,
-                    on_stage, compare_from=None) -> HybridAnalysis:
+                    on_stage, compare_from=None, degree: int = 4) -> HybridAnalysis:
     """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``)."""
     from .core.hybrid import find_hybrid_orbit, poincare_multipliers
     from .core.hybrid_riccati import hybrid_riccati, hybrid_transverse
@@ -653,7 +693,7 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
             parts["riccati"] = hybrid_riccati(parts["transverse"], rtol=rtol)
         if compare_from is not None:
             with clock("costs"):
-                parts["costs"] = _hybrid_costs(system, parts["riccati"], compare_from)
+                parts["costs"] = _hybrid_costs(system, parts["riccati"], compare_from, degree)
     except OrbitlibError as exc:
         exc.partial = _hybrid_as_dict(parts)
         raise

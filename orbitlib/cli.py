@@ -10,8 +10,9 @@ after the impact from the one just before) is a hybrid system with impacts (:cla
 ``z_guess`` then a state just after an impact, ``period_guess`` the flight time): the JSON has the same keys
 (``period``, ``floquet_multipliers`` with the trivial 1, ``hamiltonian_multipliers``, ``riccati``) plus ``impacts``
 (time, states before and after, guard speed, saltation matrix), ``multiplier_checks`` and ``transverse_jump``;
-``--compare-from`` gives ``J_linear`` of the linear hybrid closed loop (``J_optimal`` is not computed for hybrid
-systems yet).
+``--compare-from`` gives ``J_linear`` of the linear hybrid closed loop, ``J_optimal`` (multi-phase collocation with
+free impact times, certified) and ``J_nonlinear_feedback`` (the series feedback across impacts of degree
+``--degree``, :mod:`orbitlib.synthesis.hybrid_series`), every impact of the closed loops located and counted.
 
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
 ``Gamma(e)`` on ``H = e`` (Proposition 2; negative values may be given as ``--continuation=-0.1,0.1`` or

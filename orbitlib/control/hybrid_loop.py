@@ -338,11 +338,11 @@ class HybridClosedLoop:
     flights: tuple = field(default=(), repr=False)
 
 
-def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, mode: str) -> ca.Function:
+def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, mode: str, feedback=None) -> ca.Function:
     """``(z, s0, u_given) -> (s, c, dc, (z', running cost))``: four Newton steps for the phase from ``s0`` (clipped to
     the extended interval), then the input (``mode``: ``"gait"`` its feedback, ``"passive"`` 0, ``"given"``
-    ``u_given``) and the flow, in one compiled call. The caller checks ``c`` and ``dc`` and falls back to
-    :meth:`HybridLinearFeedback.coordinates` where Newton did not converge."""
+    ``u_given``, ``"casadi"`` ``feedback.casadi_input(z, s)``) and the flow, in one compiled call. The caller checks
+    ``c`` and ``dc`` and falls back to :meth:`HybridLinearFeedback.coordinates` where Newton did not converge."""
     n, fns = system.n, gait.functions
     z, s, u_given = ca.SX.sym("z", n), ca.SX.sym("s0"), ca.SX.sym("u", system.m)
     lo, hi = float(gait.times[0]), float(gait.times[-1])
@@ -352,7 +352,8 @@ def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, mode: 
         phase = ca.fmin(ca.fmax(phase - c / dc, lo), hi)
     c, dc = fns["orth"](z, phase)
     xa = fns["xa"](z, phase)
-    u = {"gait": -ca.mtimes(fns["K"](phase), xa), "passive": ca.DM.zeros(system.m), "given": u_given}[mode]
+    u = {"gait": lambda: -ca.mtimes(fns["K"](phase), xa), "passive": lambda: ca.DM.zeros(system.m),
+         "given": lambda: u_given, "casadi": lambda: feedback.casadi_input(z, phase)}[mode]()
     drift, input_matrix = system.flow.functions
     dy = ca.vertcat(drift(z) + ca.mtimes(input_matrix(z), u), 0.5 * ca.mtimes([xa.T, Q, xa]) + ca.mtimes([u.T, R, u]))
     return ca.Function("hybrid_loop_rhs", [z, s, u_given], [phase, c, dc, dy])
@@ -360,12 +361,16 @@ def _compiled_rhs(system: HybridSystem, gait: HybridLinearFeedback, Q, R, mode: 
 
 def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback, given=None):
     """``(t, (z, J)) -> (z', running cost)``: one compiled call where the input is the gait's feedback, zero (the
-    passive walker, ``feedback`` None) or ``given(t)`` (an open-loop input), and Newton for the phase converged; the
-    Python coordinates otherwise."""
+    passive walker, ``feedback`` None), ``given(t)`` (an open-loop input) or a feedback of the state and the phase
+    with a ``casadi_input(z, s)`` method (the nonlinear series feedback,
+    :class:`~orbitlib.synthesis.hybrid_series.HybridSeriesSolution`), and Newton for the phase converged; the Python
+    coordinates otherwise."""
     n, m = system.n, system.m
     Q, R = constant_weights(gait.riccati.transverse.cost, n - 1, m)
-    mode = "given" if given is not None else "gait" if feedback is gait else "passive" if feedback is None else ""
-    compiled = _compiled_rhs(system, gait, Q, R, mode) if mode else None
+    phased = hasattr(feedback, "casadi_input")
+    mode = ("given" if given is not None else "gait" if feedback is gait else "passive" if feedback is None else
+            "casadi" if phased else "")
+    compiled = _compiled_rhs(system, gait, Q, R, mode, feedback) if mode else None
 
     def rhs(t, y):
         u_given = np.asarray(given(t), dtype=float).reshape(m) if given is not None else np.zeros(m)
@@ -376,6 +381,7 @@ def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback,
                 return np.array(dy).reshape(-1)
         t_phase, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
         u = (u_given if given is not None else gait.input(t_phase, xa) if feedback is gait else
+             np.array(feedback.casadi_input(y[:n], t_phase), dtype=float).reshape(-1) if phased else
              feedback(y[:n]) if feedback is not None else np.zeros(m))
         dz = system.flow.drift(y[:n]) + system.flow.input_matrix(y[:n]) @ u
         return np.r_[dz, 0.5 * xa @ Q @ xa + u @ R @ u]
@@ -408,8 +414,11 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     ----------
     system : HybridSystem
         The plant (it may differ from the one the feedback was designed for, e.g. another slope).
-    feedback : HybridLinearFeedback or None
-        The feedback (``None``: the passive walker, ``u = 0``; the cost then counts ``xa`` only).
+    feedback : HybridLinearFeedback, object with casadi_input, callable or None
+        The feedback: the linear one; one of the state and the phase, ``casadi_input(z, s) -> u`` (the nonlinear series
+        feedback, :class:`~orbitlib.synthesis.hybrid_series.HybridSeriesSolution`, with the phase of ``gait``'s
+        coordinates); a function ``z -> u``; or ``None`` (the passive walker, ``u = 0``; the cost then counts ``xa``
+        only).
     z_start : array_like
         The start (``guard > 0``).
     steps : int

@@ -42,7 +42,7 @@ from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .problem import QuadraticCost, as_weight
 
 __all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "extended_frames",
-           "constant_weights"]
+           "constant_weights", "continued_solution", "hale_transport"]
 
 #: The transverse jump is singular (no Hamiltonian jump) where ``sigma_min(Pi) / |Xi|`` is below this.
 SINGULAR_RESET_TOL = 1e-8
@@ -95,9 +95,26 @@ def constant_weights(cost: QuadraticCost, k: int, m: int) -> tuple[np.ndarray, n
     return Q, R
 
 
-def _transport(system, z, Z, R: np.ndarray):
-    """Along the unforced flow at ``z``: ``(f, dZ/dt, A, Rbar)`` with Hale's transport ``Z' = (e' e^T - e e'^T) Z``,
-    ``A = Z^T Df Z``, ``B = Z^T g`` and ``Rbar = 1/2 B R^-1 B^T`` (CasADi expressions)."""
+def hale_transport(system, z, Z, R: np.ndarray):
+    """Along the unforced flow at ``z``: ``(f, dZ/dt, A, Rbar)`` with Hale's transport ``Z' = (e' e^T - e e'^T) Z``
+    (eq. (3) [def_trafo_Hale], ``e = f / |f|``), ``A = Z^T Df Z``, ``B = Z^T g`` and ``Rbar = 1/2 B R^-1 B^T``.
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The flow (its compiled ``f``, ``g`` and ``Df``).
+    z : casadi.SX
+        The state (``n x 1``).
+    Z : casadi.SX
+        The frame (``n x (n-1)``).
+    R : numpy.ndarray
+        The input weight (``m x m``).
+
+    Returns
+    -------
+    tuple of casadi.SX
+        ``(f, dZ/dt, A, Rbar)`` as CasADi expressions.
+    """
     f_fn, g_fn = system.functions
     f, Df = f_fn(z), system.drift_jacobian_fn(z)
     nf = ca.norm_2(f)
@@ -116,7 +133,7 @@ def _frame_and_hamiltonian_ode(orbit: HybridOrbit, Q: np.ndarray, R: np.ndarray)
     n, k = system.n, system.n - 1
     w = ca.SX.sym("w", n + n * k + 4 * k * k)
     z, Z, Y = w[:n], ca.reshape(w[n:n + n * k], n, k), ca.reshape(w[n + n * k:], 2 * k, 2 * k)
-    f, dZ, A, Rbar = _transport(system, z, Z, R)
+    f, dZ, A, Rbar = hale_transport(system, z, Z, R)
     Ham = ca.vertcat(ca.horzcat(A, -Rbar), ca.horzcat(-ca.DM(Q), -A.T))
     ode = orbit.period * ca.vertcat(f, ca.vec(dZ), ca.vec(ca.mtimes(Ham, Y)))
     return w, ode, k
@@ -347,7 +364,7 @@ def _backward_flight(tr: HybridTransverse, R: np.ndarray, Q: np.ndarray, rtol: f
     v = ca.SX.sym("v", n + n * k + k * k * (1 + with_transition))
     z, Z = v[:n], ca.reshape(v[n:n + n * k], n, k)
     P = ca.reshape(v[n + n * k:n + n * k + k * k], k, k)
-    f, dZ, A, Rbar = _transport(system, z, Z, R)
+    f, dZ, A, Rbar = hale_transport(system, z, Z, R)
     minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
     T = orbit.period  # reversed time tau = 1 - s: d/dtau = -T d/dt
     parts = [-f, -ca.vec(dZ), ca.vec(minus_dP)]
@@ -534,6 +551,117 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
     return result
 
 
+#: At most this many extra backward sweeps refine ``P(0+)`` to the fixed point of the sweep (:func:`continued_solution`).
+MAX_REFINING_SWEEPS = 60
+
+
+def _refined_fixed_point(tr: HybridTransverse, dae: dict, head_T: np.ndarray, P0: np.ndarray, rtol: float) -> np.ndarray:
+    """``P(0+)`` refined by backward sweeps (jump, then eq. (11) [p1Riccati] over the flight from ``(z, Z)(T-) =
+    head_T``) until a sweep changes it by at most ``1e-15`` relative or stops reducing the change (the integrator's
+    noise): the certified solution is a fixed point to the sweep's tolerance, this one to the integrator's, so that the
+    jump ``P(T-) = Pi^T P(0+) Pi`` holds between the continued samples as exactly as they are computed."""
+    orbit = tr.orbit
+    integ = cvodes_integrator("refining_sweep", dae, 0.0, [orbit.period], rtol=rtol)
+    n, k = orbit.system.n, orbit.system.n - 1
+    head = head_T
+    last = np.inf
+    for _ in range(MAX_REFINING_SWEEPS):
+        x0 = np.r_[head, (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
+        out = _integrated(integ, "a refining backward sweep of the hybrid Riccati equation", x0=x0, p=-1.0)
+        P_new = out[n + n * k:].reshape(k, k, order="F")
+        P_new = 0.5 * (P_new + P_new.T)
+        change = float(np.abs(P_new - P0).max() / max(float(np.abs(P_new).max()), SWEEP_FLOOR))
+        P0 = P_new
+        if change <= 1e-15 or change >= 0.5 * last:
+            break
+        last = change
+    return P0
+
+
+def continued_solution(riccati: HybridRiccati, times, rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, np.ndarray,
+                                                                                          np.ndarray]:
+    """The orbit, Hale's frame and ``P`` at ``times``, the flight's solution continued analytically past its ends.
+
+    On the flight ``[0, T]``, ``P`` is eq. (11) [p1Riccati] integrated backward from ``P(T-) = Pi^T P(0+) Pi`` (its
+    stable direction), with the orbit and the frame from ``(z(T-), Z(T-))``, after ``P(0+)`` is refined by backward
+    sweeps to the fixed point of this integration (so that the jump holds between the samples to the integrator's
+    accuracy, not only to the certified solution's); beyond ``T`` the same equations run
+    forward from ``(z(T-), Z(T-), P(T-))``, before ``0`` backward from ``(z(0+), Z(0+), P(0+))``, the guard ignored.
+    Unlike :func:`extended_frames` (whose ``P`` is held beyond the ends), these are the flight's own functions
+    continued: the coefficients of the hybrid value function's series are defined on such an interval
+    (:mod:`orbitlib.synthesis.hybrid_series`), since a perturbed state strikes late or lands early.
+
+    Parameters
+    ----------
+    riccati : HybridRiccati
+        The hybrid Riccati solution (:func:`hybrid_riccati`).
+    times : array_like
+        The times (any order; beyond ``[0, T]`` by a fraction of ``T``).
+    rtol : float, optional
+        CVODES' relative tolerance.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(gamma, Z, P)`` at ``times``: shapes ``(N, n)``, ``(N, n, n-1)``, ``(N, n-1, n-1)``.
+
+    Raises
+    ------
+    IntegrationError
+        The flow or the Riccati equation cannot be continued that far.
+    """
+    require_instance(riccati, HybridRiccati, "riccati", "continued_solution")
+    tr = riccati.transverse
+    orbit = tr.orbit
+    system, n, k, T = orbit.system.flow, orbit.system.n, orbit.system.n - 1, orbit.period
+    Q, R = constant_weights(tr.cost, k, system.m)
+    t = np.asarray(times, dtype=float).reshape(-1)
+    v = ca.SX.sym("v", n + n * k + k * k)
+    sign = ca.SX.sym("sign")  # t = t_start + sign tau
+    Z, P = ca.reshape(v[n:n + n * k], n, k), ca.reshape(v[n + n * k:], k, k)
+    f, dZ, A, Rbar = hale_transport(system, v[:n], Z, R)
+    minus_dP = ca.mtimes(A.T, P) + ca.mtimes(P, A) - ca.mtimes([P, Rbar, P]) + ca.DM(Q)
+    flow = {"x": v[:n + n * k], "p": sign, "ode": sign * ca.vertcat(f, ca.vec(dZ))}
+    full = {"x": v, "p": sign, "ode": ca.vertcat(sign * f, sign * ca.vec(dZ), -sign * ca.vec(minus_dP))}
+
+    def run(dae: dict, t_start: float, s: float, x0: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The states at the reversed or forward times ``tau >= 0`` from ``x0`` at ``t_start`` (rows)."""
+        vals = np.empty((len(tau), len(x0)))
+        inner = tau > 0
+        vals[~inner] = x0
+        if inner.any():
+            integ = cvodes_integrator("continued_flight", dae, 0.0, tau[inner], rtol=rtol)
+            vals[inner] = _integrated(integ, f"the flight's solution continued to t = {t_start + s * tau[-1]:.6g}",
+                                      "; use a shorter continuation", x0=x0, p=s).T
+        return vals
+
+    # on the flight the orbit and the frame run forward from 0+ (where they are exact) and P backward from T- (its
+    # stable direction); beyond the ends all three run outward, from the same orbit and frame, so that the samples of
+    # gamma and Z are one trajectory (the orbit's closure error would otherwise be a kink at T)
+    flight = (t >= 0) & (t <= T)
+    tau, back = np.unique(np.r_[t[flight], T], return_inverse=True)
+    head_0 = np.r_[orbit.z0, tr.frames[0].ravel(order="F")]
+    forward = run(flow, 0.0, 1.0, head_0, tau)
+    head_T = forward[-1]
+    P0 = _refined_fixed_point(tr, full, head_T, riccati.P[0], rtol)
+    P_end = tr.jump.T @ P0 @ tr.jump
+    out = np.empty((len(t), v.shape[0]))
+    out[flight, :n + n * k] = forward[back[:-1]]
+    for t_start, s, x0, sel in ((T, -1.0, np.r_[head_T, P_end.ravel(order="F")], flight),
+                                (T, 1.0, np.r_[head_T, P_end.ravel(order="F")], t > T),
+                                (0.0, -1.0, np.r_[head_0, P0.ravel(order="F")], t < 0)):
+        if not sel.any():
+            continue
+        tau, back = np.unique(np.abs(t[sel] - t_start), return_inverse=True)
+        vals = run(full, t_start, s, x0, tau)[back.reshape(-1)]
+        cols = slice(n + n * k, None) if sel is flight else slice(None)
+        out[np.flatnonzero(sel)[:, None], np.arange(v.shape[0])[cols][None, :]] = vals[:, cols]
+    gamma = out[:, :n]
+    frames = out[:, n:n + n * k].reshape(-1, k, n).transpose(0, 2, 1)
+    P = out[:, n + n * k:].reshape(-1, k, k).transpose(0, 2, 1)
+    return gamma, frames, 0.5 * (P + P.transpose(0, 2, 1))
+
+
 def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,
                     rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The orbit, Hale's frame and ``P`` on ``[-margin T, (1 + margin) T]``: the flight continued past its ends by the
@@ -575,7 +703,7 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
     system, n, k, T = orbit.system.flow, orbit.system.n, orbit.system.n - 1, orbit.period
     w = ca.SX.sym("w", n + n * k)
     s_dir = ca.SX.sym("s_dir")  # +1 forward, -1 backward in time
-    f, dZ, _, _ = _transport(system, w[:n], ca.reshape(w[n:], n, k), riccati.transverse.cost.R_array())
+    f, dZ, _, _ = hale_transport(system, w[:n], ca.reshape(w[n:], n, k), riccati.transverse.cost.R_array())
     t = np.linspace(-margin * T, (1 + margin) * T, samples)
     out = np.empty((samples, n + n * k))
     start = np.r_[orbit.z0, riccati.transverse.frames[0].ravel(order="F")]

@@ -50,7 +50,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from math import factorial
 
 import casadi as ca
 import numpy as np
@@ -61,6 +60,7 @@ from ..core.integrate import DEFAULT_RTOL, checked, cvodes_integrator
 from ..core.problem import OrbitalProblem
 from ..core.riccati import PeriodicRiccatiSolution
 from ..errors import SeriesAccuracyError, SeriesInputError, UnitCircleMultiplierError
+from .hje_taylor import PhaseData, gauss_legendre, hamiltonian_terms, order_residuals, quadratic_poly, taylor_matrix
 from .polynomials import MonomialBasis, monomial_basis
 
 __all__ = ["SeriesCertificate", "SeriesSolution", "solve_series"]
@@ -83,43 +83,17 @@ MAX_DEGREE = 12
 def _taylor_function(problem: OrbitalProblem, basis: MonomialBasis, order: int) -> ca.Function:
     """CasADi function ``x0 -> (F, G)`` Taylor coefficients in ``xa`` up to degree ``order``: ``F`` as an
     ``n x size`` matrix, ``G`` (``vec``, column-major ``n x m``) as an ``(n m) x size`` matrix (zero columns above
-    ``order``). Each coefficient ``d^alpha E(x0, 0) / alpha!`` is one directional derivative of its parent's."""
+    ``order``), by :func:`taylor_matrix`."""
     n = problem.n
-    k = n - 1
     x0 = ca.SX.sym("x0")
-    xa = ca.SX.sym("xa", k)
+    xa = ca.SX.sym("xa", n - 1)
     x = ca.vertcat(x0, xa)
     E = ca.vertcat(problem.system.drift_fn(x), ca.vec(problem.system.input_fn(x)))
-    cols = [None] * basis.size
-    level = {(): E}
-    cols[0] = E
-    for deg in range(1, order + 1):
-        nxt = {}
-        for key, expr in level.items():
-            for v in range(key[-1] if key else 0, k):
-                nxt[key + (v,)] = ca.jacobian(expr, xa[v])
-        for key, expr in nxt.items():
-            e = np.bincount(np.array(key), minlength=k)
-            idx = int(basis.index_of(e[None])[0])
-            cols[idx] = expr / float(np.prod([factorial(v) for v in e]))
-        level = nxt
-    zero = ca.SX.zeros(E.shape[0], 1)
-    M = ca.horzcat(*[c if c is not None else zero for c in cols])
-    M = ca.substitute(M, xa, ca.DM.zeros(k))
+    M = taylor_matrix(E, xa, basis, order)
     return ca.Function("taylor", [x0], [M[:n, :], M[n:, :]])
 
 
-@dataclass(frozen=True)
-class _PhaseData:
-    """Taylor data at phase samples: ``F`` ``(N, n, size)``, ``G`` ``(N, n, m, size)``, ``Q`` ``(N, k, k)``."""
-
-    t: np.ndarray
-    F: np.ndarray
-    G: np.ndarray
-    Q: np.ndarray
-
-
-def _phase_data(problem, taylor: ca.Function, basis: MonomialBasis, t: np.ndarray) -> _PhaseData:
+def _phase_data(problem, taylor: ca.Function, basis: MonomialBasis, t: np.ndarray) -> PhaseData:
     n, m, k = problem.n, problem.m, problem.n - 1
     N = len(t)
     Fm, Gm = taylor.map(N)(ca.DM(t).T)
@@ -133,55 +107,7 @@ def _phase_data(problem, taylor: ca.Function, basis: MonomialBasis, t: np.ndarra
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(G)) and np.all(np.isfinite(Q))):
         raise SeriesInputError("the Taylor coefficients of F, G or Q about the orbit are not finite at some phase: "
                                "the model is not smooth at xa = 0")
-    return _PhaseData(t, F, G, 0.5 * (Q + np.swapaxes(Q, 1, 2)))
-
-
-def _quadratic_poly(basis: MonomialBasis, S: np.ndarray) -> np.ndarray:
-    """Coefficients of ``1/2 xa^T S xa`` (``S`` of shape ``(N, k, k)``, symmetrised)."""
-    k = basis.k
-    out = np.zeros(S.shape[:-2] + (basis.size,))
-    S = 0.5 * (S + np.swapaxes(S, -1, -2))
-    for a in range(k):
-        for b in range(a, k):
-            e = np.zeros(k, dtype=np.int64)
-            e[a] += 1
-            e[b] += 1
-            idx = int(basis.index_of(e[None])[0])
-            out[..., idx] = 0.5 * S[..., a, a] if a == b else S[..., a, b]
-    return out
-
-
-def _hamiltonian_terms(basis, data: _PhaseData, Rinv, p0, pa, upto, scale: bool = False):
-    """Truncated polynomial ``H(x, p)`` at the phase samples (and, with ``scale``, the size of its terms).
-
-    ``p0`` ``(N, size)``, ``pa`` ``(N, k, size)``; ``H = p0 F0 + pa . Fa - 1/4 (G^T p)^T R^{-1} (G^T p)
-    + 1/2 xa^T Q xa``. The size is the same polynomial arithmetic on the absolute values of all coefficients
-    (an upper bound of the monomial products that have to cancel), or ``None``.
-    """
-    def evaluate(F, G, Q, q0, qa, Ri, sign):
-        n, m = G.shape[1], G.shape[2]
-        p = np.concatenate([q0[:, None, :], qa], axis=1)  # (N, n, size)
-        out = basis.mul(q0, F[:, 0], upto)
-        for v in range(n - 1):
-            out = out + basis.mul(qa[:, v], F[:, 1 + v], upto)
-        Gp = [sum(basis.mul(G[:, i, u], p[:, i], upto) for i in range(n)) for u in range(m)]
-        for u in range(m):
-            for v in range(m):
-                if Ri[u, v] != 0.0:
-                    out = out - sign * 0.25 * Ri[u, v] * basis.mul(Gp[u], Gp[v], upto)
-        return out + _quadratic_poly(basis, Q)
-
-    H = evaluate(data.F, data.G, data.Q, p0, pa, Rinv, 1.0)
-    if not scale:
-        return H, None
-    size = evaluate(np.abs(data.F), np.abs(data.G), np.abs(data.Q), np.abs(p0), np.abs(pa), np.abs(Rinv), -1.0)
-    return H, size
-
-
-def _gauss(points: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre nodes and weights on ``[0, 1]``."""
-    x, w = np.polynomial.legendre.leggauss(points)
-    return 0.5 * (x + 1.0), 0.5 * w
+    return PhaseData(t, F, G, 0.5 * (Q + np.swapaxes(Q, 1, 2)))
 
 
 def _closed_loop_fn(riccati: PeriodicRiccatiSolution) -> ca.Function:
@@ -735,7 +661,7 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     if np.max(np.abs(lq_A - A[:: max(1, N // 8)])) > 1e-6 * max(1.0, np.max(np.abs(A))):
         raise SeriesInputError("the Riccati solution's A(t) differs from the problem's linearization: pass the PRE "
                                "solution of this problem (linearize(hamiltonian_system(problem)).periodic_lq())")
-    sigma, omega = _gauss(quad)
+    sigma, omega = gauss_legendre(quad)
     Phi_q, Phi_seg = _closed_loop_transitions(_closed_loop_fn(riccati), T, N, sigma, rtol)
     M_cl = np.eye(k)
     for i in range(N):
@@ -751,15 +677,15 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     # A_cl xa as k degree-1 polynomials: (N, k, size)
     Acl_poly = np.zeros((N, k, basis.size))
     Acl_poly[:, :, lin] = Acl
-    V = _quadratic_poly(basis, P)        # (N, size): V_2
-    p0 = _quadratic_poly(basis, dP)      # dV/dx0 so far
+    V = quadratic_poly(basis, P)        # (N, size): V_2
+    p0 = quadratic_poly(basis, dP)      # dV/dx0 so far
     coeffs = [V[:, basis.slice(2)].copy()]
     periodicity, radii = [], []
     gauss_t = (t[:, None] + h * sigma[None, :]).ravel()
     for j in range(3, degree + 1):
         sj = basis.slice(j)
         pa = np.stack([basis.diff(V, v) for v in range(k)], axis=1)
-        H, _ = _hamiltonian_terms(basis, data, Rinv, p0, pa, j)
+        H, _ = hamiltonian_terms(basis, data, Rinv, p0, pa, j)
         r = -H[:, sj]                                                       # (N, M_j): L_j V_j = r_j
         rq = PeriodicInterpolant.from_samples(r, T)(gauss_t).reshape(N, quad, -1)
         Mj = r.shape[1]
@@ -793,27 +719,10 @@ def _solve_on_grid(problem, riccati, basis, taylor, degree, N, quad, rtol, chunk
     return t, coeffs, periodicity, mult, radii
 
 
-#: An order's residual is relative to the size of its terms, but that size is floored at this fraction of the quadratic
-#: order's: an order that vanishes exactly (a system without terms of that degree) would otherwise be judged by the
-#: ratio of two rounding errors (measured 1.7e-14 over 3.7e-14 for a linear system with its input on the phase).
-ORDER_SCALE_FLOOR = 1e-6
-
-
 def _order_residuals(problem, basis, taylor, interp: PeriodicInterpolant, degree: int, t_check: np.ndarray):
-    """``max |[H(x, dV/dx)]_j| / max(scale_j, ORDER_SCALE_FLOOR scale_2)`` for ``j = 2..d`` at the check phases, from
-    the interpolant alone."""
-    k = problem.n - 1
+    """:func:`~orbitlib.synthesis.hje_taylor.order_residuals` at the check phases, from the interpolant alone."""
     data = _phase_data(problem, taylor, basis, t_check)
-    V = interp(t_check)
-    p0 = interp(t_check, derivative=1)
-    pa = np.stack([basis.diff(V, v) for v in range(k)], axis=1)
-    H, scale = _hamiltonian_terms(basis, data, problem.R_inv, p0, pa, degree, scale=True)
-    floor = ORDER_SCALE_FLOOR * np.max(scale[:, basis.slice(2)])
-    out = []
-    for j in range(2, degree + 1):
-        sj = basis.slice(j)
-        out.append(float(np.max(np.abs(H[:, sj])) / max(np.max(scale[:, sj]), floor, 1e-300)))
-    return tuple(out)
+    return order_residuals(basis, data, problem.R_inv, interp(t_check), interp(t_check, derivative=1), degree)
 
 
 def solve_series(problem: OrbitalProblem, riccati: PeriodicRiccatiSolution, degree: int = 4, *,

@@ -85,11 +85,13 @@ def test_names_the_command_line_does_not_read_are_named_in_a_warning(tmp_path):
         assert spec["unused"] == [], (shipped, spec["unused"])
 
 
-def test_compare_from_gives_the_linear_and_the_certified_optimal_cost(tmp_path):
+def test_compare_from_gives_the_linear_the_optimal_and_the_nonlinear_feedback_cost(tmp_path):
     """--compare-from on the rimless wheel, 1e-2 off its gait: J_linear of the nonlinear hybrid closed loop (every
     impact located until the wheel is back on its gait) near V_lin = 1/2 xa^T P xa, and J_optimal of the multi-phase
     collocation with free impact times, verified (error bound <= 1e-5) and below J_linear: the linear feedback is
-    measurably suboptimal (linear_vs_optimal measured 2.66e-3)."""
+    measurably suboptimal (linear_vs_optimal measured 2.66e-3). J_nonlinear_feedback of the series across impacts
+    (degree 4) lies between them and within 1e-5 of J_optimal (measured 6.6e-7), recovering >= 90 % of the gap
+    (measured 99.97 %), with its certificate, degree and impact count in the JSON."""
     ref = walkers.rimless_wheel_reference()
     z = ref.post_impact_state + np.array([0.0, 1e-2])
     proc, out = _run(ROOT / "examples" / "rimless_wheel.py", "--compare-from", f"{float(z[0])!r},{float(z[1])!r}",
@@ -101,6 +103,11 @@ def test_compare_from_gives_the_linear_and_the_certified_optimal_cost(tmp_path):
     assert c["J_optimal_verified"] and c["J_optimal_bound"] <= 1e-5
     assert c["J_optimal"] <= c["J_linear"] and 1e-3 < c["linear_vs_optimal"] < 1e-2
     assert c["optimal_control"]["steps"] >= 4
+    how = c["nonlinear_feedback"]
+    assert how["method"] == "series across impacts" and how["degree"] == 4 and max(how["jump_residuals"]) < 1e-9
+    assert max(how["order_residuals"]) < 1e-7 and c["nonlinear_impacts"] == c["impacts"]
+    assert c["J_optimal"] <= c["J_nonlinear_feedback"] * (1 + c["J_optimal_bound"]) < c["J_linear"]
+    assert abs(c["feedback_vs_optimal"]) < 1e-5 and c["gain_captured"] >= 0.9
 
 
 

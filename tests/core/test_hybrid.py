@@ -227,3 +227,30 @@ def test_stiff_weights_take_the_backward_sweep(gait):
                                     gait.z0 + np.array([0.005, -0.005, 0.02, 0.01]), 6, rtol=1e-8)
     ratios = loop.distances[3:] / loop.distances[2:-1]
     assert np.all(np.abs(ratios / rho - 1) < 0.1), (ratios, rho)  # measured 0.146 per step
+
+
+def test_the_continued_solution_is_the_flight_s_own_and_keeps_the_jump(gait):
+    """continued_solution on [-0.1 T, 1.1 T]: on the flight P equals the certified hybrid Riccati solution to 1e-8
+    relative (it is refined to the sweep's fixed point); its samples at 0 and T satisfy the jump P(T-) = Pi^T P(0+) Pi
+    to 1e-11 relative (measured 3e-14); gamma(0) is z(0+) exactly and gamma(T) is z(T-) to 1e-9; beyond the ends P
+    satisfies the Riccati equation (eq. (11) [p1Riccati]) of the flow continued: a centred difference of the samples
+    matches its right-hand side to 1e-6 relative."""
+    from orbitlib.core.hybrid_riccati import constant_weights, continued_solution, hale_transport
+
+    ric = hybrid_riccati(hybrid_transverse(gait, QuadraticCost(np.eye(3), [[1.0]])))
+    T, Pi = gait.period, ric.transverse.jump
+    gamma, Z, P = continued_solution(ric, np.r_[ric.times, -0.1 * T, 1.1 * T, 1.05 * T - 1e-4, 1.05 * T + 1e-4])
+    scale = np.abs(ric.P).max()
+    assert np.abs(P[:len(ric.times)] - ric.P).max() < 1e-8 * scale
+    assert np.abs(P[len(ric.times) - 1] - Pi.T @ P[0] @ Pi).max() < 1e-11 * scale
+    assert np.abs(gamma[0] - gait.z0).max() == 0 and np.abs(gamma[len(ric.times) - 1] - gait.impact.z_minus).max() < 1e-9
+    assert np.abs(np.swapaxes(Z, 1, 2) @ Z - np.eye(3)).max() < 1e-9
+    Q, R = constant_weights(ric.transverse.cost, 3, 1)
+    z, Zs = ca.SX.sym("z", 4), ca.SX.sym("Z", 4, 3)
+    _, _, A, Rbar = hale_transport(gait.system.flow, z, Zs, R)
+    AR = ca.Function("AR", [z, Zs], [A, Rbar])
+    A_m, Rbar_m = (np.array(v) for v in AR(0.5 * (gamma[-1] + gamma[-2]), 0.5 * (Z[-1] + Z[-2])))
+    Pm = 0.5 * (P[-1] + P[-2])
+    dP = (P[-1] - P[-2]) / 2e-4
+    rhs = -(A_m.T @ Pm + Pm @ A_m - Pm @ Rbar_m @ Pm + Q)
+    assert np.abs(dP - rhs).max() < 1e-6 * np.abs(rhs).max()
