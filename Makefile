@@ -110,6 +110,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/feedback_any_n.py
 	$(PY) benchmarks/hybrid.py
 	$(PY) benchmarks/controller.py
+	$(PY) benchmarks/hybrid_feedback.py
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

@@ -29,6 +29,7 @@ parts:
       - file: notebooks/12_your_own_system
       - file: notebooks/13_cartpole
       - file: notebooks/14_hybrid_orbits
+      - file: notebooks/15_hybrid_feedback
   - caption: Reproducibility
     chapters:
       - file: reproducibility

@@ -194,13 +194,16 @@ class HybridLinearFeedback:
         return self.input(*self.coordinates(z))
 
 
-def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
+def hybrid_linear_feedback(riccati: HybridRiccati, extra_times=None) -> HybridLinearFeedback:
     """The linear feedback of the hybrid periodic Riccati solution, in phase-indexed transverse coordinates.
 
     Parameters
     ----------
     riccati : HybridRiccati
         :func:`~orbitlib.core.hybrid_riccati.hybrid_riccati`'s solution.
+    extra_times : array_like, optional
+        Further sample times of the coordinates' splines (:func:`~orbitlib.core.hybrid_riccati.extended_frames`):
+        dense where the orbit turns fast.
 
     Returns
     -------
@@ -209,7 +212,7 @@ def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
     """
     require_instance(riccati, HybridRiccati, "riccati", "hybrid_linear_feedback")
     system = riccati.transverse.orbit.system.flow
-    t, gamma, frames, P = extended_frames(riccati)
+    t, gamma, frames, P = extended_frames(riccati, extra_times=extra_times)
     R_inv = np.linalg.inv(riccati.transverse.cost.R_array())
     B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
     gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)

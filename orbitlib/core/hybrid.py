@@ -275,12 +275,17 @@ def _first_crossing(system: HybridSystem, z, max_time: float, grid_points: int, 
                     "the guard")
 
 
+#: A state this close to the guard (relative to ``max(1, |z|)``) counts as on it: a reset that lands there is in the
+#: flow's domain if the flow leaves the guard. The shooting closes a stiff orbit (a smooth contact) only to ~1e-11.
+ON_GUARD = 1e-9
+
+
 def _in_flow_domain(system: HybridSystem, z: np.ndarray) -> bool:
-    """``guard(z) > 0``, or ``z`` on the guard (to ``1e-12`` relative) with the flow leaving it."""
+    """``guard(z) > 0``, or ``z`` on the guard (to ``ON_GUARD`` relative) with the flow leaving it."""
     h = system.guard_value(z)
     leaving = float(np.array(system.guard_gradient_fn(z)).reshape(-1) @ system.flow.drift(z))
     scale = max(1.0, float(np.abs(z).max()))
-    return h > 1e-12 * scale or (h > -1e-12 * scale and leaving > 0)
+    return h > ON_GUARD * scale or (h > -ON_GUARD * scale and leaving > 0)
 
 
 def _check_reset_lands_in_flow(system: HybridSystem, impact: Impact) -> None:
@@ -437,12 +442,14 @@ class HybridOrbit:
             raise InvalidSettingsError(f"times must lie in [0, T] = [0, {self.period:.6g}]")
         K = len(self.nodes)
         h = self.period / K
-        phi = flow_map(self.system.flow, DEFAULT_RTOL)
+        seg = np.minimum((t // h).astype(int), K - 1)
         out = np.empty((t.size, self.system.n))
-        for i, ti in enumerate(t):
-            j = min(int(ti // h), K - 1)
-            out[i] = _evaluate(phi, "the orbit's samples", self.nodes[j], ti - j * h)[0].reshape(-1) \
-                if ti > j * h else self.nodes[j]
+        for j in np.unique(seg):  # one integration per segment, over all of its times
+            sel = np.flatnonzero(seg == j)
+            tau, back = np.unique(np.r_[0.0, t[sel] - j * h], return_inverse=True)
+            states = (integrate(self.system.flow.functions[0], self.nodes[j], np.maximum(tau, 0.0), rtol=DEFAULT_RTOL)
+                      if len(tau) > 1 else self.nodes[j][None, :])
+            out[sel] = states[back[1:]]
         return out
 
 
@@ -505,7 +512,8 @@ def _multipliers(M: np.ndarray, f0: np.ndarray) -> np.ndarray:
 
 
 def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, segments: int = 8,
-                      tol: float = 1e-11, max_iter: int = 60, rtol: float = DEFAULT_RTOL) -> HybridOrbit:
+                      tol: float = 1e-11, max_iter: int = 60, rtol: float = DEFAULT_RTOL,
+                      multiplier_tol: float = 1e-6) -> HybridOrbit:
     """The hybrid periodic orbit with one impact per period near ``z_guess`` (the state just after an impact).
 
     Multiple shooting over the flight with ``segments`` nodes, the flight time ``T`` an unknown: ``K n + 1``
@@ -533,6 +541,10 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
         At most this many Newton steps.
     rtol : float, optional
         CVODES' relative tolerance.
+    multiplier_tol : float, optional
+        The largest accepted ``|M f(z0) - f(z0)| / |f(z0)|`` (the trivial multiplier's eigenvector). A stiff flow (a
+        smooth contact of duration ``~eps``) makes the variational equations lose accuracy: measured 1.5e-6 at
+        ``eps = 3e-4`` and 2e-5 at ``1e-4`` (rtol 1e-12) on the walled Van der Pol oscillator.
 
     Returns
     -------
@@ -586,10 +598,10 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
     M = impact.saltation @ Phi
     orbit = HybridOrbit(system, T, Z, impact, Phi, M, _multipliers(M, system.flow.drift(Z[0])), closure,
                         res.iterations, _cover_note(T_guess, T))
-    if orbit.trivial_multiplier_error > 1e-6:
+    if orbit.trivial_multiplier_error > positive_float(multiplier_tol, "multiplier_tol", "find_hybrid_orbit"):
         raise MultiplierAccuracyError(f"the hybrid monodromy does not map f(z0) to itself (error "
-                                      f"{orbit.trivial_multiplier_error:.1e}): the shooting or the saltation matrix is "
-                                      "inaccurate; use more segments or a tighter rtol")
+                                      f"{orbit.trivial_multiplier_error:.1e} > {multiplier_tol:g}): the shooting or the "
+                                      "saltation matrix is inaccurate; use more segments or a tighter rtol")
     return orbit
 
 

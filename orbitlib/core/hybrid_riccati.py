@@ -42,7 +42,7 @@ from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason
 from .problem import QuadraticCost, as_weight
 
 __all__ = ["HybridTransverse", "hybrid_transverse", "HybridRiccati", "hybrid_riccati", "extended_frames",
-           "constant_weights", "continued_solution", "hale_transport"]
+           "constant_weights", "continued_solution", "hale_transport", "SubspaceRiccati", "subspace_riccati"]
 
 #: The transverse jump is singular (no Hamiltonian jump) where ``sigma_min(Pi) / |Xi|`` is below this.
 SINGULAR_RESET_TOL = 1e-8
@@ -204,7 +204,7 @@ class HybridTransverse:
 
 
 def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int = 201,
-                      rtol: float = DEFAULT_RTOL) -> HybridTransverse:
+                      rtol: float = DEFAULT_RTOL, tol: float = 1e-8) -> HybridTransverse:
     """Hale's frame along the flight, the transverse jump ``Pi`` and the hybrid Hamiltonian monodromy (module text).
 
     Parameters
@@ -217,6 +217,9 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
         Sample times of the flight (at least 2).
     rtol : float, optional
         CVODES' relative tolerance.
+    tol : float, optional
+        The bound on the symplecticity and frame errors. A stiff flight (a smooth contact lasting ``~eps``) turns the
+        frame by ``pi`` within ``~eps``: its orthonormality drifts to 3e-8 at ``eps = 1e-4`` (rtol 1e-13).
 
     Returns
     -------
@@ -228,8 +231,7 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     Raises
     ------
     MultiplierAccuracyError
-        The Hamiltonian monodromy is not symplectic to ``1e-8``, or the frame not orthonormal to the flow to
-        ``1e-8``.
+        The Hamiltonian monodromy is not symplectic to ``tol``, or the frame not orthonormal to the flow to ``tol``.
     IntegrationError
         CVODES failed along the flight.
     """
@@ -263,9 +265,11 @@ def hybrid_transverse(orbit: HybridOrbit, cost: QuadraticCost, *, samples: int =
     J = np.block([[np.zeros((k, k)), np.eye(k)], [-np.eye(k), np.zeros((k, k))]])
     M = Y[-1] if M_H is None else M_H  # the flight's transition alone where the jump is singular
     sym = float(np.abs(M.T @ J @ M - J).max() / max(1.0, np.abs(M).max() ** 2))
-    if sym > 1e-8 or frame_error > 1e-8:
+    tol = positive_float(tol, "tol", "hybrid_transverse")
+    if sym > tol or frame_error > tol:
         raise MultiplierAccuracyError(f"the hybrid transverse system is not accurate: symplecticity error {sym:.1e}, "
-                                      f"frame error {frame_error:.1e} (both should be below 1e-8); use a tighter rtol")
+                                      f"frame error {frame_error:.1e} (both should be below {tol:g}); use a tighter "
+                                      "rtol")
     return HybridTransverse(orbit, cost, s * orbit.period, frames, Y, Pi, Pi @ Phi_a, M_H, sym, frame_error, note)
 
 
@@ -461,6 +465,78 @@ def _subspace_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, to
     flight_difference = float(np.abs(P - _swept_samples(tr, Q, R, rtol, P_sweep)).max() / scale)
     return (_certified(tr, "stable subspace", P, closed, sweep_difference, flight_difference, sweeps, True),
             (P_sweep, sweeps))
+
+
+@dataclass(frozen=True)
+class SubspaceRiccati:
+    """The hybrid Riccati solution from the stable subspace alone (:func:`subspace_riccati`).
+
+    Attributes
+    ----------
+    P : numpy.ndarray
+        ``P(t) = Y(t) X(t)^-1`` at the flight's samples, shape ``(len(times), k, k)``.
+    closed_loop_multipliers : numpy.ndarray
+        ``eig(Pi X(T-) X(0+)^-1)``, by decreasing modulus.
+    jump_residual : float
+        ``|P(T-) - Pi^T P(0+) Pi| / |P|``.
+    symmetry_error : float
+        ``|P - P^T| / |P|`` over the samples.
+    """
+
+    P: np.ndarray = field(repr=False)
+    closed_loop_multipliers: np.ndarray
+    jump_residual: float
+    symmetry_error: float
+
+
+def subspace_riccati(transverse: HybridTransverse, tol: float = 1e-8) -> SubspaceRiccati:
+    """The stabilizing hybrid Riccati solution from the stable subspace of the hybrid Hamiltonian monodromy, carried
+    along the flight, without :func:`hybrid_riccati`'s backward sweeps.
+
+    For stiff flights (a smooth contact lasting ``~eps``) the backward sweep's noise per period stops it from
+    converging (measured: a relative change of 1e-5 per sweep at ``eps = 1e-3``, rtol 1e-13), while the Hamiltonian
+    monodromy stays symplectic to 1e-10. Its own checks: the monodromy's symplecticity (:func:`hybrid_transverse`),
+    the jump ``P(T-) = Pi^T P(0+) Pi`` and the symmetry of ``P`` to ``tol``, and the closed loop inside the unit circle.
+
+    Parameters
+    ----------
+    transverse : HybridTransverse
+        The transverse system, with an invertible jump.
+    tol : float, optional
+        The bound on the relative jump residual and asymmetry.
+
+    Returns
+    -------
+    SubspaceRiccati
+        ``P`` over the flight and the closed loop's multipliers.
+
+    Raises
+    ------
+    SingularResetError
+        ``Pi`` is singular (no Hamiltonian monodromy): use :func:`hybrid_riccati`.
+    UnitCircleMultiplierError
+        Multipliers on the unit circle.
+    NotStabilizableError
+        The stable subspace is not a graph over ``xa``.
+    RiccatiAccuracyError
+        The jump residual or the asymmetry exceeds ``tol``, or the closed loop is not stable.
+    """
+    require_instance(transverse, HybridTransverse, "transverse", "subspace_riccati")
+    if transverse.hamiltonian_monodromy is None:
+        raise SingularResetError(transverse.singular_jump)
+    k = transverse.orbit.system.n - 1
+    X0, Y0, _ = _stable_subspace(transverse.hamiltonian_monodromy, k)
+    X, P = _carried_forward(transverse, X0, Y0)
+    closed = np.linalg.eigvals(transverse.jump @ X[-1] @ np.linalg.inv(X[0]))
+    closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)
+    jump = float(np.abs(P[-1] - transverse.jump.T @ P[0] @ transverse.jump).max() / scale)
+    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
+    if not (jump <= tol and symmetry <= tol and float(np.abs(closed).max()) < 1):
+        raise RiccatiAccuracyError(f"the stable subspace's Riccati solution is not certified: jump residual {jump:.1e}, "
+                                   f"asymmetry {symmetry:.1e} (bound {tol:g}), largest closed-loop multiplier "
+                                   f"{np.abs(closed).max():.6g}; use a tighter rtol in hybrid_transverse")
+    return SubspaceRiccati(0.5 * (P + P.transpose(0, 2, 1)), closed, jump, symmetry)
 
 
 def _sweep_route(tr: HybridTransverse, Q, R, rtol: float, max_sweeps: int, tol: float, route: str,
@@ -663,7 +739,8 @@ def continued_solution(riccati: HybridRiccati, times, rtol: float = DEFAULT_RTOL
 
 
 def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,
-                    rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                    rtol: float = DEFAULT_RTOL, extra_times=None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                           np.ndarray]:
     """The orbit, Hale's frame and ``P`` on ``[-margin T, (1 + margin) T]``: the flight continued past its ends by the
     unforced flow (ignoring the guard), so that a perturbed walker that impacts late or early still has a phase.
 
@@ -683,6 +760,9 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
         Sample times over the extended interval.
     rtol : float, optional
         CVODES' relative tolerance.
+    extra_times : array_like, optional
+        Further sample times inside the extended interval, merged with the uniform ones: dense samples where the
+        orbit turns fast (a stiff smooth contact lasting ``~eps``), which a uniform grid would not resolve.
 
     Returns
     -------
@@ -705,7 +785,10 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
     s_dir = ca.SX.sym("s_dir")  # +1 forward, -1 backward in time
     f, dZ, _, _ = hale_transport(system, w[:n], ca.reshape(w[n:], n, k), riccati.transverse.cost.R_array())
     t = np.linspace(-margin * T, (1 + margin) * T, samples)
-    out = np.empty((samples, n + n * k))
+    if extra_times is not None:
+        extra = np.asarray(extra_times, dtype=float).reshape(-1)
+        t = np.union1d(t, extra[(extra > t[0]) & (extra < t[-1])])
+    out = np.empty((len(t), n + n * k))
     start = np.r_[orbit.z0, riccati.transverse.frames[0].ravel(order="F")]
     for sign, sel in ((1.0, t >= 0), (-1.0, t < 0)):
         grid = np.abs(t[sel])

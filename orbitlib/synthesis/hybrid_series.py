@@ -688,7 +688,10 @@ def solve_hybrid_series(riccati: HybridRiccati, degree: int = 4, *, nodes: int =
         Chebyshev-Lobatto intervals ``N`` to start from; doubled while the coefficients' tail exceeds ``tail_tol``,
         at most to ``max_nodes``.
     margin : float, optional
-        The flight continued by this fraction of ``T`` past each end.
+        The flight continued by this fraction of ``T`` past each end (a state that strikes later or lands earlier
+        than that has its phase clamped). Beyond ``T`` the Riccati equation runs forward, its unstable direction:
+        with strong weights it escapes to infinity within a fraction of the period (``Q = 10 I``, ``R = 0.1`` on the
+        compass gait: ``|P|`` grows 10 times by ``0.2 T``), so keep it small.
     quadrature_points : int, optional
         Gauss-Legendre points per segment for the transported source.
     tail_tol : float, optional
