@@ -390,7 +390,7 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
 
     if isinstance(system, HybridSystem):
         _no_hybrid_options(continuation=continuation, export_dir=export_dir, transient=transient or None)
-        if feedback != "series":
+        if feedback != "series" and compare_from is not None:
             raise InvalidSettingsError(f"feedback={feedback!r}: a hybrid system's nonlinear feedback is the series "
                                        "across impacts (feedback='series')")
         return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
@@ -605,11 +605,14 @@ def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs:
     except OrbitlibError as exc:
         return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}
     cert = series.certificate
-    H, l = series.hje_residual(t, xa)
     info = {"method": "series across impacts", "degree": int(degree),
             "order_residuals": list(cert.order_residuals), "jump_residuals": list(cert.jump_residuals),
-            "chebyshev_nodes": cert.nodes, "seconds": cert.seconds,
-            "relative_hje_residual_at_state": abs(H) / l if l > 0 else 0.0}
+            "chebyshev_nodes": cert.nodes, "seconds": cert.seconds}
+    try:
+        H, l = series.hje_residual(t, xa)
+    except OrbitlibError as exc:  # the state's phase lies beyond the series' interval
+        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}
+    info["relative_hje_residual_at_state"] = abs(H) / l if l > 0 else 0.0
     loop = simulate_hybrid_feedback(system, series, z_start, HYBRID_MAX_STEPS, gait=fb, converged=HYBRID_CONVERGED,
                                     rtol=1e-10)
     ok = not loop.fell and loop.distances[-1] <= 1e-6
@@ -620,7 +623,7 @@ def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs:
                                              f"{HYBRID_MAX_STEPS} steps ({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
         return out
     J_opt, J_lin = costs.get("J_optimal"), costs.get("J_linear")
-    if costs.get("J_optimal_verified") and J_opt and costs.get("linear_vs_optimal") is not None:
+    if costs.get("J_optimal_verified") and J_opt and costs.get("linear_vs_optimal") is not None and J_lin > J_opt:
         out["feedback_vs_optimal"] = float(loop.cost / J_opt - 1.0)
         out["gain_captured"] = float((J_lin - loop.cost) / (J_lin - J_opt))
     else:

@@ -194,16 +194,13 @@ class HybridLinearFeedback:
         return self.input(*self.coordinates(z))
 
 
-def hybrid_linear_feedback(riccati: HybridRiccati, extra_times=None) -> HybridLinearFeedback:
+def hybrid_linear_feedback(riccati: HybridRiccati) -> HybridLinearFeedback:
     """The linear feedback of the hybrid periodic Riccati solution, in phase-indexed transverse coordinates.
 
     Parameters
     ----------
     riccati : HybridRiccati
         :func:`~orbitlib.core.hybrid_riccati.hybrid_riccati`'s solution.
-    extra_times : array_like, optional
-        Further sample times of the coordinates' splines (:func:`~orbitlib.core.hybrid_riccati.extended_frames`):
-        dense where the orbit turns fast.
 
     Returns
     -------
@@ -212,7 +209,7 @@ def hybrid_linear_feedback(riccati: HybridRiccati, extra_times=None) -> HybridLi
     """
     require_instance(riccati, HybridRiccati, "riccati", "hybrid_linear_feedback")
     system = riccati.transverse.orbit.system.flow
-    t, gamma, frames, P = extended_frames(riccati, extra_times=extra_times)
+    t, gamma, frames, P = extended_frames(riccati)
     R_inv = np.linalg.inv(riccati.transverse.cost.R_array())
     B = np.stack([Z.T @ system.input_matrix(g) for Z, g in zip(frames, gamma)])
     gains = 0.5 * np.einsum("uv,nkv,nkl->nul", R_inv, B, P)
@@ -374,15 +371,26 @@ def _closed_loop_rhs(system: HybridSystem, feedback, gait: HybridLinearFeedback,
     mode = ("given" if given is not None else "gait" if feedback is gait else "passive" if feedback is None else
             "casadi" if phased else "")
     compiled = _compiled_rhs(system, gait, Q, R, mode, feedback) if mode else None
+    lo, hi = feedback.interval if phased else (-np.inf, np.inf)
+
+    def inside(phase: float) -> None:
+        """:class:`~orbitlib.errors.OutsideTubeError` where the phase leaves the phased feedback's interval (its
+        compiled form would clamp the phase and give an input of another point of the orbit)."""
+        if not lo <= phase <= hi:
+            raise OutsideTubeError(f"the state's phase {phase:.6g} lies outside the series feedback's interval "
+                                   f"[{lo:.6g}, {hi:.6g}]: it strikes later or lands earlier than the series reaches "
+                                   "(too far from the orbit)")
 
     def rhs(t, y):
         u_given = np.asarray(given(t), dtype=float).reshape(m) if given is not None else np.zeros(m)
         if compiled is not None:  # Newton from the closest sample, as HybridLinearFeedback.phase does
             start = gait.times[int(np.argmin(np.sum((gait.gamma - y[:n]) ** 2, axis=1)))]
-            _, c, dc, dy = compiled(y[:n], start, u_given)
+            phase, c, dc, dy = compiled(y[:n], start, u_given)
             if float(dc) < 0 and abs(float(c)) <= 1e-12 * max(1.0, float(np.linalg.norm(y[:n]))):
+                inside(float(phase))
                 return np.array(dy).reshape(-1)
         t_phase, xa = gait.coordinates(y[:n])  # once per evaluation: the feedback of the gait uses the same coordinates
+        inside(t_phase)
         u = (u_given if given is not None else gait.input(t_phase, xa) if feedback is gait else
              np.array(feedback.casadi_input(y[:n], t_phase), dtype=float).reshape(-1) if phased else
              feedback(y[:n]) if feedback is not None else np.zeros(m))
@@ -417,11 +425,11 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     ----------
     system : HybridSystem
         The plant (it may differ from the one the feedback was designed for, e.g. another slope).
-    feedback : HybridLinearFeedback, object with casadi_input, callable or None
-        The feedback: the linear one; one of the state and the phase, ``casadi_input(z, s) -> u`` (the nonlinear series
-        feedback, :class:`~orbitlib.synthesis.hybrid_series.HybridSeriesSolution`, with the phase of ``gait``'s
-        coordinates); a function ``z -> u``; or ``None`` (the passive walker, ``u = 0``; the cost then counts ``xa``
-        only).
+    feedback : HybridLinearFeedback or orbitlib.synthesis.hybrid_series.HybridSeriesSolution or callable or None
+        The feedback: the linear one; one of the state and the phase with a ``casadi_input(z, s) -> u`` method (the
+        nonlinear series feedback, with the phase of ``gait``'s coordinates; it must belong to the same hybrid Riccati
+        solution as ``gait``); a function ``z -> u``; or ``None`` (the passive walker, ``u = 0``; the cost then counts
+        ``xa`` only).
     z_start : array_like
         The start (``guard > 0``).
     steps : int
@@ -466,6 +474,9 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
         steps = min(steps, len(inputs))
         if not all(callable(u) for u in inputs):
             raise InvalidSettingsError("simulate_hybrid_feedback: inputs must be functions of the time since the impact")
+    if hasattr(feedback, "casadi_input") and getattr(feedback, "riccati", None) is not gait.riccati:
+        raise InvalidSettingsError("simulate_hybrid_feedback: the series feedback belongs to another hybrid Riccati "
+                                   "solution than gait (other weights or another orbit); build both from the same one")
     rhs = _closed_loop_rhs(system, feedback, gait) if inputs is None else None
     events = _events(system, fallen)
     # the cost's absolute tolerance on the scale of the start's cost (a start near the gait costs |xa|^2, far below
@@ -475,8 +486,12 @@ def simulate_hybrid_feedback(system: HybridSystem, feedback, z_start, steps: int
     t0, J, times, posts, flights, reason = 0.0, 0.0, [], [], [], ""
     for step in range(steps):
         step_rhs = rhs if inputs is None else _closed_loop_rhs(system, None, gait, inputs[step])
-        sol = solve_ivp(step_rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=atol,
-                        events=events)
+        try:
+            sol = solve_ivp(step_rhs, (0.0, max_flight), np.r_[z, 0.0], method="DOP853", rtol=rtol, atol=atol,
+                            events=events)
+        except OutsideTubeError as exc:
+            reason = f"the closed loop left the feedback's coordinates after step {len(posts)}: {exc}"
+            break
         if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
             reason = f"the closed loop could not be integrated after step {len(posts)}: {sol.message}"
             break

@@ -628,27 +628,30 @@ def hybrid_riccati(transverse: HybridTransverse, *, rtol: float = DEFAULT_RTOL, 
 
 
 #: At most this many extra backward sweeps refine ``P(0+)`` to the fixed point of the sweep (:func:`continued_solution`).
-MAX_REFINING_SWEEPS = 60
+MAX_REFINING_SWEEPS = 400
 
 
-def _refined_fixed_point(tr: HybridTransverse, dae: dict, head_T: np.ndarray, P0: np.ndarray, rtol: float) -> np.ndarray:
+def _refined_fixed_point(tr: HybridTransverse, dae: dict, head_T: np.ndarray, P0: np.ndarray, rtol: float,
+                         rate: float) -> np.ndarray:
     """``P(0+)`` refined by backward sweeps (jump, then eq. (11) [p1Riccati] over the flight from ``(z, Z)(T-) =
-    head_T``) until a sweep changes it by at most ``1e-15`` relative or stops reducing the change (the integrator's
-    noise): the certified solution is a fixed point to the sweep's tolerance, this one to the integrator's, so that the
-    jump ``P(T-) = Pi^T P(0+) Pi`` holds between the continued samples as exactly as they are computed."""
+    head_T``): the certified solution is a fixed point to the sweep's tolerance, this one to the integrator's, so that
+    the jump ``P(T-) = Pi^T P(0+) Pi`` holds between the continued samples as exactly as they are computed. A sweep
+    contracts the error by ``rate`` (the closed loop's ``max |mu|^2``); the sweeps stop when the geometric tail
+    ``change rate / (1 - rate)`` is below ``1e-15`` relative, or when a sweep no longer reduces the change (the
+    integrator's noise), at most ``MAX_REFINING_SWEEPS``."""
     orbit = tr.orbit
     integ = cvodes_integrator("refining_sweep", dae, 0.0, [orbit.period], rtol=rtol)
     n, k = orbit.system.n, orbit.system.n - 1
-    head = head_T
+    rate = min(max(float(rate), 0.0), 1.0 - 1e-6)
     last = np.inf
     for _ in range(MAX_REFINING_SWEEPS):
-        x0 = np.r_[head, (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
+        x0 = np.r_[head_T, (tr.jump.T @ P0 @ tr.jump).ravel(order="F")]
         out = _integrated(integ, "a refining backward sweep of the hybrid Riccati equation", x0=x0, p=-1.0)
         P_new = out[n + n * k:].reshape(k, k, order="F")
         P_new = 0.5 * (P_new + P_new.T)
         change = float(np.abs(P_new - P0).max() / max(float(np.abs(P_new).max()), SWEEP_FLOOR))
         P0 = P_new
-        if change <= 1e-15 or change >= 0.5 * last:
+        if change * rate / (1.0 - rate) <= 1e-15 or change >= last:
             break
         last = change
     return P0
@@ -719,7 +722,8 @@ def continued_solution(riccati: HybridRiccati, times, rtol: float = DEFAULT_RTOL
     head_0 = np.r_[orbit.z0, tr.frames[0].ravel(order="F")]
     forward = run(flow, 0.0, 1.0, head_0, tau)
     head_T = forward[-1]
-    P0 = _refined_fixed_point(tr, full, head_T, riccati.P[0], rtol)
+    P0 = _refined_fixed_point(tr, full, head_T, riccati.P[0], rtol,
+                              float(np.max(np.abs(riccati.closed_loop_multipliers))) ** 2)
     P_end = tr.jump.T @ P0 @ tr.jump
     out = np.empty((len(t), v.shape[0]))
     out[flight, :n + n * k] = forward[back[:-1]]
@@ -739,8 +743,7 @@ def continued_solution(riccati: HybridRiccati, times, rtol: float = DEFAULT_RTOL
 
 
 def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int = 601,
-                    rtol: float = DEFAULT_RTOL, extra_times=None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                           np.ndarray]:
+                    rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The orbit, Hale's frame and ``P`` on ``[-margin T, (1 + margin) T]``: the flight continued past its ends by the
     unforced flow (ignoring the guard), so that a perturbed walker that impacts late or early still has a phase.
 
@@ -760,9 +763,6 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
         Sample times over the extended interval.
     rtol : float, optional
         CVODES' relative tolerance.
-    extra_times : array_like, optional
-        Further sample times inside the extended interval, merged with the uniform ones: dense samples where the
-        orbit turns fast (a stiff smooth contact lasting ``~eps``), which a uniform grid would not resolve.
 
     Returns
     -------
@@ -785,9 +785,6 @@ def extended_frames(riccati: HybridRiccati, margin: float = 0.25, samples: int =
     s_dir = ca.SX.sym("s_dir")  # +1 forward, -1 backward in time
     f, dZ, _, _ = hale_transport(system, w[:n], ca.reshape(w[n:], n, k), riccati.transverse.cost.R_array())
     t = np.linspace(-margin * T, (1 + margin) * T, samples)
-    if extra_times is not None:
-        extra = np.asarray(extra_times, dtype=float).reshape(-1)
-        t = np.union1d(t, extra[(extra > t[0]) & (extra < t[-1])])
     out = np.empty((len(t), n + n * k))
     start = np.r_[orbit.z0, riccati.transverse.frames[0].ravel(order="F")]
     for sign, sel in ((1.0, t >= 0), (-1.0, t < 0)):

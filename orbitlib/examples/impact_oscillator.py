@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from ..core.hybrid import HybridOrbit, HybridSystem, find_hybrid_orbit
 from ..core.hybrid_riccati import continued_solution, hybrid_riccati, hybrid_transverse, subspace_riccati
@@ -144,7 +144,7 @@ def smoothed_walled_vdp(eps: float, mu: float = 0.5, wall: float = 1.0, restitut
                         f"Van der Pol with smooth contacts (mu={mu:g}, c={wall:g}, e={restitution:g}, eps={eps:g})")
 
 
-def liouville_multiplier(orbit: HybridOrbit, samples: int = 4001) -> float:
+def liouville_multiplier(orbit: HybridOrbit) -> float:
     """The multiplier of a planar hybrid orbit from Liouville's formula: ``det Xi exp(int_0^T div f dt)`` (``n = 2``:
     the trivial multiplier is 1, so the other is the monodromy's determinant). An independent route to the monodromy's
     eigenvalue: no variational equation is integrated.
@@ -152,9 +152,7 @@ def liouville_multiplier(orbit: HybridOrbit, samples: int = 4001) -> float:
     Parameters
     ----------
     orbit : HybridOrbit
-        A planar orbit (``n = 2``).
-    samples : int, optional
-        Samples of the flight; ``div f`` is integrated by CVODES along the orbit from each shooting node.
+        A planar orbit (``n = 2``); ``div f`` is integrated by CVODES along it from each shooting node.
 
     Returns
     -------
@@ -324,13 +322,27 @@ def _contact_times(orbit: HybridOrbit, eps: float) -> np.ndarray:
     return np.union1d(t, np.clip(tc + np.linspace(-6.0, 6.0, 2001) * eps, 0.0, orbit.period))
 
 
+def _curvature_radius(system: HybridSystem, z: np.ndarray) -> float:
+    """``|f|^3 / |f x Df f|`` at ``z``: the planar orbit's radius of curvature there."""
+    f = system.flow.drift(z)
+    df = np.array(system.flow.drift_jacobian_fn(z)) @ f
+    return float(np.linalg.norm(f) ** 3 / max(abs(f[0] * df[1] - f[1] * df[0]), 1e-300))
+
+
 def _tube_radius(system: HybridSystem, orbit: HybridOrbit, times: np.ndarray) -> float:
-    """The smallest radius of curvature ``|f|^3 / |f x Df f|`` of the planar orbit at ``times``."""
-    Z = orbit.sample(times)
-    f = np.array([system.flow.drift(z) for z in Z])
-    df = np.array([np.array(system.flow.drift_jacobian_fn(z)) @ fz for z, fz in zip(Z, f)])
-    cross = np.abs(f[:, 0] * df[:, 1] - f[:, 1] * df[:, 0])
-    return float(np.min(np.linalg.norm(f, axis=1) ** 3 / np.maximum(cross, 1e-300)))
+    """The smallest radius of curvature of the planar orbit: the smallest over ``times``, refined by a bounded scalar
+    minimisation between the neighbours of the smallest sample (the contact's U-turn lasts ``~eps^2 / |v|``, far
+    below any fixed grid's spacing)."""
+    t = np.asarray(times, dtype=float)
+    Z = orbit.sample(t)
+    r = np.array([_curvature_radius(system, z) for z in Z])
+    i = int(np.argmin(r))
+    lo, hi = t[max(i - 2, 0)], t[min(i + 2, len(t) - 1)]
+    if hi <= lo:
+        return float(r[i])
+    res = minimize_scalar(lambda s: _curvature_radius(system, orbit.sample(np.array([s]))[0]), bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-6 * (hi - lo)})
+    return float(min(r[i], res.fun))
 
 
 def _gain(system: HybridSystem, z: np.ndarray, Z: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -61,7 +61,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from math import ceil, log2
+from math import ceil, factorial, log2
 
 import casadi as ca
 import numpy as np
@@ -74,7 +74,7 @@ from ..errors import OutsideTubeError, SeriesAccuracyError, SeriesInputError, Un
 from .hje_taylor import PhaseData, gauss_legendre, hamiltonian_terms, order_residuals, quadratic_poly, taylor_matrix
 from .polynomials import MonomialBasis, monomial_basis
 
-__all__ = ["HybridSeriesCertificate", "HybridSeriesSolution", "solve_hybrid_series", "jump_matrices"]
+__all__ = ["HybridSeriesCertificate", "HybridSeriesSolution", "solve_hybrid_series", "jump_matrices", "flow_taylor"]
 
 #: Largest degree accepted by :func:`solve_hybrid_series`.
 MAX_DEGREE = 8
@@ -143,6 +143,41 @@ def _segment_transitions(riccati: HybridRiccati, t, gamma, frames, P, sigma, rto
 # --------------------------------------------------------------------------------------------------------------
 # the jump condition
 # --------------------------------------------------------------------------------------------------------------
+def flow_taylor(system, z, Z, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The Taylor coefficients in time of the orbit and of Hale's frame through ``(z, Z)``: the Lie series of the
+    transport ``(z, Z)' = (f(z), (e' e^T - e e'^T) Z)`` (eq. (3) [def_trafo_Hale]), by automatic differentiation.
+
+    Parameters
+    ----------
+    system : ControlSystem
+        The flow.
+    z : array_like
+        A point of the orbit, shape ``(n,)``.
+    Z : array_like
+        Hale's frame there, shape ``(n, n - 1)``.
+    order : int
+        The highest order.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(gamma_k, Z_k)``: ``gamma^(k) / k!`` and ``Z^(k) / k!`` for ``k = 0..order``, shapes ``(order + 1, n)`` and
+        ``(order + 1, n, n - 1)``.
+    """
+    n, k = system.n, system.n - 1
+    w = ca.SX.sym("w", n + n * k)
+    f, dZ, _, _ = hale_transport(system, w[:n], ca.reshape(w[n:], n, k), np.eye(system.m))
+    F = ca.vertcat(f, ca.vec(dZ))
+    terms, d = [w], w
+    for _ in range(int(order)):
+        d = ca.mtimes(ca.jacobian(d, w), F)
+        terms.append(d)
+    fn = ca.Function("lie_series", [w], [ca.horzcat(*terms)])
+    W = np.array(fn(np.r_[np.asarray(z, dtype=float), np.asarray(Z, dtype=float).ravel(order="F")]), dtype=float)
+    W = W / np.array([float(factorial(j)) for j in range(int(order) + 1)])[None, :]
+    return W[:n].T.copy(), W[n:].T.reshape(-1, k, n).transpose(0, 2, 1).copy()
+
+
 def _polynomial(coeffs: np.ndarray, s):
     """``sum_k coeffs[k] s^k`` (Horner) for numeric coefficients (``(K, *shape)``, flattened row-major) and the
     CasADi scalar ``s``."""
@@ -165,10 +200,12 @@ def jump_matrices(riccati: HybridRiccati, gamma: ChebyshevInterpolant, frames: C
                   basis: MonomialBasis) -> tuple[np.ndarray, np.ndarray, list]:
     """The Taylor coefficients in ``xa-`` of the two sides of the jump condition (module text), as matrices.
 
-    For each pair ``(k, i)`` of :func:`_pairs`: the coefficients of ``delta+(xa-)^k (xa+(xa-))^alpha_i`` (the post-impact
+    For each pair ``(k, i)`` (a power ``k`` of the phase shift and a monomial ``i`` of degree 2..d with
+    ``k + deg i <= d``): the coefficients of ``delta+(xa-)^k (xa+(xa-))^alpha_i`` (the post-impact
     side, expanded about ``0``) and of ``delta-(xa-)^k (xa-)^alpha_i`` (the pre-impact side, about ``T``), up to
-    degree ``d``, with ``gamma`` and ``Z`` in the impact's Newton iterations expanded in the phase from their
-    interpolants.
+    degree ``d``, with ``gamma`` and ``Z`` in the impact's Newton iterations taken from their
+    interpolants' values at ``T`` and ``0`` and expanded in the phase by their Lie series (:func:`flow_taylor`,
+    exact derivatives: a Chebyshev interpolant's fifth derivative is wrong in its second digit).
 
     Parameters
     ----------
@@ -190,8 +227,8 @@ def jump_matrices(riccati: HybridRiccati, gamma: ChebyshevInterpolant, frames: C
     n, k, d, T = system.n, system.n - 1, basis.degree, orbit.period
     guard, reset = system.functions
     order = d + 1
-    gT, ZT = gamma.taylor(T, order), frames.taylor(T, order)
-    g0, Z0 = gamma.taylor(0.0, order), frames.taylor(0.0, order)
+    gT, ZT = flow_taylor(system.flow, gamma(T), frames(T), order)
+    g0, Z0 = flow_taylor(system.flow, gamma(0.0), frames(0.0), order)
     xa = ca.SX.sym("xa", k)
     s, zs = ca.SX.sym("s"), ca.SX.sym("z", n)
 
@@ -205,7 +242,7 @@ def jump_matrices(riccati: HybridRiccati, gamma: ChebyshevInterpolant, frames: C
     g0s, Z0s = curve(g0, Z0, s)
     orth = ca.dot(ca.jacobian(g0s, s), zs - g0s)
     orth_fn = ca.Function("orth", [s, zs], [orth, ca.jacobian(orth, s)])
-    steps = ceil(log2(d + 1)) + 1
+    steps = ceil(log2(d + 1))  # Newton from 0 is exact to degree 2^steps - 1 >= d
     dm = ca.SX(0.0)
     for _ in range(steps):
         c, dc = hit_fn(dm, xa)
@@ -260,8 +297,6 @@ class HybridSeriesCertificate:
         Gauss points per segment.
     closed_loop_multipliers : numpy.ndarray
         The hybrid closed loop's multipliers per step (``Pi Phi_cl``, from the hybrid Riccati solution).
-    induced_spectral_radius : tuple
-        For ``j = 3..d``: ``max |mu|^j`` (< 1: the jump condition is uniquely solvable).
     seconds : float
         Wall time of :func:`solve_hybrid_series`.
     """
@@ -272,7 +307,6 @@ class HybridSeriesCertificate:
     nodes: int
     quadrature_points: int
     closed_loop_multipliers: np.ndarray = field(repr=False)
-    induced_spectral_radius: tuple = ()
     seconds: float = 0.0
 
     def passed(self, tol: float = 1e-7) -> bool:
@@ -337,9 +371,17 @@ class HybridSeriesSolution:
         """``(a, b)``, the phases on which the coefficients are defined (the flight ``[0, T]`` continued)."""
         return self.coefficients.a, self.coefficients.b
 
-    def _phase(self, s) -> np.ndarray:
+    def _phase(self, s) -> float:
+        """``s`` as a float inside :attr:`interval` (rounding beyond its ends clipped), or
+        :class:`~orbitlib.errors.OutsideTubeError`."""
         a, b = self.interval
-        return np.clip(np.asarray(s, dtype=float), a, b)
+        s = float(s)
+        slack = 1e-9 * (b - a)
+        if not a - slack <= s <= b + slack:
+            raise OutsideTubeError(f"the phase {s!r} lies outside the series' interval [{a:.6g}, {b:.6g}] (the flight "
+                                   "continued by margin T past its ends): the state strikes later or lands earlier than "
+                                   "the series reaches, or it is not a phase")
+        return min(max(s, a), b)
 
     def value(self, s: float, xa) -> float:
         """``V(s, xa)``.
@@ -347,7 +389,7 @@ class HybridSeriesSolution:
         Parameters
         ----------
         s : float
-            The phase (clamped to :attr:`interval`).
+            The phase, inside :attr:`interval`.
         xa : array_like
             The transverse coordinates, shape ``(n - 1,)``.
 
@@ -355,6 +397,11 @@ class HybridSeriesSolution:
         -------
         float
             ``V``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
         """
         xa = finite_vector(xa, self.n - 1, "xa", "HybridSeriesSolution.value")
         return float(self.coefficients(self._phase(s)) @ self.basis.monomials(xa[None])[0])
@@ -365,7 +412,7 @@ class HybridSeriesSolution:
         Parameters
         ----------
         s : float
-            The phase (clamped to :attr:`interval`).
+            The phase, inside :attr:`interval`.
         xa : array_like
             The transverse coordinates, shape ``(n - 1,)``.
 
@@ -373,6 +420,11 @@ class HybridSeriesSolution:
         -------
         numpy.ndarray
             ``p``, shape ``(n,)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
         """
         xa = finite_vector(xa, self.n - 1, "xa", "HybridSeriesSolution.gradient")
         s = self._phase(s)
@@ -410,8 +462,9 @@ class HybridSeriesSolution:
         z : array_like or casadi.SX
             The state, ``n``.
         s : float or casadi.SX
-            Its phase (the phase-indexed coordinates of :mod:`orbitlib.control.hybrid_loop`; clamped to
-            :attr:`interval`).
+            Its phase (the phase-indexed coordinates of :mod:`orbitlib.control.hybrid_loop`). The compiled function
+            clamps it to :attr:`interval` (outside, it is the input of another point of the orbit: its callers check
+            the phase, as :func:`~orbitlib.control.hybrid_loop.simulate_hybrid_feedback` and :meth:`input` do).
 
         Returns
         -------
@@ -434,9 +487,14 @@ class HybridSeriesSolution:
         -------
         numpy.ndarray
             ``u``, shape ``(m,)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
         """
         z = finite_vector(z, self.n, "z", "HybridSeriesSolution.input")
-        return np.array(self._input_function(z, float(s)), dtype=float).reshape(-1)
+        return np.array(self._input_function(z, self._phase(s)), dtype=float).reshape(-1)
 
     def _coordinates_map(self, s: float, xa: np.ndarray):
         """``z = psi(s, xa)`` and ``Dpsi(s, xa) = [f(gamma) + Z' xa, Z]`` from the interpolants (numbers)."""
@@ -475,6 +533,11 @@ class HybridSeriesSolution:
         -------
         tuple of float
             ``(H, l)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
         """
         xa = finite_vector(xa, self.n - 1, "xa", "HybridSeriesSolution.hje_residual")
         tr = self.riccati.transverse
@@ -494,7 +557,8 @@ class HybridSeriesSolution:
 
         ``s-`` is the root of ``guard(psi(s, xa-)) = 0`` near ``T``, ``s+`` that of ``gamma'(s)^T (reset(z-) - gamma(s))
         = 0`` near 0 (Newton, at most 30 steps each, on the interpolants of ``gamma`` and ``Z``), ``xa+ = Z(s+)^T
-        (z+ - gamma(s+))``. The jump of the truncated ``V`` is ``O(|xa-|^(d+1))``.
+        (z+ - gamma(s+))``. The jump of the truncated ``V`` is ``O(|xa-|^(d+1))`` above a floor of about
+        ``1e-10 |xa-|`` (the orbit's closure error, which the Taylor data of the jump condition remove).
 
         Parameters
         ----------
@@ -672,7 +736,7 @@ def _coefficient_tail(coeffs: ChebyshevInterpolant, basis: MonomialBasis, degree
 
 
 def solve_hybrid_series(riccati: HybridRiccati, degree: int = 4, *, nodes: int = 48, margin: float = 0.1,
-                        quadrature_points: int = 6, tail_tol: float = 1e-11, max_nodes: int = 400,
+                        quadrature_points: int = 6, tail_tol: float = 1e-10, max_nodes: int = 800,
                         rtol: float = SERIES_RTOL) -> HybridSeriesSolution:
     """The power-series solution of the HJE on a hybrid orbit up to degree ``degree``, with the jump condition across
     the impact (module text).
@@ -722,6 +786,8 @@ def solve_hybrid_series(riccati: HybridRiccati, degree: int = 4, *, nodes: int =
     N = positive_int(nodes, "nodes", "solve_hybrid_series", minimum=8)
     margin = positive_float(margin, "margin", "solve_hybrid_series")
     quad = positive_int(quadrature_points, "quadrature_points", "solve_hybrid_series")
+    tail_tol = positive_float(tail_tol, "tail_tol", "solve_hybrid_series")
+    max_nodes = positive_int(max_nodes, "max_nodes", "solve_hybrid_series", minimum=N)
     mult = riccati.closed_loop_multipliers
     rho = float(np.max(np.abs(mult)))
     if not rho < 1.0 - 1e-12:
@@ -739,13 +805,12 @@ def solve_hybrid_series(riccati: HybridRiccati, degree: int = 4, *, nodes: int =
         if tail <= tail_tol or 2 * N > max_nodes:
             break
         N *= 2
-    if not np.isfinite(tail) or tail > max(tail_tol, 1e-7):
+    if not np.isfinite(tail) or tail > tail_tol:
         raise SeriesAccuracyError(f"the hybrid series' coefficients are not resolved along the flight (Chebyshev tail "
                                   f"{tail:.3g} with {N + 1} nodes, max_nodes = {max_nodes}); raise max_nodes")
     mid = 0.5 * (t[1:] + t[:-1])
     t_check = mid[:: max(1, len(mid) // 33)]
     res = _order_residuals(riccati, basis, taylor, coeffs, int(degree), t_check, rtol)
     jumps = _jump_residuals(coeffs, jump, basis, int(degree), T)
-    cert = HybridSeriesCertificate(res, jumps, tail, N + 1, quad, mult, tuple(rho ** j for j in range(3, degree + 1)),
-                                   time.perf_counter() - t_start)
+    cert = HybridSeriesCertificate(res, jumps, tail, N + 1, quad, mult, time.perf_counter() - t_start)
     return HybridSeriesSolution(int(degree), riccati, t, coeffs, gamma_i, frames_i, cert, jump)

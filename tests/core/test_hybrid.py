@@ -254,3 +254,19 @@ def test_the_continued_solution_is_the_flight_s_own_and_keeps_the_jump(gait):
     dP = (P[-1] - P[-2]) / 2e-4
     rhs = -(A_m.T @ Pm + Pm @ A_m - Pm @ Rbar_m @ Pm + Q)
     assert np.abs(dP - rhs).max() < 1e-6 * np.abs(rhs).max()
+
+
+def test_the_continued_solution_keeps_the_jump_when_the_closed_loop_contracts_slowly():
+    """A closed loop that contracts slowly per step (the walled Van der Pol oscillator with e = 0.9, R = 100: |mu| =
+    0.90, so the backward sweep contracts by 0.80 per period): the refinement of P(0+) runs until the geometric tail
+    is at rounding, not until two changes look alike; the continued samples keep the jump to 1e-13 relative
+    (measured 3e-15; the refinement stopped after 2 sweeps at 3.5e-11 before)."""
+    from orbitlib.core.hybrid_riccati import continued_solution
+    from orbitlib.examples.impact_oscillator import walled_vdp
+
+    orbit = find_hybrid_orbit(walled_vdp(restitution=0.9), [-1.0, 1.0], 2.0)
+    ric = hybrid_riccati(hybrid_transverse(orbit, QuadraticCost([[1.0]], [[100.0]])))
+    assert np.abs(ric.closed_loop_multipliers).max() > 0.85
+    _, _, P = continued_solution(ric, [0.0, orbit.period])
+    Pi = ric.transverse.jump
+    assert np.abs(P[1] - Pi.T @ P[0] @ Pi).max() < 1e-13 * np.abs(P).max()

@@ -39,14 +39,15 @@ def test_the_smooth_contact_has_the_restitution_and_a_liouville_multiplier():
 
 
 def test_the_smooth_models_converge_to_the_rigid_one_at_first_order():
-    """From eps = 1e-2 to 2.5e-3: the orbit's speed at x = 0, the multiplier and P (and the gain) at that point,
-    far from the contacts, approach the rigid model's monotonically, with fitted slopes >= 0.8 (measured 1.00, 0.94,
-    1.04); P is resolved at every eps (its spread between two tolerances below a tenth of its error); the tube radius
-    of the phase-indexed coordinates at the contact shrinks like eps^2 (slope >= 1.8: measured 2.0)."""
+    """From eps = 1e-2 to 2.5e-3: the orbit's speed at x = 0, the multiplier, P, the gain and the closed-loop
+    multiplier at that point, far from the contacts, approach the rigid model's monotonically, with fitted slopes >=
+    0.8 (measured 1.00, 0.94, 1.04, 1.04, 0.92); P is resolved at every eps (its spread between two tolerances below a
+    tenth of its error); the tube radius of the phase-indexed coordinates at the contact shrinks like eps^2 (slope >=
+    1.8: measured 2.0)."""
     st = io.smoothing_study((1e-2, 5e-3, 2.5e-3), rtol=1e-11)
     errors, slopes = st.errors(), st.slopes()
     assert st.resolved.all()
-    for name in ("orbit (v_top)", "multiplier", "P", "gain"):
+    for name in ("orbit (v_top)", "multiplier", "P", "gain", "closed-loop multiplier"):
         assert np.all(np.diff(errors[name]) < 0), name
         assert slopes[name] >= 0.8, (name, slopes[name])
     assert io.log_slope(st.eps, [p.tube_radius for p in st.points]) >= 1.8

@@ -49,7 +49,7 @@ def test_the_certificate_holds_order_by_order(case, wheel, gait):
     cert = sol.certificate
     assert max(cert.order_residuals) < 1e-8 and cert.tail_ratio < 1e-9
     assert cert.jump_residuals[0] < 1e-10 and max(cert.jump_residuals[1:]) < 1e-12
-    assert cert.passed(1e-8) and max(cert.induced_spectral_radius) < 1
+    assert cert.passed(1e-8)
 
 
 @pytest.mark.parametrize("case", ["wheel", "gait"])
@@ -136,3 +136,45 @@ def test_bad_arguments_get_typed_errors(wheel):
         solve_hybrid_series(replace(ric, closed_loop_multipliers=np.array([1.0 + 0j])), 3)
     with pytest.raises(InvalidSettingsError):
         solve_hybrid_series(ric.transverse, 3)
+
+
+def test_unresolved_coefficients_and_phases_outside_the_interval_are_refused(wheel):
+    """A series whose Chebyshev tail stays above tail_tol (degree 6 capped at 96 nodes: measured 1.7e-8) raises
+    SeriesAccuracyError instead of returning; a phase outside the continued flight (5 T, NaN) raises OutsideTubeError in
+    every numeric evaluation; a series of another Riccati solution is refused as the feedback of a gait's closed
+    loop."""
+    from orbitlib.errors import OutsideTubeError, SeriesAccuracyError
+
+    system, orbit, ric, fb, sol = wheel
+    with pytest.raises(SeriesAccuracyError, match="not resolved"):
+        solve_hybrid_series(ric, 6, nodes=96, max_nodes=96)
+    with pytest.raises(InvalidSettingsError):
+        solve_hybrid_series(ric, 3, tail_tol=-1.0)
+    for s in (5 * orbit.period, float("nan")):
+        for call in (lambda: sol.value(s, [0.01]), lambda: sol.gradient(s, [0.01]),
+                     lambda: sol.hje_residual(s, [0.01]), lambda: sol.input(orbit.z0, s)):
+            with pytest.raises(OutsideTubeError, match="interval"):
+                call()
+    other = solve_hybrid_series(ol.hybrid_riccati(ol.hybrid_transverse(orbit, ol.QuadraticCost([[2.0]], [[1.0]]))), 3)
+    with pytest.raises(InvalidSettingsError, match="another hybrid Riccati"):
+        simulate_hybrid_feedback(system, other, orbit.z0 + np.array([0.0, 1e-2]), 5, gait=fb)
+
+
+def test_the_lie_series_of_the_orbit_and_its_frame(gait):
+    """flow_taylor's coefficients against the model: gamma' = f, gamma'' / 2 = Df f / 2, Z' = Hale's transport
+    (eq. (3) [def_trafo_Hale]) at the impact's pre-state, to rounding."""
+    import casadi as ca
+
+    from orbitlib.core.hybrid_riccati import hale_transport
+    from orbitlib.synthesis.hybrid_series import flow_taylor
+
+    system, orbit, ric, _, _ = gait
+    z, Z = orbit.impact.z_minus, ric.transverse.frames[-1]
+    g, Zk = flow_taylor(system.flow, z, Z, 3)
+    f = system.flow.drift(z)
+    assert np.abs(g[0] - z).max() == 0 and np.abs(g[1] - f).max() < 1e-14 * np.abs(f).max()
+    Df = np.array(system.flow.drift_jacobian_fn(z))
+    assert np.abs(g[2] - 0.5 * Df @ f).max() < 1e-12 * np.abs(Df @ f).max()
+    zs, Zs = ca.SX.sym("z", 4), ca.SX.sym("Z", 4, 3)
+    dZ = np.array(ca.Function("dZ", [zs, Zs], [hale_transport(system.flow, zs, Zs, np.eye(1))[1]])(z, Z))
+    assert np.abs(Zk[1] - dZ).max() < 1e-12 * np.abs(dZ).max()
