@@ -42,9 +42,9 @@ def gait():
 @pytest.mark.parametrize("case", ["wheel", "gait"])
 def test_the_certificate_holds_order_by_order(case, wheel, gait):
     """The HJE's Taylor coefficients between the nodes vanish to 1e-8 relative at every degree (measured 3e-9 on the
-    wheel, 2e-10 on the compass gait: the integrator's noise, differentiated); the jump condition's to 1e-10 at degree 2
-    (the Riccati jump against the saltation matrix's Pi, two independent routes: measured 2e-11 and 4e-11) and to
-    1e-12 at degrees 3 and 4 (linear solves: measured 1e-15 and 1e-13)."""
+    wheel, 2e-11 on the compass gait: the integrator's noise, differentiated); the jump condition's to 1e-10 at degree 2
+    (the Riccati jump against the saltation matrix's Pi, two independent routes: measured 5e-11 and 2e-11) and to
+    1e-12 at degrees 3 and 4 (linear solves: measured 1e-15 and 2e-13)."""
     sol = {"wheel": wheel, "gait": gait}[case][-1]
     cert = sol.certificate
     assert max(cert.order_residuals) < 1e-8 and cert.tail_ratio < 1e-9
