@@ -17,11 +17,13 @@ settles on an impacting cycle. The model is odd, ``f(-z) = -f(z)``, with ``g`` e
   between the crossings of ``x = 0``, through one contact: ``guard(z) = x``, ``reset(z) = -z`` (``Xi = -I``,
   ``det = 1``), and the multiplier is ``exp(int div f dt)`` with ``div f = mu (1 - x^2) - damper'``.
 
-Both are :class:`~orbitlib.core.hybrid.HybridSystem`, so the whole hybrid pipeline applies to each: orbit,
-multipliers, Hale's frame, Riccati equation, series, closed loops. The smooth model has no impact at all (its
-"reset" is a symmetry of the smooth flow), so the pipeline there is the smooth pipeline on the half period. Hale's
-frame and the Riccati equation are integrated by CVODES' BDF, a stiff method, straight through the contact.
-:func:`smoothing_study` compares the two as ``eps -> 0`` (:class:`SmoothingStudy`).
+Both are :class:`~orbitlib.core.hybrid.HybridSystem`, so the hybrid pipeline's linear stages apply to each: the
+orbit, the multipliers, Hale's frame and the Riccati equation. The smooth model has no impact at all (its "reset" is
+a symmetry of the smooth flow), so the pipeline there is the smooth pipeline on the half period. Hale's frame and the
+Riccati equation are integrated by CVODES' BDF, a stiff method, straight through the contact. The phase-indexed
+coordinates of the closed loops and of the series do not carry over: at the smooth contact the orbit's radius of
+curvature, the coordinates' tube, shrinks roughly like ``eps^2`` (:attr:`SmoothingPoint.tube_radius`).
+:func:`smoothing_study` compares the two models as ``eps -> 0`` (:class:`SmoothingStudy`).
 """
 
 from __future__ import annotations
