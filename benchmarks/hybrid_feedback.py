@@ -12,9 +12,7 @@ Times are medians over repeats; the ratios are what to compare across machines.
 
 from __future__ import annotations
 
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,16 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import orbitlib as ol  # noqa: E402
 from orbitlib.control.hybrid_loop import hybrid_linear_feedback  # noqa: E402
 from orbitlib.examples import walkers  # noqa: E402
-
-
-def median_time(fn, repeats: int) -> tuple[float, object]:
-    """Median wall time of ``fn()`` over ``repeats`` calls, and its last result."""
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+from run import median_time  # noqa: E402  (benchmarks/run.py, the one timing helper)
 
 
 def case(label: str, orbit, Q, R, build_goal: float | None) -> None:

@@ -429,12 +429,18 @@ def _swept_samples(tr: HybridTransverse, Q: np.ndarray, R: np.ndarray, rtol: flo
     return _riccati_samples(tr, Q, R, rtol, P0, tr.times)
 
 
+def _jump_and_symmetry(tr: HybridTransverse, P: np.ndarray) -> tuple[float, float]:
+    """``|P(T-) - Pi^T P(0+) Pi|`` and ``|P - P^T|`` over the flight's samples, relative to ``|P|`` (floored at
+    ``SWEEP_FLOOR``: ``P = 0`` for ``Q = 0`` on a passively stable orbit, where the errors are absolute)."""
+    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)
+    return (float(np.abs(P[-1] - tr.jump.T @ P[0] @ tr.jump).max() / scale),
+            float(np.abs(P - P.transpose(0, 2, 1)).max() / scale))
+
+
 def _certified(tr: HybridTransverse, route: str, P: np.ndarray, closed: np.ndarray, sweep_difference: float,
                flight_difference: float, sweeps: int, require_flight: bool) -> HybridRiccati:
     """One route's solution with its checks (:func:`hybrid_riccati`) and whether they pass."""
-    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)  # P = 0 (Q = 0 on a passively stable orbit): absolute errors
-    jump = float(np.abs(P[-1] - tr.jump.T @ P[0] @ tr.jump).max() / scale)
-    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
+    jump, symmetry = _jump_and_symmetry(tr, P)
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
     ok = (jump <= 1e-9 and symmetry <= 1e-9 and float(np.abs(closed).max()) < 1 and sweep_difference <= 1e-8
           and (flight_difference <= 1e-8 or not require_flight))
@@ -529,9 +535,7 @@ def subspace_riccati(transverse: HybridTransverse, tol: float = 1e-8) -> Subspac
     X, P = _carried_forward(transverse, X0, Y0)
     closed = np.linalg.eigvals(transverse.jump @ X[-1] @ np.linalg.inv(X[0]))
     closed = closed[np.lexsort((closed.imag, -np.abs(closed)))]
-    scale = max(float(np.abs(P).max()), SWEEP_FLOOR)
-    jump = float(np.abs(P[-1] - transverse.jump.T @ P[0] @ transverse.jump).max() / scale)
-    symmetry = float(np.abs(P - P.transpose(0, 2, 1)).max() / scale)
+    jump, symmetry = _jump_and_symmetry(transverse, P)
     if not (jump <= tol and symmetry <= tol and float(np.abs(closed).max()) < 1):
         raise RiccatiAccuracyError(f"the stable subspace's Riccati solution is not certified: jump residual {jump:.1e}, "
                                    f"asymmetry {symmetry:.1e} (bound {tol:g}), largest closed-loop multiplier "

@@ -85,6 +85,13 @@ SERIES_RTOL = 1e-12
 # --------------------------------------------------------------------------------------------------------------
 # data along the flight
 # --------------------------------------------------------------------------------------------------------------
+def _hale_jacobian(system, gamma, Z, xa):
+    """``Dpsi = [f(gamma) + Z' xa, Z]``, the Jacobian of Hale's embedding ``psi(x0, xa) = gamma(x0) + Z(x0) xa``
+    (eq. (3) [def_trafo_Hale]) with ``Z'`` Hale's transport, as a CasADi expression of ``gamma``, ``Z`` and ``xa``."""
+    f0, dZ, _, _ = hale_transport(system, gamma, Z, np.eye(system.m))
+    return ca.horzcat(f0 + ca.mtimes(dZ, xa), Z)
+
+
 def _flight_taylor_function(system, basis: MonomialBasis, order: int) -> ca.Function:
     """``(gamma, Z) -> (F, G)`` Taylor coefficients in ``xa`` up to ``order`` at a point of the orbit with Hale's frame
     there: ``F = Dpsi^-1 f(gamma + Z xa)``, ``G = Dpsi^-1 g(gamma + Z xa)``, ``Dpsi = [f(gamma) + Z' xa, Z]`` (layout
@@ -92,10 +99,9 @@ def _flight_taylor_function(system, basis: MonomialBasis, order: int) -> ca.Func
     n, m, k = system.n, system.m, system.n - 1
     gamma, Zv, xa = ca.SX.sym("gamma", n), ca.SX.sym("Z", n * k), ca.SX.sym("xa", k)
     Z = ca.reshape(Zv, n, k)
-    f0, dZ, _, _ = hale_transport(system, gamma, Z, np.eye(m))
     z = gamma + ca.mtimes(Z, xa)
     f_fn, g_fn = system.functions
-    Dpsi = ca.horzcat(f0 + ca.mtimes(dZ, xa), Z)
+    Dpsi = _hale_jacobian(system, gamma, Z, xa)
     E = ca.vertcat(ca.solve(Dpsi, f_fn(z)), ca.vec(ca.solve(Dpsi, g_fn(z))))
     M = taylor_matrix(E, xa, basis, order)
     return ca.Function("flight_taylor", [gamma, Zv], [M[:n, :], M[n:, :]])
@@ -443,8 +449,7 @@ class HybridSeriesSolution:
         g = self.gamma.casadi(sc)
         Z = ca.reshape(self.frames.casadi(sc), k, n).T
         xa, xs = ca.mtimes(Z.T, z - g), ca.SX.sym("xa", k)
-        f0, dZ, _, _ = hale_transport(system, g, Z, np.eye(system.m))
-        Dpsi = ca.horzcat(f0 + ca.mtimes(dZ, xa), Z)
+        Dpsi = _hale_jacobian(system, g, Z, xa)
         c = self.coefficients.casadi(sc)
         mono = self.basis.casadi_monomials(xs)
         p = ca.vertcat(ca.dot(ca.jacobian(c, s), mono), ca.gradient(ca.dot(c, mono), xs))
@@ -498,21 +503,16 @@ class HybridSeriesSolution:
 
     def _coordinates_map(self, s: float, xa: np.ndarray):
         """``z = psi(s, xa)`` and ``Dpsi(s, xa) = [f(gamma) + Z' xa, Z]`` from the interpolants (numbers)."""
-        tr = self.riccati.transverse
-        system = tr.orbit.system.flow
         s = float(self._phase(s))
         g, Z = self.gamma(s), self.frames(s)
-        f0 = system.drift(g)
-        dZ = np.array(self._frame_derivative(g, Z.ravel(order="F")), dtype=float)
-        return g + Z @ xa, np.column_stack([f0 + dZ @ xa, Z])
+        return g + Z @ xa, np.array(self._embedding_jacobian(g, Z.ravel(order="F"), xa), dtype=float)
 
     @cached_property
-    def _frame_derivative(self) -> ca.Function:
+    def _embedding_jacobian(self) -> ca.Function:
         system = self.riccati.transverse.orbit.system.flow
         n, k = system.n, system.n - 1
-        g, Zv = ca.SX.sym("g", n), ca.SX.sym("Z", n * k)
-        _, dZ, _, _ = hale_transport(system, g, ca.reshape(Zv, n, k), np.eye(system.m))
-        return ca.Function("dZ", [g, Zv], [dZ])
+        g, Zv, xa = ca.SX.sym("g", n), ca.SX.sym("Z", n * k), ca.SX.sym("xa", k)
+        return ca.Function("Dpsi", [g, Zv, xa], [_hale_jacobian(system, g, ca.reshape(Zv, n, k), xa)])
 
     def hje_residual(self, s: float, xa) -> tuple[float, float]:
         """``H(x, dV/dx)`` of eq. (6) [HJE_newCordinate] at ``x = (s, xa)`` on the flow, and the running cost's size
