@@ -146,9 +146,12 @@ def _compare(frame, problem, sol, z_init, method: str = "series", degree: int = 
 
 EXPORT_NAME = "orbit_feedback"
 CONTROLLER_NAME = "orbit_controller"
+HYBRID_CONTROLLER_NAME = "hybrid_controller"
 EXPORT_FILES = (*(f"{EXPORT_NAME}{ext}" for ext in (".casadi", ".c", ".h", "_loop.h")),
-                *(f"{CONTROLLER_NAME}{ext}" for ext in (".h", ".c", "_data.h", "_model.c", "_model.h", "_sim.c")))
-"""What ``_export`` writes: the feedback of x and the controller of z."""
+                *(f"{CONTROLLER_NAME}{ext}" for ext in (".h", ".c", "_data.h", "_model.c", "_model.h", "_sim.c")),
+                *(f"{HYBRID_CONTROLLER_NAME}{ext}" for ext in (".h", ".c", "_data.h", "_model.c", "_model.h")))
+"""What ``--export-feedback`` may write: for a smooth system the feedback of x and the controller of z (``_export``),
+for a hybrid one the controller of z across impacts (``_hybrid_export``)."""
 
 
 def _export(frame, problem, sol, series, degree: int, directory) -> dict:
@@ -351,7 +354,9 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     degree : int, optional
         Degree of the series.
     export_dir : path-like, optional
-        Write the series feedback there as a CasADi Function and C code.
+        Write the series feedback there as a CasADi Function and C code, and as the C controller of the measured
+        state (for a hybrid system: the controller across impacts,
+        :func:`~orbitlib.synthesis.hybrid_controller.export_hybrid_controller`).
     segments : int, optional
         Segments of the monodromy and of the hypotheses' variational equations.
     rtol : float, optional
@@ -389,13 +394,13 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
     from .core.hybrid import HybridSystem
 
     if isinstance(system, HybridSystem):
-        _no_hybrid_options(continuation=continuation, export_dir=export_dir, transient=transient or None)
+        _no_hybrid_options(continuation=continuation, transient=transient or None)
         if feedback != "series" and compare_from is not None:
             raise InvalidSettingsError(f"feedback={feedback!r}: a hybrid system's nonlinear feedback is the series "
                                        "across impacts (feedback='series')")
         return _analyse_hybrid(system, z_guess, period_guess, Q, R, name=name, segments=segments, rtol=rtol,
                                progress=progress, progress_file=progress_file, on_stage=on_stage,
-                               compare_from=compare_from, degree=degree)
+                               compare_from=compare_from, degree=degree, export_dir=export_dir)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "rtol": rtol, "transient_periods": transient}}
     clock = _StageClock(len(STAGES), progress, progress_file or sys.stderr, on_stage)
@@ -444,7 +449,8 @@ def _no_hybrid_options(**options) -> None:
     given = sorted(k for k, v in options.items() if v is not None and v is not False)
     if given:
         raise InvalidSettingsError(f"{', '.join(given)}: not available for hybrid systems yet (the orbit, its "
-                                   "multipliers, the transverse jump and the hybrid Riccati solution are)")
+                                   "multipliers, the transverse jump, the hybrid Riccati solution, the costs and the "
+                                   "exported controller are)")
 
 
 @dataclass(frozen=True)
@@ -468,7 +474,14 @@ class HybridAnalysis:
     costs : dict or None
         From ``compare_from``: ``J_linear``, the linear feedback's cost in closed loop on the hybrid system (every
         impact located, until the walker is back on its gait), its steps, the state's phase and ``xa`` and the
-        quadratic value ``V_lin = 1/2 xa^T P xa``; ``J_optimal`` is ``None`` with its reason.
+        quadratic value ``V_lin = 1/2 xa^T P xa``, ``J_optimal`` (certified multi-phase collocation) and
+        ``J_nonlinear_feedback`` (the series across impacts).
+    series : HybridSeriesSolution or None
+        The series feedback across impacts (:mod:`orbitlib.synthesis.hybrid_series`), built for the costs or the
+        export.
+    exported : dict or None
+        From ``export_dir``: the C controller across impacts
+        (:func:`~orbitlib.synthesis.hybrid_controller.export_hybrid_controller`), its files and its check.
     settings : dict
         ``segments``, ``shooting_segments``, ``rtol``.
     timings : dict
@@ -482,6 +495,8 @@ class HybridAnalysis:
     transverse: object = field(repr=False)
     riccati: object = field(repr=False)
     costs: dict | None = None
+    series: object = field(default=None, repr=False)
+    exported: dict | None = None
     settings: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
 
@@ -551,6 +566,8 @@ def _hybrid_as_dict(parts: dict) -> dict:
         out["hypotheses"] = {"messages": [f"stabilizable and detectable across the impact: {how}"]}
     if parts.get("costs") is not None:
         out["costs"] = parts["costs"]
+    if parts.get("exported") is not None:
+        out["exported_feedback"] = parts["exported"]
     if parts.get("timings"):
         out["timings"] = parts["timings"]
     return out
@@ -571,12 +588,12 @@ def _check_three_ways(orbit, fd, transverse) -> None:
             "segments or a tighter rtol")
 
 
-def _hybrid_costs(system, riccati, z_start, degree: int = 4) -> dict:
+def _hybrid_costs(system, riccati, z_start, degree: int = 4) -> tuple[dict, object]:
     """``J_linear``: the linear feedback of the hybrid Riccati solution in closed loop on the nonlinear hybrid system
     from ``z_start``, every impact located; ``J_optimal``: the certified multi-phase collocation with free impact
     times (:func:`~orbitlib.control.hybrid_collocation.certified_hybrid_optimum`); ``J_nonlinear_feedback``: the
     series feedback across impacts (:func:`~orbitlib.synthesis.hybrid_series.solve_hybrid_series`) in the same
-    closed loop; all in the same cost."""
+    closed loop; all in the same cost. Returns the JSON part and the series (None if it failed)."""
     from .control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
 
     fb = hybrid_linear_feedback(riccati)
@@ -589,21 +606,23 @@ def _hybrid_costs(system, riccati, z_start, degree: int = 4) -> dict:
         out["error"] = (f"the linear hybrid closed loop did not return to the gait within {HYBRID_MAX_STEPS} steps "
                         f"({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
     out.update(_hybrid_optimum_dict(system, fb, z_start, xa, out["J_linear"]))
-    out.update(_hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree, out))
-    return out
+    series_part, series = _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree, out)
+    out.update(series_part)
+    return out, series
 
 
-def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs: dict) -> dict:
+def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs: dict) -> tuple[dict, object]:
     """The JSON of ``J_nonlinear_feedback`` on a hybrid orbit: the series feedback across impacts in closed loop
     (every impact located, counted), its certificate, ``feedback_vs_optimal`` and the share of the linear feedback's
-    excess cost it recovers (``gain_captured``); a failure is reported as ``J_nonlinear_feedback_error``."""
+    excess cost it recovers (``gain_captured``); a failure is reported as ``J_nonlinear_feedback_error``. Returns the
+    JSON part and the series (None where it could not be built)."""
     from .control.hybrid_loop import simulate_hybrid_feedback
     from .synthesis.hybrid_series import solve_hybrid_series
 
     try:
         series = solve_hybrid_series(riccati, degree)
     except OrbitlibError as exc:
-        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}
+        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}, None
     cert = series.certificate
     info = {"method": "series across impacts", "degree": int(degree),
             "order_residuals": list(cert.order_residuals), "jump_residuals": list(cert.jump_residuals),
@@ -611,7 +630,7 @@ def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs:
     try:
         H, l = series.hje_residual(t, xa)
     except OrbitlibError as exc:  # the state's phase lies beyond the series' interval
-        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}
+        return {"J_nonlinear_feedback": None, "J_nonlinear_feedback_error": " ".join(str(exc).split())}, series
     info["relative_hje_residual_at_state"] = abs(H) / l if l > 0 else 0.0
     loop = simulate_hybrid_feedback(system, series, z_start, HYBRID_MAX_STEPS, gait=fb, converged=HYBRID_CONVERGED,
                                     rtol=1e-10)
@@ -621,14 +640,14 @@ def _hybrid_series_dict(system, fb, riccati, z_start, t, xa, degree: int, costs:
     if not ok:
         out["J_nonlinear_feedback_error"] = (f"the series feedback's closed loop did not return to the gait within "
                                              f"{HYBRID_MAX_STEPS} steps ({loop.fell or f'distance {loop.distances[-1]:.1e}'})")
-        return out
+        return out, series
     J_opt, J_lin = costs.get("J_optimal"), costs.get("J_linear")
     if costs.get("J_optimal_verified") and J_opt and costs.get("linear_vs_optimal") is not None and J_lin > J_opt:
         out["feedback_vs_optimal"] = float(loop.cost / J_opt - 1.0)
         out["gain_captured"] = float((J_lin - loop.cost) / (J_lin - J_opt))
     else:
         out["feedback_vs_optimal"] = None
-    return out
+    return out, series
 
 
 def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
@@ -673,9 +692,33 @@ def _hybrid_optimum_dict(system, fb, z_start, xa, J_lin) -> dict:
     return out
 
 
+def _hybrid_export(riccati, series, degree: int, directory) -> tuple[object, dict]:
+    """The series feedback across impacts (built here unless the costs built it) as the deployable controller
+    ``u = feedback(z)`` that decides the phase across the impact
+    (:func:`~orbitlib.synthesis.hybrid_controller.export_hybrid_controller`, checked against Python where gcc is
+    found)."""
+    import shutil
+
+    from .synthesis.hybrid_controller import export_hybrid_controller
+    from .synthesis.hybrid_series import solve_hybrid_series
+
+    series = series or solve_hybrid_series(riccati, degree)
+    gcc = shutil.which("gcc") is not None
+    orbit = riccati.transverse.orbit
+    controller = export_hybrid_controller(directory, series, name=HYBRID_CONTROLLER_NAME, check=gcc,
+                                          description=f"{orbit.system.name}: the degree-{series.degree} series "
+                                                      f"feedback across impacts, n = {orbit.system.n}, "
+                                                      f"m = {orbit.system.m}").as_dict()
+    if not gcc:
+        controller["check"] = "not run: no C compiler (gcc) on the PATH"
+    return series, {"method": "series across impacts", "degree": series.degree,
+                    "input": "z, the plant's state (the phase is decided across the impact)",
+                    "files": controller["files"], "controller": controller}
+
+
 def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol, progress, progress_file,
-                    on_stage, compare_from=None, degree: int = 4) -> HybridAnalysis:
-    """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``)."""
+                    on_stage, compare_from=None, degree: int = 4, export_dir=None) -> HybridAnalysis:
+    """The hybrid stages of :func:`analyse_system` (``HYBRID_STAGES``), the costs and the export."""
     from .core.hybrid import find_hybrid_orbit, poincare_multipliers
     from .core.hybrid_riccati import hybrid_riccati, hybrid_transverse
     from .core.problem import QuadraticCost
@@ -683,7 +726,8 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
     shooting = max(4, segments // 4)
     parts: dict = {"name": name or system.name, "system": system,
                    "settings": {"segments": segments, "shooting_segments": shooting, "rtol": rtol}}
-    clock = _StageClock(len(HYBRID_STAGES) + (compare_from is not None), progress, progress_file or sys.stderr, on_stage)
+    clock = _StageClock(len(HYBRID_STAGES) + (compare_from is not None) + (export_dir is not None), progress,
+                        progress_file or sys.stderr, on_stage)
     try:
         with clock(HYBRID_STAGES[0]):
             parts["orbit"] = find_hybrid_orbit(system, z_guess, period_guess, segments=shooting, rtol=rtol)
@@ -696,7 +740,11 @@ def _analyse_hybrid(system, z_guess, period_guess, Q, R, *, name, segments, rtol
             parts["riccati"] = hybrid_riccati(parts["transverse"], rtol=rtol)
         if compare_from is not None:
             with clock("costs"):
-                parts["costs"] = _hybrid_costs(system, parts["riccati"], compare_from, degree)
+                parts["costs"], parts["series"] = _hybrid_costs(system, parts["riccati"], compare_from, degree)
+        if export_dir is not None:
+            with clock("export"):
+                parts["series"], parts["exported"] = _hybrid_export(parts["riccati"], parts.get("series"), degree,
+                                                                    export_dir)
     except OrbitlibError as exc:
         exc.partial = _hybrid_as_dict(parts)
         raise

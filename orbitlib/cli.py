@@ -12,7 +12,9 @@ after the impact from the one just before) is a hybrid system with impacts (:cla
 (time, states before and after, guard speed, saltation matrix), ``multiplier_checks`` and ``transverse_jump``;
 ``--compare-from`` gives ``J_linear`` of the linear hybrid closed loop, ``J_optimal`` (multi-phase collocation with
 free impact times, certified) and ``J_nonlinear_feedback`` (the series feedback across impacts of degree
-``--degree``, :mod:`orbitlib.synthesis.hybrid_series`), every impact of the closed loops located and counted.
+``--degree``, :mod:`orbitlib.synthesis.hybrid_series`), every impact of the closed loops located and counted;
+``--export-feedback DIR`` writes the C controller across impacts (``hybrid_controller.h`` documents it,
+:mod:`orbitlib.synthesis.hybrid_controller`).
 
 Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``tau(e)`` of the invariant circles
 ``Gamma(e)`` on ``H = e`` (Proposition 2; negative values may be given as ``--continuation=-0.1,0.1`` or
@@ -266,11 +268,13 @@ def _summary(res: dict) -> str:
     if ex:
         ctl = ex.get("controller", {})
         check = ctl.get("check")
-        how = (f"checked against Python at {check['states']} states, cold and warm, coordinates to "
-               f"{check['max_coordinates_error']:.0e}, u to {check['max_input_error']:.0e}" if isinstance(check, dict)
-               else check or "unchecked")
-        lines.append(f"  exported: u(x) in {Path(ex['files'][1]).name}; the controller u = feedback(z) in "
-                     f"{ctl.get('name', '?')}.c ({how}); build: {ctl.get('build', '')}")
+        hybrid = ex.get("method") == "series across impacts"
+        how = (f"checked against Python at {check['states']} states{'' if hybrid else ', cold and warm'}, "
+               f"coordinates to {check['max_coordinates_error']:.0e}, u to {check['max_input_error']:.0e}"
+               if isinstance(check, dict) else check or "unchecked")
+        where = ("the controller u = feedback(z), its phase decided across the impact, in" if hybrid else
+                 f"u(x) in {Path(ex['files'][1]).name}; the controller u = feedback(z) in")
+        lines.append(f"  exported: {where} {ctl.get('name', '?')}.c ({how}); build: {ctl.get('build', '')}")
     return "\n".join(lines)
 
 
@@ -402,7 +406,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--export-feedback", metavar="DIR",
                    help="write the series feedback: u(x) as a CasADi Function and C code, and the deployable C "
                         "controller u = feedback(z) of the measured state (phase search, Hale's coordinates, status "
-                        "codes; orbit_controller.h documents it)")
+                        "codes; orbit_controller.h documents it); for a hybrid system the C controller across "
+                        "impacts, which decides the phase from the state (hybrid_controller.h documents it)")
     return parser
 
 

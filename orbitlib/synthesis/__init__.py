@@ -10,6 +10,7 @@
   condition across the impact
 * :mod:`~orbitlib.synthesis.controller`: the feedback as deployable C of the measured state ``z`` (phase search,
   Hale's coordinates, status codes), compiled and checked against Python
+* :mod:`~orbitlib.synthesis.hybrid_controller`: the same on a hybrid orbit, its phase decided across the impact
 
 The cost-to-go by shooting on the Hamiltonian system, a second route to the optimum, is an optimal-control tool:
 :mod:`orbitlib.control.shooting`.

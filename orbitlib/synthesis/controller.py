@@ -60,7 +60,8 @@ from ..tools.codegen import build_shared_library
 from .series import HJE_ROUNDING, ON_ORBIT, SeriesSolution
 
 __all__ = ["STATUS", "ExportedController", "export_controller", "ControllerOutput", "ControllerLoop",
-           "CompiledController", "compile_controller"]
+           "CompiledController", "compile_controller", "render_template", "c_array", "check_c_name",
+           "controller_state", "plant_call", "bind_symbols"]
 
 #: The status codes of the C controller (``<NAME>_OK`` ... in its header).
 STATUS = {0: "ok", 1: "untrusted", 2: "outside tube", 3: "bad input"}
@@ -169,13 +170,7 @@ def _check_inputs(frame, problem, riccati, series, name: str, trust: float) -> N
                                     f"{type(series).__name__}")
     if series is not None and series.problem is not problem:
         raise ControllerExportError("series was solved for another problem than the one given")
-    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,62}", name)):
-        raise ControllerExportError(f"name must be a C identifier (a letter, then letters, digits, _), got {name!r}")
-    if any(name + suffix in _reserved_names() for suffix in _GENERATED) or name.upper() == "ORB" \
-            or name.upper().startswith("ORB_") or name.lower().startswith("casadi"):
-        raise ControllerExportError(f"name {name!r} is taken in the generated C (a C keyword, a function of math.h or "
-                                    "string.h, or a name of the controller's own code): choose another, e.g. "
-                                    f"'{name}_controller'")
+    check_c_name(name, _GENERATED, _TEMPLATES, _TABLES)
     if isinstance(trust, bool) or not (isinstance(trust, numbers.Real) and np.isfinite(trust) and trust > 0):
         raise ControllerExportError(f"trust must be a positive number (a relative HJE residual), got {trust!r}")
     if problem.n != frame.n or abs(problem.period - frame.period) > 1e-12 * frame.period:
@@ -196,13 +191,49 @@ _C_WORDS = frozenset(
 
 
 @functools.cache
-def _reserved_names() -> frozenset:
+def _reserved_names(templates: tuple, tables: frozenset) -> frozenset:
     """Identifiers a controller's name must not take: C keywords, the libm and string functions, and the file-scope
-    names of the templates and of ``<name>_data.h`` (its static functions, types and tables)."""
+    names of the templates and of the data header (its static functions, types and tables)."""
     folder = resources.files("orbitlib.synthesis").joinpath("c")
-    code = "\n".join(folder.joinpath(t).read_text() for t in ("controller.c", "controller_sim.c"))
+    code = "\n".join(folder.joinpath(t).read_text() for t in (*templates, "shared.inc"))
     own = re.findall(r"^static\s+[\w\s\*]*?\b(\w+)\s*\(", code, re.M) + re.findall(r"}\s*(\w+)\s*;", code)
-    return _C_WORDS | frozenset(own) | _TABLES
+    return _C_WORDS | frozenset(own) | tables
+
+
+def check_c_name(name: str, generated: Sequence[str], templates: Sequence[str], tables: frozenset) -> None:
+    """:class:`~orbitlib.errors.ControllerExportError` unless ``name`` is a C identifier that none of the names the
+    export makes of it (``name + suffix`` for the suffixes ``generated``) collides with: a C keyword, a function of
+    ``math.h`` or ``string.h``, a file-scope name of the ``templates`` (in ``orbitlib/synthesis/c``) or a table.
+
+    Parameters
+    ----------
+    name : str
+        The controller's name.
+    generated : sequence of str
+        The suffixes of the identifiers made of it (``""``, ``"_state"``, ...).
+    templates : sequence of str
+        The C templates it is rendered into.
+    tables : frozenset
+        The names of the data header's tables.
+
+    Returns
+    -------
+    None
+        The name is usable.
+
+    Raises
+    ------
+    ControllerExportError
+        It is not a C identifier, or one of its identifiers is taken.
+    """
+    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,62}", name)):
+        raise ControllerExportError(f"name must be a C identifier (a letter, then letters, digits, _), got {name!r}")
+    taken = _reserved_names(tuple(templates), frozenset(tables))
+    if any(name + suffix in taken for suffix in generated) or name.upper() == "ORB" \
+            or name.upper().startswith("ORB_") or name.lower().startswith("casadi"):
+        raise ControllerExportError(f"name {name!r} is taken in the generated C (a C keyword, a function of math.h or "
+                                    "string.h, or a name of the controller's own code): choose another, e.g. "
+                                    f"'{name}_controller'")
 
 
 def _check_same_coordinates(frame: MovingFrame, problem: OrbitalProblem) -> None:
@@ -259,11 +290,8 @@ def _gain_table(riccati: PeriodicRiccatiSolution) -> tuple[PeriodicInterpolant, 
 
 
 def _array(name: str, values, ctype: str = "double") -> str:
-    assert name in _TABLES, name  # the names a controller may not take (_reserved_names)
-    flat = np.asarray(values).ravel()
-    fmt = (lambda v: repr(float(v))) if ctype == "double" else (lambda v: str(int(v)))
-    rows = [", ".join(fmt(v) for v in flat[i:i + 6]) for i in range(0, flat.size, 6)]
-    return f"static const {ctype} {name}[{flat.size}] = {{\n  " + ",\n  ".join(rows) + "\n};\n"
+    assert name in _TABLES, name  # the names a controller may not take (check_c_name)
+    return c_array(name, values, ctype)
 
 
 def _model_code(frame: MovingFrame, problem: OrbitalProblem, directory: Path, name: str) -> dict:
@@ -330,14 +358,58 @@ def _data_header(frame, problem, riccati, series, trust: float, sizes: dict, nam
     return text, modes
 
 
-def _render(template: str, values: dict) -> str:
-    text = resources.files("orbitlib.synthesis").joinpath("c", template).read_text()
+def render_template(template: str, values: dict) -> str:
+    """The C template ``orbitlib/synthesis/c/<template>`` with its ``@KEY@`` placeholders filled from ``values`` and
+    ``@SHARED@`` by the code the controllers share (``shared.inc``: linear algebra, the series' gradient).
+
+    Parameters
+    ----------
+    template : str
+        The template's file name.
+    values : dict
+        ``KEY -> value`` (written with ``str``).
+
+    Returns
+    -------
+    str
+        The C text.
+
+    Raises
+    ------
+    ControllerExportError
+        A placeholder is left unfilled.
+    """
+    folder = resources.files("orbitlib.synthesis").joinpath("c")
+    text = folder.joinpath(template).read_text().replace("@SHARED@", folder.joinpath("shared.inc").read_text())
     for key, value in values.items():
         text = text.replace(f"@{key}@", str(value))
     left = sorted(set(re.findall(r"@[A-Z_]+@", text)))
     if left:
         raise ControllerExportError(f"internal: the template {template} has unfilled placeholders {left}")
     return text
+
+
+def c_array(name: str, values, ctype: str = "double") -> str:
+    """A ``static const`` C array of the flattened ``values``, six to a line (doubles exactly, by ``repr``).
+
+    Parameters
+    ----------
+    name : str
+        The array's name.
+    values : array_like
+        Its entries (flattened row-major).
+    ctype : str, optional
+        ``"double"`` or an integer type.
+
+    Returns
+    -------
+    str
+        The C definition.
+    """
+    flat = np.asarray(values).ravel()
+    fmt = (lambda v: repr(float(v))) if ctype == "double" else (lambda v: str(int(v)))
+    rows = [", ".join(fmt(v) for v in flat[i:i + 6]) for i in range(0, flat.size, 6)]
+    return f"static const {ctype} {name}[{flat.size}] = {{\n  " + ",\n  ".join(rows) + "\n};\n"
 
 
 def _matrix_text(M: np.ndarray) -> str:
@@ -405,7 +477,7 @@ def export_controller(directory, frame: MovingFrame, problem: OrbitalProblem, ri
               "SCAN": min(8 * frame.gamma.modes + 64, 2048), "RHO": f"{frame.tube_radius:.6g}", "TRUST": f"{trust:g}",
               "MIN_DOMAIN": f"{MIN_DOMAIN:g}", "R": _matrix_text(problem.R)}
     for template, target in zip(_TEMPLATES, (f"{name}.h", f"{name}.c", f"{name}_sim.c")):
-        (directory / target).write_text(_render(template, values))
+        (directory / target).write_text(render_template(template, values))
     files = tuple(directory / f for f in (f"{name}.h", f"{name}.c", f"{name}_data.h", f"{name}_model.c",
                                           f"{name}_model.h", f"{name}_sim.c"))
     exported = ExportedController(name, directory, files, problem.n, problem.m, method,
@@ -597,17 +669,8 @@ class CompiledController:
         InvalidSettingsError
             ``u_max`` does not have 1 or ``m`` entries, or one is NaN or not positive.
         """
-        state = self._state_type()
-        self.init_state(state)
-        state.fallback = int(bool(fallback))
-        if u_max is not None:
-            bounds = np.asarray(u_max, dtype=float).reshape(-1)
-            if bounds.size not in (1, self.exported.m) or not np.all(bounds > 0):
-                raise InvalidSettingsError(f"u_max must be one positive bound or m = {self.exported.m} of them (inf: "
-                                           f"no bound), got {u_max!r}")
-            for i, b in enumerate(np.broadcast_to(bounds, (self.exported.m,))):
-                state.u_max[i] = b
-        return state
+        return controller_state(self._lib, self.exported.name, self._state_type, self.exported.m, fallback=fallback,
+                                u_max=u_max)
 
     def init_state(self, state) -> None:
         """Reset ``state`` to a cold start (``<name>_init``: no fallback, no bounds).
@@ -786,12 +849,7 @@ class CompiledController:
             ``z'``.
         """
         z = self._vector(z)
-        u = np.ascontiguousarray(np.asarray(u, dtype=float).reshape(self.exported.m))
-        dz = np.zeros(self.exported.n)
-        ptr = ctypes.POINTER(ctypes.c_double)
-        getattr(self._lib, f"{self.exported.name}_plant")(z.ctypes.data_as(ptr), u.ctypes.data_as(ptr),
-                                                          dz.ctypes.data_as(ptr))
-        return dz
+        return plant_call(self._lib, self.exported.name, z, np.asarray(u, dtype=float).reshape(self.exported.m))
 
     def stage_cost(self, state, u) -> float:
         """The running cost ``1/2 xa^T Q(x0) xa + u^T R u`` at the state's last coordinates (``<name>_stage_cost``).
@@ -854,10 +912,109 @@ def compile_controller(exported: ExportedController, *, flags: Sequence[str] = (
                   f"{name}_coordinates": ([sp, dbl, dbl], ctypes.c_int), f"{name}_stage_cost": ([sp, dbl], ctypes.c_double),
                   f"{name}_plant": ([dbl, dbl, dbl], None),
                   f"{name}_closed_loop_rk4": ([dbl, ctypes.c_double, ctypes.c_long, dbl, dbl], ctypes.c_int)}
+    bind_symbols(lib, library, signatures, "compile_controller")
+    return CompiledController(exported, library, lib, State)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# ctypes helpers shared with the controller across impacts (orbitlib.synthesis.hybrid_controller)
+# ------------------------------------------------------------------------------------------------------------------
+def controller_state(lib, name: str, state_type: type, m: int, *, fallback: bool = False, u_max=None):
+    """A fresh ``<name>_state`` of a loaded controller: initialised by ``<name>_init``, then its ``fallback`` and
+    bounds ``u_max`` set.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded library.
+    name : str
+        The controller's name.
+    state_type : type
+        The ``ctypes.Structure`` of its state (with ``fallback`` and ``u_max`` fields).
+    m : int
+        The input dimension.
+    fallback : bool, optional
+        Return the saturated linear feedback where the series is not trusted.
+    u_max : array_like, optional
+        Its bounds ``|u_i| <= u_max[i]``, one positive number or ``m`` of them (``inf``: no bound; None: no bounds).
+
+    Returns
+    -------
+    ctypes.Structure
+        The state.
+
+    Raises
+    ------
+    InvalidSettingsError
+        ``u_max`` does not have 1 or ``m`` entries, or one is NaN or not positive.
+    """
+    state = state_type()
+    getattr(lib, f"{name}_init")(ctypes.byref(state))
+    state.fallback = int(bool(fallback))
+    if u_max is not None:
+        bounds = np.asarray(u_max, dtype=float).reshape(-1)
+        if bounds.size not in (1, m) or not np.all(bounds > 0):
+            raise InvalidSettingsError(f"u_max must be one positive bound or m = {m} of them (inf: no bound), got "
+                                       f"{u_max!r}")
+        for i, b in enumerate(np.broadcast_to(bounds, (m,))):
+            state.u_max[i] = b
+    return state
+
+
+def plant_call(lib, name: str, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``z' = f(z) + g(z) u`` from a loaded controller's exported model (``<name>_plant``).
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded library.
+    name : str
+        The controller's name.
+    z : numpy.ndarray
+        The state, ``n`` entries.
+    u : numpy.ndarray
+        The input, ``m`` entries.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``z'``.
+    """
+    z = np.ascontiguousarray(z, dtype=float)
+    u = np.ascontiguousarray(u, dtype=float)
+    dz = np.zeros(z.size)
+    ptr = ctypes.POINTER(ctypes.c_double)
+    getattr(lib, f"{name}_plant")(z.ctypes.data_as(ptr), u.ctypes.data_as(ptr), dz.ctypes.data_as(ptr))
+    return dz
+
+
+def bind_symbols(lib, library: Path, signatures: dict, caller: str) -> None:
+    """Set the ``ctypes`` argument and result types of a loaded library's functions.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded library.
+    library : Path
+        Its file (for messages).
+    signatures : dict
+        ``symbol -> (argtypes, restype)``.
+    caller : str
+        The public function named in messages.
+
+    Returns
+    -------
+    None
+        The functions are typed in place.
+
+    Raises
+    ------
+    CompilationError
+        A symbol is missing.
+    """
     for symbol, (args, res) in signatures.items():
         try:
             fn = getattr(lib, symbol)
         except AttributeError as exc:
-            raise CompilationError(f"compile_controller: {library} has no symbol {symbol}") from exc
+            raise CompilationError(f"{caller}: {library} has no symbol {symbol}") from exc
         fn.argtypes, fn.restype = args, res
-    return CompiledController(exported, library, lib, State)

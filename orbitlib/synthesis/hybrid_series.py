@@ -53,7 +53,8 @@ hybrid step (``Pi Phi_cl``) equals 1 (all lie inside the unit circle for the sta
 
 The feedback of Theorem 3 is ``u = -1/2 R^-1 G^T dV/dx`` with ``G = Dpsi^-1 g(z)``
 (:meth:`HybridSeriesSolution.casadi_input`); its phase is the caller's (the phase-indexed coordinates of
-:mod:`orbitlib.control.hybrid_loop`).
+:mod:`orbitlib.control.hybrid_loop`), or the state's own (:meth:`HybridSeriesSolution.phase`, decided across the impact
+from the state alone, as the exported C controller of :mod:`orbitlib.synthesis.hybrid_controller` does).
 """
 
 from __future__ import annotations
@@ -74,20 +75,43 @@ from ..errors import OutsideTubeError, SeriesAccuracyError, SeriesInputError, Un
 from .hje_taylor import PhaseData, gauss_legendre, hamiltonian_terms, order_residuals, quadratic_poly, taylor_matrix
 from .polynomials import MonomialBasis, monomial_basis
 
-__all__ = ["HybridSeriesCertificate", "HybridSeriesSolution", "solve_hybrid_series", "jump_matrices", "flow_taylor"]
+__all__ = ["HybridSeriesCertificate", "HybridSeriesSolution", "solve_hybrid_series", "jump_matrices", "flow_taylor",
+           "hale_jacobian"]
 
 #: Largest degree accepted by :func:`solve_hybrid_series`.
 MAX_DEGREE = 8
 #: The integrator's relative tolerance for the flight's data (the series' accuracy is set by it).
 SERIES_RTOL = 1e-12
+#: Equally spaced phases of the interval from whose nearest :meth:`HybridSeriesSolution.phase` starts Newton.
+PHASE_SCAN = 512
+#: Newton on the foot-point condition: converged when the step is below ``PHASE_TOL (b - a)``, at most
+#: ``PHASE_MAX_ITER`` steps.
+PHASE_TOL, PHASE_MAX_ITER = 1e-13, 30
 
 
 # --------------------------------------------------------------------------------------------------------------
 # data along the flight
 # --------------------------------------------------------------------------------------------------------------
-def _hale_jacobian(system, gamma, Z, xa):
+def hale_jacobian(system, gamma, Z, xa):
     """``Dpsi = [f(gamma) + Z' xa, Z]``, the Jacobian of Hale's embedding ``psi(x0, xa) = gamma(x0) + Z(x0) xa``
-    (eq. (3) [def_trafo_Hale]) with ``Z'`` Hale's transport, as a CasADi expression of ``gamma``, ``Z`` and ``xa``."""
+    (eq. (3) [def_trafo_Hale]) with ``Z'`` Hale's transport, as a CasADi expression of ``gamma``, ``Z`` and ``xa``.
+
+    Parameters
+    ----------
+    system : orbitlib.core.system.ControlSystem
+        The flow.
+    gamma : casadi.SX
+        A point of the orbit, ``n``.
+    Z : casadi.SX
+        Hale's frame there, ``n x (n - 1)``.
+    xa : casadi.SX
+        The transverse coordinates, ``n - 1``.
+
+    Returns
+    -------
+    casadi.SX
+        ``Dpsi``, ``n x n``.
+    """
     f0, dZ, _, _ = hale_transport(system, gamma, Z, np.eye(system.m))
     return ca.horzcat(f0 + ca.mtimes(dZ, xa), Z)
 
@@ -101,7 +125,7 @@ def _flight_taylor_function(system, basis: MonomialBasis, order: int) -> ca.Func
     Z = ca.reshape(Zv, n, k)
     z = gamma + ca.mtimes(Z, xa)
     f_fn, g_fn = system.functions
-    Dpsi = _hale_jacobian(system, gamma, Z, xa)
+    Dpsi = hale_jacobian(system, gamma, Z, xa)
     E = ca.vertcat(ca.solve(Dpsi, f_fn(z)), ca.vec(ca.solve(Dpsi, g_fn(z))))
     M = taylor_matrix(E, xa, basis, order)
     return ca.Function("flight_taylor", [gamma, Zv], [M[:n, :], M[n:, :]])
@@ -449,7 +473,7 @@ class HybridSeriesSolution:
         g = self.gamma.casadi(sc)
         Z = ca.reshape(self.frames.casadi(sc), k, n).T
         xa, xs = ca.mtimes(Z.T, z - g), ca.SX.sym("xa", k)
-        Dpsi = _hale_jacobian(system, g, Z, xa)
+        Dpsi = hale_jacobian(system, g, Z, xa)
         c = self.coefficients.casadi(sc)
         mono = self.basis.casadi_monomials(xs)
         p = ca.vertcat(ca.dot(ca.jacobian(c, s), mono), ca.gradient(ca.dot(c, mono), xs))
@@ -501,6 +525,156 @@ class HybridSeriesSolution:
         z = finite_vector(z, self.n, "z", "HybridSeriesSolution.input")
         return np.array(self._input_function(z, self._phase(s)), dtype=float).reshape(-1)
 
+    @cached_property
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(s_i, gamma(s_i))`` at ``PHASE_SCAN`` equally spaced phases of :attr:`interval`, the starts of
+        :meth:`phase` (the exported controller tables the same points)."""
+        a, b = self.interval
+        s = np.linspace(a, b, PHASE_SCAN)
+        return s, self.gamma(s)
+
+    def phase(self, z) -> float:
+        """The phase of the state ``z``: the root of ``gamma'(s)^T (z - gamma(s)) = 0`` (the foot point of Hale's
+        coordinates, eq. (3) [def_trafo_Hale]) on :attr:`interval`, by Newton from the nearest of :attr:`scan`.
+
+        The phase is decided afresh from ``z`` at every call, so a state just before the impact gets a phase near
+        ``T`` (beyond it if it strikes late) and its reset one near ``0`` (below it if it lands early): no memory of
+        the last impact is needed. The steps are clamped to :attr:`interval`; at most ``PHASE_MAX_ITER`` of them,
+        converged when the step is below ``PHASE_TOL (b - a)``, with ``d/ds`` of the condition negative (a local
+        minimum of the distance) at every step.
+
+        Parameters
+        ----------
+        z : array_like
+            The state, shape ``(n,)``.
+
+        Returns
+        -------
+        float
+            ``s`` in :attr:`interval`.
+
+        Raises
+        ------
+        OutsideTubeError
+            Newton does not converge inside the interval, or the distance has no local minimum there (the state is
+            too far from the orbit, or strikes later or lands earlier than the series reaches).
+        """
+        z = finite_vector(z, self.n, "z", "HybridSeriesSolution.phase")
+        a, b = self.interval
+        times, points = self.scan
+        s = float(times[int(np.argmin(np.sum((points - z) ** 2, axis=1)))])
+        for _ in range(PHASE_MAX_ITER):
+            d = z - self.gamma(s)
+            g1, g2 = self.gamma(s, 1), self.gamma(s, 2)
+            c, dc = float(g1 @ d), float(g2 @ d - g1 @ g1)
+            if not (np.isfinite(c) and dc < 0):
+                break
+            step = c / dc
+            s = min(max(s - step, a), b)
+            if abs(step) <= PHASE_TOL * (b - a):
+                return s
+        raise OutsideTubeError(f"no phase of the hybrid orbit for z = {np.array2string(z, precision=4)}: the foot-point "
+                               f"condition has no converged local minimum of the distance in [{a:.6g}, {b:.6g}] (the "
+                               "state is too far from the orbit, or strikes later or lands earlier than the series "
+                               "reaches)")
+
+    def coordinates(self, z) -> tuple[float, np.ndarray]:
+        """``(s, xa)`` of the state ``z``: its :meth:`phase` and ``xa = Z(s)^T (z - gamma(s))``.
+
+        Parameters
+        ----------
+        z : array_like
+            The state, shape ``(n,)``.
+
+        Returns
+        -------
+        tuple
+            ``(s, xa)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The state has no phase (:meth:`phase`).
+        """
+        s = self.phase(z)
+        return s, self.frames(s).T @ (np.asarray(z, dtype=float) - self.gamma(s))
+
+    def feedback(self, z) -> np.ndarray:
+        """The feedback of Theorem 3 as a function of the state alone, ``u(z) = input(z, phase(z))``.
+
+        Parameters
+        ----------
+        z : array_like
+            The state, shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``u``, shape ``(m,)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The state has no phase (:meth:`phase`).
+        """
+        return self.input(z, self.phase(z))
+
+    def linear_gain(self, s: float) -> np.ndarray:
+        """``K(s) = 1/2 R^-1 (Z(s)^T g(gamma(s)))^T P(s)`` with ``P`` the series' degree-2 part (the linear feedback
+        ``u = -K(s) xa`` of the hybrid Riccati solution, eq. (11) [p1Riccati], continued over :attr:`interval`).
+
+        Parameters
+        ----------
+        s : float
+            The phase, inside :attr:`interval`.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``K``, shape ``(m, n - 1)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
+        """
+        s = self._phase(s)
+        tr = self.riccati.transverse
+        R_inv = np.linalg.inv(tr.cost.R_array())
+        B = self.frames(s).T @ tr.orbit.system.flow.input_matrix(self.gamma(s))
+        return 0.5 * R_inv @ B.T @ self.quadratic(s)
+
+    def quadratic(self, s: float) -> np.ndarray:
+        """``P(s)``, the Hessian in ``xa`` of the series' degree-2 part ``1/2 xa^T P(s) xa``.
+
+        Parameters
+        ----------
+        s : float
+            The phase, inside :attr:`interval`.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``P``, shape ``(n - 1, n - 1)``.
+
+        Raises
+        ------
+        OutsideTubeError
+            The phase lies outside :attr:`interval`.
+        """
+        c = self.coefficients(self._phase(s))
+        k = self.n - 1
+        P = np.zeros((k, k))
+        for b, e in enumerate(self.basis.exponents):
+            if e.sum() != 2:
+                continue
+            i = np.flatnonzero(e)
+            if i.size == 1:
+                P[i[0], i[0]] = 2.0 * c[b]
+            else:
+                P[i[0], i[1]] = P[i[1], i[0]] = c[b]
+        return P
+
     def _coordinates_map(self, s: float, xa: np.ndarray):
         """``z = psi(s, xa)`` and ``Dpsi(s, xa) = [f(gamma) + Z' xa, Z]`` from the interpolants (numbers)."""
         s = float(self._phase(s))
@@ -512,7 +686,7 @@ class HybridSeriesSolution:
         system = self.riccati.transverse.orbit.system.flow
         n, k = system.n, system.n - 1
         g, Zv, xa = ca.SX.sym("g", n), ca.SX.sym("Z", n * k), ca.SX.sym("xa", k)
-        return ca.Function("Dpsi", [g, Zv, xa], [_hale_jacobian(system, g, ca.reshape(Zv, n, k), xa)])
+        return ca.Function("Dpsi", [g, Zv, xa], [hale_jacobian(system, g, ca.reshape(Zv, n, k), xa)])
 
     def hje_residual(self, s: float, xa) -> tuple[float, float]:
         """``H(x, dV/dx)`` of eq. (6) [HJE_newCordinate] at ``x = (s, xa)`` on the flow, and the running cost's size

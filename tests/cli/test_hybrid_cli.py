@@ -136,3 +136,33 @@ def test_the_simplest_walker_file_prints_its_summary_without_a_hamiltonian_monod
     assert "M_Ham: none" in proc.stdout and "singular" in proc.stdout and "P(t): trace" in proc.stdout
     res = json.loads(out.read_text())
     assert res["status"] == "ok" and res["hamiltonian_multipliers"] is None and res["riccati"]["jump_residual"] < 1e-10
+
+
+def test_export_feedback_writes_the_controller_across_impacts(tmp_path):
+    """--export-feedback on the rimless wheel file writes the C controller across impacts (five files), checked
+    against Python by the export itself (phase and coordinates to 1e-10, u to 1e-9), and reported in the JSON and in
+    the summary line; compiled from the folder, it returns the Python series feedback at a state after an impact."""
+    from orbitlib.synthesis.hybrid_controller import ExportedHybridController, compile_hybrid_controller
+
+    folder = tmp_path / "ctl"
+    proc, out = _run(ROOT / "examples" / "rimless_wheel.py", "--export-feedback", str(folder), tmp_path=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    ex = json.loads(out.read_text())["exported_feedback"]
+    ctl = ex["controller"]
+    assert ex["method"] == "series across impacts" and ex["degree"] == 4
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        f"hybrid_controller{s}" for s in (".h", ".c", "_data.h", "_model.c", "_model.h"))
+    check = ctl["check"]
+    assert check["max_phase_error"] <= 1e-10 and check["max_input_error"] <= 1e-9 and check["impact_pairs"] == 4
+    ref = walkers.rimless_wheel_reference()
+    exported = ExportedHybridController(ctl["name"], folder, tuple(Path(p) for p in ctl["files"]), ctl["n"], ctl["m"],
+                                        ctl["degree"], ctl["period"], tuple(ctl["interval"]), ctl["pieces"],
+                                        ctl["table_error"], ctl["derivative_error"], ctl["trust"])
+    compiled = compile_hybrid_controller(exported)
+    z = ref.post_impact_state + np.array([0.0, 1e-2])
+    got = compiled(z)
+    assert got.status == 0 and abs(got.x[0]) < 0.05 * ctl["period"]
+    proc = subprocess.run([sys.executable, "-m", "orbitlib", "analyse", str(ROOT / "examples" / "rimless_wheel.py"),
+                           "--export-feedback", str(folder)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "decided across the impact" in proc.stdout and "hybrid_controller.c" in proc.stdout

@@ -10,7 +10,7 @@ import pytest
 
 import orbitlib as ol
 from orbitlib.control.hybrid_collocation import certified_hybrid_optimum
-from orbitlib.control.hybrid_loop import hybrid_linear_feedback, simulate_hybrid_feedback
+from orbitlib.control.hybrid_loop import simulate_hybrid_feedback
 from orbitlib.errors import InvalidSettingsError, SeriesInputError, UnitCircleMultiplierError
 from orbitlib.examples import walkers
 from orbitlib.synthesis.hybrid_series import solve_hybrid_series
@@ -20,23 +20,6 @@ CG_STARTS = ((0.01, (0.214244, 0.509361, 0.204854, -0.80789)), (0.01, (0.705903,
              (0.01, (0.505994, 0.40823, 0.039448, 0.75879)), (0.02, (0.004897, -0.16577, 0.778354, 0.605525)))
 #: The rimless wheel's starts: offsets of its post-impact state (angle, rate).
 WHEEL_STARTS = ((0.0, 1e-2), (0.0, 2e-2), (0.0, -1e-2), (0.0, -2e-2))
-
-
-@pytest.fixture(scope="module")
-def wheel():
-    ref = walkers.rimless_wheel_reference()
-    system = walkers.rimless_wheel()
-    orbit = ol.find_hybrid_orbit(system, [ref.post_impact_state[0], 1.2], 0.5)
-    ric = ol.hybrid_riccati(ol.hybrid_transverse(orbit, ol.QuadraticCost([[1.0]], [[1.0]])))
-    return system, orbit, ric, hybrid_linear_feedback(ric), solve_hybrid_series(ric, 4)
-
-
-@pytest.fixture(scope="module")
-def gait():
-    system = walkers.compass_gait()
-    orbit = ol.find_hybrid_orbit(system, [-0.22, 0.32, 1.1, 0.38], 0.73)
-    ric = ol.hybrid_riccati(ol.hybrid_transverse(orbit, ol.QuadraticCost(10 * np.eye(3), [[0.1]])))
-    return system, orbit, ric, hybrid_linear_feedback(ric), solve_hybrid_series(ric, 4)
 
 
 @pytest.mark.parametrize("case", ["wheel", "gait"])
@@ -178,3 +161,30 @@ def test_the_lie_series_of_the_orbit_and_its_frame(gait):
     zs, Zs = ca.SX.sym("z", 4), ca.SX.sym("Z", 4, 3)
     dZ = np.array(ca.Function("dZ", [zs, Zs], [hale_transport(system.flow, zs, Zs, np.eye(1))[1]])(z, Z))
     assert np.abs(Zk[1] - dZ).max() < 1e-12 * np.abs(dZ).max()
+
+
+def test_the_state_s_own_phase_and_the_series_feedback_of_the_state(gait):
+    """The series' phase of a state (Newton on the foot-point condition from the nearest of 512 points) agrees with
+    the linear feedback's phase (B-splines of other samples, an independent interpolation) to 1e-8 T (measured
+    2.4e-10 T) at states over the continued flight, xa = Z(s)^T (z - gamma(s)) reconstructs z, and feedback(z) is
+    input(z, phase(z)). The series' quadratic part is the hybrid Riccati solution's P at its samples on the flight
+    (to 1e-7 relative, measured 8e-10) and its gain the linear feedback's K (to 1e-6, measured 9e-10). Far from the
+    orbit: OutsideTubeError, not a phase."""
+    from orbitlib.errors import OutsideTubeError
+
+    _, orbit, ric, fb, sol = gait
+    T = orbit.period
+    rng = np.random.default_rng(3)
+    for s0 in np.linspace(-0.08, 1.08, 12) * T:
+        d = rng.normal(size=3)
+        z = sol.gamma(s0) + sol.frames(s0) @ (0.02 * d / np.linalg.norm(d))
+        s, xa = sol.coordinates(z)
+        assert abs(s - s0) < 1e-3 * T and abs(s - fb.phase(z)) < 1e-8 * T
+        assert np.abs(sol.gamma(s) + sol.frames(s) @ xa - z).max() < 1e-10
+        assert np.array_equal(sol.feedback(z), sol.input(z, s))
+    for i in range(0, len(ric.times), 25):
+        t = float(ric.times[i])
+        assert np.abs(sol.quadratic(t) - ric.P[i]).max() < 1e-7 * np.abs(ric.P[i]).max()
+        assert np.abs(sol.linear_gain(t) - np.array(fb.functions["K"](t))).max() < 1e-6 * np.abs(sol.linear_gain(t)).max()
+    with pytest.raises(OutsideTubeError, match="no phase"):
+        sol.phase(orbit.z0 + 10.0)

@@ -11,6 +11,8 @@
 #include "@NAME@_model.h"
 #include "@NAME@_data.h"
 
+@SHARED@
+
 typedef struct {        /* the orbit and the frame at one phase (arrays padded as the tables) */
   double g[ORB_GAMMA_LEN], g1[ORB_GAMMA_LEN], g2[ORB_GAMMA_LEN];   /* gamma, gamma', gamma'' */
   double Z[ORB_Z_LEN], Z1[ORB_Z_LEN];                              /* Z and Z' (row-major, n x (n-1)) */
@@ -79,12 +81,6 @@ static void fourier(const double *restrict a, const double *restrict b, int mode
   }
 }
 
-static double dot(const double *a, const double *b, int len) {
-  double acc = 0.0;
-  for (int i = 0; i < len; ++i) acc += a[i] * b[i];
-  return acc;
-}
-
 /* gamma, gamma', gamma'' from the harmonics c, s at the phase; with_frame: Z and Z' too. */
 static void orbit_from(const double *c, const double *s, int with_frame, frame_at *fr) {
   fourier(gamma_a, gamma_b, ORB_GAMMA_MODES, ORB_GAMMA_LEN, c, s, fr->g, fr->g1, fr->g2);
@@ -106,38 +102,6 @@ static void orbit_at(double x0, frame_at *fr) {
   double c[ORB_GAMMA_HARMONICS], s[ORB_GAMMA_HARMONICS];
   harmonics(x0, ORB_GAMMA_MODES, c, s);
   orbit_from(c, s, 0, fr);
-}
-
-/* LU with partial pivoting of the n x n row-major A in place; returns det A (0 if singular). */
-static double lu(double *A, int *piv) {
-  double det = 1.0;
-  for (int j = 0; j < ORB_N; ++j) {
-    int p = j;
-    for (int i = j + 1; i < ORB_N; ++i) if (fabs(A[i * ORB_N + j]) > fabs(A[p * ORB_N + j])) p = i;
-    piv[j] = p;
-    if (p != j) {
-      for (int k = 0; k < ORB_N; ++k) { double t = A[j * ORB_N + k]; A[j * ORB_N + k] = A[p * ORB_N + k]; A[p * ORB_N + k] = t; }
-      det = -det;
-    }
-    double d = A[j * ORB_N + j];
-    det *= d;
-    if (d == 0.0) return 0.0;
-    for (int i = j + 1; i < ORB_N; ++i) {
-      double l = A[i * ORB_N + j] /= d;
-      for (int k = j + 1; k < ORB_N; ++k) A[i * ORB_N + k] -= l * A[j * ORB_N + k];
-    }
-  }
-  return det;
-}
-
-/* Solve A y = b for the factors of lu(), b overwritten by y. */
-static void lu_solve(const double *A, const int *piv, double *b) {
-  for (int j = 0; j < ORB_N; ++j) { double t = b[j]; b[j] = b[piv[j]]; b[piv[j]] = t; }
-  for (int i = 0; i < ORB_N; ++i) for (int k = 0; k < i; ++k) b[i] -= A[i * ORB_N + k] * b[k];
-  for (int i = ORB_N - 1; i >= 0; --i) {
-    for (int k = i + 1; k < ORB_N; ++k) b[i] -= A[i * ORB_N + k] * b[k];
-    b[i] /= A[i * ORB_N + i];
-  }
 }
 
 static double wrap(double x0) {
@@ -217,18 +181,7 @@ static int nearest_point(const double *z, double *x0, int *iterations) {
   return 1;
 }
 
-/* The model, CasADi-generated: f(z) (n) and g(z) (n x m, column-major); the weight Q(x0) ((n-1) x (n-1)). */
-static void model(const double *z, double *f, double *g) {
-  const casadi_real *arg[ORB_MODEL_SZ_ARG + 1] = {0};
-  casadi_real *res[ORB_MODEL_SZ_RES + 2] = {0};
-  casadi_int iw[ORB_MODEL_SZ_IW + 1];
-  casadi_real w[ORB_MODEL_SZ_W + 1];
-  arg[0] = z;
-  res[0] = f;
-  res[1] = g;
-  ORB_MODEL(arg, res, iw, w, 0);
-}
-
+/* The weight Q(x0) ((n-1) x (n-1)), CasADi-generated (the model f, g: model() of the shared code). */
 static void weight(double x0, double *Q) {
   const casadi_real *arg[ORB_WEIGHT_SZ_ARG + 1] = {0};
   casadi_real *res[ORB_WEIGHT_SZ_RES + 1] = {0};
@@ -327,11 +280,6 @@ static int finish(@NAME@_state *st, int status, const double *x) {
   return status;
 }
 
-static int finite_state(const double *z) {
-  for (int i = 0; i < ORB_N; ++i) if (!isfinite(z[i])) return 0;
-  return 1;
-}
-
 void @NAME@_init(@NAME@_state *st) {
   memset(st, 0, sizeof *st);
   for (int i = 0; i < ORB_N; ++i) st->x[i] = NAN;
@@ -368,24 +316,9 @@ int @NAME@(@NAME@_state *st, const double *z, double *u) {
     memcpy(G + j * ORB_N, g + j * ORB_N, sizeof(double) * ORB_N);
     lu_solve(D, piv, G + j * ORB_N);                /* column j of G(x) */
   }
-  double cv[ORB_V_LEN], dcv[ORB_V_LEN], pw[ORB_K][ORB_DEGREE + 1], p[ORB_N] = {0};
+  double cv[ORB_V_LEN], dcv[ORB_V_LEN], p[ORB_N];
   fourier(V_a, V_b, ORB_V_MODES, ORB_V_LEN, c, s, cv, dcv, NULL);
-  for (int i = 0; i < ORB_K; ++i) {
-    pw[i][0] = 1.0;
-    for (int e = 1; e <= ORB_DEGREE; ++e) pw[i][e] = pw[i][e - 1] * xa[i];
-  }
-  for (int b = 0; b < ORB_NB; ++b) {
-    const unsigned char *e = V_exp + b * ORB_K;
-    double mon = 1.0;
-    for (int i = 0; i < ORB_K; ++i) mon *= pw[i][e[i]];
-    p[0] += dcv[b] * mon;
-    for (int i = 0; i < ORB_K; ++i) {
-      if (!e[i]) continue;
-      double d = e[i] * pw[i][e[i] - 1];
-      for (int j = 0; j < ORB_K; ++j) if (j != i) d *= pw[j][e[j]];
-      p[1 + i] += cv[b] * d;
-    }
-  }
+  series_gradient(xa, cv, dcv, p);
   double Gp[ORB_M], us[ORB_M], xQx = 0.0, uRu = 0.0, GRG = 0.0;
   for (int j = 0; j < ORB_M; ++j) Gp[j] = dot(G + j * ORB_N, p, ORB_N);
   for (int i = 0; i < ORB_M; ++i) us[i] = -0.5 * dot(RINV + i * ORB_M, Gp, ORB_M);
