@@ -193,7 +193,9 @@ def analyse(spec: dict, *, progress: bool = True, continuation=None, compare_fro
         Degree of the series.
     export_dir : path-like, optional
         Write the series feedback there as a CasADi Function and C code (:func:`orbitlib.tools.codegen.export_feedback`)
-        and as the C controller of the measured state (:func:`orbitlib.synthesis.controller.export_controller`).
+        and as the C controller of the measured state (:func:`orbitlib.synthesis.controller.export_controller`); for
+        a hybrid system, the C controller across impacts
+        (:func:`orbitlib.synthesis.hybrid_controller.export_hybrid_controller`).
 
     segments : int, optional
         Segments of the monodromy and of the hypotheses' variational equations (``--segments``).

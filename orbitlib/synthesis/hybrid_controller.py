@@ -19,7 +19,7 @@ C that goes the whole way, ``u = feedback(z)``:
 
 **Tables.** The series' functions of the phase are global Chebyshev interpolants of degree ~400 (the flight's
 coefficients, :mod:`orbitlib.core.chebyshev`): evaluated as they are, one call would cost ~50 000 multiplications.
-The export re-expands them piecewise, 16 Chebyshev coefficients on each of ``L`` equal pieces of ``[a, b]``, ``L``
+The export re-expands them piecewise, 24 Chebyshev coefficients on each of ``L`` equal pieces of ``[a, b]``, ``L``
 doubled from 8 until every tabled function (``gamma``, ``gamma'``, ``gamma''``, ``Z``, ``V``'s coefficients and
 their phase derivatives, ``K``) reproduces the global interpolant to ``1e-12`` of its largest value at seeded
 points between the pieces' nodes. ``f(z)``, ``g(z)``, Hale's ``Dpsi(x) = [f(gamma) + Z' xa, Z]`` (the frame's
@@ -27,8 +27,11 @@ transport from the model) and the guard are CasADi-generated (``<name>_model.c``
 generic C of ``orbitlib/synthesis/c/hybrid_controller.c``. No heap allocation, no static mutable data.
 
 :func:`export_hybrid_controller` compiles what it wrote (gcc, ``-O2``) and checks it before returning: at states
-around the continued flight (both sides of ``0`` and ``T`` included) and at states on the guard and their resets,
-the phase and ``xa`` must match Python's to 1e-10, the input to 1e-9 and the HJE residual to 1e-6 relative.
+around the whole continued flight (near both ends of ``[a, b]``, both sides of ``0`` and ``T``, on the tables'
+piece ends) and at states on the guard and their resets, the phase and ``xa`` must match Python's to 1e-10, the
+input to 1e-9 (the series' at every state, from a second build that trusts it everywhere, and the linear
+fallback's where the exported build does not trust it; the trust decisions must agree) and the HJE residual to 1e-4 relative (a small difference of large terms, enough
+for the trust decision); a state Python finds no phase for must be refused by the C too.
 :func:`compile_hybrid_controller` loads it with ``ctypes`` (a :class:`CompiledHybridController`, whose
 :meth:`~CompiledHybridController.feedback` drives :func:`~orbitlib.control.hybrid_loop.simulate_hybrid_feedback`).
 """
@@ -52,22 +55,18 @@ from ..errors import ControllerExportError, OrbitlibError, OutsideTubeError
 from ..tools.codegen import build_shared_library
 from .controller import (MIN_DOMAIN, STATUS, TRUST, bind_symbols, c_array, check_c_name, controller_state,
                          plant_call, render_template)
-from .hybrid_series import PHASE_MAX_ITER, HybridSeriesSolution, hale_jacobian
+from .hybrid_series import PHASE_MAX_ITER, PHASE_TOL, HybridSeriesSolution, hale_jacobian
 from .series import ON_ORBIT
 
 __all__ = ["ExportedHybridController", "export_hybrid_controller", "HybridControllerOutput",
-           "CompiledHybridController", "compile_hybrid_controller"]
+           "CompiledHybridController", "compile_hybrid_controller", "PIECE_COEFFICIENTS", "TABLE_RTOL"]
 
 #: Chebyshev coefficients per piece of the tables.
-PIECE_COEFFICIENTS = 16
+PIECE_COEFFICIENTS = 24
 #: Every tabled function must reproduce the series' interpolant to this fraction of its largest value.
 TABLE_RTOL = 1e-12
 #: The most pieces a table may use.
 MAX_PIECES = 1024
-#: The C's Newton on the phase stops after a step below ``PHASE_ACCEPT (b - a)`` (the step applied). The tables jump
-#: by up to ``TABLE_RTOL`` between pieces, so a root at a piece's end may have no exact root of the tabled condition;
-#: Newton's next step would be below ``1e-20 (b - a)`` on a smooth function.
-PHASE_ACCEPT = 1e-10
 _TABLES = frozenset({"cheb", "scan_t", "scan_z", "R", "RINV", "Q", "V_exp"})
 _GENERATED = ("", "_state", "_init", "_plant", "_model", "_terms", "_guard")
 _TEMPLATES = ("hybrid_controller.h", "hybrid_controller.c")
@@ -104,8 +103,10 @@ class ExportedHybridController:
     trust : float
         The largest trusted relative HJE residual.
     check : dict or None
-        The compiled check: states, largest phase, coordinate, input and residual errors, and the phases of the
-        states on the guard and of their resets (None if ``check=False``).
+        The compiled check: the states, how many the series was trusted at, compared with the fallback at and refused
+        by both at (the series' input is compared at every state with a phase);
+        the largest phase, coordinate, input, fallback and residual errors; the phases of the states on the guard and
+        of their resets (None if ``check=False``).
     """
 
     name: str
@@ -179,7 +180,9 @@ def _values(series: HybridSeriesSolution, s: np.ndarray) -> np.ndarray:
                 P[:, i[0], i[0]] = 2.0 * c[:, b]
             else:
                 P[:, i[0], i[1]] = P[:, i[1], i[0]] = c[:, b]
-    g = np.array(flow.functions[1].map(N)(ca.DM(gamma.T)), dtype=float).reshape(n, N, m, order="F")
+    # the mapped call stacks the n x m blocks side by side: column s m + j is g(gamma(s))[:, j]
+    g = np.array(flow.functions[1].map(N)(ca.DM(gamma.T)), dtype=float).reshape(n, m, N, order="F")
+    g = g.transpose(0, 2, 1)  # (n, N, m)
     B = np.einsum("sik,isj->sjk", Z, g).transpose(0, 2, 1)  # (N, k, m): Z^T g(gamma)
     K = 0.5 * np.einsum("ij,skj,skl->sil", np.linalg.inv(tr.cost.R_array()), B, P)
     return np.concatenate([gamma, Z.transpose(0, 2, 1).reshape(N, -1), c[:, _kept(series)], K.reshape(N, -1)], axis=1)
@@ -308,7 +311,7 @@ def _data_header(series: HybridSeriesSolution, table: np.ndarray, trust: float, 
     macros = {"ORB_N": n, "ORB_M": m, "ORB_K": n - 1, "ORB_NB": keep.size, "ORB_DEGREE": series.degree,
               "ORB_A": repr(float(a)), "ORB_B": repr(float(b)), "ORB_PIECES": table.shape[0],
               "ORB_WIDTH": repr(float((b - a) / table.shape[0])), "ORB_P": table.shape[1], "ORB_SCAN": len(scan_t),
-              "ORB_TOL": repr(PHASE_ACCEPT), "ORB_MAX_ITER": PHASE_MAX_ITER, "ORB_MIN_DOMAIN": repr(MIN_DOMAIN),
+              "ORB_TOL": repr(PHASE_TOL), "ORB_MAX_ITER": PHASE_MAX_ITER, "ORB_MIN_DOMAIN": repr(MIN_DOMAIN),
               "ORB_ON_ORBIT": repr(ON_ORBIT), "ORB_TRUST": repr(float(trust)),
               **{f"ORB_{k}": v for k, v in off.items()}, **sizes}
     body = [c_array("cheb", table), c_array("scan_t", scan_t), c_array("scan_z", scan_z), c_array("R", R),
@@ -396,30 +399,39 @@ def export_hybrid_controller(directory, series: HybridSeriesSolution, *, name: s
     return ExportedHybridController(**{**exported.__dict__, "check": _check_compiled(exported, series, compiler)})
 
 
-def _check_states(series: HybridSeriesSolution, count: int = 9) -> np.ndarray:
-    """States ``gamma(s) + Z(s) xa`` at ``count`` phases over the interval (both sides of ``0`` and ``T``), ``|xa|`` at
-    1 % and 3 % of the orbit's size, random directions (seeded)."""
-    rng = np.random.default_rng(2026)
+def _check_phases(series: HybridSeriesSolution, pieces: int) -> np.ndarray:
+    """Phases over the whole continued flight: near both ends of ``[a, b]``, both sides of ``0`` and ``T``, nine
+    across the flight and three ends of the tables' pieces."""
     a, b = series.interval
+    T = series.riccati.transverse.orbit.period
+    edges = a + (b - a) * np.array([1, pieces // 2, pieces - 1]) / pieces
+    return np.sort(np.r_[a + 1e-3 * (b - a), 0.5 * a, 0.0, np.linspace(0.0, T, 11)[1:-1], T, 0.5 * (T + b),
+                         b - 1e-3 * (b - a), edges])
+
+
+def _check_states(series: HybridSeriesSolution, pieces: int) -> np.ndarray:
+    """States ``gamma(s) + Z(s) xa`` at :func:`_check_phases`, ``|xa|`` at 0.3 % and 1 % of the orbit's size, random
+    directions (seeded)."""
+    rng = np.random.default_rng(2026)
     size = float(np.abs(series.scan[1]).max())
     rows = []
-    for s in np.linspace(a, b, count + 2)[1:-1]:
-        for r in (0.01, 0.03):
+    for s in _check_phases(series, pieces):
+        for r in (0.003, 0.01):
             d = rng.normal(size=series.n - 1)
             rows.append(series.gamma(s) + series.frames(s) @ (r * size * d / np.linalg.norm(d)))
     return np.array(rows)
 
 
-def _impact_states(series: HybridSeriesSolution, count: int = 4) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``(z-, reset(z-))`` for states on the guard (from :meth:`~HybridSeriesSolution.nonlinear_jump`'s impact
-    phase at ``|xa-|`` of 1 % of the orbit's size, random directions, seeded)."""
+def _impact_states(series: HybridSeriesSolution) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(z-, reset(z-))`` for four distinct states on the guard (at :meth:`~HybridSeriesSolution.nonlinear_jump`'s
+    impact phase; ``|xa-|`` from 0.5 % to 2 % of the orbit's size, random directions, seeded)."""
     rng = np.random.default_rng(7)
     system = series.riccati.transverse.orbit.system
     size = float(np.abs(series.scan[1]).max())
     pairs = []
-    for _ in range(count):
+    for r in (0.005, 0.01, 0.015, 0.02):
         d = rng.normal(size=series.n - 1)
-        xa = 0.01 * size * d / np.linalg.norm(d)
+        xa = r * size * d / np.linalg.norm(d)
         try:
             s_minus = series.nonlinear_jump(xa)[0]
         except OrbitlibError:
@@ -429,55 +441,81 @@ def _impact_states(series: HybridSeriesSolution, count: int = 4) -> list[tuple[n
     return pairs
 
 
-def _reference(series: HybridSeriesSolution, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Python's ``x = (s, xa)``, ``u`` and relative HJE residual at ``z``."""
+def _reference(series: HybridSeriesSolution, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Python's ``x = (s, xa)``, the series' ``u``, the linear fallback's ``-K(s) xa`` and the relative HJE
+    residual at ``z``."""
     s, xa = series.coordinates(z)
     H, ell = series.hje_residual(s, xa)
     rel = 0.0 if np.abs(xa).max() <= ON_ORBIT else (abs(H) / ell if ell > 0 else (0.0 if H == 0 else np.inf))
-    return np.r_[s, xa], series.input(z, s), rel
+    return np.r_[s, xa], series.input(z, s), -series.linear_gain(s) @ xa, rel
 
 
 def _check_compiled(exported: ExportedHybridController, series: HybridSeriesSolution, compiler) -> dict:
-    """Compile in a scratch folder as deployed (``-O2``), evaluate at the check states and at states on the guard and
-    their resets, compare with Python."""
+    """Compile in a scratch folder as deployed (``-O2``) and compare with Python at the check states, at states on
+    the guard and at their resets: the phase, ``xa``, the HJE residual, the trust decision, the linear fallback where
+    the series is not trusted, and the series' input everywhere (a second build that trusts it everywhere); where
+    Python finds no phase, the C must refuse the state too."""
     with tempfile.TemporaryDirectory(prefix="orbitlib-hybrid-controller-") as tmp:
-        for p in exported.files:
-            shutil.copy(p, tmp)
-        scratch = ExportedHybridController(**{**exported.__dict__, "directory": Path(tmp)})
-        compiled = compile_hybrid_controller(scratch, flags=("-O2",), compiler=compiler)
-    worst = {"phase": 0.0, "coordinates": 0.0, "input": 0.0, "hje_residual": 0.0}
+        builds = []
+        for trust in ("as exported", "INFINITY"):  # the second trusts the series everywhere: its u at every state
+            folder = Path(tmp) / ("exported" if trust == "as exported" else "trusting")
+            folder.mkdir()
+            for p in exported.files:
+                shutil.copy(p, folder)
+            if trust != "as exported":
+                data = folder / f"{exported.name}_data.h"
+                data.write_text(data.read_text().replace(f"#define ORB_TRUST {float(exported.trust)!r}\n",
+                                                         f"#define ORB_TRUST {trust}\n"))
+            scratch = ExportedHybridController(**{**exported.__dict__, "directory": folder})
+            builds.append(compile_hybrid_controller(scratch, flags=("-O2",), compiler=compiler))
+    compiled, trusting = builds
+    worst = {"phase": 0.0, "coordinates": 0.0, "input": 0.0, "fallback": 0.0, "hje_residual": 0.0}
     impacts = _impact_states(series)
-    states = [*_check_states(series), *(z for pair in impacts for z in pair)]
-    checked = 0
+    states = [*_check_states(series, exported.pieces), *(z for pair in impacts for z in pair)]
+    counts = {"trusted": 0, "fallback": 0, "refused": 0}
+    fallback = compiled.new_state(fallback=True)
     for z in states:
+        out, every = compiled(z, fallback), trusting(z)
         try:
-            x_ref, u_ref, rel_ref = _reference(series, z)
+            x_ref, u_ref, u_lin, rel_ref = _reference(series, z)
         except OutsideTubeError:
+            if out.status != 2 or every.status != 2:
+                raise ControllerExportError(f"the compiled hybrid controller returned status {out.status} at z = "
+                                            f"{z.tolist()}, where Python finds no phase") from None
+            counts["refused"] += 1
             continue
-        out = compiled(z)
-        if out.status != 0 and not (out.status == 1 and rel_ref > exported.trust):
+        if out.status not in (0, 1) or (out.status == 1) != (rel_ref > exported.trust) or every.status != 0:
             raise ControllerExportError(f"the compiled hybrid controller returned status {out.status} "
-                                        f"({STATUS.get(out.status)}) at z = {z.tolist()} (x = {x_ref.tolist()})")
-        checked += 1
+                                        f"({STATUS.get(out.status)}) at z = {z.tolist()} (x = {x_ref.tolist()}, "
+                                        f"relative HJE residual {rel_ref:.3g} against trust {exported.trust:g})")
         worst["phase"] = max(worst["phase"], abs(out.x[0] - x_ref[0]) / exported.period)
         worst["coordinates"] = max(worst["coordinates"], _scaled(out.x[1:] - x_ref[1:], z))
-        if out.status == 0:
-            worst["input"] = max(worst["input"], _scaled(out.u - u_ref, u_ref))
+        worst["input"] = max(worst["input"], _scaled(every.u - u_ref, u_ref))
+        if out.status == 1:
+            worst["fallback"] = max(worst["fallback"], _scaled(out.u - u_lin, u_lin))
+        elif not np.array_equal(out.u, every.u):
+            raise ControllerExportError(f"the compiled hybrid controller's two builds disagree at z = {z.tolist()}")
+        counts["trusted" if out.status == 0 else "fallback"] += 1
         worst["hje_residual"] = max(worst["hje_residual"], abs(out.hje_residual - rel_ref) / max(1e-3, rel_ref))
-    limits = {"phase": 1e-10, "coordinates": 1e-10, "input": 1e-9, "hje_residual": 1e-6}
+    # the relative HJE residual is a small difference of large terms, and the tables' phase derivatives are the
+    # pieces' own (they differ from the interpolants' by those's rounding noise, amplified): 1e-4 of it is what the
+    # trust decision needs
+    limits = {"phase": 1e-10, "coordinates": 1e-10, "input": 1e-9, "fallback": 1e-9, "hje_residual": 1e-4}
     bad = {k: v for k, v in worst.items() if not v <= limits[k]}
-    if bad or checked < len(states) // 2:
+    if bad or counts["refused"] > len(states) // 2:
         raise ControllerExportError("the compiled hybrid controller does not reproduce the Python coordinates and "
                                     "feedback: " + (", ".join(f"{k} error {v:.2e} > {limits[k]:g}"
                                                               for k, v in bad.items()) or
-                                                    f"only {checked} of {len(states)} check states have a phase"))
+                                                    f"{counts['refused']} of {len(states)} check states have no "
+                                                    "phase"))
     across = [[float(compiled(zm).x[0]), float(compiled(zp).x[0])] for zm, zp in impacts]
     T = exported.period
-    if any(not (abs(sm - T) < 0.05 * T and abs(sp) < 0.05 * T) for sm, sp in across):
+    if not impacts or any(not (abs(sm - T) < 0.05 * T and abs(sp) < 0.05 * T) for sm, sp in across):
         raise ControllerExportError(f"the compiled hybrid controller does not decide the phase across the impact: "
                                     f"states on the guard and their resets got the phases {across} (expected near "
                                     f"T = {T:.6g} and near 0)")
-    return {"states": checked, "impact_pairs": len(impacts), "phases_across_impact": across,
+    return {"states": len(states), "trusted": counts["trusted"], "compared_fallback": counts["fallback"],
+            "refused_by_both": counts["refused"], "impact_pairs": len(impacts), "phases_across_impact": across,
             **{f"max_{k}_error": v for k, v in worst.items()}}
 
 

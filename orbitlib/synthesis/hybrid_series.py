@@ -84,9 +84,11 @@ MAX_DEGREE = 8
 SERIES_RTOL = 1e-12
 #: Equally spaced phases of the interval from whose nearest :meth:`HybridSeriesSolution.phase` starts Newton.
 PHASE_SCAN = 512
-#: Newton on the foot-point condition: converged when the step is below ``PHASE_TOL (b - a)``, at most
-#: ``PHASE_MAX_ITER`` steps.
-PHASE_TOL, PHASE_MAX_ITER = 1e-13, 30
+#: Newton on the foot-point condition: converged after a step below ``PHASE_TOL (b - a)`` (the step applied: on a
+#: smooth condition the next would be below ``1e-20 (b - a)``), at most ``PHASE_MAX_ITER`` steps. The exported C uses
+#: the same rule on its piecewise tables, which jump by up to their tolerance between pieces: a root at a piece's end
+#: may have no exact root there, and a tighter rule would not converge.
+PHASE_TOL, PHASE_MAX_ITER = 1e-10, 30
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -467,17 +469,17 @@ class HybridSeriesSolution:
         tr = self.riccati.transverse
         system = tr.orbit.system.flow
         n, k = system.n, system.n - 1
-        z, s = ca.SX.sym("z", n), ca.SX.sym("s")
+        z, s, sigma = ca.SX.sym("z", n), ca.SX.sym("s"), ca.SX.sym("sigma")
         a, b = self.interval
         sc = ca.fmin(ca.fmax(s, a), b)
         g = self.gamma.casadi(sc)
         Z = ca.reshape(self.frames.casadi(sc), k, n).T
         xa, xs = ca.mtimes(Z.T, z - g), ca.SX.sym("xa", k)
         Dpsi = hale_jacobian(system, g, Z, xa)
-        c = self.coefficients.casadi(sc)
+        c = self.coefficients.casadi(sigma)  # d/ds before the clamp (a derivative through it halves at its ends)
         mono = self.basis.casadi_monomials(xs)
-        p = ca.vertcat(ca.dot(ca.jacobian(c, s), mono), ca.gradient(ca.dot(c, mono), xs))
-        p = ca.substitute(p, xs, xa)
+        p = ca.vertcat(ca.dot(ca.jacobian(c, sigma), mono), ca.gradient(ca.dot(c, mono), xs))
+        p = ca.substitute(ca.substitute(p, xs, xa), sigma, sc)
         R_inv = np.linalg.inv(tr.cost.R_array())
         u = -0.5 * ca.mtimes([ca.DM(R_inv), system.functions[1](z).T, ca.solve(Dpsi.T, p)])
         return ca.Function("hybrid_series_input", [z, s], [u], ["z", "s"], ["u"])
@@ -540,7 +542,7 @@ class HybridSeriesSolution:
         The phase is decided afresh from ``z`` at every call, so a state just before the impact gets a phase near
         ``T`` (beyond it if it strikes late) and its reset one near ``0`` (below it if it lands early): no memory of
         the last impact is needed. The steps are clamped to :attr:`interval`; at most ``PHASE_MAX_ITER`` of them,
-        converged when the step is below ``PHASE_TOL (b - a)``, with ``d/ds`` of the condition negative (a local
+        converged after a step below ``PHASE_TOL (b - a)``, with ``d/ds`` of the condition negative (a local
         minimum of the distance) at every step.
 
         Parameters
@@ -558,6 +560,8 @@ class HybridSeriesSolution:
         OutsideTubeError
             Newton does not converge inside the interval, or the distance has no local minimum there (the state is
             too far from the orbit, or strikes later or lands earlier than the series reaches).
+        InvalidSettingsError
+            ``z`` is not ``n`` finite numbers.
         """
         z = finite_vector(z, self.n, "z", "HybridSeriesSolution.phase")
         a, b = self.interval
@@ -595,6 +599,8 @@ class HybridSeriesSolution:
         ------
         OutsideTubeError
             The state has no phase (:meth:`phase`).
+        InvalidSettingsError
+            ``z`` is not ``n`` finite numbers.
         """
         s = self.phase(z)
         return s, self.frames(s).T @ (np.asarray(z, dtype=float) - self.gamma(s))
@@ -616,6 +622,8 @@ class HybridSeriesSolution:
         ------
         OutsideTubeError
             The state has no phase (:meth:`phase`).
+        InvalidSettingsError
+            ``z`` is not ``n`` finite numbers.
         """
         return self.input(z, self.phase(z))
 

@@ -162,6 +162,12 @@ def test_export_feedback_writes_the_controller_across_impacts(tmp_path):
     z = ref.post_impact_state + np.array([0.0, 1e-2])
     got = compiled(z)
     assert got.status == 0 and abs(got.x[0]) < 0.05 * ctl["period"]
+    system = walkers.rimless_wheel()
+    orbit = ol.find_hybrid_orbit(system, [ref.post_impact_state[0], 1.2], 0.5)
+    series = ol.solve_hybrid_series(ol.hybrid_riccati(ol.hybrid_transverse(orbit, ol.QuadraticCost([[1.0]], [[1.0]]))),
+                                    4)
+    assert abs(got.x[0] - series.phase(z)) <= 1e-10 * ctl["period"]
+    assert np.allclose(got.u, series.feedback(z), rtol=1e-8, atol=1e-12)
     proc = subprocess.run([sys.executable, "-m", "orbitlib", "analyse", str(ROOT / "examples" / "rimless_wheel.py"),
                            "--export-feedback", str(folder)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -15,12 +15,12 @@
 
 @SHARED@
 
-/* The tabled functions at the phase s (clamped to [ORB_A, ORB_B]): components [from, to) of the table into
- * out[from..to); the piece's Chebyshev polynomials T_0..T_{ORB_P-1} by their recurrence. */
+/* The tabled functions at the phase s in [ORB_A, ORB_B] (the callers keep it there; beyond, the end pieces would be
+ * extrapolated): components [from, to) of the table into out[from..to); the piece's Chebyshev polynomials
+ * T_0..T_{ORB_P-1} by their recurrence. */
 static void tables_at(double s, int from, int to, double *out) {
   double t = (s - ORB_A) / ORB_WIDTH;
   int piece = t <= 0.0 ? 0 : (t >= ORB_PIECES ? ORB_PIECES - 1 : (int)t);
-  if (piece > ORB_PIECES - 1) piece = ORB_PIECES - 1;
   double x = 2.0 * (t - piece) - 1.0, T[ORB_P];
   T[0] = 1.0;
   T[1] = x;

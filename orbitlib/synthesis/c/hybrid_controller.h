@@ -24,11 +24,13 @@
  * VALID REGION AND STATUS (the return value, also in state->status)
  *   @UNAME@_OK (0): u is the feedback.
  *   @UNAME@_UNTRUSTED (1): the series is not trusted at z: its relative HJE residual |H(x, dV/dx)| / l(x, u) exceeds
- *       @TRUST@ (state->hje_residual holds it). u is the linear feedback -K(s) xa of the hybrid Riccati solution,
- *       clipped to |u_i| <= state->u_max[i], if state->fallback = 1, and 0 otherwise.
+ *       @TRUST@ or is not a number (state->hje_residual holds it, infinite then). u is the linear feedback -K(s) xa
+ *       of the hybrid Riccati solution, clipped to |u_i| <= state->u_max[i], if state->fallback = 1, and 0
+ *       otherwise.
  *   @UNAME@_OUTSIDE_TUBE (2): Hale's coordinates are not defined at z: Newton found no local minimum of the distance in
  *       [@A@, @B@] (too far from the orbit, or striking later or landing earlier than the series reaches),
- *       det Dpsi(x) / det Dpsi(s, 0) <= @MIN_DOMAIN@, or the feedback is not a finite number. u = 0, state->x is NaN.
+ *       det Dpsi(x) / det Dpsi(s, 0) <= @MIN_DOMAIN@, or the returned input is not a finite number. u = 0, state->x
+ *       is NaN.
  *   @UNAME@_BAD_INPUT (3): z has a NaN or an infinite entry. u = 0, state->x is NaN.
  *   state->guard holds the guard function at z (> 0 between impacts; a state past the guard gets the continued
  *   feedback of its phase).
