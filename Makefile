@@ -111,6 +111,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/hybrid.py
 	$(PY) benchmarks/controller.py
 	$(PY) benchmarks/hybrid_feedback.py
+	$(PY) benchmarks/scaling.py --sizes 4,8,16,32
 
 ## register the project's environment as a Jupyter kernel named "orbit-companion"
 kernel: $(STAMP)

@@ -418,7 +418,8 @@ def analyse_system(system, z_guess, period_guess, Q, R, *, name: str | None = No
             parts["monodromy"] = monodromy(parts["linearization"], segments=segments, rtol=rtol)
         with clock(STAGES[4]):
             lq = parts["linearization"].periodic_lq()
-            parts["hypotheses"] = check_hypotheses(lq, segments=segments, rtol=rtol)
+            parts["hypotheses"] = check_hypotheses(lq, segments=segments, rtol=rtol,
+                                                   hamiltonian=parts["monodromy"].multipliers)
         parts["hypotheses"].raise_for_failure()
         with clock(STAGES[5]):
             parts["riccati"] = solve_periodic_riccati(lq, rtol=rtol)

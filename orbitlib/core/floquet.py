@@ -214,12 +214,16 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 50, tol: float = 1e-14
     sp = multipliers(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
+    S = None
     if np.all(np.isfinite(M)):
-        _, Z, _ = sla.schur(M, output="real", sort=lambda re, im: re * re + im * im < 1.0)
-        S = Z[:, :k]
-    else:
+        try:
+            _, Z, _ = sla.schur(M, output="real", sort=lambda re, im: re * re + im * im < 1.0)
+            S = Z[:, :k]
+        except sla.LinAlgError:  # LAPACK's reordering lost the split to rounding (multipliers spanning many decades)
+            S = None
+    if S is None:
         S = np.linalg.qr(np.random.default_rng(0).normal(size=(F.shape[1], k)))[0]
-    if F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
+    elif F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
         return S
     previous = np.inf
     for _ in range(max_sweeps):

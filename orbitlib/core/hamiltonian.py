@@ -8,7 +8,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -22,24 +23,55 @@ __all__ = ["HamiltonianSystem", "hamiltonian_system", "gamma0_invariance_error",
 
 @dataclass(frozen=True)
 class HamiltonianSystem:
-    """``H``, ``ubar`` and ``X_H`` of Section 3 as compiled CasADi functions of ``q = (x, p)``.
+    """``H``, ``ubar`` and ``X_H`` of Section 3 as compiled CasADi functions of ``q = (x, p)``, each built on first
+    use (``H_fn``, ``ubar_fn``, ``vector_field_fn``).
 
     Attributes
     ----------
     problem : OrbitalProblem
         The optimal control problem the Hamiltonian belongs to.
-    H_fn : casadi.Function
-        ``q -> H(x, p)``.
-    ubar_fn : casadi.Function
-        ``q -> ubar(x, p)``, the minimizing input, ``m x 1``.
-    vector_field_fn : casadi.Function
-        ``q -> X_H(q)`` (eq. (7) [hamiltoniansys]), ``2n x 1``.
     """
 
     problem: OrbitalProblem
-    H_fn: ca.Function = field(repr=False)
-    ubar_fn: ca.Function = field(repr=False)
-    vector_field_fn: ca.Function = field(repr=False)
+
+    @cached_property
+    def _symbols(self) -> tuple:
+        """``q`` and the expressions of ``H``, ``ubar`` and ``X_H``, built by automatic differentiation on first use
+        (the linear analysis of a model derived through Hale's frame needs none of them; at ``n = 64`` they take
+        tens of seconds)."""
+        problem = self.problem
+        n = problem.n
+        q = ca.SX.sym("q", 2 * n)
+        x, p = q[:n], q[n:]
+        system = problem.system
+        F = system.drift_fn(x)
+        Gx = system.input_fn(x)
+        Rinv = ca.DM(problem.R_inv)
+        G = ca.mtimes(Gx.T, p)  # = g0^T p0 + ga^T pa
+        ubar = -0.5 * ca.mtimes(Rinv, G)
+        xa = x[1:]
+        H = ca.dot(p, F) - 0.25 * ca.mtimes([G.T, Rinv, G]) + 0.5 * ca.mtimes([xa.T, problem.Q_expr(x[0]), xa])
+        return q, H, ubar
+
+    @cached_property
+    def H_fn(self) -> ca.Function:
+        """``q -> H(x, p)``."""
+        q, H, _ = self._symbols
+        return ca.Function("H", [q], [shared_subexpressions(H)])
+
+    @cached_property
+    def ubar_fn(self) -> ca.Function:
+        """``q -> ubar(x, p)``, the minimizing input, ``m x 1``."""
+        q, _, ubar = self._symbols
+        return ca.Function("ubar", [q], [ubar])
+
+    @cached_property
+    def vector_field_fn(self) -> ca.Function:
+        """``q -> X_H(q)`` (eq. (7) [hamiltoniansys]), ``2n x 1``."""
+        q, H, _ = self._symbols
+        n = self.problem.n
+        return ca.Function("X_H", [q], [shared_subexpressions(ca.vertcat(ca.gradient(H, q[n:]),
+                                                                          -ca.gradient(H, q[:n])))])
 
     @property
     def n(self) -> int:
@@ -132,22 +164,9 @@ def hamiltonian_system(problem: OrbitalProblem) -> HamiltonianSystem:
     Returns
     -------
     HamiltonianSystem
-        The compiled functions.
+        The compiled functions (each built on first use).
     """
-    n = problem.n
-    q = ca.SX.sym("q", 2 * n)
-    x, p = q[:n], q[n:]
-    sys = problem.system
-    F = sys.drift_fn(x)
-    Gx = sys.input_fn(x)
-    Rinv = ca.DM(problem.R_inv)
-    G = ca.mtimes(Gx.T, p)  # = g0^T p0 + ga^T pa
-    ubar = -0.5 * ca.mtimes(Rinv, G)
-    xa = x[1:]
-    H = ca.dot(p, F) - 0.25 * ca.mtimes([G.T, Rinv, G]) + 0.5 * ca.mtimes([xa.T, problem.Q_expr(x[0]), xa])
-    XH = shared_subexpressions(ca.vertcat(ca.gradient(H, p), -ca.gradient(H, x)))
-    return HamiltonianSystem(problem, ca.Function("H", [q], [shared_subexpressions(H)]), ca.Function("ubar", [q], [ubar]),
-                             ca.Function("X_H", [q], [XH]))
+    return HamiltonianSystem(problem)
 
 
 def gamma0_invariance_error(ham: HamiltonianSystem, phases: int = 64) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
 from .checks import positive_float, positive_int, require_instance
-from .floquet import UNIT_CIRCLE_TOL, multipliers, split_multipliers
+from .floquet import UNIT_CIRCLE_TOL, MultiplierSplit, multipliers, split_multipliers
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, segment_transition_matrices
 from .riccati import PeriodicLQ
 from .warp import segments_for_growth
@@ -54,8 +54,8 @@ def controllability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float
         The Lyapunov equation could not be integrated.
     """
     k = lq.k
-    t = ca.SX.sym("t")
-    Wv = ca.SX.sym("W", k * k)
+    t = ca.MX.sym("t")  # MX: calls of the compiled A(t), Rbar(t) (an inlined SX graph is slow to build at large k)
+    Wv = ca.MX.sym("W", k * k)
     W = ca.reshape(Wv, k, k)
     A, B = lq.A(t), lq.Rbar(t)
     rhs = ca.mtimes(A, W) + ca.mtimes(W, A.T) + ca.mtimes(B, B.T)
@@ -88,8 +88,8 @@ def observability_gramian(lq: PeriodicLQ, t0: float, t1: float, *, rtol: float =
         The Lyapunov equation could not be integrated.
     """
     k = lq.k
-    sig = ca.SX.sym("sigma")
-    Nv = ca.SX.sym("N", k * k)
+    sig = ca.MX.sym("sigma")
+    Nv = ca.MX.sym("N", k * k)
     Nm = ca.reshape(Nv, k, k)
     t = t1 - sig
     A = lq.A(t)
@@ -145,8 +145,9 @@ class HypothesisReport:
         ``(multiplier, relative Gramian measure)`` of the failing multipliers (``|lambda| >= 1``).
     hamiltonian_unit_circle : tuple
         Multipliers of ``M_Ham(T, 0)`` on the unit circle (Proposition I.1 needs none).
-    controllability_gramian, observability_gramian : numpy.ndarray
-        ``W_c(0, T)`` and ``W_o(0, T)``.
+    controllability_gramian, observability_gramian : numpy.ndarray or None
+        ``W_c(0, T)`` and ``W_o(0, T)``; None when every multiplier of ``M_A`` lies inside the unit circle (the
+        hypotheses then hold with no Gramian to test: stability implies stabilizability and detectability).
     """
 
     open_loop_multipliers: np.ndarray
@@ -204,8 +205,8 @@ class HypothesisReport:
         Returns
         -------
         dict
-            The verdicts, the multipliers as ``[real, imag]`` pairs, the eigenvalues of the controllability Gramian and
-            :meth:`messages`.
+            The verdicts, the multipliers as ``[real, imag]`` pairs, the eigenvalues of the controllability Gramian
+            (None where it was not needed) and :meth:`messages`.
         """
         c = lambda v: [float(np.real(v)), float(np.imag(v))]  # noqa: E731
         return {
@@ -216,13 +217,14 @@ class HypothesisReport:
             "uncontrollable_multipliers": [c(l) for l, _ in self.uncontrollable],
             "unobservable_multipliers": [c(l) for l, _ in self.unobservable],
             "hamiltonian_unit_circle_multipliers": [c(v) for v in self.hamiltonian_unit_circle],
-            "controllability_gramian_eigenvalues": np.linalg.eigvalsh(self.controllability_gramian).tolist(),
+            "controllability_gramian_eigenvalues": (None if self.controllability_gramian is None else
+                                                    np.linalg.eigvalsh(self.controllability_gramian).tolist()),
             "messages": self.messages(),
         }
 
 
 def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAULT_RTOL,
-                     threshold: float = GRAMIAN_TOL) -> HypothesisReport:
+                     threshold: float = GRAMIAN_TOL, hamiltonian: MultiplierSplit | None = None) -> HypothesisReport:
     """Check the hypotheses of Theorem 3 (stabilizable ``(A, Rbar)``, detectable ``(Q, A)``) and Proposition I.1.
 
     Parameters
@@ -237,6 +239,9 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     threshold : float, optional
         Relative Gramian measure below which a multiplier with ``|lambda| >= 1`` counts as uncontrollable
         (unobservable).
+    hamiltonian : MultiplierSplit, optional
+        The multipliers of ``M_Ham`` when already computed (:attr:`orbitlib.core.monodromy.MonodromyResult.multipliers`);
+        None: computed here.
 
     Returns
     -------
@@ -258,19 +263,23 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     segments = positive_int(segments, "segments", "check_hypotheses")
     rtol = positive_float(rtol, "rtol", "check_hypotheses")
     T = lq.period
-    segments = segments_for_growth(lq.Ham_fn, T, segments)  # fast parts (a relaxation oscillation): short segments
+    segments = segments_for_growth(lq.Ham_fn, T, segments, profile=lq.growth_profile)  # fast parts: short segments
     lq.check_integrable(segments, "check_hypotheses")  # weights too far apart are named before any integration
     tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()
-    Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)
-    Wo = observability_gramian(lq, 0.0, T, rtol=rtol)
-    left = _eigen_groups(MA.T)  # left eigenvectors of M_A
-    right = _eigen_groups(MA)
-    uncontrollable = tuple(_weakly_reached(left, Wc, threshold))
-    unobservable = tuple(_weakly_reached(right, Wo, threshold))
-    split = split_multipliers(segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol))
+    open_loop = multipliers(tm_A).values
+    if np.any(np.abs(open_loop) >= 1.0 - UNIT_CIRCLE_TOL):  # only these multipliers need a Gramian test
+        Wc = controllability_gramian(lq, 0.0, T, rtol=rtol)
+        Wo = observability_gramian(lq, 0.0, T, rtol=rtol)
+        uncontrollable = tuple(_weakly_reached(_eigen_groups(MA.T), Wc, threshold))  # left eigenvectors of M_A
+        unobservable = tuple(_weakly_reached(_eigen_groups(MA), Wo, threshold))
+    else:  # every multiplier inside the unit circle: stabilizable and detectable with no Gramian to compute
+        Wc = Wo = None
+        uncontrollable = unobservable = ()
+    split = hamiltonian if hamiltonian is not None else split_multipliers(
+        segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol))
     return HypothesisReport(
-        open_loop_multipliers=multipliers(tm_A).values, stabilizable=not uncontrollable, detectable=not unobservable,
+        open_loop_multipliers=open_loop, stabilizable=not uncontrollable, detectable=not unobservable,
         uncontrollable=uncontrollable, unobservable=unobservable,
         hamiltonian_unit_circle=tuple(complex(v) for v in split.on_unit_circle),
         controllability_gramian=Wc, observability_gramian=Wo)

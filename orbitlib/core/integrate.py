@@ -261,9 +261,11 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     if segments < 1:
         raise ValueError("segments must be >= 1")
     d = matrix.size1_out(0)
-    s = ca.SX.sym("s")
-    t0 = ca.SX.sym("t0")
-    Y = ca.SX.sym("Y", d, d)
+    # MX: the right-hand side calls the compiled matrix function instead of inlining its expression graph (an SX
+    # graph of d^2 states made CVODES' construction cost seconds at d = 30; the values are the same)
+    s = ca.MX.sym("s")
+    t0 = ca.MX.sym("t0")
+    Y = ca.MX.sym("Y", d, d)
     if nodes is None:
         h = period / segments
         nodes = t_start + np.arange(segments + 1) * h
@@ -273,7 +275,7 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
         if nodes.shape != (segments + 1,) or not np.all(np.diff(nodes) > 0) or \
                 abs(nodes[0] - t_start) > 1e-12 * period or abs(nodes[-1] - t_start - period) > 1e-12 * period:
             raise ValueError(f"nodes must be {segments + 1} increasing times from t_start to t_start + period")
-        hj = ca.SX.sym("h")
+        hj = ca.MX.sym("h")
         p, rhs, end = ca.vertcat(t0, hj), hj * ca.mtimes(matrix(t0 + hj * s), Y), 1.0
         values = ca.DM(np.vstack([nodes[:-1], np.diff(nodes)]))
     x0 = ca.repmat(ca.vec(ca.DM.eye(d)), 1, segments)

@@ -7,13 +7,15 @@ Along the trivial solution ``q(t) = (t, 0, 0, 0)`` (Lemma 2) the variational equ
 
 ``W_ij = -1/2 g_i R^{-1} g_j^T`` and ``Rbar = -W_aa = 1/2 ga R^{-1} ga^T``. After the reordering
 ``(x0, p0, xa, pa)`` it becomes eq. (9) [lin_hamiltoniansys_new] with ``Ham(t) = [[A, -Rbar], [-Q, -A^T]]``
-in the lower right block. :func:`linearize` computes ``calH`` by automatic differentiation of ``X_H``;
-:func:`assemble_calH` assembles it from the blocks by the paper's formula (an independent route).
+in the lower right block. :func:`linearize` computes ``calH`` by automatic differentiation of ``X_H``, or, for a
+model derived through Hale's frame, assembles it from the blocks' closed forms on the orbit (:func:`linearize`'s
+``route``); :func:`assemble_calH` assembles it from the blocks by the paper's formula (an independent route).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -106,11 +108,16 @@ class LinearizationAlongOrbit:
         ``t -> calH(t)``, ``2n x 2n``.
     blocks_fn : casadi.Function
         ``t -> (A, Rbar, Q, W00, W0a, Wa0, f0tilde, input_gain)``.
+    route : str
+        How ``calH`` was obtained: ``"automatic differentiation"`` of ``X_H``, or ``"orbit formulas"`` (assembled from
+        the blocks, which come from the closed forms of
+        :attr:`~orbitlib.core.system.TransverseSystem.on_orbit_fn`).
     """
 
     hamiltonian: HamiltonianSystem
     calH_fn: ca.Function = field(repr=False)
     blocks_fn: ca.Function = field(repr=False)
+    route: str = "automatic differentiation"
 
     @property
     def n(self) -> int:
@@ -189,13 +196,18 @@ class LinearizationAlongOrbit:
         return np.block([[b.A, -b.Rbar], [-b.Q, -b.A.T]])
 
     def periodic_lq(self) -> PeriodicLQ:
-        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. (11) [p1Riccati]).
+        """The data ``(A(t), Rbar(t), Q(t))`` of the periodic Riccati equation (eq. (11) [p1Riccati]), built once
+        (the same object at every call, so that what it caches, as its growth profile, is shared by the stages).
 
         Returns
         -------
         PeriodicLQ
             With the input gain ``1/2 R^{-1} ga(t)^T`` of the linear feedback ``u = -input_gain(t) P(t) xa``.
         """
+        return self._periodic_lq
+
+    @cached_property
+    def _periodic_lq(self) -> PeriodicLQ:
         t = ca.SX.sym("t")
         out = self.blocks_fn(t)
         A, Rbar, Q, gain = out[0], out[1], out[2], out[7]
@@ -203,29 +215,50 @@ class LinearizationAlongOrbit:
                           self.period, ca.Function("input_gain", [t], [gain]))
 
 
-def linearize(ham: HamiltonianSystem) -> LinearizationAlongOrbit:
+def linearize(ham: HamiltonianSystem, route: str | None = None) -> LinearizationAlongOrbit:
     """Linearize ``X_H`` along Gamma_0: ``calH(t) = D X_H(t, 0, ..., 0)`` (eq. (8) [lin_hamiltoniansys]).
+
+    Two routes give the same matrices. ``"automatic differentiation"`` differentiates the Hamiltonian vector field
+    and substitutes the orbit; ``"orbit formulas"`` takes the blocks ``A, g0, ga, f0tilde`` on the orbit from their
+    closed forms (:attr:`~orbitlib.core.system.TransverseSystem.on_orbit_fn`) and assembles ``calH`` by the paper's
+    formula (:func:`assemble_calH`, as CasADi expressions). The second needs a model derived through ``z = psi(x)``
+    and costs two ``n x n`` solves per evaluation instead of the derivative of the transformed model's symbolic
+    solve, which grows far faster.
 
     Parameters
     ----------
     ham : HamiltonianSystem
         The Hamiltonian system of an orbital problem.
+    route : str, optional
+        ``"automatic differentiation"``, ``"orbit formulas"``, or None: the orbit formulas for a model derived
+        through an embedding (Hale's frame), automatic differentiation for a model stated in transverse coordinates
+        (the paper's examples).
 
     Returns
     -------
     LinearizationAlongOrbit
         ``calH(t)`` and its blocks as CasADi functions of ``t``.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``route``, or the orbit formulas for a model with no embedding.
     """
     problem = ham.problem
     n = problem.n
-    q = ca.SX.sym("q", 2 * n)
+    system = problem.system
+    route = route or ("orbit formulas" if system.original is not None else "automatic differentiation")
+    if route not in ("automatic differentiation", "orbit formulas"):
+        raise ValueError(f"route must be 'automatic differentiation' or 'orbit formulas', got {route!r}")
+    if route == "orbit formulas" and system.original is None:
+        raise ValueError("the orbit formulas need a model derived through z = psi(x) (TransverseSystem.from_embedding)")
+    formulas = route == "orbit formulas"
     t = ca.SX.sym("t")
-    on_orbit = ca.vertcat(t, ca.SX.zeros(2 * n - 1))
-    J = ca.jacobian(ham.vector_field_fn(q), q)
-    calH = ca.substitute(J, q, on_orbit)
-    # blocks from the transverse parts (not from X_H): the paper's definitions
-    parts = problem.system.parts_fn(ca.vertcat(t, ca.SX.zeros(n - 1)))
-    A, g0, ga, f0tilde = parts[2], parts[3], parts[4], parts[5]
+    if formulas:
+        A, g0, ga, f0tilde = system.on_orbit_fn(t)
+    else:
+        parts = system.parts_fn(ca.vertcat(t, ca.SX.zeros(n - 1)))  # the blocks from the transverse parts: the
+        A, g0, ga, f0tilde = parts[2], parts[3], parts[4], parts[5]  # paper's definitions (not from X_H)
     Rinv = ca.DM(problem.R_inv)
     W00 = -0.5 * ca.mtimes([g0, Rinv, g0.T])
     W0a = -0.5 * ca.mtimes([g0, Rinv, ga.T])
@@ -235,4 +268,15 @@ def linearize(ham: HamiltonianSystem) -> LinearizationAlongOrbit:
     gain = 0.5 * ca.mtimes(Rinv, ga.T)  # u = -gain(t) P(t) xa
     blocks = ca.Function("blocks", [t], [A, Rbar, Q, W00, W0a, Wa0, f0tilde, gain],
                          ["t"], ["A", "Rbar", "Q", "W00", "W0a", "Wa0", "f0tilde", "input_gain"])
-    return LinearizationAlongOrbit(ham, ca.Function("calH", [t], [calH]), blocks)
+    if formulas:  # assemble_calH's layout
+        k = n - 1
+        z1, zk = ca.SX.zeros(1, 1), ca.SX.zeros(k, 1)
+        calH = ca.vertcat(ca.horzcat(z1, f0tilde.T, W00, W0a),
+                          ca.horzcat(zk, A, Wa0, -Rbar),
+                          ca.SX.zeros(1, 2 * n),
+                          ca.horzcat(zk, -Q, -f0tilde, -A.T))
+    else:
+        q = ca.SX.sym("q", 2 * n)
+        on_orbit = ca.vertcat(t, ca.SX.zeros(2 * n - 1))
+        calH = ca.substitute(ca.jacobian(ham.vector_field_fn(q), q), q, on_orbit)
+    return LinearizationAlongOrbit(ham, ca.Function("calH", [t], [calH]), blocks, route)

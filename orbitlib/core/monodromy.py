@@ -179,10 +179,11 @@ def monodromy(lin: LinearizationAlongOrbit, *, segments: int = 32, rtol: float =
     segments, rtol = positive_int(segments, "segments", "monodromy"), positive_float(rtol, "rtol", "monodromy")
     n = lin.n
     T = lin.period
-    segments = segments_for_growth(lin.periodic_lq().Ham_fn, T, segments)  # fast parts: short enough segments
-    lin.periodic_lq().check_integrable(segments, "monodromy")
+    lq = lin.periodic_lq()
+    segments = segments_for_growth(lq.Ham_fn, T, segments, profile=lq.growth_profile)  # fast parts: short segments
+    lq.check_integrable(segments, "monodromy")
     tm_full = segment_transition_matrices(lin.calH_fn, T, segments, rtol=rtol, t_start=phase)
-    tm_ham = segment_transition_matrices(lin.periodic_lq().Ham_fn, T, segments, rtol=rtol, t_start=phase)
+    tm_ham = segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol, t_start=phase)
     S = reorder_permutation(n)
     with np.errstate(over="ignore", invalid="ignore"):
         full, M_Ham = tm_full.monodromy(), tm_ham.monodromy()

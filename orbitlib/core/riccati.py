@@ -202,6 +202,24 @@ class PeriodicLQ:
         A = self.A(t)
         return ca.Function("Ham", [t], [ca.vertcat(ca.horzcat(A, -self.Rbar(t)), ca.horzcat(-self.Q(t), -A.T))])
 
+    @cached_property
+    def growth_profile(self) -> tuple[np.ndarray, np.ndarray]:
+        """The :func:`~orbitlib.core.warp.rate_profile` of ``Ham(t)``, computed once per problem (the monodromy, the
+        hypotheses and the Riccati solver each size their segments by it).
+
+        4096 samples up to ``2k = 32``; beyond, fewer in proportion to ``(32 / 2k)^2`` (at least 512), since each
+        costs an evaluation of ``Ham`` and an eigenvalue problem of its size (a large system's fast parts are still
+        resolved by hundreds of samples; the relaxation oscillations that need thousands are small systems).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The sample times and the spectral radii of ``Ham`` there.
+        """
+        d = 2 * self.k
+        samples = 4096 if d <= 32 else max(512, int(4096 * (32 / d) ** 2))
+        return rate_profile(self.Ham_fn, self.period, samples)
+
     def hamiltonian_rate(self, samples: int = 64) -> float:
         """``max_t rho(Ham(t))``: the fastest rate (1/time) of the linear Hamiltonian ``Ham(t)``, eq. (9).
 
@@ -528,7 +546,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     """
     k = lq.k
     T = lq.period
-    profile = rate_profile(lq.Ham_fn, T)  # once, for the segment count (no segment growing too much) and the warp
+    profile = lq.growth_profile  # for the segment count (no segment growing too much) and the warp
     N = min(segments_for_growth(lq.Ham_fn, T, int(segments or 65), profile=profile), max_segments)
     if N % 2 == 0:
         N += 1 if N < max_segments else -1

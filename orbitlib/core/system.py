@@ -232,6 +232,9 @@ class TransverseSystem:
         How the model was obtained (stated directly or derived through ``z = psi(x)``).
     embedding_fn : casadi.Function
         ``x -> z = psi(x)``, or None for a model stated in transverse coordinates.
+    original : ControlSystem or None
+        ``z' = f(z) + g(z) u`` for a model derived through ``z = psi(x)`` (:meth:`from_embedding`), else None: with
+        it, the model's linear part on the orbit has closed forms (:attr:`on_orbit_fn`).
 
     Raises
     ------
@@ -248,6 +251,7 @@ class TransverseSystem:
     name: str = "transverse system"
     source: str = ""
     embedding_fn: ca.Function | None = field(default=None, repr=False)
+    original: "ControlSystem | None" = field(default=None, repr=False)
 
     def __post_init__(self):
         if not (np.isfinite(self.period) and self.period > 0):
@@ -343,7 +347,7 @@ class TransverseSystem:
         f_fn, g_fn = system.functions
         F, G = shared_subexpressions(ca.solve(Dpsi, f_fn(z))), shared_subexpressions(ca.solve(Dpsi, g_fn(z)))
         return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
-                   name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]))
+                   name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]), system)
 
     # -- evaluation ---------------------------------------------------------------------------------
     def drift(self, x) -> np.ndarray:
@@ -474,6 +478,40 @@ class TransverseSystem:
         return ca.Function("parts", [x], [f0, fa, A, G[0, :], G[1:, :], f0tilde],
                            ["x"], ["f0", "fa", "A", "g0", "ga", "f0tilde"])
 
+    @cached_property
+    def on_orbit_fn(self) -> ca.Function:
+        """CasADi function ``x0 -> (A(x0), g0, ga, f0tilde(x0))``: the linear part of eq. (4) [controlSys_transformed]
+        on the orbit (``xa = 0``), as :attr:`parts_fn` gives it there.
+
+        For a model derived through ``z = psi(x)`` it is evaluated from closed forms instead of by differentiating the
+        transformed model (whose symbolic linear solve grows like ``n^3`` per entry): with ``z0 = psi(x0, 0)``,
+        ``D0 = Dpsi(x0, 0)`` and ``F0 = D0^{-1} f(z0)``, ``dF/dxa = D0^{-1} (Df(z0) dpsi/dxa - d(Dpsi F0)/dxa)`` and
+        ``G = D0^{-1} g(z0)``: two ``n x n`` solves per evaluation. ``A`` and ``f0tilde`` are the rows ``1..n-1`` and
+        ``0`` of ``dF/dxa``.
+        """
+        n = self.n
+        if self.original is None or self.embedding_fn is None:
+            x0 = ca.SX.sym("x0")
+            out = self.parts_fn(ca.vertcat(x0, ca.SX.zeros(n - 1)))
+            return ca.Function("on_orbit", [x0], [out[2], out[3], out[4], out[5]],
+                               ["x0"], ["A", "g0", "ga", "f0tilde"])
+        x, w = ca.SX.sym("x", n), ca.SX.sym("w", n)
+        on_orbit = ca.vertcat(x[0], ca.SX.zeros(n - 1))
+        Dpsi = ca.jacobian(self.embedding_fn(x), x)
+        psi0 = ca.Function("psi0", [x[0]], [ca.substitute(self.embedding_fn(x), x, on_orbit)])
+        D0 = ca.Function("Dpsi0", [x[0]], [ca.substitute(Dpsi, x, on_orbit)])
+        S = ca.Function("dDpsi", [x[0], w], [ca.substitute(ca.jacobian(ca.mtimes(Dpsi, w), x[1:]), x, on_orbit)])
+        f_fn, g_fn = self.original.functions
+        t = ca.SX.sym("x0")
+        z0, D = psi0(t), D0(t)
+        m, k = self.m, n - 1
+        # one solve for f, g and Df dpsi/dxa together, one for the second-derivative term (it needs F0)
+        X = ca.solve(D, ca.horzcat(f_fn(z0), g_fn(z0), ca.mtimes(self.original.drift_jacobian_fn(z0), D[:, 1:])))
+        F0, G = X[:, 0], X[:, 1:1 + m]
+        DF = X[:, 1 + m:1 + m + k] - ca.solve(D, S(t, F0))
+        return ca.Function("on_orbit", [t], [DF[1:, :], G[0, :], G[1:, :], DF[0, :].T],
+                           ["x0"], ["A", "g0", "ga", "f0tilde"])
+
     def parts(self, x) -> TransverseParts:
         """``f0, fa, A, g0, ga, f0tilde`` at the state ``x`` (``A`` and ``f0tilde`` at its phase).
 
@@ -512,27 +550,30 @@ class TransverseSystem:
             The maxima of the errors over the sampled phases.
         """
         rng = np.random.default_rng(seed)
-        k = self.n - 1
-        per = f0o = fao = dfao = rem = rate = 0.0
-        for x0 in np.linspace(0.0, self.period, phases, endpoint=False):
-            xa = rng.normal(size=k)
-            xa *= radius / np.linalg.norm(xa)
-            x = np.r_[x0, xa]
-            xs = np.r_[x0 + self.period, xa]
-            per = max(per, np.max(np.abs(self.drift(xs) - self.drift(x))),
-                      np.max(np.abs(self.input_matrix(xs) - self.input_matrix(x))))
-            on = self.parts(np.r_[x0, np.zeros(k)])
-            f0o = max(f0o, abs(on.f0))
-            fao = max(fao, np.max(np.abs(on.fa)))
-            rate = max(rate, abs(self.drift(np.r_[x0, np.zeros(k)])[0] - 1.0))
-            # d fa / d xa on the orbit by central differences of the exact fa
-            eps = 1e-5
-            for i in range(k):
-                e = np.zeros(k)
-                e[i] = eps
-                d = (self.parts(np.r_[x0, e]).fa - self.parts(np.r_[x0, -e]).fa) / (2 * eps)
-                dfao = max(dfao, np.max(np.abs(d)))
-            # (iv) f0 = f0tilde^T xa + O(|xa|^2): the remainder divided by |xa|^2 stays bounded
-            f0 = self.parts(x).f0
-            rem = max(rem, abs(f0 - on.f0tilde @ xa) / radius**2)
+        n, k, T = self.n, self.n - 1, self.period
+        x0 = np.linspace(0.0, T, phases, endpoint=False)
+        xa = rng.normal(size=(phases, k))
+        xa *= radius / np.linalg.norm(xa, axis=1, keepdims=True)
+        # (iii)'s derivative along the coordinate directions, or along 8 random orthonormal ones where k > 8 (the
+        # model's cost per evaluation grows with n, and 2 k evaluations per phase would dominate the analysis)
+        dirs = np.eye(k) if k <= 8 else np.linalg.qr(rng.normal(size=(k, 8)))[0].T
+        eps = 1e-5
+        on = np.c_[x0, np.zeros((phases, k))]
+        states = [np.c_[x0, xa], np.c_[x0 + T, xa], on]
+        states += [np.c_[x0, np.broadcast_to(s * eps * d, (phases, k))] for d in dirs for s in (1.0, -1.0)]
+        X = np.concatenate(states)  # one mapped evaluation of F, G at every state
+        F = np.array(self.drift_fn.map(len(X))(X.T), dtype=float).T.reshape(len(states), phases, n)
+        G = np.array(self.input_fn.map(len(X))(X.T), dtype=float).reshape(n, len(X), self.m).reshape(
+            n, len(states), phases, self.m)
+        A, _, _, f0tilde = (np.array(v, dtype=float) for v in self.on_orbit_fn.map(phases)(x0[None, :]))
+        A = A.reshape(k, phases, k).transpose(1, 0, 2)  # (phases, k, k)
+        f0tilde = f0tilde.reshape(k, phases).T
+        per = max(float(np.max(np.abs(F[1] - F[0]))), float(np.max(np.abs(G[:, 1] - G[:, 0]))))
+        f0o = rate = float(np.max(np.abs(F[2, :, 0] - 1.0)))  # f0 on the orbit is x0' - 1
+        fao = float(np.max(np.abs(F[2, :, 1:])))
+        dfao = 0.0
+        for i, d in enumerate(dirs):  # fa = F_a - A xa: its central difference along d is that of F_a minus A d
+            dF = (F[3 + 2 * i, :, 1:] - F[4 + 2 * i, :, 1:]) / (2 * eps)
+            dfao = max(dfao, float(np.max(np.abs(dF - A @ d))))
+        rem = float(np.max(np.abs(F[0, :, 0] - 1.0 - np.sum(f0tilde * xa, axis=1)))) / radius**2
         return PeriodicLemmaReport(float(per), float(f0o), float(fao), float(dfao), float(rem), float(rate))

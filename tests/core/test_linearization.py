@@ -21,8 +21,30 @@ def lin(request, rayleigh, hopf3):
 
 
 def test_autodiff_calH_equals_the_block_formula(lin):
+    ad = ol.linearize(lin.hamiltonian, route="automatic differentiation")
+    assert ad.route == "automatic differentiation"
     for t in np.linspace(0, lin.period, 9):
-        assert np.allclose(lin.calH(t), assemble_calH(lin.blocks(t)), atol=1e-10)
+        assert np.allclose(ad.calH(t), assemble_calH(ad.blocks(t)), atol=1e-10)
+
+
+def test_the_orbit_formulas_give_the_autodiff_linearization(lin):
+    """For a model derived through Hale's frame the default route takes the blocks on the orbit from closed forms
+    (two n x n solves, TransverseSystem.on_orbit_fn) and assembles calH: the same blocks and calH as automatic
+    differentiation of X_H, to 1e-10, at 9 phases; a model stated in transverse coordinates keeps automatic
+    differentiation, and refuses the formulas."""
+    system = lin.hamiltonian.problem.system
+    ad = ol.linearize(lin.hamiltonian, route="automatic differentiation")
+    if system.original is None:
+        assert lin.route == "automatic differentiation"
+        with pytest.raises(ValueError, match="embedding"):
+            ol.linearize(lin.hamiltonian, route="orbit formulas")
+        return
+    assert lin.route == "orbit formulas"
+    for t in np.linspace(0, lin.period, 9):
+        assert np.allclose(lin.calH(t), ad.calH(t), atol=1e-10, rtol=0)
+        b, c = lin.blocks(t), ad.blocks(t)
+        for name in ("A", "Rbar", "Q", "W0a", "f0tilde"):
+            assert np.allclose(getattr(b, name), getattr(c, name), atol=1e-10, rtol=0), name
 
 
 def test_calH_is_a_hamiltonian_matrix(lin):
