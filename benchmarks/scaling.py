@@ -11,8 +11,9 @@ cache off, and the benchmark prints
 * the fitted exponent ``p`` of ``time ~ n^p`` per stage between successive sizes, next to the stage's expected
   asymptotic cost (dense ``n x n`` linear algebra per evaluation of the model on the orbit, ``O(n^3)``; the
   variational equations of ``2n`` states integrate ``(2n)^2`` columns, ``O(n^3)`` per step in all);
-* the accuracy against the references: the period, the multipliers, ``trace P`` and the certificates
-  (reciprocal pairs, symplecticity, the Riccati residual).
+* the accuracy against the references: the period, the multipliers (absolute, and their moduli relative: the radial
+  ones are as small as ``e^(-2 mu T)``), ``trace P`` and the certificates (reciprocal pairs, symplecticity, the
+  Riccati residual).
 
 Usage: ``python benchmarks/scaling.py [--sizes 4,8,16,32,64] [--budget SECONDS]``; a size is skipped (and said so)
 once the previous one took more than the budget (default 600 s). ``make benchmarks`` runs it with sizes up to 32.
@@ -59,11 +60,12 @@ mult = np.array([complex(*v) if isinstance(v, list) else v for v in d["floquet_m
 out = {{"n": 2 * N, "m": system.m, "total": total, "stages": d["timings"]["stages_s"],
        "period_error": abs(d["period"] - ref.period) / ref.period,
        "multiplier_error": float(np.abs(np.sort_complex(mult) - np.sort_complex(ref.floquet_multipliers)).max()),
+       "modulus_error": float(np.max(np.abs(np.sort(np.abs(mult)) / np.sort(np.abs(ref.floquet_multipliers)) - 1))),
        "trace_error": max(abs(d["riccati"]["trace_min"] - ref.trace_P), abs(d["riccati"]["trace_max"] - ref.trace_P))
                       / ref.trace_P,
        "reciprocal_pair": d["monodromy"]["reciprocal_pair"]["value"], "symplecticity": d["symplecticity_error"],
        "riccati_residual": d["riccati"]["residual"],
-       "peak_rss_GiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}}
+       "peak_rss_GiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}}  # Linux: kB
 print("RESULT " + json.dumps(out))
 """
 
@@ -96,7 +98,8 @@ def main() -> None:
         r = rows[-1]
         print(f"n = {n:3d}, m = {r['m']}: {r['total']:7.1f} s, peak memory {r['peak_rss_GiB']:.2f} GiB "
               f"(wall {time.perf_counter() - t:.1f} s with start-up); errors: period {r['period_error']:.1e}, "
-              f"multipliers {r['multiplier_error']:.1e}, trace P {r['trace_error']:.1e}; certificates: reciprocal "
+              f"multipliers {r['multiplier_error']:.1e} (moduli relative {r['modulus_error']:.1e}), trace P "
+              f"{r['trace_error']:.1e}; certificates: reciprocal "
               f"pairs {r['reciprocal_pair']:.1e}, symplecticity {r['symplecticity']:.1e}, Riccati residual "
               f"{r['riccati_residual']:.1e}", flush=True)
     print("\nstage times (s) and fitted exponents p of time ~ n^p between successive sizes (expected in brackets)")

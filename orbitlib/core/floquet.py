@@ -177,7 +177,7 @@ def split_multipliers(factors) -> MultiplierSplit:
     return MultiplierSplit(lam, unstable, stable, np.array(matched), on, float(pair_err), sp)
 
 
-def stable_subspace(factors, k: int, *, max_sweeps: int = 50, tol: float = 1e-14) -> np.ndarray:
+def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-14) -> np.ndarray:
     """Orthonormal basis (``2k x k``) of the invariant subspace of the monodromy for multipliers inside the unit circle.
 
     The ordered real Schur form of the formed product gives a first basis; for a product of several segments it is
@@ -222,17 +222,38 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 50, tol: float = 1e-14
         except sla.LinAlgError:  # LAPACK's reordering lost the split to rounding (multipliers spanning many decades)
             S = None
     if S is None:
-        S = np.linalg.qr(np.random.default_rng(0).normal(size=(F.shape[1], k)))[0]
+        S = _eigenvector_start(M, k)
     elif F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
         return S
-    previous = np.inf
+    previous, best, stalled = np.inf, np.inf, 0
     for _ in range(max_sweeps):
         S_new = S
         for P in F[::-1]:
             S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
         moved = float(np.max(sla.subspace_angles(S, S_new)))
         S = S_new
-        if moved < tol or moved > 0.5 * previous:  # converged, or at the rounding floor
+        # converged, or at the rounding floor: a small move that no longer shrinks at all, or a move that has not
+        # halved in 30 sweeps (a slow contraction, the ratio of the stable and unstable multipliers near 1, shrinks
+        # it steadily but by less than half per sweep, and is followed to the end)
+        stalled = 0 if moved < 0.5 * best else stalled + 1
+        best = min(best, moved)
+        if moved < tol or (moved < 1e-8 and moved >= previous) or stalled >= 30:
             break
         previous = moved
     return S
+
+
+def _eigenvector_start(M: np.ndarray, k: int) -> np.ndarray:
+    """An orthonormal basis of the eigenvectors of ``M`` for its ``k`` eigenvalues of smallest modulus (real and
+    imaginary parts of the complex ones), the start of the orthogonal iteration where the Schur reordering failed;
+    a random basis if they do not span ``k`` dimensions."""
+    with np.errstate(all="ignore"):
+        try:
+            w, V = np.linalg.eig(M)
+            V = V[:, np.argsort(np.abs(w))[:k]]
+            basis = sla.orth(np.hstack([V.real, V.imag]), rcond=1e-10)
+        except (np.linalg.LinAlgError, ValueError):
+            basis = np.zeros((M.shape[0], 0))
+    if basis.shape[1] == k:
+        return basis
+    return np.linalg.qr(np.random.default_rng(0).normal(size=(M.shape[0], k)))[0]

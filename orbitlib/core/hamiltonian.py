@@ -34,11 +34,10 @@ class HamiltonianSystem:
 
     problem: OrbitalProblem
 
-    @cached_property
     def _symbols(self) -> tuple:
-        """``q`` and the expressions of ``H``, ``ubar`` and ``X_H``, built by automatic differentiation on first use
-        (the linear analysis of a model derived through Hale's frame needs none of them; at ``n = 64`` they take
-        tens of seconds)."""
+        """``q`` and the expressions of ``H`` and ``ubar``, built by automatic differentiation for each function on
+        its first use (the linear analysis of a model derived through Hale's frame needs none of them; at ``n = 64``
+        they take tens of seconds). Not cached: SX expressions do not pickle, the compiled functions do."""
         problem = self.problem
         n = problem.n
         q = ca.SX.sym("q", 2 * n)
@@ -56,19 +55,19 @@ class HamiltonianSystem:
     @cached_property
     def H_fn(self) -> ca.Function:
         """``q -> H(x, p)``."""
-        q, H, _ = self._symbols
+        q, H, _ = self._symbols()
         return ca.Function("H", [q], [shared_subexpressions(H)])
 
     @cached_property
     def ubar_fn(self) -> ca.Function:
         """``q -> ubar(x, p)``, the minimizing input, ``m x 1``."""
-        q, _, ubar = self._symbols
+        q, _, ubar = self._symbols()
         return ca.Function("ubar", [q], [ubar])
 
     @cached_property
     def vector_field_fn(self) -> ca.Function:
         """``q -> X_H(q)`` (eq. (7) [hamiltoniansys]), ``2n x 1``."""
-        q, H, _ = self._symbols
+        q, H, _ = self._symbols()
         n = self.problem.n
         return ca.Function("X_H", [q], [shared_subexpressions(ca.vertcat(ca.gradient(H, q[n:]),
                                                                           -ca.gradient(H, q[:n])))])

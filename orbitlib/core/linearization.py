@@ -247,10 +247,10 @@ def linearize(ham: HamiltonianSystem, route: str | None = None) -> Linearization
     problem = ham.problem
     n = problem.n
     system = problem.system
-    route = route or ("orbit formulas" if system.original is not None else "automatic differentiation")
+    route = route or ("orbit formulas" if system.model_fns is not None else "automatic differentiation")
     if route not in ("automatic differentiation", "orbit formulas"):
         raise ValueError(f"route must be 'automatic differentiation' or 'orbit formulas', got {route!r}")
-    if route == "orbit formulas" and system.original is None:
+    if route == "orbit formulas" and system.model_fns is None:
         raise ValueError("the orbit formulas need a model derived through z = psi(x) (TransverseSystem.from_embedding)")
     formulas = route == "orbit formulas"
     t = ca.SX.sym("t")

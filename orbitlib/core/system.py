@@ -232,9 +232,10 @@ class TransverseSystem:
         How the model was obtained (stated directly or derived through ``z = psi(x)``).
     embedding_fn : casadi.Function
         ``x -> z = psi(x)``, or None for a model stated in transverse coordinates.
-    original : ControlSystem or None
-        ``z' = f(z) + g(z) u`` for a model derived through ``z = psi(x)`` (:meth:`from_embedding`), else None: with
-        it, the model's linear part on the orbit has closed forms (:attr:`on_orbit_fn`).
+    model_fns : tuple of casadi.Function or None
+        ``(f, g, Df)`` of ``z' = f(z) + g(z) u`` for a model derived through ``z = psi(x)`` (:meth:`from_embedding`;
+        compiled, so the model pickles), else None: with them, the model's linear part on the orbit has closed forms
+        (:attr:`on_orbit_fn`).
 
     Raises
     ------
@@ -251,7 +252,7 @@ class TransverseSystem:
     name: str = "transverse system"
     source: str = ""
     embedding_fn: ca.Function | None = field(default=None, repr=False)
-    original: "ControlSystem | None" = field(default=None, repr=False)
+    model_fns: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if not (np.isfinite(self.period) and self.period > 0):
@@ -347,7 +348,8 @@ class TransverseSystem:
         f_fn, g_fn = system.functions
         F, G = shared_subexpressions(ca.solve(Dpsi, f_fn(z))), shared_subexpressions(ca.solve(Dpsi, g_fn(z)))
         return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
-                   name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]), system)
+                   name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]),
+                   (f_fn, g_fn, system.drift_jacobian_fn))
 
     # -- evaluation ---------------------------------------------------------------------------------
     def drift(self, x) -> np.ndarray:
@@ -490,7 +492,7 @@ class TransverseSystem:
         ``0`` of ``dF/dxa``.
         """
         n = self.n
-        if self.original is None or self.embedding_fn is None:
+        if self.model_fns is None or self.embedding_fn is None:
             x0 = ca.SX.sym("x0")
             out = self.parts_fn(ca.vertcat(x0, ca.SX.zeros(n - 1)))
             return ca.Function("on_orbit", [x0], [out[2], out[3], out[4], out[5]],
@@ -501,12 +503,12 @@ class TransverseSystem:
         psi0 = ca.Function("psi0", [x[0]], [ca.substitute(self.embedding_fn(x), x, on_orbit)])
         D0 = ca.Function("Dpsi0", [x[0]], [ca.substitute(Dpsi, x, on_orbit)])
         S = ca.Function("dDpsi", [x[0], w], [ca.substitute(ca.jacobian(ca.mtimes(Dpsi, w), x[1:]), x, on_orbit)])
-        f_fn, g_fn = self.original.functions
+        f_fn, g_fn, Df_fn = self.model_fns
         t = ca.SX.sym("x0")
         z0, D = psi0(t), D0(t)
         m, k = self.m, n - 1
         # one solve for f, g and Df dpsi/dxa together, one for the second-derivative term (it needs F0)
-        X = ca.solve(D, ca.horzcat(f_fn(z0), g_fn(z0), ca.mtimes(self.original.drift_jacobian_fn(z0), D[:, 1:])))
+        X = ca.solve(D, ca.horzcat(f_fn(z0), g_fn(z0), ca.mtimes(Df_fn(z0), D[:, 1:])))
         F0, G = X[:, 0], X[:, 1:1 + m]
         DF = X[:, 1 + m:1 + m + k] - ca.solve(D, S(t, F0))
         return ca.Function("on_orbit", [t], [DF[1:, :], G[0, :], G[1:, :], DF[0, :].T],

@@ -34,7 +34,7 @@ def test_the_orbit_formulas_give_the_autodiff_linearization(lin):
     differentiation, and refuses the formulas."""
     system = lin.hamiltonian.problem.system
     ad = ol.linearize(lin.hamiltonian, route="automatic differentiation")
-    if system.original is None:
+    if system.model_fns is None:
         assert lin.route == "automatic differentiation"
         with pytest.raises(ValueError, match="embedding"):
             ol.linearize(lin.hamiltonian, route="orbit formulas")
@@ -43,26 +43,35 @@ def test_the_orbit_formulas_give_the_autodiff_linearization(lin):
     for t in np.linspace(0, lin.period, 9):
         assert np.allclose(lin.calH(t), ad.calH(t), atol=1e-10, rtol=0)
         b, c = lin.blocks(t), ad.blocks(t)
-        for name in ("A", "Rbar", "Q", "W0a", "f0tilde"):
+        for name in ("A", "Rbar", "Q", "W00", "W0a", "Wa0", "f0tilde"):
             assert np.allclose(getattr(b, name), getattr(c, name), atol=1e-10, rtol=0), name
+
+
+def _both_routes(lin):
+    """The linearization as given and by automatic differentiation (for a model stated in transverse coordinates the
+    two are the same route): the structure tests must hold for the matrix AD computes, not only for the assembled
+    one."""
+    return lin, ol.linearize(lin.hamiltonian, route="automatic differentiation")
 
 
 def test_calH_is_a_hamiltonian_matrix(lin):
     J = symplectic_J(lin.n)
     Jk = symplectic_J(lin.n - 1)
-    for t in np.linspace(0, lin.period, 7):
-        H = lin.calH(t)
-        assert np.allclose(J @ H + H.T @ J, 0.0, atol=1e-10)
-        Ham = lin.Ham(t)
-        assert np.allclose(Jk @ Ham + Ham.T @ Jk, 0.0, atol=1e-10)  # eq. (13) [simplectic_diff]
+    for each in _both_routes(lin):
+        for t in np.linspace(0, lin.period, 7):
+            H = each.calH(t)
+            assert np.allclose(J @ H + H.T @ J, 0.0, atol=1e-10)
+            Ham = each.Ham(t)
+            assert np.allclose(Jk @ Ham + Ham.T @ Jk, 0.0, atol=1e-10)  # eq. (13) [simplectic_diff]
 
 
 def test_reordered_matrix_has_the_structure_of_eq_lin_hamiltoniansys_new(lin):
     n = lin.n
-    for t in np.linspace(0, lin.period, 5):
-        R = lin.calH_reordered(t)
-        assert np.allclose(R[:, 0], 0.0, atol=1e-10) and np.allclose(R[1, :], 0.0, atol=1e-10)
-        assert np.allclose(R[2:, 2:], lin.Ham(t), atol=1e-10)
+    for each in _both_routes(lin):
+        for t in np.linspace(0, lin.period, 5):
+            R = each.calH_reordered(t)
+            assert np.allclose(R[:, 0], 0.0, atol=1e-10) and np.allclose(R[1, :], 0.0, atol=1e-10)
+            assert np.allclose(R[2:, 2:], each.Ham(t), atol=1e-10)
     S = reorder_permutation(n)
     assert np.allclose(S @ S.T, np.eye(2 * n))
 

@@ -54,3 +54,17 @@ def test_the_linear_analysis_matches_the_rotating_frame_at_n_8(monkeypatch):
     hyp = res.hypotheses
     assert hyp.ok and hyp.controllability_gramian is None and d["hypotheses"]["controllability_gramian_eigenvalues"] is None
     assert os.environ["ORBITLIB_CACHE"] == "off"
+
+
+def test_a_slowly_contracting_stable_subspace_is_followed_to_the_end(monkeypatch):
+    """n = 24 with one actuated node and weak coupling (k = 0.1): the backward orthogonal iteration for the stable
+    subspace contracts by less than half per sweep. It used to stop after a sweep that did not halve the move, and
+    the Riccati solver then failed its certificate at 8447 segments; iterated until the move stops shrinking, trace P
+    matches the rotating-frame ARE to 1e-8 (measured 3e-13)."""
+    monkeypatch.setenv("ORBITLIB_CACHE", "off")
+    N, nodes = 12, [0]
+    system, ref = stuart_landau_ring(N, nodes, k=0.1), ring_reference(N, nodes, k=0.1)
+    d = ol.analyse_system(system, ref.z0 + 1e-3, 1.01 * ref.period, np.eye(2 * N - 1), np.eye(system.m),
+                          progress=False).as_dict()
+    assert abs(d["riccati"]["trace_max"] - ref.trace_P) < 1e-8 * ref.trace_P
+    assert abs(d["riccati"]["trace_min"] - ref.trace_P) < 1e-8 * ref.trace_P
