@@ -112,7 +112,7 @@ def main() -> None:
         print(stage.ljust(20) + "".join(f"{v:12.2f}" for v in times) + "   "
               + ", ".join(f"{s:.1f}" for s in slopes) + f"   [{p}: {why}]")
     totals = [r["total"] for r in rows]
-    print("total".ljust(20) + "".join(f"{v:12.2f}" for v in totals) + "   ratios to n = 4: "
+    print("total".ljust(20) + "".join(f"{v:12.2f}" for v in totals) + f"   ratios to n = {rows[0]['n']}: "
           + ", ".join(f"{v / totals[0]:.1f}" for v in totals))
     goals = {32: 30.0, 64: 120.0}
     for r in rows:

@@ -180,10 +180,12 @@ def split_multipliers(factors) -> MultiplierSplit:
 def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-14) -> np.ndarray:
     """Orthonormal basis (``2k x k``) of the invariant subspace of the monodromy for multipliers inside the unit circle.
 
-    The ordered real Schur form of the formed product gives a first basis; for a product of several segments it is
-    then refined by backward orthogonal iteration over the segments (``S_j = orth(Phi_j^{-1} S_{j+1})``), the
-    direction in which the stable subspace attracts, so that it stays accurate when the multipliers span many
-    decades.
+    The ordered real Schur form of the formed product gives a first basis (where LAPACK's reordering fails, the
+    product's eigenvectors of its ``k`` smallest eigenvalues); for a product of several segments it is then refined
+    by backward orthogonal iteration over the segments (``S_j = orth(Phi_j^{-1} S_{j+1})``), the direction in which
+    the stable subspace attracts, so that it stays accurate when the multipliers span many decades. The iteration
+    runs until a sweep moves the subspace by less than ``tol``, or the move stops shrinking (the rounding floor), or
+    it has not halved in 30 sweeps.
 
     Parameters
     ----------

@@ -209,3 +209,21 @@ def test_projection_raises_outside_the_tube(hopf3):
     fr = hopf3["frame"]
     with pytest.raises(OutsideTubeError, match="not unique"):
         fr.to_x(np.array([0.0, 0.0, 0.0]))  # the centre of the circle: every point is a foot point
+
+
+def test_embedded_models_and_used_hamiltonians_pickle(hopf3):
+    """The disk cache pickles results that hold models: a model derived through Hale's frame (which keeps its source
+    model's compiled f, g, Df for the orbit formulas), its Hamiltonian system after its functions were built, and the
+    linearization with its cached periodic LQ data round-trip through pickle and evaluate to the same numbers."""
+    import pickle
+
+    lin = hopf3["lin"]
+    ham = lin.hamiltonian
+    q = np.r_[0.3, 0.01, -0.02, 0.0, 0.1, 0.2]
+    before = (ham.vector_field(q), ham.H(q), lin.calH(0.3), lin.periodic_lq().growth_profile[1][:5])
+    copy = pickle.loads(pickle.dumps(lin))
+    assert copy.hamiltonian.problem.system.model_fns is not None and copy.route == "orbit formulas"
+    after = (copy.hamiltonian.vector_field(q), copy.hamiltonian.H(q), copy.calH(0.3),
+             copy.periodic_lq().growth_profile[1][:5])
+    for a, b in zip(before, after):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
