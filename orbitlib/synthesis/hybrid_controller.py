@@ -171,15 +171,7 @@ def _values(series: HybridSeriesSolution, s: np.ndarray) -> np.ndarray:
     tr = series.riccati.transverse
     flow = tr.orbit.system.flow
     n, m, k, N = series.n, flow.m, series.n - 1, len(s)
-    gamma, Z, c = series.gamma(s), series.frames(s), series.coefficients(s)
-    P = np.zeros((N, k, k))
-    for b, e in enumerate(series.basis.exponents):
-        if e.sum() == 2:
-            i = np.flatnonzero(e)
-            if i.size == 1:
-                P[:, i[0], i[0]] = 2.0 * c[:, b]
-            else:
-                P[:, i[0], i[1]] = P[:, i[1], i[0]] = c[:, b]
+    gamma, Z, c, P = series.gamma(s), series.frames(s), series.coefficients(s), series.quadratic(s)
     # the mapped call stacks the n x m blocks side by side: column s m + j is g(gamma(s))[:, j]
     g = np.array(flow.functions[1].map(N)(ca.DM(gamma.T)), dtype=float).reshape(n, m, N, order="F")
     g = g.transpose(0, 2, 1)  # (n, N, m)

@@ -652,36 +652,37 @@ class HybridSeriesSolution:
         B = self.frames(s).T @ tr.orbit.system.flow.input_matrix(self.gamma(s))
         return 0.5 * R_inv @ B.T @ self.quadratic(s)
 
-    def quadratic(self, s: float) -> np.ndarray:
+    def quadratic(self, s) -> np.ndarray:
         """``P(s)``, the Hessian in ``xa`` of the series' degree-2 part ``1/2 xa^T P(s) xa``.
 
         Parameters
         ----------
-        s : float
-            The phase, inside :attr:`interval`.
+        s : float or array_like
+            The phase or phases, inside :attr:`interval`.
 
         Returns
         -------
         numpy.ndarray
-            ``P``, shape ``(n - 1, n - 1)``.
+            ``P``, shape ``(n - 1, n - 1)``, or ``(*s.shape, n - 1, n - 1)`` for an array of phases.
 
         Raises
         ------
         OutsideTubeError
-            The phase lies outside :attr:`interval`.
+            A phase lies outside :attr:`interval`.
         """
-        c = self.coefficients(self._phase(s))
+        s = np.asarray(s, dtype=float)
+        c = self.coefficients(np.array([self._phase(v) for v in s.ravel()]))  # (N, size)
         k = self.n - 1
-        P = np.zeros((k, k))
+        P = np.zeros((len(c), k, k))
         for b, e in enumerate(self.basis.exponents):
             if e.sum() != 2:
                 continue
             i = np.flatnonzero(e)
             if i.size == 1:
-                P[i[0], i[0]] = 2.0 * c[b]
+                P[:, i[0], i[0]] = 2.0 * c[:, b]
             else:
-                P[i[0], i[1]] = P[i[1], i[0]] = c[b]
-        return P
+                P[:, i[0], i[1]] = P[:, i[1], i[0]] = c[:, b]
+        return P.reshape(s.shape + (k, k))
 
     def _coordinates_map(self, s: float, xa: np.ndarray):
         """``z = psi(s, xa)`` and ``Dpsi(s, xa) = [f(gamma) + Z' xa, Z]`` from the interpolants (numbers)."""

@@ -370,12 +370,3 @@ double @NAME@_stage_cost(const @NAME@_state *st, const double *u) {
   for (int i = 0; i < ORB_M; ++i) acc += u[i] * dot(R + i * ORB_M, u, ORB_M);
   return acc;
 }
-
-void @NAME@_plant(const double *z, const double *u, double *dz) {
-  double f[ORB_N], g[ORB_N * ORB_M];
-  model(z, f, g);
-  for (int i = 0; i < ORB_N; ++i) {
-    dz[i] = f[i];
-    for (int j = 0; j < ORB_M; ++j) dz[i] += g[j * ORB_N + i] * u[j];
-  }
-}

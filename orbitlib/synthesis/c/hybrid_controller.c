@@ -161,12 +161,3 @@ int @NAME@(@NAME@_state *st, const double *z, double *u) {
     if (!isfinite(u[i])) return finish(st, @UNAME@_OUTSIDE_TUBE, x, u);
   return finish(st, status, x, u);
 }
-
-void @NAME@_plant(const double *z, const double *u, double *dz) {
-  double f[ORB_N], g[ORB_N * ORB_M];
-  model(z, f, g);
-  for (int i = 0; i < ORB_N; ++i) {
-    dz[i] = f[i];
-    for (int j = 0; j < ORB_M; ++j) dz[i] += g[j * ORB_N + i] * u[j];
-  }
-}

@@ -1,5 +1,6 @@
 /* The code the controllers share (pasted into each template by render_template): small dense linear algebra,
- * the model f(z), g(z), the finiteness test and, for a series, the gradient of V. ORB_N is the state dimension. */
+ * the model f(z), g(z) and the plant, the finiteness test and, for a series, the gradient of V. ORB_N is the state
+ * dimension. */
 static double dot(const double *a, const double *b, int len) {
   double acc = 0.0;
   for (int i = 0; i < len; ++i) acc += a[i] * b[i];
@@ -48,6 +49,16 @@ static void model(const double *z, double *f, double *g) {
   res[0] = f;
   res[1] = g;
   ORB_MODEL(arg, res, iw, w, 0);
+}
+
+/* The plant z' = f(z) + g(z) u the controller was built for (declared in the controller's header). */
+void @NAME@_plant(const double *z, const double *u, double *dz) {
+  double f[ORB_N], g[ORB_N * ORB_M];
+  model(z, f, g);
+  for (int i = 0; i < ORB_N; ++i) {
+    dz[i] = f[i];
+    for (int j = 0; j < ORB_M; ++j) dz[i] += g[j * ORB_N + i] * u[j];
+  }
 }
 
 static int finite_state(const double *z) {
