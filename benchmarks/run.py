@@ -2,7 +2,8 @@
 
 1. Periodic Riccati equation: the Hamiltonian-monodromy construction (Proposition I.1, multiple shooting)
    against the classical backward integration of the Riccati ODE over many periods, both driven to the same
-   residual certificate, for the paper's two examples and a 3-state system.
+   residual certificate, for the paper's two examples and a 3-state system; and against the backward sweep a user
+   writes with scipy (DOP853 at rtol 1e-10 and 1e-12, :func:`scipy_backward_sweep`).
 2. Monodromy of a 3-state system at rtol 1e-10: time per call.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts (cache off, 2 joblib workers), and collocation against shooting on the Hamiltonian system.
@@ -47,6 +48,33 @@ def _hopf3_problem(Q_scale: float = 1.0):
     return ol.OrbitalProblem(tsys, ol.QuadraticCost(Q_scale * np.eye(2), [[1.0]]), "Hopf + unstable direction (n = 3)")
 
 
+def scipy_backward_sweep(lq, *, rtol: float = 1e-10, tol: float = 1e-10, max_periods: int = 10000):
+    """The periodic Riccati solution as a user writes it with scipy: eq. (11) [p1Riccati] integrated backward by DOP853
+    from ``P(T) = 0`` one period at a time until ``P(0)`` changes by less than ``tol`` (relative), with ``A, Rbar, Q``
+    from one CasADi function per right-hand side call; one more period with dense output gives ``P(t)``. Returns that
+    period's ``solve_ivp`` solution (``sol.sol(t)`` is ``vec P(t)``)."""
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    k, T = lq.k, lq.period
+    t = ca.SX.sym("t")
+    mats = ca.Function("mats", [t], [lq.A(t), lq.Rbar(t), lq.Q(t)])
+
+    def rhs(tt, p):
+        A, Rb, Q = (np.asarray(v) for v in mats(tt))
+        P = p.reshape(k, k)
+        return -(A.T @ P + P @ A - P @ Rb @ P + Q).ravel()
+
+    P = np.zeros(k * k)
+    for _ in range(max_periods):
+        end = solve_ivp(rhs, (T, 0.0), P, method="DOP853", rtol=rtol, atol=1e-2 * rtol).y[:, -1]
+        change = np.max(np.abs(end - P)) / max(1.0, np.max(np.abs(end)))
+        P = end
+        if change < tol:
+            break
+    return solve_ivp(rhs, (T, 0.0), P, method="DOP853", rtol=rtol, atol=1e-2 * rtol, dense_output=True)
+
+
 def bench_riccati() -> list[dict]:
     cases = [("mass-spring (Sec. 6.1)", systems.mass_spring_problem()),
              ("satellite (Sec. 6.2)", systems.satellite_problem()),
@@ -59,7 +87,14 @@ def bench_riccati() -> list[dict]:
         t_mono, sol = median_time(lambda: solve_periodic_riccati(lq))
         # the baseline on the same nodes, iterated until P(0) is periodic to 1e-12 (or stops improving)
         t_back, back = median_time(lambda: solve_periodic_riccati_backward(lq, samples=sol.segments, tol=1e-12), 3)
+        scipy = {}
+        for tol in (1e-10, 1e-12):  # the user's tolerance; at 1e-12 its P is as accurate as the PRE's certificate
+            t_scipy, dense = median_time(lambda: scipy_backward_sweep(lq, rtol=tol, tol=tol), 3)
+            P_scipy = np.moveaxis(dense.sol(sol.nodes), -1, 0).reshape(-1, lq.k, lq.k)
+            scipy[tol] = (t_scipy, t_scipy / t_mono,
+                          float(np.max(np.abs(P_scipy - sol.P_nodes)) / np.max(np.abs(sol.P_nodes))))
         rows.append({"case": name, "monodromy_s": t_mono, "backward_s": t_back, "ratio": t_back / t_mono,
+                     "scipy": scipy,
                      "residual_monodromy": sol.residual, "residual_backward": back.residual,
                      "backward_periods": back.method, "max_dP": float(np.max(np.abs(back.P_nodes - sol.P_nodes)))})
     return rows
@@ -142,10 +177,17 @@ def bench_beyond() -> list[dict]:
 def main() -> int:
     print("Periodic Riccati equation: Hamiltonian monodromy (Prop. I.1) vs backward integration over periods")
     print(f"{'case':38s} {'monodromy':>10s} {'backward':>10s} {'ratio':>7s} {'res(mono)':>10s} {'res(back)':>10s}  periods")
-    for r in bench_riccati():
+    rows = bench_riccati()
+    for r in rows:
         print(f"{r['case']:38s} {r['monodromy_s']:9.4f}s {r['backward_s']:9.4f}s {r['ratio']:6.1f}x "
               f"{r['residual_monodromy']:10.1e} {r['residual_backward']:10.1e}  {r['backward_periods']}"
               f"  (max |dP| {r['max_dP']:.1e})")
+    print("\nthe same PRE against the backward sweep a user writes with scipy (DOP853 at rtol, period by period until "
+          "P(0) changes by < rtol; goal >= 100x):")
+    for r in rows:
+        print(f"{r['case']:38s} {r['monodromy_s']:9.4f}s  " + "   ".join(
+            f"rtol {tol:.0e}: {t:8.4f}s {ratio:6.1f}x (max |dP| / |P| {dP:.1e})"
+            for tol, (t, ratio, dP) in r["scipy"].items()))
     m = bench_monodromy()
     print("\nMonodromy of the 3-state system (DPhi_H and M_Ham, 32 segments):")
     print(f"  rtol 1e-10: {m['time_per_call_ms']:.1f} ms per call (rtol 1e-12: {m['time_rtol_1e-12_ms']:.1f} ms; "

@@ -15,7 +15,11 @@ cache off, and the benchmark prints
   ones are as small as ``e^(-2 mu T)``), ``trace P`` and the certificates (reciprocal pairs, symplecticity, the
   Riccati residual).
 
-Usage: ``python benchmarks/scaling.py [--sizes 4,8,16,32,64] [--budget SECONDS]``; a size is skipped (and said so)
+Then (``--feedback 16``, the default) the series feedback of degree ``--degree`` (3) at that ``n``: its time and
+certificate, and its closed-loop cost from a state ``--offset`` (0.15) off the orbit against the linear feedback's and
+the collocation optimum's (a sparse NLP of Hermite-Simpson collocation).
+
+Usage: ``python benchmarks/scaling.py [--sizes 4,8,16,32,64] [--budget SECONDS] [--feedback N]``; a size is skipped (and said so)
 once the previous one took more than the budget (default 600 s). ``make benchmarks`` runs it with sizes up to 32.
 The ratio the goals are stated in is the time at ``n`` against the time at ``n = 4`` in the same run.
 """
@@ -70,6 +74,61 @@ print("RESULT " + json.dumps(out))
 """
 
 
+FEEDBACK_CHILD = r"""
+import json, os, sys, time
+os.environ["ORBITLIB_CACHE"] = "off"
+import numpy as np
+sys.path.insert(0, {root!r})
+import orbitlib as ol
+from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
+N, nodes = {N}, {nodes}
+system, ref = stuart_landau_ring(N, nodes), ring_reference(N, nodes)
+z = ref.z0 + {offset} * np.random.default_rng(0).standard_normal(2 * N)
+start = time.perf_counter()
+res = ol.analyse_system(system, ref.z0 + 1e-3, 1.01 * ref.period, np.eye(2 * N - 1), np.eye(system.m), degree={degree},
+                        compare_from=z, progress=False)
+total = time.perf_counter() - start
+d = res.as_dict()
+c, cert = d["costs"], res.series.certificate
+print("RESULT " + json.dumps({{"n": 2 * N, "m": system.m, "degree": {degree}, "total": total,
+                               "stages": d["timings"]["stages_s"], "series_s": cert.seconds,
+                               "series_phases": cert.phases, "order_residual": cert.max_order_residual,
+                               "J_linear": c["J_linear"], "J_optimal": c["J_optimal"],
+                               "J_feedback": c["J_nonlinear_feedback"], "verified": c["J_optimal_verified"],
+                               "knots": c["optimal_control"]["knots"],
+                               "notes": {{k: v for k, v in c.items() if k.endswith(("_note", "_error"))}}}}))
+"""
+
+
+def run_feedback(n: int, degree: int, offset: float, timeout: float) -> dict:
+    """The whole analysis of the ring with ``n`` states with the series feedback of ``degree`` and the cost comparison
+    from a state ``offset`` away from the orbit (random direction), in a fresh process."""
+    N = n // 2
+    code = FEEDBACK_CHILD.format(root=str(ROOT), N=N, nodes=NODES[N], degree=degree, offset=offset)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"n = {n}: the feedback analysis failed:\n{proc.stderr[-2000:]}")
+
+
+def report_feedback(n: int, degree: int, offset: float, timeout: float) -> None:
+    """Print the series feedback's cost at ``n`` (time, certificate, costs against the collocation optimum)."""
+    r = run_feedback(n, degree, offset, timeout)
+    gap = r["J_linear"] - r["J_optimal"]
+    print(f"\nseries feedback of degree {degree} at n = {n} (m = {r['m']}), from a state {offset:g} off the orbit: whole "
+          f"analysis {r['total']:.1f} s (goal for the series: under 60 s), of it the series {r['series_s']:.1f} s "
+          f"({r['series_phases']} phases, order residual {r['order_residual']:.1e}) and the costs stage "
+          f"{r['stages']['costs']:.1f} s (series, collocation at {r['knots']} knots, closed loops)")
+    print(f"  J_linear {r['J_linear']:.10g}, J_optimal {r['J_optimal']:.10g} (verified: {r['verified']}), "
+          f"J_series {r['J_feedback']:.10g}: linear {r['J_linear'] / r['J_optimal'] - 1:.2e} above the optimum, "
+          f"the series {r['J_feedback'] / r['J_optimal'] - 1:.2e} (it closes "
+          f"{(r['J_linear'] - r['J_feedback']) / gap:.0%} of the gap)" if gap > 0 else
+          f"  J_linear {r['J_linear']:.10g}, J_optimal {r['J_optimal']:.10g}, J_series {r['J_feedback']:.10g}")
+    for k, v in r["notes"].items():
+        print(f"  {k}: {v}")
+
+
 def run(n: int, timeout: float) -> dict:
     """The linear analysis of the ring with ``n`` states in a fresh process (its peak memory is its own)."""
     N = n // 2
@@ -86,6 +145,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="4,8,16,32,64")
     ap.add_argument("--budget", type=float, default=600.0)
+    ap.add_argument("--feedback", type=int, default=16, help="n of the series feedback's measurement (0: none)")
+    ap.add_argument("--degree", type=int, default=3)
+    ap.add_argument("--offset", type=float, default=0.15)
     args = ap.parse_args()
     sizes = [int(v) for v in args.sizes.split(",")]
     rows = []
@@ -120,6 +182,8 @@ def main() -> None:
             print(f"goal n = {r['n']} under {goals[r['n']]:g} s: {'met' if r['total'] < goals[r['n']] else 'NOT met'} "
                   f"({r['total']:.1f} s); memory under 4 GiB: {'met' if r['peak_rss_GiB'] < 4 else 'NOT met'}; "
                   f"accuracy 1e-8: {'met' if max(r['multiplier_error'], r['trace_error']) < 1e-8 else 'NOT met'}")
+    if args.feedback:
+        report_feedback(args.feedback, args.degree, args.offset, timeout=max(4 * args.budget, 600.0))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,8 @@ from .core.integrate import DEFAULT_RTOL
 from .core.hybrid import multiplier_distance
 from .errors import IntegrationError, InvalidSettingsError, OrbitlibError
 
-__all__ = ["SystemAnalysis", "HybridAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES"]
+__all__ = ["SystemAnalysis", "HybridAnalysis", "analyse_system", "COMPARE_OCP", "EXPORT_NAME", "EXPORT_FILES",
+           "MULTIPLIER_RTOL"]
 
 CONVENTIONS = "physical time; cost int 1/2 xa^T Q xa + u^T R u dt; xa in Hale's frame"
 STAGES = ("periodic orbit", "moving frame", "Hamiltonian system", "monodromy", "hypotheses", "periodic Riccati")
@@ -247,6 +248,29 @@ class SystemAnalysis:
         return _as_dict(vars(self))
 
 
+#: The relative accuracy of the multipliers a computation is expected to reach; below it the JSON says why not.
+MULTIPLIER_RTOL = 1e-8
+
+
+def _multiplier_checks(orbit, transverse) -> dict:
+    """Two independent routes to the nontrivial Floquet multipliers compared: the orbit's variational equation in
+    ``z`` (periodic QR of its segment Jacobians) and the transverse linearization ``A(t)`` in Hale's frame (the
+    hypotheses' ``M_A``). Their difference measures the multipliers' accuracy; where it exceeds
+    :data:`MULTIPLIER_RTOL` relative, a note names the multipliers' spread as the reason."""
+    mu = np.asarray(orbit.floquet_multipliers[1:], dtype=complex)
+    out = {"transverse_vs_orbit_difference": multiplier_distance(mu, transverse),
+           "transverse_vs_orbit_relative": multiplier_distance(mu, transverse, relative=True),
+           "trivial_multiplier_error": orbit.trivial_multiplier_error, "relative_bound": MULTIPLIER_RTOL}
+    if mu.size and out["transverse_vs_orbit_relative"] > MULTIPLIER_RTOL:
+        mod = np.abs(mu)
+        out["note"] = (f"the two routes to the multipliers agree to {out['transverse_vs_orbit_difference']:.1e} "
+                       f"absolute, {out['transverse_vs_orbit_relative']:.1e} relative: not to {MULTIPLIER_RTOL:g}. "
+                       f"Their moduli spread from {mod.min():.3g} to {mod.max():.3g} (a factor "
+                       f"{mod.max() / max(mod.min(), 1e-300):.3g}); the smallest are resolved only to the absolute "
+                       "accuracy of the products they come from. Tighten rtol for more digits")
+    return out
+
+
 def _as_dict(parts: dict) -> dict:
     """The JSON of the stages in ``parts`` (those computed so far: also the partial result of a failed run)."""
     system = parts["system"]
@@ -274,6 +298,8 @@ def _as_dict(parts: dict) -> dict:
         out["monodromy"] = {k: {"value": v, "bound": b} for k, (v, b) in mono.certificate().items()}
     if parts.get("hypotheses") is not None:
         out["hypotheses"] = parts["hypotheses"].as_dict()
+        if orbit is not None:
+            out["multiplier_checks"] = _multiplier_checks(orbit, parts["hypotheses"].open_loop_multipliers)
     sol = parts.get("riccati")
     if sol is not None:
         tmin, tmax, tmean = sol.trace_stats()

@@ -22,7 +22,9 @@ Options: ``--continuation e1,e2,...`` adds ``continuation``, the return times ``
 feedback in closed loop), ``J_optimal`` (collocation, multi-start) and ``J_nonlinear_feedback`` (the feedback from
 the lamination L, closed loop; ``null`` with a reason outside its certified region). A state outside the moving
 coordinates' domain keeps the analysis and reports the refused part. ``--no-timings`` leaves the wall-clock times out
-of the JSON, so that reruns are byte-identical. ``--time-budget S`` bounds the continuation (default 120 s).
+of the JSON, so that reruns are byte-identical. ``multiplier_checks`` of a smooth system compares two routes to the
+nontrivial multipliers (the orbit's variational equation and the transverse linearization ``A(t)``), absolute and
+relative, with a ``note`` where they do not agree to ``1e-8`` relative (a spread of the multipliers over many decades). ``--time-budget S`` bounds the continuation (default 120 s).
 
 The pipeline: periodic orbit (shooting) -> Hale frame (eq. (3) [def_trafo_Hale]) -> transverse system
 (eq. (4) [controlSys_transformed]) -> ``H``, ``X_H`` (eq. (7) [hamiltoniansys]) -> ``calH(t)``
@@ -236,6 +238,10 @@ def _summary(res: dict) -> str:
              f"  period T = {res['period']:.10g}   Floquet multipliers: {fmt(res['floquet_multipliers'])}"]
     if res.get("orbit_note"):
         lines.append(f"  note: {res['orbit_note']}")
+    mc = res.get("multiplier_checks", {})
+    if "transverse_vs_orbit_relative" in mc:
+        lines.append(f"  multipliers checked by the transverse linearization A(t) to "
+                     f"{mc['transverse_vs_orbit_relative']:.1e} relative" + (f"; note: {mc['note']}" if "note" in mc else ""))
     if res.get("hamiltonian_multipliers") is None:  # a singular transverse jump: no Hamiltonian monodromy
         lines.append(f"  M_Ham: none ({res.get('hamiltonian_multipliers_note', 'not computed')})")
     else:

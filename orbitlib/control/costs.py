@@ -15,7 +15,9 @@ Every number it reports means something, or is ``None`` with the reason:
   (``h * rate <= RESOLUTION``; the mesh is refined up to ``MAX_KNOTS`` knots to get there) and the optimum
   costs no more than every feasible feedback that was simulated (the linear one to convergence, the given one when
   its horizon leaves a tail below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum above a
-  feasible cost is a discretization or convergence error, not an optimum.
+  feasible cost is a discretization or convergence error, not an optimum;
+- a feedback's closed loop runs until that tail is negligible (its horizon doubled a few times); where the slowest
+  decay is too slow for that, its cost carries a note that it is truncated, and it is no bound on the optimum.
 """
 
 from __future__ import annotations
@@ -30,12 +32,14 @@ from .collocation import OCPSettings, optimal_cost
 from .plant import Plant
 from .simulate import converged_linear_cost, simulate_state_feedback
 
-__all__ = ["CostComparison", "compare_costs", "fastest_closed_loop_rate", "COST_FLOOR", "CERTIFICATE_RTOL", "RESOLUTION", "MAX_KNOTS"]
+__all__ = ["CostComparison", "compare_costs", "fastest_closed_loop_rate", "COST_FLOOR", "CERTIFICATE_RTOL", "RESOLUTION", "MAX_KNOTS",
+           "FEEDBACK_HORIZON_DOUBLINGS"]
 
 COST_FLOOR = 1e-12  # costs below this are not resolved by a collocation solved to IPOPT's tol 1e-9 at O(1) scale
 CERTIFICATE_RTOL = 1e-5  # the optimum's error floor: on the paper's cases the feedback comes within -2.7e-6 of it
 RESOLUTION = 0.2  # largest knot spacing times the fastest closed-loop rate (Hermite-Simpson error ~ (h rate)^5)
 MAX_KNOTS = 4000  # the mesh refinement's bound
+FEEDBACK_HORIZON_DOUBLINGS = 4  # a feedback's closed loop runs for at most 16 times its first horizon
 
 
 def _one_line(exc: Exception) -> str:
@@ -66,7 +70,8 @@ class CostComparison:
         ``{"J_linear" | "J_optimal" | "J_feedback": message}`` for the parts that failed or were not trusted.
     notes : dict
         ``{"ratios": reason}`` when the ratios are undefined, ``{"verified": reason}`` when the optimum is not
-        verified.
+        verified, ``{"J_feedback": reason}`` when the feedback's cost is truncated (its horizon leaves a tail that
+        is not negligible).
     """
 
     s0: np.ndarray = field(repr=False)
@@ -115,6 +120,8 @@ class CostComparison:
             out["ratios_note"] = self.notes["ratios"]
         if "verified" in self.notes:
             out["J_optimal_verified_note"] = self.notes["verified"]
+        if "J_feedback" in self.notes:
+            out["J_nonlinear_feedback_note"] = self.notes["J_feedback"]
         return out
 
 
@@ -151,6 +158,18 @@ def _tail_negligible(riccati, horizon: float) -> bool:
     return slowest > 0 and np.exp(-2 * slowest * horizon) < 0.1 * CERTIFICATE_RTOL
 
 
+def _feedback_cost(problem, feedback: Callable, x0: np.ndarray, riccati, horizon: float) -> tuple[float, float]:
+    """A state feedback's cost from ``x0`` and the horizon it was integrated over: ``horizon``, doubled (by continuing
+    the loop from its last state) until the tail it misses is negligible (:func:`_tail_negligible`), at most
+    ``FEEDBACK_HORIZON_DOUBLINGS`` times."""
+    res = simulate_state_feedback(problem, feedback, x0, horizon)
+    for _ in range(FEEDBACK_HORIZON_DOUBLINGS):
+        if _tail_negligible(riccati, res.horizon):
+            break
+        res = res.continued(simulate_state_feedback(problem, feedback, res.x[-1], res.horizon))
+    return res.cost, res.horizon
+
+
 def _resolving_settings(settings: OCPSettings, rate: float) -> tuple[OCPSettings, str | None]:
     """The settings with a mesh fine enough for ``rate`` (``h * rate <= RESOLUTION``), or a reason why not."""
     need = int(np.ceil(settings.horizon * rate / RESOLUTION))
@@ -179,9 +198,11 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
         How the optimum is computed (default: Hermite-Simpson, 1000 knots, 10 s, PRE terminal cost, multi-start).
     feedback : callable, optional
         A state feedback ``u(x)`` in transverse coordinates (numpy), e.g. the lamination feedback of Theorem 3;
-        its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``.
+        its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``, doubled (at most
+        ``FEEDBACK_HORIZON_DOUBLINGS`` times) until the cost it misses is below ``CERTIFICATE_RTOL / 10`` at the
+        linear closed loop's slowest decay rate.
     feedback_horizon : float, optional
-        Horizon of the feedback's closed loop.
+        First horizon of the feedback's closed loop.
     feedback_check : callable, optional
         ``reason = feedback_check(x)``: ``None`` where ``feedback`` is trusted at the transverse state ``x``, else why
         not (then its cost is not computed).
@@ -212,13 +233,17 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
             errors["J_feedback"] = f"not reported: {reason}"
         else:
             try:
-                J_fb = simulate_state_feedback(plant.problem, feedback, x0, feedback_horizon).cost
+                J_fb, horizon = _feedback_cost(plant.problem, feedback, x0, riccati, feedback_horizon)
+                if not _tail_negligible(riccati, horizon):
+                    notes["J_feedback"] = (f"the cost over {horizon:g} time units, where the slowest closed-loop decay "
+                                           f"rate {float(_closed_loop_rates(riccati).min()):.3g} leaves a tail above "
+                                           f"{0.1 * CERTIFICATE_RTOL:g}: it understates the feedback's cost")
             except OrbitlibError as exc:
                 errors["J_feedback"] = _one_line(exc)
     settings, unresolved = _resolving_settings(settings, fastest_closed_loop_rate(riccati))
     # feasible costs the optimum must not exceed: the converged linear one, and the feedback's if its horizon leaves a
     # negligible tail (a truncated cost would understate it and make a right optimum look too high)
-    feasible = [J for J in (J_lin, J_fb if _tail_negligible(riccati, feedback_horizon) else None) if J is not None]
+    feasible = [J for J in (J_lin, J_fb if "J_feedback" not in notes else None) if J is not None]
     above = lambda J: bool(feasible) and J > min(feasible) * (1 + CERTIFICATE_RTOL) + COST_FLOOR  # noqa: E731
     try:
         ms = optimal_cost(plant, riccati, s0, settings)

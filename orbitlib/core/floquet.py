@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from .periodic_qr import ProductSpectrum, product_eigenvalues
+from .periodic_qr import ProductSpectrum, group_factors, product_eigenvalues
 
 __all__ = ["MultiplierSplit", "split_multipliers", "multipliers", "stable_subspace", "symplectic_J",
            "symplecticity_error", "segment_symplecticity_error", "UNIT_CIRCLE_TOL"]
@@ -177,12 +177,14 @@ def split_multipliers(factors) -> MultiplierSplit:
     return MultiplierSplit(lam, unstable, stable, np.array(matched), on, float(pair_err), sp)
 
 
-def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-14) -> np.ndarray:
+def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-14,
+                    spectrum: ProductSpectrum | None = None) -> np.ndarray:
     """Orthonormal basis (``2k x k``) of the invariant subspace of the monodromy for multipliers inside the unit circle.
 
     The ordered real Schur form of the formed product gives a first basis (where LAPACK's reordering fails, the
     product's eigenvectors of its ``k`` smallest eigenvalues); for a product of several segments it is then refined
-    by backward orthogonal iteration over the segments (``S_j = orth(Phi_j^{-1} S_{j+1})``), the direction in which
+    by backward orthogonal iteration over the segments (``S_j = orth(Phi_j^{-1} S_{j+1})``, over runs of segments
+    whose products stay well conditioned, :func:`~orbitlib.core.periodic_qr.group_factors`), the direction in which
     the stable subspace attracts, so that it stays accurate when the multipliers span many decades. The iteration
     runs until a sweep moves the subspace by less than ``tol``, or the move stops shrinking (the rounding floor), or
     it has not halved in 30 sweeps.
@@ -197,6 +199,8 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         Bound on the backward sweeps.
     tol : float, optional
         The refinement stops when a sweep moves the subspace by less than this angle.
+    spectrum : ProductSpectrum or None, optional
+        The :func:`multipliers` of the same ``factors`` when already computed (e.g. a :class:`MultiplierSplit`'s).
 
     Returns
     -------
@@ -213,7 +217,7 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     with np.errstate(over="ignore", invalid="ignore"):
         for P in F:
             M = P @ M
-    sp = multipliers(F)
+    sp = spectrum if spectrum is not None else multipliers(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
     S = None
@@ -228,9 +232,10 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     elif F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
         return S
     previous, best, stalled = np.inf, np.inf, 0
+    G = group_factors(F)  # well-conditioned runs of segments: the same subspace at t = 0, fewer solves per sweep
     for _ in range(max_sweeps):
         S_new = S
-        for P in F[::-1]:
+        for P in G[::-1]:
             S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
         moved = float(np.max(sla.subspace_angles(S, S_new)))
         S = S_new

@@ -752,7 +752,7 @@ def poincare_multipliers(orbit: HybridOrbit, step: float = 3e-4, rtol: float = D
     return results[int(np.argmin(gaps))]
 
 
-def multiplier_distance(a, b) -> float:
+def multiplier_distance(a, b, *, relative: bool = False) -> float:
     """The largest distance between two sets of multipliers paired by a minimum-cost matching (not by their sorted
     order, which swaps near-equal moduli).
 
@@ -760,15 +760,21 @@ def multiplier_distance(a, b) -> float:
     ----------
     a, b : array_like
         Two sets of the same size (complex).
+    relative : bool, optional
+        Divide each pair's distance by the modulus of its ``a`` (the relative accuracy of small multipliers, which
+        the absolute distance hides).
 
     Returns
     -------
     float
-        ``max_i |a_i - b_pi(i)|`` for the optimal pairing ``pi``.
+        ``max_i |a_i - b_pi(i)|`` (``/ |a_i|`` if ``relative``) for the optimal pairing ``pi``.
     """
     from scipy.optimize import linear_sum_assignment
 
     a, b = np.asarray(a, dtype=complex).reshape(-1), np.asarray(b, dtype=complex).reshape(-1)
+    if not a.size:
+        return 0.0
     cost = np.abs(a[:, None] - b[None, :])
     rows, cols = linear_sum_assignment(cost)
-    return float(cost[rows, cols].max()) if a.size else 0.0
+    d = cost[rows, cols]
+    return float((d / np.maximum(np.abs(a[rows]), np.finfo(float).tiny)).max() if relative else d.max())

@@ -8,6 +8,7 @@ accuracy of the individual factors. The monodromy matrix is their ordered produc
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -22,6 +23,10 @@ __all__ = [
     "checked",
     "TransitionMatrices",
     "segment_transition_matrices",
+    "gauss_transition_matrices",
+    "transition_matrices",
+    "GAUSS_STAGES",
+    "GAUSS_MAX_DIM",
     "integrate",
     "failure_reason",
 ]
@@ -258,23 +263,18 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     IntegrationError
         The variational equation could not be integrated (nor by BDF).
     """
-    if segments < 1:
-        raise ValueError("segments must be >= 1")
+    given = nodes is not None
+    nodes = _checked_nodes(period, segments, t_start, nodes)
     d = matrix.size1_out(0)
     # MX: the right-hand side calls the compiled matrix function instead of inlining its expression graph (an SX
     # graph of d^2 states made CVODES' construction cost seconds at d = 30; the values are the same)
     s = ca.MX.sym("s")
     t0 = ca.MX.sym("t0")
     Y = ca.MX.sym("Y", d, d)
-    if nodes is None:
+    if not given:
         h = period / segments
-        nodes = t_start + np.arange(segments + 1) * h
         p, rhs, end, values = t0, ca.mtimes(matrix(t0 + s), Y), h, ca.DM(nodes[:-1]).T
     else:  # segment j as s in [0, 1]: y' = h_j M(t_j + h_j s) y
-        nodes = np.asarray(nodes, dtype=float)
-        if nodes.shape != (segments + 1,) or not np.all(np.diff(nodes) > 0) or \
-                abs(nodes[0] - t_start) > 1e-12 * period or abs(nodes[-1] - t_start - period) > 1e-12 * period:
-            raise ValueError(f"nodes must be {segments + 1} increasing times from t_start to t_start + period")
         hj = ca.MX.sym("h")
         p, rhs, end = ca.vertcat(t0, hj), hj * ca.mtimes(matrix(t0 + hj * s), Y), 1.0
         values = ca.DM(np.vstack([nodes[:-1], np.diff(nodes)]))
@@ -294,6 +294,185 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
         raise IntegrationError(f"the variational equation could not be integrated: {failure_reason(last)}") from last
     mats = np.stack([xf[:, j].reshape(d, d, order="F") for j in range(segments)])
     return TransitionMatrices(nodes=nodes, segments=mats)
+
+
+#: Stages of the Gauss-Legendre method of :func:`gauss_transition_matrices` (order ``2 s = 8``).
+GAUSS_STAGES = 4
+# its local error per step, ~C (size h)^9 with size = max(|M|, the rate at which M varies): C up to 7e-6 on
+# y' = cos(t) y (measured; the autonomous constant (s!)^4 / ((2s)!^3 (2s + 1)) is 5.6e-10)
+_GAUSS_ERROR_CONSTANT = 1e-5
+
+
+@lru_cache(maxsize=4)
+def _gauss_tableau(stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nodes ``c``, weights ``b`` and matrix ``A`` of the ``stages``-stage Gauss-Legendre Runge-Kutta method:
+    ``a_ij`` is the integral from 0 to ``c_i`` of the ``j``-th Lagrange polynomial on ``c``."""
+    x, w = np.polynomial.legendre.leggauss(stages)
+    c, b = (x + 1) / 2, w / 2
+    P = np.polynomial.polynomial
+    A = np.empty((stages, stages))
+    for j in range(stages):
+        lagrange = P.polyfromroots(np.delete(c, j))
+        A[:, j] = P.polyval(c, P.polyint(lagrange / P.polyval(c[j], lagrange)))
+    return c, b, A
+
+
+def _checked_nodes(period: float, segments: int, t_start: float, nodes) -> np.ndarray:
+    """``segments + 1`` increasing nodes from ``t_start`` to ``t_start + period``: equally spaced, or ``nodes`` checked."""
+    if segments < 1:
+        raise ValueError("segments must be >= 1")
+    if nodes is None:
+        return t_start + np.arange(segments + 1) * (period / segments)
+    nodes = np.asarray(nodes, dtype=float)
+    if nodes.shape != (segments + 1,) or not np.all(np.diff(nodes) > 0) or \
+            abs(nodes[0] - t_start) > 1e-12 * period or abs(nodes[-1] - t_start - period) > 1e-12 * period:
+        raise ValueError(f"nodes must be {segments + 1} increasing times from t_start to t_start + period")
+    return nodes
+
+
+def _matrices_at(matrix: ca.Function, times: np.ndarray) -> np.ndarray:
+    """``matrix(t)`` at ``times`` by one mapped call: shape ``(len(times), d, d)``; IntegrationError if not finite."""
+    d = matrix.size1_out(0)
+    out = np.array(matrix.map(times.size)(ca.DM(times).T), dtype=float).reshape(d, times.size, d).transpose(1, 0, 2)
+    if not np.all(np.isfinite(out)):
+        raise IntegrationError("the coefficient matrix is not finite at some time of the period; check the model there")
+    return out
+
+
+def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL,
+                              t_start: float = 0.0, nodes=None, max_steps: int = 1 << 20) -> TransitionMatrices:
+    """Transition matrices of ``y' = matrix(t) y`` on the segments of a period by the Gauss-Legendre method.
+
+    The same result as :func:`segment_transition_matrices` for small systems, at a fraction of its cost: every step
+    of every segment is one batched linear solve (``GAUSS_STAGES`` stages, order 8), with ``matrix`` evaluated at all
+    the stages' times by one mapped call, and the steps of a segment multiplied pairwise. The method is symplectic:
+    for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is then no
+    measure of its accuracy). Segment ``j`` takes ``m_j`` equal steps (a power of two) with
+    ``size_j h_j / m_j <= (rtol / 1e-5)^(1/9)``, ``size_j`` the larger of ``matrix``'s 2-norm at the segment's ends
+    and midpoint and the rate at which it varies (from its second difference there); the local error per step is
+    at most about ``7e-6 (size h)^9`` on ``y' = cos(t) y``. There is no error control beyond this rule: the periodic Riccati
+    solver certifies its result by the residual of the Riccati equation.
+
+    Parameters
+    ----------
+    matrix : casadi.Function
+        ``t -> d x d`` coefficient matrix.
+    period : float
+        Length of the interval.
+    segments : int
+        Number of segments ``N >= 1``.
+    rtol : float, optional
+        The accuracy the step rule aims at.
+    t_start : float, optional
+        Start of the interval.
+    nodes : array_like or None, optional
+        ``segments + 1`` increasing times from ``t_start`` to ``t_start + period``; None: equally spaced.
+    max_steps : int, optional
+        Bound on the total number of steps.
+
+    Returns
+    -------
+    TransitionMatrices
+        The nodes and the ``N`` segment matrices.
+
+    Raises
+    ------
+    ValueError
+        ``segments < 1`` or malformed ``nodes``.
+    IntegrationError
+        ``matrix`` is not finite somewhere, or the step rule needs more than ``max_steps`` steps.
+    """
+    nodes = _checked_nodes(period, segments, t_start, nodes)
+    d = matrix.size1_out(0)
+    h = np.diff(nodes)
+    probe = _matrices_at(matrix, np.r_[nodes, nodes[:-1] + 0.5 * h])
+    norms = np.linalg.norm(probe, ord=2, axis=(1, 2))
+    size = np.maximum(np.maximum(norms[:-1 - segments], norms[1:segments + 1]), norms[segments + 1:])
+    # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
+    second = np.linalg.norm(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1], ord=2, axis=(1, 2))
+    size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size, np.finfo(float).tiny))))
+    rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (2 * GAUSS_STAGES + 1)))
+    steps = 2 ** np.ceil(np.log2(np.maximum(1.0, size * h / rate))).astype(int)
+    if int(steps.sum()) > max_steps:
+        raise IntegrationError(f"the Gauss-Legendre transition matrices need {int(steps.sum())} steps (more than "
+                               f"max_steps = {max_steps}): the coefficients reach |matrix| = {size.max():.3g}")
+    out = np.empty((segments, d, d))
+    with interruptible():
+        for m in np.unique(steps):
+            group = np.flatnonzero(steps == m)
+            # segments in chunks whose (s d) x (s d) step systems take at most ~64 MB
+            chunk = max(1, int(64e6 // (8 * m * (GAUSS_STAGES * d) ** 2)))
+            for a in range(0, group.size, chunk):
+                idx = group[a:a + chunk]
+                out[idx] = _gauss_segments(matrix, nodes[idx], h[idx], int(m), d)
+    return TransitionMatrices(nodes=nodes, segments=checked(out, "transition matrices"))
+
+
+def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: int, d: int) -> np.ndarray:
+    """The transition matrices over the segments ``[starts_j, starts_j + h_j]``, each by ``m`` (a power of two) equal
+    Gauss-Legendre steps: shape ``(len(starts), d, d)``."""
+    c, b, A = _gauss_tableau(GAUSS_STAGES)
+    s = GAUSS_STAGES
+    hs = np.repeat(h / m, m)  # the steps of these segments, in order
+    t0 = (starts[:, None] + np.arange(m)[None, :] * (h / m)[:, None]).ravel()
+    Hs = _matrices_at(matrix, (t0[:, None] + c[None, :] * hs[:, None]).ravel()).reshape(-1, s, d, d)
+    # stage derivatives K_i = H_i (Y + h sum_j a_ij K_j) of Y = I: one (s d) x (s d) solve per step
+    L = np.eye(s * d) - (hs[:, None, None, None, None] * A[None, :, None, :, None]
+                         * Hs[:, :, :, None, :]).reshape(-1, s * d, s * d)
+    K = np.linalg.solve(L, Hs.reshape(-1, s * d, d)).reshape(-1, s, d, d)
+    X = (np.eye(d) + hs[:, None, None] * np.einsum("i,nikl->nkl", b, K)).reshape(starts.size, m, d, d)
+    while X.shape[1] > 1:  # later step times earlier one, pairwise
+        X = X[:, 1::2] @ X[:, 0::2]
+    return X[:, 0]
+
+
+#: Largest dimension for which :func:`transition_matrices` uses the batched Gauss-Legendre method: the periodic
+#: Riccati solution was 4x (2k = 2) to 2.7x (2k = 62) faster with it than with CVODES, and 3.4x at 2k = 126 (measured).
+GAUSS_MAX_DIM = 128
+
+
+def transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL, nodes=None,
+                        max_steps_per_segment: int = 64) -> TransitionMatrices:
+    """The segment transition matrices of ``y' = matrix(t) y`` by the faster integrator for their size.
+
+    :func:`gauss_transition_matrices` up to :data:`GAUSS_MAX_DIM`, unless its step rule asks for more than
+    ``max_steps_per_segment`` steps per segment on average (coefficients that a fixed step resolves poorly);
+    otherwise :func:`segment_transition_matrices` (CVODES, adaptive).
+
+    Parameters
+    ----------
+    matrix : casadi.Function
+        ``t -> d x d`` coefficient matrix.
+    period : float
+        Length of the interval ``[0, period]``.
+    segments : int
+        Number of segments ``N >= 1``.
+    rtol : float, optional
+        Relative tolerance.
+    nodes : array_like or None, optional
+        ``segments + 1`` increasing times from 0 to ``period``; None: equally spaced.
+    max_steps_per_segment : int, optional
+        Average Gauss-Legendre steps per segment above which CVODES takes over.
+
+    Returns
+    -------
+    TransitionMatrices
+        The nodes and the ``N`` segment matrices.
+
+    Raises
+    ------
+    ValueError
+        ``segments < 1`` or malformed ``nodes``.
+    IntegrationError
+        The variational equation could not be integrated.
+    """
+    if matrix.size1_out(0) <= GAUSS_MAX_DIM:
+        try:
+            return gauss_transition_matrices(matrix, period, segments, rtol=rtol, nodes=nodes,
+                                             max_steps=max_steps_per_segment * segments)
+        except IntegrationError:
+            pass  # too many steps, or not finite: CVODES adapts its steps (and reports what fails)
+    return segment_transition_matrices(matrix, period, segments, rtol=rtol, nodes=nodes)
 
 
 def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, atol: float | None = None,

@@ -85,15 +85,22 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
     numpy.ndarray
         ``(G, d, d)`` with ``G <= N`` and the same ordered product.
     """
+    # cond(P @ acc) <= cond(P) cond(acc): a product's condition number is computed only where that bound exceeds
+    # ``growth`` (one batched SVD gives every factor's; the grouping is the same as testing every product)
+    conds = np.linalg.cond(factors)
     out = []
-    acc = None
-    for P in factors:
-        cand = P if acc is None else P @ acc
-        if acc is not None and np.linalg.cond(cand) > growth:
+    acc, acc_cond = None, 1.0
+    for P, c in zip(factors, conds):
+        if acc is None:
+            acc, acc_cond = P, c
+            continue
+        cand, bound = P @ acc, acc_cond * c
+        cand_cond = bound if bound <= growth else np.linalg.cond(cand)
+        if cand_cond > growth:
             out.append(acc)
-            acc = P
+            acc, acc_cond = P, c
         else:
-            acc = cand
+            acc, acc_cond = cand, cand_cond
     out.append(acc)
     return np.stack(out)
 

@@ -22,11 +22,12 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError, OrbitlibError, RiccatiAccuracyError,
-                      UnitCircleMultiplierError)
+from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError, OrbitlibError,
+                      RiccatiAccuracyError, UnitCircleMultiplierError)
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices
+from .integrate import (DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices,
+                        transition_matrices)
 from .warp import PeriodWarp, WarpedInterpolant, rate_profile, rate_warp, segments_for_growth
 
 __all__ = [
@@ -243,6 +244,8 @@ class PeriodicLQ:
     def check_integrable(self, segments: int, where: str, max_growth: float = 1e5) -> None:
         """Refuse weights whose scale makes the Hamiltonian too stiff to integrate over a period, naming the scale.
 
+        The rate is the largest of :attr:`growth_profile` (computed once per problem).
+
         Parameters
         ----------
         segments : int
@@ -258,7 +261,7 @@ class PeriodicLQ:
         InvalidCostError
             ``rate * T > max_growth`` or ``rate * T / segments > 600`` (the double range).
         """
-        rate = self.hamiltonian_rate()
+        rate = float(np.max(self.growth_profile[1]))  # the spectral radii of Ham at the profile's samples
         growth = rate * self.period
         if not (np.isfinite(growth) and growth <= max_growth and growth / segments <= 600.0):
             _, Rb, Q = self.matrices(uniform_nodes(self.period, 64))
@@ -454,39 +457,40 @@ class PeriodicRiccatiSolution:
         return float(tr.min()), float(tr.max()), float(np.trace(self.interpolant.mean()))
 
 
-def _graph_backward(Phi: np.ndarray, P_next: np.ndarray) -> np.ndarray:
-    """``P`` at the start of a segment from ``P`` at its end: the graph ``[I; P]`` pulled back by ``Phi^{-1}``."""
-    k = P_next.shape[0]
-    XY = np.linalg.solve(Phi, np.vstack([np.eye(k), P_next]))
-    return np.linalg.solve(XY[:k].T, XY[k:].T).T  # Y X^{-1}
-
-
 def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float]:
-    """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry."""
+    """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry.
+
+    Each step pulls the graph ``[I; P]`` back by ``Phi_j^{-1}`` (all inverses in one batched call; the segments are
+    well conditioned by construction) and reads ``P = Y X^{-1}`` off it."""
     N = tm.count
     k = P_end.shape[0]
+    inv = np.linalg.inv(tm.segments)
+    top, bottom = inv[:, :, :k], inv[:, :, k:]  # [X; Y] = inv[:, :, :k] + inv[:, :, k:] @ P
     out = np.empty((N + 1, k, k))
+    raw = np.empty((N, k, k))
     out[N] = P_end
-    asym = 0.0
     for j in range(N - 1, -1, -1):
-        P = _graph_backward(tm.segments[j], out[j + 1])
-        asym = max(asym, float(np.max(np.abs(P - P.T)) / max(1.0, np.max(np.abs(P)))))
+        XY = top[j] + bottom[j] @ out[j + 1]
+        raw[j] = P = np.linalg.solve(XY[:k].T, XY[k:].T).T  # Y X^{-1}
         out[j] = 0.5 * (P + P.T)
+    scale = np.maximum(1.0, np.max(np.abs(raw), axis=(1, 2)))
+    asym = float(np.max(np.max(np.abs(raw - np.swapaxes(raw, 1, 2)), axis=(1, 2)) / scale))
     return out, asym
 
 
 def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.ndarray:
     """Multipliers of ``A - Rbar P`` from the segments: on the graph ``[I; P]`` the flow of ``Ham`` is the closed loop."""
     k = P_nodes.shape[1]
-    factors = np.stack([tm.segments[j][:k, :k] + tm.segments[j][:k, k:] @ P_nodes[j] for j in range(tm.count)])
-    return multipliers(factors).values
+    S = tm.segments
+    return multipliers(S[:, :k, :k] + S[:, :k, k:] @ P_nodes[:tm.count]).values
 
 
 def _midpoint_residual(lq: PeriodicLQ, interp, N: int, warp: PeriodWarp) -> float:
     """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the nodes."""
-    T = lq.period
+    T, k = lq.period, lq.k
     mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)
-    A, Rbar, Q = lq.matrices(mid)
+    H = evaluate_many(lq.Ham_fn, mid)  # [[A, -Rbar], [-Q, -A^T]]: the three matrices from one mapped call
+    A, Rbar, Q = H[:, :k, :k], -H[:, :k, k:], -H[:, k:, :k]
     return float(np.max(relative_riccati_residual(A, Rbar, Q, interp(mid), interp(mid, derivative=1))))
 
 
@@ -554,7 +558,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     warp = rate_warp(lq.Ham_fn, T, profile=profile)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
     previous = np.inf
     while True:
-        tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N))
+        tm = transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N))
         split = split_multipliers(tm)
         if not split.hyperbolic:
             raise UnitCircleMultiplierError(
@@ -562,7 +566,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
                 f"({np.array2string(split.on_unit_circle, precision=8)}): Proposition I.1 needs none. Typically "
                 "(Q, A) is not detectable on the unit circle (Theorem I.1); add weight on the undamped directions",
                 split.on_unit_circle)
-        basis = stable_subspace(tm, k)
+        basis = stable_subspace(tm, k, spectrum=split.spectrum)
         X, Y = basis[:k], basis[k:]
         cond = np.linalg.cond(X)
         if not np.isfinite(cond) or cond > 1e10:

@@ -425,13 +425,24 @@ class TransverseSystem:
     def coordinate_domain_fn(self) -> ca.Function | None:
         """``c(x) = det Dpsi(x) / det Dpsi(x0, 0)`` for a system derived through ``z = psi(x)``: 1 on the orbit, and
         the coordinates are a local diffeomorphism where it stays positive (``None`` for a model stated directly in
-        transverse coordinates)."""
+        transverse coordinates).
+
+        Where ``psi`` is affine in ``xa`` (Hale's coordinates ``psi(x) = gamma(x0) + Z(x0) xa``,
+        eq. (3) [def_trafo_Hale]) only the first column of ``Dpsi`` varies off the orbit, so
+        ``c(x) = det(D0^{-1} Dpsi(x))`` is the first entry of ``D0^{-1} dpsi/dx0``: one ``n x n`` solve, where the
+        symbolic determinant's cofactor expansion grows like ``n!`` (it took minutes at ``n = 16``)."""
         if self.embedding_fn is None:
             return None
-        x = ca.SX.sym("x", self.n)
-        on_orbit = ca.vertcat(x[0], ca.SX.zeros(self.n - 1))
-        det = ca.det(ca.jacobian(self.embedding_fn(x), x))
-        return ca.Function("coordinate_domain", [x], [ca.cse(det / ca.substitute(det, x, on_orbit))])
+        n = self.n
+        x = ca.SX.sym("x", n)
+        on_orbit = ca.vertcat(x[0], ca.SX.zeros(n - 1))
+        Dpsi = ca.jacobian(self.embedding_fn(x), x)
+        if n > 1 and not ca.depends_on(Dpsi[:, 1:], x[1:]):
+            ratio = ca.solve(ca.substitute(Dpsi, x, on_orbit), Dpsi[:, 0])[0]
+        else:
+            det = ca.det(Dpsi)
+            ratio = det / ca.substitute(det, x, on_orbit)
+        return ca.Function("coordinate_domain", [x], [ca.cse(ratio)])
 
     def check_in_tube(self, X, t=None, min_domain: float = MIN_DOMAIN) -> None:
         """Raise :class:`~orbitlib.errors.OutsideTubeError` at the first state outside the tube of the coordinates.

@@ -515,3 +515,40 @@ def test_weights_scaled_together_give_the_same_feedback(hopf_objects):
     P1, P2 = hopf_objects["ric"], ol.solve_periodic_riccati(scaled.periodic_lq())
     assert abs(lq.hamiltonian_rate() - scaled.periodic_lq().hamiltonian_rate()) < 1e-9 * lq.hamiltonian_rate()
     assert np.allclose(P2(0.7), 1e6 * P1(0.7), rtol=1e-8) and np.allclose(P2.gain(0.7), P1.gain(0.7), rtol=1e-8)
+
+
+def test_a_feedback_cost_runs_until_its_tail_is_negligible_or_says_it_is_truncated(monkeypatch, rayleigh):
+    """The given feedback (here the linear one, as a numpy state feedback) runs past a short first horizon until the
+    cost it misses is negligible, so it equals the converged linear cost; with no doublings allowed the truncated
+    cost carries a note, is lower than the converged one, and no longer bounds the optimum."""
+    import orbitlib as ol
+    from types import SimpleNamespace
+
+    from orbitlib.control import costs
+    from orbitlib.control.collocation import OCPSettings
+    from orbitlib.control.plant import Plant
+
+    problem = rayleigh["problem"]
+    ric = ol.solve_periodic_riccati(rayleigh["lin"].periodic_lq())
+    plant = Plant.from_transverse(problem)
+    s0 = np.array([0.3, 0.05])
+    J_lin = costs.converged_linear_cost(plant, ric, s0).cost
+    R = np.asarray(problem.cost.R, dtype=float)
+
+    def linear(x):
+        ga = problem.system.input_matrix(x)[1:]
+        return -0.5 * np.linalg.solve(R, ga.T @ ric(x[0]) @ x[1:])
+
+    monkeypatch.setattr(costs, "optimal_cost",
+                        lambda *a: SimpleNamespace(best=SimpleNamespace(cost=J_lin * (1 - 1e-7)), verified=True))
+    first = 1.0
+    assert not costs._tail_negligible(ric, first)
+    full = costs.compare_costs(plant, ric, s0, settings=OCPSettings(knots=200, screen_scheme=None), feedback=linear,
+                               feedback_horizon=first)
+    assert "J_feedback" not in full.notes and abs(full.J_feedback / J_lin - 1) < 1e-6
+    monkeypatch.setattr(costs, "FEEDBACK_HORIZON_DOUBLINGS", 0)
+    cut = costs.compare_costs(plant, ric, s0, settings=OCPSettings(knots=200, screen_scheme=None), feedback=linear,
+                              feedback_horizon=first)
+    assert "understates" in cut.notes["J_feedback"] and cut.J_feedback < J_lin * (1 - 1e-3)
+    assert cut.optimal_verified  # the optimum above a truncated cost is no discretization error
+    assert cut.as_dict()["J_nonlinear_feedback_note"] == cut.notes["J_feedback"]

@@ -227,3 +227,30 @@ def test_embedded_models_and_used_hamiltonians_pickle(hopf3):
              copy.periodic_lq().growth_profile[1][:5])
     for a, b in zip(before, after):
         assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_coordinate_domain_is_the_determinant_ratio_on_both_branches():
+    """c(x) = det Dpsi(x) / det Dpsi(x0, 0) against numpy's determinant of the numeric Jacobian: for Hale's coordinates
+    of a ring with n = 8 (psi affine in xa: the one-solve formula) and for a psi that is nonlinear in xa (the
+    symbolic determinant). A sign error or a wrong column would show at these states, where c ranges over ~0.6..1.4."""
+    import casadi as ca
+
+    from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
+
+    system, ref = stuart_landau_ring(4, [0]), ring_reference(4, [0])
+    orbit = ol.find_periodic_orbit(system, ref.z0 + 1e-3, 1.01 * ref.period)
+    hale = ol.transverse_system(system, ol.hale_frame(orbit))
+    circle = ol.ControlSystem(lambda z: [-z[1] + z[0] * (1 - z[0] ** 2 - z[1] ** 2),
+                                         z[0] + z[1] * (1 - z[0] ** 2 - z[1] ** 2)], lambda z: [[z[0]], [z[1]]], 2, 1)
+    # z = rho(x1) (cos x0, sin x0) with rho = 1 + x1 + x1^2: det Dpsi = rho rho' is nonlinear in xa
+    polar = ol.TransverseSystem.from_embedding(
+        circle, lambda x: [(1 + x[1] + x[1] ** 2) * ca.cos(x[0]), (1 + x[1] + x[1] ** 2) * ca.sin(x[0])], 2 * np.pi)
+    rng = np.random.default_rng(3)
+    for tsys, scale in ((hale, 0.3), (polar, 0.4)):
+        x = ca.SX.sym("x", tsys.n)
+        jac = ca.Function("Dpsi", [x], [ca.jacobian(tsys.embedding_fn(x), x)])
+        X = np.column_stack([rng.uniform(0, tsys.period, 6), scale * rng.uniform(-1, 1, (6, tsys.n - 1))])
+        c = np.array(tsys.coordinate_domain_fn.map(6)(X.T), dtype=float).ravel()
+        ref_c = [np.linalg.det(np.array(jac(xi))) / np.linalg.det(np.array(jac(np.r_[xi[0], np.zeros(tsys.n - 1)])))
+                 for xi in X]
+        assert np.ptp(c) > 0.1 and np.max(np.abs(c - ref_c)) < 1e-12

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import orbitlib as ol
+from orbitlib.core.hybrid import multiplier_distance
 from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
 
 
@@ -54,6 +55,30 @@ def test_the_linear_analysis_matches_the_rotating_frame_at_n_8(monkeypatch):
     hyp = res.hypotheses
     assert hyp.ok and hyp.controllability_gramian is None and d["hypotheses"]["controllability_gramian_eigenvalues"] is None
     assert os.environ["ORBITLIB_CACHE"] == "off"
+    # the JSON's own accuracy measure (two routes to the multipliers) is consistent with the reference's verdict
+    checks = d["multiplier_checks"]
+    assert checks["transverse_vs_orbit_relative"] < 1e-8 and "note" not in checks
+    assert multiplier_distance(ref.floquet_multipliers[1:], mult[1:], relative=True) < 1e-8
+
+
+def test_the_json_says_when_a_spread_of_multipliers_limits_their_accuracy(monkeypatch):
+    """n = 4 at rtol 1e-10: the nontrivial multipliers span 11 decades (down to 3e-18) and the smallest is resolved
+    only to ~1e-7 relative. The JSON's two routes (the orbit's variational equation, the transverse A(t)) disagree
+    by more than 1e-8 relative and a note names the spread; the reference confirms that 1e-8 is not reached, so the
+    note is no false alarm. At the default tolerance neither the note nor the error appears."""
+    monkeypatch.setenv("ORBITLIB_CACHE", "off")
+    system, ref = stuart_landau_ring(2, [0]), ring_reference(2, [0])
+    for rtol, noted in ((1e-10, True), (None, False)):
+        kw = {} if rtol is None else {"rtol": rtol}
+        d = ol.analyse_system(system, ref.z0 + 1e-3, 1.01 * ref.period, np.eye(3), np.eye(system.m), progress=False,
+                              **kw).as_dict()
+        mult = np.array([complex(*v) if isinstance(v, list) else v for v in d["floquet_multipliers"]])
+        true_rel = multiplier_distance(ref.floquet_multipliers[1:], mult[1:], relative=True)
+        checks = d["multiplier_checks"]
+        assert ("note" in checks) is noted and (checks["transverse_vs_orbit_relative"] > 1e-8) is noted
+        assert (true_rel > 1e-8) is noted, true_rel
+        if noted:
+            assert "spread" in checks["note"] and "3.44e-18" in checks["note"]
 
 
 def test_a_slowly_contracting_stable_subspace_is_followed_to_the_end(monkeypatch):

@@ -1,0 +1,81 @@
+"""Transition matrices: the batched Gauss-Legendre method against closed forms, against CVODES, and its order."""
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import orbitlib as ol
+from orbitlib.core.floquet import segment_symplecticity_error
+from orbitlib.core.integrate import gauss_transition_matrices, segment_transition_matrices
+from orbitlib.errors import IntegrationError
+
+
+def _function(expr_of_t, name="M"):
+    t = ca.SX.sym("t")
+    return ca.Function(name, [t], [expr_of_t(t)])
+
+
+def test_a_constant_matrix_gives_the_matrix_exponential_on_every_segment():
+    """y' = M y with a fixed non-normal M (eigenvalues 0.5 and -1.3, a shear): each segment matrix is expm(M h_j),
+    on equal segments and on uneven nodes."""
+    M = np.array([[0.5, 4.0, 0.0], [0.0, -1.3, 1.0], [0.2, 0.0, 0.1]])
+    fn = _function(lambda t: ca.DM(M) + 0 * t)
+    for nodes in (None, np.array([0.0, 0.1, 0.35, 1.2, 2.0])):
+        tm = gauss_transition_matrices(fn, 2.0, 4, nodes=nodes)
+        for j in range(4):
+            ref = sla.expm(M * (tm.nodes[j + 1] - tm.nodes[j]))
+            assert np.max(np.abs(tm.segments[j] - ref)) < 1e-12 * np.max(np.abs(ref))
+
+
+def test_the_method_has_order_eight():
+    """y' = cos(t) y, y = exp(sin t): one step per segment (a loose rtol keeps the steps at size h <= 1), and halving
+    the segments divides the largest segment's error by about 2^9 (local error of an order-8 method; measured 473
+    from 4 to 8 segments, 536 from 8 to 16): more than 2^8. At the default rtol (1e-12) the step rule gets each
+    segment to the rtol's level."""
+    fn = _function(lambda t: ca.cos(t))
+    errors = []
+    for N in (4, 8):
+        tm = gauss_transition_matrices(fn, 2.0, N, rtol=1e-2)
+        assert tm.segments.shape == (N, 1, 1)
+        exact = np.exp(np.sin(tm.nodes[1:]) - np.sin(tm.nodes[:-1]))
+        errors.append(np.max(np.abs(tm.segments[:, 0, 0] - exact)))
+    assert errors[0] > 1e-13 and errors[0] / errors[1] > 2 ** 8, errors
+    tm = gauss_transition_matrices(fn, 2.0, 4)
+    exact = np.exp(np.sin(tm.nodes[1:]) - np.sin(tm.nodes[:-1]))
+    assert np.max(np.abs(tm.segments[:, 0, 0] / exact - 1)) < 3e-12
+
+
+def test_hamiltonian_segments_match_cvodes_and_are_symplectic(hopf3):
+    """Ham(t) of the 3-state system: the segment matrices equal CVODES' at rtol 1e-13 to 1e-11 relative; each is
+    symplectic to rounding (the Gauss-Legendre method is a symplectic Runge-Kutta method)."""
+    lq = hopf3["lin"].periodic_lq()
+    gauss = gauss_transition_matrices(lq.Ham_fn, lq.period, 33)
+    ref = segment_transition_matrices(lq.Ham_fn, lq.period, 33, rtol=1e-13)
+    assert np.max(np.abs(gauss.segments - ref.segments)) < 1e-11 * np.max(np.abs(ref.segments))
+    assert segment_symplecticity_error(gauss) < 1e-14
+
+
+def test_bad_coefficients_and_nodes_are_refused():
+    with pytest.raises(IntegrationError, match="not finite"):
+        gauss_transition_matrices(_function(lambda t: ca.log(t - 1.0)), 2.0, 4)
+    with pytest.raises(IntegrationError, match="max_steps"):
+        gauss_transition_matrices(_function(lambda t: 1e6 + 0 * t), 1.0, 4, max_steps=64)
+    with pytest.raises(ValueError, match="increasing"):
+        gauss_transition_matrices(_function(lambda t: t), 1.0, 2, nodes=[0.0, 0.7, 0.5])
+    with pytest.raises(ValueError, match="segments"):
+        gauss_transition_matrices(_function(lambda t: t), 1.0, 0)
+
+
+def test_the_riccati_solution_is_the_same_by_either_integrator(monkeypatch, hopf3):
+    """The PRE solved with the Gauss-Legendre segments (the default for 2k <= GAUSS_MAX_DIM) and with CVODES: the
+    same P at the nodes to 1e-10 relative, both certified."""
+    from orbitlib.core import integrate
+
+    lq = hopf3["lin"].periodic_lq()
+    gauss = ol.solve_periodic_riccati(lq)
+    monkeypatch.setattr(integrate, "GAUSS_MAX_DIM", 0)
+    cvodes = ol.solve_periodic_riccati(lq)
+    assert gauss.segments == cvodes.segments
+    assert np.max(np.abs(gauss.P_nodes - cvodes.P_nodes)) < 1e-10 * np.max(np.abs(cvodes.P_nodes))
+    assert max(gauss.residual, cvodes.residual) < 1e-9
