@@ -115,6 +115,10 @@ def run_feedback(n: int, degree: int, offset: float, timeout: float) -> dict:
 def report_feedback(n: int, degree: int, offset: float, timeout: float) -> None:
     """Print the series feedback's cost at ``n`` (time, certificate, costs against the collocation optimum)."""
     r = run_feedback(n, degree, offset, timeout)
+    if any(r[key] is None for key in ("J_linear", "J_optimal", "J_feedback")):
+        print(f"\nseries feedback of degree {degree} at n = {n}: a cost is missing ({r['notes']}); whole analysis "
+              f"{r['total']:.1f} s, the series {r['series_s']:.1f} s")
+        return
     gap = r["J_linear"] - r["J_optimal"]
     print(f"\nseries feedback of degree {degree} at n = {n} (m = {r['m']}), from a state {offset:g} off the orbit: whole "
           f"analysis {r['total']:.1f} s (goal for the series: under 60 s), of it the series {r['series_s']:.1f} s "

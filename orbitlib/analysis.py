@@ -263,11 +263,15 @@ def _multiplier_checks(orbit, transverse) -> dict:
            "trivial_multiplier_error": orbit.trivial_multiplier_error, "relative_bound": MULTIPLIER_RTOL}
     if mu.size and out["transverse_vs_orbit_relative"] > MULTIPLIER_RTOL:
         mod = np.abs(mu)
-        out["note"] = (f"the two routes to the multipliers agree to {out['transverse_vs_orbit_difference']:.1e} "
-                       f"absolute, {out['transverse_vs_orbit_relative']:.1e} relative: not to {MULTIPLIER_RTOL:g}. "
-                       f"Their moduli spread from {mod.min():.3g} to {mod.max():.3g} (a factor "
-                       f"{mod.max() / max(mod.min(), 1e-300):.3g}); the smallest are resolved only to the absolute "
-                       "accuracy of the products they come from. Tighten rtol for more digits")
+        agree = (f"the two routes to the multipliers agree to {out['transverse_vs_orbit_difference']:.1e} absolute, "
+                 f"{out['transverse_vs_orbit_relative']:.1e} relative: not to {MULTIPLIER_RTOL:g}")
+        if out["transverse_vs_orbit_difference"] <= MULTIPLIER_RTOL * mod.max():  # the large ones agree: a spread
+            out["note"] = (f"{agree}. Their moduli spread from {mod.min():.3g} to {mod.max():.3g} (a factor "
+                           f"{mod.max() / max(mod.min(), 1e-300):.3g}); the smallest are resolved only to the "
+                           "absolute accuracy of the products they come from. Tighten rtol for more digits")
+        else:
+            out["note"] = (f"{agree}, and not even in absolute terms (largest modulus {mod.max():.3g}): the orbit or "
+                           "the frame is not resolved; tighten rtol, or check the orbit's closure and the frame")
     return out
 
 

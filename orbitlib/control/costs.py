@@ -14,10 +14,11 @@ Every number it reports means something, or is ``None`` with the reason:
 - ``optimal_verified`` holds only if the starts agree, the mesh resolves the fastest closed-loop rate
   (``h * rate <= RESOLUTION``; the mesh is refined up to ``MAX_KNOTS`` knots to get there) and the optimum
   costs no more than every feasible feedback that was simulated (the linear one to convergence, the given one when
-  its horizon leaves a tail below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum above a
+  the cost still to come at its end is below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum above a
   feasible cost is a discretization or convergence error, not an optimum;
-- a feedback's closed loop runs until that tail is negligible (its horizon doubled a few times); where the slowest
-  decay is too slow for that, its cost carries a note that it is truncated, and it is no bound on the optimum.
+- a feedback's closed loop runs until the cost still to come (``1/2 xa^T P xa`` at its last state) is negligible,
+  its horizon doubled a few times; where that is not reached, its cost carries a note that it is truncated, it is
+  no bound on the optimum and its ratio is not reported.
 """
 
 from __future__ import annotations
@@ -96,8 +97,8 @@ class CostComparison:
 
     @property
     def feedback_vs_optimal(self) -> float | None:
-        """``J_feedback / J_optimal - 1`` (``None`` where undefined)."""
-        return self._ratio(self.J_feedback)
+        """``J_feedback / J_optimal - 1`` (``None`` where undefined, or where ``J_feedback`` is truncated)."""
+        return None if "J_feedback" in self.notes else self._ratio(self.J_feedback)
 
     def as_dict(self) -> dict:
         """JSON-ready summary.
@@ -148,26 +149,31 @@ def _closed_loop_rates(riccati) -> np.ndarray:
     return -np.log(np.maximum(mu, 1e-300)) / float(riccati.period)
 
 
-def _tail_negligible(riccati, horizon: float) -> bool:
-    """Whether a closed loop's cost over ``horizon`` misses less than ``CERTIFICATE_RTOL / 10`` of its infinite-horizon
-    cost: ``exp(-2 r horizon)`` with ``r`` the slowest decay rate of the linear closed loop."""
-    rates = _closed_loop_rates(riccati)
-    if not rates.size:
-        return True
-    slowest = float(rates.min())
-    return slowest > 0 and np.exp(-2 * slowest * horizon) < 0.1 * CERTIFICATE_RTOL
+def _feedback_cost(problem, feedback: Callable, x0: np.ndarray, riccati, horizon: float) -> tuple[float, str | None]:
+    """A state feedback's cost from ``x0``, and a note if it is truncated.
 
-
-def _feedback_cost(problem, feedback: Callable, x0: np.ndarray, riccati, horizon: float) -> tuple[float, float]:
-    """A state feedback's cost from ``x0`` and the horizon it was integrated over: ``horizon``, doubled (by continuing
-    the loop from its last state) until the tail it misses is negligible (:func:`_tail_negligible`), at most
-    ``FEEDBACK_HORIZON_DOUBLINGS`` times."""
+    The loop runs for ``horizon``, continued from its last state (for as long again, at most
+    ``FEEDBACK_HORIZON_DOUBLINGS`` times) while the cost still to come, estimated by the PRE's value function
+    ``1/2 xa^T P(x0) xa`` at the last state, exceeds ``CERTIFICATE_RTOL / 10`` of the cost so far. A continuation
+    that fails (the loop leaves the feedback's region or the coordinates' tube) keeps the cost so far, with the note.
+    """
     res = simulate_state_feedback(problem, feedback, x0, horizon)
-    for _ in range(FEEDBACK_HORIZON_DOUBLINGS):
-        if _tail_negligible(riccati, res.horizon):
+    reason = None
+    for doubling in range(FEEDBACK_HORIZON_DOUBLINGS + 1):
+        x = res.x[-1]
+        tail = 0.5 * float(x[1:] @ riccati(x[0]) @ x[1:])
+        if tail <= 0.1 * CERTIFICATE_RTOL * res.cost:
+            return res.cost, None
+        reason = (f"the cost over {res.horizon:g} time units, with about {tail:.3g} still to come "
+                  f"({tail / max(res.cost, 1e-300):.1e} of it, by 1/2 xa^T P xa at the last state)")
+        if doubling == FEEDBACK_HORIZON_DOUBLINGS:
             break
-        res = res.continued(simulate_state_feedback(problem, feedback, res.x[-1], res.horizon))
-    return res.cost, res.horizon
+        try:
+            res = res.continued(simulate_state_feedback(problem, feedback, x, res.horizon))
+        except OrbitlibError as exc:
+            reason += f"; continuing the loop failed: {_one_line(exc)}"
+            break
+    return res.cost, reason + ": it understates the feedback's cost, and its ratio is not reported"
 
 
 def _resolving_settings(settings: OCPSettings, rate: float) -> tuple[OCPSettings, str | None]:
@@ -198,9 +204,9 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
         How the optimum is computed (default: Hermite-Simpson, 1000 knots, 10 s, PRE terminal cost, multi-start).
     feedback : callable, optional
         A state feedback ``u(x)`` in transverse coordinates (numpy), e.g. the lamination feedback of Theorem 3;
-        its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``, doubled (at most
-        ``FEEDBACK_HORIZON_DOUBLINGS`` times) until the cost it misses is below ``CERTIFICATE_RTOL / 10`` at the
-        linear closed loop's slowest decay rate.
+        its closed loop runs on the transverse system of ``plant.problem`` for ``feedback_horizon``, continued (at
+        most ``FEEDBACK_HORIZON_DOUBLINGS`` times, each for as long as the loop so far) until the cost still to come,
+        ``1/2 xa^T P xa`` at its last state, is below ``CERTIFICATE_RTOL / 10`` of it.
     feedback_horizon : float, optional
         First horizon of the feedback's closed loop.
     feedback_check : callable, optional
@@ -233,11 +239,9 @@ def compare_costs(plant: Plant, riccati, s0, *, settings: OCPSettings = OCPSetti
             errors["J_feedback"] = f"not reported: {reason}"
         else:
             try:
-                J_fb, horizon = _feedback_cost(plant.problem, feedback, x0, riccati, feedback_horizon)
-                if not _tail_negligible(riccati, horizon):
-                    notes["J_feedback"] = (f"the cost over {horizon:g} time units, where the slowest closed-loop decay "
-                                           f"rate {float(_closed_loop_rates(riccati).min()):.3g} leaves a tail above "
-                                           f"{0.1 * CERTIFICATE_RTOL:g}: it understates the feedback's cost")
+                J_fb, truncated = _feedback_cost(plant.problem, feedback, x0, riccati, feedback_horizon)
+                if truncated:
+                    notes["J_feedback"] = truncated
             except OrbitlibError as exc:
                 errors["J_feedback"] = _one_line(exc)
     settings, unresolved = _resolving_settings(settings, fastest_closed_loop_rate(riccati))

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import NotDetectableError, NotStabilizableError, UnitCircleMultiplierError
 from .checks import positive_float, positive_int, require_instance
 from .floquet import UNIT_CIRCLE_TOL, MultiplierSplit, multipliers, split_multipliers
-from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, transition_matrices
+from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, segment_transition_matrices
 from .riccati import PeriodicLQ
 from .warp import segments_for_growth
 
@@ -265,7 +265,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
     T = lq.period
     segments = segments_for_growth(lq.Ham_fn, T, segments, profile=lq.growth_profile)  # fast parts: short segments
     lq.check_integrable(segments, "check_hypotheses")  # weights too far apart are named before any integration
-    tm_A = transition_matrices(lq.A, T, segments, rtol=rtol)
+    tm_A = segment_transition_matrices(lq.A, T, segments, rtol=rtol)
     MA = tm_A.monodromy()
     open_loop = multipliers(tm_A).values
     if np.any(np.abs(open_loop) >= 1.0 - UNIT_CIRCLE_TOL):  # only these multipliers need a Gramian test
@@ -277,7 +277,7 @@ def check_hypotheses(lq: PeriodicLQ, *, segments: int = 32, rtol: float = DEFAUL
         Wc = Wo = None
         uncontrollable = unobservable = ()
     split = hamiltonian if hamiltonian is not None else split_multipliers(
-        transition_matrices(lq.Ham_fn, T, segments, rtol=rtol))
+        segment_transition_matrices(lq.Ham_fn, T, segments, rtol=rtol))
     return HypothesisReport(
         open_loop_multipliers=open_loop, stabilizable=not uncontrollable, detectable=not unobservable,
         uncontrollable=uncontrollable, unobservable=unobservable,

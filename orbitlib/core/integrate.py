@@ -298,9 +298,10 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
 
 #: Stages of the Gauss-Legendre method of :func:`gauss_transition_matrices` (order ``2 s = 8``).
 GAUSS_STAGES = 4
-# its local error per step, ~C (size h)^9 with size = max(|M|, the rate at which M varies): C up to 7e-6 on
-# y' = cos(t) y (measured; the autonomous constant (s!)^4 / ((2s)!^3 (2s + 1)) is 5.6e-10)
-_GAUSS_ERROR_CONSTANT = 1e-5
+# the local error constant of a step, (s!)^4 / ((2s)!^3 (2s + 1)) = 5.6e-10 for s = 4: it sizes the first steps
+# (step doubling controls the error)
+_GAUSS_ERROR_CONSTANT = 5.6e-10
+_GAUSS_DOUBLINGS = 12  # a segment's steps are doubled at most this many times
 
 
 @lru_cache(maxsize=4)
@@ -340,18 +341,25 @@ def _matrices_at(matrix: ca.Function, times: np.ndarray) -> np.ndarray:
 
 
 def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL,
-                              t_start: float = 0.0, nodes=None, max_steps: int = 1 << 20) -> TransitionMatrices:
-    """Transition matrices of ``y' = matrix(t) y`` on the segments of a period by the Gauss-Legendre method.
+                              t_start: float = 0.0, nodes=None, profile=None,
+                              max_steps: int = 1 << 20) -> TransitionMatrices:
+    """Transition matrices of ``y' = matrix(t) y`` on the segments of a period by the Gauss-Legendre method, with
+    error control by step doubling.
 
     The same result as :func:`segment_transition_matrices` for small systems, at a fraction of its cost: every step
     of every segment is one batched linear solve (``GAUSS_STAGES`` stages, order 8), with ``matrix`` evaluated at all
     the stages' times by one mapped call, and the steps of a segment multiplied pairwise. The method is symplectic:
     for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is then no
-    measure of its accuracy). Segment ``j`` takes ``m_j`` equal steps (a power of two) with
-    ``size_j h_j / m_j <= (rtol / 1e-5)^(1/9)``, ``size_j`` the larger of ``matrix``'s 2-norm at the segment's ends
-    and midpoint and the rate at which it varies (from its second difference there); the local error per step is
-    at most about ``7e-6 (size h)^9`` on ``y' = cos(t) y``. There is no error control beyond this rule: the periodic Riccati
-    solver certifies its result by the residual of the Riccati equation.
+    measure of its accuracy).
+
+    Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``size_j h_j / m_j <= min(1,
+    (rtol / 5.6e-10)^(1/9))`` (the local error of a step is about ``5.6e-10 (size h)^9``), ``size_j`` the largest
+    of ``matrix``'s 2-norm at the segment's ends and midpoint, the rate at which it varies (from its second
+    difference there) and the ``profile``'s rates inside the segment. Each segment is then computed with ``m_j`` and
+    ``2 m_j`` steps; where the two differ by more than ``rtol`` (relative to ``max(1, |Phi_j|)``) its steps are
+    doubled again, and the ``2 m_j``-step matrix (about ``2^8`` times more accurate than the estimate) is returned.
+    Variation faster than every step's Gauss points can still escape this control (as it can an adaptive
+    integrator's); the periodic Riccati solver certifies its result by the Riccati equation's residual.
 
     Parameters
     ----------
@@ -362,13 +370,17 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     segments : int
         Number of segments ``N >= 1``.
     rtol : float, optional
-        The accuracy the step rule aims at.
+        Largest accepted difference between the ``m``- and the ``2 m``-step matrix of a segment.
     t_start : float, optional
         Start of the interval.
     nodes : array_like or None, optional
         ``segments + 1`` increasing times from ``t_start`` to ``t_start + period``; None: equally spaced.
+    profile : tuple of numpy.ndarray or None, optional
+        ``(times, rates)``: local rates of ``matrix`` (e.g. :func:`~orbitlib.core.warp.rate_profile`'s spectral
+        radii at many times of the period, relative to ``t_start``) that size the first steps where they exceed the
+        probes'.
     max_steps : int, optional
-        Bound on the total number of steps.
+        Bound on the total number of steps of the finer computation.
 
     Returns
     -------
@@ -380,32 +392,68 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     ValueError
         ``segments < 1`` or malformed ``nodes``.
     IntegrationError
-        ``matrix`` is not finite somewhere, or the step rule needs more than ``max_steps`` steps.
+        ``matrix`` is not finite somewhere, or the segments need more than ``max_steps`` steps.
     """
     nodes = _checked_nodes(period, segments, t_start, nodes)
     d = matrix.size1_out(0)
     h = np.diff(nodes)
-    probe = _matrices_at(matrix, np.r_[nodes, nodes[:-1] + 0.5 * h])
-    norms = np.linalg.norm(probe, ord=2, axis=(1, 2))
-    size = np.maximum(np.maximum(norms[:-1 - segments], norms[1:segments + 1]), norms[segments + 1:])
-    # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
-    second = np.linalg.norm(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1], ord=2, axis=(1, 2))
-    size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size, np.finfo(float).tiny))))
-    rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (2 * GAUSS_STAGES + 1)))
-    steps = 2 ** np.ceil(np.log2(np.maximum(1.0, size * h / rate))).astype(int)
-    if int(steps.sum()) > max_steps:
-        raise IntegrationError(f"the Gauss-Legendre transition matrices need {int(steps.sum())} steps (more than "
-                               f"max_steps = {max_steps}): the coefficients reach |matrix| = {size.max():.3g}")
-    out = np.empty((segments, d, d))
     with interruptible():
-        for m in np.unique(steps):
-            group = np.flatnonzero(steps == m)
-            # segments in chunks whose (s d) x (s d) step systems take at most ~64 MB
-            chunk = max(1, int(64e6 // (8 * m * (GAUSS_STAGES * d) ** 2)))
-            for a in range(0, group.size, chunk):
-                idx = group[a:a + chunk]
-                out[idx] = _gauss_segments(matrix, nodes[idx], h[idx], int(m), d)
+        probe = _matrices_at(matrix, np.r_[nodes, nodes[:-1] + 0.5 * h])
+        norms = np.linalg.norm(probe, ord=2, axis=(1, 2))
+        size = np.maximum(np.maximum(norms[:-1 - segments], norms[1:segments + 1]), norms[segments + 1:])
+        # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
+        second = np.linalg.norm(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1], ord=2,
+                                axis=(1, 2))
+        size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size, np.finfo(float).tiny))))
+        if profile is not None:
+            size = np.maximum(size, _profile_maxima(profile, nodes - t_start))
+        rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (2 * GAUSS_STAGES + 1)))
+        need = np.maximum(1.0, size * h / rate)
+        if not np.all(np.isfinite(need)) or 2 * need.sum() > max_steps:  # before any cast: no integer overflow
+            raise IntegrationError(f"the Gauss-Legendre transition matrices need more than max_steps = {max_steps} "
+                                   f"steps: the coefficients reach a rate of {np.max(size):.3g}")
+        steps = (2 ** np.ceil(np.log2(need))).astype(np.int64)
+        out = np.empty((segments, d, d))
+        pending = np.arange(segments)
+        coarse = _gauss_by_steps(matrix, nodes, h, steps, pending, d)
+        for _ in range(_GAUSS_DOUBLINGS):
+            fine = _gauss_by_steps(matrix, nodes, h, 2 * steps, pending, d)
+            scale = np.maximum(1.0, np.max(np.abs(fine), axis=(1, 2)))
+            ok = np.max(np.abs(fine - coarse), axis=(1, 2)) <= rtol * scale
+            out[pending[ok]] = fine[ok]
+            pending, coarse = pending[~ok], fine[~ok]
+            if not pending.size:
+                break
+            steps[pending] *= 2
+            if 2 * int(steps.sum()) > max_steps:
+                break
+        if pending.size:
+            raise IntegrationError(f"the Gauss-Legendre transition matrices did not reach rtol = {rtol:g} on "
+                                   f"{pending.size} of {segments} segments within max_steps = {max_steps} steps")
     return TransitionMatrices(nodes=nodes, segments=checked(out, "transition matrices"))
+
+
+def _profile_maxima(profile, offsets: np.ndarray) -> np.ndarray:
+    """The largest rate of ``profile = (times, rates)`` in each interval ``[offsets_j, offsets_j+1]`` (and at its
+    nearest samples), 0 where none falls inside."""
+    times, rates = (np.asarray(v, dtype=float) for v in profile)
+    lo = np.clip(np.searchsorted(times, offsets[:-1], side="right") - 1, 0, times.size - 1)
+    hi = np.clip(np.searchsorted(times, offsets[1:], side="left"), 0, times.size - 1)
+    return np.array([rates[a:b + 1].max() for a, b in zip(lo, hi)]) if times.size else np.zeros(offsets.size - 1)
+
+
+def _gauss_by_steps(matrix: ca.Function, nodes: np.ndarray, h: np.ndarray, steps: np.ndarray, which: np.ndarray,
+                    d: int) -> np.ndarray:
+    """The segments ``which``, each by its ``steps``: grouped by step count, in chunks whose ``(s d) x (s d)`` step
+    systems take at most ~64 MB."""
+    out = np.empty((which.size, d, d))
+    for m in np.unique(steps[which]):
+        group = np.flatnonzero(steps[which] == m)
+        chunk = max(1, int(64e6 // (8 * int(m) * (GAUSS_STAGES * d) ** 2)))
+        for a in range(0, group.size, chunk):
+            idx = group[a:a + chunk]
+            out[idx] = _gauss_segments(matrix, nodes[which[idx]], h[which[idx]], int(m), d)
+    return out
 
 
 def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: int, d: int) -> np.ndarray:
@@ -432,11 +480,11 @@ GAUSS_MAX_DIM = 128
 
 
 def transition_matrices(matrix, period: float, segments: int, *, rtol: float = DEFAULT_RTOL, nodes=None,
-                        max_steps_per_segment: int = 64) -> TransitionMatrices:
+                        profile=None, max_steps_per_segment: int = 64) -> TransitionMatrices:
     """The segment transition matrices of ``y' = matrix(t) y`` by the faster integrator for their size.
 
-    :func:`gauss_transition_matrices` up to :data:`GAUSS_MAX_DIM`, unless its step rule asks for more than
-    ``max_steps_per_segment`` steps per segment on average (coefficients that a fixed step resolves poorly);
+    :func:`gauss_transition_matrices` up to :data:`GAUSS_MAX_DIM`, unless it needs more than
+    ``max_steps_per_segment`` steps per segment on average (coefficients that equal steps resolve poorly);
     otherwise :func:`segment_transition_matrices` (CVODES, adaptive).
 
     Parameters
@@ -451,6 +499,8 @@ def transition_matrices(matrix, period: float, segments: int, *, rtol: float = D
         Relative tolerance.
     nodes : array_like or None, optional
         ``segments + 1`` increasing times from 0 to ``period``; None: equally spaced.
+    profile : tuple of numpy.ndarray or None, optional
+        ``(times, rates)`` of ``matrix`` for the first steps of :func:`gauss_transition_matrices`.
     max_steps_per_segment : int, optional
         Average Gauss-Legendre steps per segment above which CVODES takes over.
 
@@ -468,7 +518,7 @@ def transition_matrices(matrix, period: float, segments: int, *, rtol: float = D
     """
     if matrix.size1_out(0) <= GAUSS_MAX_DIM:
         try:
-            return gauss_transition_matrices(matrix, period, segments, rtol=rtol, nodes=nodes,
+            return gauss_transition_matrices(matrix, period, segments, rtol=rtol, nodes=nodes, profile=profile,
                                              max_steps=max_steps_per_segment * segments)
         except IntegrationError:
             pass  # too many steps, or not finite: CVODES adapts its steps (and reports what fails)

@@ -253,8 +253,9 @@ class PeriodicLQ:
         where : str
             The calling function, for the message.
         max_growth : float, optional
-            Largest ``rate * T`` accepted: CVODES resolves the unstable modes ``exp(+rate t)`` with about that many
-            steps, and each segment may grow by at most ``exp(rate T / segments)``.
+            Largest ``rate * T`` accepted: an integrator resolves the unstable modes ``exp(+rate t)`` with about that
+            many steps (CVODES' adaptive ones, or the Gauss-Legendre method's equal ones), and each segment may grow by
+            at most ``exp(rate T / segments)``.
 
         Raises
         ------
@@ -347,7 +348,8 @@ class PeriodicRiccatiSolution:
     periodicity_error : float
         ``|P(T) - P(0)| / max(1, |P(0)|)`` after propagating once around the period.
     symmetry_error : float
-        Max ``|P - P^T| / max(1, |P|)`` before symmetrisation.
+        Max ``|P - P^T| / max(1, |P|)`` before symmetrisation (rounding only where the segment matrices are
+        symplectic, as the Gauss-Legendre method's are: then no measure of the integration's accuracy).
     segments : int
         The number ``N`` of shooting segments (of nodes).
     method : str
@@ -460,8 +462,9 @@ class PeriodicRiccatiSolution:
 def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float]:
     """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry.
 
-    Each step pulls the graph ``[I; P]`` back by ``Phi_j^{-1}`` (all inverses in one batched call; the segments are
-    well conditioned by construction) and reads ``P = Y X^{-1}`` off it."""
+    Each step pulls the graph ``[I; P]`` back by ``Phi_j^{-1}`` (all inverses in one batched call: the segments'
+    growth is bounded on average by :func:`~orbitlib.core.warp.segments_for_growth`, and an explicit inverse was as
+    accurate as a solve up to condition numbers of 3e10) and reads ``P = Y X^{-1}`` off it."""
     N = tm.count
     k = P_end.shape[0]
     inv = np.linalg.inv(tm.segments)
@@ -518,7 +521,9 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     tol : float, optional
         Required max relative Riccati residual at the segment midpoints.
     rtol : float, optional
-        CVODES relative tolerance of the segment transition matrices.
+        Relative tolerance of the segment transition matrices
+        (:func:`~orbitlib.core.integrate.transition_matrices`: the Gauss-Legendre method's step-doubling test up to
+        ``2k = GAUSS_MAX_DIM``, CVODES' beyond).
     max_segments : int, optional
         Bound on the number of segments. Where ``Ham(t)`` has fast parts the nodes follow a
         :class:`~orbitlib.core.warp.PeriodWarp`: Van der Pol's relaxation oscillation, whose ``P(t)`` has sharp
@@ -558,7 +563,8 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     warp = rate_warp(lq.Ham_fn, T, profile=profile)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
     previous = np.inf
     while True:
-        tm = transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N))
+        tm = transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N),
+                                 profile=profile)
         split = split_multipliers(tm)
         if not split.hyperbolic:
             raise UnitCircleMultiplierError(

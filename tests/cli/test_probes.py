@@ -519,8 +519,8 @@ def test_weights_scaled_together_give_the_same_feedback(hopf_objects):
 
 def test_a_feedback_cost_runs_until_its_tail_is_negligible_or_says_it_is_truncated(monkeypatch, rayleigh):
     """The given feedback (here the linear one, as a numpy state feedback) runs past a short first horizon until the
-    cost it misses is negligible, so it equals the converged linear cost; with no doublings allowed the truncated
-    cost carries a note, is lower than the converged one, and no longer bounds the optimum."""
+    cost still to come is negligible, so it equals the converged linear cost; with no doublings allowed the truncated
+    cost carries a note, is lower than the converged one, no longer bounds the optimum and has no ratio."""
     import orbitlib as ol
     from types import SimpleNamespace
 
@@ -542,7 +542,6 @@ def test_a_feedback_cost_runs_until_its_tail_is_negligible_or_says_it_is_truncat
     monkeypatch.setattr(costs, "optimal_cost",
                         lambda *a: SimpleNamespace(best=SimpleNamespace(cost=J_lin * (1 - 1e-7)), verified=True))
     first = 1.0
-    assert not costs._tail_negligible(ric, first)
     full = costs.compare_costs(plant, ric, s0, settings=OCPSettings(knots=200, screen_scheme=None), feedback=linear,
                                feedback_horizon=first)
     assert "J_feedback" not in full.notes and abs(full.J_feedback / J_lin - 1) < 1e-6
@@ -551,4 +550,5 @@ def test_a_feedback_cost_runs_until_its_tail_is_negligible_or_says_it_is_truncat
                               feedback_horizon=first)
     assert "understates" in cut.notes["J_feedback"] and cut.J_feedback < J_lin * (1 - 1e-3)
     assert cut.optimal_verified  # the optimum above a truncated cost is no discretization error
+    assert cut.feedback_vs_optimal is None and full.feedback_vs_optimal is not None
     assert cut.as_dict()["J_nonlinear_feedback_note"] == cut.notes["J_feedback"]

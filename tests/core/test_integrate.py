@@ -73,9 +73,48 @@ def test_the_riccati_solution_is_the_same_by_either_integrator(monkeypatch, hopf
     from orbitlib.core import integrate
 
     lq = hopf3["lin"].periodic_lq()
+    calls = []
+    original = integrate.segment_transition_matrices
+    monkeypatch.setattr(integrate, "segment_transition_matrices", lambda *a, **k: calls.append(1) or original(*a, **k))
     gauss = ol.solve_periodic_riccati(lq)
+    assert not calls  # Gauss-Legendre only
     monkeypatch.setattr(integrate, "GAUSS_MAX_DIM", 0)
     cvodes = ol.solve_periodic_riccati(lq)
+    assert calls  # CVODES this time
     assert gauss.segments == cvodes.segments
     assert np.max(np.abs(gauss.P_nodes - cvodes.P_nodes)) < 1e-10 * np.max(np.abs(cvodes.P_nodes))
     assert max(gauss.residual, cvodes.residual) < 1e-9
+
+
+@pytest.mark.parametrize("width", [1 / 10, 1 / 40])
+def test_step_doubling_resolves_what_the_first_steps_cannot_see(width):
+    """Coefficients the first step sizes miss: a bump of height 3 and width h/10 or h/40 (h = T/32) between the probe
+    points, and an oscillation resonant with the segments (omega h = 4 pi: equal values at a segment's ends and
+    midpoint). Step doubling refines those segments until the m- and 2m-step matrices agree, to 1e-12 of the closed
+    forms exp(int a)."""
+    from scipy.special import erf
+
+    T, N = 2 * np.pi, 32
+    h = T / N
+    sig, tc = width * h, 5.67 * h
+    tm = gauss_transition_matrices(_function(lambda t: 3 * ca.exp(-((t - tc) / sig) ** 2)), T, N)
+    F = lambda t: 1.5 * sig * np.sqrt(np.pi) * erf((t - tc) / sig)  # noqa: E731  (int a)
+    assert np.max(np.abs(tm.segments[:, 0, 0] / np.exp(F(tm.nodes[1:]) - F(tm.nodes[:-1])) - 1)) < 1e-12
+    w = 4 * np.pi / h
+    tm = gauss_transition_matrices(_function(lambda t: 3 * ca.cos(w * t)), T, N)
+    exact = np.exp(3 * (np.sin(w * tm.nodes[1:]) - np.sin(w * tm.nodes[:-1])) / w)
+    assert np.max(np.abs(tm.segments[:, 0, 0] / exact - 1)) < 1e-12
+
+
+def test_a_huge_nilpotent_coefficient_goes_to_cvodes_without_overflow():
+    """[[0, 1e25], [0, 0]]: the step count would overflow an integer; the Gauss method refuses it with an
+    IntegrationError (no integer cast before the bound), and transition_matrices falls back to CVODES, whose segment
+    matrix is the exact I + M h."""
+    from orbitlib.core.integrate import transition_matrices
+
+    M = np.array([[0.0, 1e25], [0.0, 0.0]])
+    fn = _function(lambda t: ca.DM(M) + 0 * t)
+    with pytest.raises(IntegrationError, match="max_steps"):
+        gauss_transition_matrices(fn, 1.0, 4)
+    tm = transition_matrices(fn, 1.0, 4)
+    assert np.allclose(tm.segments[0], np.eye(2) + 0.25 * M, rtol=1e-10)

@@ -246,9 +246,11 @@ def test_coordinate_domain_is_the_determinant_ratio_on_both_branches():
     polar = ol.TransverseSystem.from_embedding(
         circle, lambda x: [(1 + x[1] + x[1] ** 2) * ca.cos(x[0]), (1 + x[1] + x[1] ** 2) * ca.sin(x[0])], 2 * np.pi)
     rng = np.random.default_rng(3)
-    for tsys, scale in ((hale, 0.3), (polar, 0.4)):
+    for tsys, scale, affine in ((hale, 0.3, True), (polar, 0.4, False)):
         x = ca.SX.sym("x", tsys.n)
         jac = ca.Function("Dpsi", [x], [ca.jacobian(tsys.embedding_fn(x), x)])
+        # the branch this case takes: Dpsi's columns 2..n independent of xa (one solve) or not (the determinant)
+        assert ca.depends_on(ca.jacobian(tsys.embedding_fn(x), x)[:, 1:], x[1:]) is not affine
         X = np.column_stack([rng.uniform(0, tsys.period, 6), scale * rng.uniform(-1, 1, (6, tsys.n - 1))])
         c = np.array(tsys.coordinate_domain_fn.map(6)(X.T), dtype=float).ravel()
         ref_c = [np.linalg.det(np.array(jac(xi))) / np.linalg.det(np.array(jac(np.r_[xi[0], np.zeros(tsys.n - 1)])))
