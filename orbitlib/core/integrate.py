@@ -437,9 +437,14 @@ def _profile_maxima(profile, offsets: np.ndarray) -> np.ndarray:
     """The largest rate of ``profile = (times, rates)`` in each interval ``[offsets_j, offsets_j+1]`` (and at its
     nearest samples), 0 where none falls inside."""
     times, rates = (np.asarray(v, dtype=float) for v in profile)
+    if not times.size:
+        return np.zeros(offsets.size - 1)
     lo = np.clip(np.searchsorted(times, offsets[:-1], side="right") - 1, 0, times.size - 1)
     hi = np.clip(np.searchsorted(times, offsets[1:], side="left"), 0, times.size - 1)
-    return np.array([rates[a:b + 1].max() for a, b in zip(lo, hi)]) if times.size else np.zeros(offsets.size - 1)
+    # the samples lo_j .. hi_j: reduceat covers lo_j .. lo_{j+1} - 1 (the last one to the end), then the two ends
+    out = np.maximum(np.maximum.reduceat(rates, lo), rates[hi])
+    out[:-1] = np.maximum(out[:-1], rates[lo[1:]])
+    return out
 
 
 def _gauss_by_steps(matrix: ca.Function, nodes: np.ndarray, h: np.ndarray, steps: np.ndarray, which: np.ndarray,
