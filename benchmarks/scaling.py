@@ -115,7 +115,8 @@ def run_feedback(n: int, degree: int, offset: float, timeout: float) -> dict:
 def report_feedback(n: int, degree: int, offset: float, timeout: float) -> None:
     """Print the series feedback's cost at ``n`` (time, certificate, costs against the collocation optimum)."""
     r = run_feedback(n, degree, offset, timeout)
-    if any(r[key] is None for key in ("J_linear", "J_optimal", "J_feedback")):
+    if any(r[key] is None for key in ("J_linear", "J_optimal", "J_feedback")) \
+            or "J_nonlinear_feedback_note" in r["notes"]:  # a missing or a truncated cost: no ratio
         print(f"\nseries feedback of degree {degree} at n = {n}: a cost is missing ({r['notes']}); whole analysis "
               f"{r['total']:.1f} s, the series {r['series_s']:.1f} s")
         return

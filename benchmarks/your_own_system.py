@@ -48,8 +48,9 @@ def report(results: dict) -> None:
     print("Your own system: analyse --continuation (3 values) --compare-from (one state)")
     for name, (t, res) in results.items():
         c = res["costs"]
+        ratio = c["feedback_vs_optimal"]
         print(f"  {name:34s} {t:6.1f} s   J_opt {c['J_optimal']:.6g}, J_nonlinear/J_opt - 1 = "
-              f"{c['feedback_vs_optimal']:.1e}")
+              + (f"{ratio:.1e}" if ratio is not None else f"n/a ({c.get('J_nonlinear_feedback_note', 'no cost')})"))
         print("      stages: " + ", ".join(f"{k} {v:.1f} s" for k, v in res["timings"]["stages_s"].items()))
     print(f"  ratio {name_v} / {name_h}: {t_v / t_h:.2f}  (goals: < 30 s and <= 2)")
 

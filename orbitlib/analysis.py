@@ -256,7 +256,8 @@ def _multiplier_checks(orbit, transverse) -> dict:
     """Two independent routes to the nontrivial Floquet multipliers compared: the orbit's variational equation in
     ``z`` (periodic QR of its segment Jacobians) and the transverse linearization ``A(t)`` in Hale's frame (the
     hypotheses' ``M_A``). Their difference measures the multipliers' accuracy; where it exceeds
-    :data:`MULTIPLIER_RTOL` relative, a note names the multipliers' spread as the reason."""
+    :data:`MULTIPLIER_RTOL` relative, a note says why: the multipliers' spread where the largest agree in absolute
+    terms, a disagreement of the routes otherwise."""
     mu = np.asarray(orbit.floquet_multipliers[1:], dtype=complex)
     out = {"transverse_vs_orbit_difference": multiplier_distance(mu, transverse),
            "transverse_vs_orbit_relative": multiplier_distance(mu, transverse, relative=True),

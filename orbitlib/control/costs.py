@@ -153,8 +153,10 @@ def _feedback_cost(problem, feedback: Callable, x0: np.ndarray, riccati, horizon
     """A state feedback's cost from ``x0``, and a note if it is truncated.
 
     The loop runs for ``horizon``, continued from its last state (for as long again, at most
-    ``FEEDBACK_HORIZON_DOUBLINGS`` times) while the cost still to come, estimated by the PRE's value function
-    ``1/2 xa^T P(x0) xa`` at the last state, exceeds ``CERTIFICATE_RTOL / 10`` of the cost so far. A continuation
+    ``FEEDBACK_HORIZON_DOUBLINGS`` times) while the cost still to come exceeds ``CERTIFICATE_RTOL / 10`` of the cost
+    so far. The cost to come is estimated by the PRE's value function ``1/2 xa^T P(phase) xa`` at the last state:
+    the linear optimal cost-to-go, which near the orbit approximates any stabilizing feedback's tail to leading
+    order. A continuation
     that fails (the loop leaves the feedback's region or the coordinates' tube) keeps the cost so far, with the note.
     """
     res = simulate_state_feedback(problem, feedback, x0, horizon)

@@ -298,9 +298,10 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
 
 #: Stages of the Gauss-Legendre method of :func:`gauss_transition_matrices` (order ``2 s = 8``).
 GAUSS_STAGES = 4
-# the local error constant of a step, (s!)^4 / ((2s)!^3 (2s + 1)) = 5.6e-10 for s = 4: it sizes the first steps
-# (step doubling controls the error)
-_GAUSS_ERROR_CONSTANT = 5.6e-10
+# the error of m steps over a segment, ~C (size h)^9 / m^8: C = 3.9e-8 for a constant matrix (the [4/4] Pade
+# approximant's (s!)^2 / ((2s)! (2s + 1)!)), 1.7e-6 measured on y' = cos(t) y; it sizes the first steps (step doubling
+# controls the error)
+_GAUSS_ERROR_CONSTANT = 2e-6
 _GAUSS_DOUBLINGS = 12  # a segment's steps are doubled at most this many times
 
 
@@ -352,12 +353,13 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is then no
     measure of its accuracy).
 
-    Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``size_j h_j / m_j <= min(1,
-    (rtol / 5.6e-10)^(1/9))`` (the local error of a step is about ``5.6e-10 (size h)^9``), ``size_j`` the largest
-    of ``matrix``'s 2-norm at the segment's ends and midpoint, the rate at which it varies (from its second
-    difference there) and the ``profile``'s rates inside the segment. Each segment is then computed with ``m_j`` and
-    ``2 m_j`` steps; where the two differ by more than ``rtol`` (relative to ``max(1, |Phi_j|)``) its steps are
-    doubled again, and the ``2 m_j``-step matrix (about ``2^8`` times more accurate than the estimate) is returned.
+    Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``2e-6 (size_j h_j)^9 / m_j^8 <= rtol``
+    (the error of ``m`` steps over a segment is about ``C (size h)^9 / m^8``, with ``C = 3.9e-8`` for a constant
+    matrix and ``1.7e-6`` measured on ``y' = cos(t) y``), ``size_j`` the largest of ``matrix``'s 2-norm at the
+    segment's ends and midpoint, the rate at which it varies (from its second difference there) and the
+    ``profile``'s rates over the segment. Each segment is then computed with ``m_j`` and ``2 m_j`` steps; where the
+    two differ by more than ``rtol`` (relative to ``max(1, |Phi_j|)``; at least 100 times the rounding unit) its
+    steps are doubled again, and the ``2 m_j``-step matrix (about ``2^8`` times more accurate than the estimate) is returned.
     Variation faster than every step's Gauss points can still escape this control (as it can an adaptive
     integrator's); the periodic Riccati solver certifies its result by the Riccati equation's residual.
 
@@ -407,19 +409,22 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
         size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size, np.finfo(float).tiny))))
         if profile is not None:
             size = np.maximum(size, _profile_maxima(profile, nodes - t_start))
-        rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (2 * GAUSS_STAGES + 1)))
-        need = np.maximum(1.0, size * h / rate)
-        if not np.all(np.isfinite(need)) or 2 * need.sum() > max_steps:  # before any cast: no integer overflow
+        order = 2 * GAUSS_STAGES
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):  # log form: no overflow for huge sizes
+            log_need = (np.log(_GAUSS_ERROR_CONSTANT) + (order + 1) * np.log(size * h) - np.log(rtol)) / order
+            steps_f = 2.0 ** np.ceil(np.log2(np.maximum(1.0, np.exp(log_need))))
+        if not np.all(np.isfinite(steps_f)) or 2 * steps_f.sum() > max_steps:  # before any cast: no overflow
             raise IntegrationError(f"the Gauss-Legendre transition matrices need more than max_steps = {max_steps} "
                                    f"steps: the coefficients reach a rate of {np.max(size):.3g}")
-        steps = (2 ** np.ceil(np.log2(need))).astype(np.int64)
+        steps = steps_f.astype(np.int64)
+        accept = max(rtol, 100 * np.finfo(float).eps)
         out = np.empty((segments, d, d))
         pending = np.arange(segments)
         coarse = _gauss_by_steps(matrix, nodes, h, steps, pending, d)
         for _ in range(_GAUSS_DOUBLINGS):
             fine = _gauss_by_steps(matrix, nodes, h, 2 * steps, pending, d)
             scale = np.maximum(1.0, np.max(np.abs(fine), axis=(1, 2)))
-            ok = np.max(np.abs(fine - coarse), axis=(1, 2)) <= rtol * scale
+            ok = np.max(np.abs(fine - coarse), axis=(1, 2)) <= accept * scale
             out[pending[ok]] = fine[ok]
             pending, coarse = pending[~ok], fine[~ok]
             if not pending.size:
@@ -429,20 +434,21 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
                 break
         if pending.size:
             raise IntegrationError(f"the Gauss-Legendre transition matrices did not reach rtol = {rtol:g} on "
-                                   f"{pending.size} of {segments} segments within max_steps = {max_steps} steps")
+                                   f"{pending.size} of {segments} segments within {_GAUSS_DOUBLINGS} doublings and "
+                                   f"max_steps = {max_steps} steps")
     return TransitionMatrices(nodes=nodes, segments=checked(out, "transition matrices"))
 
 
 def _profile_maxima(profile, offsets: np.ndarray) -> np.ndarray:
-    """The largest rate of ``profile = (times, rates)`` in each interval ``[offsets_j, offsets_j+1]`` (and at its
-    nearest samples), 0 where none falls inside."""
+    """The largest rate of ``profile = (times, rates)`` over each interval ``[offsets_j, offsets_j+1]``: its samples
+    inside and the nearest one on either side (zeros for an empty profile)."""
     times, rates = (np.asarray(v, dtype=float) for v in profile)
     if not times.size:
         return np.zeros(offsets.size - 1)
     lo = np.clip(np.searchsorted(times, offsets[:-1], side="right") - 1, 0, times.size - 1)
     hi = np.clip(np.searchsorted(times, offsets[1:], side="left"), 0, times.size - 1)
     # the samples lo_j .. hi_j: reduceat covers lo_j .. lo_{j+1} - 1 (the last one to the end), then the two ends
-    out = np.maximum(np.maximum.reduceat(rates, lo), rates[hi])
+    out = np.maximum(np.maximum.reduceat(rates[:hi[-1] + 1], lo), rates[hi])
     out[:-1] = np.maximum(out[:-1], rates[lo[1:]])
     return out
 
@@ -472,15 +478,18 @@ def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: i
     # stage derivatives K_i = H_i (Y + h sum_j a_ij K_j) of Y = I: one (s d) x (s d) solve per step
     L = np.eye(s * d) - (hs[:, None, None, None, None] * A[None, :, None, :, None]
                          * Hs[:, :, :, None, :]).reshape(-1, s * d, s * d)
-    K = np.linalg.solve(L, Hs.reshape(-1, s * d, d)).reshape(-1, s, d, d)
+    try:
+        K = np.linalg.solve(L, Hs.reshape(-1, s * d, d)).reshape(-1, s, d, d)
+    except np.linalg.LinAlgError as exc:  # a step too long for the coefficients: the caller falls back to CVODES
+        raise IntegrationError(f"a Gauss-Legendre step system is singular ({exc})") from exc
     X = (np.eye(d) + hs[:, None, None] * np.einsum("i,nikl->nkl", b, K)).reshape(starts.size, m, d, d)
     while X.shape[1] > 1:  # later step times earlier one, pairwise
         X = X[:, 1::2] @ X[:, 0::2]
     return X[:, 0]
 
 
-#: Largest dimension for which :func:`transition_matrices` uses the batched Gauss-Legendre method: the periodic
-#: Riccati solution was 4x (2k = 2) to 2.7x (2k = 62) faster with it than with CVODES, and 3.4x at 2k = 126 (measured).
+#: Largest dimension for which :func:`transition_matrices` uses the batched Gauss-Legendre method (measured with
+#: step doubling: the periodic Riccati solution 4x faster than with CVODES at 2k = 2, the stage 2.6x at 2k = 126).
 GAUSS_MAX_DIM = 128
 
 

@@ -523,7 +523,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     rtol : float, optional
         Relative tolerance of the segment transition matrices
         (:func:`~orbitlib.core.integrate.transition_matrices`: the Gauss-Legendre method's step-doubling test up to
-        ``2k = GAUSS_MAX_DIM``, CVODES' beyond).
+        ``2k = GAUSS_MAX_DIM``; CVODES' beyond, or where the Gauss-Legendre method would need too many steps).
     max_segments : int, optional
         Bound on the number of segments. Where ``Ham(t)`` has fast parts the nodes follow a
         :class:`~orbitlib.core.warp.PeriodWarp`: Van der Pol's relaxation oscillation, whose ``P(t)`` has sharp

@@ -552,3 +552,38 @@ def test_a_feedback_cost_runs_until_its_tail_is_negligible_or_says_it_is_truncat
     assert cut.optimal_verified  # the optimum above a truncated cost is no discretization error
     assert cut.feedback_vs_optimal is None and full.feedback_vs_optimal is not None
     assert cut.as_dict()["J_nonlinear_feedback_note"] == cut.notes["J_feedback"]
+
+
+def test_a_failed_continuation_keeps_the_cost_so_far_with_its_note(monkeypatch, rayleigh):
+    """The feedback's loop is continued from its last state; when that continuation fails (here: it leaves the tube),
+    the cost of the first horizon is kept, with a note that says why it stops there, and it has no ratio."""
+    import orbitlib as ol
+    from types import SimpleNamespace
+
+    from orbitlib.control import costs
+    from orbitlib.control.collocation import OCPSettings
+    from orbitlib.control.plant import Plant
+    from orbitlib.errors import OutsideTubeError
+
+    problem = rayleigh["problem"]
+    ric = ol.solve_periodic_riccati(rayleigh["lin"].periodic_lq())
+    plant = Plant.from_transverse(problem)
+    s0 = np.array([0.3, 0.05])
+    R = np.asarray(problem.cost.R, dtype=float)
+    linear = lambda x: -0.5 * np.linalg.solve(R, problem.system.input_matrix(x)[1:].T @ ric(x[0]) @ x[1:])  # noqa
+    original, calls = costs.simulate_state_feedback, []
+
+    def fails_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 1:
+            raise OutsideTubeError("the state left the tube")
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(costs, "simulate_state_feedback", fails_second)
+    monkeypatch.setattr(costs, "optimal_cost", lambda *a: SimpleNamespace(best=SimpleNamespace(cost=1.0), verified=True))
+    first = original(problem, linear, s0, 1.0).cost
+    cmp = costs.compare_costs(plant, ric, s0, settings=OCPSettings(knots=200, screen_scheme=None), feedback=linear,
+                              feedback_horizon=1.0)
+    assert len(calls) == 2 and cmp.J_feedback == first and "J_feedback" not in cmp.errors
+    assert "continuing the loop failed" in cmp.notes["J_feedback"] and "left the tube" in cmp.notes["J_feedback"]
+    assert cmp.feedback_vs_optimal is None

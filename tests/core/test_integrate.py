@@ -29,10 +29,10 @@ def test_a_constant_matrix_gives_the_matrix_exponential_on_every_segment():
 
 
 def test_the_method_has_order_eight():
-    """y' = cos(t) y, y = exp(sin t): one step per segment (a loose rtol keeps the steps at size h <= 1), and halving
-    the segments divides the largest segment's error by about 2^9 (local error of an order-8 method; measured 473
-    from 4 to 8 segments, 536 from 8 to 16): more than 2^8. At the default rtol (1e-12) the step rule gets each
-    segment to the rtol's level."""
+    """y' = cos(t) y, y = exp(sin t): at a loose rtol (1e-2) every segment is accepted after its first step doubling,
+    with the same number of steps at both sizes, and halving the segments divides the largest segment's error by
+    about 2^9 (the local error of an order-8 method): more than 2^8. At the default rtol (1e-12) each segment
+    reaches the rtol's level."""
     fn = _function(lambda t: ca.cos(t))
     errors = []
     for N in (4, 8):
@@ -118,3 +118,16 @@ def test_a_huge_nilpotent_coefficient_goes_to_cvodes_without_overflow():
         gauss_transition_matrices(fn, 1.0, 4)
     tm = transition_matrices(fn, 1.0, 4)
     assert np.allclose(tm.segments[0], np.eye(2) + 0.25 * M, rtol=1e-10)
+
+
+def test_a_segment_the_step_budget_cannot_resolve_is_refused_and_a_profile_sizes_the_first_steps():
+    """A narrow bump (width 0.01) on one segment of length 2: with a budget of 64 steps the doubling cannot get the
+    m- and 2m-step matrices to agree, and the method says so instead of returning the unresolved matrix. A profile
+    that reports a large rate sizes the first steps by it: the same budget is then exceeded before any step."""
+    fn = _function(lambda t: 3 * ca.exp(-((t - 1.2345) / 0.01) ** 2))
+    with pytest.raises(IntegrationError, match="did not reach rtol"):
+        gauss_transition_matrices(fn, 2.0, 1, max_steps=64)
+    assert gauss_transition_matrices(fn, 2.0, 1).segments.shape == (1, 1, 1)  # the default budget resolves it
+    profile = (np.linspace(0.0, 2.0, 64, endpoint=False), np.full(64, 300.0))
+    with pytest.raises(IntegrationError, match="need more than max_steps"):
+        gauss_transition_matrices(fn, 2.0, 1, max_steps=64, profile=profile)

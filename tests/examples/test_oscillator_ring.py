@@ -93,3 +93,17 @@ def test_a_slowly_contracting_stable_subspace_is_followed_to_the_end(monkeypatch
                           progress=False).as_dict()
     assert abs(d["riccati"]["trace_max"] - ref.trace_P) < 1e-8 * ref.trace_P
     assert abs(d["riccati"]["trace_min"] - ref.trace_P) < 1e-8 * ref.trace_P
+
+
+def test_the_multiplier_note_says_when_the_routes_disagree_outright(monkeypatch):
+    """The note blames the spread only where the large multipliers agree in absolute terms: with the transverse
+    route's multipliers off by 1 % (a model or frame error, not a spread), it says that the routes disagree."""
+    from dataclasses import replace
+
+    monkeypatch.setenv("ORBITLIB_CACHE", "off")
+    system, ref = stuart_landau_ring(2, [0]), ring_reference(2, [0])
+    res = ol.analyse_system(system, ref.z0 + 1e-3, 1.01 * ref.period, np.eye(3), np.eye(system.m), progress=False)
+    off = replace(res, hypotheses=replace(res.hypotheses, open_loop_multipliers=1.01 * res.hypotheses.open_loop_multipliers))
+    checks = off.as_dict()["multiplier_checks"]
+    assert "not even in absolute terms" in checks["note"] and "spread" not in checks["note"]
+    assert "note" not in res.as_dict()["multiplier_checks"]
