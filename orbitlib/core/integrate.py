@@ -298,10 +298,12 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
 
 #: Stages of the Gauss-Legendre method of :func:`gauss_transition_matrices` (order ``2 s = 8``).
 GAUSS_STAGES = 4
-# the error of m steps over a segment, ~C (size h)^9 / m^8: C = 3.9e-8 for a constant matrix (the [4/4] Pade
-# approximant's (s!)^2 / ((2s)! (2s + 1)!)), 1.7e-6 measured on y' = cos(t) y; it sizes the first steps (step doubling
-# controls the error)
-_GAUSS_ERROR_CONSTANT = 2e-6
+# the first steps' error constant, optimistic by design: (s!)^4 / ((2s)!^3 (2s + 1)) = 5.6e-10 (the quadrature's); the
+# error of m steps over a segment is ~C (size h)^9 / m^8 with C = 3.9e-8 for a constant matrix (the [4/4] Pade
+# approximant's (s!)^2 / ((2s)! (2s + 1)!)) and 1.7e-6 measured on y' = cos(t) y. Too few first steps cost one more
+# pass (the error estimate then sets the steps), too many a multiple of the work: on the Stuart-Landau ring at n = 64
+# the periodic Riccati stage took 11.5 s with this guess and 47 s with C = 2e-6.
+_GAUSS_ERROR_CONSTANT = 5.6e-10
 _GAUSS_DOUBLINGS = 12  # a segment's steps are doubled at most this many times
 
 
@@ -353,13 +355,15 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is then no
     measure of its accuracy).
 
-    Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``2e-6 (size_j h_j)^9 / m_j^8 <= rtol``
-    (the error of ``m`` steps over a segment is about ``C (size h)^9 / m^8``, with ``C = 3.9e-8`` for a constant
-    matrix and ``1.7e-6`` measured on ``y' = cos(t) y``), ``size_j`` the largest of ``matrix``'s 2-norm at the
-    segment's ends and midpoint, the rate at which it varies (from its second difference there) and the
-    ``profile``'s rates over the segment. Each segment is then computed with ``m_j`` and ``2 m_j`` steps; where the
-    two differ by more than ``rtol`` (relative to ``max(1, |Phi_j|)``; at least 100 times the rounding unit) its
-    steps are doubled again, and the ``2 m_j``-step matrix (about ``2^8`` times more accurate than the estimate) is returned.
+    Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``size_j h_j / m_j <= min(1,
+    (rtol / 5.6e-10)^(1/9))``, an optimistic guess (the error of ``m`` steps over a segment is about
+    ``C (size h)^9 / m^8``, with ``C = 3.9e-8`` for a constant matrix and ``1.7e-6`` measured on
+    ``y' = cos(t) y``); ``size_j`` is the largest of ``matrix``'s 2-norm at the segment's ends and midpoint, the
+    rate at which it varies (from its second difference there) and the ``profile``'s rates over the segment. Each
+    segment is then computed with ``m_j`` and ``2 m_j`` steps; where the two differ by more than ``rtol`` (relative
+    to ``max(1, |Phi_j|)``; at least 100 times the rounding unit) its steps are raised by the factor the difference
+    asks for (at least 2; the error falls like ``m^-8``), and the ``2 m_j``-step matrix (about ``2^8`` times more
+    accurate than the estimate) is returned.
     Variation faster than every step's Gauss points can still escape this control (as it can an adaptive
     integrator's); the periodic Riccati solver certifies its result by the Riccati equation's residual.
 
@@ -410,9 +414,10 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
         if profile is not None:
             size = np.maximum(size, _profile_maxima(profile, nodes - t_start))
         order = 2 * GAUSS_STAGES
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):  # log form: no overflow for huge sizes
-            log_need = (np.log(_GAUSS_ERROR_CONSTANT) + (order + 1) * np.log(size * h) - np.log(rtol)) / order
-            steps_f = 2.0 ** np.ceil(np.log2(np.maximum(1.0, np.exp(log_need))))
+        # an optimistic first guess, one step's error C (size h)^9 at rtol; the doubling below corrects it
+        rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (order + 1)))
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):  # no overflow for huge sizes
+            steps_f = 2.0 ** np.ceil(np.log2(np.maximum(1.0, size * h / rate)))
         if not np.all(np.isfinite(steps_f)) or 2 * steps_f.sum() > max_steps:  # before any cast: no overflow
             raise IntegrationError(f"the Gauss-Legendre transition matrices need more than max_steps = {max_steps} "
                                    f"steps: the coefficients reach a rate of {np.max(size):.3g}")
@@ -424,14 +429,24 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
         for _ in range(_GAUSS_DOUBLINGS):
             fine = _gauss_by_steps(matrix, nodes, h, 2 * steps, pending, d)
             scale = np.maximum(1.0, np.max(np.abs(fine), axis=(1, 2)))
-            ok = np.max(np.abs(fine - coarse), axis=(1, 2)) <= accept * scale
+            excess = np.max(np.abs(fine - coarse), axis=(1, 2)) / (accept * scale)
+            ok = excess <= 1.0
             out[pending[ok]] = fine[ok]
-            pending, coarse = pending[~ok], fine[~ok]
+            pending, fine, excess = pending[~ok], fine[~ok], excess[~ok]
             if not pending.size:
                 break
-            steps[pending] *= 2
+            # the error falls like m^-8: the factor the difference asks for (at least 2), as a power of two
+            excess = np.where(np.isfinite(excess), excess, np.inf)  # a blown-up difference asks for the most
+            with np.errstate(over="ignore", invalid="ignore"):
+                factor = 2.0 ** np.ceil(np.log2(np.clip(excess ** (1.0 / order), 2.0, float(max_steps))))
+            doubled = factor == 2.0  # their 2m-step matrices are the next coarse ones
+            steps[pending] = (steps[pending] * factor).astype(np.int64)
             if 2 * int(steps.sum()) > max_steps:
                 break
+            coarse = np.empty_like(fine)
+            coarse[doubled] = fine[doubled]
+            if not doubled.all():
+                coarse[~doubled] = _gauss_by_steps(matrix, nodes, h, steps, pending[~doubled], d)
         if pending.size:
             raise IntegrationError(f"the Gauss-Legendre transition matrices did not reach rtol = {rtol:g} on "
                                    f"{pending.size} of {segments} segments within {_GAUSS_DOUBLINGS} doublings and "
@@ -489,7 +504,7 @@ def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: i
 
 
 #: Largest dimension for which :func:`transition_matrices` uses the batched Gauss-Legendre method (measured with
-#: step doubling: the periodic Riccati solution 4x faster than with CVODES at 2k = 2, the stage 2.6x at 2k = 126).
+#: step doubling: the periodic Riccati solution 3-4x faster than with CVODES at 2k = 2, the stage 2.2-2.6x at 2k = 126).
 GAUSS_MAX_DIM = 128
 
 
