@@ -14,8 +14,8 @@ Every number it reports means something, or is ``None`` with the reason:
 - ``optimal_verified`` holds only if the starts agree, the mesh resolves the fastest closed-loop rate
   (``h * rate <= RESOLUTION``; the mesh is refined up to ``MAX_KNOTS`` knots to get there) and the optimum
   costs no more than every feasible feedback that was simulated (the linear one to convergence, the given one when
-  the cost still to come at its end is below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum above a
-  feasible cost is a discretization or convergence error, not an optimum;
+  the cost still to come at its end is below ``CERTIFICATE_RTOL / 10``), within ``CERTIFICATE_RTOL``: an optimum
+  above a feasible cost is a discretization or convergence error, not an optimum;
 - a feedback's closed loop runs until the cost still to come (``1/2 xa^T P xa`` at its last state) is negligible,
   its horizon doubled a few times; where that is not reached, its cost carries a note that it is truncated, it is
   no bound on the optimum and its ratio is not reported.
@@ -71,8 +71,8 @@ class CostComparison:
         ``{"J_linear" | "J_optimal" | "J_feedback": message}`` for the parts that failed or were not trusted.
     notes : dict
         ``{"ratios": reason}`` when the ratios are undefined, ``{"verified": reason}`` when the optimum is not
-        verified, ``{"J_feedback": reason}`` when the feedback's cost is truncated (its horizon leaves a tail that
-        is not negligible).
+        verified, ``{"J_feedback": reason}`` when the feedback's cost is truncated (the cost still to come at the end
+        of its loop is not negligible).
     """
 
     s0: np.ndarray = field(repr=False)
@@ -156,8 +156,8 @@ def _feedback_cost(problem, feedback: Callable, x0: np.ndarray, riccati, horizon
     ``FEEDBACK_HORIZON_DOUBLINGS`` times) while the cost still to come exceeds ``CERTIFICATE_RTOL / 10`` of the cost
     so far. The cost to come is estimated by the PRE's value function ``1/2 xa^T P(phase) xa`` at the last state:
     the linear optimal cost-to-go, which near the orbit approximates any stabilizing feedback's tail to leading
-    order. A continuation
-    that fails (the loop leaves the feedback's region or the coordinates' tube) keeps the cost so far, with the note.
+    order. A continuation that fails (the loop leaves the feedback's region or the coordinates' tube) keeps the cost
+    so far, with the note.
     """
     res = simulate_state_feedback(problem, feedback, x0, horizon)
     reason = None
