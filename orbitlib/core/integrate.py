@@ -25,6 +25,7 @@ __all__ = [
     "segment_transition_matrices",
     "gauss_transition_matrices",
     "transition_matrices",
+    "evaluate_many",
     "GAUSS_STAGES",
     "GAUSS_MAX_DIM",
     "integrate",
@@ -334,10 +335,30 @@ def _checked_nodes(period: float, segments: int, t_start: float, nodes) -> np.nd
     return nodes
 
 
+def evaluate_many(fn: ca.Function, times) -> np.ndarray:
+    """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        ``t -> rows x cols`` matrix.
+    times : float or array_like
+        The times.
+
+    Returns
+    -------
+    numpy.ndarray
+        The values, shape ``(len(times), rows, cols)``.
+    """
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    r, c = fn.size1_out(0), fn.size2_out(0)
+    out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c * N)
+    return out.reshape(r, times.size, c).transpose(1, 0, 2) if c > 1 else out.reshape(r, times.size).T[:, :, None]
+
+
 def _matrices_at(matrix: ca.Function, times: np.ndarray) -> np.ndarray:
-    """``matrix(t)`` at ``times`` by one mapped call: shape ``(len(times), d, d)``; IntegrationError if not finite."""
-    d = matrix.size1_out(0)
-    out = np.array(matrix.map(times.size)(ca.DM(times).T), dtype=float).reshape(d, times.size, d).transpose(1, 0, 2)
+    """:func:`evaluate_many` of a square ``matrix``, or IntegrationError if a value is not finite."""
+    out = evaluate_many(matrix, times)
     if not np.all(np.isfinite(out)):
         raise IntegrationError("the coefficient matrix is not finite at some time of the period; check the model there")
     return out

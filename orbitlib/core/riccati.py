@@ -26,8 +26,8 @@ from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError
                       RiccatiAccuracyError, UnitCircleMultiplierError)
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import (DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, segment_transition_matrices,
-                        transition_matrices)
+from .integrate import (DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, evaluate_many,
+                        segment_transition_matrices, transition_matrices)
 from .warp import PeriodWarp, WarpedInterpolant, rate_profile, rate_warp, segments_for_growth
 
 __all__ = [
@@ -37,29 +37,7 @@ __all__ = [
     "solve_periodic_riccati_backward",
     "riccati_residual",
     "relative_riccati_residual",
-    "evaluate_many",
 ]
-
-
-def evaluate_many(fn: ca.Function, times) -> np.ndarray:
-    """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
-
-    Parameters
-    ----------
-    fn : casadi.Function
-        ``t -> rows x cols`` matrix.
-    times : float or array_like
-        The times.
-
-    Returns
-    -------
-    numpy.ndarray
-        The values, shape ``(len(times), rows, cols)``.
-    """
-    times = np.atleast_1d(np.asarray(times, dtype=float))
-    r, c = fn.size1_out(0), fn.size2_out(0)
-    out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c * N)
-    return out.reshape(r, times.size, c).transpose(1, 0, 2) if c > 1 else out.reshape(r, times.size).T[:, :, None]
 
 
 def _as_time_function(value, name: str, error=InvalidSystemError) -> ca.Function:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import InvalidSystemError
 from .fourier import PeriodicInterpolant, uniform_nodes
+from .integrate import evaluate_many
 
 __all__ = ["PeriodWarp", "WarpedInterpolant", "rate_profile", "rate_warp", "segments_for_growth", "RATE_PEAK",
            "WIDTH_RATE", "WARP_WEIGHT", "SEGMENT_GROWTH", "MAX_KERNELS"]
@@ -75,8 +76,7 @@ def rate_profile(matrix: ca.Function, period: float, samples: int = 4096) -> tup
 
 
 def _rates(matrix: ca.Function, t: np.ndarray) -> np.ndarray:
-    d = matrix.size1_out(0)
-    M = np.array(matrix.map(t.size)(t[None, :]), dtype=float).reshape(d, t.size, d).transpose(1, 0, 2)
+    M = evaluate_many(matrix, t)
     bad = ~np.all(np.isfinite(M), axis=(1, 2))
     if bad.any():
         raise InvalidSystemError(f"the Hamiltonian matrix Ham(t) is not finite at t = {t[np.argmax(bad)]:.6g}: "
