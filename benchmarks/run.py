@@ -115,7 +115,7 @@ def bench_tables() -> dict:
     from orbitlib.tools import cache
     from orbitlib.control.collocation import collocation_solvers, initial_guesses, optimal_cost
     from orbitlib.control.shooting import cost_to_go_by_shooting
-    from orbitlib.paper.tables import TABLE_OCP, compute_table, initial_state, setup, table_inputs
+    from orbitlib.paper.tables import TABLE_OCP, compute_tables, initial_state, setup, table_inputs
 
     out = {}
     for table in ("t1", "t2"):
@@ -132,8 +132,7 @@ def bench_tables() -> dict:
     os.environ["ORBITLIB_CACHE"] = "off"
     cache.memory.cache_clear()
     t0 = time.perf_counter()
-    for table in ("t1", "t2"):
-        compute_table(table, progress=False)
+    compute_tables(("t1", "t2"), progress=False)
     out["both_tables_s"] = time.perf_counter() - t0
     # collocation vs shooting on the same row (Table 1 row 1)
     S = setup("t1").stated

@@ -17,6 +17,8 @@ different local optima.
 
 from __future__ import annotations
 
+import copy
+
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -305,14 +307,31 @@ class DirectCollocation:
         self._order = list(blocks)
         w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
         self._J_fn = ca.Function("J", [w], [J, term])
-        nlp = {"x": w, "f": J + term, "g": ca.vec(g)}
+        # the terminal cost's weight is a parameter (1, or 0 in :meth:`without_terminal_cost`): one NLP for both
+        weight = ca.MX.sym("terminal_weight")
+        self.terminal_weight = 0.0 if terminal is None else 1.0
+        nlp = {"x": w, "p": weight, "f": J + weight * term, "g": ca.vec(g)}
         # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the mapped
-        # functions are kept as calls, which keeps the NLP small
-        expand = f.n_instructions() + L.n_instructions() < 500
+        # functions are kept as calls, which keeps the NLP small. RK4 shooting is not expanded either: its nested
+        # steps make the expanded exact Hessian slow to build (E6, mass-spring: 1.5 s, against 0.2 s unexpanded, for
+        # solves of 0.02 s against 0.04 s)
+        expand = f.n_instructions() + L.n_instructions() < 500 and scheme != "piecewise-constant"
         self.solver = ca.nlpsol("ocp", "ipopt", nlp, _ipopt_options(expand, tol, max_iter))
         self._ng = int(np.prod(g.shape))
         self._sizes = {k: blocks[k].shape for k in self._order}
         self._lbx, self._ubx = _variable_bounds(plant, self._order, self._sizes)
+
+    def without_terminal_cost(self) -> "DirectCollocation":
+        """The same transcription without the terminal cost: the terminal weight set to 0 on the same NLP.
+
+        Returns
+        -------
+        DirectCollocation
+            A copy sharing the built NLP (no second build), solving the problem without ``1/2 xa^T P xa``.
+        """
+        plain = copy.copy(self)
+        plain.terminal, plain.terminal_weight = None, 0.0
+        return plain
 
     # -- helpers --------------------------------------------------------------------------------------------
     @property
@@ -409,7 +428,8 @@ class DirectCollocation:
         w0[:n] = s0
         t0 = time.perf_counter()
         with interruptible():  # Ctrl-C inside IPOPT ends the solve (IPOPT would report it as a failed status)
-            res = self.solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng), ubg=np.zeros(self._ng))
+            res = self.solver(x0=w0, p=self.terminal_weight, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng),
+                              ubg=np.zeros(self._ng))
         elapsed = time.perf_counter() - t0
         stats = self.solver.stats()
         status = str(stats.get("return_status", "unknown"))
@@ -425,6 +445,7 @@ class DirectCollocation:
         if U.shape[0] == self.knots - 1:
             U = np.vstack([U, U[-1:]])
         J, term = (float(v) for v in self._J_fn(w))
+        term *= self.terminal_weight
         return OCPSolution(self.knot_times, X, self.plant.to_x(X), U, J + term, term, status, success,
                            int(stats.get("iter_count", -1)), elapsed, self.scheme, self.knots, self.horizon, label, w)
 
@@ -585,16 +606,33 @@ class OCPSettings:
     guesses: tuple | None = None
 
 
-#: Built NLPs, keyed by the identity of (plant, riccati) and the settings; the objects are kept with them so that
-#: an id is not reused while its entry lives. Bounded: the oldest entries go first.
+#: Built NLPs, keyed by the identity of the plant (and of the PRE solution where it gives the terminal cost) and the
+#: transcription's settings; the objects are kept with them so that an id is not reused while its entry lives.
+#: Bounded: the oldest entries go first.
 _SOLVERS: OrderedDict = OrderedDict()
-_SOLVER_CACHE_SIZE = 32
+_SOLVER_CACHE_SIZE = 48
+
+
+def _transcription(plant: Plant, terminal, scheme: str, knots: int, horizon: float, tol: float,
+                   max_iter: int) -> DirectCollocation:
+    """One cached :class:`DirectCollocation` (built once per process and configuration)."""
+    key = (id(plant), id(terminal), scheme, knots, horizon, tol, max_iter)
+    if key in _SOLVERS:
+        _SOLVERS.move_to_end(key)
+        return _SOLVERS[key][2]
+    ocp = DirectCollocation(plant, scheme=scheme, knots=knots, horizon=horizon, terminal=terminal, tol=tol,
+                            max_iter=max_iter)
+    _SOLVERS[key] = (plant, terminal, ocp)
+    while len(_SOLVERS) > _SOLVER_CACHE_SIZE:
+        _SOLVERS.popitem(last=False)
+    return ocp
 
 
 def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettings()) -> tuple:
     """The (cached) :class:`DirectCollocation` of ``settings`` and its screen (or ``None``): the one place that builds them.
 
-    Building an NLP takes longer than most solves, so each configuration is built once per process.
+    Building an NLP takes longer than most solves, so each transcription is built once per process (settings
+    that differ only in the multi-start share their NLPs).
 
     Parameters
     ----------
@@ -615,22 +653,12 @@ def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettin
     ValueError
         An unknown scheme or fewer than 3 knots in ``settings``.
     """
-    key = (id(plant), id(riccati), settings)
-    if key in _SOLVERS:
-        _SOLVERS.move_to_end(key)
-        return _SOLVERS[key][2]
-    terminal = riccati if settings.terminal_cost else None
-    ocp = DirectCollocation(plant, scheme=settings.scheme, knots=settings.knots, horizon=settings.horizon,
-                            terminal=terminal, tol=settings.tol, max_iter=settings.max_iter)
-    screen = None
-    if settings.screen_scheme is not None:
-        screen = DirectCollocation(plant, scheme=settings.screen_scheme, knots=settings.knots,
-                                   horizon=settings.horizon, terminal=terminal, tol=settings.tol,
-                                   max_iter=settings.screen_max_iter)
-    _SOLVERS[key] = (plant, riccati, (ocp, screen))
-    while len(_SOLVERS) > _SOLVER_CACHE_SIZE:
-        _SOLVERS.popitem(last=False)
-    return ocp, screen
+    def built(scheme, max_iter):  # with a PRE solution, the problem without the terminal cost shares its NLP
+        ocp = _transcription(plant, riccati, scheme, settings.knots, settings.horizon, settings.tol, max_iter)
+        return ocp if settings.terminal_cost or riccati is None else ocp.without_terminal_cost()
+
+    screen = None if settings.screen_scheme is None else built(settings.screen_scheme, settings.screen_max_iter)
+    return built(settings.scheme, settings.max_iter), screen
 
 
 def optimal_cost(plant: Plant, riccati, s0, settings: OCPSettings = OCPSettings()) -> MultiStartResult:

@@ -184,7 +184,7 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
     h = horizon / K
     x_init = np.asarray(x_init, dtype=float).reshape(-1)
     q, Jv, ode = _cost_augmented_ode(ham)
-    seg = _segment_flow(q, Jv, ode, n, h, rtol)
+    seg = _segment_flow(q, Jv, ode, n, h, rtol, K)
     term_fn = _terminal_functions(riccati, n)
     w = _initial_unknowns(ham, riccati, x_init, guess, term_fn, n, K, h)
     residual = partial(_shooting_residual, seg=seg, term_fn=term_fn, x_init=x_init, n=n, K=K)
@@ -202,7 +202,7 @@ def cost_to_go_by_shooting(ham: HamiltonianSystem, riccati, x_init, *, horizon: 
     ts, qs, cost = _dense_trajectory(q, Jv, ode, Qn, h, rtol, samples_per_segment)
     term = float(term_fn(Qn[K, :n])[0])
     uu = np.array(ham.ubar_fn.map(len(qs))(qs.T), dtype=float).T
-    H = np.array([ham.H(v) for v in qs])
+    H = np.array(ham.H_fn.map(len(qs))(qs.T), dtype=float).reshape(-1)
     return ShootingSolution(np.array(ts), qs[:, :n], qs[:, n:], uu, cost + term, term, res, it, float(horizon),
                             float(np.max(np.abs(H - H[0]))))
 
@@ -220,12 +220,18 @@ def _cost_augmented_ode(ham: HamiltonianSystem):
     return q, Jv, ode
 
 
-def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float) -> ca.Function:
-    """``q -> (q(h), dq(h)/dq, cost over h)``: one shooting segment of the Hamiltonian flow (CVODES)."""
-    integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol)
+def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float, K: int) -> ca.Function:
+    """``(q_0..q_{K-1}) -> (q_k(h), dq_k(h)/dq_k)`` side by side: the ``K`` shooting segments as one mapped call.
+
+    CVODES' Adams method: the Hamiltonian flow is not stiff, and at the certificate's ``rtol = 1e-11`` it is about
+    three times faster than BDF and no less accurate (measured on Table 2 against ``rtol = 1e-13``).
+    """
+    integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol,
+                              method="adams")
     qm = ca.MX.sym("q", 2 * n)
     out = integ(x0=ca.vertcat(qm, 0))["xf"]
-    return ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm), out[2 * n]])
+    one = ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm)])
+    return one.map(K)
 
 
 def _terminal_functions(riccati, n: int) -> ca.Function:
@@ -265,20 +271,22 @@ def _shooting_residual(w: np.ndarray, *, seg: ca.Function, term_fn: ca.Function,
                        n: int, K: int) -> tuple[np.ndarray, np.ndarray]:
     """Residual and Jacobian of the shooting equations: continuity at the nodes, ``p(T) = dV_lin/dx (x(T))``."""
     Qn = _unpack_nodes(w, x_init, n, K)
-    m = 2 * n * K + n
+    d = 2 * n
+    m = d * K + n
+    ends, jac = (np.array(v, dtype=float) for v in seg(Qn[:K].T))  # (d, K) and (d, d K): all segments in one call
+    dq = jac.reshape(d, K, d).transpose(1, 0, 2)
     r = np.empty(m)
+    r[:d * K] = (ends.T - Qn[1:]).reshape(-1)
     Jac = np.zeros((m, w.size))
     for k in range(K):
-        qn, dq, _ = (np.array(v, dtype=float) for v in seg(Qn[k]))
-        r[2 * n * k:2 * n * (k + 1)] = qn.reshape(-1) - Qn[k + 1]
-        rows = slice(2 * n * k, 2 * n * (k + 1))
+        rows = slice(d * k, d * (k + 1))
         if k == 0:
-            Jac[rows, :n] = dq[:, n:]
+            Jac[rows, :n] = dq[0][:, n:]
         else:
-            c0 = n + 2 * n * (k - 1)
-            Jac[rows, c0:c0 + 2 * n] = dq
-        c1 = n + 2 * n * k
-        Jac[rows, c1:c1 + 2 * n] -= np.eye(2 * n)
+            c0 = n + d * (k - 1)
+            Jac[rows, c0:c0 + d] = dq[k]
+        c1 = n + d * k
+        Jac[rows, c1:c1 + d] -= np.eye(d)
     _, gV, HV = term_fn(Qn[K, :n])
     r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
     cK = n + 2 * n * (K - 1)
@@ -292,7 +300,7 @@ def _dense_trajectory(q, Jv, ode, Qn: np.ndarray, h: float, rtol: float, samples
     K, n = Qn.shape[0] - 1, Qn.shape[1] // 2
     ts, qs, cost = [0.0], [Qn[0]], 0.0
     dense = cvodes_integrator("dense", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
-                              np.linspace(0, h, samples_per_segment + 1)[1:], rtol=rtol)
+                              np.linspace(0, h, samples_per_segment + 1)[1:], rtol=rtol, method="adams")
     for k in range(K):
         outk = np.array(dense(x0=np.r_[Qn[k], 0.0])["xf"], dtype=float)
         ts += list(k * h + np.linspace(0, h, samples_per_segment + 1)[1:])

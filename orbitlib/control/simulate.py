@@ -160,22 +160,22 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         u_fn = ca.Function("u", [s], [u])
         uu = np.array(u_fn.map(len(t))(traj[:, :n].T), dtype=float).T
     else:
-        steps = int(round(horizon / sample_time))
+        steps = max(1, int(round(horizon / sample_time)))
         up = ca.SX.sym("u", m)
         ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
         integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time, rtol=rtol)
         u_fn = ca.Function("u", [s], [feedback(s)])
-        traj = np.empty((steps + 1, n + 1))
-        traj[0] = np.r_[s0, 0.0]
-        uu = np.empty((steps + 1, m))
+        y = ca.MX.sym("y", n + 1)
+        u_k = u_fn(y[:n])
+        # one hold interval (the input computed at its start, then held), all of them in one call
+        run = ca.Function("zoh_step", [y], [integ(x0=y, p=u_k)["xf"], u_k]).mapaccum("zoh_run", steps)
         try:
             with interruptible():
-                for k in range(steps):
-                    uu[k] = np.array(u_fn(traj[k, :n]), dtype=float).reshape(-1)
-                    traj[k + 1] = checked(integ(x0=traj[k], p=uu[k])["xf"], "sampled-data closed loop").reshape(-1)
+                ys, us = run(np.r_[s0, 0.0])
         except RuntimeError as exc:
-            raise IntegrationError(f"sampled-data closed loop failed at t = {k * sample_time:.3g}: "
-                                   f"{failure_reason(exc)}") from exc
+            raise IntegrationError(f"sampled-data closed loop failed: {failure_reason(exc)}") from exc
+        traj = np.vstack([np.r_[s0, 0.0], checked(ys, "sampled-data closed loop").T])
+        uu = np.vstack([np.array(us, dtype=float).T, np.zeros((1, m))])
         uu[-1] = uu[-2]
         t = np.arange(steps + 1) * sample_time
     X = plant.to_x(traj[:, :n])

@@ -14,7 +14,8 @@ import numpy as np
 
 from ..errors import InvalidSystemError
 
-__all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions", "compile_state_functions"]
+__all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions", "compile_state_functions",
+           "numeric_caller"]
 
 
 def as_column(value, rows: int, what: str) -> ca.SX:
@@ -188,3 +189,41 @@ def compile_state_functions(n: int, builders: dict, advice: str) -> tuple:
     for fn, label in zip(fns, builders):
         check_not_nan_everywhere(fn, label)
     return fns
+
+
+def numeric_caller(fn: ca.Function):
+    """``v -> fn(v)`` on numpy vectors through a preallocated CasADi buffer: for many calls of a small function.
+
+    A plain call converts its argument to a ``DM`` and its result back (about 25 us); the buffer avoids both (about
+    2 us), which matters in the Python loops of an explicit integrator such as :func:`orbitlib.paper.ode45.ode45`.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One dense input and one dense output.
+
+    Returns
+    -------
+    callable
+        ``v -> numpy.ndarray``: ``fn`` at the vector ``v`` (``fn.nnz_in(0)`` entries), as a new flat array.
+
+    Raises
+    ------
+    ValueError
+        ``fn`` does not have exactly one dense input and one dense output.
+    """
+    if fn.n_in() != 1 or fn.n_out() != 1 or not (fn.sparsity_in(0).is_dense() and fn.sparsity_out(0).is_dense()):
+        raise ValueError(f"numeric_caller needs one dense input and one dense output, {fn.name()} has "
+                         f"{fn.n_in()} inputs and {fn.n_out()} outputs")
+    arg, res = np.zeros(fn.nnz_in(0)), np.zeros(fn.nnz_out(0))
+    buffer, trigger = fn.buffer()
+    buffer.set_arg(0, memoryview(arg))
+    buffer.set_res(0, memoryview(res))
+
+    def call(v):
+        arg[:] = v
+        trigger()
+        return res.copy()
+
+    call.buffer, call.function = buffer, fn  # both must live as long as the caller
+    return call

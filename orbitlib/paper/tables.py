@@ -39,6 +39,7 @@ import numpy as np
 from ..control.certificate import HorizonCertificate, certified_optimum
 from ..control.collocation import OCPSettings, collocation_solvers, optimal_cost
 from ..control.simulate import converged_feedback_cost, simulate_feedback
+from ..core.expressions import numeric_caller
 from ..core.hamiltonian import hamiltonian_system
 from ..core.linearization import linearize
 from ..core.riccati import solve_periodic_riccati
@@ -51,7 +52,7 @@ __all__ = ["TABLES", "SETTINGS", "TABLE_OCP", "TABLE_OCP_10S", "TABLE1_SAMPLED_O
            "TableSetup", "SampledData", "Ode45Cost", "table_inputs",
            "setup", "initial_state", "exact_circle_state", "ode45_closed_loop", "ode45_linear_cost",
            "ode45_rounding_range", "SettingResult", "TableRow", "solve_row",
-           "compute_table", "write_tables"]
+           "compute_table", "compute_tables", "write_tables"]
 
 #: table id -> (file name, caption)
 TABLES = {
@@ -108,8 +109,13 @@ def table_inputs(table: str) -> list[TableInput]:
 
 
 #: The optimal control problem of the tables ("direct collocation with 1000 knot points over 10 s", Section 6.1)
-#: with Hermite-Simpson, the PRE terminal cost (the infinite-horizon approximation) and a trapezoidal screen.
-TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0)
+#: with Hermite-Simpson, the PRE terminal cost (the infinite-horizon approximation) and a trapezoidal screen of at
+#: most 50 IPOPT iterations per start. Measured over the 320 screened starts of both tables with 100 iterations:
+#: every local optimum is reached by some start within 23 iterations, the successful starts take at most 46 but two
+#: (89 and 91, reaching optima that other starts reach too), and 27 starts fail, at 0.5 s each (at 500 iterations
+#: all but one still fail). With 50, Table 2 takes 17 % less time and one start fewer converges in two rows: E7 row 1
+#: is then reached by one start only, so its multi-start is not ``verified`` (its optimum is certified by shooting).
+TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, screen_max_iter=50)
 #: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.
 TABLE_OCP_10S = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, terminal_cost=False, screen_scheme=None)
 #: The optimal control problem of E6, with inputs held constant on the 1000 knots (999 intervals of 10/999 s), the dynamics and the cost integrated by
@@ -421,10 +427,11 @@ def ode45_closed_loop(S: TableSetting, xa0) -> tuple:
         If ``ode45``'s step size falls below its ``hmin``.
     """
     fn = _closed_loop_fn(S)
-    rhs = lambda t, y: np.array(fn(np.r_[t, y])[0], dtype=float).reshape(-1)  # noqa: E731
+    xdot = numeric_caller(fn.slice("closed_loop_rhs", [0], [0]))
+    rhs = lambda t, y: xdot(np.r_[t, y])  # noqa: E731
     res = ode45(rhs, [0.0, S.linear_ode45.horizon], np.asarray(xa0, dtype=float), S.linear_ode45.options)
-    out = [fn(np.r_[t, y]) for t, y in zip(res.t, res.y)]
-    return res, np.array([float(o[1]) for o in out]), np.array([float(o[2]) for o in out])
+    _, running, u = fn.map(res.t.size)(np.column_stack([res.t, res.y]).T)  # all output points in one call
+    return res, np.array(running, dtype=float).reshape(-1), np.array(u, dtype=float).reshape(-1)
 
 
 def ode45_linear_cost(S: TableSetting, xa0) -> tuple[float, int]:
@@ -618,19 +625,57 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
     dict
         ``{"stated": pandas.DataFrame, "reproducing": pandas.DataFrame}`` indexed by row.
     """
+    return compute_tables((table,), n_jobs=n_jobs, backend=backend, scheduler=scheduler, progress=progress)[table]
+
+
+def compute_tables(tables=tuple(TABLES), *, n_jobs: int = 2, backend: str | None = None,
+                   scheduler: str | None = None, progress: bool = True) -> dict:
+    """The rows of several tables by one pool of workers: ``{table: {"stated": DataFrame, "reproducing": DataFrame}}``.
+
+    One pool for all rows saves a second start of the workers and the wait for the slowest row of the first table;
+    Table 2's rows, several times longer than Table 1's, are handed out first.
+
+    Parameters
+    ----------
+    tables : sequence of str, optional
+        Keys of :data:`TABLES` (default both).
+    n_jobs : int, optional
+        Worker processes.
+    backend, scheduler : str, optional
+        A process-based joblib backend or a dask scheduler (:func:`orbitlib.tools.parallel.parallel_map`).
+    progress : bool, optional
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        For each table, ``{"stated": pandas.DataFrame, "reproducing": pandas.DataFrame}`` indexed by row.
+
+    Raises
+    ------
+    InvalidSettingsError
+        An unknown table.
+    """
     import pandas as pd
 
     from ..tools.parallel import parallel_map
 
-    rows = [i.row for i in table_inputs(table)]
+    tables = tuple(tables)
+    for table in tables:
+        if table not in TABLES:
+            raise InvalidSettingsError(f"unknown table {table!r}: one of {sorted(TABLES)}")
+    order = sorted(tables, key=lambda t: t != "t2")  # the long rows first
+    tasks = [(table, i.row) for table in order for i in table_inputs(table)]
     version = code_version(__name__)
-    results = parallel_map(solve_row, [(table, r) for r in rows], n_jobs=n_jobs, backend=backend, scheduler=scheduler,
-                           desc=TABLES[table][1], progress=progress,
+    desc = TABLES[tables[0]][1] if len(tables) == 1 else "the paper's tables"
+    results = parallel_map(solve_row, tasks, n_jobs=n_jobs, backend=backend, scheduler=scheduler, desc=desc,
+                           progress=progress,
                            in_process=lambda t, r: is_cached(_solve_row, t, r, version))  # stored rows load here
     out = {}
-    for key in ("stated", "reproducing"):
-        out[key] = pd.DataFrame([dict(r.setting(key).as_dict(), row=r.row, a=r.a, b=r.b)
-                                 for r in results]).set_index("row")
+    for table in tables:
+        rows = [res for (t, _), res in zip(tasks, results) if t == table]
+        out[table] = {key: pd.DataFrame([dict(r.setting(key).as_dict(), row=r.row, a=r.a, b=r.b)
+                                         for r in rows]).set_index("row") for key in ("stated", "reproducing")}
     return out
 
 
@@ -668,7 +713,7 @@ def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> li
     out_dir : path-like
         The folder (created if missing).
     n_jobs : int, optional
-        Worker processes (:func:`compute_table`).
+        Worker processes (:func:`compute_tables`).
     progress : bool, optional
         Show a progress bar.
 
@@ -683,8 +728,9 @@ def write_tables(out_dir: Path, *, n_jobs: int = 2, progress: bool = True) -> li
     out_dir.mkdir(parents=True, exist_ok=True)
     reg = {r.id: r for r in load_registry()}
     paths = []
+    computed = compute_tables(tuple(TABLES), n_jobs=n_jobs, progress=progress)
     for table, (fname, _caption) in TABLES.items():
-        frames = compute_table(table, n_jobs=n_jobs, progress=progress)
+        frames = computed[table]
         path = out_dir / fname
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)

@@ -107,3 +107,48 @@ def test_adjoint_guess_recovers_the_costate_of_a_pontryagin_solution(ms):
         adjoint_guess(ham, ric, shoot.t[::-1], shoot.x, shoot.u)
     with pytest.raises(InvalidSettingsError, match="shapes"):
         adjoint_guess(ham, ric, shoot.t, shoot.x[:, :1], shoot.u)
+
+
+def test_zero_order_hold_equals_a_step_by_step_reference(ms):
+    """The held inputs of the sampled-data loop, all intervals in one mapped CasADi call, against a Python loop over the
+    intervals with scipy's DOP853 (a different integrator): states and cost to 1e-9."""
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    from orbitlib.control.simulate import simulate_feedback
+
+    plant, _, ric = ms
+    s = ca.SX.sym("s", plant.n)
+    u_sym = ca.SX.sym("u", plant.m)
+    law = lambda v: plant.feedback_expr(v, ric)  # noqa: E731
+    u_fn = ca.Function("u", [s], [law(s)])
+    rhs = ca.Function("rhs", [s, u_sym], [ca.vertcat(plant.rhs_fn(s, u_sym), plant.stage_cost_expr(s, u_sym))])
+    z0, dt, steps = np.array([0.0, 0.5]), 0.1, 30
+    res = simulate_feedback(plant, law, z0, steps * dt, sample_time=dt, rtol=1e-12)
+    y = np.r_[z0, 0.0]
+    for k in range(steps):
+        uk = np.array(u_fn(y[:2]), dtype=float).reshape(-1)
+        assert np.allclose(res.u[k], uk, rtol=1e-9, atol=1e-12)
+        y = solve_ivp(lambda t, v: np.array(rhs(v[:2], uk), dtype=float).reshape(-1), (0.0, dt), y, method="DOP853",
+                      rtol=1e-12, atol=1e-14).y[:, -1]
+        assert np.max(np.abs(res.s[k + 1] - y[:2])) < 1e-9, (k, res.s[k + 1] - y[:2])
+    assert res.cost == pytest.approx(y[2], rel=1e-9)
+    assert res.u.shape == (steps + 1, plant.m) and np.array_equal(res.u[-1], res.u[-2])
+
+
+def test_the_problem_without_terminal_cost_shares_the_nlp_of_the_one_with_it(ms):
+    """The plain problem is the terminal problem's NLP with the weight 0: no second build, the same optimum as an NLP
+    built without the terminal cost."""
+    from orbitlib.control.collocation import OCPSettings, collocation_solvers
+
+    plant, _, ric = ms
+    z0 = np.array([0.0, 0.5])
+    with_terminal, _ = collocation_solvers(plant, ric, OCPSettings(knots=80, horizon=2.0, screen_scheme=None))
+    plain, _ = collocation_solvers(plant, ric, OCPSettings(knots=80, horizon=2.0, screen_scheme=None,
+                                                           terminal_cost=False))
+    assert plain.solver is with_terminal.solver and plain.terminal is None and with_terminal.terminal is ric
+    built_plain = DirectCollocation(plant, scheme="hermite-simpson", knots=80, horizon=2.0)
+    a, b = plain.solve(z0), built_plain.solve(z0)
+    assert a.terminal_cost == 0.0 and a.cost == pytest.approx(b.cost, rel=1e-9)
+    c = with_terminal.solve(z0)
+    assert c.terminal_cost > 0.01 * c.cost and c.cost > a.cost  # the weight is still 1 on the original

@@ -174,3 +174,10 @@ def test_parallel_map_runs_the_in_process_arguments_here_and_the_rest_in_workers
     pids = parallel_map(os.getpid, [(), (), ()], n_jobs=2, progress=False, in_process=lambda: next(flags))
     assert pids[0] == pids[2] == os.getpid() and pids[1] != os.getpid()
     assert parallel_map(os.getpid, [(), ()], n_jobs=2, progress=False, in_process=lambda: True) == [os.getpid()] * 2
+
+
+def test_an_unknown_table_is_a_typed_error_before_any_work():
+    from orbitlib.paper.tables import compute_tables
+
+    with pytest.raises(InvalidSettingsError, match="unknown table 't3'"):
+        compute_tables(("t1", "t3"), progress=False)

@@ -1,0 +1,24 @@
+"""CasADi helpers of the core layer: the buffered numeric caller."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from orbitlib.core.expressions import numeric_caller
+
+
+def test_the_buffered_caller_equals_a_plain_call_and_returns_fresh_arrays():
+    x = ca.SX.sym("x", 3)
+    fn = ca.Function("f", [x], [ca.vertcat(ca.sin(x[0]) * x[1], x[2] ** 2 - x[0])])
+    call = numeric_caller(fn)
+    rng = np.random.default_rng(0)
+    values = [rng.normal(size=3) for _ in range(5)]
+    outs = [call(v) for v in values]
+    for v, out in zip(values, outs):  # earlier results are not overwritten by later calls
+        assert np.array_equal(out, np.array(fn(v), dtype=float).reshape(-1))
+
+
+def test_the_buffered_caller_refuses_functions_of_several_inputs():
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    with pytest.raises(ValueError, match="one dense input and one dense output"):
+        numeric_caller(ca.Function("f", [x, y], [x * y]))
