@@ -9,6 +9,8 @@ They sit below :mod:`orbitlib.core.system` (eq. (1) [controlSys]) and are used b
 
 from __future__ import annotations
 
+import threading
+
 import casadi as ca
 import numpy as np
 
@@ -220,10 +222,13 @@ def numeric_caller(fn: ca.Function):
     buffer.set_arg(0, memoryview(arg))
     buffer.set_res(0, memoryview(res))
 
+    lock = threading.Lock()  # one buffer: calls from several threads take turns
+
     def call(v):
-        arg[:] = v
-        trigger()
-        return res.copy()
+        with lock:
+            arg[:] = v
+            trigger()
+            return res.copy()
 
     call.buffer, call.function = buffer, fn  # both must live as long as the caller
     return call

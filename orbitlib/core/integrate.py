@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import IntegrationError
 from ..tools.interrupt import interruptible
+from .expressions import numeric_caller
 
 __all__ = [
     "DEFAULT_RTOL",
@@ -335,8 +336,32 @@ def _checked_nodes(period: float, segments: int, t_start: float, nodes) -> np.nd
     return nodes
 
 
+#: Mapped evaluations of :func:`evaluate_many`, keyed by the function's identity and the number of times (the
+#: function is kept with its entry so that its id is not reused); bounded, the oldest go first.
+_MAPPED: dict = {}
+_MAPPED_SIZE = 64
+
+
+def _mapped_caller(fn: ca.Function, count: int):
+    """``fn.map(count)`` evaluated through a preallocated buffer (:func:`~orbitlib.core.expressions.numeric_caller`)."""
+    key = (id(fn), count)
+    hit = _MAPPED.get(key)
+    if hit is None:
+        if len(_MAPPED) >= _MAPPED_SIZE:
+            _MAPPED.pop(next(iter(_MAPPED)))
+        dense = fn
+        if not fn.sparsity_out(0).is_dense():  # the buffer holds every entry, structural zeros included
+            t = ca.MX.sym("t")
+            dense = ca.Function(f"{fn.name()}_dense", [t], [ca.densify(fn(t))])
+        hit = _MAPPED[key] = (fn, numeric_caller(dense.map(count)))
+    return hit[1]
+
+
 def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
+
+    One mapped call through a buffer (about 20 us for a small matrix at 65 times, against 300 us for building the
+    map and converting its ``DM``); the mapped function is kept for the next call with as many times.
 
     Parameters
     ----------
@@ -350,10 +375,10 @@ def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     numpy.ndarray
         The values, shape ``(len(times), rows, cols)``.
     """
-    times = np.atleast_1d(np.asarray(times, dtype=float))
+    times = np.atleast_1d(np.asarray(times, dtype=float)).reshape(-1)
     r, c = fn.size1_out(0), fn.size2_out(0)
-    out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c * N)
-    return out.reshape(r, times.size, c).transpose(1, 0, 2) if c > 1 else out.reshape(r, times.size).T[:, :, None]
+    flat = _mapped_caller(fn, times.size)(times)  # the r x (c N) output, column by column
+    return flat.reshape(times.size, c, r).transpose(0, 2, 1)
 
 
 def _matrices_at(matrix: ca.Function, times: np.ndarray) -> np.ndarray:

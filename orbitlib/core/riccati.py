@@ -17,13 +17,14 @@ over many periods until it is periodic), kept as a baseline for benchmarks and t
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
 
 from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError, OrbitlibError,
                       RiccatiAccuracyError, UnitCircleMultiplierError)
+from .expressions import numeric_caller
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import (DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, evaluate_many,
@@ -437,23 +438,54 @@ class PeriodicRiccatiSolution:
         return float(tr.min()), float(tr.max()), float(np.trace(self.interpolant.mean()))
 
 
+#: Up to this ``k`` a sweep step solves ``X`` symbolically (an SX expression of a few hundred operations; LAPACK's
+#: call overhead dominates there); beyond it by LAPACK's LU.
+_SYMBOLIC_SOLVE_DIM = 4
+
+
+@lru_cache(maxsize=32)
+def _sweep_function(k: int, N: int):
+    """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``): ``k x k`` steps.
+
+    Its one input is ``P(T)`` and the ``N`` pulled-back graphs' halves ``top_j, bottom_j`` (``2k x k`` each, last
+    segment first), flattened; its output the symmetrized ``P`` and the raw ``Y X^{-1}`` after each step, flattened.
+    """
+    small = k <= _SYMBOLIC_SOLVE_DIM  # a symbolic solve (SX) for small k, LAPACK's LU for larger ones
+    sym = ca.SX.sym if small else ca.MX.sym
+    P, top, bottom = sym("P", k, k), sym("top", 2 * k, k), sym("bottom", 2 * k, k)
+    XY = top + ca.mtimes(bottom, P)
+    raw = (ca.solve(XY[:k, :].T, XY[k:, :].T) if small else ca.solve(XY[:k, :].T, XY[k:, :].T, "lapacklu")).T
+    step = ca.Function("sweep_step", [P, top, bottom], [0.5 * (raw + raw.T), raw])
+    run = step.mapaccum("sweep", N)
+    v = ca.MX.sym("v", k * k + 4 * k * k * N)
+    tops = ca.reshape(v[k * k:k * k + 2 * k * k * N], 2 * k, k * N)
+    bottoms = ca.reshape(v[k * k + 2 * k * k * N:], 2 * k, k * N)
+    sym, raws = run(ca.reshape(v[:k * k], k, k), tops, bottoms)
+    return numeric_caller(ca.Function("sweep_flat", [v], [ca.vertcat(ca.vec(sym), ca.vec(raws))]))
+
+
 def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float]:
     """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry.
 
     Each step pulls the graph ``[I; P]`` back by ``Phi_j^{-1}`` (all inverses in one batched call: the segments'
     growth is bounded on average by :func:`~orbitlib.core.warp.segments_for_growth`, and an explicit inverse was as
-    accurate as a solve up to condition numbers of 3e10) and reads ``P = Y X^{-1}`` off it."""
+    accurate as a solve up to condition numbers of 3e10) and reads ``P = Y X^{-1}`` off it; the ``N`` sequential
+    steps run as one compiled loop (:func:`_sweep_function`)."""
     N = tm.count
     k = P_end.shape[0]
-    inv = np.linalg.inv(tm.segments)
-    top, bottom = inv[:, :, :k], inv[:, :, k:]  # [X; Y] = inv[:, :, :k] + inv[:, :, k:] @ P
+    inv = np.linalg.inv(tm.segments)[::-1]  # the last segment first
+    # column-major blocks side by side, as CasADi holds the horizontally stacked 2k x k inputs
+    tops = inv[:, :, :k].transpose(0, 2, 1).reshape(-1)
+    bottoms = inv[:, :, k:].transpose(0, 2, 1).reshape(-1)
+    flat = _sweep_function(k, N)(np.concatenate([P_end.T.reshape(-1), tops, bottoms]))
+    if not np.all(np.isfinite(flat)):
+        raise RiccatiAccuracyError("the backward sweep of the periodic Riccati equation met a singular X (the pulled-back "
+                                   "graph [I; P] is not a graph over xa at some node); check the hypotheses with "
+                                   "check_hypotheses(), or raise the segments")
+    seq = flat.reshape(2, N, k, k).transpose(0, 1, 3, 2)[:, ::-1]  # back to node order 0..N-1
     out = np.empty((N + 1, k, k))
-    raw = np.empty((N, k, k))
-    out[N] = P_end
-    for j in range(N - 1, -1, -1):
-        XY = top[j] + bottom[j] @ out[j + 1]
-        raw[j] = P = np.linalg.solve(XY[:k].T, XY[k:].T).T  # Y X^{-1}
-        out[j] = 0.5 * (P + P.T)
+    out[:N], out[N] = seq[0], P_end
+    raw = seq[1]
     scale = np.maximum(1.0, np.max(np.abs(raw), axis=(1, 2)))
     asym = float(np.max(np.max(np.abs(raw - np.swapaxes(raw, 1, 2)), axis=(1, 2)) / scale))
     return out, asym

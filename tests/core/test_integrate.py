@@ -131,3 +131,18 @@ def test_a_segment_the_step_budget_cannot_resolve_is_refused_and_a_profile_sizes
     profile = (np.linspace(0.0, 2.0, 64, endpoint=False), np.full(64, 300.0))
     with pytest.raises(IntegrationError, match="need more than max_steps"):
         gauss_transition_matrices(fn, 2.0, 1, max_steps=64, profile=profile)
+
+
+def test_evaluate_many_equals_single_calls_for_dense_and_sparse_outputs_and_any_count():
+    """The buffered, cached mapped call against one plain call per time; a structurally sparse output (a diagonal)
+    gives its zeros too, and a second count or a second function does not reuse the first one's buffer."""
+    from orbitlib.core.integrate import evaluate_many
+
+    t = ca.SX.sym("t")
+    dense = ca.Function("dense", [t], [ca.vertcat(ca.horzcat(ca.sin(t), t ** 2, 1.0), ca.horzcat(ca.cos(t), -t, t))])
+    sparse = ca.Function("sparse", [t], [ca.diag(ca.vertcat(ca.exp(t), 2 * t))])
+    for fn in (dense, sparse, dense):
+        for times in (np.linspace(0.0, 1.0, 7), np.array([0.3, 2.0]), np.linspace(0.0, 1.0, 7)):
+            got = evaluate_many(fn, times)
+            ref = np.array([np.array(ca.densify(fn(v)), dtype=float) for v in times])
+            assert got.shape == ref.shape and np.array_equal(got, ref)

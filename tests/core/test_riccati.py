@@ -133,3 +133,47 @@ def test_normalised_convention_keeps_P_and_the_multipliers(ms_lin):
     for s in np.linspace(0, 1, 7):
         assert np.allclose(P1(s), P(2 * np.pi * s), atol=1e-9)
     assert np.allclose(P1.multipliers.unstable, P.multipliers.unstable, rtol=1e-8)
+
+
+def _numpy_sweep(segments, P_end):
+    """The backward sweep written as the plain loop: pull [I; P] back by each inverse, P = Y X^{-1}, symmetrize."""
+    k = P_end.shape[0]
+    P, out = P_end, [P_end]
+    for Phi in segments[::-1]:
+        XY = np.linalg.solve(Phi, np.vstack([np.eye(k), P]))
+        P = np.linalg.solve(XY[:k].T, XY[k:].T).T
+        P = 0.5 * (P + P.T)
+        out.append(P)
+    return np.array(out[::-1])
+
+
+@pytest.mark.parametrize("k", [1, 2, 5])  # a symbolic solve up to k = 4, LAPACK's LU beyond
+def test_the_compiled_backward_sweep_equals_the_plain_loop(k):
+    """Hamiltonian-like segments (exponentials of small random Hamiltonian matrices) and a symmetric end value."""
+    from orbitlib.core.integrate import TransitionMatrices
+    from orbitlib.core.riccati import _sweep
+
+    rng = np.random.default_rng(k)
+    N = 9
+    J = np.block([[np.zeros((k, k)), np.eye(k)], [-np.eye(k), np.zeros((k, k))]])
+    segs = []
+    for _ in range(N):
+        S = rng.normal(size=(2 * k, 2 * k))
+        segs.append(sla.expm(0.2 * J @ (S + S.T)))
+    tm = TransitionMatrices(np.linspace(0.0, 1.0, N + 1), np.array(segs))
+    P_end = np.eye(k) + 0.1 * np.ones((k, k))
+    P, asym = _sweep(tm, P_end)
+    ref = _numpy_sweep(tm.segments, P_end)
+    assert P.shape == (N + 1, k, k) and np.max(np.abs(P - ref)) < 1e-12 * np.max(np.abs(ref))
+    assert asym < 1e-12  # the flow of a Hamiltonian matrix keeps [I; P] Lagrangian: P stays symmetric
+
+
+def test_a_singular_graph_in_the_sweep_is_a_typed_error():
+    from orbitlib.core.integrate import TransitionMatrices
+    from orbitlib.core.riccati import _sweep
+    from orbitlib.errors import RiccatiAccuracyError
+
+    swap = np.array([[0.0, 1.0], [1.0, 0.0]])  # maps [1; 0] to [0; 1]: X = 0 after one step back
+    tm = TransitionMatrices(np.array([0.0, 1.0]), swap[None])
+    with pytest.raises(RiccatiAccuracyError, match="singular X"):
+        _sweep(tm, np.zeros((1, 1)))
