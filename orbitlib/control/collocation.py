@@ -278,6 +278,12 @@ class DirectCollocation:
     rk4_substeps : int, optional
         RK4 steps per interval of the ``'piecewise-constant'`` scheme.
 
+    Attributes
+    ----------
+    terminal_weight : float
+        The weight of the terminal cost in the objective, an NLP parameter: 1 with ``terminal``, 0 without it or in
+        :meth:`without_terminal_cost`.
+
     Raises
     ------
     ValueError
@@ -606,9 +612,9 @@ class OCPSettings:
     guesses: tuple | None = None
 
 
-#: Built NLPs, keyed by the identity of the plant (and of the PRE solution where it gives the terminal cost) and the
-#: transcription's settings; the objects are kept with them so that an id is not reused while its entry lives.
-#: Bounded: the oldest entries go first.
+#: Built NLPs, keyed by the identity of the plant and of the PRE solution of the terminal cost (also for the problem
+#: without it, which is the same NLP with the weight 0) and the transcription's settings; the objects are kept with
+#: them so that an id is not reused while its entry lives. Bounded: the oldest entries go first.
 _SOLVERS: OrderedDict = OrderedDict()
 _SOLVER_CACHE_SIZE = 48
 

@@ -224,7 +224,8 @@ def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float, K: int) -> ca.Funct
     """``(q_0..q_{K-1}) -> (q_k(h), dq_k(h)/dq_k)`` side by side: the ``K`` shooting segments as one mapped call.
 
     CVODES' Adams method: the Hamiltonian flow is not stiff, and at the certificate's ``rtol = 1e-11`` it is about
-    three times faster than BDF and no less accurate (measured on Table 2 against ``rtol = 1e-13``).
+    three times faster than BDF; against ``rtol = 1e-13`` both are within 1e-10 relative on Table 2 (Adams 4x closer
+    on the certificate's horizons, 2x further on a 10-s one).
     """
     integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol,
                               method="adams")

@@ -134,7 +134,8 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     OutsideTubeError
         The trajectory leaves the tube of the transverse coordinates (:meth:`~orbitlib.core.system.TransverseSystem.check_in_tube`).
     InvalidSettingsError
-        ``s0`` is not ``n`` finite numbers, or ``horizon``, ``samples``, ``sample_time``, ``rtol`` are not positive.
+        ``s0`` is not ``n`` finite numbers, ``horizon``, ``samples``, ``sample_time``, ``rtol`` are not positive,
+        or the horizon is shorter than half a sample.
     """
     n, m = plant.n, plant.m
     where = "simulate_feedback"
@@ -160,7 +161,10 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
         u_fn = ca.Function("u", [s], [u])
         uu = np.array(u_fn.map(len(t))(traj[:, :n].T), dtype=float).T
     else:
-        steps = max(1, int(round(horizon / sample_time)))
+        steps = int(round(horizon / sample_time))
+        if steps < 1:
+            raise InvalidSettingsError(f"{where}: the horizon {horizon:g} is shorter than half the sample time "
+                                       f"{sample_time:g}; give a horizon of at least one sample")
         up = ca.SX.sym("u", m)
         ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
         integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time, rtol=rtol)
@@ -173,7 +177,9 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
             with interruptible():
                 ys, us = run(np.r_[s0, 0.0])
         except RuntimeError as exc:
-            raise IntegrationError(f"sampled-data closed loop failed: {failure_reason(exc)}") from exc
+            t_fail = _first_failed_hold(integ, u_fn, np.r_[s0, 0.0], steps, sample_time)
+            raise IntegrationError(f"sampled-data closed loop failed at t = {t_fail:.3g}: "
+                                   f"{failure_reason(exc)}") from exc
         traj = np.vstack([np.r_[s0, 0.0], checked(ys, "sampled-data closed loop").T])
         uu = np.vstack([np.array(us, dtype=float).T, np.zeros((1, m))])
         uu[-1] = uu[-2]
@@ -181,6 +187,21 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     X = plant.to_x(traj[:, :n])
     plant.problem.system.check_in_tube(X, t)
     return ClosedLoopResult(t, traj[:, :n], X, uu, traj[:, -1], float(horizon), sample_time)
+
+
+def _first_failed_hold(integ: ca.Function, u_fn: ca.Function, y0: np.ndarray, steps: int, sample_time: float) -> float:
+    """The start of the first hold interval whose integration fails, by stepping through them one by one (run only
+    after the one-call loop has failed, to say where)."""
+    y = y0
+    with interruptible():
+        for k in range(steps):
+            try:
+                y = np.array(integ(x0=y, p=u_fn(y[:-1]))["xf"], dtype=float).reshape(-1)
+            except RuntimeError:
+                return k * sample_time
+            if not np.all(np.isfinite(y)):
+                return k * sample_time
+    return steps * sample_time
 
 
 def simulate_linear_feedback(plant: Plant, riccati, s0, horizon: float, **kwargs) -> ClosedLoopResult:

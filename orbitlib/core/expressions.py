@@ -214,9 +214,12 @@ def numeric_caller(fn: ca.Function):
     ValueError
         ``fn`` does not have exactly one dense input and one dense output.
     """
-    if fn.n_in() != 1 or fn.n_out() != 1 or not (fn.sparsity_in(0).is_dense() and fn.sparsity_out(0).is_dense()):
+    if fn.n_in() != 1 or fn.n_out() != 1:
         raise ValueError(f"numeric_caller needs one dense input and one dense output, {fn.name()} has "
                          f"{fn.n_in()} inputs and {fn.n_out()} outputs")
+    if not (fn.sparsity_in(0).is_dense() and fn.sparsity_out(0).is_dense()):
+        raise ValueError(f"numeric_caller needs one dense input and one dense output, {fn.name()}'s are sparse; "
+                         "wrap it with casadi.densify")
     arg, res = np.zeros(fn.nnz_in(0)), np.zeros(fn.nnz_out(0))
     buffer, trigger = fn.buffer()
     buffer.set_arg(0, memoryview(arg))

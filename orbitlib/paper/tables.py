@@ -110,7 +110,8 @@ def table_inputs(table: str) -> list[TableInput]:
 
 #: The optimal control problem of the tables ("direct collocation with 1000 knot points over 10 s", Section 6.1)
 #: with Hermite-Simpson, the PRE terminal cost (the infinite-horizon approximation) and a trapezoidal screen of at
-#: most 50 IPOPT iterations per start. Measured over the 320 screened starts of both tables with 100 iterations:
+#: most 50 IPOPT iterations per start. Measured over the 140 screened starts of both tables (60 of Table 1, whose
+#: settings share them, and 80 of Table 2) with 100 iterations:
 #: every local optimum is reached by some start within 23 iterations, the successful starts take at most 46 but two
 #: (89 and 91, reaching optima that other starts reach too), and 27 starts fail, at 0.5 s each (at 500 iterations
 #: all but one still fail). With 50, Table 2 takes 17 % less time and one start fewer converges in two rows: E7 row 1
@@ -624,6 +625,11 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
     -------
     dict
         ``{"stated": pandas.DataFrame, "reproducing": pandas.DataFrame}`` indexed by row.
+
+    Raises
+    ------
+    InvalidSettingsError
+        An unknown table.
     """
     return compute_tables((table,), n_jobs=n_jobs, backend=backend, scheduler=scheduler, progress=progress)[table]
 
@@ -654,13 +660,15 @@ def compute_tables(tables=tuple(TABLES), *, n_jobs: int = 2, backend: str | None
     Raises
     ------
     InvalidSettingsError
-        An unknown table.
+        No table, or an unknown one.
     """
     import pandas as pd
 
     from ..tools.parallel import parallel_map
 
     tables = tuple(tables)
+    if not tables:
+        raise InvalidSettingsError(f"compute_tables needs at least one table of {sorted(TABLES)}")
     for table in tables:
         if table not in TABLES:
             raise InvalidSettingsError(f"unknown table {table!r}: one of {sorted(TABLES)}")

@@ -150,5 +150,24 @@ def test_the_problem_without_terminal_cost_shares_the_nlp_of_the_one_with_it(ms)
     built_plain = DirectCollocation(plant, scheme="hermite-simpson", knots=80, horizon=2.0)
     a, b = plain.solve(z0), built_plain.solve(z0)
     assert a.terminal_cost == 0.0 and a.cost == pytest.approx(b.cost, rel=1e-9)
-    c = with_terminal.solve(z0)
-    assert c.terminal_cost > 0.01 * c.cost and c.cost > a.cost  # the weight is still 1 on the original
+    c = with_terminal.solve(z0)  # the weight is still 1 on the original, and reaches IPOPT
+    d = DirectCollocation(plant, scheme="hermite-simpson", knots=80, horizon=2.0, terminal=ric).solve(z0)
+    assert c.terminal_cost > 0.01 * c.cost and c.cost == pytest.approx(d.cost, rel=1e-9) and c.cost > a.cost
+
+
+def test_a_sampled_data_horizon_shorter_than_half_a_sample_is_refused(ms):
+    plant, _, ric = ms
+    with pytest.raises(InvalidSettingsError, match="shorter than half the sample time"):
+        simulate_linear_feedback(plant, ric, np.array([0.0, 0.5]), 0.04, sample_time=0.1)
+
+
+def test_a_failed_hold_interval_is_named_by_its_start(ms):
+    """The one-call loop fails as a whole; the error still says at which sample the integration broke down."""
+    import casadi as ca
+
+    from orbitlib.control.simulate import simulate_feedback
+    from orbitlib.errors import IntegrationError
+
+    plant, _, _ = ms
+    with pytest.raises(IntegrationError, match=r"failed at t = 0\.5: CVODES stopped"):
+        simulate_feedback(plant, lambda s: 1e3 * ca.sum1(s ** 3), np.array([0.0, 0.5]), 5.0, sample_time=0.5)
