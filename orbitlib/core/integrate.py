@@ -340,6 +340,7 @@ def _checked_nodes(period: float, segments: int, t_start: float, nodes) -> np.nd
 #: function is kept with its entry so that its id is not reused); bounded, the oldest go first.
 _MAPPED: dict = {}
 _MAPPED_SIZE = 64
+_MAPPED_MAX_ENTRIES = 2 ** 17  # outputs up to 1 MB are evaluated through a kept buffer
 
 
 def _mapped_caller(fn: ca.Function, count: int):
@@ -377,6 +378,9 @@ def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     """
     times = np.atleast_1d(np.asarray(times, dtype=float)).reshape(-1)
     r, c = fn.size1_out(0), fn.size2_out(0)
+    if r * c * times.size > _MAPPED_MAX_ENTRIES:  # a large output (a growth profile at n = 64): no buffer kept
+        out = np.array(fn.map(times.size)(ca.DM(times).T), dtype=float)  # r x (c N)
+        return out.reshape(r, times.size, c).transpose(1, 0, 2)
     flat = _mapped_caller(fn, times.size)(times)  # the r x (c N) output, column by column
     return flat.reshape(times.size, c, r).transpose(0, 2, 1)
 

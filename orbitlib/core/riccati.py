@@ -443,7 +443,7 @@ class PeriodicRiccatiSolution:
 _SYMBOLIC_SOLVE_DIM = 4
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=8)  # each keeps its buffers (4 k^2 N inputs): a few shapes, not every doubling ever met
 def _sweep_function(k: int, N: int):
     """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``): ``k x k`` steps.
 

@@ -146,3 +146,16 @@ def test_evaluate_many_equals_single_calls_for_dense_and_sparse_outputs_and_any_
             got = evaluate_many(fn, times)
             ref = np.array([np.array(ca.densify(fn(v)), dtype=float) for v in times])
             assert got.shape == ref.shape and np.array_equal(got, ref)
+
+
+def test_evaluate_many_keeps_no_buffer_for_a_large_output():
+    """Above the size bound the values come from a plain mapped call (no buffer held in the cache), equal to it."""
+    from orbitlib.core import integrate
+
+    t = ca.SX.sym("t")
+    fn = ca.Function("big", [t], [ca.sin(t) * ca.DM.ones(64, 64)])
+    times = np.linspace(0.0, 1.0, integrate._MAPPED_MAX_ENTRIES // 4096 + 1)
+    before = len(integrate._MAPPED)
+    got = integrate.evaluate_many(fn, times)
+    assert len(integrate._MAPPED) == before and got.shape == (times.size, 64, 64)
+    assert np.allclose(got[:, 3, 5], np.sin(times), rtol=0, atol=1e-15)
