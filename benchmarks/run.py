@@ -6,7 +6,8 @@
    writes with scipy (DOP853 at rtol 1e-10 and 1e-12, :func:`scipy_backward_sweep`).
 2. Monodromy of a 3-state system at rtol 1e-10: time per call.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
-   multi-starts (cache off, 2 joblib workers), and collocation against shooting on the Hamiltonian system.
+   multi-starts by one pool (:func:`orbitlib.paper.tables.compute_tables`, cache off, 2 joblib workers), and
+   collocation against shooting on the Hamiltonian system.
 4. Beyond the paper (orbitlib.paper.cases's cases): time to compute the lamination L (targets: < 30 s for n = 2,
    < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
    optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.

@@ -614,12 +614,8 @@ def compute_table(table: str, *, n_jobs: int = 2, backend: str | None = None, sc
     ----------
     table : str
         ``"t1"`` or ``"t2"``.
-    n_jobs : int, optional
-        Worker processes.
-    backend, scheduler : str, optional
-        A process-based joblib backend or a dask scheduler (:func:`orbitlib.tools.parallel.parallel_map`).
-    progress : bool, optional
-        Show a progress bar.
+    n_jobs, backend, scheduler, progress : optional
+        The workers and the progress bar, as in :func:`compute_tables`.
 
     Returns
     -------
