@@ -213,6 +213,12 @@ def numeric_caller(fn: ca.Function):
     ------
     ValueError
         ``fn`` does not have exactly one dense input and one dense output.
+
+    Notes
+    -----
+    The caller raises ``RuntimeError`` where the evaluation fails (CasADi's return flag; the buffer would otherwise
+    keep the previous values) and ``ValueError`` for an input of another length. While its buffer is in use (another
+    thread, or a callback inside ``fn`` calling it again) it falls back to a plain call.
     """
     if fn.n_in() != 1 or fn.n_out() != 1:
         raise ValueError(f"numeric_caller needs one dense input and one dense output, {fn.name()} has "
@@ -225,13 +231,20 @@ def numeric_caller(fn: ca.Function):
     buffer.set_arg(0, memoryview(arg))
     buffer.set_res(0, memoryview(res))
 
-    lock = threading.Lock()  # one buffer: calls from several threads take turns
+    lock = threading.Lock()  # one buffer: a call that finds it in use evaluates plainly
 
     def call(v):
-        with lock:
+        v = np.asarray(v, dtype=float).reshape(arg.shape)  # a wrong length is an error, not a broadcast
+        if not lock.acquire(blocking=False):  # busy (another thread, or a callback inside fn): a plain call
+            return np.array(fn(v), dtype=float).reshape(-1)
+        try:
             arg[:] = v
             trigger()
+            if buffer.ret():  # a failed evaluation leaves the previous call's values in res
+                raise RuntimeError(f"{fn.name()}: the evaluation failed")
             return res.copy()
+        finally:
+            lock.release()
 
     call.buffer, call.function = buffer, fn  # both must live as long as the caller
     return call

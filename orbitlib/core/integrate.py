@@ -349,7 +349,7 @@ def _mapped_caller(fn: ca.Function, count: int):
     hit = _MAPPED.get(key)
     if hit is None:
         if len(_MAPPED) >= _MAPPED_SIZE:
-            _MAPPED.pop(next(iter(_MAPPED)))
+            _MAPPED.pop(next(iter(_MAPPED)), None)
         dense = fn
         if not fn.sparsity_out(0).is_dense():  # the buffer holds every entry, structural zeros included
             t = ca.MX.sym("t")
@@ -362,7 +362,8 @@ def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
 
     One mapped call through a buffer (about 20 us for a small matrix at 65 times, against 300 us for building the
-    map and converting its ``DM``); the mapped function is kept for the next call with as many times.
+    map and converting its ``DM``); the mapped function is kept for the next call with as many times. Outputs of
+    more than ``2**17`` entries (a growth profile of a large system) take a plain mapped call and keep nothing.
 
     Parameters
     ----------

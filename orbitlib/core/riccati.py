@@ -438,23 +438,24 @@ class PeriodicRiccatiSolution:
         return float(tr.min()), float(tr.max()), float(np.trace(self.interpolant.mean()))
 
 
-#: Up to this ``k`` a sweep step solves ``X`` symbolically (an SX expression of a few hundred operations; LAPACK's
-#: call overhead dominates there); beyond it by LAPACK's LU.
-_SYMBOLIC_SOLVE_DIM = 4
+#: Up to this ``k`` the backward sweep runs as one compiled CasADi loop with a closed-form solve of ``X`` (cofactors;
+#: as accurate as LAPACK's pivoted LU for 1 x 1 and 2 x 2, and 20x faster than the Python loop at N = 65). Beyond
+#: it the Python loop over numpy's LU: CasADi's symbolic solve does not pivot (k = 4 lost 7e-9 where LU kept 5e-13),
+#: and its compiled loop with LAPACK was slower than numpy's for k >= 8 and slow to build at every doubling of N.
+_COMPILED_SWEEP_DIM = 2
 
 
-@lru_cache(maxsize=8)  # each keeps its buffers (4 k^2 N inputs): a few shapes, not every doubling ever met
+@lru_cache(maxsize=8)  # small k only: a few kB of buffers each
 def _sweep_function(k: int, N: int):
-    """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``): ``k x k`` steps.
+    """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``) of ``k x k`` steps.
 
-    Its one input is ``P(T)`` and the ``N`` pulled-back graphs' halves ``top_j, bottom_j`` (``2k x k`` each, last
-    segment first), flattened; its output the symmetrized ``P`` and the raw ``Y X^{-1}`` after each step, flattened.
+    Its one input is ``P(T)`` and the column halves ``top_j, bottom_j`` (``2k x k`` each, last segment first) of the
+    inverse transition matrices, flattened; its output the symmetrized ``P`` and the raw ``Y X^{-1}`` after each
+    step, flattened.
     """
-    small = k <= _SYMBOLIC_SOLVE_DIM  # a symbolic solve (SX) for small k, LAPACK's LU for larger ones
-    sym = ca.SX.sym if small else ca.MX.sym
-    P, top, bottom = sym("P", k, k), sym("top", 2 * k, k), sym("bottom", 2 * k, k)
+    P, top, bottom = ca.SX.sym("P", k, k), ca.SX.sym("top", 2 * k, k), ca.SX.sym("bottom", 2 * k, k)
     XY = top + ca.mtimes(bottom, P)
-    raw = (ca.solve(XY[:k, :].T, XY[k:, :].T) if small else ca.solve(XY[:k, :].T, XY[k:, :].T, "lapacklu")).T
+    raw = ca.mtimes(XY[k:, :], ca.inv(XY[:k, :]))  # Y X^{-1} by cofactors
     step = ca.Function("sweep_step", [P, top, bottom], [0.5 * (raw + raw.T), raw])
     run = step.mapaccum("sweep", N)
     v = ca.MX.sym("v", k * k + 4 * k * k * N)
@@ -464,28 +465,45 @@ def _sweep_function(k: int, N: int):
     return numeric_caller(ca.Function("sweep_flat", [v], [ca.vertcat(ca.vec(sym), ca.vec(raws))]))
 
 
+def _sweep_steps(inv: np.ndarray, P_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``N`` sequential steps of the sweep (``inv``: the inverse transition matrices in node order): the
+    symmetrized and the raw ``P`` at nodes ``0..N-1``, compiled for small ``k``, else a Python loop."""
+    N, k = inv.shape[0], P_end.shape[0]
+    if k <= _COMPILED_SWEEP_DIM:
+        rev = inv[::-1]  # the last segment first, column-major blocks side by side as CasADi stacks them
+        tops = rev[:, :, :k].transpose(0, 2, 1).reshape(-1)
+        bottoms = rev[:, :, k:].transpose(0, 2, 1).reshape(-1)
+        flat = _sweep_function(k, N)(np.concatenate([P_end.T.reshape(-1), tops, bottoms]))
+        seq = flat.reshape(2, N, k, k).transpose(0, 1, 3, 2)[:, ::-1]  # back to node order
+        return seq[0], seq[1]
+    top, bottom = inv[:, :, :k], inv[:, :, k:]  # [X; Y] = inv[:, :, :k] + inv[:, :, k:] @ P
+    sym, raw = np.empty((N, k, k)), np.empty((N, k, k))
+    P = P_end
+    for j in range(N - 1, -1, -1):
+        XY = top[j] + bottom[j] @ P
+        raw[j] = R = np.linalg.solve(XY[:k].T, XY[k:].T).T  # Y X^{-1}
+        sym[j] = P = 0.5 * (R + R.T)
+    return sym, raw
+
+
 def _sweep(tm: TransitionMatrices, P_end: np.ndarray) -> tuple[np.ndarray, float]:
     """Propagate ``P(T) = P_end`` backward to every node; returns ``P`` at nodes ``0..N`` and the asymmetry.
 
     Each step pulls the graph ``[I; P]`` back by ``Phi_j^{-1}`` (all inverses in one batched call: the segments'
     growth is bounded on average by :func:`~orbitlib.core.warp.segments_for_growth`, and an explicit inverse was as
-    accurate as a solve up to condition numbers of 3e10) and reads ``P = Y X^{-1}`` off it; the ``N`` sequential
-    steps run as one compiled loop (:func:`_sweep_function`)."""
+    accurate as a solve up to condition numbers of 3e10) and reads ``P = Y X^{-1}`` off it."""
     N = tm.count
-    k = P_end.shape[0]
-    inv = np.linalg.inv(tm.segments)[::-1]  # the last segment first
-    # column-major blocks side by side, as CasADi holds the horizontally stacked 2k x k inputs
-    tops = inv[:, :, :k].transpose(0, 2, 1).reshape(-1)
-    bottoms = inv[:, :, k:].transpose(0, 2, 1).reshape(-1)
-    flat = _sweep_function(k, N)(np.concatenate([P_end.T.reshape(-1), tops, bottoms]))
-    if not np.all(np.isfinite(flat)):
-        raise RiccatiAccuracyError("the backward sweep of the periodic Riccati equation met a singular X (the pulled-back "
-                                   "graph [I; P] is not a graph over xa at some node); check the hypotheses with "
-                                   "check_hypotheses(), or raise the segments")
-    seq = flat.reshape(2, N, k, k).transpose(0, 1, 3, 2)[:, ::-1]  # back to node order 0..N-1
-    out = np.empty((N + 1, k, k))
-    out[:N], out[N] = seq[0], P_end
-    raw = seq[1]
+    try:
+        sym, raw = _sweep_steps(np.linalg.inv(tm.segments), P_end)
+    except (np.linalg.LinAlgError, RuntimeError) as exc:
+        raise RiccatiAccuracyError(f"the backward sweep of the periodic Riccati equation met a singular X ({exc}); "
+                                   "check the hypotheses with check_hypotheses(), or raise the segments") from exc
+    if not (np.all(np.isfinite(sym)) and np.all(np.isfinite(raw))):
+        raise RiccatiAccuracyError("the backward sweep of the periodic Riccati equation met a singular X (the "
+                                   "pulled-back graph [I; P] is not a graph over xa at some node); check the "
+                                   "hypotheses with check_hypotheses(), or raise the segments")
+    out = np.empty((N + 1,) + P_end.shape)
+    out[:N], out[N] = sym, P_end
     scale = np.maximum(1.0, np.max(np.abs(raw), axis=(1, 2)))
     asym = float(np.max(np.max(np.abs(raw - np.swapaxes(raw, 1, 2)), axis=(1, 2)) / scale))
     return out, asym

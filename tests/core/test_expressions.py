@@ -22,3 +22,14 @@ def test_the_buffered_caller_refuses_functions_of_several_inputs():
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     with pytest.raises(ValueError, match="one dense input and one dense output"):
         numeric_caller(ca.Function("f", [x, y], [x * y]))
+
+
+def test_a_failed_evaluation_raises_instead_of_returning_the_previous_values():
+    """LAPACK's LU on a singular matrix fails without an exception inside a buffer; the caller reads the flag."""
+    x = ca.MX.sym("x", 3, 3)
+    call = numeric_caller(ca.Function("f", [ca.vec(x)], [ca.solve(x, ca.DM.ones(3), "lapacklu")]))
+    assert np.allclose(call(2 * np.eye(3).ravel()), 0.5)
+    with pytest.raises(RuntimeError, match="evaluation failed"):
+        call(np.ones(9))  # singular, no zero row
+    with pytest.raises(ValueError):  # a wrong length is not broadcast
+        call([1.0])

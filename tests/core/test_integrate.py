@@ -155,7 +155,6 @@ def test_evaluate_many_keeps_no_buffer_for_a_large_output():
     t = ca.SX.sym("t")
     fn = ca.Function("big", [t], [ca.sin(t) * ca.DM.ones(64, 64)])
     times = np.linspace(0.0, 1.0, integrate._MAPPED_MAX_ENTRIES // 4096 + 1)
-    before = len(integrate._MAPPED)
     got = integrate.evaluate_many(fn, times)
-    assert len(integrate._MAPPED) == before and got.shape == (times.size, 64, 64)
+    assert (id(fn), times.size) not in integrate._MAPPED and got.shape == (times.size, 64, 64)
     assert np.allclose(got[:, 3, 5], np.sin(times), rtol=0, atol=1e-15)

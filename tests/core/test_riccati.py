@@ -147,7 +147,7 @@ def _numpy_sweep(segments, P_end):
     return np.array(out[::-1])
 
 
-@pytest.mark.parametrize("k", [1, 2, 5])  # a symbolic solve up to k = 4, LAPACK's LU beyond
+@pytest.mark.parametrize("k", [1, 2, 3, 5])  # compiled with a closed-form solve up to k = 2, numpy's LU beyond
 def test_the_compiled_backward_sweep_equals_the_plain_loop(k):
     """Hamiltonian-like segments (exponentials of small random Hamiltonian matrices) and a symmetric end value."""
     from orbitlib.core.integrate import TransitionMatrices
@@ -173,7 +173,10 @@ def test_a_singular_graph_in_the_sweep_is_a_typed_error():
     from orbitlib.core.riccati import _sweep
     from orbitlib.errors import RiccatiAccuracyError
 
-    swap = np.array([[0.0, 1.0], [1.0, 0.0]])  # maps [1; 0] to [0; 1]: X = 0 after one step back
-    tm = TransitionMatrices(np.array([0.0, 1.0]), swap[None])
-    with pytest.raises(RiccatiAccuracyError, match="singular X"):
-        _sweep(tm, np.zeros((1, 1)))
+    for k in (1, 2, 5):  # the compiled loop and the Python one; first a good sweep of the same shape
+        swap = np.block([[np.zeros((k, k)), np.eye(k)], [np.eye(k), np.zeros((k, k))]])  # [I; P] -> [P; I]: X = P
+        tm = TransitionMatrices(np.array([0.0, 1.0]), swap[None])
+        good, _ = _sweep(tm, 2 * np.eye(k))
+        assert np.allclose(good[0], 0.5 * np.eye(k))
+        with pytest.raises(RiccatiAccuracyError, match="singular X"):
+            _sweep(tm, np.zeros((k, k)))
