@@ -18,7 +18,6 @@ different local optima.
 from __future__ import annotations
 
 import copy
-
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field

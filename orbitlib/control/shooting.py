@@ -290,21 +290,20 @@ def _shooting_residual(w: np.ndarray, *, seg: ca.Function, term_fn: ca.Function,
         Jac[rows, c1:c1 + d] -= np.eye(d)
     _, gV, HV = term_fn(Qn[K, :n])
     r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
-    cK = n + 2 * n * (K - 1)
+    cK = n + d * (K - 1)
     Jac[-n:, cK:cK + n] = -np.array(HV, dtype=float)
     Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
     return r, Jac
 
 
 def _dense_trajectory(q, Jv, ode, Qn: np.ndarray, h: float, rtol: float, samples_per_segment: int):
-    """Times, states ``q`` and running cost of the solution, integrated from each node over its segment."""
+    """Times, states ``q`` and running cost of the solution, integrated from each node over its segment (all
+    segments in one mapped call, as the shooting's)."""
     K, n = Qn.shape[0] - 1, Qn.shape[1] // 2
-    ts, qs, cost = [0.0], [Qn[0]], 0.0
-    dense = cvodes_integrator("dense", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0,
-                              np.linspace(0, h, samples_per_segment + 1)[1:], rtol=rtol, method="adams")
-    for k in range(K):
-        outk = np.array(dense(x0=np.r_[Qn[k], 0.0])["xf"], dtype=float)
-        ts += list(k * h + np.linspace(0, h, samples_per_segment + 1)[1:])
-        qs += list(outk[:2 * n].T)
-        cost += float(outk[2 * n, -1])
-    return ts, np.array(qs), cost
+    grid = np.linspace(0, h, samples_per_segment + 1)[1:]
+    dense = cvodes_integrator("dense", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, grid, rtol=rtol, method="adams")
+    out = np.array(dense.map(K)(x0=np.column_stack([Qn[:K], np.zeros(K)]).T)["xf"], dtype=float)  # segment by segment
+    ts = np.r_[0.0, (np.arange(K)[:, None] * h + grid[None, :]).reshape(-1)]
+    qs = np.vstack([Qn[0], out[:2 * n].T])
+    cost = float(np.sum(out[2 * n, samples_per_segment - 1::samples_per_segment]))
+    return list(ts), qs, cost
