@@ -229,11 +229,60 @@ def _terminal_cost(plant: Plant, terminal, X: ca.MX):
     return tc(X[:, -1])
 
 
-def _ipopt_options(expand: bool, tol: float, max_iter: int) -> dict:
-    """The options of ``nlpsol`` and IPOPT for the transcribed NLP."""
-    return {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
-                      "mu_strategy": "adaptive"}}
+def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceGuard | None" = None) -> dict:
+    """The options of ``nlpsol`` and IPOPT for the transcribed NLP (with ``guard`` as its iteration callback)."""
+    out = {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
+           "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
+                     "mu_strategy": "adaptive"}}
+    if guard is not None:
+        out["iteration_callback"] = guard
+    return out
+
+
+class _DivergenceGuard(ca.Callback):
+    """IPOPT's iteration callback that stops a solve whose constraint multipliers run away.
+
+    It stops the solve once ``max |lam_g|`` exceeds ``factor`` times its value after the first iteration. The
+    iterates are then heading for a point where the constraints' Jacobian degenerates, and the dual infeasibility
+    grows with them. IPOPT then ends with ``User_Requested_Stop``; :attr:`growth` holds the growth that stopped it.
+    """
+
+    def __init__(self, nx: int, ng: int, npar: int, factor: float):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar, self.factor = nx, ng, npar, float(factor)
+        self.reset()
+        self.construct("divergence_guard", {})
+
+    def reset(self) -> None:
+        """Forget the previous solve's multipliers (called before every solve)."""
+        self.calls, self.reference, self.growth = 0, None, None
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        size = {"f": 1, "x": self.nx, "lam_x": self.nx, "g": self.ng, "lam_g": self.ng, "lam_p": self.npar}[name]
+        return ca.Sparsity.dense(size, 1)
+
+    def eval(self, arg):
+        self.calls += 1
+        lam = float(np.max(np.abs(np.asarray(arg[ca.nlpsol_out().index("lam_g")])), initial=0.0))
+        if self.calls == 2:  # after the first iteration (the first call is the starting point)
+            self.reference = max(lam, np.finfo(float).tiny)
+        elif self.reference is not None and not lam <= self.factor * self.reference:
+            self.growth = lam / self.reference
+            return [1]
+        return [0]
 
 
 def _variable_bounds(plant: Plant, order: list, sizes: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -276,6 +325,10 @@ class DirectCollocation:
         IPOPT's iteration limit.
     rk4_substeps : int, optional
         RK4 steps per interval of the ``'piecewise-constant'`` scheme.
+    divergence : float or None, optional
+        Stop a solve (an :class:`~orbitlib.errors.IpoptError`) once the largest constraint multiplier exceeds this
+        factor times its value after the first iteration: a start that diverges ends there instead of at
+        ``max_iter``. None: never.
 
     Attributes
     ----------
@@ -290,11 +343,14 @@ class DirectCollocation:
     """
 
     def __init__(self, plant: Plant, *, horizon: float = 10.0, knots: int = 1000, scheme: str = "trapezoidal",
-                 terminal=None, tol: float = 1e-9, max_iter: int = 150, rk4_substeps: int = 2):
+                 terminal=None, tol: float = 1e-9, max_iter: int = 150, rk4_substeps: int = 2,
+                 divergence: float | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
         if knots < 3:
             raise ValueError("need at least 3 knot points")
+        if divergence is not None and not (np.isfinite(divergence) and divergence > 1):
+            raise InvalidSettingsError(f"divergence must be a finite factor above 1 or None, got {divergence!r}")
         self.plant, self.horizon, self.knots, self.scheme = plant, float(horizon), int(knots), scheme
         self.terminal = terminal
         N = self.knots - 1
@@ -321,7 +377,8 @@ class DirectCollocation:
         # steps make the expanded exact Hessian slow to build (E6, mass-spring: 1.5 s, against 0.2 s unexpanded, for
         # solves of 0.02 s against 0.04 s)
         expand = f.n_instructions() + L.n_instructions() < 500 and scheme != "piecewise-constant"
-        self.solver = ca.nlpsol("ocp", "ipopt", nlp, _ipopt_options(expand, tol, max_iter))
+        self._guard = None if divergence is None else _DivergenceGuard(w.numel(), g.numel(), 1, divergence)
+        self.solver = ca.nlpsol("ocp", "ipopt", nlp, _ipopt_options(expand, tol, max_iter, self._guard))
         self._ng = int(np.prod(g.shape))
         self._sizes = {k: blocks[k].shape for k in self._order}
         self._lbx, self._ubx = _variable_bounds(plant, self._order, self._sizes)
@@ -431,6 +488,8 @@ class DirectCollocation:
         lbx[:n] = ubx[:n] = s0  # X[:, 0] comes first
         w0 = w0.copy()
         w0[:n] = s0
+        if self._guard is not None:
+            self._guard.reset()
         t0 = time.perf_counter()
         with interruptible():  # Ctrl-C inside IPOPT ends the solve (IPOPT would report it as a failed status)
             res = self.solver(x0=w0, p=self.terminal_weight, lbx=lbx, ubx=ubx, lbg=np.zeros(self._ng),
@@ -440,6 +499,11 @@ class DirectCollocation:
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False))
         w = np.array(res["x"], dtype=float).reshape(-1)
+        if self._guard is not None and self._guard.growth is not None:
+            raise IpoptError(f"IPOPT stopped after {stats.get('iter_count', '?')} iterations: the constraint "
+                             f"multipliers grew by {self._guard.growth:.3g} (more than the divergence factor "
+                             f"{self._guard.factor:g}), so the iterates diverge [{self.scheme}, {self.knots} knots, "
+                             f"guess {label or 'given'}]", status, int(stats.get("iter_count", -1)))
         if not success or not np.all(np.isfinite(w)):
             raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
                              f"[{self.scheme}, {self.knots} knots, guess {label or 'given'}]", status,
@@ -596,6 +660,9 @@ class OCPSettings:
         A cheaper scheme on which the multi-start runs before polishing each distinct optimum (``None``: none).
     screen_max_iter : int
         IPOPT's iteration limit on the screen.
+    screen_divergence : float or None
+        On the screen, a start is abandoned once its largest constraint multiplier exceeds this factor times its
+        value after the first iteration (:class:`DirectCollocation`'s ``divergence``). None: never.
     guesses : tuple of str or None
         Labels of :func:`initial_guesses` to start from (``None``: all of them).
     """
@@ -608,6 +675,7 @@ class OCPSettings:
     max_iter: int = 150
     screen_scheme: str | None = "trapezoidal"
     screen_max_iter: int = 100
+    screen_divergence: float | None = None
     guesses: tuple | None = None
 
 
@@ -619,14 +687,14 @@ _SOLVER_CACHE_SIZE = 48
 
 
 def _transcription(plant: Plant, terminal, scheme: str, knots: int, horizon: float, tol: float,
-                   max_iter: int) -> DirectCollocation:
+                   max_iter: int, divergence: float | None = None) -> DirectCollocation:
     """One cached :class:`DirectCollocation` (built once per process and configuration)."""
-    key = (id(plant), id(terminal), scheme, knots, horizon, tol, max_iter)
+    key = (id(plant), id(terminal), scheme, knots, horizon, tol, max_iter, divergence)
     if key in _SOLVERS:
         _SOLVERS.move_to_end(key)
         return _SOLVERS[key][2]
     ocp = DirectCollocation(plant, scheme=scheme, knots=knots, horizon=horizon, terminal=terminal, tol=tol,
-                            max_iter=max_iter)
+                            max_iter=max_iter, divergence=divergence)
     _SOLVERS[key] = (plant, terminal, ocp)
     while len(_SOLVERS) > _SOLVER_CACHE_SIZE:
         _SOLVERS.popitem(last=False)
@@ -658,11 +726,13 @@ def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettin
     ValueError
         An unknown scheme or fewer than 3 knots in ``settings``.
     """
-    def built(scheme, max_iter):  # with a PRE solution, the problem without the terminal cost shares its NLP
-        ocp = _transcription(plant, riccati, scheme, settings.knots, settings.horizon, settings.tol, max_iter)
+    def built(scheme, max_iter, divergence=None):  # with a PRE solution, the problem without the terminal cost
+        ocp = _transcription(plant, riccati, scheme, settings.knots, settings.horizon, settings.tol, max_iter,
+                             divergence)  # shares its NLP
         return ocp if settings.terminal_cost or riccati is None else ocp.without_terminal_cost()
 
-    screen = None if settings.screen_scheme is None else built(settings.screen_scheme, settings.screen_max_iter)
+    screen = None if settings.screen_scheme is None else built(settings.screen_scheme, settings.screen_max_iter,
+                                                               settings.screen_divergence)
     return built(settings.scheme, settings.max_iter), screen
 
 

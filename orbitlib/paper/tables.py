@@ -116,7 +116,12 @@ def table_inputs(table: str) -> list[TableInput]:
 #: (89 and 91, reaching optima that other starts reach too), and 27 starts fail, at 0.5 s each (at 500 iterations
 #: all but one still fail). With 50, Table 2 takes 17 % less time and one start fewer converges in two rows: E7 row 1
 #: is then reached by one start only, so its multi-start is not ``verified`` (its optimum is certified by shooting).
-TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, screen_max_iter=50)
+#: Most failing starts diverge: in 27 of the 29 the largest constraint multiplier grows to 2e4-1e18 times its value
+#: after the first iteration, while no successful start's grows beyond 80 times. The screen therefore abandons a start
+#: at a growth of 1e4 (``screen_divergence``): those 27 end after 5 to 47 iterations instead of 50 (571 iterations
+#: instead of 1450 for all 29). Every table value and start count is unchanged (compared field by field against the
+#: unguarded screen), and both tables take 0.80-0.87 of their time.
+TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, screen_max_iter=50, screen_divergence=1e4)
 #: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.
 TABLE_OCP_10S = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, terminal_cost=False, screen_scheme=None)
 #: The optimal control problem of E6, with inputs held constant on the 1000 knots (999 intervals of 10/999 s), the dynamics and the cost integrated by

@@ -171,3 +171,25 @@ def test_a_failed_hold_interval_is_named_by_its_start(ms):
     plant, _, _ = ms
     with pytest.raises(IntegrationError, match=r"failed at t = 0\.5: CVODES stopped"):
         simulate_feedback(plant, lambda s: 1e3 * ca.sum1(s ** 3), np.array([0.0, 0.5]), 5.0, sample_time=0.5)
+
+
+def test_the_divergence_guard_stops_only_when_the_multipliers_outgrow_its_factor():
+    """The guard takes its reference after the first iteration and asks IPOPT to stop (output 1) once max |lam_g|
+    exceeds factor times it; a factor at or below 1 is refused."""
+    from orbitlib.control.collocation import _DivergenceGuard
+
+    guard = _DivergenceGuard(2, 3, 1, 100.0)
+
+    def step(lam_g):
+        return int(guard(np.zeros(2), 0.0, np.zeros(3), np.zeros(2), np.asarray(lam_g, float), np.zeros(1)))
+
+    assert step([1e9, 0, 0]) == 0  # the starting point is not the reference
+    assert step([0.5, -2.0, 1.0]) == 0 and guard.reference == 2.0
+    assert step([150.0, 0, 0]) == 0 and step([-199.0, 0, 0]) == 0
+    assert step([0, 0, 201.0]) == 1 and guard.growth == pytest.approx(100.5)
+    guard.reset()
+    assert guard.growth is None and step([1e9, 0, 0]) == 0
+    plant = systems.mass_spring_plant()
+    for bad in (1.0, 0.5, float("nan"), float("inf")):
+        with pytest.raises(InvalidSettingsError, match="divergence"):
+            DirectCollocation(plant, knots=20, divergence=bad)
