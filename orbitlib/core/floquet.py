@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from .periodic_qr import ProductSpectrum, group_factors, product_eigenvalues
+from .periodic_qr import ProductSpectrum, group_factors, ordered_product, product_eigenvalues
 
 __all__ = ["MultiplierSplit", "split_multipliers", "multipliers", "stable_subspace", "symplectic_J",
            "symplecticity_error", "segment_symplecticity_error", "UNIT_CIRCLE_TOL"]
@@ -213,10 +213,8 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         There are not exactly ``k`` multipliers inside the unit circle.
     """
     F = _factors(factors)
-    M = np.eye(F.shape[1])
     with np.errstate(over="ignore", invalid="ignore"):
-        for P in F:
-            M = P @ M
+        M = ordered_product(F)
     sp = spectrum if spectrum is not None else multipliers(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")

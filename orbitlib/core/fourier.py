@@ -115,24 +115,28 @@ class PeriodicInterpolant:
             out = out + self.cos_coeffs[0]
         return out
 
-    def value_and_derivative(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``F(t)`` and ``F'(t)`` at one time ``t``, from one evaluation of the harmonics (a fast path for feedbacks).
+    def value_and_derivative(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """``F(t)`` and ``F'(t)`` from one evaluation of the harmonics (a fast path for feedbacks and residuals).
 
         Parameters
         ----------
-        t : float
-            The time.
+        t : float or array_like
+            The time(s).
 
         Returns
         -------
         tuple of numpy.ndarray
-            ``(F(t), F'(t))``, each of :attr:`shape`; the same values as ``self(t)`` and ``self(t, 1)``.
+            ``(F(t), F'(t))``, each of shape ``(*t.shape, *shape)``; the same values as ``self(t)`` and
+            ``self(t, 1)`` to rounding.
         """
+        t = np.asarray(t, dtype=float)
         kw = np.arange(1, self.modes + 1) * self._omega()
-        c, s = np.cos(kw * t), np.sin(kw * t)
+        phase = np.multiply.outer(t, kw)
+        c, s = np.cos(phase), np.sin(phase)
         a, b = self.cos_coeffs[1:].reshape(self.modes, -1), self.sin_coeffs.reshape(self.modes, -1)
         value = self.cos_coeffs[0].reshape(-1) + c @ a + s @ b
-        return value.reshape(self.shape), ((c * kw) @ b - (s * kw) @ a).reshape(self.shape)
+        slope = (c * kw) @ b - (s * kw) @ a
+        return value.reshape(t.shape + self.shape), slope.reshape(t.shape + self.shape)
 
     def casadi(self, t, derivative: int = 0):
         """The same series as a CasADi expression of the scalar symbol ``t``, shaped as a matrix.

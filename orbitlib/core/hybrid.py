@@ -35,6 +35,7 @@ from .expressions import as_column, compile_state_functions
 from .integrate import DEFAULT_RTOL, checked, cvodes_integrator, failure_reason, integrate
 from .newton import damped_newton
 from .orbit import flow_map
+from .periodic_qr import ordered_product
 from .system import ControlSystem
 
 __all__ = ["HybridSystem", "Impact", "HybridOrbit", "saltation_matrix", "simulate_impacts", "find_hybrid_orbit",
@@ -592,9 +593,7 @@ def find_hybrid_orbit(system: HybridSystem, z_guess, period_guess: float, *, seg
     impact = replace(saltation_matrix(system, z_minus), time=T)
     _check_reset_lands_in_flow(system, impact)
     _check_no_earlier_crossing(Z, T, system, rtol)
-    Phi = np.eye(system.n)
-    for F in factors:
-        Phi = F @ Phi
+    Phi = ordered_product(np.stack(factors))
     M = impact.saltation @ Phi
     orbit = HybridOrbit(system, T, Z, impact, Phi, M, _multipliers(M, system.flow.drift(Z[0])), closure,
                         res.iterations, _cover_note(T_guess, T))

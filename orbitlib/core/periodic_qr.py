@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ProductSpectrum", "product_eigenvalues", "group_factors"]
+__all__ = ["ProductSpectrum", "product_eigenvalues", "group_factors", "ordered_product"]
 
 
 @dataclass(frozen=True)
@@ -204,13 +204,32 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err)
 
 
+def ordered_product(factors: np.ndarray) -> np.ndarray:
+    """``factors[-1] @ ... @ factors[0]`` by pairwise batched products (``log2 N`` numpy calls instead of ``N``).
+
+    Parameters
+    ----------
+    factors : numpy.ndarray
+        ``(N, d, d)``, ``N >= 1``, in the order they act.
+
+    Returns
+    -------
+    numpy.ndarray
+        The product, ``(d, d)``.
+    """
+    X = np.asarray(factors, dtype=float)
+    while X.shape[0] > 1:
+        half = X.shape[0] // 2
+        pairs = X[1:2 * half:2] @ X[0:2 * half:2]  # each later factor times the one before it
+        X = np.concatenate([pairs, X[2 * half:]]) if X.shape[0] % 2 else pairs
+    return X[0]
+
+
 def _direct_if_safe(F: np.ndarray, log_det_total: float, log_det: np.ndarray, margin: float = 1e-4):
     """The eigenvalues of the formed product when every one of them is resolvable (``|lambda_min| > margin |M|``, so
     the absolute error ``eps |M|`` is at most ``eps / margin`` relative); ``None`` when the spread is too large."""
     with np.errstate(over="ignore", invalid="ignore"):
-        M = np.eye(F.shape[1])
-        for P in F:
-            M = P @ M
+        M = ordered_product(F)
     if not np.all(np.isfinite(M)):
         return None
     lam = np.linalg.eigvals(M)

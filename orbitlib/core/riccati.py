@@ -522,7 +522,7 @@ def _midpoint_residual(lq: PeriodicLQ, interp, N: int, warp: PeriodWarp) -> floa
     mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)
     H = evaluate_many(lq.Ham_fn, mid)  # [[A, -Rbar], [-Q, -A^T]]: the three matrices from one mapped call
     A, Rbar, Q = H[:, :k, :k], -H[:, :k, k:], -H[:, k:, :k]
-    return float(np.max(relative_riccati_residual(A, Rbar, Q, interp(mid), interp(mid, derivative=1))))
+    return float(np.max(relative_riccati_residual(A, Rbar, Q, *interp.value_and_derivative(mid))))
 
 
 def _interpolant(P_nodes: np.ndarray, T: float, warp: PeriodWarp):

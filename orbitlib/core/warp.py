@@ -389,21 +389,21 @@ class WarpedInterpolant:
         ds = self.warp.ds(t).reshape(np.shape(t) + (1,) * len(self.shape))
         return self.series(s, derivative=1) * ds
 
-    def value_and_derivative(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``F(s(t))`` and its time derivative at one time ``t``.
+    def value_and_derivative(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """``F(s(t))`` and its time derivative, from one evaluation of the series' harmonics.
 
         Parameters
         ----------
-        t : float
-            The time.
+        t : float or array_like
+            The time(s).
 
         Returns
         -------
         tuple of numpy.ndarray
-            The value and the derivative, each of :attr:`shape`.
+            The value and the derivative, each of shape ``(*t.shape, *shape)``.
         """
-        value, dF = self.series.value_and_derivative(float(self.warp.s(t)))
-        return value, dF * float(self.warp.ds(t))
+        value, dF = self.series.value_and_derivative(self.warp.s(t))
+        return value, dF * np.asarray(self.warp.ds(t), dtype=float).reshape(np.shape(t) + (1,) * len(self.shape))
 
     def casadi(self, t, derivative: int = 0):
         """The value (or first time derivative) as a CasADi expression of the scalar ``t``.

@@ -22,7 +22,7 @@ import scipy.linalg as sla
 from .continuation import InvariantCircle
 from ..core.hamiltonian import HamiltonianSystem
 from ..core.integrate import checked, cvodes_integrator
-from ..core.periodic_qr import product_eigenvalues
+from ..core.periodic_qr import ordered_product, product_eigenvalues
 from ..errors import LaminationError, UnitCircleMultiplierError
 
 __all__ = ["NHIMSplitting", "nhim_splitting", "splitting_from_segments", "circle_transition_matrices",
@@ -131,13 +131,6 @@ def restricted_factors(mats: np.ndarray, T: np.ndarray) -> np.ndarray:
     N = len(mats)
     nxt = [T[j + 1] for j in range(N - 1)] + [T[0]]
     return np.stack([nxt[j].T @ mats[j] @ T[j] for j in range(N)])
-
-
-def _cyclic_product(factors: np.ndarray) -> np.ndarray:
-    P = np.eye(factors.shape[1])
-    for A in factors:
-        P = A @ P
-    return P
 
 
 def _eigvals(L: np.ndarray) -> np.ndarray:
@@ -390,7 +383,7 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
     closure = max(_subspace_angle(T[0], T[N]) for T in (Tc, Tu, Ts))
     # restrictions of the monodromy at phase 0 to the invariant subspaces, as products of the restricted segment
     # maps (each of moderate norm): the formed M has absolute errors eps |M|, which would swamp a fast stable rate
-    Ls, Lu, Lc = (_cyclic_product(restricted_factors(mats, T)) for T in (Ts, Tu, Tc))
+    Ls, Lu, Lc = (ordered_product(restricted_factors(mats, T)) for T in (Ts, Tu, Tc))
     lam_s, lam_u, lam_c = (_eigvals(L) for L in (Ls, Lu, Lc))
     a = float(max(np.max(np.abs(lam_s)), np.max(1 / np.abs(lam_u))))  # both blocks have n - 1 >= 1 dimensions
     ks = np.arange(powers + 1)
@@ -481,7 +474,7 @@ def _dominant_subspaces(factors: np.ndarray, dim: int, *, backward: bool, ratio:
     sweeps = 2 + int(np.ceil(np.log(1e-17) / np.log(ratio))) if ratio > 0 else 2
     # start from the ordered Schur basis of the formed product (a start inside a complementary invariant subspace,
     # e.g. a coordinate axis of a diagonal product, would stay there until rounding errors push it out)
-    P = _cyclic_product(factors)
+    P = ordered_product(factors)
     eigenvalues = np.linalg.eigvals(P)
     moduli = np.sort(np.abs(eigenvalues))
     if backward:  # the dim smallest moduli dominate backward
@@ -585,7 +578,7 @@ def stable_floquet_frame(sp: NHIMSplitting) -> StableFloquetFrame:
             Lam_blocks.append(np.array([[log_lam / T]]))
             rates.append(-log_lam / T)
         else:
-            P = _cyclic_product(C)
+            P = ordered_product(C)
             lam, vec = np.linalg.eig(P)
             up = int(np.argmax(lam.imag))
             rho, alpha = abs(lam[up]), float(np.angle(lam[up]))
