@@ -7,6 +7,7 @@ accuracy of the individual factors. The monodromy matrix is their ordered produc
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,6 +22,7 @@ __all__ = [
     "DEFAULT_RTOL",
     "cvodes_options",
     "cvodes_integrator",
+    "segment_map",
     "checked",
     "TransitionMatrices",
     "segment_transition_matrices",
@@ -287,7 +289,7 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
                                   rtol=rtol, atol=atol, method=m)
         try:
             with interruptible():
-                out = integ.map(segments)(x0=x0, p=values)
+                out = segment_map(integ, segments, d)(x0=x0, p=values)
             xf = checked(out["xf"], "transition matrices")
             break
         except (RuntimeError, IntegrationError) as exc:  # CVODES failure
@@ -296,6 +298,36 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
         raise IntegrationError(f"the variational equation could not be integrated: {failure_reason(last)}") from last
     mats = np.stack([xf[:, j].reshape(d, d, order="F") for j in range(segments)])
     return TransitionMatrices(nodes=nodes, segments=mats)
+
+
+#: Threads over which :func:`segment_transition_matrices` integrates its segments (CasADi's thread map: one CVODES
+#: memory per thread), for ``d`` of at least :data:`SEGMENT_THREADS_MIN_DIM`; below, one thread (a small system's
+#: segments take microseconds each).
+SEGMENT_THREADS = max(1, min(2, os.cpu_count() or 1))
+SEGMENT_THREADS_MIN_DIM = 16
+
+
+def segment_map(fn: ca.Function, segments: int, d: int) -> ca.Function:
+    """``fn`` mapped over ``segments`` independent segments: serially, or over :data:`SEGMENT_THREADS` threads for a
+    system of dimension ``d >=`` :data:`SEGMENT_THREADS_MIN_DIM` (CasADi's thread map, one memory per thread).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One segment's function (an integrator, a flow map).
+    segments : int
+        Number of segments.
+    d : int
+        Dimension of the system (decides the threads).
+
+    Returns
+    -------
+    casadi.Function
+        The mapped function: inputs and outputs side by side, one column block per segment.
+    """
+    if SEGMENT_THREADS > 1 and d >= SEGMENT_THREADS_MIN_DIM and segments > 1:
+        return fn.map(segments, "thread", SEGMENT_THREADS)
+    return fn.map(segments)
 
 
 #: Stages of the Gauss-Legendre method of :func:`gauss_transition_matrices` (order ``2 s = 8``).
@@ -606,7 +638,7 @@ def transition_matrices(matrix, period: float, segments: int, *, rtol: float = D
 
 
 def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, atol: float | None = None,
-              time_dependent: bool = False) -> np.ndarray:
+              time_dependent: bool = False, max_num_steps: int | None = None) -> np.ndarray:
     """States of ``x' = rhs(x[, p])`` (or ``rhs(t, x[, p])`` if ``time_dependent``) at ``times`` (first = start).
 
     Parameters
@@ -625,6 +657,8 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
         Absolute tolerance (None: the default derived from ``rtol``).
     time_dependent : bool, optional
         Whether ``rhs`` takes the time as its first argument.
+    max_num_steps : int or None, optional
+        CVODES' step budget per output interval (None: :func:`cvodes_options`' default).
 
     Returns
     -------
@@ -652,7 +686,8 @@ def integrate(rhs, x0, times, *, parameters=None, rtol: float = DEFAULT_RTOL, at
     dae["ode"] = rhs(*args)
     if times.size < 2:
         raise ValueError("need at least a start and an end time")
-    integ = cvodes_integrator("flow", dae, float(times[0]), times[1:], rtol=rtol, atol=atol)
+    budget = {} if max_num_steps is None else {"max_num_steps": int(max_num_steps)}
+    integ = cvodes_integrator("flow", dae, float(times[0]), times[1:], rtol=rtol, atol=atol, **budget)
     kwargs = {"x0": x0}
     if parameters is not None:
         kwargs["p"] = np.asarray(parameters, dtype=float).reshape(-1)

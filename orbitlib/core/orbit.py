@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import (IntegrationError, InvalidSettingsError, InvalidSystemError, NonIsolatedOrbitError,
                       OrbitIsEquilibriumError, OrbitNotClosedError)
 from .fourier import PeriodicInterpolant, uniform_nodes
-from .integrate import DEFAULT_RTOL, cvodes_integrator, failure_reason, integrate
+from .integrate import DEFAULT_RTOL, cvodes_integrator, failure_reason, integrate, segment_map
 from .newton import damped_newton
 from .checks import finite_vector, nonnegative_float, positive_float, positive_int, require_instance
 from .periodic_qr import product_eigenvalues
@@ -106,7 +106,7 @@ def flow_map(system: ControlSystem, rtol: float) -> ca.Function:
 
 
 def _segment_factors(phi: ca.Function, Z: np.ndarray, T: float, *, max_cond: float = 1e2,
-                     max_depth: int = 10) -> np.ndarray:
+                     max_depth: int = 10, first: np.ndarray | None = None) -> np.ndarray:
     """The monodromy's factors over the shooting segments, each split in halves until it is well conditioned.
 
     On a strongly attracting (stiff) cycle one segment can contract a direction by ``1e-18`` or more; its variational
@@ -115,11 +115,12 @@ def _segment_factors(phi: ca.Function, Z: np.ndarray, T: float, *, max_cond: flo
     (at most ``max_depth`` times) keeps every factor's smallest singular value resolved (a cycle of rate 30: the
     multiplier ``exp(-60 pi)`` to 8e-9 with ``max_cond = 1e2``, 2e-6 with ``1e6``, 0.4 % unsplit), and the periodic QR
     (:func:`orbitlib.core.periodic_qr.product_eigenvalues`) multiplies them without forming the product.
+    ``first`` holds the unsplit segments' matrices when already computed (the shooting's last Jacobian).
     """
     out = []
 
-    def add(z: np.ndarray, h: float, depth: int) -> None:
-        J = np.array(phi(z, h)[1], dtype=float)
+    def add(z: np.ndarray, h: float, depth: int, J: np.ndarray | None = None) -> None:
+        J = np.array(phi(z, h)[1], dtype=float) if J is None else J
         if depth < max_depth and not np.linalg.cond(J) <= max_cond:
             add(z, h / 2, depth + 1)
             add(np.array(phi(z, h / 2)[0], dtype=float).reshape(-1), h / 2, depth + 1)
@@ -128,20 +129,29 @@ def _segment_factors(phi: ca.Function, Z: np.ndarray, T: float, *, max_cond: flo
 
     K = Z.shape[0]
     for j in range(K):
-        add(Z[j], T / K, 0)
+        add(Z[j], T / K, 0, None if first is None else first[j])
     return np.stack(out)
+
+
+#: CVODES' step budget per segment for the backward run of :func:`find_periodic_orbit`'s first guess once the forward run
+#: has given one. Backward in time an attracting orbit repels, and CVODES may grind through its default budget before it
+#: fails: 5.4 s at n = 32 and 8.7 s at n = 64 on the Stuart-Landau ring, against 5 ms forward. A whole period takes a
+#: few hundred to 2441 steps on the gallery's systems (Van der Pol at mu = 10), in either direction.
+BACKWARD_PROBE_STEPS = 10000
 
 
 def _initial_segments(system: ControlSystem, z_guess: np.ndarray, period: float, K: int, rtol: float) -> np.ndarray:
     """Segment start points from the flow through ``z_guess``, forward or backward in time, whichever returns closer to
-    ``z_guess`` after the guessed period (forward for an attracting orbit, backward for a repelling one)."""
+    ``z_guess`` after the guessed period (forward for an attracting orbit, backward for a repelling one); the backward
+    run gets :data:`BACKWARD_PROBE_STEPS` per segment when the forward one gave a candidate."""
     f_fn = system.functions[0]
     grid = np.linspace(0, period, K + 1)
     size = 1e3 * max(1.0, float(np.max(np.abs(z_guess))))
     errors, candidates = [], []
     for sign in (1.0, -1.0):
+        budget = BACKWARD_PROBE_STEPS if candidates else None
         try:
-            traj = integrate(lambda z, s=sign: s * f_fn(z), z_guess, grid, rtol=rtol)
+            traj = integrate(lambda z, s=sign: s * f_fn(z), z_guess, grid, rtol=rtol, max_num_steps=budget)
         except IntegrationError as exc:
             errors.append(str(exc).splitlines()[0])
             continue
@@ -499,7 +509,8 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
     z_ref = z_guess.copy()
     size = max(1.0, float(np.max(np.abs(guess))))
     extra = 1 + (cond_fn.size1_out(0) if cond_fn is not None else 0)
-    residual = partial(_closure_residual, phi=phi, f_ref=f_ref, z_ref=z_ref, cond_fn=cond_fn, K=K, n=n, extra=extra)
+    residual = partial(_closure_residual, phi=segment_map(phi, K, n), f_ref=f_ref, z_ref=z_ref, cond_fn=cond_fn, K=K,
+                       n=n, extra=extra)
     try:
         sol = damped_newton(residual, w, tol=tol * size, max_iter=max_iter, admissible=lambda v: v[-1] > 0)
     except (RuntimeError, IntegrationError) as exc:
@@ -511,7 +522,7 @@ def _shoot(system: ControlSystem, z_guess: np.ndarray, period_guess: float, segm
     Z = w[:-1].reshape(K, n)
     _diagnose_failure(system, phi, Z, T, closure, it, sol.reason, guess, z_guess, period_guess, size, tol, rtol,
                       cond_fn)
-    mu = _isolated_multipliers(phi, Z, T, cond_fn)
+    mu = _isolated_multipliers(phi, Z, T, cond_fn, sol.extra)
     cover = _cover_multiplicity(system, Z, T, rtol)
     if cover > 1:  # a k-fold cover: the prime period is T / k
         prime = find_periodic_orbit(system, Z[0], T / cover, segments=segments, tol=tol, max_iter=max_iter,
@@ -553,27 +564,30 @@ def _after_transient(system: ControlSystem, z_guess: np.ndarray, period_guess: f
 
 
 def _closure_residual(w: np.ndarray, *, phi: ca.Function, f_ref: np.ndarray, z_ref: np.ndarray,
-                      cond_fn: ca.Function | None, K: int, n: int, extra: int) -> tuple[np.ndarray, np.ndarray]:
-    """Residual and Jacobian of the shooting: ``phi_{T/K}(z_j) - z_{j+1}`` (cyclic), the phase condition, ``c(z_0)``."""
+                      cond_fn: ca.Function | None, K: int, n: int, extra: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual and Jacobian of the shooting: ``phi_{T/K}(z_j) - z_{j+1}`` (cyclic), the phase condition, ``c(z_0)``;
+    ``phi`` is the flow map mapped over the ``K`` segments (:func:`~orbitlib.core.integrate.segment_map`). The segments'
+    variational matrices ``D phi`` come third."""
     Z = w[:-1].reshape(K, n)
     T = w[-1]
     r = np.empty(K * n + extra)
     Jac = np.zeros((K * n + extra, K * n + 1))
+    ends, jac, dhs = (np.array(o, dtype=float) for o in phi(Z.T, np.full((1, K), T / K)))
+    blocks = jac.reshape(n, K, n).transpose(1, 0, 2)  # segment j's n x n matrix is columns j n .. (j + 1) n
     for j in range(K):
-        out = phi(Z[j], T / K)
-        zj, dz, dh = (np.array(o, dtype=float) for o in out)
         nxt = (j + 1) % K
-        r[j * n:(j + 1) * n] = zj.reshape(-1) - Z[nxt]
-        Jac[j * n:(j + 1) * n, j * n:(j + 1) * n] += dz
+        r[j * n:(j + 1) * n] = ends[:, j] - Z[nxt]
+        Jac[j * n:(j + 1) * n, j * n:(j + 1) * n] += blocks[j]
         Jac[j * n:(j + 1) * n, nxt * n:(nxt + 1) * n] -= np.eye(n)
-        Jac[j * n:(j + 1) * n, -1] = dh.reshape(-1) / K
+        Jac[j * n:(j + 1) * n, -1] = dhs[:, j] / K
     r[K * n] = f_ref @ (Z[0] - z_ref)
     Jac[K * n, :n] = f_ref
     if cond_fn is not None:
         c, dc = (np.array(v, dtype=float) for v in cond_fn(Z[0]))
         nc = cond_fn.size1_out(0)
         r[K * n + 1:], Jac[K * n + 1:, :n] = c.reshape(-1), dc.reshape(nc, n)
-    return r, Jac
+    return r, Jac, blocks
 
 
 def _diagnose_failure(system: ControlSystem, phi: ca.Function, Z: np.ndarray, T: float, closure: float, it: int,
@@ -619,9 +633,11 @@ def _diagnose_failure(system: ControlSystem, phi: ca.Function, Z: np.ndarray, T:
             "orbit")
 
 
-def _isolated_multipliers(phi: ca.Function, Z: np.ndarray, T: float, cond_fn: ca.Function | None) -> np.ndarray:
-    """The Floquet multipliers (eigenvalues of the monodromy), checked for a simple multiplier 1 without a condition."""
-    factors = _segment_factors(phi, Z, T)
+def _isolated_multipliers(phi: ca.Function, Z: np.ndarray, T: float, cond_fn: ca.Function | None,
+                          first: np.ndarray | None = None) -> np.ndarray:
+    """The Floquet multipliers (eigenvalues of the monodromy), checked for a simple multiplier 1 without a condition;
+    ``first``: the segments' variational matrices at ``(Z, T)`` when already computed."""
+    factors = _segment_factors(phi, Z, T, first=first)
     mu = _floquet(factors)
     unit = int(np.sum(np.abs(mu - 1.0) < 1e-6))
     if cond_fn is None and unit > 1:

@@ -158,3 +158,20 @@ def test_evaluate_many_keeps_no_buffer_for_a_large_output():
     got = integrate.evaluate_many(fn, times)
     assert (id(fn), times.size) not in integrate._MAPPED and got.shape == (times.size, 64, 64)
     assert np.allclose(got[:, 3, 5], np.sin(times), rtol=0, atol=1e-15)
+
+
+def test_segments_integrated_over_threads_equal_the_serial_ones(monkeypatch):
+    """From d = SEGMENT_THREADS_MIN_DIM the segments run over CasADi's thread map: the same matrices, bit for bit."""
+    from orbitlib.core import integrate as integrate_module
+
+    d = integrate_module.SEGMENT_THREADS_MIN_DIM
+    t = ca.SX.sym("t")
+    rng = np.random.default_rng(3)
+    A0, A1 = rng.standard_normal((d, d)) / d, rng.standard_normal((d, d)) / d
+    matrix = ca.Function("A", [t], [ca.DM(A0) + ca.cos(t) * ca.DM(A1)])
+    monkeypatch.setattr(integrate_module, "SEGMENT_THREADS", 2)
+    threaded = segment_transition_matrices(matrix, 2 * np.pi, 6, rtol=1e-10)
+    monkeypatch.setattr(integrate_module, "SEGMENT_THREADS", 1)
+    serial = segment_transition_matrices(matrix, 2 * np.pi, 6, rtol=1e-10)
+    assert np.array_equal(threaded.segments, serial.segments)
+    assert np.max(np.abs(threaded.monodromy() - sla.expm(2 * np.pi * A0))) > 1e-3  # the cos(t) part matters

@@ -60,3 +60,53 @@ def test_orbit_from_function_checks_the_dynamics():
     assert orb.interpolation_error < 1e-12 and np.allclose(np.abs(orb.floquet_multipliers), 1.0, atol=1e-8)
     with pytest.raises(OrbitNotClosedError, match="not a periodic orbit"):
         orbit_from_function(system, lambda t: np.array([np.cos(t), np.sin(t)]), 2 * np.pi)
+
+
+def test_a_repelling_cycle_is_found_backward_within_the_probe_budget(monkeypatch):
+    """r' = a r (1 - r^2), theta' = 1 with a = -2: the unit circle repels. Forward, the guess falls to the origin (a
+    bounded candidate), so the backward run gets the probe's step budget, and it is the backward run that closes; the
+    multipliers are 1 and exp(-2 a T) = exp(8 pi)."""
+    import casadi as ca
+    from orbitlib.core import orbit as orbit_module
+
+    a = -2.0
+    system = ol.ControlSystem(lambda z: ca.vertcat(a * z[0] * (1 - z[0] ** 2 - z[1] ** 2) - z[1],
+                                                   a * z[1] * (1 - z[0] ** 2 - z[1] ** 2) + z[0]),
+                              lambda z: ca.vertcat(0, 1), 2, 1)
+    budgets = []
+    real = orbit_module.integrate
+
+    def spy(*args, max_num_steps=None, **kwargs):
+        budgets.append(max_num_steps)
+        return real(*args, max_num_steps=max_num_steps, **kwargs)
+
+    monkeypatch.setattr(orbit_module, "integrate", spy)
+    orb = ol.find_periodic_orbit(system, [0.98, 0.0], 6.2)
+    assert budgets[:2] == [None, orbit_module.BACKWARD_PROBE_STEPS]
+    assert orb.period == pytest.approx(2 * np.pi, rel=1e-10)
+    assert np.allclose(np.linalg.norm(orb.gamma(np.linspace(0, orb.period, 7)), axis=1), 1.0, atol=1e-9)
+    mu = np.sort(np.abs(orb.floquet_multipliers))
+    assert mu[0] == pytest.approx(1.0, abs=1e-7) and mu[1] == pytest.approx(np.exp(8 * np.pi), rel=1e-6)
+
+
+def test_the_shootings_mapped_segments_equal_one_by_one_calls():
+    """The closure residual calls the flow map once over all segments (threads from n = 16): its residual, Jacobian
+    and segment matrices equal those of the flow map called segment by segment."""
+    from orbitlib.core import integrate as integrate_module
+    from orbitlib.core.orbit import _closure_residual, flow_map
+    from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
+
+    system, ref = stuart_landau_ring(8, (0, 4)), ring_reference(8, (0, 4))
+    n, K = system.n, 4
+    assert n >= integrate_module.SEGMENT_THREADS_MIN_DIM
+    phi = flow_map(system, 1e-10)
+    rng = np.random.default_rng(1)
+    Z = ref.z0 + 1e-2 * rng.standard_normal((K, n))
+    w = np.r_[Z.ravel(), ref.period]
+    kw = dict(f_ref=system.drift(ref.z0), z_ref=ref.z0, cond_fn=None, K=K, n=n, extra=1)
+    r, J, blocks = _closure_residual(w, phi=integrate_module.segment_map(phi, K, n), **kw)
+    for j in range(K):
+        end, D, dh = (np.array(v, dtype=float) for v in phi(Z[j], ref.period / K))
+        assert np.array_equal(blocks[j], D)
+        assert np.array_equal(r[j * n:(j + 1) * n], end.ravel() - Z[(j + 1) % K])
+        assert np.array_equal(J[j * n:(j + 1) * n, -1], dh.ravel() / K)
