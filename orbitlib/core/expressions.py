@@ -132,11 +132,12 @@ def check_not_nan_everywhere(fn: ca.Function, what: str, seed: int = 0) -> None:
             "(casadi.sin, casadi.sqrt, ...)")
 
 
-def shared_subexpressions(expr, threshold: int = 2000):
-    """``expr`` with its common subexpressions evaluated once (``casadi.cse``) when it is large.
+def shared_subexpressions(expr, threshold: int = 2000, limit: int = 100000):
+    """``expr`` with its common subexpressions evaluated once (``casadi.cse``) when it is large, but not huge.
 
     Expressions through a numerically computed frame, whose Fourier series appear many times, are large; small
-    (closed-form) expressions are left as they are.
+    (closed-form) expressions are left as they are. So are huge ones: the Stuart-Landau ring's transverse model at
+    ``n = 64`` (1.1e5 and 3.3e5 instructions) took 4.4 s to simplify, for 1 % fewer instructions.
 
     Parameters
     ----------
@@ -144,13 +145,16 @@ def shared_subexpressions(expr, threshold: int = 2000):
         The expression.
     threshold : int, optional
         The number of instructions above which ``casadi.cse`` is applied.
+    limit : int, optional
+        The number of instructions above which it is not.
 
     Returns
     -------
     casadi.SX
         ``expr`` itself, or the same expression with shared subexpressions.
     """
-    return ca.cse(expr) if ca.Function("e", ca.symvar(expr), [expr]).n_instructions() > threshold else expr
+    size = ca.Function("e", ca.symvar(expr), [expr]).n_instructions()
+    return ca.cse(expr) if threshold < size <= limit else expr
 
 
 def compile_state_functions(n: int, builders: dict, advice: str) -> tuple:

@@ -123,6 +123,46 @@ class MovingFrame:
             return self.gamma.casadi(x[0]) + PlanarNormal(self.gamma).casadi(x[0]) * x[1]
         return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
 
+    def jacobian_solve(self, x, Dpsi, rhs, refinements: int = 1):
+        """``Dpsi(x)^{-1} rhs`` for Hale's embedding eq. (3) [def_trafo_Hale], in ``O(n^2)`` operations per column.
+
+        ``Dpsi = [v, Z]`` with ``v = gamma' + Z' xa``. Were ``[e0, Z]`` exactly orthonormal, the inverse would be
+        ``x0-rate = e0^T y / (e0^T v)`` and ``xa-rate = Z^T y - (Z^T v) x0-rate``. The interpolated frame is orthonormal
+        to its :attr:`orthonormality_error` ``eps``, so that approximate inverse is refined on the residual
+        ``y - Dpsi x``: each refinement multiplies the error by ``O(eps)``, and one leaves ``eps^2`` (below rounding for
+        every frame :func:`hale_frame` returns, ``eps < 1e-8``). A symbolic LU of ``Dpsi`` grows like ``n^3`` instead
+        (at ``n = 64``, 10 s to simplify its expression).
+
+        Parameters
+        ----------
+        x : casadi.SX
+            Symbol of the moving coordinates ``(x0, xa)``.
+        Dpsi : casadi.SX
+            ``Dpsi(x)``, the Jacobian of :meth:`psi_expr` (``n x n``).
+        rhs : casadi.SX
+            Right-hand side(s), ``n x m``.
+        refinements : int, optional
+            Refinement steps on the residual.
+
+        Returns
+        -------
+        casadi.SX
+            ``Dpsi^{-1} rhs``, ``n x m``.
+        """
+        d1 = self.gamma.casadi(x[0], 1)
+        e0 = d1 / ca.norm_2(d1)
+        v, Z = Dpsi[:, 0], Dpsi[:, 1:]
+        a, c = ca.dot(e0, v), ca.mtimes(Z.T, v)
+
+        def approximate(y):
+            rate0 = ca.mtimes(e0.T, y) / a
+            return ca.vertcat(rate0, ca.mtimes(Z.T, y) - ca.mtimes(c, rate0))
+
+        out = approximate(rhs)
+        for _ in range(int(refinements)):
+            out = out + approximate(rhs - ca.mtimes(Dpsi, out))
+        return out
+
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
         """Phases and points of the orbit for the global nearest-point search."""
         grid = np.linspace(0.0, self.period, min(8 * self.gamma.modes + 64, 2048), endpoint=False)
@@ -540,4 +580,5 @@ def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | 
     """
     return TransverseSystem.from_embedding(system, frame.psi_expr, frame.period,
                                            name=name or f"{system.name} (Hale frame)",
-                                           source="derived from z' = f(z) + g(z) u in Hale's moving orthonormal frame")
+                                           source="derived from z' = f(z) + g(z) u in Hale's moving orthonormal frame",
+                                           solve=frame.jacobian_solve)

@@ -312,7 +312,8 @@ class TransverseSystem:
 
     @classmethod
     def from_embedding(cls, system: ControlSystem, psi: Callable, period: float, *, name: str | None = None,
-                       source: str = "derived from z' = f(z) + g(z) u through z = psi(x)"):
+                       source: str = "derived from z' = f(z) + g(z) u through z = psi(x)",
+                       solve: Callable | None = None):
         """Transform ``z' = f(z) + g(z) u`` by ``z = psi(x)``: ``x' = Dpsi(x)^{-1} (f(psi(x)) + g(psi(x)) u)``.
 
         This is the derivation of eq. (4) [controlSys_transformed] from eq. (1) [controlSys] ([Hale], p. 217)
@@ -330,6 +331,10 @@ class TransverseSystem:
             A label; None names it after ``system``.
         source : str, optional
             How the model was obtained.
+        solve : callable or None, optional
+            ``(x, Dpsi, rhs) -> Dpsi^{-1} rhs`` as a CasADi expression, for an embedding whose Jacobian has a structure
+            to exploit (Hale's frame: :meth:`orbitlib.core.frame.MovingFrame.jacobian_solve`); None: ``casadi.solve``,
+            a symbolic LU whose expression grows like ``n^3``.
 
         Returns
         -------
@@ -346,7 +351,8 @@ class TransverseSystem:
         z = as_column(psi(x), n, "psi(x)")
         Dpsi = ca.jacobian(z, x)
         f_fn, g_fn = system.functions
-        F, G = shared_subexpressions(ca.solve(Dpsi, f_fn(z))), shared_subexpressions(ca.solve(Dpsi, g_fn(z)))
+        inverse = (lambda rhs: ca.solve(Dpsi, rhs)) if solve is None else (lambda rhs: solve(x, Dpsi, rhs))
+        F, G = shared_subexpressions(inverse(f_fn(z))), shared_subexpressions(inverse(g_fn(z)))
         return cls(n, m, float(period), ca.Function("F", [x], [F]), ca.Function("G", [x], [G]),
                    name or f"{system.name} (transverse)", source, ca.Function("psi", [x], [z]),
                    (f_fn, g_fn, system.drift_jacobian_fn))
