@@ -559,6 +559,9 @@ def _tube_radius(gamma: PeriodicInterpolant, safety: float = 0.5) -> float:
 def transverse_system(system: ControlSystem, frame: MovingFrame, *, name: str | None = None) -> TransverseSystem:
     """The transformed system eq. (4) [controlSys_transformed] of ``system`` in Hale's coordinates ``frame``.
 
+    ``x' = Dpsi(x)^{-1} (f(psi(x)) + g(psi(x)) u)`` with ``Dpsi^{-1}`` applied by :meth:`MovingFrame.jacobian_solve`
+    (``O(n^2)`` per column, where a symbolic LU grows like ``n^3``).
+
     Parameters
     ----------
     system : ControlSystem
