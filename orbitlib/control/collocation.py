@@ -242,10 +242,18 @@ def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceG
 class _DivergenceGuard(ca.Callback):
     """IPOPT's iteration callback that stops a solve whose constraint multipliers run away.
 
-    It stops the solve once ``max |lam_g|`` exceeds ``factor`` times its value after the first iteration. The
+    It stops the solve once ``max |lam_g|`` exceeds ``factor`` times its reference for two calls in a row. The
     iterates are then heading for a point where the constraints' Jacobian degenerates, and the dual infeasibility
     grows with them. IPOPT then ends with ``User_Requested_Stop``; :attr:`growth` holds the growth that stopped it.
+
+    The reference is ``max |lam_g|`` at the first call after the starting point (IPOPT's first iterate) where it is
+    finite and nonzero, floored at 1: IPOPT's restoration phase resets the multipliers to 0 (those calls are
+    skipped) and then carries its own, of order ``1e3``, which the floor keeps below the factors in use. Multipliers
+    that are not finite stop the solve at once (:attr:`growth` is then ``inf``).
     """
+
+    #: The reference multiplier is at least this (restoration's own multipliers are ~1e3; see the class docstring).
+    FLOOR = 1.0
 
     def __init__(self, nx: int, ng: int, npar: int, factor: float):
         ca.Callback.__init__(self)
@@ -255,7 +263,7 @@ class _DivergenceGuard(ca.Callback):
 
     def reset(self) -> None:
         """Forget the previous solve's multipliers (called before every solve)."""
-        self.calls, self.reference, self.growth = 0, None, None
+        self.calls, self.reference, self.growth, self.above = 0, None, None, 0
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -277,9 +285,16 @@ class _DivergenceGuard(ca.Callback):
     def eval(self, arg):
         self.calls += 1
         lam = float(np.max(np.abs(np.asarray(arg[ca.nlpsol_out().index("lam_g")])), initial=0.0))
-        if self.calls == 2:  # after the first iteration (the first call is the starting point)
-            self.reference = max(lam, np.finfo(float).tiny)
-        elif self.reference is not None and not lam <= self.factor * self.reference:
+        if not np.isfinite(lam):
+            self.growth = np.inf
+            return [1]
+        if self.calls < 2 or lam == 0.0:  # the starting point; restoration's reset multipliers
+            return [0]
+        if self.reference is None:
+            self.reference = max(lam, self.FLOOR)
+            return [0]
+        self.above = self.above + 1 if lam > self.factor * self.reference else 0
+        if self.above >= 2:
             self.growth = lam / self.reference
             return [1]
         return [0]
@@ -327,8 +342,9 @@ class DirectCollocation:
         RK4 steps per interval of the ``'piecewise-constant'`` scheme.
     divergence : float or None, optional
         Stop a solve (an :class:`~orbitlib.errors.IpoptError`) once the largest constraint multiplier exceeds this
-        factor times its value after the first iteration: a start that diverges ends there instead of at
-        ``max_iter``. None: never.
+        factor times its value after the first iteration (floored at 1, for two iterations in a row; IPOPT's
+        restoration phase, which resets the multipliers, is skipped) so that a start that diverges ends there
+        instead of at ``max_iter``. None: never.
 
     Attributes
     ----------
@@ -500,9 +516,11 @@ class DirectCollocation:
         success = bool(stats.get("success", False))
         w = np.array(res["x"], dtype=float).reshape(-1)
         if self._guard is not None and self._guard.growth is not None:
+            growth = self._guard.growth
+            why = ("are not finite" if not np.isfinite(growth) else
+                   f"grew by {growth:.3g} (more than the divergence factor {self._guard.factor:g})")
             raise IpoptError(f"IPOPT stopped after {stats.get('iter_count', '?')} iterations: the constraint "
-                             f"multipliers grew by {self._guard.growth:.3g} (more than the divergence factor "
-                             f"{self._guard.factor:g}), so the iterates diverge [{self.scheme}, {self.knots} knots, "
+                             f"multipliers {why}, so the iterates diverge [{self.scheme}, {self.knots} knots, "
                              f"guess {label or 'given'}]", status, int(stats.get("iter_count", -1)))
         if not success or not np.all(np.isfinite(w)):
             raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
@@ -662,7 +680,8 @@ class OCPSettings:
         IPOPT's iteration limit on the screen.
     screen_divergence : float or None
         On the screen, a start is abandoned once its largest constraint multiplier exceeds this factor times its
-        value after the first iteration (:class:`DirectCollocation`'s ``divergence``). None: never.
+        value after the first iteration, floored at 1, for two iterations in a row (:class:`DirectCollocation`'s
+        ``divergence``). None: never.
     guesses : tuple of str or None
         Labels of :func:`initial_guesses` to start from (``None``: all of them).
     """

@@ -123,15 +123,17 @@ class MovingFrame:
             return self.gamma.casadi(x[0]) + PlanarNormal(self.gamma).casadi(x[0]) * x[1]
         return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
 
-    def jacobian_solve(self, x, Dpsi, rhs, refinements: int = 1):
+    def jacobian_solve(self, x, Dpsi, rhs, refinements: int | None = None):
         """``Dpsi(x)^{-1} rhs`` for Hale's embedding eq. (3) [def_trafo_Hale], in ``O(n^2)`` operations per column.
 
         ``Dpsi = [v, Z]`` with ``v = gamma' + Z' xa``. Were ``[e0, Z]`` exactly orthonormal, the inverse would be
-        ``x0-rate = e0^T y / (e0^T v)`` and ``xa-rate = Z^T y - (Z^T v) x0-rate``. The interpolated frame is orthonormal
-        to its :attr:`orthonormality_error` ``eps``, so that approximate inverse is refined on the residual
-        ``y - Dpsi x``: each refinement multiplies the error by ``O(eps)``, and one leaves ``eps^2`` (below rounding for
-        every frame :func:`hale_frame` returns, ``eps < 1e-8``). A symbolic LU of ``Dpsi`` grows like ``n^3`` instead
-        (at ``n = 64``, 10 s to simplify its expression).
+        ``x0-rate = e0^T y / (e0^T v)`` and ``xa-rate = Z^T y - (Z^T v) x0-rate``, at any ``xa``. The interpolated
+        frame is orthonormal to its :attr:`orthonormality_error` ``eps``, so that approximate inverse is refined on
+        the residual ``y - Dpsi x``: each refinement multiplies the error by ``O(eps)``, and ``k`` leave
+        ``eps^(k + 1)``. By default ``k`` is the least that brings ``eps^(k + 1)`` to ``1e-16`` (one for every frame
+        :func:`hale_frame` checks, ``eps < 1e-8``), and a frame with ``eps >= JACOBIAN_SOLVE_MAX_ERROR`` (1e-3)
+        (one built from few ``samples``, or by hand) takes CasADi's symbolic LU of ``Dpsi``, which grows like
+        ``n^3`` (at ``n = 64``, 10 s to simplify its expression).
 
         Parameters
         ----------
@@ -141,14 +143,19 @@ class MovingFrame:
             ``Dpsi(x)``, the Jacobian of :meth:`psi_expr` (``n x n``).
         rhs : casadi.SX
             Right-hand side(s), ``n x m``.
-        refinements : int, optional
-            Refinement steps on the residual.
+        refinements : int or None, optional
+            Refinement steps on the residual (None: from :attr:`orthonormality_error`, as above).
 
         Returns
         -------
         casadi.SX
             ``Dpsi^{-1} rhs``, ``n x m``.
         """
+        if refinements is None:
+            eps = 0.0 if self.n == 2 else self.orthonormality_error  # n = 2: psi takes the closed-form normal
+            if not eps < JACOBIAN_SOLVE_MAX_ERROR:
+                return ca.solve(Dpsi, rhs)
+            refinements = 1 if eps <= 1e-8 else int(np.ceil(np.log(1e-16) / np.log(eps))) - 1
         d1 = self.gamma.casadi(x[0], 1)
         e0 = d1 / ca.norm_2(d1)
         v, Z = Dpsi[:, 0], Dpsi[:, 1:]
@@ -460,6 +467,10 @@ def _orthonormality_error(gamma: PeriodicInterpolant, Z: PeriodicInterpolant, N:
 #: The largest orthonormality error between the nodes that :func:`hale_frame` returns when it chooses the samples itself
 #: (its target ``tol`` is 1e-11; beyond this bound the coordinates would carry errors a user cannot see).
 MAX_ORTHONORMALITY_ERROR = 1e-8
+#: Frames orthonormal only to this or worse invert ``Dpsi`` by CasADi's symbolic LU in
+#: :meth:`MovingFrame.jacobian_solve` (the refined approximate inverse converges like ``eps^(k + 1)``: at
+#: ``eps = 1e-3`` five refinements reach ``1e-16``; beyond, near the tube's focal set, it may not converge).
+JACOBIAN_SOLVE_MAX_ERROR = 1e-3
 
 
 def hale_frame(orbit: PeriodicOrbit, *, samples: int | None = None, rtol: float = DEFAULT_RTOL,

@@ -22,6 +22,7 @@ __all__ = [
     "DEFAULT_RTOL",
     "cvodes_options",
     "cvodes_integrator",
+    "SegmentMap",
     "segment_map",
     "checked",
     "TransitionMatrices",
@@ -300,16 +301,75 @@ def segment_transition_matrices(matrix, period: float, segments: int, *, rtol: f
     return TransitionMatrices(nodes=nodes, segments=mats)
 
 
-#: Threads over which :func:`segment_transition_matrices` integrates its segments (CasADi's thread map: one CVODES
-#: memory per thread), for ``d`` of at least :data:`SEGMENT_THREADS_MIN_DIM`; below, one thread (a small system's
-#: segments take microseconds each).
-SEGMENT_THREADS = max(1, min(2, os.cpu_count() or 1))
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+#: Threads over which :func:`segment_transition_matrices` and the orbit's shooting integrate their segments (CasADi's
+#: thread map: one CVODES memory per thread), for ``d`` of at least ``SEGMENT_THREADS_MIN_DIM``; below, one thread (a
+#: small system's segments take microseconds each). At most 2, and no more than the CPUs this process may use.
+SEGMENT_THREADS = max(1, min(2, _usable_cpus()))
 SEGMENT_THREADS_MIN_DIM = 16
 
 
-def segment_map(fn: ca.Function, segments: int, d: int) -> ca.Function:
-    """``fn`` mapped over ``segments`` independent segments: serially, or over :data:`SEGMENT_THREADS` threads for a
-    system of dimension ``d >=`` :data:`SEGMENT_THREADS_MIN_DIM` (CasADi's thread map, one memory per thread).
+class SegmentMap:
+    """``fn`` over ``segments`` segments on ``threads`` threads, ``threads`` segments per CasADi call.
+
+    CVODES in CasADi's worker threads does not see Ctrl-C, and Python's handler runs only once the call returns: one
+    call over every segment would hold an interrupt for the whole period (seconds to tens of seconds at ``n = 64``),
+    a call per ``threads`` segments holds it for one segment's integration. Called like the ``casadi.Function`` that
+    ``fn.map(segments)`` would be, positionally or by keyword, with the same outputs.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One segment's function.
+    segments : int
+        Number of segments.
+    threads : int
+        Threads (and segments per call).
+    """
+
+    def __init__(self, fn: ca.Function, segments: int, threads: int):
+        self.fn, self.segments, self.threads = fn, int(segments), int(threads)
+        self._maps: dict = {}
+
+    def _mapped(self, count: int) -> ca.Function:
+        if count not in self._maps:
+            self._maps[count] = self.fn.map(count, "thread", min(self.threads, count))
+        return self._maps[count]
+
+    def _chunk(self, i: int, value, a: int, b: int):
+        """Input ``i``'s columns of segments ``a .. b - 1`` (an input of one segment's size is shared)."""
+        value = ca.DM(value) if not isinstance(value, (ca.DM, ca.MX, ca.SX)) else value
+        c = self.fn.size2_in(i)
+        return value[:, a * c:b * c] if value.size2() == c * self.segments else value
+
+    def __call__(self, *args, **kwargs):
+        named = bool(kwargs)
+        index = [self.fn.index_in(k) for k in kwargs] if named else list(range(len(args)))
+        values = list(kwargs.values()) if named else list(args)
+        parts = []
+        with interruptible():
+            for a in range(0, self.segments, self.threads):
+                b = min(a + self.threads, self.segments)
+                chunk = [self._chunk(i, v, a, b) for i, v in zip(index, values)]
+                out = self._mapped(b - a)(**dict(zip(kwargs, chunk))) if named else self._mapped(b - a)(*chunk)
+                parts.append(out)
+        if named:
+            return {k: ca.horzcat(*[p[k] for p in parts]) for k in parts[0]}
+        if self.fn.n_out() == 1:
+            return ca.horzcat(*parts)
+        return tuple(ca.horzcat(*[p[j] for p in parts]) for j in range(self.fn.n_out()))
+
+
+def segment_map(fn: ca.Function, segments: int, d: int):
+    """``fn`` mapped over ``segments`` independent segments: serially, or over ``SEGMENT_THREADS`` threads for a system
+    of dimension ``d >= SEGMENT_THREADS_MIN_DIM`` (CasADi's thread map, one memory per thread; a
+    :class:`SegmentMap`, so that Ctrl-C ends it within one segment's integration).
 
     Parameters
     ----------
@@ -322,11 +382,11 @@ def segment_map(fn: ca.Function, segments: int, d: int) -> ca.Function:
 
     Returns
     -------
-    casadi.Function
+    casadi.Function or SegmentMap
         The mapped function: inputs and outputs side by side, one column block per segment.
     """
     if SEGMENT_THREADS > 1 and d >= SEGMENT_THREADS_MIN_DIM and segments > 1:
-        return fn.map(segments, "thread", SEGMENT_THREADS)
+        return SegmentMap(fn, segments, SEGMENT_THREADS)
     return fn.map(segments)
 
 

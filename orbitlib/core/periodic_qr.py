@@ -210,14 +210,22 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     factors : numpy.ndarray
-        ``(N, d, d)``, ``N >= 1``, in the order they act.
+        ``(N, d, d)``, ``N >= 1``, in the order they act (real or complex).
 
     Returns
     -------
     numpy.ndarray
         The product, ``(d, d)``.
+
+    Raises
+    ------
+    ValueError
+        ``factors`` is not a nonempty stack of square matrices.
     """
-    X = np.asarray(factors, dtype=float)
+    X = np.asarray(factors)
+    X = X.astype(np.result_type(X.dtype, float), copy=False)
+    if X.ndim != 3 or X.shape[0] == 0 or X.shape[1] != X.shape[2]:
+        raise ValueError(f"ordered_product needs a nonempty (N, d, d) stack of square matrices, got shape {X.shape}")
     while X.shape[0] > 1:
         half = X.shape[0] // 2
         pairs = X[1:2 * half:2] @ X[0:2 * half:2]  # each later factor times the one before it

@@ -174,8 +174,9 @@ def test_a_failed_hold_interval_is_named_by_its_start(ms):
 
 
 def test_the_divergence_guard_stops_only_when_the_multipliers_outgrow_its_factor():
-    """The guard takes its reference after the first iteration and asks IPOPT to stop (output 1) once max |lam_g|
-    exceeds factor times it; a factor at or below 1 is refused."""
+    """The guard takes its reference after the first iteration (floored at 1, skipping restoration's zeroed
+    multipliers) and asks IPOPT to stop (output 1) once max |lam_g| exceeds factor times it for two calls in a row, or
+    at once for multipliers that are not finite; a factor at or below 1 is refused."""
     from orbitlib.control.collocation import _DivergenceGuard
 
     guard = _DivergenceGuard(2, 3, 1, 100.0)
@@ -186,9 +187,15 @@ def test_the_divergence_guard_stops_only_when_the_multipliers_outgrow_its_factor
     assert step([1e9, 0, 0]) == 0  # the starting point is not the reference
     assert step([0.5, -2.0, 1.0]) == 0 and guard.reference == 2.0
     assert step([150.0, 0, 0]) == 0 and step([-199.0, 0, 0]) == 0
-    assert step([0, 0, 201.0]) == 1 and guard.growth == pytest.approx(100.5)
+    assert step([0, 0, 201.0]) == 0  # one call above: a spike
+    assert step([0, 0, 150.0]) == 0 and step([0, 0, 250.0]) == 0  # the count starts again
+    assert step([0, 0, 300.0]) == 1 and guard.growth == pytest.approx(150.0)
     guard.reset()
     assert guard.growth is None and step([1e9, 0, 0]) == 0
+    assert step([0.0, 0.0, 0.0]) == 0 and guard.reference is None  # restoration resets the multipliers to 0
+    assert step([1e-3, 0, 0]) == 0 and guard.reference == 1.0  # floored: restoration's own multipliers are ~1e3
+    assert step([0.0, 0, 0]) == 0 and step([1e3, 0, 0]) == 0 and step([99.0, 0, 0]) == 0
+    assert step([float("nan"), 0, 0]) == 1 and guard.growth == np.inf
     plant = systems.mass_spring_plant()
     for bad in (1.0, 0.5, float("nan"), float("inf")):
         with pytest.raises(InvalidSettingsError, match="divergence"):

@@ -170,8 +170,47 @@ def test_segments_integrated_over_threads_equal_the_serial_ones(monkeypatch):
     A0, A1 = rng.standard_normal((d, d)) / d, rng.standard_normal((d, d)) / d
     matrix = ca.Function("A", [t], [ca.DM(A0) + ca.cos(t) * ca.DM(A1)])
     monkeypatch.setattr(integrate_module, "SEGMENT_THREADS", 2)
-    threaded = segment_transition_matrices(matrix, 2 * np.pi, 6, rtol=1e-10)
+    assert isinstance(integrate_module.segment_map(matrix, 7, d), integrate_module.SegmentMap)
+    threaded = segment_transition_matrices(matrix, 2 * np.pi, 7, rtol=1e-10)  # odd: the last call has one segment
     monkeypatch.setattr(integrate_module, "SEGMENT_THREADS", 1)
-    serial = segment_transition_matrices(matrix, 2 * np.pi, 6, rtol=1e-10)
+    assert isinstance(integrate_module.segment_map(matrix, 7, d), ca.Function)
+    serial = segment_transition_matrices(matrix, 2 * np.pi, 7, rtol=1e-10)
     assert np.array_equal(threaded.segments, serial.segments)
     assert np.max(np.abs(threaded.monodromy() - sla.expm(2 * np.pi * A0))) > 1e-3  # the cos(t) part matters
+
+
+def test_ctrl_c_ends_a_threaded_segment_map_after_one_call_of_threads_segments():
+    """CasADi's worker threads do not see Ctrl-C: SegmentMap calls them ``threads`` segments at a time, so an
+    interrupt raised during the first segment ends the map after that call (2 of 6 segments), not after all."""
+    import os
+    import signal
+
+    from orbitlib.core.integrate import SegmentMap
+    from orbitlib.tools.interrupt import interruptible
+
+    class Counting(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.calls = 0
+            self.construct("counting", {})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def eval(self, arg):
+            self.calls += 1
+            if self.calls == 1:
+                os.kill(os.getpid(), signal.SIGINT)
+            return [2 * arg[0]]
+
+    cb = Counting()
+    x = ca.MX.sym("x")
+    mapped = SegmentMap(ca.Function("f", [x], [cb(x)]), 6, 2)
+    with pytest.raises(KeyboardInterrupt):
+        with interruptible():
+            mapped(np.arange(6.0)[None, :])
+    assert cb.calls == 2
+    assert np.array_equal(np.array(mapped(np.arange(6.0)[None, :])), 2 * np.arange(6.0)[None, :])

@@ -1,6 +1,7 @@
 """Monodromy along Gamma_0: the paper's printed matrix, an independent integrator, Lemma 3 and Prop. 1."""
 
 import numpy as np
+import pytest
 import scipy.linalg as sla
 from hypothesis import given, strategies as st
 from scipy.integrate import solve_ivp
@@ -73,3 +74,21 @@ def test_split_multipliers_pairs_reciprocals_of_random_symplectic_matrices(k, se
     L = np.linalg.lstsq(V, M @ V, rcond=None)[0]
     assert np.allclose(M @ V, V @ L, atol=1e-8 * max(1.0, np.max(np.abs(M))))
     assert np.all(np.abs(np.linalg.eigvals(L)) < 1)
+
+
+@given(st.integers(1, 12), st.integers(1, 4), st.integers(0, 2 ** 16), st.booleans())
+def test_ordered_product_is_the_loop_over_the_segments_in_their_order(N, d, seed, complex_):
+    """ordered_product's pairwise batches equal factors[-1] @ ... @ factors[0] (the monodromy's order, a later
+    segment on the left), for odd and even N, real and complex; an empty stack is refused."""
+    from orbitlib.core.periodic_qr import ordered_product
+
+    rng = np.random.default_rng(seed)
+    F = rng.standard_normal((N, d, d)) + (1j * rng.standard_normal((N, d, d)) if complex_ else 0)
+    loop = np.eye(d)
+    for factor in F:
+        loop = factor @ loop
+    got = ordered_product(F)
+    assert got.dtype == loop.dtype
+    assert np.allclose(got, loop, rtol=1e-12, atol=1e-12 * np.max(np.abs(loop)))
+    with pytest.raises(ValueError, match="nonempty"):
+        ordered_product(np.zeros((0, d, d)))

@@ -89,22 +89,25 @@ def test_a_repelling_cycle_is_found_backward_within_the_probe_budget(monkeypatch
     assert mu[0] == pytest.approx(1.0, abs=1e-7) and mu[1] == pytest.approx(np.exp(8 * np.pi), rel=1e-6)
 
 
-def test_the_shootings_mapped_segments_equal_one_by_one_calls():
-    """The closure residual calls the flow map once over all segments (threads from n = 16): its residual, Jacobian
-    and segment matrices equal those of the flow map called segment by segment."""
+def test_the_shootings_mapped_segments_equal_one_by_one_calls(monkeypatch):
+    """The closure residual calls the flow map mapped over all segments (two threads from n = 16, also on a one-CPU
+    runner): its residual, Jacobian and segment matrices equal those of the flow map called segment by segment."""
     from orbitlib.core import integrate as integrate_module
     from orbitlib.core.orbit import _closure_residual, flow_map
     from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
 
+    monkeypatch.setattr(integrate_module, "SEGMENT_THREADS", 2)
     system, ref = stuart_landau_ring(8, (0, 4)), ring_reference(8, (0, 4))
-    n, K = system.n, 4
+    n, K = system.n, 5  # odd: the last call of the threads has one segment
     assert n >= integrate_module.SEGMENT_THREADS_MIN_DIM
     phi = flow_map(system, 1e-10)
     rng = np.random.default_rng(1)
     Z = ref.z0 + 1e-2 * rng.standard_normal((K, n))
     w = np.r_[Z.ravel(), ref.period]
     kw = dict(f_ref=system.drift(ref.z0), z_ref=ref.z0, cond_fn=None, K=K, n=n, extra=1)
-    r, J, blocks = _closure_residual(w, phi=integrate_module.segment_map(phi, K, n), **kw)
+    mapped = integrate_module.segment_map(phi, K, n)
+    assert isinstance(mapped, integrate_module.SegmentMap)
+    r, J, blocks = _closure_residual(w, phi=mapped, **kw)
     for j in range(K):
         end, D, dh = (np.array(v, dtype=float) for v in phi(Z[j], ref.period / K))
         assert np.array_equal(blocks[j], D)

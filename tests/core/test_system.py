@@ -2,6 +2,7 @@
 
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -256,3 +257,33 @@ def test_coordinate_domain_is_the_determinant_ratio_on_both_branches():
         ref_c = [np.linalg.det(np.array(jac(xi))) / np.linalg.det(np.array(jac(np.r_[xi[0], np.zeros(tsys.n - 1)])))
                  for xi in X]
         assert np.ptp(c) > 0.1 and np.max(np.abs(c - ref_c)) < 1e-12
+
+
+def test_jacobian_solve_refines_as_far_as_the_frames_orthonormality_needs():
+    """MovingFrame.jacobian_solve against numpy's solve of Dpsi off the orbit (|xa| half the tube radius), on a
+    non-planar orbit: on frames from few samples (eps 5e-4, and 1e-2 beyond JACOBIAN_SOLVE_MAX_ERROR) the default
+    (more refinements, or the LU) is exact to rounding where one refinement leaves about eps^2 and none eps."""
+    from orbitlib.core.frame import JACOBIAN_SOLVE_MAX_ERROR
+
+    system = ol.ControlSystem(lambda z: [z[1], (1 - z[0] ** 2) * z[1] - z[0], -z[2] + z[0] ** 2],
+                              lambda z: [[0.0], [1.0], [0.0]], 3, 1, "Van der Pol with a slaved third state")
+    orbit = ol.find_periodic_orbit(system, [2.0, 0.0, 2.0], 6.66)
+    f, g = system.functions
+    rng = np.random.default_rng(0)
+    for samples, (lo, hi) in ((101, (1e-4, 1e-3)), (61, (JACOBIAN_SOLVE_MAX_ERROR, 1e-1))):
+        frame = ol.hale_frame(orbit, samples=samples)
+        assert lo < frame.orthonormality_error < hi
+        x = ca.SX.sym("x", 3)
+        z = frame.psi_expr(x)
+        D, rhs = ca.jacobian(z, x), ca.horzcat(f(z), g(z))
+        fn = ca.Function("solves", [x], [D, rhs] + [frame.jacobian_solve(x, D, rhs, refinements=k) for k in (None, 1, 0)])
+        errors = np.zeros(3)
+        for _ in range(20):
+            xa = rng.standard_normal(2)
+            point = np.r_[rng.uniform(0.0, frame.period), 0.5 * frame.tube_radius * xa / np.linalg.norm(xa)]
+            Dv, R, *solves = (np.array(v) for v in fn(point))
+            exact = np.linalg.solve(Dv, R)
+            errors = np.maximum(errors, [np.max(np.abs(s - exact)) / np.max(np.abs(exact)) for s in solves])
+        eps = frame.orthonormality_error
+        assert errors[0] < 1e-14, errors
+        assert errors[1] > 1e-3 * eps ** 2 and errors[2] > 1e-2 * eps, (errors, eps)
