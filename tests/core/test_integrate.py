@@ -3,6 +3,7 @@
 import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import given, strategies as st
 import scipy.linalg as sla
 
 import orbitlib as ol
@@ -214,3 +215,18 @@ def test_ctrl_c_ends_a_threaded_segment_map_after_one_call_of_threads_segments()
             mapped(np.arange(6.0)[None, :])
     assert cb.calls == 2
     assert np.array_equal(np.array(mapped(np.arange(6.0)[None, :])), 2 * np.arange(6.0)[None, :])
+
+
+@given(st.integers(1, 24), st.floats(-300, 300), st.integers(0, 2 ** 16))
+def test_the_step_sizing_norms_are_the_2_norms(d, scale, seed):
+    """The Gauss-Legendre step sizing's batched 2-norms (the scaled Gram matrices' largest eigenvalues) equal numpy's
+    SVD-based ones to a few rounding units at any scale the doubles hold (no under- or overflow of the squares);
+    a zero matrix has norm 0 and an infinite entry an infinite norm, not NaN."""
+    from orbitlib.core.integrate import _spectral_norms
+
+    a = np.random.default_rng(seed).standard_normal((7, d, d)) * 10.0 ** scale
+    ref = np.linalg.norm(a, 2, axis=(1, 2))
+    assert np.allclose(_spectral_norms(a), ref, rtol=1e-14, atol=0)
+    a[1], a[2, 0, 0] = 0.0, np.inf
+    got = _spectral_norms(a)
+    assert got[1] == 0.0 and np.isposinf(got[2])
