@@ -289,6 +289,7 @@ class _DivergenceGuard(ca.Callback):
             self.growth = np.inf
             return [1]
         if self.calls < 2 or lam == 0.0:  # the starting point; restoration's reset multipliers
+            self.above = 0
             return [0]
         if self.reference is None:
             self.reference = max(lam, self.FLOOR)
@@ -344,7 +345,8 @@ class DirectCollocation:
         Stop a solve (an :class:`~orbitlib.errors.IpoptError`) once the largest constraint multiplier exceeds this
         factor times its value after the first iteration (floored at 1, for two iterations in a row; IPOPT's
         restoration phase, which resets the multipliers, is skipped) so that a start that diverges ends there
-        instead of at ``max_iter``. None: never.
+        instead of at ``max_iter``. Restoration then carries multipliers of about ``1e3``: a factor below that may
+        stop a solve there as diverging. None: never.
 
     Attributes
     ----------

@@ -321,19 +321,28 @@ class SegmentMap:
     CVODES in CasADi's worker threads does not see Ctrl-C, and Python's handler runs only once the call returns: one
     call over every segment would hold an interrupt for the whole period (seconds to tens of seconds at ``n = 64``),
     a call per ``threads`` segments holds it for one segment's integration. Called like the ``casadi.Function`` that
-    ``fn.map(segments)`` would be, positionally or by keyword, with the same outputs.
+    ``fn.map(segments)`` would be, with every input positional or every one by keyword: each input is one segment's
+    size (shared by all segments) or ``segments`` such blocks side by side (a vector for a ``1 x 1`` input may be a
+    row or a column, as CasADi takes it); the outputs are the same.
 
     Parameters
     ----------
     fn : casadi.Function
-        One segment's function.
+        One segment's function, with at least one input and one output.
     segments : int
         Number of segments.
     threads : int
         Threads (and segments per call).
+
+    Raises
+    ------
+    ValueError
+        ``fn`` has no input or no output, or fewer than one segment or thread.
     """
 
     def __init__(self, fn: ca.Function, segments: int, threads: int):
+        if fn.n_in() < 1 or fn.n_out() < 1 or int(segments) < 1 or int(threads) < 1:
+            raise ValueError("SegmentMap needs a function with inputs and outputs, and at least one segment and thread")
         self.fn, self.segments, self.threads = fn, int(segments), int(threads)
         self._maps: dict = {}
 
@@ -342,16 +351,29 @@ class SegmentMap:
             self._maps[count] = self.fn.map(count, "thread", min(self.threads, count))
         return self._maps[count]
 
+    def _checked(self, i: int, value):
+        """Input ``i`` as a CasADi matrix of one segment's or of all segments' size (a ValueError otherwise)."""
+        value = ca.DM(value) if not isinstance(value, (ca.DM, ca.MX, ca.SX)) else value
+        r, c = self.fn.size1_in(i), self.fn.size2_in(i)
+        if value.size2() == 1 and value.size1() in (c, c * self.segments) and r == 1 and value.size1() != r:
+            value = value.T  # a column vector for a 1 x 1 input: CasADi transposes it
+        if value.size1() != r or value.size2() not in (c, c * self.segments):
+            raise ValueError(f"input {self.fn.name_in(i)!r} of {self.fn.name()!r} mapped over {self.segments} "
+                             f"segments must be {r} x {c} or {r} x {c * self.segments}, got {value.size1()} x "
+                             f"{value.size2()}")
+        return value
+
     def _chunk(self, i: int, value, a: int, b: int):
         """Input ``i``'s columns of segments ``a .. b - 1`` (an input of one segment's size is shared)."""
-        value = ca.DM(value) if not isinstance(value, (ca.DM, ca.MX, ca.SX)) else value
         c = self.fn.size2_in(i)
-        return value[:, a * c:b * c] if value.size2() == c * self.segments else value
+        return value[:, a * c:b * c] if value.size2() == c * self.segments and self.segments > 1 else value
 
     def __call__(self, *args, **kwargs):
+        if args and kwargs:
+            raise SyntaxError("SegmentMap: give every input positionally or every one by keyword, as casadi.Function")
         named = bool(kwargs)
         index = [self.fn.index_in(k) for k in kwargs] if named else list(range(len(args)))
-        values = list(kwargs.values()) if named else list(args)
+        values = [self._checked(i, v) for i, v in zip(index, kwargs.values() if named else args)]
         parts = []
         with interruptible():
             for a in range(0, self.segments, self.threads):
@@ -359,7 +381,7 @@ class SegmentMap:
                 chunk = [self._chunk(i, v, a, b) for i, v in zip(index, values)]
                 out = self._mapped(b - a)(**dict(zip(kwargs, chunk))) if named else self._mapped(b - a)(*chunk)
                 parts.append(out)
-        if named:
+        if named or not args:  # CasADi returns a dict for a call without arguments too
             return {k: ca.horzcat(*[p[k] for p in parts]) for k in parts[0]}
         if self.fn.n_out() == 1:
             return ca.horzcat(*parts)
@@ -597,10 +619,13 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
 
 
 def _spectral_norms(stack: np.ndarray) -> np.ndarray:
-    """The 2-norms of a stack of matrices as the square roots of their Gram matrices' largest eigenvalues: the same
-    values as ``numpy.linalg.norm(stack, 2, axis=(1, 2))`` (to a few rounding units) in a third of its time (batched
-    SVDs of small matrices cost microseconds each). Each matrix is scaled by its largest entry first, so that the Gram
-    matrix neither under- nor overflows; an infinite entry gives an infinite norm."""
+    """The 2-norms of a stack of real matrices as the square roots of their Gram matrices' largest eigenvalues: the
+    same values as ``numpy.linalg.norm(stack, 2, axis=(1, 2))`` (to a few rounding units), faster for small matrices
+    (measured: 0.3-0.4 of its time at d = 2, 0.6-0.7 at d = 4-8, about equal from d = 64), whose batched SVDs cost
+    microseconds each. Each matrix is scaled by its largest entry first, so that the Gram matrix neither under- nor
+    overflows; an infinite entry gives an infinite norm."""
+    if np.iscomplexobj(stack):
+        raise ValueError("_spectral_norms takes real matrices (the Gram matrix of a complex one is A^H A)")
     scale = np.max(np.abs(stack), axis=(1, 2))
     out = scale.astype(float)  # 0 for a zero matrix, inf for an infinite entry
     ok = np.isfinite(scale) & (scale > 0)

@@ -195,6 +195,7 @@ def test_the_divergence_guard_stops_only_when_the_multipliers_outgrow_its_factor
     assert step([0.0, 0.0, 0.0]) == 0 and guard.reference is None  # restoration resets the multipliers to 0
     assert step([1e-3, 0, 0]) == 0 and guard.reference == 1.0  # floored: restoration's own multipliers are ~1e3
     assert step([0.0, 0, 0]) == 0 and step([1e3, 0, 0]) == 0 and step([99.0, 0, 0]) == 0
+    assert step([500.0, 0, 0]) == 0 and step([0.0, 0, 0]) == 0 and step([500.0, 0, 0]) == 0  # not in a row
     assert step([float("nan"), 0, 0]) == 1 and guard.growth == np.inf
     plant = systems.mass_spring_plant()
     for bad in (1.0, 0.5, float("nan"), float("inf")):

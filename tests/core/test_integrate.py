@@ -230,3 +230,30 @@ def test_the_step_sizing_norms_are_the_2_norms(d, scale, seed):
     a[1], a[2, 0, 0] = 0.0, np.inf
     got = _spectral_norms(a)
     assert got[1] == 0.0 and np.isposinf(got[2])
+    with pytest.raises(ValueError, match="real matrices"):
+        _spectral_norms(a[:1] * 1j)
+
+
+def test_a_segment_map_in_chunks_is_the_casadi_map_bit_for_bit():
+    """SegmentMap (threads segments per call) equals fn.map(segments) for inputs of two columns per segment, a
+    shared input and an odd number of segments, positionally and by keyword; a mixed call, an input of another width
+    and a function without inputs are refused."""
+    from orbitlib.core.integrate import SegmentMap
+
+    x, p = ca.SX.sym("x", 3, 2), ca.SX.sym("p", 1, 1)
+    fn = ca.Function("f", [x, p], [ca.sin(x) * p, ca.sum1(x) + p], ["x", "p"], ["y", "s"])
+    rng = np.random.default_rng(2)
+    X, P = rng.standard_normal((3, 10)), rng.standard_normal((1, 5))
+    ref = fn.map(5)(X, P)
+    mapped = SegmentMap(fn, 5, 2)
+    named = mapped(x=X, p=P)
+    for got in (mapped(X, P), (named["y"], named["s"]), mapped(X, P.ravel())):
+        assert all(np.array_equal(np.array(g), np.array(r)) for g, r in zip(got, ref))
+    shared = mapped(X, 0.5)
+    assert np.array_equal(np.array(shared[1]), np.array(fn.map(5)(X, 0.5)[1]))
+    with pytest.raises(SyntaxError, match="positionally or every one by keyword"):
+        mapped(X, p=P)
+    with pytest.raises(ValueError, match=r"must be 3 x 2 or 3 x 10, got 3 x 4"):
+        mapped(X[:, :4], P)
+    with pytest.raises(ValueError, match="inputs and outputs"):
+        SegmentMap(ca.Function("none", [], [ca.DM(1.0)]), 5, 2)
