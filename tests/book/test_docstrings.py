@@ -149,3 +149,30 @@ def test_undocumented_function_is_caught():
 @pytest.mark.parametrize("kind, skipped", [("class", CLASS_SKIPS), ("property", set(CODES) - PROPERTY_CODES)])
 def test_enforced_codes(kind, skipped):
     assert _enforced(kind) == set(CODES) - skipped
+
+
+def test_the_api_reference_resolves_every_cross_reference(tmp_path):
+    """The book's API page (its ``automodule`` blocks) built by Sphinx alone, with the book's autodoc, napoleon and
+    nitpick settings and warnings as errors: a docstring that names an undocumented object (``:data:`X``` for an ``X``
+    outside ``__all__``) fails here, in seconds, instead of at the end of ``make book``."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[2]
+    blocks = re.findall(r"```\{eval-rst\}\n(.*?)```", (root / "book" / "api.md").read_text(), flags=re.S)
+    assert sum(block.count(".. automodule::") for block in blocks) >= 20
+    sphinx = yaml.safe_load((root / "book" / "_config.yml").read_text())["sphinx"]
+    keys = ("autodoc_member_order", "autodoc_typehints", "autodoc_default_options", "napoleon_numpy_docstring",
+            "napoleon_google_docstring")
+    conf = {k: sphinx["config"][k] for k in keys}
+    conf["nitpick_ignore_regex"] = [tuple(pair) for pair in sphinx["config"]["nitpick_ignore_regex"]]
+    conf["extensions"] = [e for e in sphinx["extra_extensions"] if e.startswith("sphinx.ext.")]
+    (tmp_path / "conf.py").write_text("nitpicky = True\n" + "".join(f"{k} = {v!r}\n" for k, v in conf.items()))
+    (tmp_path / "index.rst").write_text("API\n===\n\n" + "\n".join(blocks))
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-b", "dummy", "-W", "--keep-going", "-q", str(tmp_path),
+                          str(tmp_path / "_build")], capture_output=True, text=True, cwd=root, timeout=600)
+    assert run.returncode == 0, run.stderr[-4000:]
