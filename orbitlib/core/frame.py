@@ -106,8 +106,9 @@ class MovingFrame:
     def psi_expr(self, x):
         """eq. (3) [def_trafo_Hale] as a CasADi expression of the symbol ``x``.
 
-        For ``n = 2`` the frame is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|`` from the orbit's own
-        series (:class:`PlanarNormal`, the same function as :attr:`Z`: no series of its own).
+        For ``n = 2`` the frame of :func:`hale_frame` is ``Z = e0`` turned by +90 degrees with ``e0 = gamma'/|gamma'|``
+        from the orbit's own series (:class:`PlanarNormal`: no series of its own); a frame sampled at fixed ``samples``
+        keeps its interpolant, as :meth:`to_z` does.
 
         Parameters
         ----------
@@ -120,7 +121,7 @@ class MovingFrame:
             ``psi(x) = gamma(x0) + Z(x0) xa``, ``n x 1``.
         """
         if self.n == 2:
-            return self.gamma.casadi(x[0]) + PlanarNormal(self.gamma).casadi(x[0]) * x[1]
+            return self.gamma.casadi(x[0]) + self.Z.casadi(x[0]) * x[1]
         return self.gamma.casadi(x[0]) + ca.mtimes(self.Z.casadi(x[0]), x[1:])
 
     def jacobian_solve(self, x, Dpsi, rhs, refinements: int | None = None):
@@ -152,7 +153,7 @@ class MovingFrame:
             ``Dpsi^{-1} rhs``, ``n x m``.
         """
         if refinements is None:
-            eps = 0.0 if self.n == 2 else self.orthonormality_error  # n = 2: psi takes the closed-form normal
+            eps = self.orthonormality_error
             if not eps < JACOBIAN_SOLVE_MAX_ERROR:
                 return ca.solve(Dpsi, rhs)
             refinements = 1 if eps <= 1e-8 else int(np.ceil(np.log(1e-16) / np.log(eps))) - 1

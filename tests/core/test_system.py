@@ -287,3 +287,19 @@ def test_jacobian_solve_refines_as_far_as_the_frames_orthonormality_needs():
         eps = frame.orthonormality_error
         assert errors[0] < 1e-14, errors
         assert errors[1] > 1e-3 * eps ** 2 and errors[2] > 1e-2 * eps, (errors, eps)
+
+
+def test_the_symbolic_embedding_is_the_numeric_one_also_for_a_sampled_planar_frame(rayleigh):
+    """``psi_expr`` (what the transformed model is built from) equals ``to_z`` (what the projections and the controller
+    use) for n = 2: with the closed-form planar normal and with a frame sampled at fixed ``samples``, whose
+    interpolated Z is 1e-2 off the normal (psi_expr took the closed form there while to_z took the interpolant)."""
+    orbit = rayleigh["orbit"]
+    x = ca.SX.sym("x", 2)
+    rng = np.random.default_rng(4)
+    points = np.column_stack([rng.uniform(0.0, orbit.period, 25), rng.uniform(-0.1, 0.1, 25)])
+    for frame in (rayleigh["frame"], ol.hale_frame(orbit, samples=31)):
+        fn = ca.Function("psi", [x], [frame.psi_expr(x)])
+        gap = max(np.max(np.abs(np.array(fn(p)).ravel() - frame.to_z(p))) for p in points)
+        assert gap < 1e-13, gap
+    normal = rayleigh["frame"].Z(points[:, 0])
+    assert np.max(np.abs(ol.hale_frame(orbit, samples=31).Z(points[:, 0]) - normal)) > 1e-3
