@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import IntegrationError
 from ..tools.interrupt import interruptible
 from .expressions import numeric_caller
+from .periodic_qr import ordered_product
 
 __all__ = [
     "DEFAULT_RTOL",
@@ -202,11 +203,7 @@ class TransitionMatrices:
         numpy.ndarray
             The monodromy matrix, shape ``(d, d)``.
         """
-        d = self.segments.shape[1]
-        out = np.eye(d)
-        for j in range(self.count):
-            out = self.segments[(start + j) % self.count] @ out
-        return out
+        return ordered_product(np.roll(self.segments, -start, axis=0))
 
     def fundamental(self) -> np.ndarray:
         """``M(t_j, 0)`` for every node, shape ``(N + 1, d, d)``.

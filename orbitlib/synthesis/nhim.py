@@ -361,9 +361,7 @@ def splitting_from_segments(circle: InvariantCircle, times: np.ndarray, pts: np.
         No hyperbolic splitting (see :func:`nhim_splitting`).
     """
     segments = len(mats)
-    M = np.eye(mats.shape[1])
-    for P in mats:
-        M = P @ M
+    M = ordered_product(mats)
     Bs = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) < 1 - delta)
     Bu = _invariant_subspace(M, lambda re, im: abs(complex(re, im)) > 1 + delta)
     k = M.shape[0] // 2 - 1
