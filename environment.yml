@@ -8,6 +8,7 @@ dependencies:
   - python=3.11
   - numpy=2.4.6
   - scipy=1.17.1
+  - slycot=0.7.1
   - casadi=3.8.2
   - pandas=3.1.2
   - matplotlib=3.11.2

@@ -4,7 +4,9 @@
    against the classical backward integration of the Riccati ODE over many periods, both driven to the same
    residual certificate, for the paper's two examples and a 3-state system; and against the backward sweep a user
    writes with scipy (DOP853 at rtol 1e-10 and 1e-12, :func:`scipy_backward_sweep`).
-2. Monodromy of a 3-state system at rtol 1e-10: time per call.
+2. Monodromy of a 3-state system at rtol 1e-10: time per call. Eigenvalues of a product of segment matrices with
+   clustered moduli (:func:`orbitlib.core.periodic_qr.product_eigenvalues`): SLICOT's periodic Schur form against the
+   orthogonal iteration.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts by one pool (:func:`orbitlib.paper.tables.compute_tables`, cache off, 2 joblib workers), and
    collocation against shooting on the Hamiltonian system.
@@ -40,6 +42,17 @@ def median_time(fn, repeats: int = 5) -> tuple[float, object]:
         out = fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), out
+
+
+def interleaved_ratio(fast, slow, repeats: int = 3) -> tuple[float, float, float]:
+    """``(t_fast, t_slow, ratio)``: the two timed in alternation (the fast one as the best of three each time), the
+    ratio the median of the pairs' ratios, so that a machine slowing down between them does not move it."""
+    pairs = []
+    for _ in range(repeats):
+        t_fast = min(median_time(fast, 1)[0] for _ in range(3))
+        pairs.append((t_fast, median_time(slow, 1)[0]))
+    ratios = [b / a for a, b in pairs]
+    return statistics.median(a for a, _ in pairs), statistics.median(b for _, b in pairs), statistics.median(ratios)
 
 
 def _hopf3_problem(Q_scale: float = 1.0):
@@ -90,10 +103,11 @@ def bench_riccati() -> list[dict]:
         t_back, back = median_time(lambda: solve_periodic_riccati_backward(lq, samples=sol.segments, tol=1e-12), 3)
         scipy = {}
         for tol in (1e-10, 1e-12):  # the user's tolerance; at 1e-12 its P is as accurate as the PRE's certificate
-            t_scipy, dense = median_time(lambda: scipy_backward_sweep(lq, rtol=tol, tol=tol), 3)
+            dense = scipy_backward_sweep(lq, rtol=tol, tol=tol)
+            _, t_scipy, ratio = interleaved_ratio(lambda: solve_periodic_riccati(lq),
+                                                  lambda: scipy_backward_sweep(lq, rtol=tol, tol=tol))
             P_scipy = np.moveaxis(dense.sol(sol.nodes), -1, 0).reshape(-1, lq.k, lq.k)
-            scipy[tol] = (t_scipy, t_scipy / t_mono,
-                          float(np.max(np.abs(P_scipy - sol.P_nodes)) / np.max(np.abs(sol.P_nodes))))
+            scipy[tol] = (t_scipy, ratio, float(np.max(np.abs(P_scipy - sol.P_nodes)) / np.max(np.abs(sol.P_nodes))))
         rows.append({"case": name, "monodromy_s": t_mono, "backward_s": t_back, "ratio": t_back / t_mono,
                      "scipy": scipy,
                      "residual_monodromy": sol.residual, "residual_backward": back.residual,
@@ -108,6 +122,33 @@ def bench_monodromy() -> dict:
     t_ref, ref = median_time(lambda: ol.monodromy(lin, rtol=1e-12), 3)
     err = float(np.max(np.abs(mono.M_Ham - ref.M_Ham)) / np.max(np.abs(ref.M_Ham)))
     return {"time_per_call_ms": 1e3 * t, "time_rtol_1e-12_ms": 1e3 * t_ref, "relative_error_vs_1e-12": err}
+
+
+def clustered_factors(d: int, N: int = 32, seed: int = 0) -> np.ndarray:
+    """``N`` segment matrices ``expm((A + E_j) / N)`` whose product has ``d`` real log-moduli spread evenly over
+    ``[-40, 40]`` (neighbours about ``80 / d`` apart, as the ring's of :mod:`benchmarks.scaling`: the unshifted
+    iteration converges at their ratios) with random couplings ``E_j``."""
+    import scipy.linalg as sla
+
+    rng = np.random.default_rng(seed)
+    V = np.linalg.qr(rng.normal(size=(d, d)))[0]
+    A = V @ np.diag(np.linspace(-40.0, 40.0, d) + 0.05 * rng.normal(size=d)) @ V.T
+    return np.stack([sla.expm((A + 0.3 * rng.normal(size=(d, d))) / N) for _ in range(N)])
+
+
+def bench_product_eigenvalues() -> list[dict]:
+    from orbitlib.core.periodic_qr import product_eigenvalues
+
+    rows = []
+    for d in (16, 62):  # at d = 126 the iteration takes 2-12 s a call
+        F = clustered_factors(d)
+        schur, iterated = product_eigenvalues(F), product_eigenvalues(F, method="iteration")
+        t_schur, t_iter, ratio = interleaved_ratio(lambda: product_eigenvalues(F),
+                                                   lambda: product_eigenvalues(F, method="iteration"))
+        rows.append({"d": d, "method": schur.method, "schur_s": t_schur, "iteration_s": t_iter, "ratio": ratio,
+                     "sweeps": iterated.sweeps, "max_dlog": float(np.max(np.abs(schur.log_modulus - iterated.log_modulus))),
+                     "determinant_error": schur.determinant_error})
+    return rows
 
 
 def bench_tables() -> dict:
@@ -192,6 +233,11 @@ def main() -> int:
     print("\nMonodromy of the 3-state system (DPhi_H and M_Ham, 32 segments):")
     print(f"  rtol 1e-10: {m['time_per_call_ms']:.1f} ms per call (rtol 1e-12: {m['time_rtol_1e-12_ms']:.1f} ms; "
           f"relative difference {m['relative_error_vs_1e-12']:.1e})")
+    print("\nEigenvalues of a product of 32 segment matrices, log-moduli spread over [-40, 40] (product_eigenvalues):")
+    for r in bench_product_eigenvalues():
+        print(f"  d = {r['d']:3d}: {r['method']} {r['schur_s']:.4f} s vs the orthogonal iteration {r['iteration_s']:.4f} s "
+              f"({r['sweeps']} sweeps): {r['ratio']:.1f}x; log-moduli agree to {r['max_dlog']:.1e}, determinant "
+              f"certificate {r['determinant_error']:.1e}")
     t = bench_tables()
     print("\nThe paper's tables (direct collocation, Hermite-Simpson, 1000 knots, 10 s):")
     print(f"  one OCP, median over rows: Table 1 {t['t1_row_median_s']:.3f} s, Table 2 {t['t2_row_median_s']:.3f} s "

@@ -227,7 +227,7 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
             S = None
     if S is None:
         S = _eigenvector_start(M, k)
-    elif F.shape[0] == 1 or sp.sweeps == 0:  # a moderate spread: the formed product's Schur basis is accurate
+    elif F.shape[0] == 1 or sp.method == "formed product":  # a moderate spread: its Schur basis is accurate
         return S
     previous, best, stalled = np.inf, np.inf, 0
     G = group_factors(F)  # well-conditioned runs of segments: the same subspace at t = 0, fewer solves per sweep
@@ -235,7 +235,7 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         S_new = S
         for P in G[::-1]:
             S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
-        moved = float(np.max(sla.subspace_angles(S, S_new)))
+        moved = _largest_angle(S, S_new)
         S = S_new
         # converged, or at the rounding floor: a small move that no longer shrinks at all, or a move that has not
         # halved in 30 sweeps (a slow contraction, the ratio of the stable and unstable multipliers near 1, shrinks
@@ -246,6 +246,13 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
             break
         previous = moved
     return S
+
+
+def _largest_angle(S: np.ndarray, S_new: np.ndarray) -> float:
+    """The largest principal angle between the spans of two orthonormal bases, ``arcsin |(I - S S^T) S_new|_2``: the
+    value of ``scipy.linalg.subspace_angles`` (to rounding; below about 1e-8 both are ``sin`` of it), with one small
+    SVD instead of its three."""
+    return float(np.arcsin(min(1.0, np.linalg.norm(S_new - S @ (S.T @ S_new), 2))))
 
 
 def _eigenvector_start(M: np.ndarray, k: int) -> np.ndarray:

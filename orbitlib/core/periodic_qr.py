@@ -16,18 +16,33 @@ cluster's block is multiplied out with rescaling; inside a cluster the moduli ar
 well conditioned.
 
 When every multiplier is resolvable from the formed product (``|lambda_min| > 1e-4 |M|``) its eigenvalues are used
-directly; the iteration runs only for larger spreads. Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each
+directly. For larger spreads the periodic Schur form comes from SLICOT (``MB03VD``: periodic Hessenberg reduction,
+``MB03WD``: the periodic QR algorithm with shifts, through slycot), which converges quadratically where the unshifted
+iteration above converges at the ratio of neighbouring moduli: at n = 32 (62 x 62 factors, moduli ``e^{+-40}`` with
+many close ratios) 0.02 s against 0.37 s (200 sweeps). Its eigenvalues are read off the factors' diagonals in log
+form, as above; SLICOT's own eigenvalue output is not used (it lost ``4.3e-13`` beside ``2.3e12``). The orthogonal
+iteration remains the fallback, started from the formed product's eigenvectors by decreasing modulus (accurate for
+its resolvable eigenvalues: one sweep instead of five on the mass-spring's segments), where SLICOT does not
+converge, deflates too early (an entry it set to zero is above rounding in the recomputed similarity: seen at 3e-9
+of a factor on a random product, and at 1e-12 on the mass-spring's) or its determinant certificate is worse.
+Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each
 ``det Phi_j`` computed directly). The convergence rate per sweep is the ratio of neighbouring moduli, so large
 spreads converge in one or two sweeps; ratios closer to 1 than ``ratio_limit`` stay together in one block.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import slycot
+from slycot.exceptions import SlycotError, SlycotResultWarning
 
-__all__ = ["ProductSpectrum", "product_eigenvalues", "group_factors", "ordered_product"]
+from ..errors import MultiplierAccuracyError
+
+__all__ = ["ProductSpectrum", "product_eigenvalues", "periodic_schur_spectrum", "group_factors", "ordered_product",
+           "SCHUR_DETERMINANT_LIMIT", "SCHUR_RESIDUAL_LIMIT"]
 
 
 @dataclass(frozen=True)
@@ -44,10 +59,13 @@ class ProductSpectrum:
         Sizes of the diagonal blocks of the periodic Schur form (1: a real multiplier of its own modulus); ``(0,)``
         when every multiplier was resolvable from the formed product and no iteration was needed.
     sweeps : int
-        Sweeps of the orthogonal iteration (0: the formed product sufficed).
+        Sweeps of the orthogonal iteration (0 where none ran).
     determinant_error : float
         ``|sum log|lambda_i| - sum_j log|det Phi_j||`` relative to ``max(1, sum_i |log|lambda_i||, sum_j
         |log|det Phi_j||)`` (the size of the summands): the certificate that no modulus was lost.
+    method : str
+        How they were computed: ``"formed product"`` (every multiplier resolvable from it), ``"periodic Schur"``
+        (SLICOT's periodic QR algorithm) or ``"orthogonal iteration"``.
     """
 
     log_modulus: np.ndarray = field(repr=False)
@@ -55,6 +73,7 @@ class ProductSpectrum:
     blocks: tuple
     sweeps: int
     determinant_error: float
+    method: str = "orthogonal iteration"
 
     @property
     def values(self) -> np.ndarray:
@@ -130,8 +149,12 @@ def _split_points(Z: np.ndarray, tol: float) -> list[int]:
 
 
 def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, ratio_limit: float = 0.9,
-                        group: bool = True) -> ProductSpectrum:
-    """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR iteration, in log form.
+                        group: bool = True, method: str = "auto") -> ProductSpectrum:
+    """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR algorithm, in log form.
+
+    The formed product's eigenvalues where all are resolvable from it; else SLICOT's periodic Schur form
+    (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted orthogonal iteration
+    over the factors (the parameters ``max_sweeps`` to ``group``).
 
     Parameters
     ----------
@@ -147,6 +170,9 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         about this ratio of each other stay in one block).
     group : bool, optional
         First multiply runs of well-conditioned factors (:func:`group_factors`).
+    method : str, optional
+        ``"auto"`` (as above) or ``"iteration"`` (the formed product where it suffices, else the orthogonal
+        iteration, never SLICOT: the second method of a cross-check).
 
     Returns
     -------
@@ -156,22 +182,163 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     Raises
     ------
     ValueError
-        ``factors`` is not a stack of square matrices, or contains NaN or inf.
+        ``factors`` is not a stack of square matrices, or contains NaN or inf, or ``method`` is unknown.
     """
     F = np.asarray(factors, dtype=float)
     if F.ndim != 3 or F.shape[1] != F.shape[2] or F.shape[0] < 1:
         raise ValueError(f"factors must have shape (N, d, d), got {F.shape}")
     if not np.all(np.isfinite(F)):
         raise ValueError("factors contain NaN or inf")
-    sign_det, log_det = np.linalg.slogdet(F)
-    log_det_total = float(np.sum(log_det))
-    direct = _direct_if_safe(F, log_det_total, log_det)
+    if method not in ("auto", "iteration"):
+        raise ValueError(f"method must be 'auto' or 'iteration', got {method!r}")
+    log_det = np.linalg.slogdet(F)[1]
+    direct, start = _formed_product(F, log_det)
     if direct is not None:
         return direct
+    schur = _periodic_schur(F, log_det) if method == "auto" else None
+    if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
+        return schur
+    iterated = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group, start)
+    if schur is not None and schur.determinant_error < iterated.determinant_error:
+        return schur
+    return iterated
+
+
+#: The largest entry, relative to the factor's, that the periodic Schur form of SLICOT may leave out of ``Z_j^T A_j
+#: Z_{j+1}`` below its (quasi-)triangle: 1e-15 to 2e-13 on the paper's and the ring's products, 3e-9 where MB03WD
+#: deflated too early (the orthogonal iteration then runs instead).
+SCHUR_RESIDUAL_LIMIT = 1e-12
+
+#: The determinant certificate above which the periodic Schur route is checked against the orthogonal iteration
+#: (and the better of the two returned); both are at 1e-15 to 1e-12 on the paper's and the scaling benchmark's
+#: products, while :data:`orbitlib.core.monodromy.ACCURACY` accepts 1e-8.
+SCHUR_DETERMINANT_LIMIT = 1e-10
+
+
+def periodic_schur_spectrum(factors) -> ProductSpectrum:
+    """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` from SLICOT's periodic Schur form, in log form.
+
+    ``MB03VD`` reduces the product to periodic Hessenberg form and ``MB03WD`` runs the periodic QR algorithm with
+    shifts on it: ``Z_j^T A_j Z_{j+1} = T_j`` with ``T_1`` quasi-triangular and the others triangular (SLICOT's
+    ``A_1 ... A_p`` is ``Phi_{N-1} ... Phi_0``). A real multiplier is ``prod_j T_j[i, i]``, taken as a sum of
+    logarithms; a complex pair is the eigenvalue pair of the product of its ``2 x 2`` diagonal blocks, multiplied
+    out with rescaling. Both are read off ``R_j = Z_j^T A_j Z_{j+1}`` recomputed from SLICOT's ``Z_j``, accepted
+    where its entries below the Schur form's pattern are at rounding level (:data:`SCHUR_RESIDUAL_LIMIT`).
+
+    Parameters
+    ----------
+    factors : array_like
+        ``(N, d, d)``: the factors in the order they act (``Phi_0`` first).
+
+    Returns
+    -------
+    ProductSpectrum
+        Log-moduli, angles and the determinant certificate (``method="periodic Schur"``).
+
+    Raises
+    ------
+    ValueError
+        ``factors`` is not a stack of finite square matrices.
+    MultiplierAccuracyError
+        SLICOT's periodic QR algorithm did not converge, or its Schur form leaves more than
+        :data:`SCHUR_RESIDUAL_LIMIT` of a factor out (it deflated too early).
+    """
+    F = np.asarray(factors, dtype=float)
+    if F.ndim != 3 or F.shape[1] != F.shape[2] or F.shape[0] < 1 or not np.all(np.isfinite(F)):
+        raise ValueError(f"factors must be a finite (N, d, d) stack, got shape {F.shape}")
+    out = _periodic_schur(F, np.linalg.slogdet(F)[1])
+    if out is None:
+        raise MultiplierAccuracyError("SLICOT's periodic Schur form (MB03WD) did not converge on these factors, or "
+                                      "left more than SCHUR_RESIDUAL_LIMIT of a factor out of it; "
+                                      "product_eigenvalues() falls back to the orthogonal iteration there")
+    return out
+
+
+def _periodic_schur(F: np.ndarray, log_det: np.ndarray) -> ProductSpectrum | None:
+    """The spectrum from SLICOT's periodic Schur form, or None where SLICOT reports a failure."""
+    p, d = F.shape[0], F.shape[1]
+    A = np.array(F[::-1].transpose(1, 2, 0), order="F")  # A[:, :, j] = A_{j+1}: the last factor first
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SlycotResultWarning)  # "failed to compute all the eigenvalues": no result
+        try:
+            H, tau = slycot.mb03vd(d, 1, d, A.copy(order="F"))
+            Q = slycot.mb03vy(d, 1, d, H.copy(order="F"), tau)
+            H[:, :, 0] = np.triu(H[:, :, 0], -1)  # drop the stored reflectors: Hessenberg H_1, triangular H_j
+            H[:, :, 1:] = np.triu(H[:, :, 1:].transpose(2, 0, 1)).transpose(1, 2, 0)
+            T, Z, _ = slycot.mb03wd("S", "V", d, 1, d, 1, d, np.asfortranarray(H), Q)
+        except (SlycotError, SlycotResultWarning, ValueError):
+            return None
+    T, Z = np.asarray(T), np.asarray(Z)
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(Z))):
+        return None
+    # MB03WD deflates on the product's scale: it may zero a subdiagonal entry of T_1 that is 1e-9 of |A_1| (measured),
+    # which moves the small multipliers by as much. The similarity is therefore recomputed, R_j = Z_j^T A_j Z_{j+1},
+    # and accepted only where what the Schur form leaves out of it is at rounding level.
+    Zs = Z.transpose(2, 0, 1)
+    R = np.swapaxes(Zs, 1, 2) @ A.transpose(2, 0, 1) @ np.roll(Zs, -1, axis=0)
+    sub = np.diagonal(T[:, :, 0], -1).copy()  # T_1's subdiagonal: nonzero at a complex pair's 2 x 2 block
+    pattern = np.tril(np.ones((d, d), dtype=bool), -1)[None].repeat(p, axis=0)
+    pattern[0][np.arange(1, d), np.arange(d - 1)] = sub == 0.0  # T_1's 2 x 2 blocks are part of the form
+    scale = np.max(np.abs(F), axis=(1, 2))[::-1]
+    if np.max(np.where(pattern, np.abs(R), 0.0), axis=(1, 2)).max(initial=0.0) > SCHUR_RESIDUAL_LIMIT * scale.max():
+        return None
+    T = R.transpose(1, 2, 0)
+    diag = np.diagonal(T, axis1=0, axis2=1)  # (p, d): T_j[i, i]
+    log_mod, angle, sizes = [], [], []
+    i = 0
+    while i < d:
+        if i + 1 < d and sub[i] != 0.0:
+            blocks = T[i:i + 2, i:i + 2, ::-1].transpose(2, 0, 1)  # T_p first: their product is T_1 ... T_p
+            acc, log_scale = _rescaled_product(blocks)
+            lam = np.linalg.eigvals(acc)
+            with np.errstate(divide="ignore"):
+                log_mod += (np.log(np.abs(lam)) + log_scale).tolist()
+            angle += np.angle(lam).tolist()
+            sizes.append(2)
+            i += 2
+        else:
+            with np.errstate(divide="ignore"):
+                log_mod.append(float(np.sum(np.log(np.abs(diag[:, i])))))
+            angle.append(0.0 if np.count_nonzero(diag[:, i] < 0) % 2 == 0 else np.pi)
+            sizes.append(1)
+            i += 1
+    log_mod, angle = np.array(log_mod), np.array(angle)
+    if not np.all(np.isfinite(log_mod)):
+        return None
+    order = np.argsort(-log_mod, kind="stable")
+    return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), 0, _determinant_error(log_mod, log_det),
+                           "periodic Schur")
+
+
+def _rescaled_product(blocks: np.ndarray) -> tuple[np.ndarray, float]:
+    """``blocks[-1] @ ... @ blocks[0]`` as ``(acc, log_scale)``, the product being ``exp(log_scale) acc``: pairwise,
+    every partial product divided by its largest entry (no over- or underflow for any number of factors)."""
+    X = np.array(blocks, dtype=float)
+    scale = np.max(np.abs(X), axis=(1, 2))
+    scale[~(scale > 0)] = 1.0
+    X /= scale[:, None, None]  # every factor's entries at most 1 before any product
+    logs = np.log(scale)
+    while X.shape[0] > 1:
+        half = X.shape[0] // 2
+        pairs = X[1:2 * half:2] @ X[0:2 * half:2]  # each later block times the one before it
+        plog = logs[1:2 * half:2] + logs[0:2 * half:2]
+        scale = np.max(np.abs(pairs), axis=(1, 2))
+        scale[~(scale > 0)] = 1.0
+        pairs /= scale[:, None, None]
+        plog += np.log(scale)
+        X = np.concatenate([pairs, X[2 * half:]]) if X.shape[0] % 2 else pairs
+        logs = np.r_[plog, logs[2 * half:]] if logs.shape[0] % 2 else plog
+    return X[0], float(logs[0])
+
+
+def _orthogonal_iteration(F: np.ndarray, log_det: np.ndarray, max_sweeps: int, tol: float, ratio_limit: float,
+                          group: bool, start: np.ndarray | None = None) -> ProductSpectrum:
+    """The unshifted periodic QR iteration over the (grouped) factors, to the block-diagonal periodic Schur form, from
+    the orthonormal ``start`` (:func:`_formed_product`'s; None: the identity)."""
     if group:
         F = group_factors(F)
     d = F.shape[1]
-    Q0 = np.eye(d)
+    Q0 = np.eye(d) if start is None else start
     sweeps = 0
     history = []
     for sweeps in range(1, max_sweeps + 1):
@@ -201,7 +368,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     log_mod, angle = np.array(log_mod), np.array(angle)
     order = np.argsort(-log_mod, kind="stable")
     err = _determinant_error(log_mod, log_det)
-    return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err)
+    return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err, "orthogonal iteration")
 
 
 def ordered_product(factors: np.ndarray) -> np.ndarray:
@@ -233,20 +400,42 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
     return X[0]
 
 
-def _direct_if_safe(F: np.ndarray, log_det_total: float, log_det: np.ndarray, margin: float = 1e-4):
-    """The eigenvalues of the formed product when every one of them is resolvable (``|lambda_min| > margin |M|``, so
-    the absolute error ``eps |M|`` is at most ``eps / margin`` relative); ``None`` when the spread is too large."""
+def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
+    """``(spectrum, None)`` from the formed product when every eigenvalue is resolvable from it (``|lambda_min| >
+    margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative); else ``(None, start)``, the
+    start of the orthogonal iteration: an orthonormal basis whose leading columns span the product's eigenvectors by
+    decreasing modulus (the nested dominant subspaces the iteration converges to, accurate from ``M`` for its
+    resolvable eigenvalues: on the mass-spring's 65 segments 1 sweep instead of 5), or None."""
     with np.errstate(over="ignore", invalid="ignore"):
         M = ordered_product(F)
     if not np.all(np.isfinite(M)):
+        return None, None
+    try:
+        lam, V = np.linalg.eig(M)
+    except np.linalg.LinAlgError:
+        return None, None
+    if np.min(np.abs(lam)) > margin * np.linalg.norm(M, 2):
+        log_mod = np.log(np.abs(lam))
+        order = np.argsort(-log_mod, kind="stable")
+        return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),
+                               "formed product"), None
+    return None, _dominant_start(lam, V)
+
+
+def _dominant_start(lam: np.ndarray, V: np.ndarray) -> np.ndarray | None:
+    """The orthonormalized eigenvectors by decreasing ``|lam|`` (a complex pair as its real and imaginary parts), or
+    None where they are not finite or do not span the space."""
+    cols = []
+    for i in np.argsort(-np.abs(lam), kind="stable"):
+        if lam[i].imag == 0.0:
+            cols.append(V[:, i].real)
+        elif lam[i].imag > 0.0:  # LAPACK returns exact conjugate pairs: the one with negative part adds nothing
+            cols += [V[:, i].real, V[:, i].imag]
+    if len(cols) != V.shape[0] or not np.all(np.isfinite(cols)):
         return None
-    lam = np.linalg.eigvals(M)
-    if np.min(np.abs(lam)) <= margin * np.linalg.norm(M, 2):
-        return None
-    log_mod = np.log(np.abs(lam))
-    order = np.argsort(-log_mod, kind="stable")
-    err = _determinant_error(log_mod, log_det)
-    return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, err)
+    Q, R = np.linalg.qr(np.column_stack(cols))
+    d = np.abs(np.diag(R))
+    return Q if np.min(d) > 1e-8 * np.max(d) else None
 
 
 def _stalled(history: list, splits: list[int], ratio_limit: float, window: int = 5) -> bool:

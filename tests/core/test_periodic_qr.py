@@ -1,0 +1,173 @@
+"""Eigenvalues of products of matrices (orbitlib.core.periodic_qr): the three routes against products whose spectrum is
+known by construction, against each other, and their failure paths."""
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from hypothesis import given, settings, strategies as st
+
+from orbitlib.core import periodic_qr as pq
+from orbitlib.core.floquet import _largest_angle
+from orbitlib.errors import MultiplierAccuracyError
+
+
+def _product_with_spectrum(rng, spectrum, N: int, coupling: float = 0.5) -> np.ndarray:
+    """``N`` factors ``Q_{j+1} B_j Q_j^T`` (``Q_N = Q_0``) whose product is similar to ``prod B_j``: block upper
+    triangular, with diagonal blocks whose products are the eigenvalues of ``spectrum`` (``(log modulus, angle)``;
+    an angle in ``(0, pi)`` is a complex pair, 0 or pi a real multiplier) and random couplings above them."""
+    sizes = [2 if 0 < a < np.pi else 1 for _, a in spectrum]
+    d = sum(sizes)
+    Qs = [np.linalg.qr(rng.normal(size=(d, d)))[0] for _ in range(N)]
+    Qs.append(Qs[0])
+    F = []
+    for j in range(N):
+        B = np.triu(coupling * rng.normal(size=(d, d)), 1)
+        i = 0
+        for (lm, a), s in zip(spectrum, sizes):
+            r = np.exp(lm / N)
+            if s == 2:
+                c, sn = np.cos(a / N), np.sin(a / N)
+                B[i:i + 2, i:i + 2] = r * np.array([[c, -sn], [sn, c]])
+                B[i + 1, i] = r * sn  # the block's lower entry (np.triu left it zero)
+            else:
+                B[i, i] = -r if (a == np.pi and j == 0) else r
+            i += s
+        F.append(Qs[j + 1] @ B @ Qs[j].T)
+    return np.stack(F)
+
+
+def _expected(spectrum) -> list[tuple[float, float]]:
+    out = []
+    for lm, a in spectrum:
+        out += [(lm, a), (lm, -a)] if 0 < a < np.pi else [(lm, a)]
+    return out
+
+
+def _assert_spectrum(sp, spectrum, tol):
+    """Every expected eigenvalue (log modulus, angle) matched by a distinct computed one within ``tol``."""
+    got = list(zip(sp.log_modulus, sp.angle))
+    assert len(got) == len(_expected(spectrum))
+    for lm, a in _expected(spectrum):
+        dist = [abs(g - lm) / max(1.0, abs(lm)) + abs(np.angle(np.exp(1j * (h - a)))) for g, h in got]
+        j = int(np.argmin(dist))
+        assert dist[j] < tol, (lm, a, got[j], sp.method)
+        got.pop(j)
+
+
+@st.composite
+def spectra(draw):
+    """Up to 6 real multipliers and complex pairs, log-moduli in [-60, 60] at least 0.05 apart (closer ones are as
+    ill-conditioned as a Jordan block, whatever the method)."""
+    count = draw(st.integers(1, 6))
+    logs = draw(st.lists(st.floats(-60, 60), min_size=count, max_size=count,
+                         unique_by=lambda v: round(v / 0.1)))
+    logs = sorted(logs)
+    if any(b - a < 0.05 for a, b in zip(logs, logs[1:])):
+        logs = [i * 0.7 - 2.0 for i in range(count)]
+    kinds = draw(st.lists(st.sampled_from([0.0, np.pi, 1.0, 2.5]), min_size=count, max_size=count))
+    return list(zip(logs, kinds))
+
+
+@settings(max_examples=60, deadline=None)
+@given(spectra(), st.integers(1, 40), st.integers(0, 2 ** 16))
+def test_every_route_finds_the_constructed_multipliers(spectrum, N, seed):
+    """The default route (formed product, else SLICOT's periodic Schur form) and the orthogonal iteration both return
+    the constructed log-moduli and angles, with the determinant certificate at rounding level. Each factor spans at
+    most ``e^4`` (a factor spanning more carries its own rounding, ``eps |Phi_j|``, into its small multipliers: no
+    method over the factors can undo that)."""
+    spread = max(lm for lm, _ in spectrum) - min(lm for lm, _ in spectrum)
+    N = max(N, int(np.ceil(spread / 4.0)))
+    F = _product_with_spectrum(np.random.default_rng(seed), spectrum, N)
+    auto = pq.product_eigenvalues(F)
+    iterated = pq.product_eigenvalues(F, method="iteration")
+    if spread > np.log(1e4) + 10:  # beyond the formed product's reach whatever the couplings
+        assert auto.method in ("periodic Schur", "orthogonal iteration")  # the latter where SLICOT's form is refused
+        assert iterated.method == "orthogonal iteration"
+    if auto.method == "formed product":
+        assert iterated.method == "formed product"  # both take it where it suffices
+    for sp in (auto, iterated):
+        _assert_spectrum(sp, spectrum, 1e-9)
+        assert sp.determinant_error < 1e-11
+        assert np.all(np.diff(sp.log_modulus) <= 0)
+
+
+def test_periodic_schur_keeps_a_small_multiplier_beside_a_large_one():
+    """SLICOT's own eigenvalue output (MB03WD, job 'E') gives -7.6e-6 for the 4.3e-13 beside 2.3e12 (it forms a
+    product); read off the diagonals of the Schur factors, as here, it is kept to rounding."""
+    import slycot
+
+    spectrum = [(np.log(2.3e12), 0.0), (np.log(4.3e-13), 0.0)]
+    F = _product_with_spectrum(np.random.default_rng(3), spectrum, 64)
+    sp = pq.periodic_schur_spectrum(F)
+    assert sp.method == "periodic Schur" and sp.blocks == (1, 1)
+    assert np.allclose(sp.log_modulus, [lm for lm, _ in spectrum], rtol=0, atol=1e-11)
+    A = np.array(F[::-1].transpose(1, 2, 0), order="F")
+    H, _ = slycot.mb03vd(2, 1, 2, A)
+    _, _, W = slycot.mb03wd("E", "N", 2, 1, 2, 1, 2, H, np.zeros_like(H))
+    assert abs(np.min(np.abs(W)) / 4.3e-13 - 1) > 1.0  # the eigenvalue output the spectrum does not use
+
+
+def test_an_early_deflation_of_slicot_is_caught_and_the_iteration_runs_instead():
+    """On this product MB03WD sets a subdiagonal entry of T_1 to zero that is 2.7e-9 of its factor; the multiplier 1
+    beside e^20 then comes out as e^(1.4e-9). The recomputed similarity shows it: periodic_schur_spectrum refuses the
+    form, and product_eigenvalues returns the orthogonal iteration's multipliers, accurate to rounding."""
+    spectrum = [(0.0, 0.0), (20.0, 0.0)]
+    F = _product_with_spectrum(np.random.default_rng(5), spectrum, 7)
+    with pytest.raises(MultiplierAccuracyError, match="SCHUR_RESIDUAL_LIMIT"):
+        pq.periodic_schur_spectrum(F)
+    sp = pq.product_eigenvalues(F)
+    assert sp.method == "orthogonal iteration"
+    assert np.allclose(sp.log_modulus, [20.0, 0.0], rtol=0, atol=1e-12)
+
+
+def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch):
+    """MB03WD's 'failed to compute all the eigenvalues' warning: product_eigenvalues returns the orthogonal
+    iteration's result, periodic_schur_spectrum a MultiplierAccuracyError naming the routine."""
+    from slycot.exceptions import SlycotResultWarning
+
+    def failing(*args, **kwargs):
+        warnings.warn(SlycotResultWarning("failed to compute all the eigenvalues", 0, 1))
+        return None, None, None
+
+    spectrum = [(30.0, 0.0), (1.0, 2.5), (-30.0, np.pi)]
+    F = _product_with_spectrum(np.random.default_rng(5), spectrum, 20)
+    assert pq.product_eigenvalues(F).method == "periodic Schur"
+    monkeypatch.setattr(pq.slycot, "mb03wd", failing)
+    sp = pq.product_eigenvalues(F)
+    assert sp.method == "orthogonal iteration" and sp.sweeps > 0
+    _assert_spectrum(sp, spectrum, 1e-9)
+    with pytest.raises(MultiplierAccuracyError, match="MB03WD"):
+        pq.periodic_schur_spectrum(F)
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="method"):
+        pq.product_eigenvalues(np.eye(2)[None], method="slicot")
+    with pytest.raises(ValueError, match="finite"):
+        pq.periodic_schur_spectrum(np.full((3, 2, 2), np.nan))
+    with pytest.raises(ValueError, match="finite"):
+        pq.periodic_schur_spectrum(np.ones((3, 2, 3)))
+
+
+@given(st.integers(1, 3000), st.integers(0, 2 ** 16))
+def test_the_rescaled_product_is_the_product_without_overflow(N, seed):
+    """``exp(log_scale) acc`` is the ordered product; 3000 factors of size 1e10 (1e30000 in all) stay finite."""
+    rng = np.random.default_rng(seed)
+    B = rng.normal(size=(N, 2, 2)) * 1e10
+    acc, log_scale = pq._rescaled_product(B)
+    assert np.all(np.isfinite(acc)) and np.isfinite(log_scale) and np.max(np.abs(acc)) == pytest.approx(1.0)
+    if N <= 20:
+        exact = pq.ordered_product(B)
+        assert np.allclose(np.exp(log_scale) * acc, exact, rtol=1e-10, atol=1e-10 * np.max(np.abs(exact)))
+
+
+@given(st.integers(2, 12), st.integers(0, 2 ** 16), st.floats(1e-12, 1.0))
+def test_the_largest_angle_is_scipys_subspace_angle(d, seed, size):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, d))
+    S = np.linalg.qr(rng.normal(size=(d, k)))[0]
+    S2 = np.linalg.qr(S + size * rng.normal(size=(d, k)))[0]
+    ref = float(np.max(sla.subspace_angles(S, S2)))
+    assert _largest_angle(S, S2) == pytest.approx(ref, rel=1e-6, abs=1e-14)
