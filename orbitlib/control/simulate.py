@@ -21,7 +21,8 @@ from ..core.integrate import checked, cvodes_integrator, failure_reason
 from ..tools.interrupt import interruptible
 from .plant import Plant
 
-__all__ = ["ClosedLoopResult", "simulate_feedback", "simulate_linear_feedback", "converged_linear_cost",
+__all__ = ["ClosedLoopResult", "simulate_feedback", "closed_loop_simulator", "simulate_linear_feedback",
+           "converged_linear_cost",
            "converged_feedback_cost", "simulate_state_feedback"]
 
 
@@ -144,49 +145,96 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     samples = positive_int(samples, "samples", where, minimum=2)
     if sample_time is not None:
         sample_time = positive_float(sample_time, "sample_time", where)
+    if sample_time is None:
+        return closed_loop_simulator(plant, feedback, samples=samples, rtol=rtol)(s0, horizon)
     s = ca.SX.sym("s", n)
     Jv = ca.SX.sym("J")
-    if sample_time is None:
-        u = feedback(s)
-        ode = ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))
-        t = np.linspace(0.0, horizon, samples)
-        integ = cvodes_integrator("closed_loop", {"x": ca.vertcat(s, Jv), "ode": ode}, 0.0, t[1:], rtol=rtol)
+    steps = int(round(horizon / sample_time))
+    if steps < 1:
+        raise InvalidSettingsError(f"{where}: the horizon {horizon:g} is shorter than half the sample time "
+                                   f"{sample_time:g}; give a horizon of at least one sample")
+    up = ca.SX.sym("u", m)
+    ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
+    integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time, rtol=rtol)
+    u_fn = ca.Function("u", [s], [feedback(s)])
+    y = ca.MX.sym("y", n + 1)
+    u_k = u_fn(y[:n])
+    # one hold interval (the input computed at its start, then held), all of them in one call
+    run = ca.Function("zoh_step", [y], [integ(x0=y, p=u_k)["xf"], u_k]).mapaccum("zoh_run", steps)
+    try:
+        with interruptible():
+            ys, us = run(np.r_[s0, 0.0])
+    except RuntimeError as exc:
+        t_fail = _first_failed_hold(integ, u_fn, np.r_[s0, 0.0], steps, sample_time)
+        raise IntegrationError(f"sampled-data closed loop failed at t = {t_fail:.3g}: "
+                               f"{failure_reason(exc)}") from exc
+    traj = np.vstack([np.r_[s0, 0.0], checked(ys, "sampled-data closed loop").T])
+    uu = np.vstack([np.array(us, dtype=float).T, np.zeros((1, m))])
+    uu[-1] = uu[-2]
+    t = np.arange(steps + 1) * sample_time
+    X = plant.to_x(traj[:, :n])
+    plant.problem.system.check_in_tube(X, t)
+    return ClosedLoopResult(t, traj[:, :n], X, uu, traj[:, -1], float(horizon), sample_time)
+
+
+def closed_loop_simulator(plant: Plant, feedback: Callable, *, samples: int = 2001,
+                          rtol: float = 1e-10) -> Callable:
+    """The continuous closed loop ``s' = F(s) + G(s) u(s)`` built once, to simulate from many states and horizons.
+
+    The loop is integrated in the normalized time ``tau = t / horizon`` with the horizon as CVODES' parameter, so one
+    integrator serves every horizon (:func:`converged_feedback_cost` doubles it; a map of costs over initial states
+    starts it from each). :func:`simulate_feedback` without ``sample_time`` is ``closed_loop_simulator(plant,
+    feedback, samples=samples, rtol=rtol)(s0, horizon)``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant and its cost.
+    feedback : callable
+        ``feedback(s)`` returning the ``m`` inputs as a CasADi expression of the state symbol (called once, here).
+    samples : int, optional
+        Number of output times, equally spaced over the horizon.
+    rtol : float, optional
+        CVODES relative tolerance.
+
+    Returns
+    -------
+    callable
+        ``(s0, horizon) -> ClosedLoopResult``, raising as :func:`simulate_feedback` does.
+
+    Raises
+    ------
+    InvalidSettingsError
+        ``samples`` or ``rtol`` is not positive.
+    """
+    where = "simulate_feedback"
+    n = plant.n
+    rtol = positive_float(rtol, "rtol", where)
+    samples = positive_int(samples, "samples", where, minimum=2)
+    s, Jv, T = ca.SX.sym("s", n), ca.SX.sym("J"), ca.SX.sym("T")
+    u = feedback(s)
+    ode = T * ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))
+    tau = np.linspace(0.0, 1.0, samples)
+    integ = cvodes_integrator("closed_loop", {"x": ca.vertcat(s, Jv), "p": T, "ode": ode}, 0.0, tau[1:], rtol=rtol)
+    u_fn = ca.Function("u", [s], [u]).map(samples)
+
+    def simulate(s0, horizon: float) -> ClosedLoopResult:
+        s0 = finite_vector(s0, n, "s0", where)
+        horizon = positive_float(horizon, "horizon", where)
         try:
             with interruptible():
-                out = checked(integ(x0=np.r_[s0, 0.0])["xf"], "closed loop").T
+                out = checked(integ(x0=np.r_[s0, 0.0], p=horizon)["xf"], "closed loop").T
         except RuntimeError as exc:
             raise IntegrationError("closed-loop simulation failed (the feedback may not stabilise from here): "
                                    f"{failure_reason(exc)}") from exc
         traj = np.vstack([np.r_[s0, 0.0], out])
-        u_fn = ca.Function("u", [s], [u])
-        uu = np.array(u_fn.map(len(t))(traj[:, :n].T), dtype=float).T
-    else:
-        steps = int(round(horizon / sample_time))
-        if steps < 1:
-            raise InvalidSettingsError(f"{where}: the horizon {horizon:g} is shorter than half the sample time "
-                                       f"{sample_time:g}; give a horizon of at least one sample")
-        up = ca.SX.sym("u", m)
-        ode = ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))
-        integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode}, 0.0, sample_time, rtol=rtol)
-        u_fn = ca.Function("u", [s], [feedback(s)])
-        y = ca.MX.sym("y", n + 1)
-        u_k = u_fn(y[:n])
-        # one hold interval (the input computed at its start, then held), all of them in one call
-        run = ca.Function("zoh_step", [y], [integ(x0=y, p=u_k)["xf"], u_k]).mapaccum("zoh_run", steps)
-        try:
-            with interruptible():
-                ys, us = run(np.r_[s0, 0.0])
-        except RuntimeError as exc:
-            t_fail = _first_failed_hold(integ, u_fn, np.r_[s0, 0.0], steps, sample_time)
-            raise IntegrationError(f"sampled-data closed loop failed at t = {t_fail:.3g}: "
-                                   f"{failure_reason(exc)}") from exc
-        traj = np.vstack([np.r_[s0, 0.0], checked(ys, "sampled-data closed loop").T])
-        uu = np.vstack([np.array(us, dtype=float).T, np.zeros((1, m))])
-        uu[-1] = uu[-2]
-        t = np.arange(steps + 1) * sample_time
-    X = plant.to_x(traj[:, :n])
-    plant.problem.system.check_in_tube(X, t)
-    return ClosedLoopResult(t, traj[:, :n], X, uu, traj[:, -1], float(horizon), sample_time)
+        t = horizon * tau
+        uu = np.array(u_fn(traj[:, :n].T), dtype=float).T
+        X = plant.to_x(traj[:, :n])
+        plant.problem.system.check_in_tube(X, t)
+        return ClosedLoopResult(t, traj[:, :n], X, uu, traj[:, -1], float(horizon), None)
+
+    return simulate
 
 
 def _first_failed_hold(integ: ca.Function, u_fn: ca.Function, y0: np.ndarray, steps: int, sample_time: float) -> float:
@@ -268,10 +316,16 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
     IntegrationError
         The closed loop could not be integrated.
     """
-    res = simulate_feedback(plant, feedback, s0, horizon, **kwargs)
+    sampled = kwargs.get("sample_time") is not None
+    if not sampled:  # one integrator for every horizon
+        extra = set(kwargs) - {"sample_time", "samples", "rtol"}
+        if extra:
+            raise TypeError(f"converged_feedback_cost got unexpected keyword arguments {sorted(extra)}")
+        run = closed_loop_simulator(plant, feedback, **{k: v for k, v in kwargs.items() if k != "sample_time"})
+    res = simulate_feedback(plant, feedback, s0, horizon, **kwargs) if sampled else run(s0, horizon)
     while res.tail() > rel_tol * max(1e-300, res.cost) and 2 * horizon <= max_horizon:
-        if kwargs.get("sample_time") is None:
-            res = res.continued(simulate_feedback(plant, feedback, res.s[-1], horizon, **kwargs))
+        if not sampled:
+            res = res.continued(run(res.s[-1], horizon))
         else:
             res = simulate_feedback(plant, feedback, s0, 2 * horizon, **kwargs)
         horizon *= 2

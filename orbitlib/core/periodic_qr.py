@@ -279,8 +279,8 @@ def _periodic_schur(F: np.ndarray, log_det: np.ndarray) -> ProductSpectrum | Non
     sub = np.diagonal(T[:, :, 0], -1).copy()  # T_1's subdiagonal: nonzero at a complex pair's 2 x 2 block
     pattern = np.tril(np.ones((d, d), dtype=bool), -1)[None].repeat(p, axis=0)
     pattern[0][np.arange(1, d), np.arange(d - 1)] = sub == 0.0  # T_1's 2 x 2 blocks are part of the form
-    scale = np.max(np.abs(F), axis=(1, 2))[::-1]
-    if np.max(np.where(pattern, np.abs(R), 0.0), axis=(1, 2)).max(initial=0.0) > SCHUR_RESIDUAL_LIMIT * scale.max():
+    left_out = np.max(np.where(pattern, np.abs(R), 0.0), axis=(1, 2), initial=0.0)
+    if np.any(left_out > SCHUR_RESIDUAL_LIMIT * np.max(np.abs(A), axis=(0, 1))):  # each factor against its own size
         return None
     T = R.transpose(1, 2, 0)
     diag = np.diagonal(T, axis1=0, axis2=1)  # (p, d): T_j[i, i]

@@ -5,7 +5,10 @@ linear closed loop of the two-state model ``(x1, x2)`` with MATLAB's ``ode45`` a
 (``RelTol = 1e-3``, ``AbsTol = 1e-6``, ``Refine = 4``, ``MaxStep = 0.1 |tspan|``) and summing the cost by the
 trapezoidal rule over the returned points (errata entry E7). :func:`ode45` is a line-by-line port of ``ode45.m``
 and ``ntrp45.m`` (Dormand-Prince 5(4), MATLAB's initial step, error norm and step-size rules; no events, no
-``NormControl``, no ``NonNegative``) so that the same inaccurate integral can be computed here.
+``NormControl``, no ``NonNegative``) so that the same inaccurate integral can be computed here. :func:`ode45_many`
+runs it from several initial states at once, each run with its own steps and the same arithmetic as alone (the
+rounding box of a printed state in :func:`orbitlib.paper.tables.ode45_rounding_range`: one mapped evaluation per
+stage instead of one per run); :func:`ode45` is its batch of one.
 
 Nothing in this module reads a printed value.
 """
@@ -19,7 +22,7 @@ import numpy as np
 
 from ..errors import IntegrationError, InvalidSettingsError
 
-__all__ = ["Ode45Options", "Ode45Result", "ode45", "trapz_cost"]
+__all__ = ["Ode45Options", "Ode45Result", "ode45", "ode45_many", "trapz_cost"]
 
 _C = np.array([1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
 _B = np.array([
@@ -60,18 +63,21 @@ class Ode45Result:
     failed_steps: int
 
 
-def _ntrp45(tinterp, t, y, h, f):
-    s = (np.atleast_1d(tinterp) - t) / h
-    return y[:, None] + f @ (h * _BI) @ np.cumprod(np.vstack([s, s, s, s]), axis=0)
+def _ntrp45(S, t, tnew, h, Y, f):
+    """``ntrp45.m`` for a batch of steps: the states at ``t + (tnew - t) S`` of each step, shape ``(K, n, len(S))``."""
+    tinterp = t[:, None] + (tnew - t)[:, None] * S[None, :]
+    s = (tinterp - t[:, None]) / h[:, None]
+    powers = np.cumprod(np.stack([s, s, s, s], axis=1), axis=1)  # (K, 4, len(S))
+    return Y[:, :, None] + (f @ (h[:, None, None] * _BI)) @ powers
 
 
-def _initial_step(f0, y, t0, hmax, htspan, opts: Ode45Options) -> float:
-    threshold = opts.atol / opts.rtol
-    absh = min(hmax, htspan)
-    rh = np.max(np.abs(f0 / np.maximum(np.abs(y), threshold))) / (0.8 * opts.rtol ** 0.2)
-    if absh * rh > 1:
-        absh = 1 / rh
-    return max(absh, 16 * np.spacing(t0))
+def _combine(f: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``sum_i f[:, :, i] weights[:, i]`` in the order ``i = 0..6`` for every run (elementwise, so each run's sum is
+    the same whatever the other runs: a batch of one gives what a batch of many gives for that run)."""
+    out = f[:, :, 0] * weights[:, 0, None]
+    for i in range(1, f.shape[2]):
+        out = out + f[:, :, i] * weights[:, i, None]
+    return out
 
 
 def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> Ode45Result:
@@ -101,67 +107,127 @@ def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> O
     IntegrationError
         When the step size falls below MATLAB's ``hmin``.
     """
+    y0 = np.asarray(y0, dtype=float).reshape(-1)
+    return ode45_many(lambda t, Y: np.asarray(fun(t[0], Y[0]), dtype=float).reshape(1, -1), tspan, y0[None],
+                      options)[0]
+
+
+def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(), *,
+               max_attempts: int = 1_000_000) -> list[Ode45Result]:
+    """:func:`ode45` from every row of ``Y0`` at once, each run with its own steps: one call of ``fun`` per stage for
+    all runs (a mapped function evaluates them together), the runs' arithmetic the same as one run's alone.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, Y)`` with ``t`` of shape ``(K,)`` and ``Y`` of shape ``(K, n)``, returning the ``K`` derivatives
+        ``(K, n)``; runs that have finished are evaluated too (at their last point) and ignored.
+    tspan : sequence of float
+        ``[t0, tfinal]`` for all runs (``tfinal > t0``).
+    Y0 : array_like
+        The initial states, shape ``(K, n)``.
+    options : Ode45Options, optional
+        As for :func:`ode45`.
+    max_attempts : int, optional
+        Bound on the attempted steps of the longest run.
+
+    Returns
+    -------
+    list of Ode45Result
+        One per row of ``Y0``, as :func:`ode45` returns it.
+
+    Raises
+    ------
+    InvalidSettingsError
+        If ``tspan[-1] <= tspan[0]`` or ``Y0`` is not a nonempty ``(K, n)`` array.
+    IntegrationError
+        When a run's step size falls below MATLAB's ``hmin``, or the runs need more than ``max_attempts`` steps.
+    """
     t0, tfinal = float(tspan[0]), float(tspan[-1])
     if not tfinal > t0:
         raise InvalidSettingsError("ode45 here integrates forward: need tspan[-1] > tspan[0]")
+    Y = np.array(Y0, dtype=float)
+    if Y.ndim != 2 or Y.shape[0] == 0:
+        raise InvalidSettingsError(f"ode45_many needs initial states of shape (K, n), got {Y.shape}")
+    K, n = Y.shape
     rtol = max(options.rtol, 100 * np.finfo(float).eps)
-    opts = Ode45Options(rtol, options.atol, options.refine)
-    threshold = opts.atol / rtol
-    y = np.asarray(y0, dtype=float).copy()
+    threshold = options.atol / rtol
     htspan = tfinal - t0
     hmax = 0.1 * htspan
-    f = np.zeros((y.size, 7))
-    f[:, 0] = fun(t0, y)
-    t = t0
-    absh = _initial_step(f[:, 0], y, t0, hmax, htspan, opts)
-    S = np.arange(1, opts.refine) / opts.refine
-    tout, yout = [t0], [y.copy()]
-    steps = failed = 0
-    done = False
-    while not done:
-        hmin = 16 * np.spacing(t)
-        absh = min(hmax, max(hmin, absh))
-        h = absh
-        if 1.1 * absh >= tfinal - t:
-            h = absh = tfinal - t
-            done = True
-        nofailed = True
-        while True:
-            hC, hB = h * _C, h * _B
-            for j in range(5):
-                f[:, j + 1] = fun(t + hC[j], y + f @ hB[:, j])
-            tnew = tfinal if done else t + hC[5]
-            h = tnew - t
-            ynew = y + f @ hB[:, 5]
-            f[:, 6] = fun(tnew, ynew)
-            err = absh * np.max(np.abs((f @ _E) / np.maximum(np.maximum(np.abs(y), np.abs(ynew)), threshold)))
-            if err <= rtol:
-                break
-            failed += 1
-            if absh <= hmin:
-                raise IntegrationError(f"ode45: step size {absh:.3g} below hmin at t = {t:.6g}")
-            if nofailed:
-                nofailed = False
-                absh = max(hmin, absh * max(0.1, 0.8 * (rtol / err) ** 0.2))
-            else:
-                absh = max(hmin, 0.5 * absh)
-            h = absh
-            done = False
-        steps += 1
-        if opts.refine > 1:
-            yi = _ntrp45(t + (tnew - t) * S, t, y, h, f)
-            tout += list(t + (tnew - t) * S)
-            yout += [yi[:, i] for i in range(yi.shape[1])]
-        tout.append(tnew)
-        yout.append(ynew.copy())
-        if done:
+    f = np.zeros((K, n, 7))
+    t = np.full(K, t0)
+    f[:, :, 0] = fun(t, Y)
+    # MATLAB's initial step, run by run
+    rh = np.max(np.abs(f[:, :, 0] / np.maximum(np.abs(Y), threshold)), axis=1) / (0.8 * rtol ** 0.2)
+    absh = np.full(K, min(hmax, htspan))
+    absh = np.where(absh * rh > 1, 1 / np.where(rh > 0, rh, 1.0), absh)
+    absh = np.maximum(absh, 16 * np.spacing(t0))
+    S = np.arange(1, options.refine) / options.refine
+    tout = [[t0] for _ in range(K)]
+    yout = [[Y[k].copy()] for k in range(K)]
+    steps, failed = np.zeros(K, dtype=int), np.zeros(K, dtype=int)
+    finished, fresh = np.zeros(K, dtype=bool), np.ones(K, dtype=bool)
+    done, nofailed = np.zeros(K, dtype=bool), np.ones(K, dtype=bool)
+    h, hmin = np.zeros(K), np.zeros(K)
+    for _ in range(max_attempts):
+        active = ~finished
+        new = active & fresh  # a new step (else a retry with the h its failure set)
+        hmin[new] = 16 * np.spacing(t[new])
+        absh[new] = np.minimum(hmax, np.maximum(hmin[new], absh[new]))
+        h[new] = absh[new]
+        last = new & (1.1 * absh >= tfinal - t)
+        h[last] = absh[last] = tfinal - t[last]
+        done[new] = last[new]
+        nofailed[new] = True
+        hC, hB = h[:, None] * _C, h[:, None, None] * _B
+        for j in range(5):
+            f[:, :, j + 1] = fun(t + hC[:, j], Y + _combine(f, hB[:, :, j]))
+        tnew = np.where(done, tfinal, t + hC[:, 5])
+        h = tnew - t
+        Ynew = Y + _combine(f, hB[:, :, 5])
+        f[:, :, 6] = fun(tnew, Ynew)
+        scale = np.maximum(np.maximum(np.abs(Y), np.abs(Ynew)), threshold)
+        err = absh * np.max(np.abs(_combine(f, np.broadcast_to(_E, (K, 7))) / scale), axis=1)
+        ok = active & (err <= rtol)
+        bad = active & ~ok
+        if bad.any():
+            failed[bad] += 1
+            if np.any(absh[bad] <= hmin[bad]):
+                k = int(np.flatnonzero(bad & (absh <= hmin))[0])
+                raise IntegrationError(f"ode45: step size {absh[k]:.3g} below hmin at t = {t[k]:.6g}")
+            first = bad & nofailed
+            with np.errstate(divide="ignore"):
+                absh[first] = np.maximum(hmin[first], absh[first] * np.maximum(0.1, 0.8 * (rtol / err[first]) ** 0.2))
+            again = bad & ~first
+            absh[again] = np.maximum(hmin[again], 0.5 * absh[again])
+            nofailed[bad] = False
+            h[bad] = absh[bad]
+            done[bad] = False
+            fresh[bad] = False
+        accepted = np.flatnonzero(ok)
+        steps[accepted] += 1
+        if options.refine > 1 and accepted.size:
+            Yi = _ntrp45(S, t[accepted], tnew[accepted], h[accepted], Y[accepted], f[accepted])
+            ti = t[accepted, None] + (tnew - t)[accepted, None] * S[None, :]
+        for j, k in enumerate(accepted):
+            if options.refine > 1:
+                tout[k] += ti[j].tolist()
+                yout[k] += list(Yi[j].T)
+            tout[k].append(tnew[k])
+            yout[k].append(Ynew[k].copy())
+        finished |= ok & done
+        grow = ok & ~done
+        ok_nf = grow & nofailed
+        temp = 1.25 * (err[ok_nf] / rtol) ** 0.2
+        absh[ok_nf] = np.where(temp > 0.2, absh[ok_nf] / np.where(temp > 0.2, temp, 1.0), 5.0 * absh[ok_nf])
+        t[grow], Y[grow] = tnew[grow], Ynew[grow]
+        f[grow, :, 0] = f[grow, :, 6]
+        fresh[ok] = True
+        if finished.all():
             break
-        if nofailed:
-            temp = 1.25 * (err / rtol) ** 0.2
-            absh = absh / temp if temp > 0.2 else 5.0 * absh
-        t, y = tnew, ynew
-        f[:, 0] = f[:, 6]
-    return Ode45Result(np.array(tout), np.array(yout), steps, failed)
+    else:
+        raise IntegrationError(f"ode45: the runs took more than max_attempts = {max_attempts} steps")
+    return [Ode45Result(np.array(tout[k]), np.array(yout[k]), int(steps[k]), int(failed[k])) for k in range(K)]
 
 
 def trapz_cost(t: np.ndarray, running_cost: np.ndarray) -> float:

@@ -136,6 +136,37 @@ def test_zero_order_hold_equals_a_step_by_step_reference(ms):
     assert res.u.shape == (steps + 1, plant.m) and np.array_equal(res.u[-1], res.u[-2])
 
 
+def test_one_closed_loop_simulator_serves_every_state_and_horizon(ms):
+    """closed_loop_simulator integrates in tau = t / horizon with the horizon as a parameter: one build, then runs
+    from two states over 0.7 s and 7 s equal scipy's DOP853 in t (states and cost to 1e-9); converged_feedback_cost,
+    which doubles the horizon on it, matches the reference's cost over 160 s, and refuses a stray keyword."""
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    from orbitlib.control.simulate import closed_loop_simulator, converged_feedback_cost
+
+    plant, _, ric = ms
+    s = ca.SX.sym("s", plant.n)
+    law = lambda v: plant.feedback_expr(v, ric)  # noqa: E731
+    u = law(s)
+    rhs = ca.Function("rhs", [s], [ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))])
+    f = lambda t, v: np.array(rhs(v[:2]), dtype=float).reshape(-1)  # noqa: E731
+    run = closed_loop_simulator(plant, law, samples=201, rtol=1e-12)
+    for z0 in (np.array([0.0, 0.5]), np.array([0.9, -0.3])):
+        for horizon in (0.7, 7.0):
+            res = run(z0, horizon)
+            ref = solve_ivp(f, (0.0, horizon), np.r_[z0, 0.0], method="DOP853", t_eval=res.t, rtol=1e-12, atol=1e-14)
+            assert res.horizon == horizon and res.t[-1] == pytest.approx(horizon, rel=1e-15)
+            assert np.max(np.abs(res.s - ref.y[:2].T)) < 1e-9
+            assert res.cost == pytest.approx(ref.y[2, -1], rel=1e-9)
+    z0 = np.array([0.0, 0.5])
+    conv = converged_feedback_cost(plant, law, z0, rtol=1e-12)
+    ref = solve_ivp(f, (0.0, conv.horizon), np.r_[z0, 0.0], method="DOP853", rtol=1e-12, atol=1e-14)
+    assert conv.cost == pytest.approx(ref.y[2, -1], rel=1e-9)
+    with pytest.raises(TypeError, match="horizn"):
+        converged_feedback_cost(plant, law, z0, horizn=5.0)
+
+
 def test_the_problem_without_terminal_cost_shares_the_nlp_of_the_one_with_it(ms):
     """The plain problem is the terminal problem's NLP with the weight 0: no second build, the same optimum as an NLP
     built without the terminal cost."""

@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from orbitlib.errors import InvalidSettingsError
 
@@ -97,6 +98,29 @@ def test_ode45_port():
     assert first == pytest.approx(0.8 * 1e-3 ** 0.2, rel=1e-12)
     tight = ode45(lambda t, y: -y, [0.0, 10.0], [1.0], Ode45Options(rtol=1e-8, atol=1e-10))
     assert trapz_cost(tight.t, tight.y[:, 0]) == pytest.approx(1 - np.exp(-10.0), rel=1e-3)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=6), st.floats(0.1, 3.0))
+def test_ode45_many_gives_each_run_what_ode45_gives_it_alone(states, stiffness):
+    """ode45_many's runs, each with its own step sequence (a van der Pol right-hand side, whose steps depend on the
+    state), are bit for bit the single runs; a malformed batch and a bound on the attempts are refused."""
+    from orbitlib.errors import IntegrationError
+    from orbitlib.paper.ode45 import ode45, ode45_many
+
+    def vdp(t, Y):
+        return np.column_stack([Y[:, 1], stiffness * (1 - Y[:, 0] ** 2) * Y[:, 1] - Y[:, 0] + 0.1 * np.sin(t)])
+
+    Y0 = np.array(states)
+    many = ode45_many(vdp, [0.0, 8.0], Y0)
+    for y0, res in zip(Y0, many):
+        alone = ode45(lambda t, y: vdp(np.array([t]), y[None])[0], [0.0, 8.0], y0)
+        assert (alone.steps, alone.failed_steps) == (res.steps, res.failed_steps)
+        assert np.array_equal(alone.t, res.t) and np.array_equal(alone.y, res.y)
+    with pytest.raises(InvalidSettingsError, match="shape"):
+        ode45_many(vdp, [0.0, 8.0], Y0[0])
+    with pytest.raises(IntegrationError, match="max_attempts"):
+        ode45_many(vdp, [0.0, 8.0], Y0, max_attempts=3)
 
 
 def test_fig5_is_table2_row7_with_the_identified_weights():
