@@ -207,7 +207,7 @@ def closed_loop_simulator(plant: Plant, feedback: Callable, *, samples: int = 20
     InvalidSettingsError
         ``samples`` or ``rtol`` is not positive.
     """
-    where = "simulate_feedback"
+    where = "closed_loop_simulator"
     n = plant.n
     rtol = positive_float(rtol, "rtol", where)
     samples = positive_int(samples, "samples", where, minimum=2)
@@ -315,6 +315,10 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
     ------
     IntegrationError
         The closed loop could not be integrated.
+    InvalidSettingsError
+        A state, horizon, ``samples``, ``rtol`` or ``sample_time`` that :func:`simulate_feedback` refuses.
+    TypeError
+        A keyword argument :func:`simulate_feedback` does not take.
     """
     sampled = kwargs.get("sample_time") is not None
     if not sampled:  # one integrator for every horizon

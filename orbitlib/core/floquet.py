@@ -250,8 +250,8 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
 
 def _largest_angle(S: np.ndarray, S_new: np.ndarray) -> float:
     """The largest principal angle between the spans of two orthonormal bases, ``arcsin |(I - S S^T) S_new|_2``: the
-    value of ``scipy.linalg.subspace_angles`` (to rounding; below about 1e-8 both are ``sin`` of it), with one small
-    SVD instead of its three."""
+    value of ``scipy.linalg.subspace_angles`` with one small SVD instead of its three (to rounding, except within
+    about 1e-8 of pi/2, where arcsin loses digits: a move that large only says "not converged" here)."""
     return float(np.arcsin(min(1.0, np.linalg.norm(S_new - S @ (S.T @ S_new), 2))))
 
 

@@ -205,9 +205,12 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
 
 
 #: The largest entry, relative to the factor's, that the periodic Schur form of SLICOT may leave out of ``Z_j^T A_j
-#: Z_{j+1}`` below its (quasi-)triangle: 1e-15 to 2e-13 on the paper's and the ring's products, 3e-9 where MB03WD
-#: deflated too early (the orthogonal iteration then runs instead).
-SCHUR_RESIDUAL_LIMIT = 1e-12
+#: Z_{j+1}`` below its (quasi-)triangle (the orthogonal iteration runs where it is more). Measured: 1.2e-15 to
+#: 1.7e-15 on the ring's Hamiltonian and Floquet products of ``benchmarks/scaling.py`` at n = 32, 1.7e-13 on one of
+#: them (refused), 1e-12 to 5e-12 on the mass-spring's (refused), 3e-9 on a random product where MB03WD deflated
+#: too early; beyond spreads of about e^110 its ``T`` and ``Z`` disagree altogether. An independent review measured
+#: accepted spectra up to 10x less accurate than the iteration's at the earlier limit 1e-12 (against mpmath).
+SCHUR_RESIDUAL_LIMIT = 1e-13
 
 #: The determinant certificate above which the periodic Schur route is checked against the orthogonal iteration
 #: (and the better of the two returned); both are at 1e-15 to 1e-12 on the paper's and the scaling benchmark's
@@ -259,14 +262,14 @@ def _periodic_schur(F: np.ndarray, log_det: np.ndarray) -> ProductSpectrum | Non
     p, d = F.shape[0], F.shape[1]
     A = np.array(F[::-1].transpose(1, 2, 0), order="F")  # A[:, :, j] = A_{j+1}: the last factor first
     with warnings.catch_warnings():
-        warnings.simplefilter("error", SlycotResultWarning)  # "failed to compute all the eigenvalues": no result
+        warnings.simplefilter("error", SlycotResultWarning)  # a warning, should a version issue one, is a failure too
         try:
             H, tau = slycot.mb03vd(d, 1, d, A.copy(order="F"))
             Q = slycot.mb03vy(d, 1, d, H.copy(order="F"), tau)
             H[:, :, 0] = np.triu(H[:, :, 0], -1)  # drop the stored reflectors: Hessenberg H_1, triangular H_j
             H[:, :, 1:] = np.triu(H[:, :, 1:].transpose(2, 0, 1)).transpose(1, 2, 0)
             T, Z, _ = slycot.mb03wd("S", "V", d, 1, d, 1, d, np.asfortranarray(H), Q)
-        except (SlycotError, SlycotResultWarning, ValueError):
+        except (SlycotError, SlycotResultWarning, ValueError):  # MB03WD's INFO > 0 (no convergence): SlycotError
             return None
     T, Z = np.asarray(T), np.asarray(Z)
     if not (np.all(np.isfinite(T)) and np.all(np.isfinite(Z))):

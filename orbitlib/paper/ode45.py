@@ -105,7 +105,8 @@ def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> O
     InvalidSettingsError
         If ``tspan[-1] <= tspan[0]``.
     IntegrationError
-        When the step size falls below MATLAB's ``hmin``.
+        When the step size falls below MATLAB's ``hmin`` (a NaN or overflowing derivative ends so too), or after
+        :func:`ode45_many`'s bound on the attempted steps.
     """
     y0 = np.asarray(y0, dtype=float).reshape(-1)
     return ode45_many(lambda t, Y: np.asarray(fun(t[0], Y[0]), dtype=float).reshape(1, -1), tspan, y0[None],
@@ -121,7 +122,7 @@ def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(),
     ----------
     fun : callable
         ``fun(t, Y)`` with ``t`` of shape ``(K,)`` and ``Y`` of shape ``(K, n)``, returning the ``K`` derivatives
-        ``(K, n)``; runs that have finished are evaluated too (at their last point) and ignored.
+        ``(K, n)``; runs that have finished are evaluated too (at the stages of their last step) and ignored.
     tspan : sequence of float
         ``[t0, tfinal]`` for all runs (``tfinal > t0``).
     Y0 : array_like
@@ -141,7 +142,8 @@ def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(),
     InvalidSettingsError
         If ``tspan[-1] <= tspan[0]`` or ``Y0`` is not a nonempty ``(K, n)`` array.
     IntegrationError
-        When a run's step size falls below MATLAB's ``hmin``, or the runs need more than ``max_attempts`` steps.
+        When a run's step size falls below MATLAB's ``hmin`` (a NaN or overflowing derivative ends so too), or the
+        runs need more than ``max_attempts`` steps.
     """
     t0, tfinal = float(tspan[0]), float(tspan[-1])
     if not tfinal > t0:
@@ -173,7 +175,7 @@ def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(),
         active = ~finished
         new = active & fresh  # a new step (else a retry with the h its failure set)
         hmin[new] = 16 * np.spacing(t[new])
-        absh[new] = np.minimum(hmax, np.maximum(hmin[new], absh[new]))
+        absh[new] = np.fmin(hmax, np.fmax(hmin[new], absh[new]))  # fmin/fmax skip a NaN, as MATLAB's min/max do
         h[new] = absh[new]
         last = new & (1.1 * absh >= tfinal - t)
         h[last] = absh[last] = tfinal - t[last]
@@ -196,10 +198,10 @@ def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(),
                 k = int(np.flatnonzero(bad & (absh <= hmin))[0])
                 raise IntegrationError(f"ode45: step size {absh[k]:.3g} below hmin at t = {t[k]:.6g}")
             first = bad & nofailed
-            with np.errstate(divide="ignore"):
-                absh[first] = np.maximum(hmin[first], absh[first] * np.maximum(0.1, 0.8 * (rtol / err[first]) ** 0.2))
+            with np.errstate(divide="ignore", invalid="ignore"):  # a NaN error (a NaN derivative) shrinks by 10
+                absh[first] = np.fmax(hmin[first], absh[first] * np.fmax(0.1, 0.8 * (rtol / err[first]) ** 0.2))
             again = bad & ~first
-            absh[again] = np.maximum(hmin[again], 0.5 * absh[again])
+            absh[again] = np.fmax(hmin[again], 0.5 * absh[again])
             nofailed[bad] = False
             h[bad] = absh[bad]
             done[bad] = False

@@ -122,12 +122,16 @@ def test_an_early_deflation_of_slicot_is_caught_and_the_iteration_runs_instead()
     assert np.allclose(sp.log_modulus, [20.0, 0.0], rtol=0, atol=1e-12)
 
 
-def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch):
-    """MB03WD's 'failed to compute all the eigenvalues' warning: product_eigenvalues returns the orthogonal
-    iteration's result, periodic_schur_spectrum a MultiplierAccuracyError naming the routine."""
-    from slycot.exceptions import SlycotResultWarning
+@pytest.mark.parametrize("how", ["error", "warning"])
+def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch, how):
+    """MB03WD without convergence (slycot 0.7 raises SlycotError for its INFO > 0; a warning counts as a failure
+    too): product_eigenvalues returns the orthogonal iteration's result, periodic_schur_spectrum a
+    MultiplierAccuracyError naming the routine."""
+    from slycot.exceptions import SlycotError, SlycotResultWarning
 
     def failing(*args, **kwargs):
+        if how == "error":
+            raise SlycotError("Caught unhandled nonzero INFO value 4", 4)
         warnings.warn(SlycotResultWarning("failed to compute all the eigenvalues", 0, 1))
         return None, None, None
 

@@ -123,6 +123,18 @@ def test_ode45_many_gives_each_run_what_ode45_gives_it_alone(states, stiffness):
         ode45_many(vdp, [0.0, 8.0], Y0, max_attempts=3)
 
 
+def test_ode45_ends_at_hmin_where_the_derivative_turns_nan_or_overflows():
+    """A NaN error estimate shrinks the step as MATLAB's max ignores NaN, down to hmin (it once kept the step NaN and
+    spun to the attempt bound, 266 s); so does an overflowing y' = 100 y."""
+    from orbitlib.errors import IntegrationError
+    from orbitlib.paper.ode45 import ode45
+
+    with pytest.raises(IntegrationError, match="below hmin at t = 0.4"):
+        ode45(lambda t, y: -y if t < 0.5 else np.full_like(y, np.nan), [0.0, 1.0], [1.0])
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(IntegrationError, match="below hmin"):
+        ode45(lambda t, y: 100.0 * y, [0.0, 30.0], [1.0])
+
+
 def test_fig5_is_table2_row7_with_the_identified_weights():
     best, second = fig5_identification()[:2]
     assert best.row == 7 and best.setting == "reproducing" and best.max_deviation < 1e-3
