@@ -129,8 +129,11 @@ def _determinant_error(log_mod: np.ndarray, log_det: np.ndarray) -> float:
 
     Each sum accumulates rounding in proportion to the moduli it adds (``+28.5`` and ``-28.5`` give ``0`` to about
     ``1e-12`` absolute), so the scale is ``max(1, sum_i |log|lambda_i||, sum_j |log|det Phi_j||)``: the error is then
-    a relative one, at rounding level for any spread of the multipliers.
+    a relative one, at rounding level for any spread of the multipliers. A singular factor (``log |det| = -inf``, a
+    zero multiplier) leaves nothing to compare: ``inf``, uncertified, rather than NaN.
     """
+    if not (np.all(np.isfinite(log_mod)) and np.all(np.isfinite(log_det))):
+        return float("inf")
     scale = max(1.0, float(np.sum(np.abs(log_mod))), float(np.sum(np.abs(log_det))))
     return abs(float(np.sum(log_mod)) - float(np.sum(log_det))) / scale
 
@@ -361,7 +364,8 @@ def _orthogonal_iteration(F: np.ndarray, log_det: np.ndarray, max_sweeps: int, t
     log_mod, angle, sizes = [], [], []
     for a, b in zip(bounds[:-1], bounds[1:]):
         if b - a == 1:
-            log_mod.append(float(np.sum(np.log(Rs[:, a, a]))))
+            with np.errstate(divide="ignore"):  # a singular factor's zero: -inf
+                log_mod.append(float(np.sum(np.log(Rs[:, a, a]))))
             angle.append(0.0 if Z[a, a] > 0 else np.pi)
         else:
             lm, an = _block_eigenvalues(Z[a:b, a:b], Rs[:, a:b, a:b])

@@ -146,6 +146,17 @@ def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch, ho
         pq.periodic_schur_spectrum(F)
 
 
+def test_a_singular_factor_gives_a_zero_multiplier_and_no_certificate():
+    """A factor of rank 1: the product's second multiplier is 0 (log -inf), the first the product's trace, and the
+    determinant certificate is inf (nothing to compare), not NaN, without a warning."""
+    F = np.stack([np.array([[2.0, 1.0], [0.0, 0.5]]), np.array([[1.0, 0.0], [0.0, 0.0]]), np.eye(2) * 3.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sp = pq.product_eigenvalues(F)
+    assert sp.log_modulus[1] == -np.inf and sp.determinant_error == np.inf
+    assert sp.log_modulus[0] == pytest.approx(np.log(abs(np.trace(pq.ordered_product(F)))), rel=1e-14)
+
+
 def test_bad_input_is_refused():
     with pytest.raises(ValueError, match="method"):
         pq.product_eigenvalues(np.eye(2)[None], method="slicot")
