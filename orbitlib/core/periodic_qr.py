@@ -202,6 +202,11 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
         return schur
     iterated = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group, start)
+    if start is not None and iterated.determinant_error > SCHUR_DETERMINANT_LIMIT:
+        # a start that misleads (measured by a review on hard random products: 14 of about 1050 failed from it and
+        # not from the identity, every one with a determinant error of 5e-8 or more): again from the identity
+        plain = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group)
+        iterated = plain if plain.determinant_error < iterated.determinant_error else iterated
     if schur is not None and schur.determinant_error < iterated.determinant_error:
         return schur
     return iterated
@@ -215,9 +220,10 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
 #: accepted spectra up to 10x less accurate than the iteration's at the earlier limit 1e-12 (against mpmath).
 SCHUR_RESIDUAL_LIMIT = 1e-13
 
-#: The determinant certificate above which the periodic Schur route is checked against the orthogonal iteration
-#: (and the better of the two returned); both are at 1e-15 to 1e-12 on the paper's and the scaling benchmark's
-#: products, while :data:`orbitlib.core.monodromy.ACCURACY` accepts 1e-8.
+#: The determinant certificate above which the periodic Schur route is checked against the orthogonal iteration,
+#: and the iteration from the formed product's eigenvectors against the one from the identity (the better one is
+#: returned); all are at 1e-15 to 1e-12 on the paper's and the scaling benchmark's products, while
+#: :data:`orbitlib.core.monodromy.ACCURACY` accepts 1e-8.
 SCHUR_DETERMINANT_LIMIT = 1e-10
 
 

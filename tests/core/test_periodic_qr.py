@@ -146,6 +146,26 @@ def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch, ho
         pq.periodic_schur_spectrum(F)
 
 
+def test_a_misleading_start_is_retried_from_the_identity(monkeypatch):
+    """A hard product (coupling 2, complex pairs near the real axis) found by a review: the iteration from the
+    formed product's eigenvectors alone loses the multipliers (error O(1), determinant certificate 1e-2), from the
+    identity it keeps them; product_eigenvalues retries where the certificate says so and returns those."""
+    spectrum = [(-126.73602829469915, 3.1), (-110.6763035126038, 0.0), (-110.03800729509652, 2.5),
+                (-60.091838132849645, 0.0), (78.95428542044436, 0.01)]
+    F = _product_with_spectrum(np.random.default_rng(578197730), spectrum, 64, coupling=2.0)
+    sp = pq.product_eigenvalues(F, method="iteration")
+    _assert_spectrum(sp, spectrum, 1e-9)
+    assert sp.determinant_error < 1e-11
+    calls = []
+    original = pq._orthogonal_iteration
+    monkeypatch.setattr(pq, "_orthogonal_iteration", lambda *a: calls.append(len(a) > 6 and a[6] is not None) or original(*a))
+    pq.product_eigenvalues(F, method="iteration")
+    assert calls == [True, False]  # from the eigenvectors, then from the identity
+    single = original(*(np.asarray(F), np.linalg.slogdet(F)[1], 200, 1e-13, 0.9, True, pq._formed_product(
+        np.asarray(F), np.linalg.slogdet(F)[1])[1]))
+    assert single.determinant_error > 1e-8  # the start alone: what the retry repairs
+
+
 def test_a_singular_factor_gives_a_zero_multiplier_and_no_certificate():
     """A factor of rank 1: the product's second multiplier is 0 (log -inf), the first the product's trace, and the
     determinant certificate is inf (nothing to compare), not NaN, without a warning."""
