@@ -321,10 +321,7 @@ def converged_feedback_cost(plant: Plant, feedback: Callable, s0, *, horizon: fl
         A keyword argument :func:`simulate_feedback` does not take.
     """
     sampled = kwargs.get("sample_time") is not None
-    if not sampled:  # one integrator for every horizon
-        extra = set(kwargs) - {"sample_time", "samples", "rtol"}
-        if extra:
-            raise TypeError(f"converged_feedback_cost got unexpected keyword arguments {sorted(extra)}")
+    if not sampled:  # one integrator for every horizon (a keyword it does not take is its TypeError)
         run = closed_loop_simulator(plant, feedback, **{k: v for k, v in kwargs.items() if k != "sample_time"})
     res = simulate_feedback(plant, feedback, s0, horizon, **kwargs) if sampled else run(s0, horizon)
     while res.tail() > rel_tol * max(1e-300, res.cost) and 2 * horizon <= max_horizon:

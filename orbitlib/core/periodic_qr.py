@@ -301,11 +301,9 @@ def _periodic_schur(F: np.ndarray, log_det: np.ndarray) -> ProductSpectrum | Non
     while i < d:
         if i + 1 < d and sub[i] != 0.0:
             blocks = T[i:i + 2, i:i + 2, ::-1].transpose(2, 0, 1)  # T_p first: their product is T_1 ... T_p
-            acc, log_scale = _rescaled_product(blocks)
-            lam = np.linalg.eigvals(acc)
-            with np.errstate(divide="ignore"):
-                log_mod += (np.log(np.abs(lam)) + log_scale).tolist()
-            angle += np.angle(lam).tolist()
+            lm, an = _block_eigenvalues(np.eye(2), blocks)
+            log_mod += lm
+            angle += an
             sizes.append(2)
             i += 2
         else:
@@ -464,14 +462,9 @@ def _stalled(history: list, splits: list[int], ratio_limit: float, window: int =
 
 
 def _block_eigenvalues(Zb: np.ndarray, Rb: np.ndarray) -> tuple[list[float], list[float]]:
-    """Eigenvalues of ``Zb @ Rb[-1] @ ... @ Rb[0]`` with the product rescaled at every step (log form)."""
-    acc = np.eye(Zb.shape[0])
-    log_scale = 0.0
-    for R in Rb:
-        acc = R @ acc
-        s = np.max(np.abs(acc))
-        acc /= s
-        log_scale += np.log(s)
+    """Eigenvalues of ``Zb @ Rb[-1] @ ... @ Rb[0]``, the product rescaled as it is formed (:func:`_rescaled_product`),
+    in log form."""
+    acc, log_scale = _rescaled_product(Rb)
     lam = np.linalg.eigvals(Zb @ acc)
     with np.errstate(divide="ignore"):
         lm = np.log(np.abs(lam)) + log_scale

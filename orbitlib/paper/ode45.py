@@ -64,11 +64,12 @@ class Ode45Result:
 
 
 def _ntrp45(S, t, tnew, h, Y, f):
-    """``ntrp45.m`` for a batch of steps: the states at ``t + (tnew - t) S`` of each step, shape ``(K, n, len(S))``."""
+    """``ntrp45.m`` for a batch of steps: the times ``t + (tnew - t) S`` inside each step, ``(K, len(S))``, and the
+    states there, ``(K, n, len(S))``."""
     tinterp = t[:, None] + (tnew - t)[:, None] * S[None, :]
     s = (tinterp - t[:, None]) / h[:, None]
     powers = np.cumprod(np.stack([s, s, s, s], axis=1), axis=1)  # (K, 4, len(S))
-    return Y[:, :, None] + (f @ (h[:, None, None] * _BI)) @ powers
+    return tinterp, Y[:, :, None] + (f @ (h[:, None, None] * _BI)) @ powers
 
 
 def _combine(f: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -209,8 +210,7 @@ def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(),
         accepted = np.flatnonzero(ok)
         steps[accepted] += 1
         if options.refine > 1 and accepted.size:
-            Yi = _ntrp45(S, t[accepted], tnew[accepted], h[accepted], Y[accepted], f[accepted])
-            ti = t[accepted, None] + (tnew - t)[accepted, None] * S[None, :]
+            ti, Yi = _ntrp45(S, t[accepted], tnew[accepted], h[accepted], Y[accepted], f[accepted])
         for j, k in enumerate(accepted):
             if options.refine > 1:
                 tout[k] += ti[j].tolist()
