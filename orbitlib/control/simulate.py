@@ -179,7 +179,8 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
 
 def closed_loop_simulator(plant: Plant, feedback: Callable, *, samples: int = 2001,
                           rtol: float = 1e-10) -> Callable:
-    """The continuous closed loop ``s' = F(s) + G(s) u(s)`` built once, to simulate from many states and horizons.
+    """The continuous closed loop ``s' = F(s) + G(s) u(s)`` with the cost eq. (5) [cost_new_coordinates], built once,
+    to simulate from many states and horizons.
 
     The loop is integrated in the normalized time ``tau = t / horizon`` with the horizon as CVODES' parameter, so one
     integrator serves every horizon (:func:`converged_feedback_cost` doubles it; a map of costs over initial states

@@ -228,7 +228,8 @@ SCHUR_DETERMINANT_LIMIT = 1e-10
 
 
 def periodic_schur_spectrum(factors) -> ProductSpectrum:
-    """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` from SLICOT's periodic Schur form, in log form.
+    """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` from SLICOT's periodic Schur form, in log form: the
+    multipliers of a monodromy given by its segments (those of ``M_Ham`` that Proposition 1 splits into pairs).
 
     ``MB03VD`` reduces the product to periodic Hessenberg form and ``MB03WD`` runs the periodic QR algorithm with
     shifts on it: ``Z_j^T A_j Z_{j+1} = T_j`` with ``T_1`` quasi-triangular and the others triangular (SLICOT's

@@ -117,7 +117,8 @@ def ode45(fun: Callable, tspan, y0, options: Ode45Options = Ode45Options()) -> O
 def ode45_many(fun: Callable, tspan, Y0, options: Ode45Options = Ode45Options(), *,
                max_attempts: int = 1_000_000) -> list[Ode45Result]:
     """:func:`ode45` from every row of ``Y0`` at once, each run with its own steps: one call of ``fun`` per stage for
-    all runs (a mapped function evaluates them together), the runs' arithmetic the same as one run's alone.
+    all runs (a mapped function evaluates them together), the runs' arithmetic the same as one run's alone. Used for
+    Table 2's J_linear over the rounding box of a printed state (errata E7).
 
     Parameters
     ----------
