@@ -203,8 +203,8 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         return schur
     iterated = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group, start)
     if start is not None and iterated.determinant_error > SCHUR_DETERMINANT_LIMIT:
-        # a start that misleads (measured by a review on hard random products: 14 of about 1050 failed from it and
-        # not from the identity, every one with a determinant error of 5e-8 or more): again from the identity
+        # a second chance from the identity: on hard products (non-normal factors whose couplings level off near
+        # tol) either start may stall, which one at random under 1e-14 perturbations of the factors
         plain = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group)
         iterated = plain if plain.determinant_error < iterated.determinant_error else iterated
     if schur is not None and schur.determinant_error < iterated.determinant_error:

@@ -94,8 +94,8 @@ def test_every_route_finds_the_constructed_multipliers(spectrum, N, seed):
 
 
 def test_periodic_schur_keeps_a_small_multiplier_beside_a_large_one():
-    """SLICOT's own eigenvalue output (MB03WD, job 'E') gives -7.6e-6 for the 4.3e-13 beside 2.3e12 (it forms a
-    product); read off the diagonals of the Schur factors, as here, it is kept to rounding."""
+    """SLICOT's own eigenvalue output (MB03WD, job 'E') loses the 4.3e-13 beside 2.3e12 (-7.6e-6, or 0, by the
+    rounding path); read off the diagonals of the Schur factors, as here, it is kept to rounding."""
     import slycot
 
     spectrum = [(np.log(2.3e12), 0.0), (np.log(4.3e-13), 0.0)]
@@ -106,7 +106,8 @@ def test_periodic_schur_keeps_a_small_multiplier_beside_a_large_one():
     A = np.array(F[::-1].transpose(1, 2, 0), order="F")
     H, _ = slycot.mb03vd(2, 1, 2, A)
     _, _, W = slycot.mb03wd("E", "N", 2, 1, 2, 1, 2, H, np.zeros_like(H))
-    assert abs(np.min(np.abs(W)) / 4.3e-13 - 1) > 1.0  # the eigenvalue output the spectrum does not use
+    # the eigenvalue output the spectrum does not use: -7.6e-6 here, 0 on OpenBLAS's generic kernels; lost either way
+    assert not 0.5 < np.min(np.abs(W)) / 4.3e-13 < 2.0
 
 
 def test_an_early_deflation_of_slicot_is_caught_and_the_iteration_runs_instead():
@@ -146,24 +147,36 @@ def test_a_slicot_failure_falls_back_to_the_orthogonal_iteration(monkeypatch, ho
         pq.periodic_schur_spectrum(F)
 
 
-def test_a_misleading_start_is_retried_from_the_identity(monkeypatch):
-    """A hard product (coupling 2, complex pairs near the real axis) found by a review: the iteration from the
-    formed product's eigenvectors alone loses the multipliers (error O(1), determinant certificate 1e-2), from the
-    identity it keeps them; product_eigenvalues retries where the certificate says so and returns those."""
-    spectrum = [(-126.73602829469915, 3.1), (-110.6763035126038, 0.0), (-110.03800729509652, 2.5),
-                (-60.091838132849645, 0.0), (78.95428542044436, 0.01)]
-    F = _product_with_spectrum(np.random.default_rng(578197730), spectrum, 64, coupling=2.0)
+def test_a_start_with_a_bad_certificate_is_retried_from_the_identity(monkeypatch):
+    """Where the iteration from the formed product's eigenvectors returns a determinant certificate above
+    SCHUR_DETERMINANT_LIMIT, it runs again from the identity and the better result is returned; where the certificate
+    is good, it runs once. (The failing start is simulated: the hard random products on which either start fails
+    fail from one or the other at random under 1e-14 perturbations, so none makes a test that holds on every
+    machine.)"""
+    spectrum = [(30.0, 0.0), (1.0, 2.5), (-30.0, np.pi)]
+    F = _product_with_spectrum(np.random.default_rng(5), spectrum, 20)
+    original = pq._orthogonal_iteration
+    calls = []
+
+    def recorded(*a):
+        calls.append(len(a) > 6 and a[6] is not None)
+        return original(*a)
+
+    monkeypatch.setattr(pq, "_orthogonal_iteration", recorded)
+    _assert_spectrum(pq.product_eigenvalues(F, method="iteration"), spectrum, 1e-9)
+    assert calls == [True]  # a good certificate: no second run
+
+    def failing_from_the_start(*a):
+        out = recorded(*a)
+        return pq.ProductSpectrum(out.log_modulus + 1.0, out.angle, out.blocks, out.sweeps, 1e-2, out.method) \
+            if calls[-1] else out
+
+    calls.clear()
+    monkeypatch.setattr(pq, "_orthogonal_iteration", failing_from_the_start)
     sp = pq.product_eigenvalues(F, method="iteration")
+    assert calls == [True, False]  # from the eigenvectors, then from the identity
     _assert_spectrum(sp, spectrum, 1e-9)
     assert sp.determinant_error < 1e-11
-    calls = []
-    original = pq._orthogonal_iteration
-    monkeypatch.setattr(pq, "_orthogonal_iteration", lambda *a: calls.append(len(a) > 6 and a[6] is not None) or original(*a))
-    pq.product_eigenvalues(F, method="iteration")
-    assert calls == [True, False]  # from the eigenvectors, then from the identity
-    single = original(*(np.asarray(F), np.linalg.slogdet(F)[1], 200, 1e-13, 0.9, True, pq._formed_product(
-        np.asarray(F), np.linalg.slogdet(F)[1])[1]))
-    assert single.determinant_error > 1e-8  # the start alone: what the retry repairs
 
 
 def test_a_singular_factor_gives_a_zero_multiplier_and_no_certificate():
