@@ -230,7 +230,9 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     elif F.shape[0] == 1 or sp.method == "formed product":  # a moderate spread: its Schur basis is accurate
         return S
     previous, best, stalled = np.inf, np.inf, 0
-    G = group_factors(F)  # well-conditioned runs of segments: the same subspace at t = 0, fewer solves per sweep
+    # well-conditioned runs of segments: the same subspace at t = 0, fewer solves per sweep (the multipliers' groups
+    # where their orthogonal iteration formed them)
+    G = sp.grouped if sp.grouped is not None else group_factors(F)
     for _ in range(max_sweeps):
         S_new = S
         for P in G[::-1]:

@@ -453,27 +453,63 @@ _MAPPED: dict = {}
 _MAPPED_SIZE = 64
 _MAPPED_MAX_ENTRIES = 2 ** 17  # outputs up to 1 MB are evaluated through a kept buffer
 
+#: An SX function of the time is evaluated ``B`` times per call of CasADi's serial map, those ``B`` calls expanded
+#: into one SX function (a power of two up to 16, with at most this many instructions): the map's overhead per call,
+#: about 0.1 us, is many times the cost of a small ``Ham(t)`` (9 instructions for the mass-spring's; 520 times in 150 us
+#: one by one, in 28 us by blocks of 16, the same values bit for bit). Building a block takes about 1 ms.
+_BLOCK_INSTRUCTIONS = 4096
+_BLOCK_MAX = 16
+
+
+def _dense(fn: ca.Function) -> ca.Function:
+    """``fn`` with a dense output (an SX wrapper for an SX function, MX otherwise)."""
+    if fn.sparsity_out(0).is_dense():
+        return fn
+    t = ca.SX.sym("t") if fn.is_a("SXFunction") else ca.MX.sym("t")
+    return ca.Function(f"{fn.name()}_dense", [t], [ca.densify(fn(t))])
+
+
+def _dense_block(fn: ca.Function, count: int) -> tuple[ca.Function, int]:
+    """``(block, B)``: :func:`_dense` ``fn`` at ``B <= count`` times per call (``1 x B -> rows x (cols B)``), expanded
+    into one SX function; ``B = 1`` for an MX function."""
+    dense = _dense(fn)
+    if not fn.is_a("SXFunction"):
+        return dense, 1
+    B = _BLOCK_MAX
+    while B > 1 and (B > count or B * max(1, fn.n_instructions()) > _BLOCK_INSTRUCTIONS):
+        B //= 2
+    return (dense.map(B).expand() if B > 1 else dense), B
+
 
 def _mapped_caller(fn: ca.Function, count: int):
-    """``fn.map(count)`` evaluated through a preallocated buffer (:func:`~orbitlib.core.expressions.numeric_caller`)."""
+    """``times -> flat values``: ``fn`` at ``count`` times, the ``rows x (cols count)`` output column by column,
+    through a preallocated buffer (:func:`~orbitlib.core.expressions.numeric_caller`) and in blocks of
+    :func:`_dense_block` (the times padded with the last one to a whole number of blocks)."""
     key = (id(fn), count)
     hit = _MAPPED.get(key)
     if hit is None:
         if len(_MAPPED) >= _MAPPED_SIZE:
             _MAPPED.pop(next(iter(_MAPPED)), None)
-        dense = fn
-        if not fn.sparsity_out(0).is_dense():  # the buffer holds every entry, structural zeros included
-            t = ca.MX.sym("t")
-            dense = ca.Function(f"{fn.name()}_dense", [t], [ca.densify(fn(t))])
-        hit = _MAPPED[key] = (fn, numeric_caller(dense.map(count)))
+        block, B = _dense_block(fn, count)
+        blocks = -(-count // B)
+        call = numeric_caller(block.map(blocks))
+        pad, size = blocks * B - count, fn.size1_out(0) * fn.size2_out(0) * count
+        if not pad:
+            evaluate = call
+        else:
+            def evaluate(times):
+                times = np.asarray(times, dtype=float).reshape(-1)
+                return call(np.r_[times, np.full(pad, times[-1])])[:size]
+        hit = _MAPPED[key] = (fn, evaluate)
     return hit[1]
 
 
 def evaluate_many(fn: ca.Function, times) -> np.ndarray:
     """Evaluate a CasADi function of the scalar time at many ``times``: array ``(len(times), rows, cols)``.
 
-    One mapped call through a buffer (about 20 us for a small matrix at 65 times, against 300 us for building the
-    map and converting its ``DM``); the mapped function is kept for the next call with as many times. Outputs of
+    One mapped call through a buffer, a small SX function evaluated in expanded blocks of up to 16 times (about 8 us
+    for the mass-spring's ``Ham(t)`` at 65 times, 28 us at 520, against 300 us for building the map and converting
+    its ``DM``); the mapped function is kept for the next call with as many times. Outputs of
     more than ``2**17`` entries (a growth profile of a large system) take a plain mapped call and keep nothing.
 
     Parameters
@@ -567,18 +603,15 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     h = np.diff(nodes)
     with interruptible():
         probe = _matrices_at(matrix, np.r_[nodes, nodes[:-1] + 0.5 * h])
-        norms = _spectral_norms(probe)
-        size = np.maximum(np.maximum(norms[:-1 - segments], norms[1:segments + 1]), norms[segments + 1:])
-        # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
-        second = _spectral_norms(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1])
-        size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size, np.finfo(float).tiny))))
-        if profile is not None:
-            size = np.maximum(size, _profile_maxima(profile, nodes - t_start))
+        floor = _profile_maxima(profile, nodes - t_start) if profile is not None else np.zeros(segments)
         order = 2 * GAUSS_STAGES
         # an optimistic first guess, one step's error C (size h)^9 at rtol; the doubling below corrects it
         rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (order + 1)))
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):  # no overflow for huge sizes
-            steps_f = 2.0 ** np.ceil(np.log2(np.maximum(1.0, size * h / rate)))
+        # the Frobenius norms bound the sizes from above: where the bound asks for one step, so do the 2-norms
+        size = _segment_sizes(probe, h, floor, _frobenius_norms, np.sqrt(d))
+        if np.any(_first_steps(size, h, rate) > 1.0):
+            size = _segment_sizes(probe, h, floor, _spectral_norms, 1.0)
+        steps_f = _first_steps(size, h, rate)
         if not np.all(np.isfinite(steps_f)) or 2 * steps_f.sum() > max_steps:  # before any cast: no overflow
             raise IntegrationError(f"the Gauss-Legendre transition matrices need more than max_steps = {max_steps} "
                                    f"steps: the coefficients reach a rate of {np.max(size):.3g}")
@@ -613,6 +646,35 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
                                    f"{pending.size} of {segments} segments within {_GAUSS_DOUBLINGS} doublings and "
                                    f"max_steps = {max_steps} steps")
     return TransitionMatrices(nodes=nodes, segments=checked(out, "transition matrices"))
+
+
+def _segment_sizes(probe: np.ndarray, h: np.ndarray, floor: np.ndarray, norms, slack: float) -> np.ndarray:
+    """``size_j`` of :func:`gauss_transition_matrices`: the largest ``norms`` of ``matrix`` at segment ``j``'s ends and
+    midpoint (``probe``: the nodes, then the midpoints), the rate at which it varies there, and ``floor`` (the
+    profile's rates). ``norms`` may be an upper bound of the 2-norms within the factor ``slack``: the result is then
+    an upper bound of the 2-norms' sizes."""
+    segments = h.size
+    n = norms(probe)
+    size = np.maximum(np.maximum(n[:-1 - segments], n[1:segments + 1]), n[segments + 1:])
+    # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
+    second = norms(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1])
+    size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size / slack, np.finfo(float).tiny))))
+    return np.maximum(size, floor)
+
+
+def _first_steps(size: np.ndarray, h: np.ndarray, rate: float) -> np.ndarray:
+    """The first step counts, powers of two (as floats: no overflow for huge sizes) with ``size h / steps <= rate``."""
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        return 2.0 ** np.ceil(np.log2(np.maximum(1.0, size * h / rate)))
+
+
+def _frobenius_norms(stack: np.ndarray) -> np.ndarray:
+    """The Frobenius norms of a stack of real matrices: at least their 2-norms, at most ``sqrt(d)`` times them (each
+    matrix scaled by its largest entry first, so that the squares neither under- nor overflow)."""
+    scale = np.max(np.abs(stack), axis=(1, 2))
+    with np.errstate(invalid="ignore"):  # an infinite entry: NaN in the scaled matrix, and an infinite norm
+        unit = stack / np.where(scale > 0, scale, 1.0)[:, None, None]
+        return np.where(np.isfinite(scale), scale * np.sqrt(np.einsum("nij,nij->n", unit, unit)), np.inf)
 
 
 def _spectral_norms(stack: np.ndarray) -> np.ndarray:

@@ -66,6 +66,9 @@ class ProductSpectrum:
     method : str
         How they were computed: ``"formed product"`` (every multiplier resolvable from it), ``"periodic Schur"``
         (SLICOT's periodic QR algorithm) or ``"orthogonal iteration"``.
+    grouped : numpy.ndarray or None
+        The :func:`group_factors` of the factors where the orthogonal iteration ran on them (None otherwise): the
+        backward iteration of :func:`~orbitlib.core.floquet.stable_subspace` runs on the same groups.
     """
 
     log_modulus: np.ndarray = field(repr=False)
@@ -74,6 +77,7 @@ class ProductSpectrum:
     sweeps: int
     determinant_error: float
     method: str = "orthogonal iteration"
+    grouped: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def values(self) -> np.ndarray:
@@ -104,9 +108,11 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
     numpy.ndarray
         ``(G, d, d)`` with ``G <= N`` and the same ordered product.
     """
+    factors = np.asarray(factors, dtype=float)
     # cond(P @ acc) <= cond(P) cond(acc): a product's condition number is computed only where that bound exceeds
-    # ``growth`` (one batched SVD gives every factor's; the grouping is the same as testing every product)
-    conds = np.linalg.cond(factors)
+    # ``growth`` (one batched computation gives every factor's; the grouping is the same as testing every product)
+    conds = _conds(factors)
+    cond_of = _cond_2x2 if factors.shape[1] == 2 else np.linalg.cond
     out = []
     acc, acc_cond = None, 1.0
     for P, c in zip(factors, conds):
@@ -114,7 +120,7 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
             acc, acc_cond = P, c
             continue
         cand, bound = P @ acc, acc_cond * c
-        cand_cond = bound if bound <= growth else np.linalg.cond(cand)
+        cand_cond = bound if bound <= growth else cond_of(cand)
         if cand_cond > growth:
             out.append(acc)
             acc, acc_cond = P, c
@@ -122,6 +128,28 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
             acc, acc_cond = cand, cand_cond
     out.append(acc)
     return np.stack(out)
+
+
+def _conds(F: np.ndarray) -> np.ndarray:
+    """The 2-norm condition numbers of a stack of square matrices (``np.linalg.cond``'s, in closed form for 2 x 2)."""
+    if F.shape[1] != 2:
+        return np.linalg.cond(F)
+    a, b, c, d = F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1]
+    return _cond_2x2_values(a * a + b * b + c * c + d * d, np.abs(a * d - b * c))
+
+
+def _cond_2x2(A: np.ndarray) -> float:
+    """The 2-norm condition number of one 2 x 2 matrix, in closed form (a few us instead of an SVD's 10)."""
+    (a, b), (c, d) = A.tolist()
+    return float(_cond_2x2_values(a * a + b * b + c * c + d * d, abs(a * d - b * c)))
+
+
+def _cond_2x2_values(frob2, det):
+    """``sigma_max / sigma_min`` from ``|A|_F^2 = s1^2 + s2^2`` and ``|det A| = s1 s2``: ``s1^2 / |det|`` with ``s1^2``
+    the larger root of ``x^2 - |A|_F^2 x + det^2`` (no cancellation); ``inf`` for a singular matrix."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s1sq = 0.5 * (frob2 + np.sqrt(np.maximum(frob2 * frob2 - 4.0 * det * det, 0.0)))
+        return np.where(det > 0, s1sq / det, np.inf)
 
 
 def _determinant_error(log_mod: np.ndarray, log_det: np.ndarray) -> float:
@@ -155,9 +183,9 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
                         group: bool = True, method: str = "auto") -> ProductSpectrum:
     """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR algorithm, in log form.
 
-    The formed product's eigenvalues where all are resolvable from it; else SLICOT's periodic Schur form
-    (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted orthogonal iteration
-    over the factors (the parameters ``max_sweeps`` to ``group``).
+    The formed product's eigenvalues where all are resolvable from it; else, for factors larger than 2 x 2, SLICOT's
+    periodic Schur form (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted
+    orthogonal iteration over the factors (the parameters ``max_sweeps`` to ``group``).
 
     Parameters
     ----------
@@ -198,7 +226,9 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     direct, start = _formed_product(F, log_det)
     if direct is not None:
         return direct
-    schur = _periodic_schur(F, log_det) if method == "auto" else None
+    # 2 x 2 factors that the formed product does not resolve have moduli at least 1/margin apart: from the formed
+    # product's eigenvectors the iteration separates them in a sweep or two, cheaper than SLICOT's call (0.1 ms)
+    schur = _periodic_schur(F, log_det) if method == "auto" and F.shape[1] > 2 else None
     if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
         return schur
     iterated = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group, start)
@@ -346,8 +376,9 @@ def _orthogonal_iteration(F: np.ndarray, log_det: np.ndarray, max_sweeps: int, t
                           group: bool, start: np.ndarray | None = None) -> ProductSpectrum:
     """The unshifted periodic QR iteration over the (grouped) factors, to the block-diagonal periodic Schur form, from
     the orthonormal ``start`` (:func:`_formed_product`'s; None: the identity)."""
+    grouped = group_factors(F) if group else None
     if group:
-        F = group_factors(F)
+        F = grouped
     d = F.shape[1]
     Q0 = np.eye(d) if start is None else start
     sweeps = 0
@@ -380,7 +411,7 @@ def _orthogonal_iteration(F: np.ndarray, log_det: np.ndarray, max_sweeps: int, t
     log_mod, angle = np.array(log_mod), np.array(angle)
     order = np.argsort(-log_mod, kind="stable")
     err = _determinant_error(log_mod, log_det)
-    return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err, "orthogonal iteration")
+    return ProductSpectrum(log_mod[order], angle[order], tuple(sizes), sweeps, err, "orthogonal iteration", grouped)
 
 
 def ordered_product(factors: np.ndarray) -> np.ndarray:
@@ -426,7 +457,7 @@ def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
         lam, V = np.linalg.eig(M)
     except np.linalg.LinAlgError:
         return None, None
-    if np.min(np.abs(lam)) > margin * np.linalg.norm(M, 2):
+    if np.min(np.abs(lam)) > margin * np.linalg.svd(M, compute_uv=False)[0]:  # |M|_2
         log_mod = np.log(np.abs(lam))
         order = np.argsort(-log_mod, kind="stable")
         return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),

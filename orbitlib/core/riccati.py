@@ -200,6 +200,12 @@ class PeriodicLQ:
         samples = 4096 if d <= 32 else max(512, int(4096 * (32 / d) ** 2))
         return rate_profile(self.Ham_fn, self.period, samples)
 
+    @cached_property
+    def warp(self) -> PeriodWarp:
+        """The :func:`~orbitlib.core.warp.rate_warp` of :attr:`growth_profile`, computed once per problem: where the
+        periodic Riccati solver places its nodes (the identity unless ``Ham(t)`` has fast parts)."""
+        return rate_warp(self.Ham_fn, self.period, profile=self.growth_profile)
+
     def hamiltonian_rate(self, samples: int = 64) -> float:
         """``max_t rho(Ham(t))``: the fastest rate (1/time) of the linear Hamiltonian ``Ham(t)``, eq. (9).
 
@@ -298,11 +304,11 @@ def relative_riccati_residual(A, Rbar, Q, P, Pdot) -> np.ndarray:
     numpy.ndarray
         ``|residual| / sum of |terms|``, shape ``(...)``.
     """
-    At = np.swapaxes(A, -1, -2)
-    terms = [Pdot, At @ P, P @ A, P @ Rbar @ P, Q]
-    scale = sum(np.linalg.norm(x, axis=(-2, -1)) for x in terms)
-    res = np.linalg.norm(riccati_residual(A, Rbar, Q, P, Pdot), axis=(-2, -1))
-    return res / np.maximum(scale, np.finfo(float).tiny)
+    Pdot, AtP, PA, PRP, Q = np.broadcast_arrays(Pdot, np.swapaxes(A, -1, -2) @ P, P @ A, P @ Rbar @ P, Q)
+    # the residual as riccati_residual forms it, and every norm from one call
+    norms = np.linalg.norm(np.stack([Pdot + AtP + PA - PRP + Q, Pdot, AtP, PA, PRP, Q]), axis=(-2, -1))
+    scale = norms[1] + norms[2] + norms[3] + norms[4] + norms[5]
+    return norms[0] / np.maximum(scale, np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -588,7 +594,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
     if N % 2 == 0:
         N += 1 if N < max_segments else -1
     lq.check_integrable(max(N, max_segments), "solve_periodic_riccati")
-    warp = rate_warp(lq.Ham_fn, T, profile=profile)  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
+    warp = lq.warp  # the identity unless Ham(t) has fast parts (a relaxation oscillation)
     previous = np.inf
     while True:
         tm = transition_matrices(lq.Ham_fn, T, N, rtol=rtol, nodes=None if warp.is_identity else warp.nodes(N),

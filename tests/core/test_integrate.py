@@ -257,3 +257,43 @@ def test_a_segment_map_in_chunks_is_the_casadi_map_bit_for_bit():
         mapped(X[:, :4], P)
     with pytest.raises(ValueError, match="inputs and outputs"):
         SegmentMap(ca.Function("none", [], [ca.DM(1.0)]), 5, 2)
+
+
+def test_evaluate_many_in_expanded_blocks_equals_single_calls():
+    """A small SX function is evaluated in expanded blocks of up to 16 times (65 times: 5 blocks, the last padded), a
+    large one (beyond the block's instruction bound) and an MX function one time per call: all equal to plain calls,
+    bit for bit."""
+    from orbitlib.core import integrate
+
+    t = ca.SX.sym("t")
+    small = ca.Function("small", [t], [ca.diag(ca.vertcat(ca.sin(t), ca.exp(-t)))])
+    big_expr = t
+    for i in range(integrate._BLOCK_INSTRUCTIONS):
+        big_expr = ca.sin(big_expr + 0.001 * i)
+    big = ca.Function("big", [t], [ca.vertcat(big_expr, t)])
+    tm = ca.MX.sym("t")
+    mx = ca.Function("mx", [tm], [ca.vertcat(ca.cos(tm), tm ** 3)])
+    assert integrate._dense_block(small, 65)[1] == 16 and integrate._dense_block(small, 5)[1] == 4
+    assert integrate._dense_block(big, 65)[1] == 1 and integrate._dense_block(mx, 65)[1] == 1
+    for fn in (small, big, mx):
+        for times in (np.linspace(-1.0, 2.0, 65), np.linspace(0.0, 1.0, 5), np.array([0.7])):
+            got = integrate.evaluate_many(fn, times)
+            ref = np.array([np.array(ca.densify(fn(v)), dtype=float) for v in times])
+            assert got.shape == ref.shape and np.array_equal(got, ref), (fn.name(), times.size)
+
+
+@given(st.integers(1, 8), st.integers(1, 20), st.integers(0, 2 ** 16), st.floats(-30, 30))
+def test_the_frobenius_sizes_bound_the_spectral_ones(d, segments, seed, log_scale):
+    """The first steps of the Gauss-Legendre method from the Frobenius norms (the cheap bound it tries first) are never
+    fewer than those from the 2-norms, so that where the bound asks for one step the 2-norms do too."""
+    from orbitlib.core import integrate
+
+    rng = np.random.default_rng(seed)
+    probe = rng.normal(size=(2 * segments + 1, d, d)) * np.exp(log_scale) * rng.uniform(0, 2, size=(2 * segments + 1, 1, 1))
+    h = rng.uniform(0.01, 1.0, size=segments)
+    floor = rng.uniform(0, 1, size=segments) * np.exp(log_scale)
+    upper = integrate._segment_sizes(probe, h, floor, integrate._frobenius_norms, np.sqrt(d))
+    exact = integrate._segment_sizes(probe, h, floor, integrate._spectral_norms, 1.0)
+    assert np.all(upper >= exact * (1 - 1e-14))
+    for rate in (0.1, 0.5, 1.0):
+        assert np.all(integrate._first_steps(upper, h, rate) >= integrate._first_steps(exact, h, rate))

@@ -219,3 +219,57 @@ def test_the_largest_angle_is_scipys_subspace_angle(d, seed, size):
     S2 = np.linalg.qr(S + size * rng.normal(size=(d, k)))[0]
     ref = float(np.max(sla.subspace_angles(S, S2)))
     assert _largest_angle(S, S2) == pytest.approx(ref, rel=1e-6, abs=1e-14)
+
+
+def test_two_by_two_condition_numbers_in_closed_form_are_numpys():
+    """The closed form of group_factors for 2 x 2 factors against numpy's SVD, from 1e-20 to 1e20 in scale and up to
+    cond 1e8 (beyond, both are far above any grouping bound); a singular factor is inf."""
+    rng = np.random.default_rng(11)
+    F = rng.normal(size=(500, 2, 2)) * np.exp(rng.uniform(-46, 46, size=(500, 1, 1)))
+    F[::5, 1] = F[::5, 0] * (1 + np.exp(rng.uniform(-18, -2, size=(100, 1))))  # nearly dependent rows
+    ref = np.linalg.cond(F)
+    keep = ref < 1e8
+    assert keep.sum() >= 400
+    assert np.allclose(pq._conds(F)[keep], ref[keep], rtol=1e-10, atol=0)
+    assert all(pq._cond_2x2(A) == pytest.approx(r, rel=1e-10) for A, r in zip(F[keep][:50], ref[keep][:50]))
+    assert pq._conds(np.array([[[1.0, 2.0], [2.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]]])).tolist() == [np.inf, np.inf]
+
+
+@given(st.integers(2, 80), st.integers(0, 2 ** 16))
+@settings(max_examples=40, deadline=None)
+def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed):
+    """group_factors with the closed-form condition numbers cuts where testing every partial product by numpy's SVD
+    cuts (the reference below), for factors growing by up to e^1.5 each."""
+    rng = np.random.default_rng(seed)
+    F = np.stack([np.diag(np.exp(rng.uniform(-1.5, 1.5, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
+                  for _ in range(N)])
+    groups, acc = [], F[0]
+    for P in F[1:]:
+        if np.linalg.cond(P @ acc) > 1e4:
+            groups.append(acc)
+            acc = P
+        else:
+            acc = P @ acc
+    groups.append(acc)
+    got = pq.group_factors(F)
+    assert got.shape == (len(groups), 2, 2)
+    assert np.allclose(got, np.stack(groups), rtol=1e-13, atol=0)
+
+
+def test_a_two_by_two_product_beyond_the_formed_product_is_iterated_and_its_groups_reused():
+    """Moduli e^8 and e^-8 (as the mass-spring's Hamiltonian monodromy, 77 and 1/77, beyond the formed product's
+    margin): the orthogonal iteration, not SLICOT, finds them in a sweep or two (to the rounding the 65 constructed
+    factors carry: 1e-12 on the small one's log), and keeps its grouped factors; the stable subspace from them is
+    the one computed without them."""
+    from orbitlib.core.floquet import stable_subspace
+
+    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
+    sp = pq.product_eigenvalues(F)
+    assert sp.method == "orthogonal iteration" and sp.sweeps <= 2 and sp.grouped is not None
+    assert np.allclose(sp.log_modulus, [8.0, -8.0], rtol=0, atol=5e-12) and sp.determinant_error < 1e-12
+    assert sp.grouped.shape[0] < F.shape[0]
+    assert np.allclose(pq.ordered_product(sp.grouped), pq.ordered_product(F), rtol=1e-12, atol=1e-12 * np.exp(8))
+    with_groups, without = stable_subspace(F, 1, spectrum=sp), stable_subspace(F, 1)
+    assert _largest_angle(with_groups, without) < 1e-14
+    M = pq.ordered_product(F)
+    assert np.linalg.norm(M @ with_groups - with_groups * np.exp(-8.0)) < 1e-12 * np.linalg.norm(M)
