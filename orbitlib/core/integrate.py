@@ -549,9 +549,10 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
 
     The same result as :func:`segment_transition_matrices` for small systems, at a fraction of its cost: every step
     of every segment is one batched linear solve (``GAUSS_STAGES`` stages, order 8), with ``matrix`` evaluated at all
-    the stages' times by one mapped call, and the steps of a segment multiplied pairwise. The method is symplectic:
-    for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is then no
-    measure of its accuracy).
+    the stages' times by one mapped call, and the steps of a segment multiplied pairwise (a matrix that is the same at
+    every stage, bit for bit, takes one solve per distinct step length: the satellite's ``Ham``). The method is
+    symplectic: for a Hamiltonian ``matrix(t)`` every segment matrix is symplectic to rounding (so symplecticity is
+    then no measure of its accuracy).
 
     Segment ``j`` starts with ``m_j`` equal steps (a power of two) such that ``size_j h_j / m_j <= min(1,
     (rtol / 5.6e-10)^(1/9))``, an optimistic guess (the error of ``m`` steps over a segment is about
@@ -736,17 +737,31 @@ def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: i
     hs = np.repeat(h / m, m)  # the steps of these segments, in order
     t0 = (starts[:, None] + np.arange(m)[None, :] * (h / m)[:, None]).ravel()
     Hs = _matrices_at(matrix, (t0[:, None] + c[None, :] * hs[:, None]).ravel()).reshape(-1, s, d, d)
-    # stage derivatives K_i = H_i (Y + h sum_j a_ij K_j) of Y = I: one (s d) x (s d) solve per step
+    if Hs.shape[0] > 1 and np.all(Hs == Hs[:1, :1]):
+        # a time-invariant matrix (the same at every stage, bit for bit: the satellite's Ham in its frame): a step's
+        # matrix depends on its length only, and equal lengths give equal matrices, so one solve per distinct length
+        lengths, which = np.unique(hs, return_inverse=True)
+        X = _gauss_steps(Hs[:lengths.size], lengths, A, b)[which]
+    else:
+        X = _gauss_steps(Hs, hs, A, b)
+    X = X.reshape(starts.size, m, d, d)
+    while X.shape[1] > 1:  # later step times earlier one, pairwise
+        X = X[:, 1::2] @ X[:, 0::2]
+    return X[:, 0]
+
+
+def _gauss_steps(Hs: np.ndarray, hs: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The Gauss-Legendre step matrices ``I + h sum_i b_i K_i`` of ``y' = H(t) y`` for the steps ``hs``, with ``Hs``
+    (``(steps, s, d, d)``) the matrix at each step's stages: the stage derivatives ``K_i = H_i (I + h sum_j a_ij K_j)``
+    by one ``(s d) x (s d)`` solve per step."""
+    s, d = Hs.shape[1], Hs.shape[2]
     L = np.eye(s * d) - (hs[:, None, None, None, None] * A[None, :, None, :, None]
                          * Hs[:, :, :, None, :]).reshape(-1, s * d, s * d)
     try:
         K = np.linalg.solve(L, Hs.reshape(-1, s * d, d)).reshape(-1, s, d, d)
     except np.linalg.LinAlgError as exc:  # a step too long for the coefficients: the caller falls back to CVODES
         raise IntegrationError(f"a Gauss-Legendre step system is singular ({exc})") from exc
-    X = (np.eye(d) + hs[:, None, None] * np.einsum("i,nikl->nkl", b, K)).reshape(starts.size, m, d, d)
-    while X.shape[1] > 1:  # later step times earlier one, pairwise
-        X = X[:, 1::2] @ X[:, 0::2]
-    return X[:, 0]
+    return np.eye(d) + hs[:, None, None] * np.einsum("i,nikl->nkl", b, K)
 
 
 #: Largest dimension for which :func:`transition_matrices` uses the batched Gauss-Legendre method (measured with

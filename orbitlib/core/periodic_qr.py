@@ -109,10 +109,11 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
         ``(G, d, d)`` with ``G <= N`` and the same ordered product.
     """
     factors = np.asarray(factors, dtype=float)
+    if factors.shape[1] == 2:
+        return _group_2x2(factors, growth)
     # cond(P @ acc) <= cond(P) cond(acc): a product's condition number is computed only where that bound exceeds
     # ``growth`` (one batched computation gives every factor's; the grouping is the same as testing every product)
-    conds = _conds(factors)
-    cond_of = _cond_2x2 if factors.shape[1] == 2 else np.linalg.cond
+    conds = np.linalg.cond(factors)
     out = []
     acc, acc_cond = None, 1.0
     for P, c in zip(factors, conds):
@@ -120,7 +121,7 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
             acc, acc_cond = P, c
             continue
         cand, bound = P @ acc, acc_cond * c
-        cand_cond = bound if bound <= growth else cond_of(cand)
+        cand_cond = bound if bound <= growth else np.linalg.cond(cand)
         if cand_cond > growth:
             out.append(acc)
             acc, acc_cond = P, c
@@ -130,23 +131,43 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
     return np.stack(out)
 
 
-def _conds(F: np.ndarray) -> np.ndarray:
-    """The 2-norm condition numbers of a stack of square matrices (``np.linalg.cond``'s, in closed form for 2 x 2)."""
-    if F.shape[1] != 2:
-        return np.linalg.cond(F)
+def _group_2x2(F: np.ndarray, growth: float) -> np.ndarray:
+    """:func:`group_factors` of 2 x 2 factors without a Python loop over them: from each group's first factor, the
+    partial products of a window of the following ones by a prefix scan, their condition numbers in closed form, and
+    the group ends before the first above ``growth`` (the window doubles until it holds that one)."""
+    out, start, N, window = [], 0, F.shape[0], 64
+    while start < N:
+        while True:
+            stop = min(N, start + window)
+            with np.errstate(over="ignore", invalid="ignore"):  # products past the group's end may overflow: unused
+                prefix = _prefix_products(F[start:stop])
+                over = np.flatnonzero(~(_conds_2x2(prefix[1:]) <= growth))
+            if over.size or stop == N:
+                break
+            window *= 2
+        length = int(over[0]) + 1 if over.size else stop - start
+        out.append(prefix[length - 1])
+        start += length
+        window = max(64, 2 * length)
+    return np.stack(out)
+
+
+def _prefix_products(F: np.ndarray) -> np.ndarray:
+    """``P_i = F_i @ ... @ F_0`` for every ``i`` (a Hillis-Steele scan: ``log2 N`` batched products)."""
+    X = F.copy()
+    shift = 1
+    while shift < X.shape[0]:
+        X[shift:] = X[shift:] @ X[:-shift]  # the right side is formed before the assignment: the previous partials
+        shift *= 2
+    return X
+
+
+def _conds_2x2(F: np.ndarray) -> np.ndarray:
+    """The 2-norm condition numbers ``s1 / s2`` of a stack of 2 x 2 matrices in closed form, from ``|A|_F^2 = s1^2 +
+    s2^2`` and ``|det A| = s1 s2``: ``s1^2 / |det|`` with ``s1^2`` the larger root of ``x^2 - |A|_F^2 x + det^2`` (no
+    cancellation); ``inf`` for a singular matrix."""
     a, b, c, d = F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1]
-    return _cond_2x2_values(a * a + b * b + c * c + d * d, np.abs(a * d - b * c))
-
-
-def _cond_2x2(A: np.ndarray) -> float:
-    """The 2-norm condition number of one 2 x 2 matrix, in closed form (a few us instead of an SVD's 10)."""
-    (a, b), (c, d) = A.tolist()
-    return float(_cond_2x2_values(a * a + b * b + c * c + d * d, abs(a * d - b * c)))
-
-
-def _cond_2x2_values(frob2, det):
-    """``sigma_max / sigma_min`` from ``|A|_F^2 = s1^2 + s2^2`` and ``|det A| = s1 s2``: ``s1^2 / |det|`` with ``s1^2``
-    the larger root of ``x^2 - |A|_F^2 x + det^2`` (no cancellation); ``inf`` for a singular matrix."""
+    frob2, det = a * a + b * b + c * c + d * d, np.abs(a * d - b * c)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         s1sq = 0.5 * (frob2 + np.sqrt(np.maximum(frob2 * frob2 - 4.0 * det * det, 0.0)))
         return np.where(det > 0, s1sq / det, np.inf)

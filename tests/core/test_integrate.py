@@ -297,3 +297,30 @@ def test_the_frobenius_sizes_bound_the_spectral_ones(d, segments, seed, log_scal
     assert np.all(upper >= exact * (1 - 1e-14))
     for rate in (0.1, 0.5, 1.0):
         assert np.all(integrate._first_steps(upper, h, rate) >= integrate._first_steps(exact, h, rate))
+
+
+def test_a_time_invariant_matrix_is_solved_once_per_step_length(monkeypatch):
+    """A matrix equal at every stage (bit for bit) needs one stage solve per distinct step length: on 4 uneven segments
+    the solves are as many as the distinct lengths, and the matrices are those of solving every step, bit for bit."""
+    from orbitlib.core import integrate
+
+    M = np.array([[0.5, 4.0, 0.0], [0.0, -1.3, 1.0], [0.2, 0.0, 0.1]])
+    fn = _function(lambda t: ca.DM(M) + 0 * t)
+    nodes = np.array([0.0, 0.25, 0.5, 1.2, 2.0])
+    solved = []
+    original = integrate._gauss_steps
+
+    def counting(Hs, hs, A, b):
+        solved.append(hs.size)
+        return original(Hs, hs, A, b)
+
+    monkeypatch.setattr(integrate, "_gauss_steps", counting)
+    h, m = np.diff(nodes), 4
+    got = integrate._gauss_segments(fn, nodes[:-1], h, m, 3)
+    hs = np.repeat(h / m, m)
+    assert solved == [np.unique(hs).size] and np.unique(hs).size < hs.size
+    c, b, A = integrate._gauss_tableau(integrate.GAUSS_STAGES)
+    every = original(np.broadcast_to(M, (hs.size, integrate.GAUSS_STAGES, 3, 3)), hs, A, b).reshape(4, m, 3, 3)
+    while every.shape[1] > 1:
+        every = every[:, 1::2] @ every[:, 0::2]
+    assert np.array_equal(got, every[:, 0])

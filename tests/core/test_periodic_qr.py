@@ -230,16 +230,16 @@ def test_two_by_two_condition_numbers_in_closed_form_are_numpys():
     ref = np.linalg.cond(F)
     keep = ref < 1e8
     assert keep.sum() >= 400
-    assert np.allclose(pq._conds(F)[keep], ref[keep], rtol=1e-10, atol=0)
-    assert all(pq._cond_2x2(A) == pytest.approx(r, rel=1e-10) for A, r in zip(F[keep][:50], ref[keep][:50]))
-    assert pq._conds(np.array([[[1.0, 2.0], [2.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]]])).tolist() == [np.inf, np.inf]
+    assert np.allclose(pq._conds_2x2(F)[keep], ref[keep], rtol=1e-10, atol=0)
+    assert pq._conds_2x2(np.array([[[1.0, 2.0], [2.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]]])).tolist() == [np.inf, np.inf]
 
 
-@given(st.integers(2, 80), st.integers(0, 2 ** 16))
+@given(st.integers(2, 300), st.integers(0, 2 ** 16))
 @settings(max_examples=40, deadline=None)
 def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed):
-    """group_factors with the closed-form condition numbers cuts where testing every partial product by numpy's SVD
-    cuts (the reference below), for factors growing by up to e^1.5 each."""
+    """group_factors of 2 x 2 factors (prefix scans over windows, closed-form condition numbers) cuts where testing
+    every partial product in turn by numpy's SVD cuts (the reference below), for factors growing by up to e^1.5 each
+    (groups of a few factors) and, over up to 300 factors, beyond the first window of 64."""
     rng = np.random.default_rng(seed)
     F = np.stack([np.diag(np.exp(rng.uniform(-1.5, 1.5, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
                   for _ in range(N)])
@@ -251,9 +251,10 @@ def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed):
         else:
             acc = P @ acc
     groups.append(acc)
-    got = pq.group_factors(F)
-    assert got.shape == (len(groups), 2, 2)
-    assert np.allclose(got, np.stack(groups), rtol=1e-13, atol=0)
+    got, ref = pq.group_factors(F), np.stack(groups)
+    assert got.shape == ref.shape
+    # the same products to rounding, norm-wise (formed in another order: their small entries may cancel)
+    assert np.all(np.linalg.norm(got - ref, axis=(1, 2)) <= 1e-12 * np.linalg.norm(ref, axis=(1, 2)))
 
 
 def test_a_two_by_two_product_beyond_the_formed_product_is_iterated_and_its_groups_reused():
