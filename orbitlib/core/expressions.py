@@ -240,7 +240,7 @@ def numeric_caller(fn: ca.Function):
     def call(v):
         v = np.asarray(v, dtype=float).reshape(arg.shape)  # a wrong length is an error, not a broadcast
         if not lock.acquire(blocking=False):  # busy (another thread, or a callback inside fn): a plain call
-            return np.array(fn(v), dtype=float).reshape(-1)
+            return np.array(fn(v), dtype=float).reshape(-1, order="F")  # column by column, as the buffer
         try:
             arg[:] = v
             trigger()
@@ -251,4 +251,5 @@ def numeric_caller(fn: ca.Function):
             lock.release()
 
     call.buffer, call.function = buffer, fn  # both must live as long as the caller
+    call.lock = lock  # held while the buffer is in use
     return call

@@ -200,7 +200,8 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     tol : float, optional
         The refinement stops when a sweep moves the subspace by less than this angle.
     spectrum : ProductSpectrum or None, optional
-        The :func:`multipliers` of the same ``factors`` when already computed (e.g. a :class:`MultiplierSplit`'s).
+        The :func:`multipliers` of the same ``factors`` when already computed (e.g. a :class:`MultiplierSplit`'s); its
+        grouped factors, if any, are the ones the backward iteration runs on.
 
     Returns
     -------

@@ -608,8 +608,9 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
         order = 2 * GAUSS_STAGES
         # an optimistic first guess, one step's error C (size h)^9 at rtol; the doubling below corrects it
         rate = min(1.0, (rtol / _GAUSS_ERROR_CONSTANT) ** (1.0 / (order + 1)))
-        # the Frobenius norms bound the sizes from above: where the bound asks for one step, so do the 2-norms
-        size = _segment_sizes(probe, h, floor, _frobenius_norms, np.sqrt(d))
+        # the Frobenius norms bound the sizes from above (raised by 1e-12: a rank-1 matrix's computed 2-norm may exceed
+        # its computed Frobenius norm by an ulp or two): where the bound asks for one step, so do the 2-norms
+        size = _segment_sizes(probe, h, floor, _frobenius_norms, np.sqrt(d)) * (1.0 + 1e-12)
         if np.any(_first_steps(size, h, rate) > 1.0):
             size = _segment_sizes(probe, h, floor, _spectral_norms, 1.0)
         steps_f = _first_steps(size, h, rate)

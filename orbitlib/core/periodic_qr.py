@@ -32,6 +32,7 @@ spreads converge in one or two sweeps; ratios closer to 1 than ``ratio_limit`` s
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -108,12 +109,10 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
     numpy.ndarray
         ``(G, d, d)`` with ``G <= N`` and the same ordered product.
     """
-    factors = np.asarray(factors, dtype=float)
-    if factors.shape[1] == 2:
-        return _group_2x2(factors, growth)
     # cond(P @ acc) <= cond(P) cond(acc): a product's condition number is computed only where that bound exceeds
-    # ``growth`` (one batched computation gives every factor's; the grouping is the same as testing every product)
+    # ``growth`` (one batched SVD gives every factor's; the grouping is the same as testing every product)
     conds = np.linalg.cond(factors)
+    cond_of = _cond_2x2 if np.shape(factors)[1:] == (2, 2) and np.isrealobj(factors) else np.linalg.cond
     out = []
     acc, acc_cond = None, 1.0
     for P, c in zip(factors, conds):
@@ -121,56 +120,33 @@ def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
             acc, acc_cond = P, c
             continue
         cand, bound = P @ acc, acc_cond * c
-        cand_cond = bound if bound <= growth else np.linalg.cond(cand)
+        cand_cond = bound if bound <= growth else cond_of(cand)
         if cand_cond > growth:
             out.append(acc)
             acc, acc_cond = P, c
         else:
             acc, acc_cond = cand, cand_cond
     out.append(acc)
-    return np.stack(out)
+    grouped = np.stack(out)
+    # products of many well-conditioned but growing (or shrinking) factors may leave the range of a double: the
+    # factors as they are then (the iteration is as accurate over them, only slower)
+    return grouped if np.all(np.isfinite(grouped)) else np.asarray(factors)
 
 
-def _group_2x2(F: np.ndarray, growth: float) -> np.ndarray:
-    """:func:`group_factors` of 2 x 2 factors without a Python loop over them: from each group's first factor, the
-    partial products of a window of the following ones by a prefix scan, their condition numbers in closed form, and
-    the group ends before the first above ``growth`` (the window doubles until it holds that one)."""
-    out, start, N, window = [], 0, F.shape[0], 64
-    while start < N:
-        while True:
-            stop = min(N, start + window)
-            with np.errstate(over="ignore", invalid="ignore"):  # products past the group's end may overflow: unused
-                prefix = _prefix_products(F[start:stop])
-                over = np.flatnonzero(~(_conds_2x2(prefix[1:]) <= growth))
-            if over.size or stop == N:
-                break
-            window *= 2
-        length = int(over[0]) + 1 if over.size else stop - start
-        out.append(prefix[length - 1])
-        start += length
-        window = max(64, 2 * length)
-    return np.stack(out)
-
-
-def _prefix_products(F: np.ndarray) -> np.ndarray:
-    """``P_i = F_i @ ... @ F_0`` for every ``i`` (a Hillis-Steele scan: ``log2 N`` batched products)."""
-    X = F.copy()
-    shift = 1
-    while shift < X.shape[0]:
-        X[shift:] = X[shift:] @ X[:-shift]  # the right side is formed before the assignment: the previous partials
-        shift *= 2
-    return X
-
-
-def _conds_2x2(F: np.ndarray) -> np.ndarray:
-    """The 2-norm condition numbers ``s1 / s2`` of a stack of 2 x 2 matrices in closed form, from ``|A|_F^2 = s1^2 +
-    s2^2`` and ``|det A| = s1 s2``: ``s1^2 / |det|`` with ``s1^2`` the larger root of ``x^2 - |A|_F^2 x + det^2`` (no
-    cancellation); ``inf`` for a singular matrix."""
-    a, b, c, d = F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1]
-    frob2, det = a * a + b * b + c * c + d * d, np.abs(a * d - b * c)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        s1sq = 0.5 * (frob2 + np.sqrt(np.maximum(frob2 * frob2 - 4.0 * det * det, 0.0)))
-        return np.where(det > 0, s1sq / det, np.inf)
+def _cond_2x2(A: np.ndarray) -> float:
+    """The 2-norm condition number ``s1 / s2`` of a real 2 x 2 matrix in closed form (a microsecond, against an SVD's
+    ten): scaled by a power of two to entries of at most 1 (exactly), ``s1^2 / |det|`` with ``s1^2`` the larger root of
+    ``x^2 - |A|_F^2 x + det^2`` (no cancellation); ``inf`` for a singular or non-finite matrix."""
+    entries = A.ravel().tolist()
+    top = max(abs(v) for v in entries)
+    if not 0.0 < top < math.inf:
+        return math.inf
+    shift = math.frexp(top)[1]
+    a, b, c, d = (math.ldexp(v, -shift) for v in entries)
+    frob2, det = a * a + b * b + c * c + d * d, abs(a * d - b * c)
+    if not det > 0.0:
+        return math.inf
+    return 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det * det, 0.0))) / det
 
 
 def _determinant_error(log_mod: np.ndarray, log_det: np.ndarray) -> float:
@@ -204,9 +180,9 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
                         group: bool = True, method: str = "auto") -> ProductSpectrum:
     """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR algorithm, in log form.
 
-    The formed product's eigenvalues where all are resolvable from it; else, for factors larger than 2 x 2, SLICOT's
-    periodic Schur form (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted
-    orthogonal iteration over the factors (the parameters ``max_sweeps`` to ``group``).
+    The formed product's eigenvalues where all are resolvable from it; else SLICOT's periodic Schur form
+    (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted orthogonal iteration
+    over the factors (the parameters ``max_sweeps`` to ``group``).
 
     Parameters
     ----------
@@ -247,9 +223,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     direct, start = _formed_product(F, log_det)
     if direct is not None:
         return direct
-    # 2 x 2 factors that the formed product does not resolve have moduli at least 1/margin apart: from the formed
-    # product's eigenvectors the iteration separates them in a sweep or two, cheaper than SLICOT's call (0.1 ms)
-    schur = _periodic_schur(F, log_det) if method == "auto" and F.shape[1] > 2 else None
+    schur = _periodic_schur(F, log_det) if method == "auto" else None
     if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
         return schur
     iterated = _orthogonal_iteration(F, log_det, max_sweeps, tol, ratio_limit, group, start)

@@ -33,3 +33,17 @@ def test_a_failed_evaluation_raises_instead_of_returning_the_previous_values():
         call(np.ones(9))  # singular, no zero row
     with pytest.raises(ValueError):  # a wrong length is not broadcast
         call([1.0])
+
+
+def test_a_busy_buffer_gives_the_same_values_by_a_plain_call():
+    """While the buffer is in use (another thread, a callback inside fn) the caller evaluates plainly: the same flat
+    values, column by column as the buffer holds them, for a matrix output too."""
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("f", [x], [ca.vertcat(ca.horzcat(x[0], 2 * x[1], 3.0), ca.horzcat(-x[1], x[0] * x[1], 5.0))])
+    call = numeric_caller(fn)
+    v = np.array([0.3, -1.7])
+    free = call(v)
+    assert np.array_equal(free, np.array(fn(v), dtype=float).T.reshape(-1))  # column by column
+    with call.lock:
+        busy = call(v)
+    assert np.array_equal(busy, free)

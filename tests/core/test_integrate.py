@@ -282,21 +282,27 @@ def test_evaluate_many_in_expanded_blocks_equals_single_calls():
             assert got.shape == ref.shape and np.array_equal(got, ref), (fn.name(), times.size)
 
 
-@given(st.integers(1, 8), st.integers(1, 20), st.integers(0, 2 ** 16), st.floats(-30, 30))
-def test_the_frobenius_sizes_bound_the_spectral_ones(d, segments, seed, log_scale):
-    """The first steps of the Gauss-Legendre method from the Frobenius norms (the cheap bound it tries first) are never
-    fewer than those from the 2-norms, so that where the bound asks for one step the 2-norms do too."""
+def test_the_first_steps_from_the_frobenius_bound_are_those_of_the_2_norms(monkeypatch):
+    """gauss_transition_matrices tries the Frobenius norms first: its matrices are those it computes from the 2-norms
+    alone (the bound disabled), bit for bit, on constant matrices of rank 1 to 3 whose first step sits on the boundary
+    between one and two steps (a rank-1 matrix's computed 2-norm exceeds its computed Frobenius norm by an ulp in a few
+    percent of cases: the bound is raised to cover it), and on time-varying ones."""
     from orbitlib.core import integrate
 
-    rng = np.random.default_rng(seed)
-    probe = rng.normal(size=(2 * segments + 1, d, d)) * np.exp(log_scale) * rng.uniform(0, 2, size=(2 * segments + 1, 1, 1))
-    h = rng.uniform(0.01, 1.0, size=segments)
-    floor = rng.uniform(0, 1, size=segments) * np.exp(log_scale)
-    upper = integrate._segment_sizes(probe, h, floor, integrate._frobenius_norms, np.sqrt(d))
-    exact = integrate._segment_sizes(probe, h, floor, integrate._spectral_norms, 1.0)
-    assert np.all(upper >= exact * (1 - 1e-14))
-    for rate in (0.1, 0.5, 1.0):
-        assert np.all(integrate._first_steps(upper, h, rate) >= integrate._first_steps(exact, h, rate))
+    rng = np.random.default_rng(8)
+    cases = []
+    for _ in range(60):
+        d, rank = int(rng.integers(1, 4)), int(rng.integers(1, 4))
+        M = rng.normal(size=(d, min(rank, d))) @ rng.normal(size=(min(rank, d), d))
+        rtol = float(10.0 ** rng.uniform(-12, -6))
+        rate = min(1.0, (rtol / integrate._GAUSS_ERROR_CONSTANT) ** (1.0 / (2 * integrate.GAUSS_STAGES + 1)))
+        period = rate / np.linalg.norm(M, 2) * float(rng.choice([1.0 - 1e-15, 1.0, 1.0 + 1e-15, 0.5, 3.0]))
+        cases.append((_function(lambda t, M=M: ca.DM(M) + 0 * t), period, int(rng.integers(1, 4)), rtol))
+    cases.append((_function(lambda t: ca.vertcat(ca.horzcat(ca.sin(t), 1.0), ca.horzcat(-1.0, 0.1 * t))), 2.0, 3, 1e-12))
+    fast = [integrate.gauss_transition_matrices(fn, T, N, rtol=rtol).segments for fn, T, N, rtol in cases]
+    monkeypatch.setattr(integrate, "_frobenius_norms", lambda stack: np.full(stack.shape[0], 1e300))
+    exact = [integrate.gauss_transition_matrices(fn, T, N, rtol=rtol).segments for fn, T, N, rtol in cases]
+    assert all(np.array_equal(a, b) for a, b in zip(fast, exact))
 
 
 def test_a_time_invariant_matrix_is_solved_once_per_step_length(monkeypatch):

@@ -221,28 +221,64 @@ def test_the_largest_angle_is_scipys_subspace_angle(d, seed, size):
     assert _largest_angle(S, S2) == pytest.approx(ref, rel=1e-6, abs=1e-14)
 
 
-def test_two_by_two_condition_numbers_in_closed_form_are_numpys():
-    """The closed form of group_factors for 2 x 2 factors against numpy's SVD, from 1e-20 to 1e20 in scale and up to
-    cond 1e8 (beyond, both are far above any grouping bound); a singular factor is inf."""
+def test_the_iteration_keeps_its_groups_for_the_stable_subspace():
+    """Moduli e^8 and e^-8 (as the mass-spring's Hamiltonian monodromy, 77 and 1/77, beyond the formed product's
+    margin): the orthogonal iteration finds them in a sweep or two (to the rounding the 65 constructed factors carry:
+    1e-12 on the small one's log) and keeps its grouped factors; the stable subspace from them is the one computed
+    without them."""
+    from orbitlib.core.floquet import stable_subspace
+
+    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
+    sp = pq.product_eigenvalues(F, method="iteration")
+    assert sp.method == "orthogonal iteration" and sp.sweeps <= 2 and sp.grouped is not None
+    assert np.allclose(sp.log_modulus, [8.0, -8.0], rtol=0, atol=5e-12) and sp.determinant_error < 1e-12
+    assert sp.grouped.shape[0] < F.shape[0]
+    assert np.allclose(pq.ordered_product(sp.grouped), pq.ordered_product(F), rtol=1e-12, atol=1e-12 * np.exp(8))
+    with_groups, without = stable_subspace(F, 1, spectrum=sp), stable_subspace(F, 1)
+    assert _largest_angle(with_groups, without) < 1e-14
+    M = pq.ordered_product(F)
+    assert np.linalg.norm(M @ with_groups - with_groups * np.exp(-8.0)) < 1e-12 * np.linalg.norm(M)
+
+
+def test_groups_beyond_the_range_of_a_double_are_not_formed():
+    """Three multipliers e^800, e^799, e^798 over 65 well-conditioned factors: every partial product is well
+    conditioned, but the product of all overflows; group_factors then returns the factors as they are, and both
+    routes find the moduli (before, the overflowed group ended the iteration with LinAlgError)."""
+    spectrum = [(800.0, 0.0), (799.0, 0.0), (798.0, 0.0)]
+    F = _product_with_spectrum(np.random.default_rng(3), spectrum, 65)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the formed product overflows: not resolvable from it
+        assert np.all(np.isfinite(pq.group_factors(F)))
+        for method in ("auto", "iteration"):
+            _assert_spectrum(pq.product_eigenvalues(F, method=method), spectrum, 1e-9)
+
+
+def test_the_closed_form_two_by_two_condition_number_is_numpys():
+    """The condition numbers group_factors tests its 2 x 2 partial products with, against numpy's SVD: from 1e-300 to
+    1e300 in scale and up to cond 1e8 (beyond, both are far above any grouping bound); singular and non-finite
+    matrices are inf."""
     rng = np.random.default_rng(11)
-    F = rng.normal(size=(500, 2, 2)) * np.exp(rng.uniform(-46, 46, size=(500, 1, 1)))
-    F[::5, 1] = F[::5, 0] * (1 + np.exp(rng.uniform(-18, -2, size=(100, 1))))  # nearly dependent rows
-    ref = np.linalg.cond(F)
+    F = rng.normal(size=(600, 2, 2)) * np.exp(rng.uniform(-690, 690, size=(600, 1, 1)))
+    F[::5, 1] = F[::5, 0] * (1 + np.exp(rng.uniform(-15, -2, size=(120, 1))))  # nearly dependent rows
+    ref = np.linalg.cond(F / np.max(np.abs(F), axis=(1, 2), keepdims=True))  # numpy's, where it does not overflow
     keep = ref < 1e8
-    assert keep.sum() >= 400
-    assert np.allclose(pq._conds_2x2(F)[keep], ref[keep], rtol=1e-10, atol=0)
-    assert pq._conds_2x2(np.array([[[1.0, 2.0], [2.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]]])).tolist() == [np.inf, np.inf]
+    assert keep.sum() >= 480
+    got = np.array([pq._cond_2x2(A) for A in F[keep]])
+    assert np.allclose(got, ref[keep], rtol=1e-10, atol=0)
+    for A in ([[1.0, 2.0], [2.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]], [[np.inf, 1.0], [0.0, 1.0]], [[np.nan, 1.0], [0.0, 1.0]]):
+        assert pq._cond_2x2(np.array(A)) == np.inf
 
 
-@given(st.integers(2, 300), st.integers(0, 2 ** 16))
+@given(st.integers(2, 120), st.integers(0, 2 ** 16), st.floats(-600, 600))
 @settings(max_examples=40, deadline=None)
-def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed):
-    """group_factors of 2 x 2 factors (prefix scans over windows, closed-form condition numbers) cuts where testing
-    every partial product in turn by numpy's SVD cuts (the reference below), for factors growing by up to e^1.5 each
-    (groups of a few factors) and, over up to 300 factors, beyond the first window of 64."""
+def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed, log_scale):
+    """group_factors, testing its 2 x 2 partial products by the closed form, cuts where testing them by numpy's SVD
+    cuts (the reference below), for factors growing by up to e^1.5 each, their product scaled by up to e^600 either
+    way; a factor of 1e-100 I before a product of condition number 1.5e4 is a group of its own (no underflow in the
+    closed form)."""
     rng = np.random.default_rng(seed)
-    F = np.stack([np.diag(np.exp(rng.uniform(-1.5, 1.5, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
-                  for _ in range(N)])
+    F = np.exp(log_scale / N) * np.stack([np.diag(np.exp(rng.uniform(-1.5, 1.5, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
+                                      for _ in range(N)])
     groups, acc = [], F[0]
     for P in F[1:]:
         if np.linalg.cond(P @ acc) > 1e4:
@@ -252,25 +288,5 @@ def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed):
             acc = P @ acc
     groups.append(acc)
     got, ref = pq.group_factors(F), np.stack(groups)
-    assert got.shape == ref.shape
-    # the same products to rounding, norm-wise (formed in another order: their small entries may cancel)
-    assert np.all(np.linalg.norm(got - ref, axis=(1, 2)) <= 1e-12 * np.linalg.norm(ref, axis=(1, 2)))
-
-
-def test_a_two_by_two_product_beyond_the_formed_product_is_iterated_and_its_groups_reused():
-    """Moduli e^8 and e^-8 (as the mass-spring's Hamiltonian monodromy, 77 and 1/77, beyond the formed product's
-    margin): the orthogonal iteration, not SLICOT, finds them in a sweep or two (to the rounding the 65 constructed
-    factors carry: 1e-12 on the small one's log), and keeps its grouped factors; the stable subspace from them is
-    the one computed without them."""
-    from orbitlib.core.floquet import stable_subspace
-
-    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
-    sp = pq.product_eigenvalues(F)
-    assert sp.method == "orthogonal iteration" and sp.sweeps <= 2 and sp.grouped is not None
-    assert np.allclose(sp.log_modulus, [8.0, -8.0], rtol=0, atol=5e-12) and sp.determinant_error < 1e-12
-    assert sp.grouped.shape[0] < F.shape[0]
-    assert np.allclose(pq.ordered_product(sp.grouped), pq.ordered_product(F), rtol=1e-12, atol=1e-12 * np.exp(8))
-    with_groups, without = stable_subspace(F, 1, spectrum=sp), stable_subspace(F, 1)
-    assert _largest_angle(with_groups, without) < 1e-14
-    M = pq.ordered_product(F)
-    assert np.linalg.norm(M @ with_groups - with_groups * np.exp(-8.0)) < 1e-12 * np.linalg.norm(M)
+    assert got.shape == ref.shape and np.array_equal(got, ref)
+    assert pq.group_factors(np.stack([1e-100 * np.eye(2), np.diag([1.0, 1.0 / 1.5e4])])).shape[0] == 2
