@@ -660,7 +660,10 @@ def _segment_sizes(probe: np.ndarray, h: np.ndarray, floor: np.ndarray, norms, s
     size = np.maximum(np.maximum(n[:-1 - segments], n[1:segments + 1]), n[segments + 1:])
     # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
     second = norms(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1])
-    size = np.maximum(size, np.sqrt(4 * second / (h ** 2 * np.maximum(size / slack, np.finfo(float).tiny))))
+    denominator = h ** 2 * np.maximum(size / slack, np.finfo(float).tiny)  # 0 on a segment shorter than 1e-146
+    with np.errstate(divide="ignore", over="ignore"):  # a rate past a double: inf, and too many steps
+        variation = np.divide(4 * second, denominator, out=np.zeros_like(second), where=second > 0)  # none: no rate
+    size = np.maximum(size, np.sqrt(variation))
     return np.maximum(size, floor)
 
 

@@ -330,3 +330,12 @@ def test_a_time_invariant_matrix_is_solved_once_per_step_length(monkeypatch):
     while every.shape[1] > 1:
         every = every[:, 1::2] @ every[:, 0::2]
     assert np.array_equal(got, every[:, 0])
+
+
+@pytest.mark.parametrize("period", [1.0, 1e-9, 1e-200])
+def test_a_zero_matrix_on_short_segments_takes_one_step(period):
+    """y' = 0: every segment matrix is the identity, however short the segments (on 1e-9 the sizing of the first
+    steps once divided 0 by an underflowed 0 and asked for "a rate of nan")."""
+    fn = _function(lambda t: ca.DM.zeros(2, 2) + 0 * t)
+    tm = gauss_transition_matrices(fn, period, 10)
+    assert np.array_equal(tm.segments, np.broadcast_to(np.eye(2), (10, 2, 2)))
