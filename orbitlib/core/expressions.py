@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import InvalidSystemError
 
 __all__ = ["as_column", "as_matrix", "check_not_nan_everywhere", "shared_subexpressions", "compile_state_functions",
-           "numeric_caller"]
+           "numeric_caller", "loop_caller", "EXPAND_LIMIT"]
 
 
 def as_column(value, rows: int, what: str) -> ca.SX:
@@ -195,6 +195,31 @@ def compile_state_functions(n: int, builders: dict, advice: str) -> tuple:
     for fn, label in zip(fns, builders):
         check_not_nan_everywhere(fn, label)
     return fns
+
+
+#: The longest compiled loop (a CasADi ``mapaccum`` of that many steps) that :func:`loop_caller` expands to one SX
+#: function: 2-3x faster per call (a 2 x 2 QR sweep over 65 factors in 6.5 us against 16 us), the same values bit for
+#: bit, but its build grows with the steps (the 2 x 2 Riccati sweep: 5 ms at 65 steps, 13 ms at 263, 216 ms at 4207)
+#: where the loop's own build takes a millisecond or two at any length.
+EXPAND_LIMIT = 300
+
+
+def loop_caller(fn: ca.Function, steps: int):
+    """:func:`numeric_caller` of a compiled loop of ``steps`` steps, expanded to SX up to :data:`EXPAND_LIMIT`.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One dense input and one dense output (an MX function around a ``mapaccum``).
+    steps : int
+        The loop's length.
+
+    Returns
+    -------
+    callable
+        As :func:`numeric_caller`.
+    """
+    return numeric_caller(fn.expand() if steps <= EXPAND_LIMIT else fn)
 
 
 def numeric_caller(fn: ca.Function):

@@ -9,12 +9,13 @@ the multipliers span many decades the eigenvalues of the formed product lose the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
 
-from .periodic_qr import ProductSpectrum, group_factors, ordered_product, product_eigenvalues
+from .periodic_qr import ProductSpectrum, group_factors, ordered_product, product_eigenvalues, sweep_2x2
 
 __all__ = ["MultiplierSplit", "split_multipliers", "multipliers", "stable_subspace", "symplectic_J",
            "symplecticity_error", "segment_symplecticity_error", "UNIT_CIRCLE_TOL"]
@@ -187,7 +188,9 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     whose products stay well conditioned, :func:`~orbitlib.core.periodic_qr.group_factors`), the direction in which
     the stable subspace attracts, so that it stays accurate when the multipliers span many decades. The iteration
     runs until a sweep moves the subspace by less than ``tol``, or the move stops shrinking (the rounding floor), or
-    it has not halved in 30 sweeps.
+    it has not halved in 30 sweeps. For ``2 x 2`` factors (one stable direction) it runs over every factor, ungrouped,
+    one compiled sweep per call (:func:`~orbitlib.core.periodic_qr.sweep_2x2`), from the formed product's stable
+    eigenvector.
 
     Parameters
     ----------
@@ -219,6 +222,18 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     sp = spectrum if spectrum is not None else multipliers(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
+    if F.shape[1:] == (2, 2) and F.shape[0] > 1 and sp.method != "formed product":
+        # one stable direction of 2 x 2 factors: the backward iteration over every factor, compiled (no groups);
+        # where it leaves the range of a double (a singular factor), the iteration below
+        compiled, arg = sweep_2x2(F.shape[0], backward=True), np.concatenate([F[::-1].reshape(-1), [0.0, 0.0]])
+
+        def sweep_2x2_from(S):
+            arg[-2:] = S[:, 0]
+            return compiled(arg)[:, None]
+
+        S = _backward_iteration(_stable_start_2x2(M, sp), sweep_2x2_from, max_sweeps, tol)
+        if np.all(np.isfinite(S)):
+            return S
     S = None
     if np.all(np.isfinite(M)):
         try:
@@ -230,14 +245,24 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         S = _eigenvector_start(M, k)
     elif F.shape[0] == 1 or sp.method == "formed product":  # a moderate spread: its Schur basis is accurate
         return S
-    previous, best, stalled = np.inf, np.inf, 0
     # well-conditioned runs of segments: the same subspace at t = 0, fewer solves per sweep (the multipliers' groups
     # where their orthogonal iteration formed them)
     G = sp.grouped if sp.grouped is not None else group_factors(F)
-    for _ in range(max_sweeps):
-        S_new = S
+
+    def sweep(S):
         for P in G[::-1]:
-            S_new = np.linalg.qr(np.linalg.solve(P, S_new))[0]
+            S = np.linalg.qr(np.linalg.solve(P, S))[0]
+        return S
+
+    return _backward_iteration(S, sweep, max_sweeps, tol)
+
+
+def _backward_iteration(S: np.ndarray, sweep, max_sweeps: int, tol: float) -> np.ndarray:
+    """``S <- sweep(S)`` until a sweep moves the subspace by less than ``tol``, or the move stops shrinking (the
+    rounding floor), or it has not halved in 30 sweeps; at most ``max_sweeps`` (:func:`stable_subspace`)."""
+    previous, best, stalled = np.inf, np.inf, 0
+    for _ in range(max_sweeps):
+        S_new = sweep(S)
         moved = _largest_angle(S, S_new)
         S = S_new
         # converged, or at the rounding floor: a small move that no longer shrinks at all, or a move that has not
@@ -255,7 +280,23 @@ def _largest_angle(S: np.ndarray, S_new: np.ndarray) -> float:
     """The largest principal angle between the spans of two orthonormal bases, ``arcsin |(I - S S^T) S_new|_2``: the
     value of ``scipy.linalg.subspace_angles`` with one small SVD instead of its three (to rounding, except within
     about 1e-8 of pi/2, where arcsin loses digits: a move that large only says "not converged" here)."""
-    return float(np.arcsin(min(1.0, np.linalg.norm(S_new - S @ (S.T @ S_new), 2))))
+    gap = S_new - S @ (S.T @ S_new)
+    # a single column's 2-norm as a matrix is its norm as a vector (no SVD)
+    return float(np.arcsin(min(1.0, np.linalg.norm(gap[:, 0]) if gap.shape[1] == 1 else np.linalg.norm(gap, 2))))
+
+
+def _stable_start_2x2(M: np.ndarray, sp: ProductSpectrum) -> np.ndarray:
+    """The eigenvector of the formed 2 x 2 product ``M = [[a, b], [c, d]]`` for its stable multiplier ``lam`` as the
+    spectrum ``sp`` gives it (real: one multiplier on either side of the unit circle), in closed form: the larger of
+    ``(b, lam - a)`` and ``(lam - d, c)``, normalized (:func:`_eigenvector_start` where neither is a finite nonzero
+    vector)."""
+    lam = float(np.exp(sp.log_modulus[-1]) * np.cos(sp.angle[-1]))
+    (a, b), (c, d) = M.tolist()
+    v = max([(b, lam - a), (lam - d, c)], key=lambda w: abs(w[0]) + abs(w[1]))
+    norm = math.hypot(*v)
+    if not 0.0 < norm < math.inf:
+        return _eigenvector_start(M, 1)
+    return np.array([[v[0] / norm], [v[1] / norm]])
 
 
 def _eigenvector_start(M: np.ndarray, k: int) -> np.ndarray:

@@ -499,7 +499,7 @@ def _mapped_caller(fn: ca.Function, count: int):
         else:
             def evaluate(times):
                 times = np.asarray(times, dtype=float).reshape(-1)
-                return call(np.r_[times, np.full(pad, times[-1])])[:size]
+                return call(np.concatenate([times, np.full(pad, times[-1])]))[:size]
         hit = _MAPPED[key] = (fn, evaluate)
     return hit[1]
 
@@ -603,7 +603,7 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
     d = matrix.size1_out(0)
     h = np.diff(nodes)
     with interruptible():
-        probe = _matrices_at(matrix, np.r_[nodes, nodes[:-1] + 0.5 * h])
+        probe = _matrices_at(matrix, np.concatenate([nodes, nodes[:-1] + 0.5 * h]))
         floor = _profile_maxima(profile, nodes - t_start) if profile is not None else np.zeros(segments)
         order = 2 * GAUSS_STAGES
         # an optimistic first guess, one step's error C (size h)^9 at rtol; the doubling below corrects it
@@ -621,15 +621,17 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
         accept = max(rtol, 100 * np.finfo(float).eps)
         out = np.empty((segments, d, d))
         pending = np.arange(segments)
-        coarse = _gauss_by_steps(matrix, nodes, h, steps, pending, d)
-        for _ in range(_GAUSS_DOUBLINGS):
-            fine = _gauss_by_steps(matrix, nodes, h, 2 * steps, pending, d)
+        # the m- and the 2m-step matrices of every segment from one evaluation of the matrix and one batched solve
+        both = _gauss_by_steps(matrix, nodes, h, np.concatenate([pending, pending]), np.concatenate([steps, 2 * steps]),
+                               d)
+        coarse, fine = both[:segments], both[segments:]
+        for attempt in range(_GAUSS_DOUBLINGS):
             scale = np.maximum(1.0, np.max(np.abs(fine), axis=(1, 2)))
             excess = np.max(np.abs(fine - coarse), axis=(1, 2)) / (accept * scale)
             ok = excess <= 1.0
             out[pending[ok]] = fine[ok]
             pending, fine, excess = pending[~ok], fine[~ok], excess[~ok]
-            if not pending.size:
+            if not pending.size or attempt == _GAUSS_DOUBLINGS - 1:
                 break
             # the error falls like m^-8: the factor the difference asks for (at least 2), as a power of two
             excess = np.where(np.isfinite(excess), excess, np.inf)  # a blown-up difference asks for the most
@@ -639,10 +641,14 @@ def gauss_transition_matrices(matrix, period: float, segments: int, *, rtol: flo
             steps[pending] = (steps[pending] * factor).astype(np.int64)
             if 2 * int(steps.sum()) > max_steps:
                 break
+            # the next 2m-step matrices and the m-step ones not at hand, again in one evaluation and one solve
+            redo = pending[~doubled]
+            both = _gauss_by_steps(matrix, nodes, h, np.concatenate([pending, redo]),
+                                   np.concatenate([2 * steps[pending], steps[redo]]), d)
             coarse = np.empty_like(fine)
             coarse[doubled] = fine[doubled]
-            if not doubled.all():
-                coarse[~doubled] = _gauss_by_steps(matrix, nodes, h, steps, pending[~doubled], d)
+            coarse[~doubled] = both[pending.size:]
+            fine = both[:pending.size]
         if pending.size:
             raise IntegrationError(f"the Gauss-Legendre transition matrices did not reach rtol = {rtol:g} on "
                                    f"{pending.size} of {segments} segments within {_GAUSS_DOUBLINGS} doublings and "
@@ -719,27 +725,31 @@ def _profile_maxima(profile, offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def _gauss_by_steps(matrix: ca.Function, nodes: np.ndarray, h: np.ndarray, steps: np.ndarray, which: np.ndarray,
+def _gauss_by_steps(matrix: ca.Function, nodes: np.ndarray, h: np.ndarray, which: np.ndarray, steps: np.ndarray,
                     d: int) -> np.ndarray:
-    """The segments ``which``, each by its ``steps``: grouped by step count, in chunks whose ``(s d) x (s d)`` step
-    systems take at most ~64 MB."""
+    """The matrices of the segments ``which``, segment ``which[i]`` by ``steps[i]`` equal steps (a power of two; a
+    segment may come twice, with two step counts): all the steps from one evaluation of ``matrix`` and one batched
+    solve, in chunks of whole segments whose ``(s d) x (s d)`` step systems take at most ~64 MB."""
     out = np.empty((which.size, d, d))
-    for m in np.unique(steps[which]):
-        group = np.flatnonzero(steps[which] == m)
-        chunk = max(1, int(64e6 // (8 * int(m) * (GAUSS_STAGES * d) ** 2)))
-        for a in range(0, group.size, chunk):
-            idx = group[a:a + chunk]
-            out[idx] = _gauss_segments(matrix, nodes[which[idx]], h[which[idx]], int(m), d)
+    limit = max(1, int(64e6 // (8 * (GAUSS_STAGES * d) ** 2)))  # steps per chunk
+    ends = np.cumsum(steps)
+    a = 0
+    while a < which.size:  # at least one segment per chunk: bounded by which.size
+        b = max(a + 1, int(np.searchsorted(ends, ends[a] - steps[a] + limit, side="right")))
+        out[a:b] = _gauss_segments(matrix, nodes[which[a:b]], h[which[a:b]], steps[a:b], d)
+        a = b
     return out
 
 
-def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: int, d: int) -> np.ndarray:
-    """The transition matrices over the segments ``[starts_j, starts_j + h_j]``, each by ``m`` (a power of two) equal
-    Gauss-Legendre steps: shape ``(len(starts), d, d)``."""
+def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m, d: int) -> np.ndarray:
+    """The transition matrices over the segments ``[starts_j, starts_j + h_j]``, segment ``j`` by ``m_j`` (a power of
+    two; one count for all, or one per segment) equal Gauss-Legendre steps: shape ``(len(starts), d, d)``."""
     c, b, A = _gauss_tableau(GAUSS_STAGES)
     s = GAUSS_STAGES
+    m = np.broadcast_to(np.asarray(m, dtype=np.int64), starts.shape)
     hs = np.repeat(h / m, m)  # the steps of these segments, in order
-    t0 = (starts[:, None] + np.arange(m)[None, :] * (h / m)[:, None]).ravel()
+    first = np.cumsum(m) - m  # each segment's first step
+    t0 = np.repeat(starts, m) + (np.arange(hs.size) - np.repeat(first, m)) * hs
     Hs = _matrices_at(matrix, (t0[:, None] + c[None, :] * hs[:, None]).ravel()).reshape(-1, s, d, d)
     if Hs.shape[0] > 1 and np.all(Hs == Hs[:1, :1]):
         # a time-invariant matrix (the same at every stage, bit for bit: the satellite's Ham in its frame): a step's
@@ -748,10 +758,14 @@ def _gauss_segments(matrix: ca.Function, starts: np.ndarray, h: np.ndarray, m: i
         X = _gauss_steps(Hs[:lengths.size], lengths, A, b)[which]
     else:
         X = _gauss_steps(Hs, hs, A, b)
-    X = X.reshape(starts.size, m, d, d)
-    while X.shape[1] > 1:  # later step times earlier one, pairwise
-        X = X[:, 1::2] @ X[:, 0::2]
-    return X[:, 0]
+    out = np.empty((starts.size, d, d))
+    for count in np.unique(m):  # the segments of each step count: later step times earlier one, pairwise
+        sel = np.flatnonzero(m == count)
+        Y = X[(first[sel, None] + np.arange(count)[None, :]).ravel()].reshape(sel.size, count, d, d)
+        while Y.shape[1] > 1:
+            Y = Y[:, 1::2] @ Y[:, 0::2]
+        out[sel] = Y[:, 0]
+    return out
 
 
 def _gauss_steps(Hs: np.ndarray, hs: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -20,14 +20,20 @@ directly. For larger spreads the periodic Schur form comes from SLICOT (``MB03VD
 ``MB03WD``: the periodic QR algorithm with shifts, through slycot), which converges quadratically where the unshifted
 iteration above converges at the ratio of neighbouring moduli: at n = 32 (62 x 62 factors, moduli ``e^{+-40}`` with
 many close ratios) 0.02 s against 0.37 s (200 sweeps). Its eigenvalues are read off the factors' diagonals in log
-form, as above; SLICOT's own eigenvalue output is not used (it lost ``4.3e-13`` beside ``2.3e12``). The orthogonal
-iteration remains the fallback, started from the formed product's eigenvectors by decreasing modulus (accurate for
-its resolvable eigenvalues: one sweep instead of five on the mass-spring's segments), where SLICOT does not
-converge, deflates too early (an entry it set to zero is above rounding in the recomputed similarity: seen at 3e-9
-of a factor on a random product, and at 1e-12 on the mass-spring's) or its determinant certificate is worse.
-Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each
-``det Phi_j`` computed directly). The convergence rate per sweep is the ratio of neighbouring moduli, so large
-spreads converge in one or two sweeps; ratios closer to 1 than ``ratio_limit`` stay together in one block.
+form, as above; SLICOT's own eigenvalue output is not used (it lost ``4.3e-13`` beside ``2.3e12``). For real 2 x 2
+factors (the Hamiltonian monodromy of one transverse coordinate: the mass-spring's) of condition number at most
+:data:`GROWTH` each, the orthogonal iteration runs first, over every factor rather than over groups, one compiled
+sweep per call (:func:`sweep_2x2`): quadratic convergence is not needed where the formed product is refused because
+the moduli are far apart (where they are not, a sweep that does not halve the coupling hands over to SLICOT), and
+ungrouped each QR step is backward stable relative to its own factor (the mass-spring's log-moduli 1.8e-15 from the
+exact ones, against 7e-14 over groups, SLICOT's form being refused there). The orthogonal iteration remains the
+fallback, started from the formed product's eigenvectors by decreasing modulus (accurate for its resolvable
+eigenvalues: one sweep instead of five on the mass-spring's segments), where SLICOT does not converge, deflates too
+early (an entry it set to zero is above rounding in the recomputed similarity: seen at 3e-9 of a factor on a random
+product, and at 1e-12 on the mass-spring's) or its determinant certificate is worse. Independent certificate: the sum
+of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each ``det Phi_j`` computed directly). The
+convergence rate per sweep is the ratio of neighbouring moduli, so large spreads converge in one or two sweeps;
+ratios closer to 1 than ``ratio_limit`` stay together in one block.
 """
 
 from __future__ import annotations
@@ -35,15 +41,18 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 import slycot
 from slycot.exceptions import SlycotError, SlycotResultWarning
 
 from ..errors import MultiplierAccuracyError
+from .expressions import loop_caller
 
 __all__ = ["ProductSpectrum", "product_eigenvalues", "periodic_schur_spectrum", "group_factors", "ordered_product",
-           "SCHUR_DETERMINANT_LIMIT", "SCHUR_RESIDUAL_LIMIT"]
+           "sweep_2x2", "GROWTH", "SCHUR_DETERMINANT_LIMIT", "SCHUR_RESIDUAL_LIMIT"]
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,12 @@ class ProductSpectrum:
         return self.log_modulus / np.log(10.0)
 
 
-def group_factors(factors: np.ndarray, growth: float = 1e4) -> np.ndarray:
+#: The largest condition number of a factor, grouped (:func:`group_factors`) or not, that the orthogonal iteration
+#: runs on: its QR steps are then backward stable to ``eps * GROWTH`` relative to each factor.
+GROWTH = 1e4
+
+
+def group_factors(factors: np.ndarray, growth: float = GROWTH) -> np.ndarray:
     """Multiply consecutive factors as long as the partial product's condition number stays below ``growth``.
 
     Fewer, still well-conditioned factors make the iteration cheaper without losing accuracy.
@@ -149,18 +163,126 @@ def _cond_2x2(A: np.ndarray) -> float:
     return 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det * det, 0.0))) / det
 
 
+@lru_cache(maxsize=16)
+def sweep_2x2(count: int, backward: bool = False):
+    """One sweep of the orthogonal iteration over ``count`` real 2 x 2 factors, compiled: a CasADi ``mapaccum`` of one
+    step (:func:`~orbitlib.core.expressions.loop_caller`: 6.5 us for 65 factors, against 0.13 ms for the same
+    arithmetic in a Python loop).
+
+    Forward (the iteration of :func:`product_eigenvalues` in 2 x 2): the orthonormal ``Q_j = [q_j, q_j^perp]``
+    (``q^perp = (-q_1, q_0)``, a rotation) follows ``Phi_j Q_j = Q_{j+1} R_j``, so ``q_{j+1} = Phi_j q_j / r_j`` with
+    ``r_j = |Phi_j q_j| = R_j[0, 0]`` and ``R_j[1, 1] = q_{j+1}^perp . Phi_j q_j^perp`` (of either sign: counted).
+    Input: the factors row by row (``factors.reshape(-1)``), then ``q_0``. Output: ``q_N``, ``sum_j log r_j``,
+    ``sum_j log |R_j[1, 1]|`` and the number of negative ``R_j[1, 1]``.
+
+    Backward (the iteration of :func:`~orbitlib.core.floquet.stable_subspace` in 2 x 2): the direction of
+    ``Phi_j^{-1} s``, which is that of ``adj(Phi_j) s`` (no division by the determinant), normalized after each
+    factor. Input: the factors in reverse order, row by row (``factors[::-1].reshape(-1)``), then ``s_N``. Output:
+    ``s_0``.
+
+    Parameters
+    ----------
+    count : int
+        The number of factors.
+    backward : bool, optional
+        The backward sweep instead of the forward one.
+
+    Returns
+    -------
+    callable
+        ``numpy vector -> numpy vector`` (:func:`~orbitlib.core.expressions.loop_caller`); the outputs are not
+        finite where a factor is singular or a product leaves the range of a double (for the caller to check).
+    """
+    size = 2 if backward else 5
+    state, f = ca.SX.sym("state", size), ca.SX.sym("f", 4)
+    q0, q1 = state[0], state[1]
+    a, b, c, d = f[0], f[1], f[2], f[3]
+    if backward:
+        x, y = d * q0 - b * q1, a * q1 - c * q0
+        r = ca.sqrt(x * x + y * y)
+        new = ca.vertcat(x / r, y / r)
+    else:
+        x, y = a * q0 + b * q1, c * q0 + d * q1
+        r = ca.sqrt(x * x + y * y)
+        n0, n1 = x / r, y / r
+        r11 = n0 * (d * q0 - c * q1) - n1 * (b * q0 - a * q1)  # q_{j+1}^perp . Phi_j q_j^perp
+        new = ca.vertcat(n0, n1, state[2] + ca.log(r), state[3] + ca.log(ca.fabs(r11)), state[4] + (r11 < 0))
+    step = ca.Function("step_2x2", [state, f], [new])
+    arg = ca.MX.sym("arg", 4 * count + 2)
+    start = arg[4 * count:] if backward else ca.vertcat(arg[4 * count:], ca.MX.zeros(3))
+    out = step.mapaccum("sweep_2x2", count)(start, ca.reshape(arg[:4 * count], 4, count))
+    return loop_caller(ca.Function("sweep_2x2", [arg], [out[:, -1]]), count)
+
+
+def _two_by_two(F: np.ndarray, log_det: np.ndarray, eigen, max_sweeps: int, tol: float) -> ProductSpectrum | None:
+    """The compiled 2 x 2 iteration (:func:`_iteration_2x2`) where it applies: real 2 x 2 factors of condition number
+    at most :data:`GROWTH` each and real multipliers of the formed product, whose dominant eigenvector ``eigen =
+    (lam, V)`` is its start; None elsewhere, or where it gives up or its determinant certificate exceeds
+    :data:`SCHUR_DETERMINANT_LIMIT`."""
+    if F.shape[1] != 2 or eigen is None or np.any(eigen[0].imag != 0.0):
+        return None
+    # |Phi|_F^2 / |det Phi| = (s1^2 + s2^2) / (s1 s2) = cond + 1 / cond: a bound on each condition number without an
+    # SVD (NaN or inf, so not below GROWTH, for a singular, zero or overflowing factor)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if not np.max(np.log(np.einsum("nij,nij->n", F, F)) - log_det) <= math.log(GROWTH):
+            return None
+    lam, V = eigen
+    q = V[:, np.argmax(np.abs(lam))].real
+    out = _iteration_2x2(F, log_det, q / np.linalg.norm(q), max_sweeps, tol)
+    return out if out is not None and out.determinant_error <= SCHUR_DETERMINANT_LIMIT else None
+
+
+def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps: int, tol: float
+                   ) -> ProductSpectrum | None:
+    """The orthogonal iteration over real 2 x 2 factors, ungrouped, one compiled sweep (:func:`sweep_2x2`) per call,
+    from ``q`` (the formed product's dominant eigenvector); None where a sweep does not halve the coupling
+    ``Z[1, 0] = q_0^perp . q_N`` (moduli close together, or a complex pair: left to the periodic QR algorithm with
+    shifts), or the sums are not finite.
+
+    Ungrouped, each QR step is backward stable relative to its factor: on the mass-spring's 65 segments the
+    log-moduli come out 1.8e-15 from the exact ones of the float factors, against 7e-14 over groups of condition
+    number up to 1e4. With ``Z = Q_0^T Q_N = diag(s, s)`` at convergence (both rotations), the multipliers are
+    ``s exp(sum log r_j)`` and ``s (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
+    sweep = sweep_2x2(F.shape[0])
+    arg = np.concatenate([F.reshape(-1), q])  # the factors, then the start of each sweep
+    q0, q1 = float(q[0]), float(q[1])
+    coupling = math.inf
+    for sweeps in range(1, max_sweeps + 1):
+        arg[-2:] = q0, q1
+        p0, p1, l0, l1, negatives = sweep(arg).tolist()
+        if not all(map(math.isfinite, (p0, p1, l0, l1))):
+            return None
+        previous, coupling = coupling, abs(q0 * p1 - q1 * p0)
+        z00, q0, q1 = q0 * p0 + q1 * p1, p0, p1
+        if coupling <= tol:
+            break
+        if coupling > 0.5 * previous:
+            return None
+    else:
+        return None
+    s = 1.0 if z00 > 0 else -1.0
+    log_mod = np.array([l0, l1])
+    angle = np.array([0.0 if s > 0 else np.pi, 0.0 if s * (-1) ** int(negatives) > 0 else np.pi])
+    order = np.argsort(-log_mod, kind="stable")
+    return ProductSpectrum(log_mod[order], angle[order], (1, 1), sweeps, _determinant_error(log_mod, log_det),
+                           "orthogonal iteration")
+
+
 def _determinant_error(log_mod: np.ndarray, log_det: np.ndarray) -> float:
     """``|sum_i log|lambda_i| - sum_j log|det Phi_j||`` relative to the size of the summands.
 
-    Each sum accumulates rounding in proportion to the moduli it adds (``+28.5`` and ``-28.5`` give ``0`` to about
-    ``1e-12`` absolute), so the scale is ``max(1, sum_i |log|lambda_i||, sum_j |log|det Phi_j||)``: the error is then
-    a relative one, at rounding level for any spread of the multipliers. A singular factor (``log |det| = -inf``, a
-    zero multiplier) leaves nothing to compare: ``inf``, uncertified, rather than NaN.
+    Each summand carries rounding in proportion to its size (``+28.5`` and ``-28.5`` from sums of logarithms over the
+    factors agree to about ``1e-12`` absolute), so the scale is ``max(1, sum_i |log|lambda_i||, sum_j |log|det
+    Phi_j||)``: the error is then a relative one, at rounding level for any spread of the multipliers. The sums are
+    correctly rounded (``math.fsum``: none of their own rounding enters, and a microsecond or two on Python floats
+    against 14 us of numpy calls). A singular factor (``log |det| = -inf``, a zero multiplier) leaves nothing to
+    compare: ``inf``, uncertified, rather than NaN.
     """
-    if not (np.all(np.isfinite(log_mod)) and np.all(np.isfinite(log_det))):
+    lm, ld = np.asarray(log_mod, dtype=float).tolist(), np.asarray(log_det, dtype=float).tolist()
+    if not all(map(math.isfinite, lm + ld)):
         return float("inf")
-    scale = max(1.0, float(np.sum(np.abs(log_mod))), float(np.sum(np.abs(log_det))))
-    return abs(float(np.sum(log_mod)) - float(np.sum(log_det))) / scale
+    scale = max(1.0, math.fsum(map(abs, lm)), math.fsum(map(abs, ld)))
+    return abs(math.fsum(lm) - math.fsum(ld)) / scale
 
 
 def _qr_positive(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -180,9 +302,11 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
                         group: bool = True, method: str = "auto") -> ProductSpectrum:
     """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR algorithm, in log form.
 
-    The formed product's eigenvalues where all are resolvable from it; else SLICOT's periodic Schur form
-    (:func:`periodic_schur_spectrum`); else, or with ``method="iteration"``, the unshifted orthogonal iteration
-    over the factors (the parameters ``max_sweeps`` to ``group``).
+    The formed product's eigenvalues where all are resolvable from it; else, for well-conditioned real 2 x 2 factors,
+    the orthogonal iteration over every factor, compiled (either method; ``group`` and ``ratio_limit`` do not apply
+    to it); else SLICOT's periodic Schur form (:func:`periodic_schur_spectrum`); else, or with
+    ``method="iteration"``, the unshifted orthogonal iteration over the factors (the parameters ``max_sweeps`` to
+    ``group``).
 
     Parameters
     ----------
@@ -219,10 +343,20 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         raise ValueError("factors contain NaN or inf")
     if method not in ("auto", "iteration"):
         raise ValueError(f"method must be 'auto' or 'iteration', got {method!r}")
+    if F.shape[1] == 1:  # scalar factors: the one multiplier is their product, its log-modulus their logs' sum
+        with np.errstate(divide="ignore"):  # a zero factor: -inf
+            log_abs = np.log(np.abs(F[:, 0, 0]))
+        log_mod = np.array([math.fsum(log_abs)]) if np.all(np.isfinite(log_abs)) else np.array([-np.inf])
+        angle = np.array([np.pi if np.count_nonzero(F[:, 0, 0] < 0) % 2 else 0.0])
+        return ProductSpectrum(log_mod, angle, (0,), 0, _determinant_error(log_mod, log_abs), "formed product")
     log_det = np.linalg.slogdet(F)[1]
-    direct, start = _formed_product(F, log_det)
+    direct, eigen = _formed_product(F, log_det)
     if direct is not None:
         return direct
+    fast = _two_by_two(F, log_det, eigen, max_sweeps, tol)
+    if fast is not None:
+        return fast
+    start = None if eigen is None else _dominant_start(*eigen)
     schur = _periodic_schur(F, log_det) if method == "auto" else None
     if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
         return schur
@@ -440,10 +574,10 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
 
 def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
     """``(spectrum, None)`` from the formed product when every eigenvalue is resolvable from it (``|lambda_min| >
-    margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative); else ``(None, start)``, the
-    start of the orthogonal iteration: an orthonormal basis whose leading columns span the product's eigenvectors by
-    decreasing modulus (the nested dominant subspaces the iteration converges to, accurate from ``M`` for its
-    resolvable eigenvalues: on the mass-spring's 65 segments 1 sweep instead of 5), or None."""
+    margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative); else ``(None, (lam, V))``,
+    its eigenvalues and eigenvectors, the start of the iterations (:func:`_dominant_start`: accurate from ``M`` for its
+    resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5), or ``(None, None)`` where the
+    product is not finite or LAPACK fails on it."""
     with np.errstate(over="ignore", invalid="ignore"):
         M = ordered_product(F)
     if not np.all(np.isfinite(M)):
@@ -457,7 +591,7 @@ def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
         order = np.argsort(-log_mod, kind="stable")
         return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),
                                "formed product"), None
-    return None, _dominant_start(lam, V)
+    return None, (lam, V)
 
 
 def _dominant_start(lam: np.ndarray, V: np.ndarray) -> np.ndarray | None:

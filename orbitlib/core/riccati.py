@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import (InvalidCostError, InvalidSystemError, NotStabilizableError, OrbitlibError,
                       RiccatiAccuracyError, UnitCircleMultiplierError)
-from .expressions import numeric_caller
+from .expressions import loop_caller
 from .floquet import MultiplierSplit, multipliers, split_multipliers, stable_subspace
 from .fourier import PeriodicInterpolant, uniform_nodes
 from .integrate import (DEFAULT_RTOL, TransitionMatrices, checked, cvodes_integrator, evaluate_many,
@@ -453,7 +453,8 @@ _COMPILED_SWEEP_DIM = 2
 
 @lru_cache(maxsize=8)  # small k only: a few kB of buffers each
 def _sweep_function(k: int, N: int):
-    """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``) of ``k x k`` steps.
+    """The backward sweep through ``N`` segments as one compiled CasADi call (``mapaccum``, expanded to SX up to
+    :data:`~orbitlib.core.expressions.EXPAND_LIMIT` segments) of ``k x k`` steps.
 
     Its one input is ``P(T)`` and the column halves ``top_j, bottom_j`` (``2k x k`` each, last segment first) of the
     inverse transition matrices, flattened; its output the symmetrized ``P`` and the raw ``Y X^{-1}`` after each
@@ -468,7 +469,7 @@ def _sweep_function(k: int, N: int):
     tops = ca.reshape(v[k * k:k * k + 2 * k * k * N], 2 * k, k * N)
     bottoms = ca.reshape(v[k * k + 2 * k * k * N:], 2 * k, k * N)
     sym, raws = run(ca.reshape(v[:k * k], k, k), tops, bottoms)
-    return numeric_caller(ca.Function("sweep_flat", [v], [ca.vertcat(ca.vec(sym), ca.vec(raws))]))
+    return loop_caller(ca.Function("sweep_flat", [v], [ca.vertcat(ca.vec(sym), ca.vec(raws))]), N)
 
 
 def _sweep_steps(inv: np.ndarray, P_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -523,12 +524,13 @@ def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.
 
 
 def _midpoint_residual(lq: PeriodicLQ, interp, N: int, warp: PeriodWarp) -> float:
-    """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the nodes."""
+    """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the nodes (``P`` and
+    ``P'`` there by one inverse FFT of the interpolant's coefficients: its ``midpoints()``)."""
     T, k = lq.period, lq.k
     mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)
     H = evaluate_many(lq.Ham_fn, mid)  # [[A, -Rbar], [-Q, -A^T]]: the three matrices from one mapped call
     A, Rbar, Q = H[:, :k, :k], -H[:, :k, k:], -H[:, k:, :k]
-    return float(np.max(relative_riccati_residual(A, Rbar, Q, *interp.value_and_derivative(mid))))
+    return float(np.max(relative_riccati_residual(A, Rbar, Q, *interp.midpoints())))
 
 
 def _interpolant(P_nodes: np.ndarray, T: float, warp: PeriodWarp):

@@ -36,6 +36,30 @@ def test_value_and_derivative_at_one_time_are_the_series_and_its_derivative(T, m
     assert np.allclose(slope, f(t, derivative=1), rtol=1e-12, atol=1e-12 * modes * 2 * np.pi / T)
 
 
+@given(st.floats(0.5, 20.0), st.integers(1, 200), st.integers(0, 2 ** 31))
+def test_the_midpoints_by_fft_are_the_series_there(T, modes, seed):
+    """``midpoints()`` (one inverse FFT of the shifted coefficients) against the harmonics summed at ``(j + 1/2) T /
+    N``, for scalar and matrix series with decaying and with flat spectra: the same values and derivatives to the sum's
+    own rounding, whose phases ``k w t`` carry ``eps K w T`` each (so the bound is ``16 eps K`` times the sum of the
+    coefficients' moduli, weighted by ``k w`` for the derivative; measured up to 1.4 and 3.2 of ``eps K`` times those
+    sums over 400 random series up to K = 200)."""
+    rng = np.random.default_rng(seed)
+    N = 2 * modes + 1
+    shape = [(), (3,), (2, 2)][seed % 3]
+    samples = rng.normal(size=(N,) + shape)
+    if seed % 2:  # a smooth function (decaying spectrum) instead of white noise
+        samples = np.exp(np.sin(2 * np.pi * uniform_nodes(T, N) / T)).reshape((N,) + (1,) * len(shape)) * samples[:1]
+    f = PeriodicInterpolant.from_samples(samples, T)
+    value, slope = f.midpoints()
+    ref_value, ref_slope = f.value_and_derivative(uniform_nodes(T, N) + 0.5 * T / N)
+    assert value.shape == slope.shape == (N,) + shape
+    kw = np.arange(1, modes + 1) * 2 * np.pi / T
+    moduli = (np.abs(f.cos_coeffs[1:]) + np.abs(f.sin_coeffs)).reshape(modes, -1)
+    bound = 16 * np.finfo(float).eps * modes
+    assert np.max(np.abs(value - ref_value)) <= bound * (np.sum(np.abs(f.cos_coeffs[0])) + np.sum(moduli))
+    assert np.max(np.abs(slope - ref_slope)) <= bound * np.sum(kw[:, None] * moduli)
+
+
 def test_spectral_accuracy_and_higher_derivatives():
     T = 3.0
     g = lambda t: np.exp(np.sin(2 * np.pi * t / T))  # noqa: E731

@@ -222,17 +222,19 @@ def test_the_largest_angle_is_scipys_subspace_angle(d, seed, size):
 
 
 def test_the_iteration_keeps_its_groups_for_the_stable_subspace():
-    """Moduli e^8 and e^-8 (as the mass-spring's Hamiltonian monodromy, 77 and 1/77, beyond the formed product's
-    margin): the orthogonal iteration finds them in a sweep or two (to the rounding the 65 constructed factors and the
-    groups of condition number up to 1e4 carry: 2.1e-12 on the small one's log, up to 2.7e-12 under 1e-14
-    perturbations of the factors and on OpenBLAS's generic kernels) and keeps its grouped factors; the stable subspace
-    from them is the one computed without them."""
+    """Moduli e^8, e^0.5 and e^-8 (beyond the formed product's margin) over 65 factors of 3 x 3: the orthogonal
+    iteration finds them in a sweep or two (to the rounding the factors and the groups of condition number up to 1e4
+    carry: 4.4e-13 on the small one's log, 1.8e-13 on OpenBLAS's generic kernels, up to 2.9e-12 under 1e-14
+    perturbations of the factors, which move the spectrum by as much) and keeps its grouped factors; the stable
+    subspace from them is the one computed without them."""
     from orbitlib.core.floquet import stable_subspace
 
-    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
+    spectrum = [(8.0, 0.0), (0.5, 0.0), (-8.0, 0.0)]
+    F = _product_with_spectrum(np.random.default_rng(5), spectrum, 65, coupling=2.0)
     sp = pq.product_eigenvalues(F, method="iteration")
     assert sp.method == "orthogonal iteration" and sp.sweeps <= 2 and sp.grouped is not None
-    assert np.allclose(sp.log_modulus, [8.0, -8.0], rtol=0, atol=2e-11) and sp.determinant_error < 1e-12
+    assert np.allclose(sp.log_modulus, [lm for lm, _ in spectrum], rtol=0, atol=2e-11)
+    assert sp.determinant_error < 1e-12
     assert sp.grouped.shape[0] < F.shape[0]
     assert np.allclose(pq.ordered_product(sp.grouped), pq.ordered_product(F), rtol=1e-12, atol=1e-12 * np.exp(8))
     with_groups, without = stable_subspace(F, 1, spectrum=sp), stable_subspace(F, 1)
@@ -291,3 +293,114 @@ def test_the_grouping_of_two_by_two_factors_is_the_svds(N, seed, log_scale):
     got, ref = pq.group_factors(F), np.stack(groups)
     assert got.shape == ref.shape and np.array_equal(got, ref)
     assert pq.group_factors(np.stack([1e-100 * np.eye(2), np.diag([1.0, 1.0 / 1.5e4])])).shape[0] == 2
+
+
+def _exact_2x2(F):
+    """The exact product of real 2 x 2 float factors (rationals), its log-moduli (to 60 digits) and its unit
+    eigenvector of the smaller modulus: the reference of the 2 x 2 routes (real multipliers only)."""
+    from decimal import Decimal, localcontext
+    from fractions import Fraction
+
+    a, b, c, d = Fraction(1), Fraction(0), Fraction(0), Fraction(1)
+    for P in F:
+        p, q, r, s = (Fraction(float(v)) for v in P.ravel())
+        a, b, c, d = p * a + q * c, p * b + q * d, r * a + s * c, r * b + s * d
+    with localcontext() as ctx:
+        ctx.prec = 60
+        D = lambda x: Decimal(x.numerator) / Decimal(x.denominator)  # noqa: E731
+        tr, det = D(a + d), D(a * d - b * c)
+        root = (tr * tr - 4 * det).sqrt()
+        big = (tr + root) / 2 if tr > 0 else (tr - root) / 2
+        small = det / big  # no cancellation
+        u, v = (D(b), small - D(a)), (small - D(d), D(c))
+        w = u if abs(u[0]) + abs(u[1]) > abs(v[0]) + abs(v[1]) else v
+        norm = (w[0] * w[0] + w[1] * w[1]).sqrt()
+        return (np.array([float(abs(big).ln()), float(abs(small).ln())]),
+                np.array([float(w[0] / norm), float(w[1] / norm)]))
+
+
+@given(st.integers(1, 150), st.integers(0, 2 ** 16))
+@settings(max_examples=30, deadline=None)
+def test_the_compiled_two_by_two_sweep_is_numpys_qr_iteration(N, seed):
+    """One compiled forward sweep (sweep_2x2) against the QR steps with numpy's QR: the same last direction and the
+    same sums of log |R_j[i, i]|; its count of negative R_j[1, 1] is the count of negative det Phi_j (the rotations
+    Q_j leave the determinant's sign on R_j[1, 1]). The backward sweep's direction is that of the solves
+    ``Phi_j^{-1} s``."""
+    rng = np.random.default_rng(seed)
+    F = np.stack([np.diag(np.exp(rng.uniform(-1, 1, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
+                  for _ in range(N)])
+    q = np.linalg.qr(rng.normal(size=(2, 2)))[0][:, 0]
+    p0, p1, l0, l1, negatives = pq.sweep_2x2(N)(np.r_[F.reshape(-1), q])
+    Q, logs = np.column_stack([q, [-q[1], q[0]]]), np.zeros(2)
+    for P in F:
+        Q, R = pq._qr_positive(P @ Q)
+        logs += np.log(np.diag(R))
+    assert np.allclose([p0, p1], Q[:, 0], rtol=0, atol=1e-13)
+    assert np.allclose([l0, l1], logs, rtol=0, atol=1e-13 * N)
+    assert negatives == np.count_nonzero(np.linalg.det(F) < 0)
+    s = q
+    for P in F[::-1]:
+        s = np.linalg.solve(P, s)
+        s /= np.linalg.norm(s)
+    back = pq.sweep_2x2(N, backward=True)(np.r_[F[::-1].reshape(-1), q])
+    assert abs(back[0] * s[1] - back[1] * s[0]) < 1e-13  # the same direction (of either sign)
+
+
+@pytest.mark.parametrize("signs", [(0.0, 0.0), (np.pi, 0.0), (np.pi, np.pi)])
+def test_two_by_two_products_take_the_ungrouped_compiled_iteration(signs):
+    """Moduli e^8 and e^-8 over 65 well-conditioned 2 x 2 factors (as the mass-spring's Hamiltonian monodromy,
+    beyond the formed product's margin): the compiled iteration over every factor, one sweep from the formed
+    product's dominant eigenvector. Against the exact product of the float factors: log-moduli to 2e-14 (measured
+    0.9e-15 to 4.4e-15, also under 1e-14 perturbations of the factors and on OpenBLAS's generic kernels; over groups
+    of condition number up to 1e4 the same factors gave 3.4e-14 to 2.1e-12), the signs of the multipliers, the
+    determinant certificate (measured up to 3.3e-16) and the stable direction to 1e-14 (measured up to 1.5e-16)."""
+    from orbitlib.core.floquet import stable_subspace
+
+    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, signs[0]), (-8.0, signs[1])], 65, coupling=2.0)
+    assert np.max(np.linalg.cond(F)) < pq.GROWTH
+    sp = pq.product_eigenvalues(F)
+    assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps == 1 and sp.blocks == (1, 1)
+    logs, stable = _exact_2x2(F)
+    assert np.allclose(sp.log_modulus, logs, rtol=0, atol=2e-14)
+    assert np.array_equal(sp.angle, signs)
+    assert sp.determinant_error < 3e-15
+    S = stable_subspace(F, 1, spectrum=sp)
+    assert S.shape == (2, 1) and abs(S[0, 0] * stable[1] - S[1, 0] * stable[0]) < 1e-14
+
+
+def test_the_two_by_two_iteration_leaves_hard_products_to_the_periodic_qr_algorithm(monkeypatch):
+    """Factors of condition number above GROWTH (each QR step would carry eps * cond into the small multiplier) do not
+    take the compiled iteration; where its coupling does not halve per sweep (a complex pair, whose Z never
+    decouples) it gives up, and the periodic QR algorithm with shifts answers."""
+    calls = []
+    original = pq._iteration_2x2
+    monkeypatch.setattr(pq, "_iteration_2x2", lambda *a: calls.append(a) or original(*a))
+    shear = np.array([[1.0, 1e3], [0.0, 1.0]])
+    F = np.stack([shear @ np.diag([np.exp(0.15), np.exp(-0.15)]) @ np.linalg.inv(shear)] * 65)
+    assert np.min(np.linalg.cond(F)) > pq.GROWTH
+    assert pq.product_eigenvalues(F).method != "formed product" and calls == []
+    rotation = _product_with_spectrum(np.random.default_rng(2), [(0.5, 1.0)], 20)
+    lam, V = np.linalg.eig(pq.ordered_product(rotation))
+    start = np.linalg.qr(np.column_stack([V[:, 0].real, V[:, 0].imag]))[0]
+    assert original(rotation, np.linalg.slogdet(rotation)[1], start[:, 0], 200, 1e-13) is None
+
+
+@given(st.lists(st.floats(0.01, 100.0), min_size=1, max_size=200), st.integers(0, 2 ** 16))
+def test_scalar_factors_give_their_product(values, seed):
+    """1 x 1 factors (the closed loop of one transverse coordinate): the multiplier is the product, its log-modulus
+    the sum of the logs (numpy's pairwise sum within 4 ulps of the sum of their moduli), its sign the parity of the
+    negative factors, its determinant certificate exactly 0 (the multiplier is the determinant); a zero factor is a
+    zero multiplier with no certificate (inf), without a warning."""
+    rng = np.random.default_rng(seed)
+    F = np.array(values) * rng.choice([-1.0, 1.0], size=len(values))
+    sp = pq.product_eigenvalues(F[:, None, None])
+    exact = float(np.sum([np.log(v) for v in values]))  # numpy's pairwise sum, against the correctly rounded one
+    assert sp.log_modulus.shape == (1,) and sp.blocks == (0,)
+    assert abs(sp.log_modulus[0] - exact) <= 4 * np.spacing(np.sum(np.abs(np.log(values))) + 1.0)
+    assert sp.angle[0] == (np.pi if np.count_nonzero(F < 0) % 2 else 0.0)
+    assert sp.determinant_error == 0.0
+    F[rng.integers(len(values))] = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        zero = pq.product_eigenvalues(F[:, None, None])
+    assert zero.log_modulus[0] == -np.inf and zero.determinant_error == np.inf
