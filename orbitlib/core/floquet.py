@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from .periodic_qr import ProductSpectrum, group_factors, ordered_product, product_eigenvalues, sweep_2x2
+from .periodic_qr import (ProductSpectrum, group_factors, ordered_product, product_eigenvalues, sweep_2x2,
+                          sweep_2x2_norms)
 
 __all__ = ["MultiplierSplit", "split_multipliers", "multipliers", "stable_subspace", "symplectic_J",
            "symplecticity_error", "segment_symplecticity_error", "UNIT_CIRCLE_TOL"]
@@ -222,7 +223,8 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
     sp = spectrum if spectrum is not None else multipliers(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
-    if F.shape[1:] == (2, 2) and F.shape[0] > 1 and sp.method != "formed product":
+    if (F.shape[1:] == (2, 2) and k == 1 and F.shape[0] > 1 and sp.method != "formed product"
+            and sweep_2x2_norms(F) is not None):
         # one stable direction of 2 x 2 factors: the backward iteration over every factor, compiled (no groups);
         # where it leaves the range of a double (a singular factor), the iteration below
         compiled, arg = sweep_2x2(F.shape[0], backward=True), np.concatenate([F[::-1].reshape(-1), [0.0, 0.0]])

@@ -24,16 +24,16 @@ form, as above; SLICOT's own eigenvalue output is not used (it lost ``4.3e-13`` 
 factors (the Hamiltonian monodromy of one transverse coordinate: the mass-spring's) of condition number at most
 :data:`GROWTH` each, the orthogonal iteration runs first, over every factor rather than over groups, one compiled
 sweep per call (:func:`sweep_2x2`): quadratic convergence is not needed where the formed product is refused because
-the moduli are far apart (where they are not, a sweep that does not halve the coupling hands over to SLICOT), and
-ungrouped each QR step is backward stable relative to its own factor (the mass-spring's log-moduli 1.8e-15 from the
-exact ones, against 7e-14 over groups, SLICOT's form being refused there). The orthogonal iteration remains the
-fallback, started from the formed product's eigenvectors by decreasing modulus (accurate for its resolvable
-eigenvalues: one sweep instead of five on the mass-spring's segments), where SLICOT does not converge, deflates too
-early (an entry it set to zero is above rounding in the recomputed similarity: seen at 3e-9 of a factor on a random
-product, and at 1e-12 on the mass-spring's) or its determinant certificate is worse. Independent certificate: the sum
-of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each ``det Phi_j`` computed directly). The
-convergence rate per sweep is the ratio of neighbouring moduli, so large spreads converge in one or two sweeps;
-ratios closer to 1 than ``ratio_limit`` stay together in one block.
+the moduli are far apart (where their ratio exceeds :data:`RATIO_2X2` it hands over to SLICOT), and ungrouped each QR
+step is backward stable relative to its own factor (the mass-spring's log-moduli at rounding from the exact ones of
+the float factors, 0 and 1.8e-15 in its two frames, against 7e-14 over groups, SLICOT's form being refused there).
+The orthogonal iteration remains the fallback, started from the formed product's eigenvectors by decreasing modulus
+(accurate for its resolvable eigenvalues: one sweep instead of five on the mass-spring's segments), where SLICOT does
+not converge, deflates too early (an entry it set to zero is above rounding in the recomputed similarity: seen at
+3e-9 of a factor on a random product, and at 1e-12 on the mass-spring's) or its determinant certificate is worse.
+Independent certificate: the sum of the log-moduli equals ``log |det M| = sum_j log |det Phi_j|`` (each ``det Phi_j``
+computed directly). The convergence rate per sweep is the ratio of neighbouring moduli, so large spreads converge in
+one or two sweeps; ratios closer to 1 than ``ratio_limit`` stay together in one block.
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ from ..errors import MultiplierAccuracyError
 from .expressions import loop_caller
 
 __all__ = ["ProductSpectrum", "product_eigenvalues", "periodic_schur_spectrum", "group_factors", "ordered_product",
-           "sweep_2x2", "GROWTH", "SCHUR_DETERMINANT_LIMIT", "SCHUR_RESIDUAL_LIMIT"]
+           "sweep_2x2", "sweep_2x2_norms", "GROWTH", "RATIO_2X2", "SCHUR_DETERMINANT_LIMIT",
+           "SCHUR_RESIDUAL_LIMIT"]
 
 
 @dataclass(frozen=True)
@@ -142,9 +143,12 @@ def group_factors(factors: np.ndarray, growth: float = GROWTH) -> np.ndarray:
             acc, acc_cond = cand, cand_cond
     out.append(acc)
     grouped = np.stack(out)
-    # products of many well-conditioned but growing (or shrinking) factors may leave the range of a double: the
-    # factors as they are then (the iteration is as accurate over them, only slower)
-    return grouped if np.all(np.isfinite(grouped)) else np.asarray(factors)
+    # products of many well-conditioned but growing (or shrinking) factors may leave the range of a double, above or
+    # into the subnormal numbers and zero (factors of 1e-158: a grouped zero, a log-modulus -inf): the factors as they
+    # are then (the iteration is as accurate over them, only slower)
+    with np.errstate(invalid="ignore"):
+        top = np.max(np.abs(grouped), axis=(1, 2))
+    return grouped if np.all((top >= 1e-280) & (top <= 1e280)) else np.asarray(factors)
 
 
 def _cond_2x2(A: np.ndarray) -> float:
@@ -223,8 +227,9 @@ def _two_by_two(F: np.ndarray, log_det: np.ndarray, eigen, max_sweeps: int, tol:
         return None
     # |Phi|_F^2 / |det Phi| = (s1^2 + s2^2) / (s1 s2) = cond + 1 / cond: a bound on each condition number without an
     # SVD (NaN or inf, so not below GROWTH, for a singular, zero or overflowing factor)
+    frob2 = sweep_2x2_norms(F)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if not np.max(np.log(np.einsum("nij,nij->n", F, F)) - log_det) <= math.log(GROWTH):
+        if frob2 is None or not np.max(np.log(frob2) - log_det) <= math.log(GROWTH):
             return None
     lam, V = eigen
     q = V[:, np.argmax(np.abs(lam))].real
@@ -232,32 +237,73 @@ def _two_by_two(F: np.ndarray, log_det: np.ndarray, eigen, max_sweeps: int, tol:
     return out if out is not None and out.determinant_error <= SCHUR_DETERMINANT_LIMIT else None
 
 
+#: The largest ratio ``|lambda_2 / lambda_1|`` of the moduli that the compiled 2 x 2 iteration of
+#: :func:`product_eigenvalues` takes: its error falls by that ratio per sweep, so at most 0.5 the change between two
+#: sweeps bounds what remains. Closer moduli go to SLICOT's shifted QR algorithm (at 0.94, with a non-normal product
+#: of norm 2e4 times the multipliers, a sweep whose coupling was below 1e-13 still left 4.7e-9 in the log-moduli,
+#: against SLICOT's 1.7e-10).
+RATIO_2X2 = 0.5
+
+
+def sweep_2x2_norms(F: np.ndarray) -> np.ndarray | None:
+    """The squared Frobenius norms of 2 x 2 factors where the compiled sweeps (:func:`sweep_2x2`) apply to them.
+
+    Where every ``|Phi_j|_F^2`` lies in ``[1e-280, 1e280]`` the sweeps' squares neither overflow nor lose digits to
+    subnormal numbers (with condition numbers at most :data:`GROWTH`, ``|Phi q|^2 >= |Phi|_F^2 / GROWTH^2``); factors
+    of entries near 1e-158 left 7e-11 in the log-moduli, below the determinant certificate's limit (review).
+
+    Parameters
+    ----------
+    F : numpy.ndarray
+        ``(N, 2, 2)`` real factors.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``(N,)``: the squared Frobenius norms, or None where one lies outside that range.
+    """
+    with np.errstate(over="ignore", under="ignore"):
+        frob2 = np.einsum("nij,nij->n", F, F)
+    return frob2 if np.min(frob2) >= 1e-280 and np.max(frob2) <= 1e280 else None
+
+
 def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps: int, tol: float
                    ) -> ProductSpectrum | None:
     """The orthogonal iteration over real 2 x 2 factors, ungrouped, one compiled sweep (:func:`sweep_2x2`) per call,
-    from ``q`` (the formed product's dominant eigenvector); None where a sweep does not halve the coupling
-    ``Z[1, 0] = q_0^perp . q_N`` (moduli close together, or a complex pair: left to the periodic QR algorithm with
-    shifts), or the sums are not finite.
+    from ``q`` (the formed product's dominant eigenvector), to converged log-moduli; None (left to the periodic QR
+    algorithm with shifts) where their ratio exceeds :data:`RATIO_2X2` (moduli close together, a complex pair), where
+    the change between sweeps stops falling geometrically above the tolerance, or where the sums are not finite.
 
-    Ungrouped, each QR step is backward stable relative to its factor: on the mass-spring's 65 segments the
-    log-moduli come out 1.8e-15 from the exact ones of the float factors, against 7e-14 over groups of condition
-    number up to 1e4. With ``Z = Q_0^T Q_N = diag(s, s)`` at convergence (both rotations), the multipliers are
-    ``s exp(sum log r_j)`` and ``s (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
+    The error of the log-moduli falls by the ratio ``rho = |lambda_2 / lambda_1|`` per sweep, so after a sweep that
+    changed them by ``delta`` about ``delta rho / (1 - rho)`` remains: the iteration stops when that is below ``tol``
+    relative to ``max(1, |log|lambda||)`` and the coupling ``Z[1, 0] = q_0^perp . q_N`` is below ``tol`` (at least two
+    sweeps: the coupling alone is blind to the start's error times the product's non-normality, 2.5e-11 in the
+    log-moduli after one sweep of a product of norm 1.2e3 |lambda_1|, 1e-12 after two). Ungrouped, each QR step is
+    backward stable relative to its factor: on the mass-spring's 65 segments the log-moduli come out at rounding
+    from the exact ones of the float factors, against 7e-14 over groups of condition number up to 1e4. With ``Z =
+    Q_0^T Q_N = diag(s, s)`` at convergence (both rotations), the multipliers are ``s exp(sum log r_j)`` and ``s
+    (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
     sweep = sweep_2x2(F.shape[0])
     arg = np.concatenate([F.reshape(-1), q])  # the factors, then the start of each sweep
     q0, q1 = float(q[0]), float(q[1])
-    coupling = math.inf
+    logs, change = None, math.inf
     for sweeps in range(1, max_sweeps + 1):
         arg[-2:] = q0, q1
         p0, p1, l0, l1, negatives = sweep(arg).tolist()
         if not all(map(math.isfinite, (p0, p1, l0, l1))):
             return None
-        previous, coupling = coupling, abs(q0 * p1 - q1 * p0)
+        coupling = abs(q0 * p1 - q1 * p0)
         z00, q0, q1 = q0 * p0 + q1 * p1, p0, p1
-        if coupling <= tol:
-            break
-        if coupling > 0.5 * previous:
+        rho = math.exp(min(l1 - l0, 1.0))
+        if not rho <= RATIO_2X2:
             return None
+        if logs is not None:
+            previous, change = change, max(abs(l0 - logs[0]), abs(l1 - logs[1]))
+            if coupling <= tol and change * rho / (1.0 - rho) <= tol * max(1.0, abs(l0), abs(l1)):
+                break
+            if change > 0.5 * previous:  # not falling by rho <= 0.5 per sweep: stalled above the tolerance
+                return None
+        logs = (l0, l1)
     else:
         return None
     s = 1.0 if z00 > 0 else -1.0
@@ -302,11 +348,11 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
                         group: bool = True, method: str = "auto") -> ProductSpectrum:
     """Eigenvalues of ``factors[-1] @ ... @ factors[0]`` by the periodic QR algorithm, in log form.
 
-    The formed product's eigenvalues where all are resolvable from it; else, for well-conditioned real 2 x 2 factors,
-    the orthogonal iteration over every factor, compiled (either method; ``group`` and ``ratio_limit`` do not apply
-    to it); else SLICOT's periodic Schur form (:func:`periodic_schur_spectrum`); else, or with
-    ``method="iteration"``, the unshifted orthogonal iteration over the factors (the parameters ``max_sweeps`` to
-    ``group``).
+    The formed product's eigenvalues where all are resolvable from it; else, for well-conditioned real 2 x 2 factors
+    with moduli far apart, the orthogonal iteration over every factor, compiled (:func:`sweep_2x2`; ``group`` and
+    ``ratio_limit`` do not apply to it); else SLICOT's periodic Schur form (:func:`periodic_schur_spectrum`); else,
+    or with ``method="iteration"`` (neither of the two before), the unshifted orthogonal iteration over the grouped
+    factors (the parameters ``max_sweeps`` to ``group``).
 
     Parameters
     ----------
@@ -324,7 +370,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         First multiply runs of well-conditioned factors (:func:`group_factors`).
     method : str, optional
         ``"auto"`` (as above) or ``"iteration"`` (the formed product where it suffices, else the orthogonal
-        iteration, never SLICOT: the second method of a cross-check).
+        iteration over groups, never SLICOT nor the compiled 2 x 2 iteration: the second method of a cross-check).
 
     Returns
     -------
@@ -353,7 +399,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     direct, eigen = _formed_product(F, log_det)
     if direct is not None:
         return direct
-    fast = _two_by_two(F, log_det, eigen, max_sweeps, tol)
+    fast = _two_by_two(F, log_det, eigen, max_sweeps, tol) if method == "auto" else None
     if fast is not None:
         return fast
     start = None if eigen is None else _dominant_start(*eigen)

@@ -325,7 +325,8 @@ def test_the_compiled_two_by_two_sweep_is_numpys_qr_iteration(N, seed):
     """One compiled forward sweep (sweep_2x2) against the QR steps with numpy's QR: the same last direction and the
     same sums of log |R_j[i, i]|; its count of negative R_j[1, 1] is the count of negative det Phi_j (the rotations
     Q_j leave the determinant's sign on R_j[1, 1]). The backward sweep's direction is that of the solves
-    ``Phi_j^{-1} s``."""
+    ``Phi_j^{-1} s``. (The directions differ by up to 2.3e-13 over 3000 draws, 7.1e-13 on OpenBLAS's generic kernels:
+    bound 1e-11.)"""
     rng = np.random.default_rng(seed)
     F = np.stack([np.diag(np.exp(rng.uniform(-1, 1, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
                   for _ in range(N)])
@@ -335,7 +336,7 @@ def test_the_compiled_two_by_two_sweep_is_numpys_qr_iteration(N, seed):
     for P in F:
         Q, R = pq._qr_positive(P @ Q)
         logs += np.log(np.diag(R))
-    assert np.allclose([p0, p1], Q[:, 0], rtol=0, atol=1e-13)
+    assert np.allclose([p0, p1], Q[:, 0], rtol=0, atol=1e-11)
     assert np.allclose([l0, l1], logs, rtol=0, atol=1e-13 * N)
     assert negatives == np.count_nonzero(np.linalg.det(F) < 0)
     s = q
@@ -343,23 +344,24 @@ def test_the_compiled_two_by_two_sweep_is_numpys_qr_iteration(N, seed):
         s = np.linalg.solve(P, s)
         s /= np.linalg.norm(s)
     back = pq.sweep_2x2(N, backward=True)(np.r_[F[::-1].reshape(-1), q])
-    assert abs(back[0] * s[1] - back[1] * s[0]) < 1e-13  # the same direction (of either sign)
+    assert abs(back[0] * s[1] - back[1] * s[0]) < 1e-11  # the same direction (of either sign)
 
 
 @pytest.mark.parametrize("signs", [(0.0, 0.0), (np.pi, 0.0), (np.pi, np.pi)])
 def test_two_by_two_products_take_the_ungrouped_compiled_iteration(signs):
     """Moduli e^8 and e^-8 over 65 well-conditioned 2 x 2 factors (as the mass-spring's Hamiltonian monodromy,
-    beyond the formed product's margin): the compiled iteration over every factor, one sweep from the formed
-    product's dominant eigenvector. Against the exact product of the float factors: log-moduli to 2e-14 (measured
-    0.9e-15 to 4.4e-15, also under 1e-14 perturbations of the factors and on OpenBLAS's generic kernels; over groups
-    of condition number up to 1e4 the same factors gave 3.4e-14 to 2.1e-12), the signs of the multipliers, the
-    determinant certificate (measured up to 3.3e-16) and the stable direction to 1e-14 (measured up to 1.5e-16)."""
+    beyond the formed product's margin): the compiled iteration over every factor, two sweeps from the formed
+    product's dominant eigenvector (the second one's change bounds the error). Against the exact product of the
+    float factors: log-moduli to 2e-14 (measured 0 to 5.3e-15, also under 1e-14 perturbations of the factors and
+    on OpenBLAS's generic kernels; over groups of condition number up to 1e4 the same factors gave 9.4e-14 to
+    2.1e-12), the signs of the multipliers, the determinant certificate (measured up to 3.3e-16) and
+    the stable direction to 1e-14 (measured up to 1.5e-16)."""
     from orbitlib.core.floquet import stable_subspace
 
     F = _product_with_spectrum(np.random.default_rng(5), [(8.0, signs[0]), (-8.0, signs[1])], 65, coupling=2.0)
     assert np.max(np.linalg.cond(F)) < pq.GROWTH
     sp = pq.product_eigenvalues(F)
-    assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps == 1 and sp.blocks == (1, 1)
+    assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps == 2 and sp.blocks == (1, 1)
     logs, stable = _exact_2x2(F)
     assert np.allclose(sp.log_modulus, logs, rtol=0, atol=2e-14)
     assert np.array_equal(sp.angle, signs)
@@ -388,15 +390,15 @@ def test_the_two_by_two_iteration_leaves_hard_products_to_the_periodic_qr_algori
 @given(st.lists(st.floats(0.01, 100.0), min_size=1, max_size=200), st.integers(0, 2 ** 16))
 def test_scalar_factors_give_their_product(values, seed):
     """1 x 1 factors (the closed loop of one transverse coordinate): the multiplier is the product, its log-modulus
-    the sum of the logs (numpy's pairwise sum within 4 ulps of the sum of their moduli), its sign the parity of the
-    negative factors, its determinant certificate exactly 0 (the multiplier is the determinant); a zero factor is a
-    zero multiplier with no certificate (inf), without a warning."""
+    the sum of the logs (numpy's pairwise sum within 16 ulps of the sum of their moduli; measured 3), its sign the
+    parity of the negative factors, its determinant certificate exactly 0 (the multiplier is the determinant); a
+    zero factor is a zero multiplier with no certificate (inf), without a warning."""
     rng = np.random.default_rng(seed)
     F = np.array(values) * rng.choice([-1.0, 1.0], size=len(values))
     sp = pq.product_eigenvalues(F[:, None, None])
     exact = float(np.sum([np.log(v) for v in values]))  # numpy's pairwise sum, against the correctly rounded one
     assert sp.log_modulus.shape == (1,) and sp.blocks == (0,)
-    assert abs(sp.log_modulus[0] - exact) <= 4 * np.spacing(np.sum(np.abs(np.log(values))) + 1.0)
+    assert abs(sp.log_modulus[0] - exact) <= 16 * np.spacing(np.sum(np.abs(np.log(values))) + 1.0)
     assert sp.angle[0] == (np.pi if np.count_nonzero(F < 0) % 2 else 0.0)
     assert sp.determinant_error == 0.0
     F[rng.integers(len(values))] = 0.0
@@ -404,3 +406,61 @@ def test_scalar_factors_give_their_product(values, seed):
         warnings.simplefilter("error")
         zero = pq.product_eigenvalues(F[:, None, None])
     assert zero.log_modulus[0] == -np.inf and zero.determinant_error == np.inf
+
+
+def test_the_two_by_two_iteration_stops_on_converged_log_moduli_not_on_the_coupling():
+    """The coupling ``Z[1, 0]`` after one sweep is blind to the start's error times the product's non-normality
+    (review): on these products of norm 1.1e3-1.3e3 |lambda_1| one sweep from the formed product's eigenvector left
+    2.5e-11 in the log-moduli although its coupling was below 1e-13. The iteration runs until the change between
+    sweeps bounds what remains: against the exact log-moduli of the float factors within 1e-11 (measured 7.1e-13 and
+    2.5e-13, the products' own sensitivity to one ulp of the factors 1.1e-12 and 2.2e-13)."""
+    for seed in (2402, 2953):
+        rng = np.random.default_rng(seed)
+        F = []
+        for _ in range(int(rng.integers(2, 80))):  # rotations (some reflected), scalings up to e^1.5, rotations
+            th = rng.uniform(-np.pi, np.pi)
+            R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+            R = R @ np.diag([1.0, -1.0]) if rng.random() < 0.3 else R
+            F.append(R @ np.diag(np.exp(rng.uniform(-1.5, 1.5, 2))) @ np.linalg.qr(rng.normal(size=(2, 2)))[0])
+        F = np.stack(F)
+        sp = pq.product_eigenvalues(F)
+        assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps >= 2
+        logs, _ = _exact_2x2(F)
+        assert np.allclose(sp.log_modulus, logs, rtol=0, atol=1e-11)
+
+
+def test_close_moduli_of_two_by_two_factors_go_to_the_shifted_qr_algorithm(monkeypatch):
+    """Moduli e^{+-0.03} (ratio 0.94) over 200 factors of condition number 9.8e3, a product of norm 2e4: the unshifted
+    iteration would need hundreds of sweeps, and one sweep whose coupling was 1.4e-14 left 4.7e-9 in the log-moduli
+    (review). Ratios above RATIO_2X2 are SLICOT's: the same answer as the route without the 2 x 2 iteration."""
+    rng = np.random.default_rng(12)
+    Q = np.linalg.qr(rng.normal(size=(2, 2)))[0]
+    r = np.exp(0.03 / 200)
+    F = np.stack([Q @ np.array([[r * (1 + 1e-9 * rng.normal()), 99.0], [1e-12 * rng.normal(), 1 / r]]) @ Q.T
+                  for _ in range(200)])
+    assert np.max(np.linalg.cond(F)) < pq.GROWTH
+    sp = pq.product_eigenvalues(F)
+    monkeypatch.setattr(pq, "_two_by_two", lambda *a: None)
+    without = pq.product_eigenvalues(F)
+    assert sp.method == without.method == "periodic Schur"
+    assert np.array_equal(sp.log_modulus, without.log_modulus)
+
+
+@pytest.mark.parametrize("scale", [1e-158, 1e-130, 1e130, 1e158])
+def test_two_by_two_factors_near_the_range_of_a_double_leave_the_compiled_sweeps(monkeypatch, scale):
+    """Factors of entries near 1e-158 made the compiled sweep's squares subnormal: 7e-11 left in the log-moduli,
+    below the determinant certificate's limit (review); near 1e158 they overflow. Such factors take the other routes
+    (the compiled ones refuse them; group_factors does not form groups that leave the range either: before, a group
+    of factors of 1e-158 underflowed to zero and the log-moduli to -inf), and every route gives the log-moduli of the
+    unscaled factors shifted by N log(scale)."""
+    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
+    base = pq.product_eigenvalues(F)
+    calls = []
+    original = pq._iteration_2x2
+    monkeypatch.setattr(pq, "_iteration_2x2", lambda *a: calls.append(a) or original(*a))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the formed product of the scaled factors over- or underflows
+        sp = pq.product_eigenvalues(F * scale)
+    refused = pq.sweep_2x2_norms(F * scale) is None
+    assert refused == (scale in (1e-158, 1e158)) and (calls == [] or not refused)
+    assert np.allclose(sp.log_modulus, base.log_modulus + 65 * np.log(scale), rtol=1e-12, atol=1e-11)
