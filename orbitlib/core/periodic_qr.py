@@ -397,7 +397,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         return ProductSpectrum(log_mod, angle, (0,), 0, _determinant_error(log_mod, log_abs), "formed product")
     log_det = np.linalg.slogdet(F)[1]
     direct, eigen = _formed_product(F, log_det)
-    if direct is not None:
+    if direct is not None and direct.determinant_error <= SCHUR_DETERMINANT_LIMIT:  # else lost to rounding: below
         return direct
     fast = _two_by_two(F, log_det, eigen, max_sweeps, tol) if method == "auto" else None
     if fast is not None:
@@ -619,14 +619,16 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
 
 
 def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
-    """``(spectrum, None)`` from the formed product when every eigenvalue is resolvable from it (``|lambda_min| >
-    margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative); else ``(None, (lam, V))``,
-    its eigenvalues and eigenvectors, the start of the iterations (:func:`_dominant_start`: accurate from ``M`` for its
-    resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5), or ``(None, None)`` where the
-    product is not finite or LAPACK fails on it."""
-    with np.errstate(over="ignore", invalid="ignore"):
+    """``(spectrum, (lam, V))``: the spectrum from the formed product when every eigenvalue is resolvable from it
+    (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative; else
+    None), and its eigenvalues and eigenvectors, the start of the iterations (:func:`_dominant_start`: accurate from
+    ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5); ``(None, None)``
+    where the product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322,
+    gave log-moduli 10 off: review) or LAPACK fails on it."""
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         M = ordered_product(F)
-    if not np.all(np.isfinite(M)):
+        top = np.max(np.abs(M))
+    if not 1e-280 <= top <= 1e280:  # also NaN
         return None, None
     try:
         lam, V = np.linalg.eig(M)
@@ -636,7 +638,7 @@ def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
         log_mod = np.log(np.abs(lam))
         order = np.argsort(-log_mod, kind="stable")
         return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),
-                               "formed product"), None
+                               "formed product"), (lam, V)
     return None, (lam, V)
 
 

@@ -463,4 +463,21 @@ def test_two_by_two_factors_near_the_range_of_a_double_leave_the_compiled_sweeps
         sp = pq.product_eigenvalues(F * scale)
     refused = pq.sweep_2x2_norms(F * scale) is None
     assert refused == (scale in (1e-158, 1e158)) and (calls == [] or not refused)
-    assert np.allclose(sp.log_modulus, base.log_modulus + 65 * np.log(scale), rtol=1e-12, atol=1e-11)
+    assert np.allclose(sp.log_modulus, base.log_modulus + 65 * np.log(scale), rtol=0, atol=1e-9)  # measured 1.8e-11
+
+
+def test_a_subnormal_formed_product_is_not_taken():
+    """Ordinary factors (entries up to 4e-5, condition numbers up to 19) whose product is subnormal (7e-322): LAPACK's
+    eigenvalues of that product were 10 off in the log-moduli, returned with a determinant certificate of 7e-3
+    (review). The formed product is taken only within the normal range and with its certificate below
+    SCHUR_DETERMINANT_LIMIT; the iteration's log-moduli are the exact ones to 1e-11 (measured 3.4e-13)."""
+    rng = np.random.default_rng(1)
+    base = _product_with_spectrum(rng, [(rng.uniform(0, 10), np.pi), (-rng.uniform(0, 10), 0.0)], 65, coupling=2.0)
+    F = base * np.exp(-745 / 65)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        assert 0 < np.max(np.abs(pq.ordered_product(F))) < 1e-300
+        sp = pq.product_eigenvalues(F)
+    logs, _ = _exact_2x2(F)
+    assert sp.method != "formed product" and sp.determinant_error < 1e-12
+    assert np.allclose(sp.log_modulus, logs, rtol=0, atol=1e-11)
