@@ -138,16 +138,16 @@ class PeriodicInterpolant:
         slope = (c * kw) @ b - (s * kw) @ a
         return value.reshape(t.shape + self.shape), slope.reshape(t.shape + self.shape)
 
-    def midpoints(self) -> tuple[np.ndarray, np.ndarray]:
-        """``F`` and ``F'`` halfway between the ``N = 2K + 1`` nodes of :meth:`from_samples`, at ``t_j = (j + 1/2) T /
-        N``, by one inverse FFT of the coefficients shifted by half a node: ``F(t_j) = Re sum_k C_k e^{i k w T / 2N}
-        e^{2 pi i k j / N}`` with ``C_0 = a_0``, ``C_k = a_k - i b_k`` (``N log N`` operations instead of the ``N K``
-        cosines and sines of :meth:`value_and_derivative`, which it equals there to rounding).
+    def midpoints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The times ``t_j = (j + 1/2) T / N`` halfway between the ``N = 2K + 1`` nodes of :meth:`from_samples`, and
+        ``F`` and ``F'`` there, by one inverse FFT of the coefficients shifted by half a node: ``F(t_j) = Re sum_k C_k
+        e^{i k w T / 2N} e^{2 pi i k j / N}`` with ``C_0 = a_0``, ``C_k = a_k - i b_k`` (``N log N`` operations instead
+        of the ``N K`` cosines and sines of :meth:`value_and_derivative`, which it equals there to rounding).
 
         Returns
         -------
         tuple of numpy.ndarray
-            ``(F(t_j), F'(t_j))``, each of shape ``(N, *shape)``.
+            ``(t_j, F(t_j), F'(t_j))``: shapes ``(N,)``, ``(N, *shape)`` and ``(N, *shape)``.
         """
         count, w = 2 * self.modes + 1, self._omega()
         kw = np.arange(self.modes + 1) * w
@@ -155,7 +155,8 @@ class PeriodicInterpolant:
         X = C * (np.exp(0.5j * kw * self.period / count) * np.where(kw > 0, 0.5 * count, count))[:, None]
         value = np.fft.irfft(X, n=count, axis=0)
         slope = np.fft.irfft(X * (1j * kw)[:, None], n=count, axis=0)
-        return value.reshape((count,) + self.shape), slope.reshape((count,) + self.shape)
+        t = uniform_nodes(self.period, count) + 0.5 * self.period / count
+        return t, value.reshape((count,) + self.shape), slope.reshape((count,) + self.shape)
 
     def casadi(self, t, derivative: int = 0):
         """The same series as a CasADi expression of the scalar symbol ``t``, shaped as a matrix.

@@ -52,8 +52,8 @@ from ..errors import MultiplierAccuracyError
 from .expressions import loop_caller
 
 __all__ = ["ProductSpectrum", "product_eigenvalues", "periodic_schur_spectrum", "group_factors", "ordered_product",
-           "sweep_2x2", "sweep_2x2_norms", "GROWTH", "RATIO_2X2", "SCHUR_DETERMINANT_LIMIT",
-           "SCHUR_RESIDUAL_LIMIT"]
+           "sweep_2x2", "sweep_2x2_norms", "GROWTH", "NORMAL_LOW", "NORMAL_HIGH", "RATIO_2X2", "FLOOR_2X2",
+           "SCHUR_DETERMINANT_LIMIT", "SCHUR_RESIDUAL_LIMIT"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +102,12 @@ class ProductSpectrum:
         return self.log_modulus / np.log(10.0)
 
 
+#: The range ``[NORMAL_LOW, NORMAL_HIGH]`` of magnitudes (entries, or squared norms of the 2 x 2 sweeps' factors) that
+#: the products and sweeps here are taken in: within it they neither overflow nor lose digits to subnormal numbers.
+NORMAL_LOW, NORMAL_HIGH = 1e-280, 1e280
+
+_EPS = float(np.finfo(float).eps)
+
 #: The largest condition number of a factor, grouped (:func:`group_factors`) or not, that the orthogonal iteration
 #: runs on: its QR steps are then backward stable to ``eps * GROWTH`` relative to each factor.
 GROWTH = 1e4
@@ -127,20 +133,21 @@ def group_factors(factors: np.ndarray, growth: float = GROWTH) -> np.ndarray:
     # cond(P @ acc) <= cond(P) cond(acc): a product's condition number is computed only where that bound exceeds
     # ``growth`` (one batched SVD gives every factor's; the grouping is the same as testing every product)
     conds = np.linalg.cond(factors)
-    cond_of = _cond_2x2 if np.shape(factors)[1:] == (2, 2) and np.isrealobj(factors) else np.linalg.cond
+    cond_of = _cond_2x2 if np.shape(factors)[1:] == (2, 2) and np.isrealobj(factors) else _cond_finite
     out = []
     acc, acc_cond = None, 1.0
-    for P, c in zip(factors, conds):
-        if acc is None:
-            acc, acc_cond = P, c
-            continue
-        cand, bound = P @ acc, acc_cond * c
-        cand_cond = bound if bound <= growth else cond_of(cand)
-        if cand_cond > growth:
-            out.append(acc)
-            acc, acc_cond = P, c
-        else:
-            acc, acc_cond = cand, cand_cond
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):  # an overflowing product: the range test below
+        for P, c in zip(factors, conds):
+            if acc is None:
+                acc, acc_cond = P, c
+                continue
+            cand, bound = P @ acc, acc_cond * c
+            cand_cond = bound if bound <= growth else cond_of(cand)
+            if cand_cond > growth:
+                out.append(acc)
+                acc, acc_cond = P, c
+            else:
+                acc, acc_cond = cand, cand_cond
     out.append(acc)
     grouped = np.stack(out)
     # products of many well-conditioned but growing (or shrinking) factors may leave the range of a double, above or
@@ -148,7 +155,12 @@ def group_factors(factors: np.ndarray, growth: float = GROWTH) -> np.ndarray:
     # are then (the iteration is as accurate over them, only slower)
     with np.errstate(invalid="ignore"):
         top = np.max(np.abs(grouped), axis=(1, 2))
-    return grouped if np.all((top >= 1e-280) & (top <= 1e280)) else np.asarray(factors)
+    return grouped if np.all((top >= NORMAL_LOW) & (top <= NORMAL_HIGH)) else np.asarray(factors)
+
+
+def _cond_finite(A: np.ndarray) -> float:
+    """The 2-norm condition number, ``inf`` for a matrix with an infinite or NaN entry (LAPACK's SVD fails on it)."""
+    return float(np.linalg.cond(A)) if np.isfinite(A).all() else math.inf
 
 
 def _cond_2x2(A: np.ndarray) -> float:
@@ -220,20 +232,21 @@ def sweep_2x2(count: int, backward: bool = False):
 
 def _two_by_two(F: np.ndarray, log_det: np.ndarray, eigen, max_sweeps: int, tol: float) -> ProductSpectrum | None:
     """The compiled 2 x 2 iteration (:func:`_iteration_2x2`) where it applies: real 2 x 2 factors of condition number
-    at most :data:`GROWTH` each and real multipliers of the formed product, whose dominant eigenvector ``eigen =
-    (lam, V)`` is its start; None elsewhere, or where it gives up or its determinant certificate exceeds
-    :data:`SCHUR_DETERMINANT_LIMIT`."""
+    at most :data:`GROWTH` each and real multipliers of the formed product ``M``, whose dominant eigenvector (``eigen
+    = (lam, V, |M|_2)``) is its start and whose non-normality ``|M|_2 / |lambda_1|`` sets its rounding floor; None
+    elsewhere, or where it gives up or its determinant certificate exceeds :data:`SCHUR_DETERMINANT_LIMIT`."""
     if F.shape[1] != 2 or eigen is None or np.any(eigen[0].imag != 0.0):
         return None
     # |Phi|_F^2 / |det Phi| = (s1^2 + s2^2) / (s1 s2) = cond + 1 / cond: a bound on each condition number without an
-    # SVD (NaN or inf, so not below GROWTH, for a singular, zero or overflowing factor)
+    # SVD (sweep_2x2_norms has refused zero and overflowing factors; a singular one gives inf, so not below GROWTH)
     frob2 = sweep_2x2_norms(F)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if frob2 is None or not np.max(np.log(frob2) - log_det) <= math.log(GROWTH):
             return None
-    lam, V = eigen
-    q = V[:, np.argmax(np.abs(lam))].real
-    out = _iteration_2x2(F, log_det, q / np.linalg.norm(q), max_sweeps, tol)
+    lam, V, norm = eigen
+    top = int(np.argmax(np.abs(lam)))
+    q = V[:, top].real
+    out = _iteration_2x2(F, log_det, q / np.linalg.norm(q), max_sweeps, tol, norm / abs(lam[top]))
     return out if out is not None and out.determinant_error <= SCHUR_DETERMINANT_LIMIT else None
 
 
@@ -245,12 +258,24 @@ def _two_by_two(F: np.ndarray, log_det: np.ndarray, eigen, max_sweeps: int, tol:
 RATIO_2X2 = 0.5
 
 
+#: The rounding floor, in units of ``N eps kappa`` with ``kappa = |M|_2 / |lambda_1|`` the formed product's
+#: non-normality, within which the compiled 2 x 2 iteration accepts log-moduli whose change between sweeps has stopped
+#: falling (their change, absolute, and the coupling must both be within it). ``N eps kappa`` is about the
+#: log-moduli's own sensitivity to one ulp in the factors (3.5e-10 at ``kappa = 7.5e3``, N = 194), which no sweep's
+#: rounding beats: there the change levelled off at 1e-10, far above the tolerance, and SLICOT's answer was 5.4e-9
+#: off. On 91 random products of that kind (review), all of which SLICOT took before (a median of 2.9x that
+#: sensitivity, up to 140x), the iteration at this floor takes all 91, within 1.3x of it (a median of 0.16x); a floor
+#: of 0.25 left 45 of them to SLICOT and 1 left 3.
+FLOOR_2X2 = 2.0
+
+
 def sweep_2x2_norms(F: np.ndarray) -> np.ndarray | None:
     """The squared Frobenius norms of 2 x 2 factors where the compiled sweeps (:func:`sweep_2x2`) apply to them.
 
-    Where every ``|Phi_j|_F^2`` lies in ``[1e-280, 1e280]`` the sweeps' squares neither overflow nor lose digits to
-    subnormal numbers (with condition numbers at most :data:`GROWTH`, ``|Phi q|^2 >= |Phi|_F^2 / GROWTH^2``); factors
-    of entries near 1e-158 left 7e-11 in the log-moduli, below the determinant certificate's limit (review).
+    Where every ``|Phi_j|_F^2`` lies in ``[NORMAL_LOW, NORMAL_HIGH]`` the sweeps' squares neither overflow nor lose
+    digits to subnormal numbers (with condition numbers at most :data:`GROWTH`, ``|Phi q|^2 >= |Phi|_F^2 /
+    GROWTH^2``); factors of entries near 1e-158 left 7e-11 in the log-moduli, below the determinant certificate's limit
+    (review).
 
     Parameters
     ----------
@@ -264,26 +289,29 @@ def sweep_2x2_norms(F: np.ndarray) -> np.ndarray | None:
     """
     with np.errstate(over="ignore", under="ignore"):
         frob2 = np.einsum("nij,nij->n", F, F)
-    return frob2 if np.min(frob2) >= 1e-280 and np.max(frob2) <= 1e280 else None
+    return frob2 if np.min(frob2) >= NORMAL_LOW and np.max(frob2) <= NORMAL_HIGH else None
 
 
-def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps: int, tol: float
-                   ) -> ProductSpectrum | None:
+def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps: int, tol: float,
+                   nonnormality: float = 1.0) -> ProductSpectrum | None:
     """The orthogonal iteration over real 2 x 2 factors, ungrouped, one compiled sweep (:func:`sweep_2x2`) per call,
     from ``q`` (the formed product's dominant eigenvector), to converged log-moduli; None (left to the periodic QR
     algorithm with shifts) where their ratio exceeds :data:`RATIO_2X2` (moduli close together, a complex pair), where
-    the change between sweeps stops falling geometrically above the tolerance, or where the sums are not finite.
+    the change between sweeps stops falling geometrically above both the tolerance and the product's rounding floor
+    ``FLOOR_2X2 N eps nonnormality`` (``nonnormality = |M|_2 / |lambda_1|``), or where the sums are not finite.
 
     The error of the log-moduli falls by the ratio ``rho = |lambda_2 / lambda_1|`` per sweep, so after a sweep that
     changed them by ``delta`` about ``delta rho / (1 - rho)`` remains: the iteration stops when that is below ``tol``
     relative to ``max(1, |log|lambda||)`` and the coupling ``Z[1, 0] = q_0^perp . q_N`` is below ``tol`` (at least two
     sweeps: the coupling alone is blind to the start's error times the product's non-normality, 2.5e-11 in the
-    log-moduli after one sweep of a product of norm 1.2e3 |lambda_1|, 1e-12 after two). Ungrouped, each QR step is
-    backward stable relative to its factor: on the mass-spring's 65 segments the log-moduli come out at rounding
-    from the exact ones of the float factors, against 7e-14 over groups of condition number up to 1e4. With ``Z =
-    Q_0^T Q_N = diag(s, s)`` at convergence (both rotations), the multipliers are ``s exp(sum log r_j)`` and ``s
-    (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
+    log-moduli after one sweep of a product of norm 1.2e3 |lambda_1|, 1e-12 after two). Where the change stops
+    falling by about ``rho`` (by less than halfway from ``rho`` to 1) the iteration has reached its rounding: it gives
+    up there unless the change and the coupling are within the product's own floor (:data:`FLOOR_2X2`). Ungrouped, each QR step is backward stable relative to its factor: on
+    the mass-spring's 65 segments the log-moduli come out at rounding from the exact ones of the float factors,
+    against 7e-14 over groups of condition number up to 1e4. With ``Z = Q_0^T Q_N = diag(s, s)`` at convergence (both
+    rotations), the multipliers are ``s exp(sum log r_j)`` and ``s (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
     sweep = sweep_2x2(F.shape[0])
+    floor = FLOOR_2X2 * F.shape[0] * _EPS * nonnormality
     arg = np.concatenate([F.reshape(-1), q])  # the factors, then the start of each sweep
     q0, q1 = float(q[0]), float(q[1])
     logs, change = None, math.inf
@@ -299,9 +327,14 @@ def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps
             return None
         if logs is not None:
             previous, change = change, max(abs(l0 - logs[0]), abs(l1 - logs[1]))
-            if coupling <= tol and change * rho / (1.0 - rho) <= tol * max(1.0, abs(l0), abs(l1)):
+            scale = max(1.0, abs(l0), abs(l1))
+            if coupling <= tol and change * rho / (1.0 - rho) <= tol * scale:
                 break
-            if change > 0.5 * previous:  # not falling by rho <= 0.5 per sweep: stalled above the tolerance
+            if change > 0.5 * (1.0 + rho) * previous:  # not falling by rho <= 0.5 per sweep (halfway between rho
+                # and 1: rounding lifts single ratios above rho = 0.496): stalled above the tolerance, accepted only
+                # at the product's own rounding floor
+                if coupling <= max(tol, floor) and change <= floor:
+                    break
                 return None
         logs = (l0, l1)
     else:
@@ -402,7 +435,7 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
     fast = _two_by_two(F, log_det, eigen, max_sweeps, tol) if method == "auto" else None
     if fast is not None:
         return fast
-    start = None if eigen is None else _dominant_start(*eigen)
+    start = None if eigen is None else _dominant_start(*eigen[:2])
     schur = _periodic_schur(F, log_det) if method == "auto" else None
     if schur is not None and schur.determinant_error <= SCHUR_DETERMINANT_LIMIT:
         return schur
@@ -619,27 +652,29 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
 
 
 def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
-    """``(spectrum, (lam, V))``: the spectrum from the formed product when every eigenvalue is resolvable from it
-    (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative; else
-    None), and its eigenvalues and eigenvectors, the start of the iterations (:func:`_dominant_start`: accurate from
-    ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5); ``(None, None)``
+    """``(spectrum, (lam, V, |M|_2))``: the spectrum from the formed product when every eigenvalue is resolvable from
+    it (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative; else
+    None), and its eigenvalues, eigenvectors and 2-norm: the start of the iterations (:func:`_dominant_start`:
+    accurate from ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5) and the
+    2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`); ``(None, None)``
     where the product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322,
     gave log-moduli 10 off: review) or LAPACK fails on it."""
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         M = ordered_product(F)
         top = np.max(np.abs(M))
-    if not 1e-280 <= top <= 1e280:  # also NaN
+    if not NORMAL_LOW <= top <= NORMAL_HIGH:  # also NaN
         return None, None
     try:
         lam, V = np.linalg.eig(M)
     except np.linalg.LinAlgError:
         return None, None
-    if np.min(np.abs(lam)) > margin * np.linalg.svd(M, compute_uv=False)[0]:  # |M|_2
+    norm = float(np.linalg.svd(M, compute_uv=False)[0])  # |M|_2
+    if np.min(np.abs(lam)) > margin * norm:
         log_mod = np.log(np.abs(lam))
         order = np.argsort(-log_mod, kind="stable")
         return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),
-                               "formed product"), (lam, V)
-    return None, (lam, V)
+                               "formed product"), (lam, V, norm)
+    return None, (lam, V, norm)
 
 
 def _dominant_start(lam: np.ndarray, V: np.ndarray) -> np.ndarray | None:

@@ -523,14 +523,14 @@ def _closed_loop_multipliers(tm: TransitionMatrices, P_nodes: np.ndarray) -> np.
     return multipliers(S[:, :k, :k] + S[:, :k, k:] @ P_nodes[:tm.count]).values
 
 
-def _midpoint_residual(lq: PeriodicLQ, interp, N: int, warp: PeriodWarp) -> float:
-    """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the nodes (``P`` and
-    ``P'`` there by one inverse FFT of the interpolant's coefficients: its ``midpoints()``)."""
-    T, k = lq.period, lq.k
-    mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)
+def _midpoint_residual(lq: PeriodicLQ, interp) -> float:
+    """The max relative residual of eq. (11) [p1Riccati] halfway (in the warped time) between the interpolant's nodes
+    (the times, ``P`` and ``P'`` there by one inverse FFT of its coefficients: its ``midpoints()``)."""
+    k = lq.k
+    mid, P, dP = interp.midpoints()
     H = evaluate_many(lq.Ham_fn, mid)  # [[A, -Rbar], [-Q, -A^T]]: the three matrices from one mapped call
     A, Rbar, Q = H[:, :k, :k], -H[:, :k, k:], -H[:, k:, :k]
-    return float(np.max(relative_riccati_residual(A, Rbar, Q, *interp.midpoints())))
+    return float(np.max(relative_riccati_residual(A, Rbar, Q, P, dP)))
 
 
 def _interpolant(P_nodes: np.ndarray, T: float, warp: PeriodWarp):
@@ -624,7 +624,7 @@ def solve_periodic_riccati(lq: PeriodicLQ, *, segments: int | None = None, tol: 
             if periodicity < 1e-3 * tol:
                 break
         interp = _interpolant(P_all[:N], T, warp)
-        residual = _midpoint_residual(lq, interp, N, warp)
+        residual = _midpoint_residual(lq, interp)
         resolved = interp.tail_ratio() < 1e-8  # before that the residual may plateau (a sharp P(t) under-resolved)
         if residual <= tol or 2 * N + 1 > max_segments or (resolved and residual > 0.9 * previous):
             break
@@ -699,7 +699,7 @@ def solve_periodic_riccati_backward(lq: PeriodicLQ, *, samples: int = 129, tol: 
     P_nodes = np.stack([vals[-1]] + vals[:-1][::-1])
     P_nodes = 0.5 * (P_nodes + np.swapaxes(P_nodes, 1, 2))
     interp = PeriodicInterpolant.from_samples(P_nodes, T)
-    residual = _midpoint_residual(lq, interp, N, PeriodWarp.identity(T))
+    residual = _midpoint_residual(lq, interp)
     tm = segment_transition_matrices(lq.Ham_fn, T, N, rtol=rtol)
     split = split_multipliers(tm)
     cl = _closed_loop_multipliers(tm, np.concatenate([P_nodes, P_nodes[:1]]))

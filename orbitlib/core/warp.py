@@ -405,19 +405,19 @@ class WarpedInterpolant:
         value, dF = self.series.value_and_derivative(self.warp.s(t))
         return value, dF * np.asarray(self.warp.ds(t), dtype=float).reshape(np.shape(t) + (1,) * len(self.shape))
 
-    def midpoints(self) -> tuple[np.ndarray, np.ndarray]:
-        """``F`` and its time derivative halfway (in ``s``) between the series' nodes, at ``t_j = t(s_j)``, ``s_j =
-        (j + 1/2) T / N`` (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.midpoints`, by one inverse FFT).
+    def midpoints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The times ``t_j = t(s_j)`` halfway (in ``s``) between the series' nodes, ``s_j = (j + 1/2) T / N``, and ``F``
+        and its time derivative there (:meth:`~orbitlib.core.fourier.PeriodicInterpolant.midpoints`, by one inverse
+        FFT).
 
         Returns
         -------
         tuple of numpy.ndarray
-            The values and the derivatives, each of shape ``(N, *shape)``.
+            ``(t_j, F(t_j), dF/dt(t_j))``: shapes ``(N,)``, ``(N, *shape)`` and ``(N, *shape)``.
         """
-        value, dF = self.series.midpoints()
-        count, T = value.shape[0], self.period
-        t = self.warp.t_of(uniform_nodes(T, count) + 0.5 * T / count)
-        return value, dF * np.asarray(self.warp.ds(t), dtype=float).reshape((count,) + (1,) * len(self.shape))
+        s, value, dF = self.series.midpoints()
+        t = self.warp.t_of(s)
+        return t, value, dF * np.asarray(self.warp.ds(t), dtype=float).reshape((s.size,) + (1,) * len(self.shape))
 
     def casadi(self, t, derivative: int = 0):
         """The value (or first time derivative) as a CasADi expression of the scalar ``t``.

@@ -50,8 +50,9 @@ def test_the_midpoints_by_fft_are_the_series_there(T, modes, seed):
     if seed % 2:  # a smooth function (decaying spectrum) instead of white noise
         samples = np.exp(np.sin(2 * np.pi * uniform_nodes(T, N) / T)).reshape((N,) + (1,) * len(shape)) * samples[:1]
     f = PeriodicInterpolant.from_samples(samples, T)
-    value, slope = f.midpoints()
-    ref_value, ref_slope = f.value_and_derivative(uniform_nodes(T, N) + 0.5 * T / N)
+    t_mid, value, slope = f.midpoints()
+    assert np.array_equal(t_mid, uniform_nodes(T, N) + 0.5 * T / N)
+    ref_value, ref_slope = f.value_and_derivative(t_mid)
     assert value.shape == slope.shape == (N,) + shape
     kw = np.arange(1, modes + 1) * 2 * np.pi / T
     moduli = (np.abs(f.cos_coeffs[1:]) + np.abs(f.sin_coeffs)).reshape(modes, -1)

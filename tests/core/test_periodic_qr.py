@@ -372,8 +372,8 @@ def test_two_by_two_products_take_the_ungrouped_compiled_iteration(signs):
 
 def test_the_two_by_two_iteration_leaves_hard_products_to_the_periodic_qr_algorithm(monkeypatch):
     """Factors of condition number above GROWTH (each QR step would carry eps * cond into the small multiplier) do not
-    take the compiled iteration; where its coupling does not halve per sweep (a complex pair, whose Z never
-    decouples) it gives up, and the periodic QR algorithm with shifts answers."""
+    take the compiled iteration; where the moduli's ratio exceeds RATIO_2X2 (a complex pair: equal moduli, whose Z
+    never decouples) it gives up, and the periodic QR algorithm with shifts answers."""
     calls = []
     original = pq._iteration_2x2
     monkeypatch.setattr(pq, "_iteration_2x2", lambda *a: calls.append(a) or original(*a))
@@ -427,6 +427,44 @@ def test_the_two_by_two_iteration_stops_on_converged_log_moduli_not_on_the_coupl
         assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps >= 2
         logs, _ = _exact_2x2(F)
         assert np.allclose(sp.log_modulus, logs, rtol=0, atol=1e-11)
+
+
+def _nonnormal_2x2_factors(seed):
+    """``Q_{j+1} [[a, c u_j], [0, b]] Q_j^T`` over random rotations ``Q_j`` (``Q_N = Q_0``): moduli ``e^top`` and
+    ``e^(top - gap)``, a strongly non-normal product (``c`` up to 90 per factor)."""
+    rng = np.random.default_rng(seed)
+    gap, N, c = float(rng.uniform(0.69, 3)), int(rng.integers(5, 200)), float(rng.choice([10.0, 30.0, 90.0]))
+    top = rng.uniform(-3, 3)
+    Q = [np.linalg.qr(rng.normal(size=(2, 2)))[0] for _ in range(N)]
+    Q.append(Q[0])
+    a, b = np.exp(top / N), np.exp((top - gap) / N)
+    return np.stack([Q[j + 1] @ np.array([[a, c * rng.uniform(0.5, 1)], [0, b]]) @ Q[j].T for j in range(N)])
+
+
+def test_the_two_by_two_iteration_accepts_log_moduli_at_the_products_rounding_floor():
+    """A product of norm 7.5e3 |lambda_1| over 194 factors of condition number up to 8e3 (ratio of the moduli 0.29):
+    the log-moduli's own sensitivity to one ulp of the factors is 3.5e-10, and the change between sweeps levels off
+    near 1e-10, far above the tolerance. The iteration accepts it there (FLOOR_2X2; before, it gave up and SLICOT
+    answered 5.4e-9 off): within 2e-9 of the exact log-moduli of the float factors (measured 1.6e-11, and up to
+    2.1e-10 under 1e-14 perturbations of the factors, all by the iteration, in 7 to 12 sweeps)."""
+    F = _nonnormal_2x2_factors(94)
+    assert F.shape == (194, 2, 2) and np.max(np.linalg.cond(F)) < pq.GROWTH
+    logs, _ = _exact_2x2(F)
+    sp = pq.product_eigenvalues(F)
+    assert sp.method == "orthogonal iteration" and sp.grouped is None and sp.sweeps > 2
+    assert np.max(np.abs(sp.log_modulus - logs)) < 2e-9
+
+
+def test_overflowing_groups_leave_no_warning():
+    """Factors scaled by 1e10 (65 of them: their products overflow, the range test refuses the groups): no overflow
+    warning escapes group_factors, and the log-moduli are the unscaled ones shifted by 65 log(1e10)."""
+    F = _product_with_spectrum(np.random.default_rng(5), [(8.0, 0.0), (-8.0, 0.0)], 65, coupling=2.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        grouped = pq.group_factors(F * 1e10)
+        sp = pq.product_eigenvalues(F * 1e10)
+    assert grouped.shape == F.shape
+    assert np.allclose(sp.log_modulus, pq.product_eigenvalues(F).log_modulus + 65 * np.log(1e10), rtol=0, atol=1e-11)
 
 
 def test_close_moduli_of_two_by_two_factors_go_to_the_shifted_qr_algorithm(monkeypatch):

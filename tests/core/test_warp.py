@@ -75,8 +75,10 @@ def test_a_warped_series_resolves_a_sharp_function_that_a_uniform_one_does_not()
     assert np.max(np.abs(warped(t, derivative=1) - df)) < 1e-7 * np.abs(df).max()
     assert abs(float(warped.mean()) - 1.0) < 1e-10
     mid = warp.t_of(uniform_nodes(T, N) + 0.5 * T / N)  # halfway in s: the residual check's points
+    t_mid, *values = warped.midpoints()
+    assert np.array_equal(t_mid, mid)
     assert all(np.allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)))
-               for a, b in zip(warped.midpoints(), warped.value_and_derivative(mid)))
+               for a, b in zip(values, warped.value_and_derivative(mid)))
     v, d = warped.value_and_derivative(1.003)
     assert abs(float(v) - _poisson(1.003, 1.0, r)[0]) < 1e-8 * f.max() and abs(float(d) - float(warped(1.003, 1))) < 1e-9
     ts = ca.SX.sym("t")
