@@ -205,7 +205,7 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         The refinement stops when a sweep moves the subspace by less than this angle.
     spectrum : ProductSpectrum or None, optional
         The :func:`multipliers` of the same ``factors`` when already computed (e.g. a :class:`MultiplierSplit`'s); its
-        grouped factors, if any, are the ones the backward iteration runs on.
+        formed product and grouped factors, if any, are the ones the start and the backward iteration use.
 
     Returns
     -------
@@ -218,9 +218,12 @@ def stable_subspace(factors, k: int, *, max_sweeps: int = 400, tol: float = 1e-1
         There are not exactly ``k`` multipliers inside the unit circle.
     """
     F = _factors(factors)
-    with np.errstate(over="ignore", invalid="ignore"):
-        M = ordered_product(F)
     sp = spectrum if spectrum is not None else multipliers(F)
+    if sp.product is not None:  # formed with the multipliers, bit for bit this product
+        M = sp.product
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            M = ordered_product(F)
     if int(np.sum(sp.log_modulus < 0)) != k:
         raise ValueError(f"expected {k} multipliers inside the unit circle, found {int(np.sum(sp.log_modulus < 0))}")
     if (F.shape[1:] == (2, 2) and k == 1 and F.shape[0] > 1 and sp.method != "formed product"

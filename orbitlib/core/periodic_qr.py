@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -80,6 +80,10 @@ class ProductSpectrum:
     grouped : numpy.ndarray or None
         The :func:`group_factors` of the factors where the orthogonal iteration ran on them (None otherwise): the
         backward iteration of :func:`~orbitlib.core.floquet.stable_subspace` runs on the same groups.
+    product : numpy.ndarray or None
+        The formed product ``Phi_{N-1} ... Phi_0`` (:func:`ordered_product`) where :func:`product_eigenvalues` formed
+        it within the normal range of a double (None otherwise): :func:`~orbitlib.core.floquet.stable_subspace`
+        starts from it instead of forming it again.
     """
 
     log_modulus: np.ndarray = field(repr=False)
@@ -89,6 +93,7 @@ class ProductSpectrum:
     determinant_error: float
     method: str = "orthogonal iteration"
     grouped: np.ndarray | None = field(default=None, repr=False, compare=False)
+    product: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def values(self) -> np.ndarray:
@@ -429,7 +434,16 @@ def product_eigenvalues(factors, *, max_sweeps: int = 200, tol: float = 1e-13, r
         angle = np.array([np.pi if np.count_nonzero(F[:, 0, 0] < 0) % 2 else 0.0])
         return ProductSpectrum(log_mod, angle, (0,), 0, _determinant_error(log_mod, log_abs), "formed product")
     log_det = np.linalg.slogdet(F)[1]
-    direct, eigen = _formed_product(F, log_det)
+    direct, eigen, M = _formed_product(F, log_det)
+    out = _product_routes(F, log_det, direct, eigen, method, max_sweeps, tol, ratio_limit, group)
+    return out if M is None else replace(out, product=M)
+
+
+def _product_routes(F: np.ndarray, log_det: np.ndarray, direct, eigen, method: str, max_sweeps: int, tol: float,
+                    ratio_limit: float, group: bool) -> ProductSpectrum:
+    """:func:`product_eigenvalues` for factors of dimension at least 2 once the product is formed (``direct``,
+    ``eigen``: :func:`_formed_product`'s): its spectrum, the compiled 2 x 2 iteration, SLICOT's periodic Schur form or
+    the orthogonal iteration, whichever applies first with its certificate passing (else the best of them)."""
     if direct is not None and direct.determinant_error <= SCHUR_DETERMINANT_LIMIT:  # else lost to rounding: below
         return direct
     fast = _two_by_two(F, log_det, eigen, max_sweeps, tol) if method == "auto" else None
@@ -652,29 +666,29 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
 
 
 def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
-    """``(spectrum, (lam, V, |M|_2))``: the spectrum from the formed product when every eigenvalue is resolvable from
+    """``(spectrum, (lam, V, |M|_2), M)``: the spectrum from the formed product when every eigenvalue is resolvable from
     it (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative; else
     None), and its eigenvalues, eigenvectors and 2-norm: the start of the iterations (:func:`_dominant_start`:
     accurate from ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5) and the
-    2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`); ``(None, None)``
+    2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`), and ``M`` itself; ``(None, None, None)``
     where the product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322,
     gave log-moduli 10 off: review) or LAPACK fails on it."""
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         M = ordered_product(F)
         top = np.max(np.abs(M))
     if not NORMAL_LOW <= top <= NORMAL_HIGH:  # also NaN
-        return None, None
+        return None, None, None
     try:
         lam, V = np.linalg.eig(M)
     except np.linalg.LinAlgError:
-        return None, None
+        return None, None, None
     norm = float(np.linalg.svd(M, compute_uv=False)[0])  # |M|_2
     if np.min(np.abs(lam)) > margin * norm:
         log_mod = np.log(np.abs(lam))
         order = np.argsort(-log_mod, kind="stable")
         return ProductSpectrum(log_mod[order], np.angle(lam)[order], (0,), 0, _determinant_error(log_mod, log_det),
-                               "formed product"), (lam, V, norm)
-    return None, (lam, V, norm)
+                               "formed product"), (lam, V, norm), M
+    return None, (lam, V, norm), M
 
 
 def _dominant_start(lam: np.ndarray, V: np.ndarray) -> np.ndarray | None:

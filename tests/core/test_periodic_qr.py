@@ -243,6 +243,38 @@ def test_the_iteration_keeps_its_groups_for_the_stable_subspace():
     assert np.linalg.norm(M @ with_groups - with_groups * np.exp(-8.0)) < 1e-12 * np.linalg.norm(M)
 
 
+@pytest.mark.parametrize("spectrum, scale, route", [
+    ([(3.0, 0.0), (-3.0, 0.0)], 1.0, "formed product"),
+    ([(8.0, 0.0), (-8.0, 0.0)], 1.0, "orthogonal iteration"),  # the compiled 2 x 2 iteration
+    ([(8.0, 0.0), (0.0, 0.0), (-8.0, 0.0)], 1.0, "periodic Schur"),
+    ([(8.0, 0.0), (-8.0, 0.0)], 1e10, None)])
+def test_the_spectrum_keeps_the_formed_product_for_the_stable_subspace(monkeypatch, spectrum, scale, route):
+    """The formed product ``M`` that product_eigenvalues takes comes with its spectrum on every route (the formed
+    product's, the 2 x 2 iteration's, SLICOT's), bit for bit ordered_product(F), and None where it leaves the range
+    of a double (65 factors scaled by 1e10: M of 1e650); stable_subspace starts from it instead of forming it again,
+    and its basis is bit for bit the one it computes without it."""
+    from orbitlib.core import floquet
+
+    F = _product_with_spectrum(np.random.default_rng(len(spectrum)), spectrum, 65, coupling=2.0) * scale
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the scaled product overflows
+        sp = pq.product_eigenvalues(F)
+        M = pq.ordered_product(F)
+    if route is None:
+        assert sp.product is None and not np.all(np.isfinite(M))
+        return
+    assert sp.method == route and sp.product is not None and np.array_equal(sp.product, M)
+    k = int(np.sum(sp.log_modulus < 0))
+    calls = []
+    original = floquet.ordered_product
+    monkeypatch.setattr(floquet, "ordered_product", lambda *a: calls.append(a) or original(*a))
+    reused = floquet.stable_subspace(F, k, spectrum=sp)
+    assert calls == []
+    assert np.array_equal(reused, floquet.stable_subspace(F, k, spectrum=pq.ProductSpectrum(
+        sp.log_modulus, sp.angle, sp.blocks, sp.sweeps, sp.determinant_error, sp.method, sp.grouped)))
+    assert len(calls) == 1
+
+
 def test_groups_beyond_the_range_of_a_double_are_not_formed():
     """Three multipliers e^800, e^799, e^798 over 65 well-conditioned factors: every partial product is well
     conditioned, but the product of all overflows; group_factors then returns the factors as they are, and both
