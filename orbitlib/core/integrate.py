@@ -661,12 +661,11 @@ def _segment_sizes(probe: np.ndarray, h: np.ndarray, floor: np.ndarray, norms, s
     midpoint (``probe``: the nodes, then the midpoints), the rate at which it varies there, and ``floor`` (the
     profile's rates). ``norms`` may be an upper bound of the 2-norms within the factor ``slack``: the result is then
     an upper bound of the 2-norms' sizes."""
-    segments, count = h.size, probe.shape[0]
-    # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
-    # (its norms and the probe's by one call)
-    both = norms(np.concatenate([probe, probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1]]))
-    n, second = both[:count], both[count:]
+    segments = h.size
+    n = norms(probe)
     size = np.maximum(np.maximum(n[:-1 - segments], n[1:segments + 1]), n[segments + 1:])
+    # the rate at which M varies over a segment, from its second difference: |M''| ~ 4 |M_a - 2 M_mid + M_b| / h^2
+    second = norms(probe[:segments] - 2 * probe[segments + 1:] + probe[1:segments + 1])
     denominator = h ** 2 * np.maximum(size / slack, np.finfo(float).tiny)  # 0 on a segment shorter than 1e-146
     with np.errstate(divide="ignore", over="ignore"):  # a rate past a double: inf, and too many steps
         variation = np.divide(4 * second, denominator, out=np.zeros_like(second), where=second > 0)  # none: no rate

@@ -647,7 +647,7 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        The product, ``(d, d)``.
+        The product, ``(d, d)``: a new array (for one factor, a copy of it, not a view of ``factors``).
 
     Raises
     ------
@@ -658,17 +658,18 @@ def ordered_product(factors: np.ndarray) -> np.ndarray:
     X = X.astype(np.result_type(X.dtype, float), copy=False)
     if X.ndim != 3 or X.shape[0] == 0 or X.shape[1] != X.shape[2]:
         raise ValueError(f"ordered_product needs a nonempty (N, d, d) stack of square matrices, got shape {X.shape}")
+    single = X.shape[0] == 1  # X[0] would be a view of the caller's array (ProductSpectrum.product keeps it)
     while X.shape[0] > 1:
         half = X.shape[0] // 2
         pairs = X[1:2 * half:2] @ X[0:2 * half:2]  # each later factor times the one before it
         X = np.concatenate([pairs, X[2 * half:]]) if X.shape[0] % 2 else pairs
-    return X[0]
+    return X[0].copy() if single else X[0]
 
 
 def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
-    """``(spectrum, (lam, V, |M|_2), M)``: the spectrum from the formed product when every eigenvalue is resolvable from
-    it (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative; else
-    None), and its eigenvalues, eigenvectors and 2-norm: the start of the iterations (:func:`_dominant_start`:
+    """``(spectrum, (lam, V, |M|_2), M)``: the spectrum from the formed product when every eigenvalue is resolvable
+    from it (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative;
+    else None), and its eigenvalues, eigenvectors and 2-norm: the start of the iterations (:func:`_dominant_start`:
     accurate from ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5) and the
     2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`), and ``M`` itself; ``(None, None, None)``
     where the product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322,

@@ -264,6 +264,7 @@ def test_the_spectrum_keeps_the_formed_product_for_the_stable_subspace(monkeypat
         assert sp.product is None and not np.all(np.isfinite(M))
         return
     assert sp.method == route and sp.product is not None and np.array_equal(sp.product, M)
+    assert not np.shares_memory(pq.product_eigenvalues(F[:1]).product, F)  # one factor: a copy, not a view (review)
     k = int(np.sum(sp.log_modulus < 0))
     calls = []
     original = floquet.ordered_product
