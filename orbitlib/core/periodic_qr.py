@@ -311,10 +311,11 @@ def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps
     sweeps: the coupling alone is blind to the start's error times the product's non-normality, 2.5e-11 in the
     log-moduli after one sweep of a product of norm 1.2e3 |lambda_1|, 1e-12 after two). Where the change stops
     falling by about ``rho`` (by less than halfway from ``rho`` to 1) the iteration has reached its rounding: it gives
-    up there unless the change and the coupling are within the product's own floor (:data:`FLOOR_2X2`). Ungrouped, each QR step is backward stable relative to its factor: on
-    the mass-spring's 65 segments the log-moduli come out at rounding from the exact ones of the float factors,
-    against 7e-14 over groups of condition number up to 1e4. With ``Z = Q_0^T Q_N = diag(s, s)`` at convergence (both
-    rotations), the multipliers are ``s exp(sum log r_j)`` and ``s (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
+    up there unless the change and the coupling are within the product's own floor (:data:`FLOOR_2X2`). Ungrouped,
+    each QR step is backward stable relative to its factor: on the mass-spring's 65 segments the log-moduli come out
+    at rounding from the exact ones of the float factors, against 7e-14 over groups of condition number up to 1e4.
+    With ``Z = Q_0^T Q_N = diag(s, s)`` at convergence (both rotations), the multipliers are ``s exp(sum log r_j)``
+    and ``s (-1)^negatives exp(sum log |R_j[1, 1]|)``."""
     sweep = sweep_2x2(F.shape[0])
     floor = FLOOR_2X2 * F.shape[0] * _EPS * nonnormality
     arg = np.concatenate([F.reshape(-1), q])  # the factors, then the start of each sweep
@@ -335,9 +336,9 @@ def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps
             scale = max(1.0, abs(l0), abs(l1))
             if coupling <= tol and change * rho / (1.0 - rho) <= tol * scale:
                 break
-            if change > 0.5 * (1.0 + rho) * previous:  # not falling by rho <= 0.5 per sweep (halfway between rho
-                # and 1: rounding lifts single ratios above rho = 0.496): stalled above the tolerance, accepted only
-                # at the product's own rounding floor
+            if change > 0.5 * (1.0 + rho) * previous:  # not falling by about rho per sweep (the test is halfway
+                # from rho to 1: rounding lifted single ratios of a fall by rho = 0.496 above 0.5): stalled above the
+                # tolerance, accepted only at the product's own rounding floor
                 if coupling <= max(tol, floor) and change <= floor:
                     break
                 return None
