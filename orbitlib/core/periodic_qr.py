@@ -111,6 +111,12 @@ class ProductSpectrum:
 #: the products and sweeps here are taken in: within it they neither overflow nor lose digits to subnormal numbers.
 NORMAL_LOW, NORMAL_HIGH = 1e-280, 1e280
 
+
+def _in_normal_range(values) -> bool:
+    """Every one of ``values`` within ``[NORMAL_LOW, NORMAL_HIGH]`` (False for a NaN)."""
+    return bool(np.all((values >= NORMAL_LOW) & (values <= NORMAL_HIGH)))
+
+
 _EPS = float(np.finfo(float).eps)
 
 #: The largest condition number of a factor, grouped (:func:`group_factors`) or not, that the orthogonal iteration
@@ -160,7 +166,7 @@ def group_factors(factors: np.ndarray, growth: float = GROWTH) -> np.ndarray:
     # are then (the iteration is as accurate over them, only slower)
     with np.errstate(invalid="ignore"):
         top = np.max(np.abs(grouped), axis=(1, 2))
-    return grouped if np.all((top >= NORMAL_LOW) & (top <= NORMAL_HIGH)) else np.asarray(factors)
+    return grouped if _in_normal_range(top) else np.asarray(factors)
 
 
 def _cond_finite(A: np.ndarray) -> float:
@@ -294,7 +300,7 @@ def sweep_2x2_norms(F: np.ndarray) -> np.ndarray | None:
     """
     with np.errstate(over="ignore", under="ignore"):
         frob2 = np.einsum("nij,nij->n", F, F)
-    return frob2 if np.min(frob2) >= NORMAL_LOW and np.max(frob2) <= NORMAL_HIGH else None
+    return frob2 if _in_normal_range(frob2) else None
 
 
 def _iteration_2x2(F: np.ndarray, log_det: np.ndarray, q: np.ndarray, max_sweeps: int, tol: float,
@@ -672,13 +678,13 @@ def _formed_product(F: np.ndarray, log_det: np.ndarray, margin: float = 1e-4):
     from it (``|lambda_min| > margin |M|``, so the absolute error ``eps |M|`` is at most ``eps / margin`` relative;
     else None), and its eigenvalues, eigenvectors and 2-norm: the start of the iterations (:func:`_dominant_start`:
     accurate from ``M`` for its resolvable eigenvalues, on the mass-spring's 65 segments 1 sweep instead of 5) and the
-    2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`), and ``M`` itself; ``(None, None, None)``
-    where the product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322,
-    gave log-moduli 10 off: review) or LAPACK fails on it."""
+    2 x 2 iteration's rounding floor (:data:`FLOOR_2X2`), and ``M`` itself; ``(None, None, None)`` where the
+    product's entries leave the normal range of a double (a subnormal product of ordinary factors, 7e-322, gave
+    log-moduli 10 off: review) or LAPACK fails on it."""
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         M = ordered_product(F)
         top = np.max(np.abs(M))
-    if not NORMAL_LOW <= top <= NORMAL_HIGH:  # also NaN
+    if not _in_normal_range(top):
         return None, None, None
     try:
         lam, V = np.linalg.eig(M)
