@@ -73,6 +73,7 @@ sphinx:
       - [py:class, "ca\\..*"]
       - [py:class, "casadi\\..*"]
       - [py:class, "pandas\\..*"]
+      - [py:class, "scipy\\..*"]
       - [py:class, "matplotlib\\..*"]
       - [py:class, "Path"]
       - [py:class, "Callable"]

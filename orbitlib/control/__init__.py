@@ -3,6 +3,7 @@
 * :mod:`~orbitlib.control.plant`: the dynamics a controller acts on, in its own coordinates, with the cost
 * :mod:`~orbitlib.control.simulate`: closed loops of the linear PRE feedback or any state feedback, with their cost
 * :mod:`~orbitlib.control.collocation`: the finite-horizon optimal control problem by direct collocation (IPOPT)
+* :mod:`~orbitlib.control.pointwise`: the exact derivatives of the trapezoidal and Hermite-Simpson NLPs, point by point
 * :mod:`~orbitlib.control.shooting`: the cost-to-go by multiple shooting on the Hamiltonian system
   (eq. (7) [hamiltoniansys]), the stable-manifold route to the optimum
 * :mod:`~orbitlib.control.certificate`: the infinite-horizon optimum from a finite-horizon one, with a certified bound

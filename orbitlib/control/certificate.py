@@ -33,12 +33,13 @@ class HorizonCertificate:
     solved by multiple shooting on the Hamiltonian system (``segments_per_second`` segments per second, CVODES at
     ``rtol``: no discretisation error to speak of), started from the previous solution continued by the linear
     closed loop; at the first horizon that guess is first polished by Hermite-Simpson collocation with
-    ``collocation_per_second`` knots per second. It stops at the first ``T`` whose certified bound
+    ``collocation_per_second`` knots per second (a guess for Newton only: with 10 instead of 25, Table 2's certified
+    values move by 6e-11 relative, within the shooting's tolerance, and the certificate takes 0.75 of the time). It stops at the first ``T`` whose certified bound
     (:func:`certified_optimum`) is below ``rel_tol``.
     """
 
     horizons: tuple = (40.0, 80.0, 160.0)
-    collocation_per_second: int = 25
+    collocation_per_second: int = 10
     segments_per_second: float = 1.0
     rel_tol: float = 1e-6
     rtol: float = 1e-11
@@ -73,7 +74,10 @@ class CertifiedOptimum:
 
 
 def _linear_tail(plant, ric, x_end) -> float:
-    return converged_linear_cost(plant, ric, plant.state_from_x(x_end), horizon=20.0, rel_tol=1e-12).cost
+    """``V_cl(x_end)``: the converged cost of the linear closed loop (201 output times per horizon: the cost is
+    CVODES' quadrature, not a sum over them; with 2001 the same to 5e-11 relative, in twice the time)."""
+    return converged_linear_cost(plant, ric, plant.state_from_x(x_end), horizon=20.0, rel_tol=1e-12,
+                                 samples=201).cost
 
 
 def _continued(plant, ric, t, x, u, T_new):

@@ -10,9 +10,11 @@ on a :class:`~orbitlib.control.plant.Plant` with one of four schemes: ``trapezoi
 ``hermite-simpson`` (separated form, controls at knots and midpoints), ``legendre`` (Gauss-Legendre collocation
 of degree 3, piecewise-constant controls) and ``piecewise-constant`` (multiple shooting with RK4, piecewise-
 constant controls). The NLP is built once per configuration; each solve only changes the initial state and
-guess. The optional terminal cost uses the stabilizing PRE solution (an approximation of the infinite-horizon
-cost-to-go). :func:`multistart` solves from several initial guesses and reports whether they reached
-different local optima.
+guess. The trapezoidal and Hermite-Simpson NLPs get their exact derivatives point by point
+(:mod:`orbitlib.control.pointwise`: built in 0.04-0.08 s at 1000 knots, against 0.3-1.3 s for CasADi's
+differentiation of the whole expanded NLP); the other two schemes are differentiated by CasADi. The optional
+terminal cost uses the stabilizing PRE solution (an approximation of the infinite-horizon cost-to-go).
+:func:`multistart` solves from several initial guesses and reports whether they reached different local optima.
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sparse
 
 from ..errors import InvalidSettingsError, IpoptError
 from ..tools.interrupt import interruptible
 from .plant import Plant
+from .pointwise import PointwiseNLP, pointwise_derivatives
 from .simulate import simulate_feedback
 
 __all__ = ["SCHEMES", "GUESS_LABELS", "OCPSolution", "MultiStartResult", "DirectCollocation", "multistart",
@@ -218,22 +222,81 @@ _TRANSCRIPTIONS = {"trapezoidal": _transcribe_trapezoidal, "hermite-simpson": _t
                    "legendre": _transcribe_legendre, "piecewise-constant": _transcribe_piecewise_constant}
 
 
+def _terminal_function(plant: Plant, terminal) -> ca.Function | None:
+    """``s -> 1/2 xa^T P(x0) xa``, the terminal cost at a plant state (None without a PRE solution)."""
+    if terminal is None:
+        return None
+    sT = ca.SX.sym("sT", plant.n)
+    xs = plant.to_x_fn(sT)
+    return ca.Function("terminal", [sT], [0.5 * ca.mtimes([xs[1:].T, terminal.interpolant.casadi(xs[0]), xs[1:]])])
+
+
 def _terminal_cost(plant: Plant, terminal, X: ca.MX):
     """The terminal cost ``1/2 xa^T P(x0) xa`` at the last knot of ``X`` (0 without a PRE solution)."""
-    if terminal is None:
-        return 0
-    n = plant.n
-    sT = ca.SX.sym("sT", n)
-    xs = plant.to_x_fn(sT)
-    tc = ca.Function("terminal", [sT], [0.5 * ca.mtimes([xs[1:].T, terminal.interpolant.casadi(xs[0]), xs[1:]])])
-    return tc(X[:, -1])
+    tc = _terminal_function(plant, terminal)
+    return 0 if tc is None else tc(X[:, -1])
+
+
+def _knot_blocks(n: int, m: int, N: int, midpoints: bool) -> dict:
+    """Where the blocks ``X``, ``U`` (and ``Xm``, ``Um``) of the pointwise schemes lie in ``w``: index arrays of their
+    shapes, each block column-major after the previous one."""
+    shapes = {"X": (n, N + 1), "U": (m, N + 1)}
+    if midpoints:
+        shapes.update(Xm=(n, N), Um=(m, N))
+    out, start = {}, 0
+    for key, (r, c) in shapes.items():
+        out[key] = start + np.arange(r * c).reshape((r, c), order="F")
+        start += r * c
+    return out
+
+
+def _pointwise_trapezoidal(n: int, m: int, N: int, h: float) -> tuple[PointwiseNLP, dict]:
+    """The trapezoidal rule as a :class:`~orbitlib.control.pointwise.PointwiseNLP`: the knots are the points,
+    ``g_k = X_{k+1} - X_k - h/2 (F_k + F_{k+1})`` and the weights ``h/2 (1, 2, ..., 2, 1)``."""
+    idx = _knot_blocks(n, m, N, False)
+    nw = (n + m) * (N + 1)
+    I, E0, E1 = sparse.identity(n), sparse.eye(N, N + 1, 0), sparse.eye(N, N + 1, 1)
+    A = sparse.hstack([sparse.kron(E1 - E0, I), sparse.csc_matrix((n * N, nw - n * (N + 1)))])
+    B = sparse.kron(-0.5 * h * (E0 + E1), I)
+    a = 0.5 * h * (np.r_[np.ones(N), 0.0] + np.r_[0.0, np.ones(N)])
+    return PointwiseNLP(np.vstack([idx["X"], idx["U"]]), A.tocsc(), B.tocsc(), a, idx["X"][:, -1]), idx
+
+
+def _pointwise_hermite_simpson(n: int, m: int, N: int, h: float) -> tuple[PointwiseNLP, dict]:
+    """Separated Hermite-Simpson as a :class:`~orbitlib.control.pointwise.PointwiseNLP`: the knots, then the
+    midpoints, are the points; per interval ``g1 = Xm - (X_k + X_{k+1})/2 - h/8 (F_k - F_{k+1})`` and
+    ``g2 = X_{k+1} - X_k - h/6 (F_k + 4 Fm_k + F_{k+1})``; Simpson's weights."""
+    idx = _knot_blocks(n, m, N, True)
+    I, E0, E1, EN = sparse.identity(n), sparse.eye(N, N + 1, 0), sparse.eye(N, N + 1, 1), sparse.identity(N)
+    zU, zUm = sparse.csc_matrix((n * N, m * (N + 1))), sparse.csc_matrix((n * N, m * N))
+    zXm = sparse.csc_matrix((n * N, n * N))
+    A1 = sparse.hstack([sparse.kron(-0.5 * (E0 + E1), I), zU, sparse.kron(EN, I), zUm])
+    A2 = sparse.hstack([sparse.kron(E1 - E0, I), zU, zXm, zUm])
+    B1 = sparse.hstack([sparse.kron((h / 8) * (E1 - E0), I), zXm])
+    B2 = sparse.hstack([sparse.kron(-(h / 6) * (E0 + E1), I), sparse.kron(-(4 * h / 6) * EN, I)])
+    # rows interval by interval, g1 then g2 (the order of vec(vertcat(g1, g2)))
+    k, part, i = np.meshgrid(np.arange(N), np.arange(2), np.arange(n), indexing="ij")
+    order = (part * n * N + k * n + i).ravel()
+    A = sparse.vstack([A1, A2]).tocsr()[order]
+    B = sparse.vstack([B1, B2]).tocsr()[order]
+    a = np.r_[(h / 6) * (np.r_[np.ones(N), 0.0] + np.r_[0.0, np.ones(N)]), (4 * h / 6) * np.ones(N)]
+    index = np.hstack([np.vstack([idx["X"], idx["U"]]), np.vstack([idx["Xm"], idx["Um"]])])
+    return PointwiseNLP(index, A.tocsc(), B.tocsc(), a, idx["X"][:, -1]), idx
+
+
+#: The schemes whose derivatives are assembled point by point (:mod:`orbitlib.control.pointwise`).
+_POINTWISE = {"trapezoidal": _pointwise_trapezoidal, "hermite-simpson": _pointwise_hermite_simpson}
 
 
 def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceGuard | None" = None) -> dict:
-    """The options of ``nlpsol`` and IPOPT for the transcribed NLP (with ``guard`` as its iteration callback)."""
+    """The options of ``nlpsol`` and IPOPT for the transcribed NLP (with ``guard`` as its iteration callback).
+
+    ``min_refinement_steps = 0``: IPOPT refines a step only where its residual asks for it (the default forces one
+    refinement per solve); the tables' 140 screens and 40 polishes reach the same starts, failures and optima to
+    1e-12 in 0.93 of the time."""
     out = {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
-                     "mu_strategy": "adaptive"}}
+                     "mu_strategy": "adaptive", "min_refinement_steps": 0}}
     if guard is not None:
         out["iteration_callback"] = guard
     return out
@@ -254,6 +317,7 @@ class _DivergenceGuard(ca.Callback):
 
     #: The reference multiplier is at least this (restoration's own multipliers are ~1e3; see the class docstring).
     FLOOR = 1.0
+    _LAM_G = ca.nlpsol_out().index("lam_g")
 
     def __init__(self, nx: int, ng: int, npar: int, factor: float):
         ca.Callback.__init__(self)
@@ -284,8 +348,9 @@ class _DivergenceGuard(ca.Callback):
 
     def eval(self, arg):
         self.calls += 1
-        lam = float(np.max(np.abs(np.asarray(arg[ca.nlpsol_out().index("lam_g")])), initial=0.0))
-        if not np.isfinite(lam):
+        lam_g = arg[self._LAM_G]  # reduced in CasADi: a conversion to numpy costs 0.3 ms per iteration
+        lam = float(ca.norm_inf(lam_g)) if lam_g.numel() else 0.0
+        if not (np.isfinite(lam) and np.isfinite(float(ca.sum1(lam_g * 0)))):  # norm_inf skips NaN
             self.growth = np.inf
             return [1]
         if self.calls < 2 or lam == 0.0:  # the starting point; restoration's reset multipliers
@@ -377,28 +442,38 @@ class DirectCollocation:
         s, u = ca.SX.sym("s", n), ca.SX.sym("u", m)
         f = ca.Function("f", [s, u], [plant.rhs_fn(s, u)])
         L = ca.Function("L", [s, u], [plant.stage_cost_expr(s, u)])
-        transcription = _TRANSCRIPTIONS[scheme](f, L, n, m, N, self.h, rk4_substeps)
-        blocks, g, J = transcription.blocks, transcription.g, transcription.J
-        if transcription.tau is not None:
-            self._tau = transcription.tau
-        term = _terminal_cost(plant, terminal, blocks["X"])
-        self._blocks = blocks
-        self._order = list(blocks)
-        w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
-        self._J_fn = ca.Function("J", [w], [J, term])
         # the terminal cost's weight is a parameter (1, or 0 in :meth:`without_terminal_cost`): one NLP for both
-        weight = ca.MX.sym("terminal_weight")
         self.terminal_weight = 0.0 if terminal is None else 1.0
-        nlp = {"x": w, "p": weight, "f": J + weight * term, "g": ca.vec(g)}
-        # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the mapped
-        # functions are kept as calls, which keeps the NLP small. RK4 shooting is not expanded either: its nested
-        # steps make the expanded exact Hessian slow to build (E6, mass-spring: 1.5 s, against 0.2 s unexpanded, for
-        # solves of 0.02 s against 0.04 s)
-        expand = f.n_instructions() + L.n_instructions() < 500 and scheme != "piecewise-constant"
-        self._guard = None if divergence is None else _DivergenceGuard(w.numel(), g.numel(), 1, divergence)
-        self.solver = ca.nlpsol("ocp", "ipopt", nlp, _ipopt_options(expand, tol, max_iter, self._guard))
-        self._ng = int(np.prod(g.shape))
-        self._sizes = {k: blocks[k].shape for k in self._order}
+        if scheme in _POINTWISE:  # the derivatives assembled from per-point functions (no expansion of the NLP)
+            structure, index = _POINTWISE[scheme](n, m, N, self.h)
+            w, _, nlp, derivatives = pointwise_derivatives(structure, f, L, _terminal_function(plant, terminal))
+            self._J_fn = derivatives.pop("J")
+            self._order = list(index)
+            self._sizes = {k: v.shape for k, v in index.items()}
+            ng = structure.A.shape[0]
+            options = derivatives
+            expand = False
+        else:
+            transcription = _TRANSCRIPTIONS[scheme](f, L, n, m, N, self.h, rk4_substeps)
+            blocks, g, J = transcription.blocks, transcription.g, transcription.J
+            if transcription.tau is not None:
+                self._tau = transcription.tau
+            term = _terminal_cost(plant, terminal, blocks["X"])
+            self._order = list(blocks)
+            self._sizes = {k: blocks[k].shape for k in self._order}
+            w = ca.vertcat(*[ca.vec(blocks[k]) for k in self._order])
+            self._J_fn = ca.Function("J", [w], [J, term])
+            weight = ca.MX.sym("terminal_weight")
+            nlp = {"x": w, "p": weight, "f": J + weight * term, "g": ca.vec(g)}
+            ng, options = g.numel(), {}
+            # expanding to SX is fastest for small models; for big ones (a Hale frame with many harmonics) the
+            # mapped functions are kept as calls, which keeps the NLP small. RK4 shooting is not expanded either:
+            # its nested steps make the expanded exact Hessian slow to build (E6, mass-spring: 1.5 s, against 0.2 s
+            # unexpanded, for solves of 0.02 s against 0.04 s)
+            expand = f.n_instructions() + L.n_instructions() < 500 and scheme != "piecewise-constant"
+        self._guard = None if divergence is None else _DivergenceGuard(w.numel(), ng, 1, divergence)
+        self.solver = ca.nlpsol("ocp", "ipopt", nlp, {**_ipopt_options(expand, tol, max_iter, self._guard), **options})
+        self._ng = int(ng)
         self._lbx, self._ubx = _variable_bounds(plant, self._order, self._sizes)
 
     def without_terminal_cost(self) -> "DirectCollocation":

@@ -19,6 +19,7 @@ from functools import partial
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sparse
 
 from ..errors import IntegrationError, InvalidSettingsError, ShootingError
 from ..core.hamiltonian import HamiltonianSystem
@@ -269,8 +270,9 @@ def _unpack_nodes(w: np.ndarray, x_init: np.ndarray, n: int, K: int) -> np.ndarr
 
 
 def _shooting_residual(w: np.ndarray, *, seg: ca.Function, term_fn: ca.Function, x_init: np.ndarray,
-                       n: int, K: int) -> tuple[np.ndarray, np.ndarray]:
-    """Residual and Jacobian of the shooting equations: continuity at the nodes, ``p(T) = dV_lin/dx (x(T))``."""
+                       n: int, K: int) -> tuple[np.ndarray, sparse.csc_matrix]:
+    """Residual and (sparse, block-bidiagonal) Jacobian of the shooting equations: continuity at the nodes,
+    ``p(T) = dV_lin/dx (x(T))``."""
     Qn = _unpack_nodes(w, x_init, n, K)
     d = 2 * n
     m = d * K + n
@@ -278,21 +280,21 @@ def _shooting_residual(w: np.ndarray, *, seg: ca.Function, term_fn: ca.Function,
     dq = jac.reshape(d, K, d).transpose(1, 0, 2)
     r = np.empty(m)
     r[:d * K] = (ends.T - Qn[1:]).reshape(-1)
-    Jac = np.zeros((m, w.size))
-    for k in range(K):
-        rows = slice(d * k, d * (k + 1))
-        if k == 0:
-            Jac[rows, :n] = dq[0][:, n:]
-        else:
-            c0 = n + d * (k - 1)
-            Jac[rows, c0:c0 + d] = dq[k]
-        c1 = n + d * k
-        Jac[rows, c1:c1 + d] -= np.eye(d)
     _, gV, HV = term_fn(Qn[K, :n])
     r[-n:] = Qn[K, n:] - np.array(gV, dtype=float).reshape(-1)
+    # unknowns (p_0, q_1..q_K): segment k's end depends on q_k (on p_0 alone for k = 0) and is compared with q_{k+1}
+    i, j = np.arange(d)[:, None], np.arange(d)[None, :]
+    k = np.arange(1, K)[:, None, None]
     cK = n + d * (K - 1)
-    Jac[-n:, cK:cK + n] = -np.array(HV, dtype=float)
-    Jac[-n:, cK + n:cK + 2 * n] = np.eye(n)
+    rows = [np.broadcast_to(i, (d, n)), d * k + i, np.arange(d * K), m - n + np.arange(n)[:, None],
+            m - n + np.arange(n)]
+    cols = [np.broadcast_to(j[:, :n], (d, n)), n + d * (k - 1) + j, n + np.arange(d * K), cK + j[:, :n],
+            cK + n + np.arange(n)]
+    vals = [dq[0][:, n:], dq[1:], -np.ones(d * K), -np.array(HV, dtype=float), np.ones(n)]
+    Jac = sparse.csc_matrix((np.concatenate([np.ravel(v) for v in vals]),
+                             (np.concatenate([np.ravel(np.broadcast_to(a, np.shape(v))) for a, v in zip(rows, vals)]),
+                              np.concatenate([np.ravel(np.broadcast_to(b, np.shape(v))) for b, v in zip(cols, vals)]))),
+                            shape=(m, w.size))
     return r, Jac
 
 

@@ -3,7 +3,8 @@
 The periodic orbit (multiple shooting on ``z' = f(z)``), the invariant circles ``Gamma(e)`` of the continuation
 (Proposition 2) and the Hamiltonian boundary value problem of the stable-manifold shooting all solve
 ``r(w) = 0`` with Jacobians from CVODES sensitivities. :func:`damped_newton` is the one iteration they share:
-least-squares steps (the systems may be over-determined or rank deficient), backtracking on the residual norm,
+least-squares steps (the systems may be over-determined or rank deficient; a sparse square Jacobian, as the
+multiple-shooting ones are, is solved by sparse LU), backtracking on the residual norm,
 trial points where the integration fails count as "no decrease", and a bounded number of steps. Ctrl-C ends it
 at once, also when it arrives inside a CasADi call (:func:`orbitlib.tools.interrupt.interruptible`).
 """
@@ -15,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import scipy.sparse as sparse
+from scipy.sparse.linalg import splu
 
 from ..errors import IntegrationError
 from ..tools.interrupt import interruptible
@@ -32,8 +35,8 @@ class NewtonResult:
         The last accepted iterate.
     residual : numpy.ndarray
         ``r(x)``.
-    jacobian : numpy.ndarray
-        ``dr/dx`` at ``x``.
+    jacobian : numpy.ndarray or scipy.sparse.csc_matrix
+        ``dr/dx`` at ``x``, as the residual function returned it.
     extra : object
         Whatever the residual function returned beyond ``(r, J)`` at ``x`` (``None`` if nothing).
     iterations : int
@@ -63,8 +66,28 @@ class NewtonResult:
 def _evaluate(fun: Callable, x: np.ndarray):
     with interruptible():
         out = fun(x)
-    r, J = np.asarray(out[0], dtype=float), np.asarray(out[1], dtype=float)
-    return r, J, (out[2] if len(out) > 2 else None)
+    J = sparse.csc_matrix(out[1], dtype=float) if sparse.issparse(out[1]) else np.asarray(out[1], dtype=float)
+    return np.asarray(out[0], dtype=float), J, (out[2] if len(out) > 2 else None)
+
+
+def _finite(J) -> bool:
+    return bool(np.all(np.isfinite(J.data if sparse.issparse(J) else J)))
+
+
+def _newton_step(J, r: np.ndarray) -> np.ndarray:
+    """The least-squares solution of ``J dx = -r``: by sparse LU for a square sparse ``J`` (the block-bidiagonal
+    multiple-shooting Jacobians: about 1 ms against 10-60 ms for the dense least squares at 250-1000 unknowns),
+    by LAPACK's least squares otherwise and where the LU finds ``J`` singular."""
+    if sparse.issparse(J):
+        if J.shape[0] == J.shape[1]:
+            try:
+                step = splu(J).solve(-r)
+                if np.all(np.isfinite(step)):
+                    return step
+            except RuntimeError:  # exactly singular: the minimum-norm step instead
+                pass
+        J = J.toarray()
+    return np.linalg.lstsq(J, -r, rcond=None)[0]
 
 
 def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callable = np.linalg.norm,
@@ -77,7 +100,7 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
     Parameters
     ----------
     fun : callable
-        ``x -> (r, J)`` or ``(r, J, extra)``.
+        ``x -> (r, J)`` or ``(r, J, extra)``; ``J`` dense or a ``scipy.sparse`` matrix.
     x0 : array_like
         Start.
     tol : float
@@ -115,7 +138,7 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
     it = 0
     reason = "converged"
     while not done(x, r):
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):  # only the start can be: trials are checked
+        if not (np.all(np.isfinite(r)) and _finite(J)):  # only the start can be: trials are checked
             reason = "non-finite residual or Jacobian at the start"
             break
         if it >= max_iter:
@@ -124,7 +147,7 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
         if deadline is not None and time.monotonic() > deadline:
             reason = "deadline"
             break
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        step = _newton_step(J, r)
         lam, accepted = 1.0, None
         while lam >= min_damping and (deadline is None or time.monotonic() <= deadline):
             trial = x + lam * step
@@ -133,7 +156,7 @@ def damped_newton(fun: Callable, x0, *, tol: float, max_iter: int, norm: Callabl
                     cand = _evaluate(fun, trial)
                 except failures:
                     cand = None
-                if cand is not None and np.all(np.isfinite(cand[0])) and np.all(np.isfinite(cand[1])) and \
+                if cand is not None and np.all(np.isfinite(cand[0])) and _finite(cand[1]) and \
                         norm(cand[0]) < (1.0 - sufficient_decrease * lam) * norm(r):
                     accepted = (trial, cand)
                     break

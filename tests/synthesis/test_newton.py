@@ -197,3 +197,32 @@ def test_a_non_finite_jacobian_stops_with_a_reason_not_a_linalg_error():
 
     res = damped_newton(bad_far, [0.5], tol=1e-12, max_iter=60)
     assert res.converged and abs(res.x[0] - 2.0) < 1e-12
+
+
+def test_a_sparse_jacobian_takes_the_same_steps_by_sparse_lu():
+    """The multiple-shooting Jacobians are sparse and square: a ``scipy.sparse`` Jacobian is solved by sparse LU and
+    gives the dense iteration's iterates (to rounding); a singular one falls back to the minimum-norm least-squares
+    step, as a dense one takes; a sparse Jacobian with a NaN stops with the reason, as a dense one does."""
+    import scipy.sparse as sparse
+
+    def chain(w, as_sparse):  # a coupled chain x_{k+1} = x_k^2 / 4 + 1 ... solved from a guess: block-bidiagonal
+        r = np.r_[w[0] - 1.0, w[1:] - 0.25 * w[:-1] ** 2 - 1.0]
+        J = sparse.diags([np.ones(w.size), -0.5 * w[:-1]], [0, -1], format="csc")
+        return r, (J if as_sparse else J.toarray())
+
+    x0 = np.linspace(0.0, 3.0, 40)
+    dense = damped_newton(lambda w: chain(w, False), x0, tol=1e-13, max_iter=30)
+    sp = damped_newton(lambda w: chain(w, True), x0, tol=1e-13, max_iter=30)
+    assert sparse.issparse(sp.jacobian) and sp.converged and sp.iterations == dense.iterations
+    assert np.max(np.abs(sp.x - dense.x)) < 1e-13  # measured: 0 (the same steps)
+
+    def singular(w):  # the same equation twice, as a sparse matrix: splu refuses it, least squares takes over
+        s = w[0] + w[1] - 2.0
+        return np.array([s, 2.0 * s]), sparse.csc_matrix([[1.0, 1.0], [2.0, 2.0]])
+
+    sol = damped_newton(singular, [0.0, 0.0], tol=1e-14, max_iter=5)
+    assert sol.converged and sol.iterations == 1 and np.max(np.abs(sol.x - [1.0, 1.0])) < 1e-14
+
+    res = damped_newton(lambda w: (np.array([w[0] - 1.0]), sparse.csc_matrix([[np.nan]])), [-2.0], tol=1e-12,
+                        max_iter=5)
+    assert not res.converged and "non-finite" in res.reason
