@@ -9,7 +9,8 @@
    orthogonal iteration.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts by one pool (:func:`orbitlib.paper.tables.compute_tables`, cache off, 2 joblib workers), and
-   collocation against shooting on the Hamiltonian system.
+   collocation against shooting on the Hamiltonian system; the build of one table NLP with the pointwise
+   derivatives (:mod:`orbitlib.control.pointwise`) against CasADi's differentiation of the expanded NLP.
 4. Beyond the paper (orbitlib.paper.cases's cases): time to compute the lamination L (targets: < 30 s for n = 2,
    < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
    optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.
@@ -189,6 +190,31 @@ def bench_tables() -> dict:
     return out
 
 
+def bench_nlp_build() -> list[dict]:
+    """Building a table's NLP (Table 2, 1000 knots, the terminal cost): the pointwise derivatives
+    (:mod:`orbitlib.control.pointwise`) against CasADi's differentiation of the whole expanded NLP, and one solve
+    from the linear closed loop with each."""
+    from orbitlib.control.collocation import DirectCollocation, initial_guesses
+    from orbitlib.paper.tables import initial_state, setup, table_inputs
+
+    S = setup("t2").stated
+    s0 = initial_state("t2", table_inputs("t2")[3], S.plant)
+    rows = []
+    for scheme in ("trapezoidal", "hermite-simpson"):
+        build = {kind: (lambda kind=kind: DirectCollocation(S.plant, scheme=scheme, knots=1000, terminal=S.riccati,
+                                                            derivatives=kind)) for kind in ("pointwise", "casadi")}
+        t_new, t_old, ratio = interleaved_ratio(build["pointwise"], build["casadi"])
+        ocps = {kind: fn() for kind, fn in build.items()}
+        guess = initial_guesses(ocps["casadi"], s0, S.riccati)["linear closed loop"]
+        t_sn, t_so, r_solve = interleaved_ratio(lambda: ocps["pointwise"].solve(s0, guess),
+                                                lambda: ocps["casadi"].solve(s0, guess))
+        J = {kind: ocp.solve(s0, guess).cost for kind, ocp in ocps.items()}
+        rows.append({"scheme": scheme, "build_pointwise_s": t_new, "build_casadi_s": t_old, "build_ratio": ratio,
+                     "solve_pointwise_s": t_sn, "solve_casadi_s": t_so, "solve_ratio": r_solve,
+                     "dJ": abs(J["pointwise"] - J["casadi"]) / J["casadi"]})
+    return rows
+
+
 def bench_beyond() -> list[dict]:
     from orbitlib.paper.cases import CASES
     from orbitlib.control.collocation import DirectCollocation
@@ -246,6 +272,12 @@ def main() -> int:
     print(f"  Table 1 row 1: collocation {t['collocation_s']:.3f} s vs shooting on the Hamiltonian system "
           f"{t['shooting_s']:.3f} s (ratio {t['shooting_s'] / t['collocation_s']:.1f}x); "
           f"J {t['J_collocation']:.6f} vs {t['J_shooting']:.6f}")
+    print("\nBuilding a table's NLP (Table 2, 1000 knots): pointwise derivatives vs CasADi's differentiation of the "
+          "expanded NLP")
+    for r in bench_nlp_build():
+        print(f"  {r['scheme']:16s} build {r['build_pointwise_s']:.3f} s vs {r['build_casadi_s']:.3f} s "
+              f"({r['build_ratio']:.1f}x); one solve {r['solve_pointwise_s']:.3f} s vs {r['solve_casadi_s']:.3f} s "
+              f"(ratio {r['solve_ratio']:.2f}); relative difference of the optima {r['dJ']:.1e}")
     print("\nBeyond the paper: lamination L, interpolated feedback u(x) = ubar(x, xi(x)) (Theorem 3)")
     print(f"{'case':12s} {'n':>2s} {'L':>8s} {'feedback':>9s} {'u(x)':>9s} {'linear':>9s} {'OCP solve':>10s} "
           f"{'OCP/u(x)':>9s} {'u(x)/linear':>11s}")

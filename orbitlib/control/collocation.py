@@ -412,6 +412,11 @@ class DirectCollocation:
         restoration phase, which resets the multipliers, is skipped) so that a start that diverges ends there
         instead of at ``max_iter``. Restoration then carries multipliers of about ``1e3``: a factor below that may
         stop a solve there as diverging. None: never.
+    derivatives : str or None, optional
+        ``"pointwise"`` (the default of the trapezoidal and Hermite-Simpson schemes): the exact derivatives assembled
+        point by point (:mod:`orbitlib.control.pointwise`); ``"casadi"`` (the default of the others): CasADi
+        differentiates the whole NLP, expanded to scalar expressions for small models, the construction the
+        pointwise one is checked against (the same values to rounding, 5-15 times longer to build at 1000 knots).
 
     Attributes
     ----------
@@ -423,13 +428,19 @@ class DirectCollocation:
     ------
     ValueError
         An unknown ``scheme`` or fewer than 3 knots.
+    InvalidSettingsError
+        A ``divergence`` that is not a finite factor above 1, or ``derivatives`` not one of the above.
     """
 
     def __init__(self, plant: Plant, *, horizon: float = 10.0, knots: int = 1000, scheme: str = "trapezoidal",
                  terminal=None, tol: float = 1e-9, max_iter: int = 150, rk4_substeps: int = 2,
-                 divergence: float | None = None):
+                 divergence: float | None = None, derivatives: str | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+        derivatives = derivatives or ("pointwise" if scheme in _POINTWISE else "casadi")
+        if derivatives not in ("pointwise", "casadi") or (derivatives == "pointwise" and scheme not in _POINTWISE):
+            raise InvalidSettingsError(f"derivatives must be None, 'casadi' or 'pointwise' (only for the schemes "
+                                       f"{sorted(_POINTWISE)}), got {derivatives!r} for the {scheme!r} scheme")
         if knots < 3:
             raise ValueError("need at least 3 knot points")
         if divergence is not None and not (np.isfinite(divergence) and divergence > 1):
@@ -444,7 +455,7 @@ class DirectCollocation:
         L = ca.Function("L", [s, u], [plant.stage_cost_expr(s, u)])
         # the terminal cost's weight is a parameter (1, or 0 in :meth:`without_terminal_cost`): one NLP for both
         self.terminal_weight = 0.0 if terminal is None else 1.0
-        if scheme in _POINTWISE:  # the derivatives assembled from per-point functions (no expansion of the NLP)
+        if derivatives == "pointwise":  # assembled from per-point functions (no expansion of the NLP)
             structure, index = _POINTWISE[scheme](n, m, N, self.h)
             w, _, nlp, derivatives = pointwise_derivatives(structure, f, L, _terminal_function(plant, terminal))
             self._J_fn = derivatives.pop("J")

@@ -8,6 +8,7 @@ import pytest
 import orbitlib as ol
 from orbitlib.control import collocation as C
 from orbitlib.control.plant import Plant
+from orbitlib.errors import InvalidSettingsError
 from orbitlib.paper import systems
 
 
@@ -26,16 +27,8 @@ def plants():
 
 def _reference(plant, terminal, scheme, knots, horizon):
     """The NLP as DirectCollocation built it before: the MX transcription, expanded, CasADi's derivatives."""
-    n, m, N = plant.n, plant.m, knots - 1
-    s, u = ca.SX.sym("s", n), ca.SX.sym("u", m)
-    f = ca.Function("f", [s, u], [plant.rhs_fn(s, u)])
-    L = ca.Function("L", [s, u], [plant.stage_cost_expr(s, u)])
-    tr = C._TRANSCRIPTIONS[scheme](f, L, n, m, N, horizon / N, 2)
-    w = ca.vertcat(*[ca.vec(tr.blocks[k]) for k in tr.blocks])
-    c = ca.MX.sym("c")
-    term = C._terminal_cost(plant, terminal, tr.blocks["X"])
-    return ca.nlpsol("reference", "ipopt", {"x": w, "p": c, "f": tr.J + c * term, "g": ca.vec(tr.g)},
-                     C._ipopt_options(True, 1e-10, 200))
+    return C.DirectCollocation(plant, scheme=scheme, knots=knots, horizon=horizon, terminal=terminal, tol=1e-10,
+                               max_iter=200, derivatives="casadi").solver
 
 
 def _dense(v):
@@ -98,3 +91,13 @@ def test_a_solve_reaches_the_reference_optimum(plants, scheme):
     assert ref.stats()["success"]
     assert abs(sol.cost - float(res["f"])) < 1e-9 * sol.cost
     assert np.max(np.abs(sol.w - np.array(res["x"]).ravel())) < 1e-6
+
+
+def test_derivatives_are_chosen_by_scheme_and_refused_where_there_are_none(plants):
+    plant, _ = plants["mass-spring"]
+    assert C.DirectCollocation(plant, knots=5).solver.get_function("nlp_hess_l").name() == "hess_lag"
+    assert C.DirectCollocation(plant, knots=5, derivatives="casadi").solver.get_function("nlp_hess_l").name() != \
+        "hess_lag"
+    for scheme, bad in (("legendre", "pointwise"), ("trapezoidal", "symbolic")):
+        with pytest.raises(InvalidSettingsError, match="derivatives must be"):
+            C.DirectCollocation(plant, knots=5, scheme=scheme, derivatives=bad)
