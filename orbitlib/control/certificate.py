@@ -33,8 +33,9 @@ class HorizonCertificate:
     solved by multiple shooting on the Hamiltonian system (``segments_per_second`` segments per second, CVODES at
     ``rtol``: no discretisation error to speak of), started from the previous solution continued by the linear
     closed loop; at the first horizon that guess is first polished by Hermite-Simpson collocation with
-    ``collocation_per_second`` knots per second (a guess for Newton only: with 10 instead of 25, Table 2's certified
-    values move by 6e-11 relative, within the shooting's tolerance, and the certificate takes 0.75 of the time). It stops at the first ``T`` whose certified bound
+    ``collocation_per_second`` knots per second (a guess for Newton only: with 10 instead of 25, Table 2's
+    certified values move by 6e-11 relative, within the shooting's tolerance, and the certificate takes 0.75 of the
+    time). It stops at the first ``T`` whose certified bound
     (:func:`certified_optimum`) is below ``rel_tol``.
     """
 

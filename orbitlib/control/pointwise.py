@@ -12,10 +12,11 @@ selection of the ``z_p`` from ``w``, and the Hessian of the Lagrangian ``sigma J
 one function of the ``n + m`` variables of a point, mapped over the points; where its entries go in the large
 matrices is a fixed index map, computed here once (:func:`pointwise_derivatives`).
 
-CasADi's ``nlpsol`` would instead differentiate the whole NLP, expanded to scalar expressions: about 1 s at 1000
-knots with Hermite-Simpson (8000 variables), built once per process for each transcription. The maps are built in a
-few hundredths of a second and give the same values to rounding (tests/control/test_pointwise.py compares them
-with CasADi's own derivatives).
+CasADi's ``nlpsol`` would instead differentiate the whole NLP, expanded to scalar expressions: for the paper's plants
+0.3-1.3 s at 1000 knots (Hermite-Simpson: 8000 variables), built once per process for each transcription; the
+pointwise derivatives are built in 0.04-0.11 s, and for the cart-pole's Hale-frame plant (11,000 instructions per
+right-hand side, mapped point by point) in 0.2 s against 0.8 s at 300 knots. They give the same values to rounding
+(tests/control/test_pointwise.py compares them with CasADi's own derivatives).
 """
 
 from __future__ import annotations
@@ -70,22 +71,29 @@ def _pattern(rows: np.ndarray, cols: np.ndarray, shape: tuple) -> tuple[ca.Spars
 
 
 def _assembly(position: np.ndarray, source: np.ndarray, coefficient: np.ndarray, nnz: int, nvals: int) -> ca.DM:
-    """The constant sparse matrix taking the value vector to the nonzeros: ``nz[position] += coefficient * v[source]``."""
+    """The constant sparse matrix taking the values to the nonzeros: ``nz[position] += coefficient * v[source]``."""
     return _dm(sparse.csc_matrix((coefficient, (position, source)), shape=(nnz, nvals)))
 
 
-#: Points per expanded call of a per-point function: CasADi's map costs about 70 ns per call, five times the points'
-#: own arithmetic, so the points are taken in chunks, each one call of the function expanded over the chunk.
-CHUNK = 64
+#: Instructions per expanded call of a per-point function: CasADi's map costs about 70 ns per call, five times a small
+#: model's arithmetic per point, so the points are taken in chunks, each one call of the function expanded over the
+#: chunk; a chunk holds at most this many instructions (and 64 points), so that a big model (the cart-pole's Hale frame:
+#: 76,000 in its point Hessian) is mapped point by point instead of expanded (7 s and 4.7 M instructions per chunk).
+CHUNK_INSTRUCTIONS = 20000
+CHUNK_POINTS = 64
 
 
 def _over_points(fn: ca.Function, P: int):
-    """``fn`` (one point: inputs of one column each) applied to inputs of ``P`` columns, in chunks of
-    :data:`CHUNK` points (one expanded function per chunk size)."""
-    q, r = divmod(P, CHUNK)
-    parts = [(fn.map(CHUNK).expand().map(q), 0, q * CHUNK)] if q else []
+    """``fn`` (one point: inputs of one column each) applied to inputs of ``P`` columns, in chunks of up to
+    :data:`CHUNK_POINTS` points and :data:`CHUNK_INSTRUCTIONS` instructions (one expanded function per chunk size;
+    a map of ``fn`` itself where one point is already that big)."""
+    chunk = min(CHUNK_POINTS, CHUNK_INSTRUCTIONS // max(1, fn.n_instructions()))
+    if chunk <= 1:
+        return fn.map(P)
+    q, r = divmod(P, chunk)
+    parts = [(fn.map(chunk).expand().map(q), 0, q * chunk)] if q else []
     if r:
-        parts.append((fn.map(r).expand(), q * CHUNK, P))
+        parts.append((fn.map(r).expand(), q * chunk, P))
 
     def apply(*args):
         outs = [mapped(*[a[:, i0:i1] for a in args]) for mapped, i0, i1 in parts]

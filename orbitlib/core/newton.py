@@ -77,16 +77,20 @@ def _finite(J) -> bool:
 def _newton_step(J, r: np.ndarray) -> np.ndarray:
     """The least-squares solution of ``J dx = -r``: by sparse LU for a square sparse ``J`` (the block-bidiagonal
     multiple-shooting Jacobians: about 1 ms against 10-60 ms for the dense least squares at 250-1000 unknowns),
-    by LAPACK's least squares otherwise and where the LU finds ``J`` singular."""
+    by LAPACK's least squares otherwise and where the LU finds ``J`` numerically singular (a pivot below
+    ``size * eps`` times the largest)."""
     if sparse.issparse(J):
         if J.shape[0] == J.shape[1]:
             try:
-                step = splu(J).solve(-r)
-                if np.all(np.isfinite(step)):
-                    return step
-            except RuntimeError:  # exactly singular: the minimum-norm step instead
+                lu = splu(J)
+                pivots = np.abs(lu.U.diagonal())
+                if pivots.min() > J.shape[0] * np.finfo(float).eps * pivots.max():  # not numerically singular
+                    step = lu.solve(-r)
+                    if np.all(np.isfinite(step)):
+                        return step
+            except RuntimeError:  # exactly singular
                 pass
-        J = J.toarray()
+        J = J.toarray()  # singular or not square: the minimum-norm least-squares step
     return np.linalg.lstsq(J, -r, rcond=None)[0]
 
 

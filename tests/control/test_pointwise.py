@@ -101,3 +101,23 @@ def test_derivatives_are_chosen_by_scheme_and_refused_where_there_are_none(plant
     for scheme, bad in (("legendre", "pointwise"), ("trapezoidal", "symbolic")):
         with pytest.raises(InvalidSettingsError, match="derivatives must be"):
             C.DirectCollocation(plant, knots=5, scheme=scheme, derivatives=bad)
+
+
+@pytest.mark.parametrize("budget", [1, 150])
+def test_chunked_and_point_by_point_maps_give_the_same_derivatives(plants, monkeypatch, budget):
+    """A big model's per-point functions are mapped point by point (budget 1: no chunk expanded), a medium one's in
+    small chunks with a remainder (budget 150: a few points per chunk, 27 points in all)."""
+    from orbitlib.control import pointwise
+
+    plant, ric = plants["satellite"]
+    ref = _reference(plant, ric, "hermite-simpson", 14, 3.0)
+    monkeypatch.setattr(pointwise, "CHUNK_INSTRUCTIONS", budget)
+    ocp = C.DirectCollocation(plant, scheme="hermite-simpson", knots=14, horizon=3.0, terminal=ric)
+    rng = np.random.default_rng(3)
+    w, lam = 0.5 + np.abs(rng.standard_normal(ocp._lbx.size)), rng.standard_normal(ocp._ng)
+    for fn, args in (("nlp_jac_g", (w, 1.0)), ("nlp_hess_l", (w, 1.0, 0.8, lam)), ("nlp_grad_f", (w, 1.0))):
+        got, want = ocp.solver.get_function(fn)(*args), ref.get_function(fn)(*args)
+        got, want = (got if isinstance(got, (list, tuple)) else [got]), (want if isinstance(want, (list, tuple))
+                                                                          else [want])
+        for a, b in zip(got, want):
+            assert np.allclose(_dense(a), _dense(b), rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(_dense(b)))))

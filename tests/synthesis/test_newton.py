@@ -201,8 +201,9 @@ def test_a_non_finite_jacobian_stops_with_a_reason_not_a_linalg_error():
 
 def test_a_sparse_jacobian_takes_the_same_steps_by_sparse_lu():
     """The multiple-shooting Jacobians are sparse and square: a ``scipy.sparse`` Jacobian is solved by sparse LU and
-    gives the dense iteration's iterates (to rounding); a singular one falls back to the minimum-norm least-squares
-    step, as a dense one takes; a sparse Jacobian with a NaN stops with the reason, as a dense one does."""
+    gives the dense iteration's iterates (to rounding); a singular one, exactly or in floating point, falls back to the
+    minimum-norm least-squares step, as a dense one takes; a sparse Jacobian with a NaN stops with the reason, as a
+    dense one does."""
     import scipy.sparse as sparse
 
     def chain(w, as_sparse):  # a coupled chain x_{k+1} = x_k^2 / 4 + 1 ... solved from a guess: block-bidiagonal
@@ -222,6 +223,15 @@ def test_a_sparse_jacobian_takes_the_same_steps_by_sparse_lu():
 
     sol = damped_newton(singular, [0.0, 0.0], tol=1e-14, max_iter=5)
     assert sol.converged and sol.iterations == 1 and np.max(np.abs(sol.x - [1.0, 1.0])) < 1e-14
+
+    def nearly(w):  # singular in floating point only (a pivot of -5.6e-17 against 0.3): the dense step, not LU's
+        J = np.array([[0.1, 0.3], [0.3, 0.9]])
+        return J @ w - np.array([1.0, 3.0]), sparse.csc_matrix(J)
+
+    dense_near = damped_newton(lambda w: (nearly(w)[0], nearly(w)[1].toarray()), [0.0, 0.0], tol=1e-12, max_iter=5)
+    sparse_near = damped_newton(nearly, [0.0, 0.0], tol=1e-12, max_iter=5)
+    assert sparse_near.converged and np.max(np.abs(sparse_near.x - dense_near.x)) < 1e-12
+    assert np.max(np.abs(sparse_near.x - [1.0, 3.0])) < 1e-12  # the minimum-norm solution (LU alone: [10, 0])
 
     res = damped_newton(lambda w: (np.array([w[0] - 1.0]), sparse.csc_matrix([[np.nan]])), [-2.0], tol=1e-12,
                         max_iter=5)
