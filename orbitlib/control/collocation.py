@@ -11,8 +11,8 @@ on a :class:`~orbitlib.control.plant.Plant` with one of four schemes: ``trapezoi
 of degree 3, piecewise-constant controls) and ``piecewise-constant`` (multiple shooting with RK4, piecewise-
 constant controls). The NLP is built once per configuration; each solve only changes the initial state and
 guess. The trapezoidal and Hermite-Simpson NLPs get their exact derivatives point by point
-(:mod:`orbitlib.control.pointwise`: built in 0.04-0.08 s at 1000 knots, against 0.3-1.3 s for CasADi's
-differentiation of the whole expanded NLP); the other two schemes are differentiated by CasADi. The optional
+(:mod:`orbitlib.control.pointwise`: for the paper's plants built in 0.04-0.11 s at 1000 knots, against 0.3-1.3 s for
+CasADi's differentiation of the whole expanded NLP); the other two schemes are differentiated by CasADi. The optional
 terminal cost uses the stabilizing PRE solution (an approximation of the infinite-horizon cost-to-go).
 :func:`multistart` solves from several initial guesses and reports whether they reached different local optima.
 """
@@ -292,8 +292,8 @@ def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceG
     """The options of ``nlpsol`` and IPOPT for the transcribed NLP (with ``guard`` as its iteration callback).
 
     ``min_refinement_steps = 0``: IPOPT refines a step only where its residual asks for it (the default forces one
-    refinement per solve); the tables' 140 screens and 40 polishes reach the same starts, failures and optima to
-    1e-12 in 0.93 of the time."""
+    refinement per solve); the multi-starts of both tables (140 screens and their polishes) reach the same
+    optima, failures and iteration counts to 1e-12 in 0.91-0.93 of the time."""
     out = {"expand": expand, "print_time": False, "error_on_fail": False, "show_eval_warnings": False,
            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
                      "mu_strategy": "adaptive", "min_refinement_steps": 0}}
