@@ -191,7 +191,7 @@ def bench_tables() -> dict:
 
 
 def bench_nlp_build() -> list[dict]:
-    """Building a table's NLP (Table 2, 1000 knots, the terminal cost): the pointwise derivatives
+    """Building a table's NLP (Table 2 at 1000 knots, with the terminal cost): the pointwise derivatives
     (:mod:`orbitlib.control.pointwise`) against CasADi's differentiation of the whole expanded NLP, and one solve
     from the linear closed loop with each."""
     from orbitlib.control.collocation import DirectCollocation, initial_guesses
@@ -272,7 +272,7 @@ def main() -> int:
     print(f"  Table 1 row 1: collocation {t['collocation_s']:.3f} s vs shooting on the Hamiltonian system "
           f"{t['shooting_s']:.3f} s (ratio {t['shooting_s'] / t['collocation_s']:.1f}x); "
           f"J {t['J_collocation']:.6f} vs {t['J_shooting']:.6f}")
-    print("\nBuilding a table's NLP (Table 2, 1000 knots): pointwise derivatives vs CasADi's differentiation of the "
+    print("\nBuilding a table's NLP (Table 2 at 1000 knots): pointwise derivatives vs CasADi's differentiation of the "
           "expanded NLP")
     for r in bench_nlp_build():
         print(f"  {r['scheme']:16s} build {r['build_pointwise_s']:.3f} s vs {r['build_casadi_s']:.3f} s "
