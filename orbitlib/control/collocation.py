@@ -457,12 +457,11 @@ class DirectCollocation:
         self.terminal_weight = 0.0 if terminal is None else 1.0
         if derivatives == "pointwise":  # assembled from per-point functions (no expansion of the NLP)
             structure, index = _POINTWISE[scheme](n, m, N, self.h)
-            w, _, nlp, derivatives = pointwise_derivatives(structure, f, L, _terminal_function(plant, terminal))
-            self._J_fn = derivatives.pop("J")
+            nlp, options, self._J_fn = pointwise_derivatives(structure, f, L, _terminal_function(plant, terminal))
+            w = nlp["x"]
             self._order = list(index)
             self._sizes = {k: v.shape for k, v in index.items()}
             ng = structure.A.shape[0]
-            options = derivatives
             expand = False
         else:
             transcription = _TRANSCRIPTIONS[scheme](f, L, n, m, N, self.h, rk4_substeps)

@@ -101,6 +101,12 @@ def _over_points(fn: ca.Function, P: int):
     return apply
 
 
+def _triplet(expr) -> tuple[np.ndarray, np.ndarray]:
+    """The rows and columns of the structural nonzeros of ``expr``, in the order of :func:`_nonzeros`."""
+    rows, cols = expr.sparsity().get_triplet()
+    return np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
+
+
 def _nonzeros(expr) -> ca.SX:
     """The structural nonzeros of ``expr`` as a column."""
     return ca.vertcat(*expr.nonzeros()) if expr.nnz() else ca.SX(0, 1)
@@ -121,8 +127,8 @@ def pointwise_derivatives(structure: PointwiseNLP, f: ca.Function, L: ca.Functio
     Returns
     -------
     tuple
-        ``(w, c, nlp, functions)``: the variable and parameter symbols, ``{"x", "p", "f", "g"}`` for ``nlpsol`` and
-        ``{"grad_f", "jac_g", "hess_lag"}`` for its options; ``functions["J"]`` gives ``(running cost, V(s_T))``.
+        ``(nlp, derivatives, J)``: ``{"x", "p", "f", "g"}`` for ``nlpsol``, ``{"grad_f", "jac_g", "hess_lag"}`` for
+        its options and the function ``w -> (running cost, V(s_T))``.
     """
     index, A, B, a = structure.index, sparse.csc_matrix(structure.A), sparse.csc_matrix(structure.B), structure.a
     d, P = index.shape
@@ -147,7 +153,7 @@ def pointwise_derivatives(structure: PointwiseNLP, f: ca.Function, L: ca.Functio
     dVv, HVv = term_nz(sT)
 
     # the constraint Jacobian: A's entries, then B's column (n p + i) times entry (i, j) of point p's dF/dz
-    r, col = (np.asarray(v, dtype=int) for v in dF.sparsity().get_triplet())
+    r, col = _triplet(dF)
     q = (np.arange(P)[:, None] * n + r[None, :]).ravel()
     cols = index[col].T.ravel()
     start, count = B.indptr[q], np.diff(B.indptr)[q]
@@ -163,8 +169,7 @@ def pointwise_derivatives(structure: PointwiseNLP, f: ca.Function, L: ca.Functio
     jac = ca.sparsity_cast(ca.DM(c0) + ca.mtimes(M_jac, jac_vals), sp_jac)
 
     # the objective's gradient: a_p dL/dz_p at the points' variables, c dV/ds at s_T
-    rg = np.asarray(dL.sparsity().get_triplet()[0], dtype=int)
-    rv = np.asarray(dV.sparsity().get_triplet()[0], dtype=int)
+    rg, rv = _triplet(dL)[0], _triplet(dV)[0]
     g_rows = np.r_[index[rg].T.ravel(), structure.terminal[rv]]
     M_grad = _assembly(g_rows, np.arange(g_rows.size), np.ones(g_rows.size), nw, g_rows.size)
     grad_vals = ca.vertcat(ca.vec(_over_points(ca.Function("point_gradient", [z, ap], [_nonzeros(ap * dL)]), P)(
@@ -172,8 +177,7 @@ def pointwise_derivatives(structure: PointwiseNLP, f: ca.Function, L: ca.Functio
     grad = ca.densify(ca.mtimes(M_grad, grad_vals))
 
     # the Lagrangian's Hessian (upper triangle): each point's block, then the terminal cost's
-    hr, hc = (np.asarray(v, dtype=int) for v in HL.sparsity().get_triplet())
-    vr, vc = (np.asarray(v, dtype=int) for v in HV.sparsity().get_triplet())
+    (hr, hc), (vr, vc) = _triplet(HL), _triplet(HV)
     h_rows = np.r_[index[hr].T.ravel(), structure.terminal[vr]]
     h_cols = np.r_[index[hc].T.ravel(), structure.terminal[vc]]
     upper = h_rows <= h_cols
@@ -185,8 +189,7 @@ def pointwise_derivatives(structure: PointwiseNLP, f: ca.Function, L: ca.Functio
     hess = ca.sparsity_cast(ca.mtimes(M_hess, hess_vals), sp_hess)
 
     objective = running + c * term
-    functions = {"grad_f": ca.Function("grad_f", [w, c], [objective, grad]),
-                 "jac_g": ca.Function("jac_g", [w, c], [g, jac]),
-                 "hess_lag": ca.Function("hess_lag", [w, c, lam_f, lam_g], [hess]),
-                 "J": ca.Function("J", [w], [running, term])}
-    return w, c, {"x": w, "p": c, "f": objective, "g": g}, functions
+    derivatives = {"grad_f": ca.Function("grad_f", [w, c], [objective, grad]),
+                   "jac_g": ca.Function("jac_g", [w, c], [g, jac]),
+                   "hess_lag": ca.Function("hess_lag", [w, c, lam_f, lam_g], [hess])}
+    return {"x": w, "p": c, "f": objective, "g": g}, derivatives, ca.Function("J", [w], [running, term])
