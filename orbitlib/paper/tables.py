@@ -10,7 +10,8 @@ Every row is computed under two settings:
   Table 2: the 10-s problem is *not* converged (the quadratic terminal cost underestimates the remaining cost by
   0.2-1 %), so the optimum is continued to longer horizons by shooting on the Hamiltonian system (eq.
   (7) [hamiltoniansys]) with ``p(T)`` on the linear stable fibre, and certified as an infinite-horizon value
-  (:func:`~orbitlib.control.certificate.certified_optimum`). ``J_linear`` is the PRE controller
+  (:func:`~orbitlib.control.certificate.certified_optimum`; the plain 10-s problem is solved under the reproducing
+  weights only, see :class:`TableSetting`'s ``plain_10s``). ``J_linear`` is the PRE controller
   ``u = -1/2 R^{-1} ga^T P xa`` in closed loop on the plant, integrated until its cost has converged.
 * ``reproducing``: the setting that the errata search found behind the printed numbers. Table 1 (errata entry E6,
   "sampled data, exact circle states"): the initial states exactly on the circles ``|z| = 10`` and ``0.5`` at the
@@ -269,6 +270,13 @@ class TableSetting:
         Compute ``J_linear`` as MATLAB's ``ode45`` + ``trapz`` would (Table 2, E7).
     certificate : ~orbitlib.control.certificate.HorizonCertificate or None
         Certify the optimum as an infinite-horizon value by longer horizons (Table 2).
+    plain_10s : bool
+        Also solve the paper's literal problem, 10 s without a terminal cost (:data:`TABLE_OCP_10S`), warm-started
+        at the optimum: ``J_opt_10s``. Table 1 (the terminal cost changes the 10-s optimum by 1e-10 to 3e-8) and
+        Table 2's reproducing setting (where it shows that the printed numbers are not the literal 10-s values) do;
+        Table 2's stated setting does not: under the stated weights it reproduces no printed number, and from the
+        terminal-cost optimum IPOPT took 6 to 114 iterations (5 s of the table's 31 s in one process) and did not
+        converge in 150 in row 7.
     erratum : str or None
         The errata entry that documents this setting (``"E6"``, ``"E7"``).
     """
@@ -283,6 +291,7 @@ class TableSetting:
     sampled: SampledData | None = None
     linear_ode45: Ode45Cost | None = None
     certificate: HorizonCertificate | None = None
+    plain_10s: bool = True
     erratum: str | None = None
 
 
@@ -337,6 +346,7 @@ def setup(table: str) -> TableSetup:
                                     feedback=(lambda p, r: (lambda s: p.feedback_expr(s, r)))(pl, ric),
                                     certificate=HorizonCertificate(horizons=T2_HORIZONS[key]),
                                     linear_ode45=Ode45Cost() if key == "reproducing" else None,
+                                    plain_10s=key == "reproducing",
                                     erratum="E7" if key == "reproducing" else None)
         return TableSetup(**out)
     raise InvalidSettingsError(f"unknown table {table!r}: 't1' or 't2'")
@@ -580,8 +590,9 @@ def _optimum(S: TableSetting, s0: np.ndarray, s_opt: np.ndarray, shared=None) ->
            "solve_time": float(np.median([s.solve_time for s in ms.solutions])), "start": chosen.guess,
            "_multistart": ms}
     try:
-        ocp10, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP_10S)
-        out["J_opt_10s"] = f * ocp10.solve(s0, chosen.w, label="warm start from the terminal-cost problem").cost
+        if S.plain_10s:
+            ocp10, _ = collocation_solvers(S.plant, S.riccati, TABLE_OCP_10S)
+            out["J_opt_10s"] = f * ocp10.solve(s0, chosen.w, label="warm start from the terminal-cost problem").cost
     except IpoptError as exc:  # the plain 10-s problem is only reported alongside
         out.update(J_opt_10s=np.nan, error_10s=str(exc))
     if S.sampled is not None:
