@@ -224,15 +224,20 @@ def _cost_augmented_ode(ham: HamiltonianSystem):
 def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float, K: int) -> ca.Function:
     """``(q_0..q_{K-1}) -> (q_k(h), dq_k(h)/dq_k)`` side by side: the ``K`` shooting segments as one mapped call.
 
-    CVODES' Adams method: the Hamiltonian flow is not stiff, and at the certificate's ``rtol = 1e-11`` it is about
-    three times faster than BDF; against ``rtol = 1e-13`` both are within 1e-10 relative on Table 2 (Adams 4x closer
-    on the certificate's horizons, 2x further on a 10-s one).
+    The Jacobian comes from the variational equation ``Phi' = DX_H(q) Phi``, ``Phi(0) = I``, integrated with the flow
+    as one ODE, so CVODES' error control covers it. On Table 2's certificate (80 segments) this is 2.6 times faster
+    than ``ca.jacobian`` of the flow (CasADi's sensitivities, which integrate the flow a second time), and the ends
+    are 10 times closer to an ``rtol = 1e-13`` reference (7.6e-12 against 7.4e-11, on states up to 7.6).
+    CVODES' Adams method: the Hamiltonian flow is not stiff, and BDF takes three times as long.
     """
-    integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol,
-                              method="adams")
-    qm = ca.MX.sym("q", 2 * n)
-    out = integ(x0=ca.vertcat(qm, 0))["xf"]
-    one = ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm)])
+    d = 2 * n
+    Phi = ca.SX.sym("Phi", d, d)
+    variational = ca.vertcat(ode, ca.vec(ca.mtimes(ca.jacobian(ode[:d], q), Phi)))
+    integ = cvodes_integrator("hamiltonian_segment", {"x": ca.vertcat(q, Jv, ca.vec(Phi)), "ode": variational}, 0.0,
+                              h, rtol=rtol, method="adams")
+    qm = ca.MX.sym("q", d)
+    out = integ(x0=ca.vertcat(qm, 0, ca.vec(ca.DM.eye(d))))["xf"]
+    one = ca.Function("seg", [qm], [out[:d], ca.reshape(out[d + 1:], d, d)])
     return one.map(K)
 
 
