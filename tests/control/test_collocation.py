@@ -186,6 +186,47 @@ def test_the_problem_without_terminal_cost_shares_the_nlp_of_the_one_with_it(ms)
     assert c.terminal_cost > 0.01 * c.cost and c.cost == pytest.approx(d.cost, rel=1e-9) and c.cost > a.cost
 
 
+def _cvodes_holds(plant, law, z0, steps, dt, rtol):
+    import casadi as ca
+
+    from orbitlib.control.simulate import _held_by_cvodes
+
+    s, u = ca.SX.sym("s", plant.n), ca.SX.sym("u", plant.m)
+    ode = ca.Function("ode", [s, u], [ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))])
+    return _held_by_cvodes(ode, ca.Function("u", [s], [law(s)]), np.r_[z0, 0.0], steps, dt, rtol, plant.n, plant.m)[0]
+
+
+def test_zero_order_hold_by_rk4_agrees_with_cvodes_hold_by_hold(ms):
+    """Table 1's E6 loop (999 holds of 10/999 s from |z| = 10): the RK4 holds, certified by step doubling at the
+    default rtol = 1e-10, against CVODES at 1e-13 with each hold's cost integrated from 0: cost and states to 1e-10
+    (CVODES at 1e-10 carrying the cost through the 999 restarts was 5e-8 off)."""
+    from orbitlib.control.simulate import simulate_feedback
+
+    plant, _, ric = ms
+    law = lambda v: plant.feedback_expr(v, ric)  # noqa: E731
+    z0, dt = np.array([0.0, 10.0]), 10.0 / 999.0
+    res = simulate_feedback(plant, law, z0, 10.0, sample_time=dt)
+    ref = _cvodes_holds(plant, law, z0, 999, dt, 1e-13)
+    assert res.cost == pytest.approx(ref[-1, -1], rel=1e-10)
+    assert np.max(np.abs(res.s - ref[:, :2]) / (1.0 + np.abs(ref[:, :2]))) < 1e-10
+
+
+def test_holds_rk4_cannot_certify_are_integrated_by_cvodes(ms, monkeypatch):
+    """With one and two RK4 substeps per hold, which disagree by far more than rtol = 1e-12, the loop is integrated
+    by CVODES instead: the same result as the CVODES holds themselves, and within 1e-10 of the certified RK4 one."""
+    from orbitlib.control import simulate as sim
+
+    plant, _, ric = ms
+    law = lambda v: plant.feedback_expr(v, ric)  # noqa: E731
+    z0, dt = np.array([0.0, 0.5]), 0.1
+    certified = sim.simulate_feedback(plant, law, z0, 3.0, sample_time=dt, rtol=1e-12)
+    monkeypatch.setattr(sim, "RK4_SUBSTEPS", (1, 2))
+    fallback = sim.simulate_feedback(plant, law, z0, 3.0, sample_time=dt, rtol=1e-12)
+    ref = _cvodes_holds(plant, law, z0, 30, dt, 1e-12)
+    assert np.array_equal(fallback.s, ref[:, :2]) and fallback.cost == ref[-1, -1]
+    assert fallback.cost == pytest.approx(certified.cost, rel=1e-10) and fallback.cost != certified.cost
+
+
 def test_a_sampled_data_horizon_shorter_than_half_a_sample_is_refused(ms):
     plant, _, ric = ms
     with pytest.raises(InvalidSettingsError, match="shorter than half the sample time"):
