@@ -1,8 +1,9 @@
 """Closed-loop simulation of a feedback law on a plant, with the cost eq. (5) [cost_new_coordinates] accumulated.
 
 The linear PRE controller ``u = -K(x0) xa``, ``K = 1/2 R^{-1} ga^T P`` (the linear counterpart of Theorem 3),
-runs continuously or as a sampled-data controller (zero-order hold). The cost is integrated as an extra state
-(by CVODES; the holds of a sampled-data loop by RK4 with step doubling); :func:`converged_linear_cost` doubles the horizon until the tail of the cost is negligible.
+runs continuously or as a sampled-data controller (zero-order hold). The cost is integrated as an extra state, by
+CVODES (the holds of a sampled-data loop by RK4 with step doubling); :func:`converged_linear_cost` doubles the
+horizon until the tail of the cost is negligible.
 """
 
 from __future__ import annotations
@@ -106,8 +107,8 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
 
     With ``sample_time`` the input is computed at ``t_k = k * sample_time`` and held (zero-order hold). Each hold is
     then integrated by the classical Runge-Kutta method with substeps doubled until two results agree to ``rtol``
-    (``orbitlib.control.simulate.RK4_SUBSTEPS``); where they never do (a stiff or fast loop), by CVODES at
-    ``rtol``, one integration per hold.
+    (``orbitlib.control.simulate.RK4_SUBSTEPS``); where they never do (a stiff or fast loop, or holds long for
+    the dynamics), by CVODES at ``rtol``, one integration per hold (whose errors add up over the holds).
 
     Parameters
     ----------
@@ -170,49 +171,50 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
 
 
 #: Substeps per hold interval of the classical Runge-Kutta method: doubled from the first up to the last until two
-#: successive results agree (:func:`_held_by_rk4`).
-RK4_SUBSTEPS = (4, 8, 16, 32, 64, 128, 256)
+#: successive results agree (``_held_by_rk4``); beyond 64, CVODES per hold costs about as much.
+RK4_SUBSTEPS = (4, 8, 16, 32, 64)
 
 
 def _held_run(ode: ca.Function, u_fn: ca.Function, steps: int, sample_time: float, substeps: int) -> ca.Function:
     """``y_0 -> (y_1..y_N, u_0..u_{N-1})``: the sampled-data loop with ``substeps`` RK4 steps per hold interval, all
     intervals in one mapped call; ``y = (s, J)``, the cost of each interval integrated from 0 and summed after."""
     n1 = ode.size1_out(0)
-    y = ca.SX.sym("y", n1)
-    u = u_fn(y[:n1 - 1])
+    n = n1 - 1
+    w, u = ca.SX.sym("w", n1), ca.SX.sym("u", ode.size1_in(1))
     h = sample_time / substeps
-    w = ca.vertcat(y[:n1 - 1], 0)
-    for _ in range(substeps):
-        k1 = ode(w[:n1 - 1], u)
-        k2 = ode(w[:n1 - 1] + h / 2 * k1[:n1 - 1], u)
-        k3 = ode(w[:n1 - 1] + h / 2 * k2[:n1 - 1], u)
-        k4 = ode(w[:n1 - 1] + h * k3[:n1 - 1], u)
-        w = w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("zoh_rk4", [y], [ca.vertcat(w[:n1 - 1], y[n1 - 1] + w[n1 - 1]), w[n1 - 1], u]).mapaccum(
-        "zoh_rk4_run", steps)
+    k1 = ode(w[:n], u)
+    k2 = ode(w[:n] + h / 2 * k1[:n], u)
+    k3 = ode(w[:n] + h / 2 * k2[:n], u)
+    k4 = ode(w[:n] + h * k3[:n], u)
+    rk4 = ca.Function("rk4", [w, u], [w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]).fold(substeps)
+    y = ca.MX.sym("y", n1)
+    u_k = u_fn(y[:n])
+    end = rk4(ca.vertcat(y[:n], 0), u_k)
+    return ca.Function("zoh_rk4", [y], [ca.vertcat(end[:n], y[n] + end[n]), u_k]).mapaccum("zoh_rk4_run", steps)
 
 
 def _held_by_rk4(ode, u_fn, y0: np.ndarray, steps: int, sample_time: float, rtol: float):
     """The sampled-data loop by RK4 with the substeps doubled (:data:`RK4_SUBSTEPS`) until two results agree to
-    ``rtol`` (states relative to ``1 + |s|``, the cost increments relative to the whole cost): the finer one, as
-    ``(trajectory (N + 1, n + 1), inputs (N, m))``; ``None`` if they never do or the values are not finite.
+    ``rtol``: every state and the running cost within ``rtol * (scale + 1e-2)`` of the coarser result at every
+    sample, ``scale`` the component's largest magnitude along the loop (``1e-2 * rtol`` is CVODES' absolute
+    tolerance here). Returns the finer result as ``(trajectory (N + 1, n + 1), inputs (N, m))``; ``None`` if no two
+    agree. A level with non-finite values (RK4 unstable at that step) goes on to the next.
 
     Each hold is smooth (the input is constant), so the error falls 16-fold per doubling and the accepted result is
-    about ``rtol / 16`` from the exact one. On Table 1's E6 loops (999 holds): 4 and 8 substeps agree (30-40 ms), and the
-    cost is within 3e-11 of CVODES at ``rtol = 1e-13``, where CVODES at ``1e-10`` took 240 ms and was 5e-8 off (it
-    carried the cost through 999 restarts)."""
+    about ``rtol / 16`` from the exact one. On Table 1's E6 loops (1998 holds of 10/999 s over 20 s): 4 and 8
+    substeps agree (30-60 ms), and the cost is within 3e-11 of CVODES at ``rtol = 1e-13``, where CVODES at ``1e-10``
+    took 240 ms and was 5e-8 off (it carried the cost through the 1998 restarts)."""
     prev = None
     with interruptible():
         for k in RK4_SUBSTEPS:
-            ys, dJ, us = (np.array(v, dtype=float) for v in _held_run(ode, u_fn, steps, sample_time, k)(y0))
+            ys, us = (np.array(v, dtype=float) for v in _held_run(ode, u_fn, steps, sample_time, k)(y0))
             if not (np.all(np.isfinite(ys)) and np.all(np.isfinite(us))):
-                return None
+                prev = None
+                continue
             traj = np.vstack([y0, ys.T])
             if prev is not None:
-                n = y0.size - 1
-                ds = np.max(np.abs(traj[:, :n] - prev[:, :n]) / (1.0 + np.abs(traj[:, :n])))
-                dc = np.max(np.abs(traj[:, n] - prev[:, n])) / max(1e-300, abs(traj[-1, n]), np.max(np.abs(dJ)))
-                if max(ds, dc) <= rtol:
+                bound = rtol * (np.max(np.abs(traj), axis=0) + 1e-2)
+                if np.all(np.abs(traj - prev) <= bound):
                     return traj, us.T
             prev = traj
     return None
@@ -300,15 +302,16 @@ def closed_loop_simulator(plant: Plant, feedback: Callable, *, samples: int = 20
 
 
 def _first_failed_hold(integ: ca.Function, u_fn: ca.Function, y0: np.ndarray, steps: int, sample_time: float) -> float:
-    """The start of the first hold interval whose integration fails, by stepping through them one by one (run only
-    after the one-call loop has failed, to say where)."""
+    """The start of the first hold interval whose integration fails, by stepping through them one by one as the
+    one-call loop does (each hold's cost from 0; run only after that loop has failed, to say where)."""
     y = y0
     with interruptible():
         for k in range(steps):
             try:
-                y = np.array(integ(x0=y, p=u_fn(y[:-1]))["xf"], dtype=float).reshape(-1)
+                end = np.array(integ(x0=np.r_[y[:-1], 0.0], p=u_fn(y[:-1]))["xf"], dtype=float).reshape(-1)
             except RuntimeError:
                 return k * sample_time
+            y = np.r_[end[:-1], y[-1] + end[-1]]
             if not np.all(np.isfinite(y)):
                 return k * sample_time
     return steps * sample_time

@@ -272,11 +272,12 @@ class TableSetting:
         Certify the optimum as an infinite-horizon value by longer horizons (Table 2).
     plain_10s : bool
         Also solve the paper's literal problem, 10 s without a terminal cost (:data:`TABLE_OCP_10S`), warm-started
-        at the optimum: ``J_opt_10s``. Table 1 (the terminal cost changes the 10-s optimum by 1e-10 to 3e-8) and
-        Table 2's reproducing setting (where it shows that the printed numbers are not the literal 10-s values) do;
-        Table 2's stated setting does not: under the stated weights it reproduces no printed number, and from the
-        terminal-cost optimum IPOPT took 6 to 114 iterations (5 s of the table's 31 s in one process) and did not
-        converge in 150 in row 7.
+        at the optimum: ``J_opt_10s``. Table 1's stated setting (where the terminal cost changes the 10-s optimum by
+        1e-10 to 3e-8, notebook 09) and Table 2's reproducing one (where it shows that the printed numbers are not
+        the literal 10-s values, errata E7) do. The others do not: nothing
+        reads Table 1's E6 value (its optimum is the sampled-data one), and under Table 2's stated weights it
+        reproduces no printed number, while from the terminal-cost optimum IPOPT took 6 to 114 iterations (5 s of
+        the 31 s of both tables in one process) and did not converge in 150 in row 7.
     erratum : str or None
         The errata entry that documents this setting (``"E6"``, ``"E7"``).
     """
@@ -334,7 +335,7 @@ def setup(table: str) -> TableSetup:
         reproducing = TableSetting(name="reproducing", description=SETTINGS["t1"]["reproducing"], plant=plant,
                                    riccati=ric, feedback=lambda s: -plant.feedback_expr(s, ric_printed),
                                    factor=1000.0 / 999.0, start="linear closed loop", sampled=SampledData(),
-                                   erratum="E6")
+                                   plain_10s=False, erratum="E6")
         return TableSetup(stated=stated, reproducing=reproducing)
     if table == "t2":
         plant = systems.satellite_plant()

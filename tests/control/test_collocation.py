@@ -197,9 +197,9 @@ def _cvodes_holds(plant, law, z0, steps, dt, rtol):
 
 
 def test_zero_order_hold_by_rk4_agrees_with_cvodes_hold_by_hold(ms):
-    """Table 1's E6 loop (999 holds of 10/999 s from |z| = 10): the RK4 holds, certified by step doubling at the
-    default rtol = 1e-10, against CVODES at 1e-13 with each hold's cost integrated from 0: cost and states to 1e-10
-    (CVODES at 1e-10 carrying the cost through the 999 restarts was 5e-8 off)."""
+    """A loop like Table 1's E6 (999 holds of 10/999 s from |z| = 10, the PRE feedback): the RK4 holds, certified by
+    step doubling at the default rtol = 1e-10, against CVODES at 1e-13 with each hold's cost integrated from 0: cost
+    and states to 1e-10 (on E6 itself, CVODES at 1e-10 carrying the cost through the restarts was 5e-8 off)."""
     from orbitlib.control.simulate import simulate_feedback
 
     plant, _, ric = ms
@@ -211,20 +211,38 @@ def test_zero_order_hold_by_rk4_agrees_with_cvodes_hold_by_hold(ms):
     assert np.max(np.abs(res.s - ref[:, :2]) / (1.0 + np.abs(ref[:, :2]))) < 1e-10
 
 
+def test_a_loop_on_the_orbit_is_certified_by_rk4_although_its_cost_is_zero(ms, monkeypatch):
+    """From a point of the orbit the exact cost is 0 and RK4's is its truncation error (3e-14 here): the step
+    doubling compares the cost on the absolute floor 1e-2 * rtol instead of relative to itself (which no two results
+    could meet), so RK4 certifies the loop at 16 substeps and CVODES is not called."""
+    from orbitlib.control import simulate as sim
+
+    plant, _, ric = ms
+    monkeypatch.setattr(sim, "_held_by_cvodes", lambda *a, **k: pytest.fail("fell back to CVODES"))
+    res = sim.simulate_feedback(plant, lambda v: plant.feedback_expr(v, ric), np.array([0.0, np.sqrt(2.0)]), 5.0,
+                                sample_time=0.01)
+    assert 0.0 <= res.cost < 1e-12 and np.allclose(np.hypot(res.s[:, 0], res.s[:, 1]), np.sqrt(2.0), atol=1e-12)
+
+
 def test_holds_rk4_cannot_certify_are_integrated_by_cvodes(ms, monkeypatch):
     """With one and two RK4 substeps per hold, which disagree by far more than rtol = 1e-12, the loop is integrated
-    by CVODES instead: the same result as the CVODES holds themselves, and within 1e-10 of the certified RK4 one."""
+    by CVODES instead: the same result as the CVODES holds themselves, and within 1e-9 of the loop RK4 certifies
+    with its own substeps at the default rtol = 1e-10."""
     from orbitlib.control import simulate as sim
 
     plant, _, ric = ms
     law = lambda v: plant.feedback_expr(v, ric)  # noqa: E731
-    z0, dt = np.array([0.0, 0.5]), 0.1
-    certified = sim.simulate_feedback(plant, law, z0, 3.0, sample_time=dt, rtol=1e-12)
+    z0, dt = np.array([0.0, 0.5]), 0.01
+    levels = []
+    run = sim._held_run
+    monkeypatch.setattr(sim, "_held_run", lambda *a: levels.append(a[-1]) or run(*a))
+    certified = sim.simulate_feedback(plant, law, z0, 1.0, sample_time=dt)
+    assert levels[-1] < sim.RK4_SUBSTEPS[-1]  # RK4 certified it
     monkeypatch.setattr(sim, "RK4_SUBSTEPS", (1, 2))
-    fallback = sim.simulate_feedback(plant, law, z0, 3.0, sample_time=dt, rtol=1e-12)
-    ref = _cvodes_holds(plant, law, z0, 30, dt, 1e-12)
+    fallback = sim.simulate_feedback(plant, law, z0, 1.0, sample_time=dt, rtol=1e-12)
+    ref = _cvodes_holds(plant, law, z0, 100, dt, 1e-12)
     assert np.array_equal(fallback.s, ref[:, :2]) and fallback.cost == ref[-1, -1]
-    assert fallback.cost == pytest.approx(certified.cost, rel=1e-10) and fallback.cost != certified.cost
+    assert fallback.cost == pytest.approx(certified.cost, rel=1e-9) and fallback.cost != certified.cost
 
 
 def test_a_sampled_data_horizon_shorter_than_half_a_sample_is_refused(ms):
