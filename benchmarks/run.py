@@ -10,7 +10,9 @@
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts by one pool (:func:`orbitlib.paper.tables.compute_tables`, cache off, 2 joblib workers), and
    collocation against shooting on the Hamiltonian system; the build of one table NLP with the pointwise
-   derivatives (:mod:`orbitlib.control.pointwise`) against CasADi's differentiation of the expanded NLP.
+   derivatives (:mod:`orbitlib.control.pointwise`) against CasADi's differentiation of the expanded NLP; the
+   integrations inside a row: the zero-order-hold loop of E6 by RK4 with step doubling against CVODES hold by hold,
+   and the certificate's shooting segments by the variational equation against ``ca.jacobian`` of the flow.
 4. Beyond the paper (orbitlib.paper.cases's cases): time to compute the lamination L (targets: < 30 s for n = 2,
    < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
    optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.
@@ -215,6 +217,66 @@ def bench_nlp_build() -> list[dict]:
     return rows
 
 
+def _segments_by_ca_jacobian(q, Jv, ode, n: int, h: float, rtol: float, K: int):
+    """The baseline of :func:`bench_table_integrators`: the shooting segments with their Jacobians by ``ca.jacobian``
+    of the CVODES flow (CasADi's sensitivities), the construction before the variational equation."""
+    import casadi as ca
+
+    from orbitlib.core.integrate import cvodes_integrator
+
+    integ = cvodes_integrator("segment", {"x": ca.vertcat(q, Jv), "ode": ode}, 0.0, h, rtol=rtol, method="adams")
+    qm = ca.MX.sym("q", 2 * n)
+    out = integ(x0=ca.vertcat(qm, 0))["xf"]
+    return ca.Function("seg", [qm], [out[:2 * n], ca.jacobian(out[:2 * n], qm)]).map(K)
+
+
+def bench_table_integrators() -> dict:
+    """The integrations inside a table row, each against its baseline in this process: Table 1's E6 loop (row 1,
+    1998 holds of 10/999 s) by RK4 with step doubling against CVODES hold by hold at the same rtol = 1e-10, both
+    against CVODES at 1e-13; 80 of Table 2's certificate segments of 1 s (the stated setting, from nodes along row
+    5's 10-s optimum and its adjoint costate) by the variational equation against ``ca.jacobian`` of the flow, both
+    against rtol = 1e-13."""
+    import casadi as ca
+
+    from orbitlib.control import shooting, simulate
+    from orbitlib.control.collocation import optimal_cost
+    from orbitlib.paper.tables import TABLE_OCP, exact_circle_state, setup, table_inputs, initial_state
+
+    out = {}
+    S = setup("t1").reproducing
+    P, dt = S.plant, S.sampled.sample_time
+    N = int(round(S.sampled.horizon / dt))
+    s, u = ca.SX.sym("s", P.n), ca.SX.sym("u", P.m)
+    ode = ca.Function("ode", [s, u], [ca.vertcat(P.rhs_fn(s, u), P.stage_cost_expr(s, u))])
+    u_fn = ca.Function("u", [s], [S.feedback(s)])
+    y0 = np.r_[exact_circle_state(table_inputs("t1")[0]), 0.0]
+    t_rk4, t_cv, ratio = interleaved_ratio(lambda: simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10),
+                                           lambda: simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10, P.n, P.m))
+    ref = simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-13, P.n, P.m)[0][-1, -1]
+    out["zoh"] = {"rk4_s": t_rk4, "cvodes_s": t_cv, "ratio": ratio, "holds": N,
+                  "rk4_error": abs(simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10)[0][-1, -1] / ref - 1),
+                  "cvodes_error": abs(simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10, P.n, P.m)[0][-1, -1]
+                                      / ref - 1)}
+    S = setup("t2").stated
+    s0 = initial_state("t2", table_inputs("t2")[4], S.plant)
+    best = optimal_cost(S.plant, S.riccati, s0, TABLE_OCP).best
+    ham = ol.hamiltonian_system(S.plant.problem)
+    n, K = ham.problem.n, 80
+    p = shooting.adjoint_guess(ham, S.riccati, best.t, best.x, best.u)
+    tk = np.linspace(0.0, best.t[-1], K, endpoint=False)  # 80 nodes along the 10-s optimum, each flowed for 1 s
+    nodes = np.array([np.interp(tk, best.t, v) for v in np.column_stack([best.x, p]).T])
+    q, Jv, f = shooting._cost_augmented_ode(ham)
+    new = shooting._segment_flow(q, Jv, f, n, 1.0, S.certificate.rtol, K)
+    old = _segments_by_ca_jacobian(q, Jv, f, n, 1.0, S.certificate.rtol, K)
+    t_new, t_old, r_seg = interleaved_ratio(lambda: new(nodes), lambda: old(nodes))
+    end_ref = np.array(_segments_by_ca_jacobian(q, Jv, f, n, 1.0, 1e-13, K)(nodes)[0])
+    out["segments"] = {"variational_s": t_new, "ca_jacobian_s": t_old, "ratio": r_seg, "segments": K,
+                       "variational_error": float(np.max(np.abs(np.array(new(nodes)[0]) - end_ref))),
+                       "ca_jacobian_error": float(np.max(np.abs(np.array(old(nodes)[0]) - end_ref))),
+                       "jacobian_difference": float(np.max(np.abs(np.array(new(nodes)[1]) - np.array(old(nodes)[1]))))}
+    return out
+
+
 def bench_beyond() -> list[dict]:
     from orbitlib.paper.cases import CASES
     from orbitlib.control.collocation import DirectCollocation
@@ -278,6 +340,16 @@ def main() -> int:
         print(f"  {r['scheme']:16s} build {r['build_pointwise_s']:.3f} s vs {r['build_casadi_s']:.3f} s "
               f"({r['build_ratio']:.1f}x); one solve {r['solve_pointwise_s']:.3f} s vs {r['solve_casadi_s']:.3f} s "
               f"(ratio {r['solve_ratio']:.2f}); relative difference of the optima {r['dJ']:.1e}")
+    r = bench_table_integrators()
+    z, g = r["zoh"], r["segments"]
+    print("\nIntegrations inside a table row:")
+    print(f"  Table 1 E6 loop ({z['holds']} holds): RK4 with step doubling {z['rk4_s']:.3f} s vs CVODES hold by hold "
+          f"{z['cvodes_s']:.3f} s ({z['ratio']:.1f}x), both at rtol 1e-10; cost off CVODES at 1e-13 by "
+          f"{z['rk4_error']:.1e} vs {z['cvodes_error']:.1e}")
+    print(f"  Table 2 certificate ({g['segments']} segments): variational equation {g['variational_s']:.3f} s vs "
+          f"ca.jacobian of the flow {g['ca_jacobian_s']:.3f} s ({g['ratio']:.1f}x); ends off rtol 1e-13 by "
+          f"{g['variational_error']:.1e} vs {g['ca_jacobian_error']:.1e}; Jacobians differ by "
+          f"{g['jacobian_difference']:.1e}")
     print("\nBeyond the paper: lamination L, interpolated feedback u(x) = ubar(x, xi(x)) (Theorem 3)")
     print(f"{'case':12s} {'n':>2s} {'L':>8s} {'feedback':>9s} {'u(x)':>9s} {'linear':>9s} {'OCP solve':>10s} "
           f"{'OCP/u(x)':>9s} {'u(x)/linear':>11s}")
