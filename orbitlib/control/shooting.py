@@ -225,9 +225,9 @@ def _segment_flow(q, Jv, ode, n: int, h: float, rtol: float, K: int) -> ca.Funct
     """``(q_0..q_{K-1}) -> (q_k(h), dq_k(h)/dq_k)`` side by side: the ``K`` shooting segments as one mapped call.
 
     The Jacobian comes from the variational equation ``Phi' = DX_H(q) Phi``, ``Phi(0) = I``, integrated with the flow
-    as one ODE, so CVODES' error control covers it. On Table 2's certificate (80 segments) this is 2.6 times faster
-    than ``ca.jacobian`` of the flow (CasADi's sensitivities, which integrate the flow a second time), and the ends
-    are 10 times closer to an ``rtol = 1e-13`` reference (7.6e-12 against 7.4e-11, on states up to 7.6).
+    as one ODE, so CVODES' error control covers it. On 80 of Table 2's certificate segments this is 2.6-2.8 times
+    faster than ``ca.jacobian`` of the flow (CasADi's sensitivities, which integrate the flow a second time;
+    ``benchmarks/run.py``), and the ends are 2.5-10 times closer to an ``rtol = 1e-13`` reference.
     CVODES' Adams method: the Hamiltonian flow is not stiff, and BDF takes three times as long.
     """
     d = 2 * n

@@ -274,10 +274,10 @@ class TableSetting:
         Also solve the paper's literal problem, 10 s without a terminal cost (:data:`TABLE_OCP_10S`), warm-started
         at the optimum: ``J_opt_10s``. Table 1's stated setting (where the terminal cost changes the 10-s optimum by
         1e-10 to 3e-8, notebook 09) and Table 2's reproducing one (where it shows that the printed numbers are not
-        the literal 10-s values, errata E7) do. The others do not: nothing
-        reads Table 1's E6 value (its optimum is the sampled-data one), and under Table 2's stated weights it
-        reproduces no printed number, while from the terminal-cost optimum IPOPT took 6 to 114 iterations (5 s of
-        the 31 s of both tables in one process) and did not converge in 150 in row 7.
+        the literal 10-s values, errata E7) do. The others do not: nothing reads Table 1's E6 value (its optimum is
+        the sampled-data one), and under Table 2's stated weights it reproduces no printed number, while from the
+        terminal-cost optimum IPOPT took 6 to 114 iterations (5 s of the 31 s of both tables in one process) and
+        did not converge in 150 in row 7.
     erratum : str or None
         The errata entry that documents this setting (``"E6"``, ``"E7"``).
     """
