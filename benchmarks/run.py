@@ -236,8 +236,6 @@ def bench_table_integrators() -> dict:
     against CVODES at 1e-13; 80 of Table 2's certificate segments of 1 s (the stated setting, from nodes along row
     5's 10-s optimum and its adjoint costate) by the variational equation against ``ca.jacobian`` of the flow, both
     against rtol = 1e-13."""
-    import casadi as ca
-
     from orbitlib.control import shooting, simulate
     from orbitlib.control.collocation import optimal_cost
     from orbitlib.paper.tables import TABLE_OCP, exact_circle_state, setup, table_inputs, initial_state
@@ -246,16 +244,14 @@ def bench_table_integrators() -> dict:
     S = setup("t1").reproducing
     P, dt = S.plant, S.sampled.sample_time
     N = int(round(S.sampled.horizon / dt))
-    s, u = ca.SX.sym("s", P.n), ca.SX.sym("u", P.m)
-    ode = ca.Function("ode", [s, u], [ca.vertcat(P.rhs_fn(s, u), P.stage_cost_expr(s, u))])
-    u_fn = ca.Function("u", [s], [S.feedback(s)])
+    ode, u_fn = simulate._held_functions(P, S.feedback)
     y0 = np.r_[exact_circle_state(table_inputs("t1")[0]), 0.0]
     t_rk4, t_cv, ratio = interleaved_ratio(lambda: simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10),
-                                           lambda: simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10, P.n, P.m))
-    ref = simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-13, P.n, P.m)[0][-1, -1]
+                                           lambda: simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10))
+    ref = simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-13)[0][-1, -1]
     out["zoh"] = {"rk4_s": t_rk4, "cvodes_s": t_cv, "ratio": ratio, "holds": N,
                   "rk4_error": abs(simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10)[0][-1, -1] / ref - 1),
-                  "cvodes_error": abs(simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10, P.n, P.m)[0][-1, -1]
+                  "cvodes_error": abs(simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10)[0][-1, -1]
                                       / ref - 1)}
     S = setup("t2").stated
     s0 = initial_state("t2", table_inputs("t2")[4], S.plant)

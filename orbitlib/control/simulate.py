@@ -155,13 +155,11 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
     if steps < 1:
         raise InvalidSettingsError(f"{where}: the horizon {horizon:g} is shorter than half the sample time "
                                    f"{sample_time:g}; give a horizon of at least one sample")
-    s, up = ca.SX.sym("s", n), ca.SX.sym("u", m)
-    ode = ca.Function("zoh_ode", [s, up], [ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))])
-    u_fn = ca.Function("u", [s], [feedback(s)])
+    ode, u_fn = _held_functions(plant, feedback)
     y0 = np.r_[s0, 0.0]
     held = _held_by_rk4(ode, u_fn, y0, steps, sample_time, rtol)
     if held is None:  # not certified by step doubling (a stiff or fast loop): CVODES, adaptive
-        held = _held_by_cvodes(ode, u_fn, y0, steps, sample_time, rtol, n, m)
+        held = _held_by_cvodes(ode, u_fn, y0, steps, sample_time, rtol)
     traj, us = held
     uu = np.vstack([us, us[-1:]])
     t = np.arange(steps + 1) * sample_time
@@ -173,6 +171,14 @@ def simulate_feedback(plant: Plant, feedback: Callable, s0, horizon: float, *, s
 #: Substeps per hold interval of the classical Runge-Kutta method: doubled from the first up to the last until two
 #: successive results agree (``_held_by_rk4``); beyond 64, CVODES per hold costs about as much.
 RK4_SUBSTEPS = (4, 8, 16, 32, 64)
+
+
+def _held_functions(plant: Plant, feedback: Callable) -> tuple[ca.Function, ca.Function]:
+    """``(s, u) -> (F(s) + G(s) u, L(s, u))`` and ``s -> feedback(s)``: what the holds of a sampled-data loop
+    integrate (:func:`_held_by_rk4`, :func:`_held_by_cvodes`)."""
+    s, up = ca.SX.sym("s", plant.n), ca.SX.sym("u", plant.m)
+    ode = ca.Function("zoh_ode", [s, up], [ca.vertcat(plant.rhs_fn(s, up), plant.stage_cost_expr(s, up))])
+    return ode, ca.Function("u", [s], [feedback(s)])
 
 
 def _held_run(ode: ca.Function, u_fn: ca.Function, steps: int, sample_time: float, substeps: int) -> ca.Function:
@@ -220,9 +226,10 @@ def _held_by_rk4(ode, u_fn, y0: np.ndarray, steps: int, sample_time: float, rtol
     return None
 
 
-def _held_by_cvodes(ode, u_fn, y0: np.ndarray, steps: int, sample_time: float, rtol: float, n: int, m: int):
+def _held_by_cvodes(ode, u_fn, y0: np.ndarray, steps: int, sample_time: float, rtol: float):
     """The sampled-data loop by CVODES at ``rtol``, one integration per hold (each interval's cost from 0), all in one
     mapped call; a failure is reported with the start of the first hold that fails."""
+    n, m = ode.size1_in(0), ode.size1_in(1)
     s, up, Jv = ca.SX.sym("s", n), ca.SX.sym("u", m), ca.SX.sym("J")
     integ = cvodes_integrator("zoh", {"x": ca.vertcat(s, Jv), "p": up, "ode": ode(s, up)}, 0.0, sample_time,
                               rtol=rtol)

@@ -187,13 +187,9 @@ def test_the_problem_without_terminal_cost_shares_the_nlp_of_the_one_with_it(ms)
 
 
 def _cvodes_holds(plant, law, z0, steps, dt, rtol):
-    import casadi as ca
+    from orbitlib.control.simulate import _held_by_cvodes, _held_functions
 
-    from orbitlib.control.simulate import _held_by_cvodes
-
-    s, u = ca.SX.sym("s", plant.n), ca.SX.sym("u", plant.m)
-    ode = ca.Function("ode", [s, u], [ca.vertcat(plant.rhs_fn(s, u), plant.stage_cost_expr(s, u))])
-    return _held_by_cvodes(ode, ca.Function("u", [s], [law(s)]), np.r_[z0, 0.0], steps, dt, rtol, plant.n, plant.m)[0]
+    return _held_by_cvodes(*_held_functions(plant, law), np.r_[z0, 0.0], steps, dt, rtol)[0]
 
 
 def test_zero_order_hold_by_rk4_agrees_with_cvodes_hold_by_hold(ms):
