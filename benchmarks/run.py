@@ -6,7 +6,9 @@
    writes with scipy (DOP853 at rtol 1e-10 and 1e-12, :func:`scipy_backward_sweep`).
 2. Monodromy of a 3-state system at rtol 1e-10: time per call. Eigenvalues of a product of segment matrices with
    clustered moduli (:func:`orbitlib.core.periodic_qr.product_eigenvalues`): SLICOT's periodic Schur form against the
-   orthogonal iteration.
+   orthogonal iteration. The periodic orbit's flow map (:func:`orbitlib.core.orbit.flow_map`) with
+   ``d phi_h / dh = f(phi_h)`` against ``ca.jacobian`` in ``h``, per evaluation and for the whole
+   :func:`orbitlib.find_periodic_orbit`, on the Stuart-Landau ring at n = 4 and 32.
 3. The paper's tables: one optimal control problem at 1000 knots (median over the rows), both tables with all
    multi-starts by one pool (:func:`orbitlib.paper.tables.compute_tables`, cache off, 2 joblib workers), and
    collocation against shooting on the Hamiltonian system; the build of one table NLP with the pointwise
@@ -151,6 +153,57 @@ def bench_product_eigenvalues() -> list[dict]:
         rows.append({"d": d, "method": schur.method, "schur_s": t_schur, "iteration_s": t_iter, "ratio": ratio,
                      "sweeps": iterated.sweeps, "max_dlog": float(np.max(np.abs(schur.log_modulus - iterated.log_modulus))),
                      "determinant_error": schur.determinant_error})
+    return rows
+
+
+def _flow_map_by_ca_jacobian(system, rtol: float):
+    """The baseline of :func:`bench_flow_map`: the flow map with ``d phi / dh`` by ``ca.jacobian`` (a second CVODES
+    sensitivity run), the construction before ``f(phi)``."""
+    import casadi as ca
+
+    from orbitlib.core.integrate import cvodes_integrator
+
+    z, h = ca.SX.sym("z", system.n), ca.SX.sym("h")
+    f_fn, _ = system.functions
+    integ = cvodes_integrator("orbit_flow", {"x": z, "p": h, "ode": h * f_fn(z)}, 0.0, 1.0, rtol=rtol)
+    zm, hm = ca.MX.sym("z", system.n), ca.MX.sym("h")
+    out = integ(x0=zm, p=hm)["xf"]
+    return ca.Function("phi", [zm, hm], [out, ca.jacobian(out, zm), ca.jacobian(out, hm)])
+
+
+def bench_flow_map() -> list[dict]:
+    """The orbit's flow map with ``d phi / dh = f(phi)`` against ``ca.jacobian`` in ``h``, both at the default rtol:
+    one evaluation over an eighth of the period, and the whole shooting (the module's ``flow_map`` swapped for the
+    baseline), on the Stuart-Landau ring at n = 4 and 32 (cache off)."""
+    import os
+
+    from orbitlib.core import orbit as orbit_module
+    from orbitlib.core.integrate import DEFAULT_RTOL
+    from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
+
+    os.environ["ORBITLIB_CACHE"] = "off"
+    rows, new_map = [], orbit_module.flow_map
+    for N, nodes in ((2, [0]), (16, [0, 5, 10])):
+        system, ref = stuart_landau_ring(N, nodes), ring_reference(N, nodes)
+        new, old = new_map(system, DEFAULT_RTOL), _flow_map_by_ca_jacobian(system, DEFAULT_RTOL)
+        z, h = np.asarray(ref.z0, dtype=float), ref.period / 8
+        t_new, t_old, r_eval = interleaved_ratio(lambda: new(z, h), lambda: old(z, h))
+        dh_difference = float(np.max(np.abs(np.array(new(z, h)[2]) - np.array(old(z, h)[2]))))
+
+        def shoot(flow_map):
+            orbit_module.flow_map = flow_map
+            try:
+                return ol.find_periodic_orbit(system, ref.z0 + 1e-3, 1.01 * ref.period)
+            finally:
+                orbit_module.flow_map = new_map
+
+        t_orb_new, t_orb_old, r_orbit = interleaved_ratio(lambda: shoot(new_map),
+                                                          lambda: shoot(_flow_map_by_ca_jacobian))
+        rows.append({"n": 2 * N, "eval_new_ms": t_new * 1e3, "eval_old_ms": t_old * 1e3, "eval_ratio": r_eval,
+                     "orbit_new_s": t_orb_new, "orbit_old_s": t_orb_old, "orbit_ratio": r_orbit,
+                     "dh_difference": dh_difference,
+                     "period_difference": abs(shoot(new_map).period - shoot(_flow_map_by_ca_jacobian).period),
+                     "period_error": abs(shoot(new_map).period - ref.period) / ref.period})
     return rows
 
 
@@ -322,6 +375,12 @@ def main() -> int:
         print(f"  d = {r['d']:3d}: {r['method']} {r['schur_s']:.4f} s vs the orthogonal iteration {r['iteration_s']:.4f} s "
               f"({r['sweeps']} sweeps): {r['ratio']:.1f}x; log-moduli agree to {r['max_dlog']:.1e}, determinant "
               f"certificate {r['determinant_error']:.1e}")
+    print("\nThe periodic orbit's flow map: d phi/dh = f(phi) against ca.jacobian in h (Stuart-Landau ring):")
+    for r in bench_flow_map():
+        print(f"  n = {r['n']:2d}: one evaluation {r['eval_new_ms']:.2f} ms vs {r['eval_old_ms']:.2f} ms "
+              f"({r['eval_ratio']:.2f}x); find_periodic_orbit {r['orbit_new_s']:.3f} s vs {r['orbit_old_s']:.3f} s "
+              f"({r['orbit_ratio']:.2f}x); d phi/dh columns differ by {r['dh_difference']:.1e}, the periods by "
+              f"{r['period_difference']:.1e} (relative error {r['period_error']:.1e})")
     t = bench_tables()
     print("\nThe paper's tables (direct collocation, Hermite-Simpson, 1000 knots, 10 s):")
     print(f"  one OCP, median over rows: Table 1 {t['t1_row_median_s']:.3f} s, Table 2 {t['t2_row_median_s']:.3f} s "

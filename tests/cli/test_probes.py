@@ -455,11 +455,18 @@ def _hopf_f(z):
     return [z[0] - z[1] - z[0] * r2, z[0] + z[1] - z[1] * r2]
 
 
+#: At a pole that lies on the orbit, whether the sample nearest it evaluates to a huge g(z) ("nearly singular") or to
+#: an infinite one ("not finite") is a rounding accident: the unit circle's sample at phase pi has z1 = -1 to the last
+#: bit or not, depending on the orbit's Newton path (seen to flip when the shooting's period column changed at 1e-10).
+#: Either message names the state and the phase.
+_AT_THE_POLE = "(?:nearly singular|not finite)"
+
+
 @pytest.mark.parametrize("f, g, words", [
     (lambda z: [_hopf_f(z)[0] * (z[0] + 0.5) ** 0.5, _hopf_f(z)[1]], lambda z: [[0.0], [1.0]],
      r"f\(z\) is not finite at z = \[-0\.5"),
-    (_hopf_f, lambda z: [[0.0], [1 / z[1]]], r"g\(z\) is nearly singular at z = \[ ?1\.0+e\+00"),
-    (_hopf_f, lambda z: [[0.0], [1 / (z[0] + 1)]], r"g\(z\) is nearly singular at z = \[-1\.0+e\+00"),
+    (_hopf_f, lambda z: [[0.0], [1 / z[1]]], rf"g\(z\) is {_AT_THE_POLE} at z = \[ ?1\.0+e\+00"),
+    (_hopf_f, lambda z: [[0.0], [1 / (z[0] + 1)]], rf"g\(z\) is {_AT_THE_POLE} at z = \[-1\.0+e\+00"),
     (_hopf_f, lambda z: [[0.0], [ca_log(z[0] + 0.9)]], r"g\(z\) is not finite at z = \[-0\.9\d* +[-0-9.e+]+\] on the orbit"),
 ])
 def test_a_model_singular_on_the_orbit_is_named_with_the_state(f, g, words):
@@ -478,7 +485,7 @@ def test_a_pole_in_one_input_column_is_found_at_its_state():
     import orbitlib as ol
 
     g = lambda z: [[0.0, 0.0], [1.0, 1 / (z[0] + 1)]]  # noqa: E731
-    with pytest.raises(ol.InvalidSystemError, match=r"nearly singular at z = \[-1\.0+e\+00 .*phase x0 = 3\.14159"):
+    with pytest.raises(ol.InvalidSystemError, match=rf"{_AT_THE_POLE} at z = \[-1\.0+e\+00 .*phase x0 = 3\.14159"):
         ol.find_periodic_orbit(ol.ControlSystem(_hopf_f, g, 2, 2), [1.0, 0.0], 6.3)
 
 

@@ -89,6 +89,26 @@ def test_a_repelling_cycle_is_found_backward_within_the_probe_budget(monkeypatch
     assert mu[0] == pytest.approx(1.0, abs=1e-7) and mu[1] == pytest.approx(np.exp(8 * np.pi), rel=1e-6)
 
 
+def test_flow_map_derivatives_agree_with_central_differences():
+    """``flow_map``'s ``D_z phi_h`` (CVODES sensitivities) and ``d phi_h / dh = f(phi_h)`` (the vector field at the end
+    point) agree with fourth-order central differences of the flow itself, off the orbit and over a long segment."""
+    from orbitlib.core.orbit import flow_map
+    from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
+
+    system, ref = stuart_landau_ring(2, (0,)), ring_reference(2, (0,))
+    phi = flow_map(system, 1e-12)
+    flow = lambda z, h: np.array(phi(z, h)[0], dtype=float).ravel()  # noqa: E731
+    z = ref.z0 + np.array([0.05, -0.03, 0.02, 0.04])
+    h, eps = 0.7 * ref.period, 3e-3  # differences of the flow: error 2.5e-9 in D, 8e-12 in dh (measured)
+    stencil = lambda g: (8 * (g(eps) - g(-eps)) - (g(2 * eps) - g(-2 * eps))) / (12 * eps)  # noqa: E731
+    _, D, dh = (np.array(v, dtype=float) for v in phi(z, h))
+    D_fd = np.column_stack([stencil(lambda e, i=i: flow(z + e * np.eye(4)[i], h)) for i in range(4)])
+    dh_fd = stencil(lambda e: flow(z, h + e))
+    assert np.max(np.abs(D - D_fd)) <= 1e-7 * max(1.0, np.max(np.abs(D)))
+    assert np.max(np.abs(dh.ravel() - dh_fd)) <= 1e-8 * max(1.0, np.max(np.abs(dh_fd)))
+    assert np.max(np.abs(dh.ravel() - system.drift(flow(z, h)))) <= 1e-14 * max(1.0, np.max(np.abs(dh)))
+
+
 def test_the_shootings_mapped_segments_equal_one_by_one_calls(monkeypatch):
     """The closure residual calls the flow map mapped over all segments (two threads from n = 16, also on a one-CPU
     runner): its residual, Jacobian and segment matrices equal those of the flow map called segment by segment."""
