@@ -50,12 +50,14 @@ def median_time(fn, repeats: int = 5) -> tuple[float, object]:
 
 
 def interleaved_ratio(fast, slow, repeats: int = 3) -> tuple[float, float, float]:
-    """``(t_fast, t_slow, ratio)``: the two timed in alternation (the fast one as the best of three each time), the
-    ratio the median of the pairs' ratios, so that a machine slowing down between them does not move it."""
+    """``(t_fast, t_slow, ratio)``: the two timed in alternation, each as the best of three in every round, the ratio
+    the median of the rounds' ratios, so that a machine slowing down between them does not move it. Both sides are
+    filtered alike: the best of three against a single run would favour the first (a function timed against itself
+    came out at 1.0-1.5)."""
     pairs = []
     for _ in range(repeats):
         t_fast = min(median_time(fast, 1)[0] for _ in range(3))
-        pairs.append((t_fast, median_time(slow, 1)[0]))
+        pairs.append((t_fast, min(median_time(slow, 1)[0] for _ in range(3))))
     ratios = [b / a for a, b in pairs]
     return statistics.median(a for a, _ in pairs), statistics.median(b for _, b in pairs), statistics.median(ratios)
 
@@ -174,14 +176,11 @@ def _flow_map_by_ca_jacobian(system, rtol: float):
 def bench_flow_map() -> list[dict]:
     """The orbit's flow map with ``d phi / dh = f(phi)`` against ``ca.jacobian`` in ``h``, both at the default rtol:
     one evaluation over an eighth of the period, and the whole shooting (the module's ``flow_map`` swapped for the
-    baseline), on the Stuart-Landau ring at n = 4 and 32 (cache off)."""
-    import os
-
+    baseline), on the Stuart-Landau ring at n = 4 and 32."""
     from orbitlib.core import orbit as orbit_module
     from orbitlib.core.integrate import DEFAULT_RTOL
     from orbitlib.examples.oscillator_ring import ring_reference, stuart_landau_ring
 
-    os.environ["ORBITLIB_CACHE"] = "off"
     rows, new_map = [], orbit_module.flow_map
     for N, nodes in ((2, [0]), (16, [0, 5, 10])):
         system, ref = stuart_landau_ring(N, nodes), ring_reference(N, nodes)
@@ -199,11 +198,11 @@ def bench_flow_map() -> list[dict]:
 
         t_orb_new, t_orb_old, r_orbit = interleaved_ratio(lambda: shoot(new_map),
                                                           lambda: shoot(_flow_map_by_ca_jacobian))
+        T_new, T_old = shoot(new_map).period, shoot(_flow_map_by_ca_jacobian).period
         rows.append({"n": 2 * N, "eval_new_ms": t_new * 1e3, "eval_old_ms": t_old * 1e3, "eval_ratio": r_eval,
                      "orbit_new_s": t_orb_new, "orbit_old_s": t_orb_old, "orbit_ratio": r_orbit,
-                     "dh_difference": dh_difference,
-                     "period_difference": abs(shoot(new_map).period - shoot(_flow_map_by_ca_jacobian).period),
-                     "period_error": abs(shoot(new_map).period - ref.period) / ref.period})
+                     "dh_difference": dh_difference, "period_difference": abs(T_new - T_old),
+                     "period_error": abs(T_new - ref.period) / ref.period})
     return rows
 
 

@@ -233,7 +233,8 @@ def _guard_samples(system: HybridSystem, z: np.ndarray, span: float, grid_points
 def _refine_crossing(system: HybridSystem, phi, z_lo: np.ndarray, width: float, h_lo: float,
                      h_hi: float) -> tuple[float, np.ndarray]:
     """The flight time ``tau`` in ``(0, width]`` from ``z_lo`` (guard ``h_lo > 0``) to the guard (``h_hi <= 0`` at
-    ``width``): a safeguarded Newton iteration on ``guard(phi_tau(z_lo)) = 0``, at most 60 steps."""
+    ``width``): a safeguarded Newton iteration on ``guard(phi_tau(z_lo)) = 0``, at most 60 steps. ``phi`` is the flow
+    without sensitivities (``_flow_value``): only states are needed, the speed across the guard is ``f``'s."""
     lo, hi = 0.0, width
     tau = width * h_lo / (h_lo - h_hi)  # secant start
     for _ in range(60):
@@ -267,7 +268,7 @@ def _first_crossing(system: HybridSystem, z, max_time: float, grid_points: int, 
         k = int(below[0])
         on_guard = k == 1 and h[0] <= 1e-12 * max(1.0, float(np.abs(h).max()))
         if not on_guard:
-            tau, z_minus = _refine_crossing(system, flow_map(system.flow, rtol), states[k - 1],
+            tau, z_minus = _refine_crossing(system, _flow_value(system, rtol), states[k - 1],
                                             times[k] - times[k - 1], h[k - 1], h[k])
             return float(t0 + times[k - 1] + tau), z_minus
         span = times[1]  # the start is on the guard and the next impact within the first interval: zoom
