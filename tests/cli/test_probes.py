@@ -457,7 +457,7 @@ def _hopf_f(z):
 
 #: At a pole that lies on the orbit, whether the sample nearest it evaluates to a huge g(z) ("nearly singular") or to
 #: an infinite one ("not finite") is a rounding accident: the unit circle's sample at phase pi has z1 = -1 to the last
-#: bit or not, depending on the orbit's Newton path (seen to flip when the shooting's period column changed at 1e-10).
+#: bit or not, depending on the orbit's Newton path (seen to flip when the shooting's period column moved by 5e-12).
 #: Either message names the state and the phase.
 _AT_THE_POLE = "(?:nearly singular|not finite)"
 
