@@ -300,11 +300,10 @@ def bench_table_integrators() -> dict:
     y0 = np.r_[exact_circle_state(table_inputs("t1")[0]), 0.0]
     t_rk4, t_cv, ratio = interleaved_ratio(lambda: simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10),
                                            lambda: simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10))
-    ref = simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-13)[0][-1, -1]
+    ref, J_rk4, J_cv = (loop(ode, u_fn, y0, N, dt, rtol)[0][-1, -1] for loop, rtol in (
+        (simulate._held_by_cvodes, 1e-13), (simulate._held_by_rk4, 1e-10), (simulate._held_by_cvodes, 1e-10)))
     out["zoh"] = {"rk4_s": t_rk4, "cvodes_s": t_cv, "ratio": ratio, "holds": N,
-                  "rk4_error": abs(simulate._held_by_rk4(ode, u_fn, y0, N, dt, 1e-10)[0][-1, -1] / ref - 1),
-                  "cvodes_error": abs(simulate._held_by_cvodes(ode, u_fn, y0, N, dt, 1e-10)[0][-1, -1]
-                                      / ref - 1)}
+                  "rk4_error": abs(J_rk4 / ref - 1), "cvodes_error": abs(J_cv / ref - 1)}
     S = setup("t2").stated
     s0 = initial_state("t2", table_inputs("t2")[4], S.plant)
     best = optimal_cost(S.plant, S.riccati, s0, TABLE_OCP).best
@@ -318,10 +317,11 @@ def bench_table_integrators() -> dict:
     old = _segments_by_ca_jacobian(q, Jv, f, n, 1.0, S.certificate.rtol, K)
     t_new, t_old, r_seg = interleaved_ratio(lambda: new(nodes), lambda: old(nodes))
     end_ref = np.array(_segments_by_ca_jacobian(q, Jv, f, n, 1.0, 1e-13, K)(nodes)[0])
+    (end_new, jac_new), (end_old, jac_old) = ((np.array(v) for v in fn(nodes)) for fn in (new, old))
     out["segments"] = {"variational_s": t_new, "ca_jacobian_s": t_old, "ratio": r_seg, "segments": K,
-                       "variational_error": float(np.max(np.abs(np.array(new(nodes)[0]) - end_ref))),
-                       "ca_jacobian_error": float(np.max(np.abs(np.array(old(nodes)[0]) - end_ref))),
-                       "jacobian_difference": float(np.max(np.abs(np.array(new(nodes)[1]) - np.array(old(nodes)[1]))))}
+                       "variational_error": float(np.max(np.abs(end_new - end_ref))),
+                       "ca_jacobian_error": float(np.max(np.abs(end_old - end_ref))),
+                       "jacobian_difference": float(np.max(np.abs(jac_new - jac_old)))}
     return out
 
 
