@@ -49,15 +49,29 @@ def median_time(fn, repeats: int = 5) -> tuple[float, object]:
     return statistics.median(times), out
 
 
+def best_time(fn, budget: float = 0.2, least: int = 3) -> float:
+    """The fastest of at least ``least`` calls of ``fn()`` that together take at least ``budget`` seconds (``timeit``'s
+    autorange, bounded: at most ``100 least`` calls).
+
+    A fixed count of calls does not time a millisecond function at its steady state: right after a slower one (the
+    scipy sweep's 140 ms) the periodic Riccati solver took 3.5, 2.9, 2.5, 2.1 ms on its first calls and settled at
+    1.8 ms after about ten, while the slow side is steady from its second call on."""
+    times, start = [], time.perf_counter()
+    while len(times) < least or (time.perf_counter() - start < budget and len(times) < 100 * least):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def interleaved_ratio(fast, slow, repeats: int = 3) -> tuple[float, float, float]:
-    """``(t_fast, t_slow, ratio)``: the two timed in alternation, each as the best of three in every round, the ratio
-    the median of the rounds' ratios, so that a machine slowing down between them does not move it. Both sides are
-    filtered alike: the best of three against a single run would favour the first (a function timed against itself
-    came out at 1.0-1.5)."""
-    pairs = []
-    for _ in range(repeats):
-        t_fast = min(median_time(fast, 1)[0] for _ in range(3))
-        pairs.append((t_fast, min(median_time(slow, 1)[0] for _ in range(3))))
+    """``(t_fast, t_slow, ratio)``: the two timed in alternation, each by :func:`best_time` in every round (the best of
+    at least three calls filling 0.2 s), the ratio the median of the rounds' ratios, so that a machine slowing down
+    between them does not move it. Both sides are filtered alike: the best of three against a single run would
+    favour the first (a function timed against itself came out at 1.0-1.5); the best of three on each side disfavours
+    a millisecond side, still warming up after the slow one (the satellite's PRE against scipy: 85-104x by the best of
+    three, 127-145x at steady state in the same run)."""
+    pairs = [(best_time(fast), best_time(slow)) for _ in range(repeats)]
     ratios = [b / a for a, b in pairs]
     return statistics.median(a for a, _ in pairs), statistics.median(b for _, b in pairs), statistics.median(ratios)
 

@@ -84,8 +84,8 @@ def flow_map(system: ControlSystem, rtol: float) -> ca.Function:
 
     ``D_z phi_h`` comes from CVODES' forward sensitivities; ``d phi_h / dh = f(phi_h(z))`` is the vector field at the
     end point (the flow's own identity), not a second sensitivity run through ``ca.jacobian``. On the Stuart-Landau
-    ring (``benchmarks/run.py``, both sides the best of three) one evaluation is 1.2-1.4 times faster at n = 4 and
-    about 1.05 times at n = 32, the whole :func:`~orbitlib.core.orbit.find_periodic_orbit` 1.27 and 1.14 times; the two
+    ring (``benchmarks/run.py``, both sides timed alike) one evaluation is 1.2-1.4 times faster at n = 4 and about
+    1.05 times at n = 32, the whole :func:`~orbitlib.core.orbit.find_periodic_orbit` 1.27 and 1.03-1.14 times; the two
     columns differ by 5e-12, the sensitivity's error.
 
     Parameters
