@@ -302,12 +302,26 @@ def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceG
     return out
 
 
-class _DivergenceGuard(ca.Callback):
-    """IPOPT's iteration callback that stops a solve whose constraint multipliers run away.
+def _largest_magnitude(v: ca.DM) -> float:
+    """``max |v_i|`` of a CasADi column from its largest and smallest entries (5 us at 4,000 entries, against 28 us
+    for ``mmax(fabs(v))``, which forms the absolute values first; both skip NaN); 0 for an empty one."""
+    return max(float(ca.mmax(v)), -float(ca.mmin(v))) if v.numel() else 0.0
 
-    It stops the solve once ``max |lam_g|`` exceeds ``factor`` times its reference for two calls in a row. The
-    iterates are then heading for a point where the constraints' Jacobian degenerates, and the dual infeasibility
-    grows with them. IPOPT then ends with ``User_Requested_Stop``; :attr:`growth` holds the growth that stopped it.
+
+def _all_finite(v: ca.DM) -> bool:
+    """No NaN or inf in a CasADi column: its 1-norm (3 us) is finite or, where that overflows, ``sum(0 v)`` is."""
+    return bool(np.isfinite(float(ca.norm_1(v))) or np.isfinite(float(ca.sum1(v * 0))))
+
+
+class _DivergenceGuard(ca.Callback):
+    """IPOPT's iteration callback that stops a solve whose constraint multipliers or violations run away.
+
+    With a ``factor``, it stops the solve once ``max |lam_g|`` exceeds ``factor`` times its reference for two calls
+    in a row. The iterates are then heading for a point where the constraints' Jacobian degenerates, and the dual
+    infeasibility grows with them. With a ``violation``, it stops the solve once ``max |g|`` (the constraints are the
+    equalities ``g = 0`` of the collocation defects) exceeds ``violation`` for two calls in a row after the starting
+    point: the iterates have left the dynamics. IPOPT then ends with ``User_Requested_Stop``; :attr:`growth` holds
+    the growth that stopped it, or :attr:`violated` the violation.
 
     The reference is ``max |lam_g|`` at the first call after the starting point (IPOPT's first iterate) where it is
     finite and nonzero, floored at 1: IPOPT's restoration phase resets the multipliers to 0 (those calls are
@@ -318,16 +332,20 @@ class _DivergenceGuard(ca.Callback):
     #: The reference multiplier is at least this (restoration's own multipliers are ~1e3; see the class docstring).
     FLOOR = 1.0
     _LAM_G = ca.nlpsol_out().index("lam_g")
+    _G = ca.nlpsol_out().index("g")
 
-    def __init__(self, nx: int, ng: int, npar: int, factor: float):
+    def __init__(self, nx: int, ng: int, npar: int, factor: float | None, violation: float | None = None):
         ca.Callback.__init__(self)
-        self.nx, self.ng, self.npar, self.factor = nx, ng, npar, float(factor)
+        self.nx, self.ng, self.npar = nx, ng, npar
+        self.factor = None if factor is None else float(factor)
+        self.violation = None if violation is None else float(violation)
         self.reset()
         self.construct("divergence_guard", {})
 
     def reset(self) -> None:
-        """Forget the previous solve's multipliers (called before every solve)."""
+        """Forget the previous solve's multipliers and violations (called before every solve)."""
         self.calls, self.reference, self.growth, self.above = 0, None, None, 0
+        self.violated, self.outside = None, 0
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -348,9 +366,17 @@ class _DivergenceGuard(ca.Callback):
 
     def eval(self, arg):
         self.calls += 1
-        lam_g = arg[self._LAM_G]  # reduced in CasADi: 0.04 ms at 4,000 multipliers, against 0.12 ms for a
-        lam = float(ca.mmax(ca.fabs(lam_g))) if lam_g.numel() else 0.0  # conversion to numpy, 0.7-0.9 for norm_inf
-        if not (np.isfinite(lam) and np.isfinite(float(ca.sum1(lam_g * 0)))):  # mmax skips NaN
+        if self.violation is not None and self.calls >= 2:  # the starting point is the guess, not an iterate
+            v = _largest_magnitude(arg[self._G])
+            self.outside = self.outside + 1 if v > self.violation else 0
+            if self.outside >= 2:
+                self.violated = v
+                return [1]
+        if self.factor is None:
+            return [0]
+        lam_g = arg[self._LAM_G]
+        lam = _largest_magnitude(lam_g)
+        if not (np.isfinite(lam) and _all_finite(lam_g)):  # the largest magnitude skips NaN
             self.growth = np.inf
             return [1]
         if self.calls < 2 or lam == 0.0:  # the starting point; restoration's reset multipliers
@@ -412,6 +438,10 @@ class DirectCollocation:
         restoration phase, which resets the multipliers, is skipped) so that a start that diverges ends there
         instead of at ``max_iter``. Restoration then carries multipliers of about ``1e3``: a factor below that may
         stop a solve there as diverging. None: never.
+    violation : float or None, optional
+        Stop a solve (an :class:`~orbitlib.errors.IpoptError`) once the largest constraint violation ``max |g|``
+        (the collocation defects, in the state's units) exceeds this for two iterations in a row after the
+        starting point: the iterates have left the dynamics. None: never.
     derivatives : str or None, optional
         ``"pointwise"`` (the default of the trapezoidal and Hermite-Simpson schemes): the exact derivatives assembled
         point by point (:mod:`orbitlib.control.pointwise`); ``"casadi"`` (the default of the others): CasADi
@@ -429,12 +459,13 @@ class DirectCollocation:
     ValueError
         An unknown ``scheme`` or fewer than 3 knots.
     InvalidSettingsError
-        A ``divergence`` that is not a finite factor above 1, or ``derivatives`` not one of the above.
+        A ``divergence`` that is not a finite factor above 1, a ``violation`` that is not finite and positive, or
+        ``derivatives`` not one of the above.
     """
 
     def __init__(self, plant: Plant, *, horizon: float = 10.0, knots: int = 1000, scheme: str = "trapezoidal",
                  terminal=None, tol: float = 1e-9, max_iter: int = 150, rk4_substeps: int = 2,
-                 divergence: float | None = None, derivatives: str | None = None):
+                 divergence: float | None = None, violation: float | None = None, derivatives: str | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
         derivatives = derivatives or ("pointwise" if scheme in _POINTWISE else "casadi")
@@ -445,6 +476,8 @@ class DirectCollocation:
             raise ValueError("need at least 3 knot points")
         if divergence is not None and not (np.isfinite(divergence) and divergence > 1):
             raise InvalidSettingsError(f"divergence must be a finite factor above 1 or None, got {divergence!r}")
+        if violation is not None and not (np.isfinite(violation) and violation > 0):
+            raise InvalidSettingsError(f"violation must be a finite positive bound or None, got {violation!r}")
         self.plant, self.horizon, self.knots, self.scheme = plant, float(horizon), int(knots), scheme
         self.terminal = terminal
         N = self.knots - 1
@@ -481,7 +514,8 @@ class DirectCollocation:
             # its nested steps make the expanded exact Hessian slow to build (E6, mass-spring: 1.5 s, against 0.2 s
             # unexpanded, for solves of 0.02 s against 0.04 s)
             expand = f.n_instructions() + L.n_instructions() < 500 and scheme != "piecewise-constant"
-        self._guard = None if divergence is None else _DivergenceGuard(w.numel(), ng, 1, divergence)
+        self._guard = (None if divergence is None and violation is None else
+                       _DivergenceGuard(w.numel(), ng, 1, divergence, violation))
         self.solver = ca.nlpsol("ocp", "ipopt", nlp, {**_ipopt_options(expand, tol, max_iter, self._guard), **options})
         self._ng = int(ng)
         self._lbx, self._ubx = _variable_bounds(plant, self._order, self._sizes)
@@ -609,6 +643,12 @@ class DirectCollocation:
             raise IpoptError(f"IPOPT stopped after {stats.get('iter_count', '?')} iterations: the constraint "
                              f"multipliers {why}, so the iterates diverge [{self.scheme}, {self.knots} knots, "
                              f"guess {label or 'given'}]", status, int(stats.get("iter_count", -1)))
+        if self._guard is not None and self._guard.violated is not None:
+            raise IpoptError(f"IPOPT stopped after {stats.get('iter_count', '?')} iterations: the constraint "
+                             f"violation max |g| stayed above {self._guard.violation:g} (reaching "
+                             f"{self._guard.violated:.3g}), so the iterates left the dynamics [{self.scheme}, "
+                             f"{self.knots} knots, guess {label or 'given'}]", status,
+                             int(stats.get("iter_count", -1)))
         if not success or not np.all(np.isfinite(w)):
             raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
                              f"[{self.scheme}, {self.knots} knots, guess {label or 'given'}]", status,
@@ -769,6 +809,9 @@ class OCPSettings:
         On the screen, a start is abandoned once its largest constraint multiplier exceeds this factor times its
         value after the first iteration, floored at 1, for two iterations in a row (:class:`DirectCollocation`'s
         ``divergence``). None: never.
+    screen_violation : float or None
+        On the screen, a start is abandoned once its largest constraint violation exceeds this for two iterations in
+        a row (:class:`DirectCollocation`'s ``violation``). None: never.
     guesses : tuple of str or None
         Labels of :func:`initial_guesses` to start from (``None``: all of them).
     """
@@ -782,6 +825,7 @@ class OCPSettings:
     screen_scheme: str | None = "trapezoidal"
     screen_max_iter: int = 100
     screen_divergence: float | None = None
+    screen_violation: float | None = None
     guesses: tuple | None = None
 
 
@@ -793,14 +837,15 @@ _SOLVER_CACHE_SIZE = 48
 
 
 def _transcription(plant: Plant, terminal, scheme: str, knots: int, horizon: float, tol: float,
-                   max_iter: int, divergence: float | None = None) -> DirectCollocation:
+                   max_iter: int, divergence: float | None = None, violation: float | None = None
+                   ) -> DirectCollocation:
     """One cached :class:`DirectCollocation` (built once per process and configuration)."""
-    key = (id(plant), id(terminal), scheme, knots, horizon, tol, max_iter, divergence)
+    key = (id(plant), id(terminal), scheme, knots, horizon, tol, max_iter, divergence, violation)
     if key in _SOLVERS:
         _SOLVERS.move_to_end(key)
         return _SOLVERS[key][2]
     ocp = DirectCollocation(plant, scheme=scheme, knots=knots, horizon=horizon, terminal=terminal, tol=tol,
-                            max_iter=max_iter, divergence=divergence)
+                            max_iter=max_iter, divergence=divergence, violation=violation)
     _SOLVERS[key] = (plant, terminal, ocp)
     while len(_SOLVERS) > _SOLVER_CACHE_SIZE:
         _SOLVERS.popitem(last=False)
@@ -832,13 +877,14 @@ def collocation_solvers(plant: Plant, riccati, settings: OCPSettings = OCPSettin
     ValueError
         An unknown scheme or fewer than 3 knots in ``settings``.
     """
-    def built(scheme, max_iter, divergence=None):  # with a PRE solution, the problem without the terminal cost
+    def built(scheme, max_iter, divergence=None, violation=None):
+        # with a PRE solution, the problem without the terminal cost shares its NLP
         ocp = _transcription(plant, riccati, scheme, settings.knots, settings.horizon, settings.tol, max_iter,
-                             divergence)  # shares its NLP
+                             divergence, violation)
         return ocp if settings.terminal_cost or riccati is None else ocp.without_terminal_cost()
 
     screen = None if settings.screen_scheme is None else built(settings.screen_scheme, settings.screen_max_iter,
-                                                               settings.screen_divergence)
+                                                               settings.screen_divergence, settings.screen_violation)
     return built(settings.scheme, settings.max_iter), screen
 
 

@@ -287,3 +287,29 @@ def test_the_divergence_guard_stops_only_when_the_multipliers_outgrow_its_factor
     for bad in (1.0, 0.5, float("nan"), float("inf")):
         with pytest.raises(InvalidSettingsError, match="divergence"):
             DirectCollocation(plant, knots=20, divergence=bad)
+
+
+def test_the_violation_guard_stops_only_when_the_defects_stay_above_its_bound():
+    """With a ``violation``, the guard asks IPOPT to stop once max |g| exceeds it for two calls in a row, the starting
+    point (the guess) not counted, and records the violation; without a factor the multipliers are not watched (not
+    even when they are not finite); a bound that is not finite and positive is refused."""
+    from orbitlib.control.collocation import _DivergenceGuard
+
+    guard = _DivergenceGuard(2, 3, 1, None, 10.0)
+
+    def step(g, lam_g=(0.0, 0.0, 0.0)):
+        return int(guard(np.zeros(2), 0.0, np.asarray(g, float), np.zeros(2), np.asarray(lam_g, float), np.zeros(1)))
+
+    assert step([50.0, 0, 0]) == 0 and step([0, -50.0, 0]) == 0  # the guess, then one iterate above: not yet
+    assert step([0, 0, 9.0]) == 0  # back below: the count starts again
+    assert step([0, 0, -11.0], [float("nan"), 0, 0]) == 0 and guard.growth is None  # no factor: multipliers ignored
+    assert step([12.0, 0, 0]) == 1 and guard.violated == 12.0 and guard.growth is None
+    guard.reset()
+    assert guard.violated is None and step([50.0, 0, 0]) == 0 and step([10.0, 0, 0]) == 0  # at the bound: not above
+    both = _DivergenceGuard(2, 3, 1, 100.0, 10.0)
+    assert int(both(np.zeros(2), 0.0, np.zeros(3), np.zeros(2), np.array([float("nan"), 0, 0]), np.zeros(1))) == 1
+    assert both.growth == np.inf and both.violated is None
+    plant = systems.mass_spring_plant()
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InvalidSettingsError, match="violation"):
+            DirectCollocation(plant, knots=20, violation=bad)

@@ -220,9 +220,10 @@ def test_an_unknown_table_is_a_typed_error_before_any_work():
 
 
 def test_the_tables_screen_abandons_a_diverging_start_early_and_keeps_a_converging_one():
-    """TABLE_OCP's divergence guard: Table 2 row 2's free-motion start runs its multipliers away (it fails at the 50
-    iterations of the unguarded screen as well) and is stopped within a quarter of them; a converging start reaches
-    the same optimum in the same iterations with the guard as without it."""
+    """TABLE_OCP's guards: Table 2 row 2's free-motion start leaves the dynamics (its defects jump above 10) and then
+    runs its multipliers away; it fails at the 50 iterations of the unguarded screen as well. The violation guard
+    stops it within a tenth of them, the multiplier guard alone within a quarter; a converging start reaches the
+    same optimum in the same iterations with both guards as without them."""
     from dataclasses import replace
 
     from orbitlib.control.collocation import collocation_solvers, initial_guesses
@@ -232,13 +233,18 @@ def test_the_tables_screen_abandons_a_diverging_start_early_and_keeps_a_convergi
     S = setup("t2").stated
     s0 = initial_state("t2", table_inputs("t2")[1], S.plant)
     _, guarded = collocation_solvers(S.plant, S.riccati, TABLE_OCP)
-    _, plain = collocation_solvers(S.plant, S.riccati, replace(TABLE_OCP, screen_divergence=None))
+    _, multipliers = collocation_solvers(S.plant, S.riccati, replace(TABLE_OCP, screen_violation=None))
+    _, plain = collocation_solvers(S.plant, S.riccati, replace(TABLE_OCP, screen_divergence=None,
+                                                               screen_violation=None))
     guesses = initial_guesses(guarded, s0, S.riccati, labels=("free motion", "gain x0.5"))
-    with pytest.raises(IpoptError, match="multipliers grew") as stopped:
+    with pytest.raises(IpoptError, match=r"violation max \|g\| stayed above 10") as left:
         guarded.solve(s0, guesses["free motion"])
+    with pytest.raises(IpoptError, match="multipliers grew") as stopped:
+        multipliers.solve(s0, guesses["free motion"])
     with pytest.raises(IpoptError) as exhausted:
         plain.solve(s0, guesses["free motion"])
     assert exhausted.value.status == "Maximum_Iterations_Exceeded"
-    assert 0 < stopped.value.iterations <= TABLE_OCP.screen_max_iter // 4
+    assert 0 < left.value.iterations <= TABLE_OCP.screen_max_iter // 10
+    assert left.value.iterations < stopped.value.iterations <= TABLE_OCP.screen_max_iter // 4
     a, b = guarded.solve(s0, guesses["gain x0.5"]), plain.solve(s0, guesses["gain x0.5"])
     assert a.iterations == b.iterations and a.cost == pytest.approx(b.cost, rel=1e-12)
