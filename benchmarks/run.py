@@ -19,7 +19,8 @@
    < 2 min for n = 3) and the interpolated feedback; one feedback evaluation against the baseline of solving the
    optimal control problem from that state (what the feedback replaces) and against the linear PRE feedback.
 
-Times are medians over repeats; the ratio is what to compare across machines.
+Times are medians over repeats (where two are compared, of the fastest batches of calls: :func:`interleaved_ratio`);
+the ratio is what to compare across machines.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from __future__ import annotations
 import statistics
 import sys
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -49,31 +51,43 @@ def median_time(fn, repeats: int = 5) -> tuple[float, object]:
     return statistics.median(times), out
 
 
-def best_time(fn, budget: float = 0.2, least: int = 3) -> float:
-    """The fastest of at least ``least`` calls of ``fn()`` that together take at least ``budget`` seconds (``timeit``'s
-    autorange, bounded: at most ``100 least`` calls).
-
-    A fixed count of calls does not time a millisecond function at its steady state: right after a slower one (the
-    scipy sweep's 140 ms) the periodic Riccati solver took 3.5, 2.9, 2.5, 2.1 ms on its first calls and settled at
-    1.8 ms after about ten, while the slow side is steady from its second call on."""
-    times, start = [], time.perf_counter()
-    while len(times) < least or (time.perf_counter() - start < budget and len(times) < 100 * least):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+def batch_time(timer: timeit.Timer, number: int, batches: int = 3) -> float:
+    """Time per call of ``timer``'s function: the fastest of ``batches`` batches of ``number`` calls each, divided by
+    ``number`` (``timeit``'s repeat; the garbage collector is off during each batch, for either side alike)."""
+    return min(timer.repeat(repeat=batches, number=number)) / number
 
 
 def interleaved_ratio(fast, slow, repeats: int = 3) -> tuple[float, float, float]:
-    """``(t_fast, t_slow, ratio)``: the two timed in alternation, each by :func:`best_time` in every round (the best of
-    at least three calls filling 0.2 s), the ratio the median of the rounds' ratios, so that a machine slowing down
-    between them does not move it. Both sides are filtered alike: the best of three against a single run would
-    favour the first (a function timed against itself came out at 1.0-1.5); the best of three on each side disfavours
-    a millisecond side, still warming up after the slow one (the satellite's PRE against scipy: 85-104x by the best of
-    three, 127-145x at steady state in the same run)."""
-    pairs = [(best_time(fast), best_time(slow)) for _ in range(repeats)]
+    """``(t_fast, t_slow, ratio)``: the two timed in alternation, each by :func:`batch_time` in every round, the ratio
+    the median of the rounds' ratios, so that a machine slowing down between them does not move it.
+
+    Both sides are timed alike, as batches of calls that fill at least 0.2 s (``timeit``'s autorange picks the
+    number of calls per batch, and its trial batches warm both sides up), so that each is timed at its steady
+    state. A fixed count of calls is not: the best of three calls measured the PRE still warming up after the scipy
+    sweep's 140 ms (its first calls took 3.5, 2.9, 2.5 and 2.1 ms, settling at 1.8 ms after about ten), and the best of
+    many short calls against the best of a few long ones favours the short side (a 1-ms function against 70 calls of
+    it came out at 87-112). :func:`timing_check` measures that case: 70 to within a few per cent."""
+    timers = (timeit.Timer(fast), timeit.Timer(slow))
+    numbers = [t.autorange()[0] for t in timers]
+    pairs = [tuple(batch_time(t, n) for t, n in zip(timers, numbers)) for _ in range(repeats)]
     ratios = [b / a for a, b in pairs]
     return statistics.median(a for a, _ in pairs), statistics.median(b for _, b in pairs), statistics.median(ratios)
+
+
+def timing_check(calls: int = 70) -> float:
+    """The ratio :func:`interleaved_ratio` measures for a function of about a millisecond (a 2-state RK4 loop in
+    Python) against ``calls`` calls of the same function: ``calls`` for an unbiased measurement."""
+    def f():
+        y, h = np.array([1.0, 0.0]), 1e-3
+        A = np.array([[0.0, 1.0], [-1.0, -0.1]])
+        for _ in range(100):
+            k1 = A @ y
+            k2 = A @ (y + 0.5 * h * k1)
+            k3 = A @ (y + 0.5 * h * k2)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + A @ (y + h * k3))
+        return y
+
+    return interleaved_ratio(f, lambda: [f() for _ in range(calls)])[2]
 
 
 def _hopf3_problem(Q_scale: float = 1.0):
@@ -366,6 +380,7 @@ def bench_beyond() -> list[dict]:
 
 
 def main() -> int:
+    print(f"Timing check (interleaved_ratio): a 1-ms function against 70 calls of it: {timing_check():.1f} (exact: 70)\n")
     print("Periodic Riccati equation: Hamiltonian monodromy (Prop. I.1) vs backward integration over periods")
     print(f"{'case':38s} {'monodromy':>10s} {'backward':>10s} {'ratio':>7s} {'res(mono)':>10s} {'res(back)':>10s}  periods")
     rows = bench_riccati()

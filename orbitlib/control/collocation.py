@@ -303,13 +303,14 @@ def _ipopt_options(expand: bool, tol: float, max_iter: int, guard: "_DivergenceG
 
 
 def _largest_magnitude(v: ca.DM) -> float:
-    """``max |v_i|`` of a CasADi column from its largest and smallest entries (5 us at 4,000 entries, against 28 us
+    """``max |v_i|`` of a CasADi column from its largest and smallest entries (10 us at 2,000 entries, against 28 us
     for ``mmax(fabs(v))``, which forms the absolute values first; both skip NaN); 0 for an empty one."""
     return max(float(ca.mmax(v)), -float(ca.mmin(v))) if v.numel() else 0.0
 
 
 def _all_finite(v: ca.DM) -> bool:
-    """No NaN or inf in a CasADi column: its 1-norm (3 us) is finite or, where that overflows, ``sum(0 v)`` is."""
+    """No NaN or inf in a CasADi column: its 1-norm is finite (3 us at 2,000 entries) or, where that overflows,
+    ``sum(0 v)`` is (47 us)."""
     return bool(np.isfinite(float(ca.norm_1(v))) or np.isfinite(float(ca.sum1(v * 0))))
 
 
@@ -321,7 +322,7 @@ class _DivergenceGuard(ca.Callback):
     infeasibility grows with them. With a ``violation``, it stops the solve once ``max |g|`` (the constraints are the
     equalities ``g = 0`` of the collocation defects) exceeds ``violation`` for two calls in a row after the starting
     point: the iterates have left the dynamics. IPOPT then ends with ``User_Requested_Stop``; :attr:`growth` holds
-    the growth that stopped it, or :attr:`violated` the violation.
+    the growth that stopped it, or :attr:`violated` the two violations in a row that did.
 
     The reference is ``max |lam_g|`` at the first call after the starting point (IPOPT's first iterate) where it is
     finite and nonzero, floored at 1: IPOPT's restoration phase resets the multipliers to 0 (those calls are
@@ -345,7 +346,7 @@ class _DivergenceGuard(ca.Callback):
     def reset(self) -> None:
         """Forget the previous solve's multipliers and violations (called before every solve)."""
         self.calls, self.reference, self.growth, self.above = 0, None, None, 0
-        self.violated, self.outside = None, 0
+        self.violated, self.outside, self.last = None, 0, 0.0
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -370,8 +371,9 @@ class _DivergenceGuard(ca.Callback):
             v = _largest_magnitude(arg[self._G])
             self.outside = self.outside + 1 if v > self.violation else 0
             if self.outside >= 2:
-                self.violated = v
+                self.violated = (self.last, v)
                 return [1]
+            self.last = v
         if self.factor is None:
             return [0]
         lam_g = arg[self._LAM_G]
@@ -644,11 +646,11 @@ class DirectCollocation:
                              f"multipliers {why}, so the iterates diverge [{self.scheme}, {self.knots} knots, "
                              f"guess {label or 'given'}]", status, int(stats.get("iter_count", -1)))
         if self._guard is not None and self._guard.violated is not None:
+            before, last = self._guard.violated
             raise IpoptError(f"IPOPT stopped after {stats.get('iter_count', '?')} iterations: the constraint "
-                             f"violation max |g| stayed above {self._guard.violation:g} (reaching "
-                             f"{self._guard.violated:.3g}), so the iterates left the dynamics [{self.scheme}, "
-                             f"{self.knots} knots, guess {label or 'given'}]", status,
-                             int(stats.get("iter_count", -1)))
+                             f"violation max |g| stayed above {self._guard.violation:g} for two iterations "
+                             f"({before:.3g}, then {last:.3g}), so the iterates left the dynamics [{self.scheme}, "
+                             f"{self.knots} knots, guess {label or 'given'}]", status, int(stats.get("iter_count", -1)))
         if not success or not np.all(np.isfinite(w)):
             raise IpoptError(f"IPOPT did not converge ({status}) after {stats.get('iter_count', '?')} iterations "
                              f"[{self.scheme}, {self.knots} knots, guess {label or 'given'}]", status,
@@ -811,7 +813,7 @@ class OCPSettings:
         ``divergence``). None: never.
     screen_violation : float or None
         On the screen, a start is abandoned once its largest constraint violation exceeds this for two iterations in
-        a row (:class:`DirectCollocation`'s ``violation``). None: never.
+        a row after the starting point (:class:`DirectCollocation`'s ``violation``). None: never.
     guesses : tuple of str or None
         Labels of :func:`initial_guesses` to start from (``None``: all of them).
     """

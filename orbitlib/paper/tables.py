@@ -120,14 +120,15 @@ def table_inputs(table: str) -> list[TableInput]:
 #: is then reached by one start only, so its multi-start is not ``verified`` (its optimum is certified by shooting).
 #: Most failing starts diverge: in 27 of the 29 the largest constraint multiplier grows to 2e4-1e18 times its value
 #: after the first iteration, while no successful start's grows beyond 80 times. The screen therefore abandons a start
-#: at a growth of 1e4 (``screen_divergence``): those 27 end after 5 to 47 iterations instead of 50 (571 iterations
-#: instead of 1450 for all 29). Every table value and start count is unchanged (compared field by field against the
-#: unguarded screen), and both tables take 0.80-0.87 of their time. The failing starts leave the dynamics before
-#: their multipliers grow: in 27 of the 29 the largest collocation defect ``max |g|`` jumps to 37-75 within a few
-#: iterations and stays there, while no successful start's exceeds 2.3 for two iterations in a row (all 171). The
-#: screen also abandons a start whose defects stay above 10 for two iterations (``screen_violation``): the 29 then end
-#: after 329 iterations instead of 647, every successful start takes the same iterations to the same cost, every
-#: table value and start count is again unchanged, and both tables take 0.93-0.95 of their time.
+#: at a growth of 1e4 (``screen_divergence``): it caught 27 after 5 to 47 iterations instead of 50 when introduced
+#: (now 25, after 6 to 49: 647 iterations instead of 1450 for all 29). Every table value and start count is unchanged
+#: (compared field by field against the unguarded screen), and both tables take 0.80-0.87 of their time. Most failing
+#: starts leave the dynamics before their multipliers grow: in 27 of the 29 the largest collocation defect ``max |g|``
+#: exceeds 10 for two iterations in a row (at iterations 3 to 37, peaking at 16-75), while no successful start's
+#: exceeds 2.3 for two in a row (all 111). The screen also abandons a start there (``screen_violation``): the 29 then
+#: end after 329 iterations instead of 647, every successful start takes the same iterations to the same cost, every
+#: table value and start count is again unchanged, and both tables take 0.93-0.95 of the time they take with the
+#: multiplier guard alone.
 TABLE_OCP = OCPSettings(scheme="hermite-simpson", knots=1000, horizon=10.0, screen_max_iter=50, screen_divergence=1e4,
                         screen_violation=10.0)
 #: The plain 10-s problem of Section 6.1 (no terminal cost), warm-started from the solution of :data:`TABLE_OCP`.

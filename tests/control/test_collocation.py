@@ -303,9 +303,11 @@ def test_the_violation_guard_stops_only_when_the_defects_stay_above_its_bound():
     assert step([50.0, 0, 0]) == 0 and step([0, -50.0, 0]) == 0  # the guess, then one iterate above: not yet
     assert step([0, 0, 9.0]) == 0  # back below: the count starts again
     assert step([0, 0, -11.0], [float("nan"), 0, 0]) == 0 and guard.growth is None  # no factor: multipliers ignored
-    assert step([12.0, 0, 0]) == 1 and guard.violated == 12.0 and guard.growth is None
+    assert step([12.0, 0, 0]) == 1 and guard.violated == (11.0, 12.0) and guard.growth is None
     guard.reset()
-    assert guard.violated is None and step([50.0, 0, 0]) == 0 and step([10.0, 0, 0]) == 0  # at the bound: not above
+    assert guard.violated is None and step([50.0, 0, 0]) == 0
+    assert step([10.0, 0, 0]) == 0 and step([0, 10.0, 0]) == 0 and step([0, 0, 10.0]) == 0  # at the bound: not above
+    assert step([10.5, 0, 0]) == 0 and step([10.5, 0, 0]) == 1 and guard.violated == (10.5, 10.5)
     both = _DivergenceGuard(2, 3, 1, 100.0, 10.0)
     assert int(both(np.zeros(2), 0.0, np.zeros(3), np.zeros(2), np.array([float("nan"), 0, 0]), np.zeros(1))) == 1
     assert both.growth == np.inf and both.violated is None

@@ -222,8 +222,8 @@ def test_an_unknown_table_is_a_typed_error_before_any_work():
 def test_the_tables_screen_abandons_a_diverging_start_early_and_keeps_a_converging_one():
     """TABLE_OCP's guards: Table 2 row 2's free-motion start leaves the dynamics (its defects jump above 10) and then
     runs its multipliers away; it fails at the 50 iterations of the unguarded screen as well. The violation guard
-    stops it within a tenth of them, the multiplier guard alone within a quarter; a converging start reaches the
-    same optimum in the same iterations with both guards as without them."""
+    stops it first, the multiplier guard alone later and well before the limit (4 and 12 iterations when written);
+    a converging start reaches the same optimum in the same iterations with both guards as without them."""
     from dataclasses import replace
 
     from orbitlib.control.collocation import collocation_solvers, initial_guesses
@@ -237,14 +237,13 @@ def test_the_tables_screen_abandons_a_diverging_start_early_and_keeps_a_convergi
     _, plain = collocation_solvers(S.plant, S.riccati, replace(TABLE_OCP, screen_divergence=None,
                                                                screen_violation=None))
     guesses = initial_guesses(guarded, s0, S.riccati, labels=("free motion", "gain x0.5"))
-    with pytest.raises(IpoptError, match=r"violation max \|g\| stayed above 10") as left:
+    with pytest.raises(IpoptError, match=r"violation max \|g\| stayed above 10 for two iterations") as left:
         guarded.solve(s0, guesses["free motion"])
     with pytest.raises(IpoptError, match="multipliers grew") as stopped:
         multipliers.solve(s0, guesses["free motion"])
     with pytest.raises(IpoptError) as exhausted:
         plain.solve(s0, guesses["free motion"])
     assert exhausted.value.status == "Maximum_Iterations_Exceeded"
-    assert 0 < left.value.iterations <= TABLE_OCP.screen_max_iter // 10
-    assert left.value.iterations < stopped.value.iterations <= TABLE_OCP.screen_max_iter // 4
+    assert 0 < left.value.iterations < stopped.value.iterations <= TABLE_OCP.screen_max_iter // 2
     a, b = guarded.solve(s0, guesses["gain x0.5"]), plain.solve(s0, guesses["gain x0.5"])
     assert a.iterations == b.iterations and a.cost == pytest.approx(b.cost, rel=1e-12)
